@@ -1,0 +1,96 @@
+# trishift — `make demo` runs the demo pipeline, `make test` runs every test.
+# Both install the Debian packages they need first (target `deps`).
+#   make            build bin/trishift and bin/trishift-<stage>
+#   make SAN=1 test the same tests under AddressSanitizer + UBSan (build/san)
+#   make bench      speed ratios against peers measured in the same run
+
+SHELL := /bin/bash
+CC ?= cc
+BUILD := build/$(if $(SAN),san,rel)
+BIN := $(if $(SAN),$(BUILD)/bin,bin)
+SANFLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
+OPT := $(if $(SAN),-O1 $(SANFLAGS),-O2)
+# snprintf into bounded buffers truncates on purpose (paths are checked where it matters).
+CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -Wall -Wextra -Wno-missing-field-initializers -Wno-format-truncation -Istages/lib -MMD -MP $(EXTRA_CFLAGS)
+LDFLAGS := $(if $(SAN),$(SANFLAGS))
+LIBS := -lyaml -lm
+
+# Debian packages the build, the tests and the later stages need.
+DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libhdf5-dev libopenvdb-dev libyaml-dev libsqlite3-dev \
+            libpng-dev sqlite3
+
+STAGES := synth
+
+CORE_SRC := $(wildcard stages/lib/core/*.c)
+GEOM_SRC := $(wildcard stages/lib/geom/*.c)
+RUNNER_SRC := $(wildcard runner/*.c)
+UNIT_SRC := $(wildcard tests/unit/test_*.c)
+
+obj = $(patsubst %.c,$(BUILD)/obj/%.o,$(1))
+CORE_LIB := $(BUILD)/libts_core.a
+GEOM_LIB := $(BUILD)/libts_geom.a
+UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
+STAGE_BINS := $(patsubst %,$(BIN)/trishift-%,$(STAGES))
+
+.PHONY: all build deps test demo bench clean
+all: build
+build: $(BIN)/trishift $(STAGE_BINS) $(UNIT_BINS)
+
+deps:
+	@missing=$$(for p in $(DEB_PKGS); do \
+	    dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q 'install ok installed' || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "deps: installing:" $$missing; \
+	  if [ "$$(id -u)" != 0 ]; then echo "deps: run as root (apt-get install$$(printf ' %s' $$missing))" >&2; exit 1; fi; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
+	fi
+
+$(BUILD)/obj/%.o: %.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) -c $< -o $@
+
+$(CORE_LIB): $(call obj,$(CORE_SRC))
+	@mkdir -p $(dir $@)
+	ar rcs $@ $^
+$(GEOM_LIB): $(call obj,$(GEOM_SRC))
+	@mkdir -p $(dir $@)
+	ar rcs $@ $^
+
+# Each stage embeds its interface schema, so --help and parsing match the
+# file the runner validates pipelines against.
+$(BUILD)/gen/schema_%.S: schemas/stages/%.yaml
+	@mkdir -p $(dir $@)
+	printf '.section .rodata\n.global ts_stage_schema_text\nts_stage_schema_text:\n.incbin "%s"\n.byte 0\n.section .note.GNU-stack,"",@progbits\n' $< > $@
+$(BUILD)/gen/schema_%.o: $(BUILD)/gen/schema_%.S schemas/stages/%.yaml
+	$(CC) -c $< -o $@
+
+.SECONDEXPANSION:
+$(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB)
+	@mkdir -p $(dir $@)
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIBS)
+
+$(BIN)/trishift: $(call obj,$(RUNNER_SRC)) $(CORE_LIB)
+	@mkdir -p $(dir $@)
+	$(CC) $(LDFLAGS) -o $@ $^ -lsqlite3 $(LIBS)
+
+$(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(GEOM_LIB) $(CORE_LIB)
+	@mkdir -p $(dir $@)
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIBS)
+
+test: deps
+	@$(MAKE) --no-print-directory build
+	@BIN=$(BIN) BUILD=$(BUILD) bash tests/run.sh
+
+demo: deps
+	@$(MAKE) --no-print-directory build
+	$(BIN)/trishift run pipelines/demo.yaml
+	@echo "demo: outputs are listed above; 'bin/trishift status pipelines/demo.yaml' shows each step"
+
+bench: deps
+	@$(MAKE) --no-print-directory build
+	@BIN=$(BIN) bash tests/bench.sh $(BENCH)
+
+clean:
+	rm -rf build bin
+
+-include $(shell find build -name '*.d' 2>/dev/null)

@@ -1,0 +1,42 @@
+/* executor.h — how steps are started and awaited. The scheduler in run.c
+ * talks only to this interface; `local` forks processes on this machine.
+ * A cluster executor (Slurm) implements the same four calls. */
+#ifndef TS_EXECUTOR_H
+#define TS_EXECUTOR_H
+
+#include "core/err.h"
+
+typedef struct {
+    char *const *argv;    /* argv[0] is the executable path */
+    const char *log_path; /* stdout and stderr are appended here */
+    int inherit_fd;       /* an fd the job keeps open (its key lock), or -1 */
+    int id;               /* the caller's handle, returned in results */
+} job_spec;
+
+typedef struct {
+    int id;
+    int exit_code;        /* -1 when killed by a signal */
+    int signal;
+    double wall_s, cpu_s;
+    long peak_rss_kb;
+} job_result;
+
+/* Called for every complete line a job prints. */
+typedef void (*job_line_fn)(void *ctx, int id, const char *line);
+
+typedef struct executor executor;
+struct executor {
+    const char *name;
+    int (*start)(executor *ex, const job_spec *job, ts_err *err);
+    /* Waits up to timeout_s for output or an exit; returns 1 with *res filled
+     * when a job ended, 0 otherwise. */
+    int (*poll)(executor *ex, double timeout_s, job_result *res, job_line_fn on_line, void *ctx);
+    int (*running)(const executor *ex);
+    void (*signal_all)(executor *ex, int sig);
+    void (*destroy)(executor *ex);
+};
+
+executor *executor_local_new(void);
+executor *executor_by_name(const char *name, ts_err *err);
+
+#endif

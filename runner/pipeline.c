@@ -1,0 +1,612 @@
+#include "pipeline.h"
+
+#include <dirent.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "core/sha256.h"
+#include "validate.h"
+
+/* ---------------------------------------------------------------- registry */
+
+static int add_dir(registry *r, const char *d) {
+    char **nd = realloc(r->dirs, (r->ndirs + 1) * sizeof *nd);
+    if (!nd) return -1;
+    r->dirs = nd;
+    r->dirs[r->ndirs++] = ts_strdup(d);
+    return 0;
+}
+
+static void add_path_list(registry *r, const char *list) {
+    if (!list) return;
+    char buf[8192];
+    snprintf(buf, sizeof buf, "%s", list);
+    char *save = NULL;
+    for (char *t = strtok_r(buf, ":", &save); t; t = strtok_r(NULL, ":", &save))
+        if (*t) add_dir(r, t);
+}
+
+int registry_init(registry *r, ts_err *err) {
+    memset(r, 0, sizeof *r);
+    char exe[PATH_MAX];
+    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
+    if (n <= 0) return ts_fail(err, TS_EINTERNAL, "cannot find the runner's own path");
+    exe[n] = 0;
+    char *slash = strrchr(exe, '/');
+    if (slash) *slash = 0;
+    snprintf(r->bindir, sizeof r->bindir, "%s", exe);
+    /* TRISHIFT_SCHEMAS and TRISHIFT_PATH add schema roots and stage folders
+     * ahead of the built-in ones (tests register their own stages so). */
+    add_path_list(r, getenv("TRISHIFT_SCHEMAS"));
+    add_path_list(r, getenv("TRISHIFT_PATH"));
+    const char *env = getenv("TRISHIFT_SCHEMA_DIR");
+    if (env && *env) snprintf(r->schemas, sizeof r->schemas, "%s", env);
+    else {
+        char dir[PATH_MAX];
+        snprintf(dir, sizeof dir, "%s", r->bindir);
+        for (int up = 0; up < 5; up++) {
+            char probe[PATH_MAX + 64];
+            snprintf(probe, sizeof probe, "%s/schemas/pipeline.schema.yaml", dir);
+            if (fs_exists(probe)) { snprintf(r->schemas, sizeof r->schemas, "%.*s/schemas", PATH_MAX - 16, dir); break; }
+            char *s = strrchr(dir, '/');
+            if (!s || s == dir) break;
+            *s = 0;
+        }
+    }
+    if (!r->schemas[0]) return ts_fail(err, TS_EINTERNAL, "cannot find the schemas folder near %s (set TRISHIFT_SCHEMA_DIR)", r->bindir);
+    return TS_OK;
+}
+
+void registry_free(registry *r) {
+    for (size_t i = 0; i < r->ndirs; i++) free(r->dirs[i]);
+    free(r->dirs);
+    for (size_t i = 0; i < r->nstages; i++) { free(r->stages[i].name); schema_free(&r->stages[i].schema); }
+    free(r->stages);
+    memset(r, 0, sizeof *r);
+}
+
+/* Looks for rel in every added root, then in base. */
+static int find_file(const registry *r, const char *base, const char *rel, char *out, size_t cap) {
+    for (size_t i = 0; i < r->ndirs; i++) {
+        snprintf(out, cap, "%s/%s", r->dirs[i], rel);
+        if (fs_exists(out)) return 0;
+    }
+    snprintf(out, cap, "%s/%s", base, rel);
+    return fs_exists(out) ? 0 : -1;
+}
+
+static void known_stages(const registry *r, char *out, size_t cap) {
+    const char *names[128];
+    char *own[128];
+    size_t n = 0;
+    for (size_t d = 0; d <= r->ndirs; d++) {
+        char dir[PATH_MAX];
+        snprintf(dir, sizeof dir, "%s/stages", d < r->ndirs ? r->dirs[d] : r->schemas);
+        DIR *dp = opendir(dir);
+        if (!dp) continue;
+        struct dirent *e;
+        while ((e = readdir(dp)) && n < 128) {
+            size_t L = strlen(e->d_name);
+            if (L < 6 || strcmp(e->d_name + L - 5, ".yaml")) continue;
+            own[n] = ts_strdup(e->d_name);
+            own[n][L - 5] = 0;
+            names[n] = own[n];
+            n++;
+        }
+        closedir(dp);
+    }
+    for (size_t i = 1; i < n; i++) /* sort for a stable message */
+        for (size_t j = i; j > 0 && strcmp(names[j - 1], names[j]) > 0; j--) {
+            const char *t = names[j]; names[j] = names[j - 1]; names[j - 1] = t;
+        }
+    schema_names(out, cap, names, n);
+    for (size_t i = 0; i < n; i++) free(own[i]);
+}
+
+const stage_entry *registry_get(registry *r, const char *stage, ts_err *err) {
+    for (size_t i = 0; i < r->nstages; i++)
+        if (!strcmp(r->stages[i].name, stage)) return &r->stages[i];
+    char rel[PATH_MAX], path[PATH_MAX];
+    if (!valid_name(stage)) return ts_fail(err, TS_EINPUT, "'%s' is not a stage name", stage), NULL;
+    snprintf(rel, sizeof rel, "stages/%s.yaml", stage);
+    if (find_file(r, r->schemas, rel, path, sizeof path)) {
+        char list[1024];
+        known_stages(r, list, sizeof list);
+        ts_fail(err, TS_EINPUT, "unknown stage '%s' (known: %s)", stage, list);
+        return NULL;
+    }
+    stage_entry *ns = realloc(r->stages, (r->nstages + 1) * sizeof *ns);
+    if (!ns) return ts_fail(err, TS_EINTERNAL, "out of memory"), NULL;
+    r->stages = ns;
+    stage_entry *e = &r->stages[r->nstages];
+    memset(e, 0, sizeof *e);
+    if (schema_load_file(&e->schema, path, err)) return NULL;
+    if (strcmp(e->schema.stage, stage)) {
+        ts_fail(err, TS_EINPUT, "%s: declares stage '%s', expected '%s'", path, e->schema.stage, stage);
+        schema_free(&e->schema);
+        return NULL;
+    }
+    snprintf(rel, sizeof rel, "trishift-%s", stage);
+    if (find_file(r, r->bindir, rel, e->exe, sizeof e->exe) || access(e->exe, X_OK) != 0) {
+        ts_fail(err, TS_EINPUT, "stage '%s' has a schema but no executable %s (run make)", stage, rel);
+        schema_free(&e->schema);
+        return NULL;
+    }
+    if (sha256_file(e->exe, e->exe_sha, err)) { schema_free(&e->schema); return NULL; }
+    e->name = ts_strdup(stage);
+    r->nstages++;
+    return e;
+}
+
+int registry_kind_check(const registry *r, const char *kind, const char *path, ts_err *err) {
+    char rel[PATH_MAX], lay[PATH_MAX];
+    snprintf(rel, sizeof rel, "artifacts/%s.yaml", kind);
+    if (!fs_exists(path)) return ts_fail(err, TS_EINPUT, "%s: missing", path);
+    if (find_file(r, r->schemas, rel, lay, sizeof lay)) return TS_OK; /* no layout: existence is all we know */
+    ytdoc doc;
+    int rc = yt_load_file(&doc, lay, err);
+    if (rc) return rc;
+    const ytnode *form = yt_get(doc.root, "form"), *req = yt_get(doc.root, "required");
+    if (form && form->kind == YT_SCALAR) {
+        int dir = fs_is_dir(path);
+        if (!strcmp(form->str, "folder") && !dir) rc = ts_fail(err, TS_EINPUT, "%s: a %s must be a folder", path, kind);
+        if (!strcmp(form->str, "file") && dir) rc = ts_fail(err, TS_EINPUT, "%s: a %s must be a file", path, kind);
+    }
+    for (size_t i = 0; !rc && req && req->kind == YT_SEQ && i < req->n; i++) {
+        char f[PATH_MAX];
+        if (fs_join(f, sizeof f, path, req->items[i]->str) || !fs_exists(f))
+            rc = ts_fail(err, TS_EINPUT, "%s: a %s must contain %s", path, kind, req->items[i]->str);
+    }
+    yt_free(&doc);
+    return rc;
+}
+
+/* ---------------------------------------------------------------- substitution */
+
+static const char *var_get(const pipeline *p, const char *name) {
+    for (size_t i = 0; i < p->nvars; i++)
+        if (!strcmp(p->var_names[i], name)) return p->var_values[i];
+    return NULL;
+}
+
+/* Replaces ${name} and ${env.NAME}; `$$` is a literal `$`. */
+static int subst(const pipeline *p, const ytnode *at, const char *in, char *out, size_t cap, ts_err *err) {
+    size_t j = 0;
+    for (const char *s = in; *s;) {
+        if (s[0] == '$' && s[1] == '$') { if (j + 1 < cap) out[j++] = '$'; s += 2; continue; }
+        if (s[0] == '$' && s[1] == '{') {
+            const char *e = strchr(s, '}');
+            if (!e) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": unterminated ${ in '%s'", YT_POS(at), in);
+            char name[256];
+            size_t L = (size_t)(e - s - 2);
+            if (L == 0 || L >= sizeof name) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": bad variable reference in '%s'", YT_POS(at), in);
+            memcpy(name, s + 2, L);
+            name[L] = 0;
+            const char *val;
+            if (!strncmp(name, "env.", 4)) {
+                val = getenv(name + 4);
+                if (!val) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": environment variable %s is not set (used as ${%s})", YT_POS(at), name + 4, name);
+            } else {
+                val = var_get(p, name);
+                if (!val) {
+                    char list[512];
+                    schema_names(list, sizeof list, (const char *const *)p->var_names, p->nvars);
+                    return ts_fail(err, TS_EINPUT, YT_POS_FMT ": undefined variable ${%s} (vars: %s)", YT_POS(at), name, list);
+                }
+            }
+            size_t vl = strlen(val);
+            if (j + vl >= cap) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": value too long after substitution", YT_POS(at));
+            memcpy(out + j, val, vl);
+            j += vl;
+            s = e + 1;
+            continue;
+        }
+        if (j + 1 >= cap) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": value too long", YT_POS(at));
+        out[j++] = *s++;
+    }
+    out[j] = 0;
+    return TS_OK;
+}
+
+/* ---------------------------------------------------------------- loading */
+
+static int set_param(step_def *st, const param_spec *ps, const char *value, const char *where, ts_err *err) {
+    char canon[4096], why[256];
+    if (param_canon(ps, value, canon, sizeof canon, why, sizeof why))
+        return ts_fail(err, TS_EINPUT, "%s: step %s: param %s: %s", where, st->name, ps->name, why);
+    size_t idx = (size_t)(ps - st->schema->params);
+    free(st->params[idx]);
+    st->params[idx] = ts_strdup(canon);
+    return TS_OK;
+}
+
+static int unknown_param(const step_def *st, const char *name, const char *where, ts_err *err) {
+    const char *names[256];
+    size_t n = 0;
+    for (size_t i = 0; i < st->schema->nparams && n < 256; i++) names[n++] = st->schema->params[i].name;
+    char list[1024];
+    schema_names(list, sizeof list, names, n);
+    return ts_fail(err, TS_EINPUT, "%s: step %s: stage %s has no param '%s' (params: %s)", where, st->name, st->stage, name, list);
+}
+
+static int load_params(pipeline *p, step_def *st, const ytnode *params, ts_err *err) {
+    for (size_t i = 0; params && i < params->n; i++) {
+        const ytnode *k = params->keys[i], *v = params->items[i];
+        char where[PATH_MAX + 32];
+        snprintf(where, sizeof where, YT_POS_FMT, YT_POS(k));
+        const param_spec *ps = schema_param(st->schema, k->str);
+        if (!ps) return unknown_param(st, k->str, where, err);
+        snprintf(where, sizeof where, YT_POS_FMT, YT_POS(v));
+        char text[4096] = "", one[4096];
+        if (v->kind == YT_MAP)
+            return ts_fail(err, TS_EINPUT, "%s: step %s: param %s must be a value, not a mapping", where, st->name, k->str);
+        if (v->kind == YT_SEQ) {
+            if (ps->type != PT_INT_LIST && ps->type != PT_FLOAT_LIST)
+                return ts_fail(err, TS_EINPUT, "%s: step %s: param %s is a %s, not a list", where, st->name, k->str, param_type_name(ps->type));
+            size_t used = 0;
+            for (size_t j = 0; j < v->n; j++) {
+                if (v->items[j]->kind != YT_SCALAR)
+                    return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: param %s: list items must be values", YT_POS(v->items[j]), st->name, k->str);
+                if (subst(p, v->items[j], v->items[j]->str, one, sizeof one, err)) return TS_EINPUT;
+                used += (size_t)snprintf(text + used, sizeof text - used, "%s%s", j ? "," : "", one);
+                if (used >= sizeof text) return ts_fail(err, TS_EINPUT, "%s: list too long", where);
+            }
+        } else if (subst(p, v, v->str, text, sizeof text, err)) {
+            return TS_EINPUT;
+        }
+        int rc = set_param(st, ps, text, where, err);
+        if (rc) return rc;
+    }
+    return TS_OK;
+}
+
+static int load_sources(pipeline *p, const ytnode *srcs, ts_err *err) {
+    if (!srcs) return TS_OK;
+    p->sources = ts_calloc(srcs->n + 1, sizeof *p->sources, err);
+    if (!p->sources) return TS_EINTERNAL;
+    for (size_t i = 0; i < srcs->n; i++) {
+        source_def *s = &p->sources[p->nsources++];
+        const ytnode *def = srcs->items[i], *pn = yt_get(def, "path"), *hn = yt_get(def, "hash"), *kn = yt_get(def, "kind");
+        s->name = ts_strdup(srcs->keys[i]->str);
+        char path[PATH_MAX], abs[PATH_MAX];
+        if (subst(p, pn, pn->str, path, sizeof path, err)) return TS_EINPUT;
+        if (path[0] != '/') {
+            /* relative source paths are relative to the pipeline file's folder */
+            char base[PATH_MAX];
+            snprintf(base, sizeof base, "%s", p->file);
+            char *sl = strrchr(base, '/');
+            if (sl) *sl = 0; else snprintf(base, sizeof base, ".");
+            if (snprintf(abs, sizeof abs, "%s/%s", base, path) >= (int)sizeof abs) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": path too long", YT_POS(pn));
+        } else {
+            snprintf(abs, sizeof abs, "%s", path);
+        }
+        char real[PATH_MAX];
+        if (!realpath(abs, real))
+            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": source %s: path '%s' does not exist", YT_POS(pn), s->name, path);
+        s->path = ts_strdup(real);
+        s->by_stat = hn && !strcmp(hn->str, "stat");
+        s->kind = ts_strdup(kn ? kn->str : fs_is_dir(real) ? "folder" : "file");
+        int rc = s->by_stat ? fs_tree_stat_sha256(real, s->digest, err) : fs_tree_sha256(real, s->digest, err);
+        if (rc) return ts_wrap(err, YT_POS_FMT ": source %s", YT_POS(pn), s->name);
+    }
+    return TS_OK;
+}
+
+static int kind_accepts(const char *want, const char *have) {
+    if (!strcmp(want, have)) return 1;
+    return 0;
+}
+
+static int resolve_inputs(pipeline *p, size_t si, const ytnode *in, ts_err *err) {
+    step_def *st = &p->steps[si];
+    const stage_schema *sc = st->schema;
+    st->inputs = ts_calloc(sc->nin + 1, sizeof *st->inputs, err);
+    if (!st->inputs) return TS_EINTERNAL;
+    for (size_t i = 0; in && i < in->n; i++) {
+        const ytnode *k = in->keys[i], *v = in->items[i];
+        const port_spec *port = schema_input(sc, k->str);
+        if (!port) {
+            const char *names[64];
+            size_t n = 0;
+            for (size_t j = 0; j < sc->nin && n < 64; j++) names[n++] = sc->inputs[j].name;
+            char list[512];
+            schema_names(list, sizeof list, names, n);
+            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: stage %s has no input '%s' (inputs: %s)", YT_POS(k), st->name, st->stage, k->str, list);
+        }
+        char ref[512];
+        if (subst(p, v, v->str, ref, sizeof ref, err)) return TS_EINPUT;
+        char *dot = strchr(ref, '.');
+        if (!dot || dot == ref || !dot[1] || strchr(dot + 1, '.'))
+            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: '%s' is not STEP.OUTPUT or sources.NAME", YT_POS(v), st->name, k->str, ref);
+        *dot = 0;
+        input_ref *r = &st->inputs[st->nin++];
+        r->name = ts_strdup(k->str);
+        r->step = r->source = -1;
+        *dot = '.';
+        r->ref = ts_strdup(ref);
+        *dot = 0;
+        const char *have_kind = NULL;
+        if (!strcmp(ref, "sources")) {
+            for (size_t j = 0; j < p->nsources; j++)
+                if (!strcmp(p->sources[j].name, dot + 1)) r->source = (int)j;
+            if (r->source < 0)
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: no source named '%s'", YT_POS(v), st->name, k->str, dot + 1);
+            have_kind = p->sources[r->source].kind;
+        } else {
+            int up = pipeline_step(p, ref);
+            if (up < 0) {
+                const char *names[256];
+                size_t n = 0;
+                for (size_t j = 0; j < p->nsteps && n < 256; j++) names[n++] = p->steps[j].name;
+                char list[1024];
+                schema_names(list, sizeof list, names, n);
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: no step named '%s' (steps: %s)", YT_POS(v), st->name, k->str, ref, list);
+            }
+            const port_spec *out = schema_output(p->steps[up].schema, dot + 1);
+            if (!out) {
+                const stage_schema *us = p->steps[up].schema;
+                const char *names[64];
+                size_t n = 0;
+                for (size_t j = 0; j < us->nout && n < 64; j++) names[n++] = us->outputs[j].name;
+                char list[512];
+                schema_names(list, sizeof list, names, n);
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: step %s (%s) has no output '%s' (outputs: %s)", YT_POS(v),
+                               st->name, k->str, ref, p->steps[up].stage, dot + 1, list);
+            }
+            r->step = up;
+            r->output = ts_strdup(dot + 1);
+            have_kind = out->kind;
+        }
+        if (!kind_accepts(port->kind, have_kind))
+            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s expects a %s, but %s.%s is a %s", YT_POS(v), st->name, k->str,
+                           port->kind, ref, dot + 1, have_kind);
+    }
+    for (size_t j = 0; j < sc->nin; j++) {
+        if (sc->inputs[j].optional) continue;
+        int found = 0;
+        for (size_t i = 0; i < st->nin; i++) found |= !strcmp(st->inputs[i].name, sc->inputs[j].name);
+        if (!found)
+            return ts_fail(err, TS_EINPUT, "%s:%d:%d: step %s: stage %s needs input '%s' (a %s)", p->file, st->line, st->col, st->name, st->stage,
+                           sc->inputs[j].name, sc->inputs[j].kind);
+    }
+    return TS_OK;
+}
+
+/* Depth-first topological sort; a back edge is a cycle, reported by name. */
+static int topo_visit(pipeline *p, size_t i, int *mark, size_t *stack, size_t depth, size_t *n, ts_err *err) {
+    if (mark[i] == 2) return TS_OK;
+    stack[depth] = i;
+    if (mark[i] == 1) {
+        char path[2048] = "";
+        size_t used = 0, start = 0;
+        for (size_t d = 0; d < depth; d++) if (stack[d] == i) { start = d; break; }
+        for (size_t d = start; d <= depth && used < sizeof path; d++)
+            used += (size_t)snprintf(path + used, sizeof path - used, "%s%s", d > start ? " -> " : "", p->steps[stack[d]].name);
+        return ts_fail(err, TS_EINPUT, "%s:%d:%d: cycle between steps: %s", p->file, p->steps[i].line, p->steps[i].col, path);
+    }
+    mark[i] = 1;
+    step_def *st = &p->steps[i];
+    for (size_t k = 0; k < st->nin; k++)
+        if (st->inputs[k].step >= 0) {
+            int rc = topo_visit(p, (size_t)st->inputs[k].step, mark, stack, depth + 1, n, err);
+            if (rc) return rc;
+        }
+    mark[i] = 2;
+    p->order[(*n)++] = i;
+    return TS_OK;
+}
+
+static int cmp_in(const void *a, const void *b) { return strcmp(((const input_ref *)a)->name, ((const input_ref *)b)->name); }
+
+static void compute_key(pipeline *p, step_def *st) {
+    sha256_ctx c;
+    sha256_init(&c);
+    char ver[32];
+    snprintf(ver, sizeof ver, "%d", st->schema->version);
+    sha256_field(&c, "trishift-cache-key/1");
+    sha256_field(&c, st->stage);
+    sha256_field(&c, ver);
+    sha256_field(&c, st->exe_sha);
+    /* schema order is fixed, but sort anyway so the key never depends on it */
+    size_t np = st->schema->nparams, idx[256];
+    for (size_t i = 0; i < np && i < 256; i++) idx[i] = i;
+    for (size_t i = 1; i < np; i++)
+        for (size_t j = i; j > 0 && strcmp(st->schema->params[idx[j - 1]].name, st->schema->params[idx[j]].name) > 0; j--) {
+            size_t t = idx[j]; idx[j] = idx[j - 1]; idx[j - 1] = t;
+        }
+    for (size_t i = 0; i < np; i++) {
+        sha256_field(&c, "param");
+        sha256_field(&c, st->schema->params[idx[i]].name);
+        sha256_field(&c, st->params[idx[i]]);
+    }
+    qsort(st->inputs, st->nin, sizeof *st->inputs, cmp_in);
+    for (size_t i = 0; i < st->nin; i++) {
+        const input_ref *r = &st->inputs[i];
+        char v[200];
+        if (r->source >= 0) snprintf(v, sizeof v, "source:%s", p->sources[r->source].digest);
+        else snprintf(v, sizeof v, "%s/%s", p->steps[r->step].key, r->output);
+        sha256_field(&c, "input");
+        sha256_field(&c, r->name);
+        sha256_field(&c, v);
+    }
+    uint8_t d[32];
+    sha256_final(&c, d);
+    sha256_to_hex(d, st->key);
+}
+
+static int apply_sets(pipeline *p, char **sets, size_t nsets, int vars_only, ts_err *err) {
+    for (size_t i = 0; i < nsets; i++) {
+        const char *eq = strchr(sets[i], '=');
+        if (!eq) return ts_fail(err, TS_EINPUT, "--set %s: expected STEP.PARAM=VALUE or VAR=VALUE", sets[i]);
+        char lhs[256];
+        size_t L = (size_t)(eq - sets[i]);
+        if (L == 0 || L >= sizeof lhs) return ts_fail(err, TS_EINPUT, "--set %s: bad name", sets[i]);
+        memcpy(lhs, sets[i], L);
+        lhs[L] = 0;
+        char *dot = strchr(lhs, '.');
+        if (!dot) {
+            if (!vars_only) continue;
+            size_t v;
+            for (v = 0; v < p->nvars; v++) if (!strcmp(p->var_names[v], lhs)) break;
+            if (v == p->nvars) {
+                char list[512];
+                schema_names(list, sizeof list, (const char *const *)p->var_names, p->nvars);
+                return ts_fail(err, TS_EINPUT, "--set %s: the pipeline has no var '%s' (vars: %s)", sets[i], lhs, list);
+            }
+            free(p->var_values[v]);
+            p->var_values[v] = ts_strdup(eq + 1);
+            continue;
+        }
+        if (vars_only) continue;
+        *dot = 0;
+        int si = pipeline_step(p, lhs);
+        if (si < 0) return ts_fail(err, TS_EINPUT, "--set %s: the pipeline has no step '%s'", sets[i], lhs);
+        step_def *st = &p->steps[si];
+        const param_spec *ps = schema_param(st->schema, dot + 1);
+        char where[300];
+        snprintf(where, sizeof where, "--set %s", sets[i]);
+        if (!ps) return unknown_param(st, dot + 1, where, err);
+        int rc = set_param(st, ps, eq + 1, where, err);
+        if (rc) return rc;
+    }
+    return TS_OK;
+}
+
+int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, size_t nsets, ts_err *err) {
+    memset(p, 0, sizeof *p);
+    snprintf(p->file, sizeof p->file, "%s", file);
+    char *text;
+    size_t len;
+    int rc = fs_read_all(file, 4 << 20, &text, &len, err);
+    if (rc) return rc;
+    sha256_hex(text, len, p->sha256);
+    rc = yt_load_string(&p->doc, file, text, len, err);
+    free(text);
+    if (rc) return rc;
+    const ytnode *root = p->doc.root;
+    if (!root) return ts_fail(err, TS_EINPUT, "%s: empty pipeline file (expected pipeline: and steps:)", file);
+
+    char schema_path[PATH_MAX + 32];
+    snprintf(schema_path, sizeof schema_path, "%s/pipeline.schema.yaml", reg->schemas);
+    ytdoc sdoc;
+    if ((rc = yt_load_file(&sdoc, schema_path, err))) return rc;
+    rc = validate_node(sdoc.root, root, "", err);
+    yt_free(&sdoc);
+    if (rc) return rc;
+
+    p->name = ts_strdup(yt_get(root, "pipeline")->str);
+    const ytnode *vars = yt_get(root, "vars");
+    if (vars) {
+        p->var_names = ts_calloc(vars->n + 1, sizeof *p->var_names, err);
+        p->var_values = ts_calloc(vars->n + 1, sizeof *p->var_values, err);
+        if (!p->var_names || !p->var_values) return TS_EINTERNAL;
+        for (size_t i = 0; i < vars->n; i++) {
+            char val[4096];
+            /* a var may use ${env.X} and the vars defined above it */
+            if ((rc = subst(p, vars->items[i], vars->items[i]->str, val, sizeof val, err))) return rc;
+            p->var_names[p->nvars] = ts_strdup(vars->keys[i]->str);
+            p->var_values[p->nvars++] = ts_strdup(val);
+        }
+    }
+    if ((rc = apply_sets(p, sets, nsets, 1, err))) return rc;
+    if ((rc = load_sources(p, yt_get(root, "sources"), err))) return rc;
+
+    const ytnode *steps = yt_get(root, "steps");
+    p->steps = ts_calloc(steps->n + 1, sizeof *p->steps, err);
+    p->order = ts_calloc(steps->n + 1, sizeof *p->order, err);
+    if (!p->steps || !p->order) return TS_EINTERNAL;
+    for (size_t i = 0; i < steps->n; i++) {
+        step_def *st = &p->steps[p->nsteps++];
+        const ytnode *def = steps->items[i], *sn = yt_get(def, "stage");
+        st->name = ts_strdup(steps->keys[i]->str);
+        st->line = steps->keys[i]->line;
+        st->col = steps->keys[i]->col;
+        if (!strcmp(st->name, "sources"))
+            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": 'sources' is reserved and cannot name a step", YT_POS(steps->keys[i]));
+        st->stage = ts_strdup(sn->str);
+        const stage_entry *se = registry_get(reg, sn->str, err);
+        if (!se) return ts_wrap(err, YT_POS_FMT ": step %s", YT_POS(sn), st->name), TS_EINPUT;
+        st->schema = &se->schema;
+        st->exe = se->exe;
+        st->exe_sha = se->exe_sha;
+        st->params = ts_calloc(se->schema.nparams + 1, sizeof *st->params, err);
+        if (!st->params) return TS_EINTERNAL;
+        for (size_t k = 0; k < se->schema.nparams; k++)
+            if (se->schema.params[k].def) st->params[k] = ts_strdup(se->schema.params[k].def);
+        if ((rc = load_params(p, st, yt_get(def, "params"), err))) return rc;
+    }
+    /* registry_get may move the stage table: re-point every step at it */
+    for (size_t i = 0; i < p->nsteps; i++) {
+        const stage_entry *se = registry_get(reg, p->steps[i].stage, err);
+        p->steps[i].schema = &se->schema;
+        p->steps[i].exe = se->exe;
+        p->steps[i].exe_sha = se->exe_sha;
+    }
+    if ((rc = apply_sets(p, sets, nsets, 0, err))) return rc;
+    for (size_t i = 0; i < p->nsteps; i++) {
+        step_def *st = &p->steps[i];
+        for (size_t k = 0; k < st->schema->nparams; k++)
+            if (!st->params[k])
+                return ts_fail(err, TS_EINPUT, "%s:%d:%d: step %s: param %s is required", file, st->line, st->col, st->name, st->schema->params[k].name);
+        if ((rc = resolve_inputs(p, i, yt_get(steps->items[i], "in"), err))) return rc;
+    }
+    int *mark = ts_calloc(p->nsteps + 1, sizeof *mark, err);
+    size_t *stack = ts_calloc(p->nsteps + 2, sizeof *stack, err);
+    if (!mark || !stack) { free(mark); free(stack); return TS_EINTERNAL; }
+    size_t n = 0;
+    for (size_t i = 0; i < p->nsteps && !rc; i++) rc = topo_visit(p, i, mark, stack, 0, &n, err);
+    free(mark);
+    free(stack);
+    if (rc) return rc;
+    for (size_t i = 0; i < p->nsteps; i++) compute_key(p, &p->steps[p->order[i]]);
+    return TS_OK;
+}
+
+void pipeline_free(pipeline *p) {
+    for (size_t i = 0; i < p->nvars; i++) { free(p->var_names[i]); free(p->var_values[i]); }
+    free(p->var_names);
+    free(p->var_values);
+    for (size_t i = 0; i < p->nsources; i++) { free(p->sources[i].name); free(p->sources[i].path); free(p->sources[i].kind); }
+    free(p->sources);
+    for (size_t i = 0; i < p->nsteps; i++) {
+        step_def *st = &p->steps[i];
+        if (st->params && st->schema)
+            for (size_t k = 0; k < st->schema->nparams; k++) free(st->params[k]);
+        free(st->params);
+        for (size_t k = 0; k < st->nin; k++) { free(st->inputs[k].name); free(st->inputs[k].ref); free(st->inputs[k].output); }
+        free(st->inputs);
+        free(st->name);
+        free(st->stage);
+    }
+    free(p->steps);
+    free(p->order);
+    free(p->name);
+    yt_free(&p->doc);
+    memset(p, 0, sizeof *p);
+}
+
+int pipeline_step(const pipeline *p, const char *name) {
+    for (size_t i = 0; i < p->nsteps; i++)
+        if (!strcmp(p->steps[i].name, name)) return (int)i;
+    return -1;
+}
+
+void pipeline_print(const pipeline *p, const registry *reg) {
+    (void)reg;
+    printf("pipeline %s (%s, sha256 %.12s)\n", p->name, p->file, p->sha256);
+    for (size_t i = 0; i < p->nsources; i++)
+        printf("  source %-14s %s (%s, %s %.12s)\n", p->sources[i].name, p->sources[i].path, p->sources[i].kind,
+               p->sources[i].by_stat ? "stat" : "content", p->sources[i].digest);
+    for (size_t o = 0; o < p->nsteps; o++) {
+        const step_def *st = &p->steps[p->order[o]];
+        printf("  step %-16s stage %-12s key %.16s\n", st->name, st->stage, st->key);
+        for (size_t k = 0; k < st->nin; k++) printf("      in  %-12s <- %s\n", st->inputs[k].name, st->inputs[k].ref);
+        for (size_t k = 0; k < st->schema->nout; k++)
+            printf("      out %-12s (%s)\n", st->schema->outputs[k].name, st->schema->outputs[k].kind);
+        for (size_t k = 0; k < st->schema->nparams; k++) printf("      param %s=%s\n", st->schema->params[k].name, st->params[k]);
+    }
+}

@@ -1,0 +1,83 @@
+/* pipeline.h — a pipeline file resolved into a checked graph of steps with
+ * their cache keys (DESIGN §6). Nothing runs here: `check` stops after
+ * pipeline_load, `run` and `status` go on from the resolved graph. */
+#ifndef TS_PIPELINE_H
+#define TS_PIPELINE_H
+
+#include <limits.h>
+#include <stddef.h>
+
+#include "core/err.h"
+#include "core/schema.h"
+#include "core/ytree.h"
+
+typedef struct {
+    char *name, *path, *kind;
+    int by_stat;
+    char digest[65];
+} source_def;
+
+typedef struct {
+    char *name;          /* the stage's input name */
+    char *ref;           /* "step.output" or "sources.name" as written */
+    int step;            /* producing step index, or -1 for a source */
+    char *output;        /* producing output name */
+    int source;          /* source index, or -1 */
+} input_ref;
+
+typedef struct {
+    char *name, *stage;
+    const stage_schema *schema;
+    const char *exe, *exe_sha;
+    char **params;       /* canonical value per schema param, defaults applied */
+    input_ref *inputs;
+    size_t nin;
+    char key[65];
+    int line, col;
+} step_def;
+
+typedef struct {
+    char *name;
+    stage_schema schema;
+    char exe[PATH_MAX];
+    char exe_sha[65];
+} stage_entry;
+
+typedef struct {
+    char **dirs;         /* where to look for schemas/ and executables */
+    size_t ndirs;
+    char schemas[PATH_MAX];
+    char bindir[PATH_MAX];
+    stage_entry *stages;
+    size_t nstages;
+} registry;
+
+int registry_init(registry *r, ts_err *err);
+void registry_free(registry *r);
+/* The stage's schema and executable, loaded once; NULL with err set if unknown. */
+const stage_entry *registry_get(registry *r, const char *stage, ts_err *err);
+/* Required files of an artifact kind (schemas/artifacts/<kind>.yaml). */
+int registry_kind_check(const registry *r, const char *kind, const char *path, ts_err *err);
+
+typedef struct {
+    char file[PATH_MAX];
+    char sha256[65];
+    char *name;
+    ytdoc doc;
+    char **var_names, **var_values;
+    size_t nvars;
+    source_def *sources;
+    size_t nsources;
+    step_def *steps;
+    size_t nsteps;
+    size_t *order;       /* topological order of step indices */
+} pipeline;
+
+/* sets: "step.param=value" overrides (or "var=value"). */
+int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, size_t nsets, ts_err *err);
+void pipeline_free(pipeline *p);
+int pipeline_step(const pipeline *p, const char *name);  /* index or -1 */
+/* The canonical text the key is the sha256 of, for display and diffs. */
+void pipeline_print(const pipeline *p, const registry *reg);
+
+#endif

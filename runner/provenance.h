@@ -1,0 +1,37 @@
+/* provenance.h — the SQLite record of runs and steps (schemas/provenance.sql),
+ * in WAL mode with a busy timeout so that concurrent runners share it. */
+#ifndef TS_PROVENANCE_H
+#define TS_PROVENANCE_H
+
+#include <sqlite3.h>
+
+#include "core/err.h"
+#include "pipeline.h"
+
+typedef struct {
+    sqlite3 *db;
+    char path[PATH_MAX];
+} prov;
+
+int prov_open(prov *p, const char *db_path, const char *schema_sql_path, ts_err *err);
+void prov_close(prov *p);
+/* Marks runs whose runner process is gone as killed (and their running steps). */
+void prov_reap(prov *p);
+long long prov_run_begin(prov *p, const pipeline *pl, int argc, char **argv, ts_err *err);
+void prov_run_end(prov *p, long long run, const char *status);
+
+typedef struct {
+    const char *status, *reason, *log_path, *store_path;
+    int exit_code;           /* -1: none */
+    double wall_s, cpu_s;
+    long peak_rss_kb;
+} step_outcome;
+
+long long prov_step_begin(prov *p, long long run, const pipeline *pl, const step_def *st, const char *status, const char *store_root, ts_err *err);
+void prov_step_end(prov *p, long long step, const step_outcome *o);
+/* Reads the flat `name: value` lines of a metrics.yaml into step_metrics. */
+void prov_step_metrics(prov *p, long long step, const char *metrics_path);
+/* UTC now as ISO-8601. */
+void prov_now(char out[32]);
+
+#endif

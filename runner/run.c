@@ -1,0 +1,436 @@
+#include "run.h"
+
+#include <errno.h>
+#include <stdarg.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "core/progress.h"
+#include "executor.h"
+
+typedef enum { S_PENDING, S_WAITING, S_RUNNING, S_DONE, S_FAILED, S_SKIPPED } step_state;
+
+typedef struct {
+    step_state state;
+    int lock_fd;
+    long long prov_id;
+    int resumed;
+    char reason[512];
+    char last_progress[256];
+    double last_print;
+    int waiting_said;
+} step_run;
+
+typedef struct {
+    pipeline *pl;
+    registry *reg;
+    store *st;
+    prov *pv;
+    const run_opts *o;
+    step_run *sr;
+    int tty;
+    long long run;
+    int ran, cached, resumed, failed;
+} scheduler;
+
+static volatile sig_atomic_t g_stop = 0;
+static void on_stop(int sig) { (void)sig; g_stop = 1; }
+
+static int is_forced(const run_opts *o, const char *name) {
+    for (size_t i = 0; i < o->nforce; i++) if (!strcmp(o->force[i], name)) return 1;
+    return 0;
+}
+
+/* Marks the steps --only needs: the step and its ancestors. */
+static void mark_needed(const pipeline *pl, size_t i, int *need) {
+    if (need[i]) return;
+    need[i] = 1;
+    for (size_t k = 0; k < pl->steps[i].nin; k++)
+        if (pl->steps[i].inputs[k].step >= 0) mark_needed(pl, (size_t)pl->steps[i].inputs[k].step, need);
+}
+
+static void say(scheduler *S, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void say(scheduler *S, const char *fmt, ...) {
+    if (S->tty) fputs("\r\033[K", stderr);
+    va_list ap;
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fputc('\n', stderr);
+}
+
+static void on_line(void *ctx, int id, const char *line) {
+    scheduler *S = ctx;
+    step_run *r = &S->sr[id];
+    const step_def *st = &S->pl->steps[id];
+    if (!strncmp(line, "progress ", 9)) {
+        /* keep "shape=12/200 eta_s=41" and the rest, drop the stage= field */
+        const char *p = strstr(line, "stage=");
+        p = p ? strchr(p, ' ') : line + 8;
+        snprintf(r->last_progress, sizeof r->last_progress, "%s", p ? p + 1 : "");
+        double now = ts_now();
+        if (S->tty) {
+            fprintf(stderr, "\r\033[K[%s] %s", st->name, r->last_progress);
+        } else if (now - r->last_print > 2.0) {
+            fprintf(stderr, "[%s] %s\n", st->name, r->last_progress);
+            r->last_print = now;
+        }
+        return;
+    }
+    say(S, "[%s] %s", st->name, line);
+}
+
+static void input_path(const scheduler *S, const input_ref *r, char *out, size_t cap) {
+    if (r->source >= 0) snprintf(out, cap, "%s", S->pl->sources[r->source].path);
+    else snprintf(out, cap, "%s/store/%s/%s", S->st->root, S->pl->steps[r->step].key, r->output);
+}
+
+/* Returns 1 if the step could start or finish now, 0 if it must wait. */
+static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
+    step_def *st = &S->pl->steps[i];
+    step_run *r = &S->sr[i];
+    int fd = store_lock(S->st, st->key, err);
+    if (fd == -2) return -1;
+    if (fd == -1) {
+        if (!r->waiting_said) say(S, "[%s] waiting: another runner is building key %.12s", st->name, st->key);
+        r->waiting_said = 1;
+        r->state = S_WAITING;
+        return 0;
+    }
+    r->lock_fd = fd;
+    char dir[PATH_MAX], work[PATH_MAX], why[512];
+    store_path(S->st, st->key, dir, sizeof dir);
+    store_work(S->st, st->key, work, sizeof work);
+    int forced = is_forced(S->o, st->name);
+    int exists = fs_is_dir(dir);
+    if (!forced && exists && store_verify(dir, why, sizeof why) == TS_OK) {
+        r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "cached", S->st->root, err);
+        step_outcome o = {.status = "cached", .exit_code = -1, .store_path = dir};
+        prov_step_end(S->pv, r->prov_id, &o);
+        close(fd);
+        r->lock_fd = -1;
+        r->state = S_DONE;
+        S->cached++;
+        say(S, "[%s] cached   %.12s", st->name, st->key);
+        return 1;
+    }
+    if (forced) snprintf(r->reason, sizeof r->reason, "forced (--force %s)", st->name);
+    else if (exists) {
+        snprintf(r->reason, sizeof r->reason, "rebuilding: stored output failed verification: %.400s", why);
+        say(S, "[%s] %s", st->name, r->reason);
+        ts_err e2 = {0};
+        fs_rm_rf(dir, &e2);
+    } else explain_stale(S->pv, S->pl, st, r->reason, sizeof r->reason);
+
+    /* An interrupted earlier attempt: resume it if the stage can, else start clean. */
+    char failed_marker[PATH_MAX + 16];
+    snprintf(failed_marker, sizeof failed_marker, "%s/FAILED", work);
+    r->resumed = 0;
+    if (fs_is_dir(work)) {
+        if (st->schema->resumable && !fs_exists(failed_marker)) {
+            r->resumed = 1;
+        } else if (fs_rm_rf(work, err)) {
+            close(fd);
+            return -1;
+        }
+    }
+    char out[PATH_MAX + 8], scratch[PATH_MAX + 16], log[PATH_MAX + 16];
+    snprintf(out, sizeof out, "%s/out", work);
+    snprintf(scratch, sizeof scratch, "%s/scratch", work);
+    snprintf(log, sizeof log, "%s/log.txt", work);
+    if (fs_mkdir_p(out, err) || fs_mkdir_p(scratch, err)) { close(fd); return -1; }
+
+    /* argv: exe --in ... --out ... --param ... --work --metrics --progress lines */
+    size_t cap = 16 + 2 * (st->nin + st->schema->nout + st->schema->nparams);
+    char **argv = calloc(cap, sizeof *argv);
+    size_t a = 0;
+    argv[a++] = ts_strdup(st->exe);
+    for (size_t k = 0; k < st->nin; k++) {
+        char p[PATH_MAX], arg[PATH_MAX + 128];
+        input_path(S, &st->inputs[k], p, sizeof p);
+        snprintf(arg, sizeof arg, "%s=%s", st->inputs[k].name, p);
+        argv[a++] = ts_strdup("--in");
+        argv[a++] = ts_strdup(arg);
+    }
+    for (size_t k = 0; k < st->schema->nout; k++) {
+        char arg[PATH_MAX + 128];
+        snprintf(arg, sizeof arg, "%s=%s/%s", st->schema->outputs[k].name, out, st->schema->outputs[k].name);
+        argv[a++] = ts_strdup("--out");
+        argv[a++] = ts_strdup(arg);
+    }
+    for (size_t k = 0; k < st->schema->nparams; k++) {
+        char arg[8192];
+        snprintf(arg, sizeof arg, "%s=%s", st->schema->params[k].name, st->params[k]);
+        argv[a++] = ts_strdup("--param");
+        argv[a++] = ts_strdup(arg);
+    }
+    char metrics[PATH_MAX + 32], threads[16];
+    snprintf(metrics, sizeof metrics, "%s/metrics.yaml", out);
+    snprintf(threads, sizeof threads, "%d", S->o->threads);
+    const char *tail[] = {"--work", scratch, "--metrics", metrics, "--progress", "lines", "--threads", threads};
+    for (int k = 0; k < 8; k++) argv[a++] = ts_strdup(tail[k]);
+    if (r->resumed) argv[a++] = ts_strdup("--resume");
+    argv[a] = NULL;
+
+    FILE *lf = fopen(log, "a");
+    if (lf) {
+        char now[32];
+        prov_now(now);
+        fprintf(lf, "== %s %s step %s key %s\n", now, r->resumed ? "resume" : "start", st->name, st->key);
+        for (size_t k = 0; k < a; k++) fprintf(lf, "%s%s", k ? " " : "", argv[k]);
+        fputc('\n', lf);
+        fclose(lf);
+    }
+    r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "running", S->st->root, err);
+    job_spec job = {.argv = argv, .log_path = log, .inherit_fd = fd, .id = (int)i};
+    int rc = ex->start(ex, &job, err);
+    for (size_t k = 0; k < a; k++) free(argv[k]);
+    free(argv);
+    if (rc) { close(fd); return -1; }
+    say(S, "[%s] %s %.12s (%s)", st->name, r->resumed ? "resuming" : "running ", st->key, r->reason);
+    r->state = S_RUNNING;
+    return 1;
+}
+
+static void finish(scheduler *S, const job_result *res) {
+    size_t i = (size_t)res->id;
+    step_def *st = &S->pl->steps[i];
+    step_run *r = &S->sr[i];
+    char dir[PATH_MAX], work[PATH_MAX], out[PATH_MAX + 8], log[PATH_MAX + 16];
+    store_path(S->st, st->key, dir, sizeof dir);
+    store_work(S->st, st->key, work, sizeof work);
+    snprintf(out, sizeof out, "%s/out", work);
+    snprintf(log, sizeof log, "%s/log.txt", work);
+    step_outcome o = {.exit_code = res->exit_code, .wall_s = res->wall_s, .cpu_s = res->cpu_s, .peak_rss_kb = res->peak_rss_kb, .log_path = log};
+    char reason[1024];
+    ts_err err = {0};
+    if (res->exit_code == 0) {
+        int rc = TS_OK;
+        for (size_t k = 0; k < st->schema->nout && !rc; k++) {
+            char p[PATH_MAX + 128];
+            snprintf(p, sizeof p, "%s/%s", out, st->schema->outputs[k].name);
+            rc = registry_kind_check(S->reg, st->schema->outputs[k].kind, p, &err);
+        }
+        char stored_log[PATH_MAX + 16];
+        snprintf(stored_log, sizeof stored_log, "%s/log.txt", out);
+        if (!rc) {
+            char *text;
+            size_t len;
+            if (fs_read_all(log, 256 << 20, &text, &len, &err) == TS_OK) { fs_write_atomic(stored_log, text, len, &err); free(text); }
+            rc = store_write_manifest(out, &err);
+        }
+        if (!rc) {
+            if (fs_is_dir(dir)) { /* --force over an existing entry: move it aside first */
+                char old[PATH_MAX + 32];
+                snprintf(old, sizeof old, "%s.old.%ld", dir, (long)getpid());
+                rename(dir, old);
+                fs_rm_rf(old, &err);
+            }
+            rc = fs_rename_durable(out, dir, &err);
+        }
+        if (!rc) {
+            fs_rm_rf(work, &err);
+            snprintf(stored_log, sizeof stored_log, "%s/log.txt", dir);
+            o.log_path = stored_log;
+            o.store_path = dir;
+            o.status = r->resumed ? "resumed" : "ran";
+            o.reason = r->reason;
+            prov_step_end(S->pv, r->prov_id, &o);
+            char mp[PATH_MAX + 16];
+            snprintf(mp, sizeof mp, "%s/metrics.yaml", dir);
+            prov_step_metrics(S->pv, r->prov_id, mp);
+            r->state = S_DONE;
+            if (r->resumed) S->resumed++; else S->ran++;
+            say(S, "[%s] %s %.1fs -> %s", st->name, r->resumed ? "resumed, done in" : "done in", res->wall_s, dir);
+        } else {
+            snprintf(reason, sizeof reason, "exit 0 but its outputs are wrong: %s", err.msg);
+            goto failed;
+        }
+    } else {
+        if (res->exit_code == 75 || res->signal == SIGKILL || res->signal == SIGTERM || res->signal == SIGINT) {
+            snprintf(reason, sizeof reason, res->exit_code == 75 ? "interrupted (exit 75), resumable" : "killed by signal %d", res->signal);
+            o.status = res->exit_code == 75 ? "interrupted" : "killed";
+            o.reason = reason;
+            prov_step_end(S->pv, r->prov_id, &o);
+            say(S, "[%s] %s; log %s", st->name, reason, log);
+            r->state = S_FAILED;
+            S->failed++;
+            close(r->lock_fd);
+            r->lock_fd = -1;
+            return;
+        }
+        if (res->exit_code < 0) snprintf(reason, sizeof reason, "killed by signal %d", res->signal);
+        else snprintf(reason, sizeof reason, "exit %d%s", res->exit_code, res->exit_code == 2 ? " (bad input)" : res->exit_code == 3 ? " (internal error)" : "");
+        goto failed;
+    }
+    close(r->lock_fd);
+    r->lock_fd = -1;
+    return;
+failed: {
+        /* keep the work folder for inspection, marked so the next run starts clean */
+        char marker[PATH_MAX + 16];
+        snprintf(marker, sizeof marker, "%s/FAILED", work);
+        ts_err e2 = {0};
+        fs_write_atomic(marker, reason, strlen(reason), &e2);
+        o.status = "failed";
+        o.reason = reason;
+        prov_step_end(S->pv, r->prov_id, &o);
+        say(S, "[%s] FAILED: %s; log %s", st->name, reason, log);
+        /* show the end of the log, where the stage said what went wrong */
+        char *text;
+        if (fs_read_all(log, 64 << 20, &text, NULL, &e2) == TS_OK) {
+            size_t L = strlen(text), from = L > 1500 ? L - 1500 : 0;
+            fprintf(stderr, "---- end of %s ----\n%s%s---------\n", log, text + from, L && text[L - 1] == '\n' ? "" : "\n");
+            free(text);
+        }
+        r->state = S_FAILED;
+        S->failed++;
+        close(r->lock_fd);
+        r->lock_fd = -1;
+    }
+}
+
+int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opts *o, ts_err *err) {
+    scheduler S = {.pl = pl, .reg = reg, .st = st, .pv = pv, .o = o, .tty = isatty(STDERR_FILENO)};
+    S.sr = ts_calloc(pl->nsteps + 1, sizeof *S.sr, err);
+    int *need = ts_calloc(pl->nsteps + 1, sizeof *need, err);
+    if (!S.sr || !need) { free(S.sr); free(need); return TS_EINTERNAL; }
+    for (size_t i = 0; i < o->nforce; i++)
+        if (pipeline_step(pl, o->force[i]) < 0) { free(S.sr); free(need); return ts_fail(err, TS_EINPUT, "--force %s: no such step", o->force[i]); }
+    if (o->only) {
+        int k = pipeline_step(pl, o->only);
+        if (k < 0) { free(S.sr); free(need); return ts_fail(err, TS_EINPUT, "--only %s: no such step", o->only); }
+        mark_needed(pl, (size_t)k, need);
+    } else {
+        for (size_t i = 0; i < pl->nsteps; i++) need[i] = 1;
+    }
+    for (size_t i = 0; i < pl->nsteps; i++) { S.sr[i].lock_fd = -1; S.sr[i].state = need[i] ? S_PENDING : S_SKIPPED; }
+    free(need);
+    executor *ex = executor_by_name(o->executor, err);
+    if (!ex) { free(S.sr); return TS_EINPUT; }
+    prov_reap(pv);
+    long long run = prov_run_begin(pv, pl, o->argc, o->argv, err);
+    if (run < 0) { ex->destroy(ex); free(S.sr); return TS_EINTERNAL; }
+    S.run = run;
+
+    struct sigaction sa = {0}, old_int, old_term;
+    sa.sa_handler = on_stop;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, &old_int);
+    sigaction(SIGTERM, &sa, &old_term);
+    g_stop = 0;
+    say(&S, "run %lld: pipeline %s, %zu steps, -j %d, store %s", run, pl->name, pl->nsteps, o->jobs, st->root);
+    int rc = TS_OK, stopping = 0;
+    for (;;) {
+        if (g_stop && !stopping) {
+            stopping = 1;
+            say(&S, "interrupted: asking running steps to checkpoint (SIGTERM)");
+            ex->signal_all(ex, SIGTERM);
+        }
+        int failed_any = S.failed > 0;
+        int progressed = 0;
+        for (size_t oi = 0; oi < pl->nsteps && !stopping && !failed_any && rc == TS_OK; oi++) {
+            size_t i = pl->order[oi];
+            step_run *r = &S.sr[i];
+            if (r->state != S_PENDING && r->state != S_WAITING) continue;
+            if (ex->running(ex) >= o->jobs) break;
+            int ready = 1;
+            for (size_t k = 0; k < pl->steps[i].nin; k++) {
+                int up = pl->steps[i].inputs[k].step;
+                if (up >= 0 && S.sr[up].state != S_DONE) ready = 0;
+            }
+            if (!ready) continue;
+            int t = try_start(&S, ex, i, err);
+            if (t < 0) { rc = err->code ? err->code : TS_EINTERNAL; break; }
+            progressed |= t;
+        }
+        int pending = 0;
+        for (size_t i = 0; i < pl->nsteps; i++) pending += S.sr[i].state == S_PENDING || S.sr[i].state == S_WAITING;
+        if (ex->running(ex) == 0 && (!pending || stopping || S.failed || rc)) break;
+        if (progressed && ex->running(ex) == 0) continue;
+        job_result res;
+        if (ex->poll(ex, 0.2, &res, on_line, &S)) finish(&S, &res);
+    }
+    sigaction(SIGINT, &old_int, NULL);
+    sigaction(SIGTERM, &old_term, NULL);
+    const char *status = rc ? "failed" : stopping ? "interrupted" : S.failed ? "failed" : "ok";
+    prov_run_end(pv, run, status);
+    if (S.tty) fputs("\r\033[K", stderr);
+    fprintf(stderr, "run %lld %s: %d ran, %d resumed, %d cached, %d failed\n", run, status, S.ran, S.resumed, S.cached, S.failed);
+    if (!strcmp(status, "ok")) {
+        for (size_t oi = 0; oi < pl->nsteps; oi++) {
+            size_t i = pl->order[oi];
+            if (S.sr[i].state != S_DONE) continue;
+            char dir[PATH_MAX];
+            store_path(st, pl->steps[i].key, dir, sizeof dir);
+            for (size_t k = 0; k < pl->steps[i].schema->nout; k++)
+                printf("%s.%s\t%s/%s\n", pl->steps[i].name, pl->steps[i].schema->outputs[k].name, dir, pl->steps[i].schema->outputs[k].name);
+        }
+    }
+    ex->destroy(ex);
+    free(S.sr);
+    if (rc) return rc;
+    if (stopping) return ts_fail(err, TS_EINTR, "interrupted; run again to resume");
+    if (S.failed) return ts_fail(err, TS_EFAIL, "%d step%s failed", S.failed, S.failed > 1 ? "s" : "");
+    return TS_OK;
+}
+
+/* ---------------------------------------------------------------- staleness */
+
+void explain_stale(prov *pv, const pipeline *pl, const step_def *st, char *out, size_t cap) {
+    sqlite3_stmt *q;
+    snprintf(out, cap, "new: never built");
+    const char *sql = "SELECT s.id, s.key, s.exe_sha256, s.schema_version, s.stage FROM steps s JOIN runs r ON r.id = s.run_id "
+                      "WHERE r.pipeline_name = ? AND s.name = ? AND s.status IN ('ran','resumed','cached') ORDER BY s.id DESC LIMIT 1";
+    if (sqlite3_prepare_v2(pv->db, sql, -1, &q, NULL) != SQLITE_OK) return;
+    sqlite3_bind_text(q, 1, pl->name, -1, SQLITE_TRANSIENT);
+    sqlite3_bind_text(q, 2, st->name, -1, SQLITE_TRANSIENT);
+    if (sqlite3_step(q) != SQLITE_ROW) { sqlite3_finalize(q); return; }
+    long long id = sqlite3_column_int64(q, 0);
+    char key[65], exe[65], stage[128];
+    snprintf(key, sizeof key, "%s", (const char *)sqlite3_column_text(q, 1));
+    snprintf(exe, sizeof exe, "%s", (const char *)sqlite3_column_text(q, 2));
+    int ver = sqlite3_column_int(q, 3);
+    snprintf(stage, sizeof stage, "%s", (const char *)sqlite3_column_text(q, 4));
+    sqlite3_finalize(q);
+    size_t used = 0;
+    out[0] = 0;
+#define ADD(...) do { if (used < cap) used += (size_t)snprintf(out + used, cap - used, __VA_ARGS__); } while (0)
+    if (!strcmp(key, st->key)) { ADD("key unchanged, but the stored output is gone"); return; }
+    if (strcmp(stage, st->stage)) ADD("stage changed %s -> %s; ", stage, st->stage);
+    if (strcmp(exe, st->exe_sha)) ADD("binary trishift-%s changed; ", st->stage);
+    if (ver != st->schema->version) ADD("schema version %d -> %d; ", ver, st->schema->version);
+    if (sqlite3_prepare_v2(pv->db, "SELECT name, value FROM step_params WHERE step_id=?", -1, &q, NULL) == SQLITE_OK) {
+        sqlite3_bind_int64(q, 1, id);
+        while (sqlite3_step(q) == SQLITE_ROW) {
+            const char *n = (const char *)sqlite3_column_text(q, 0), *v = (const char *)sqlite3_column_text(q, 1);
+            const param_spec *ps = schema_param(st->schema, n);
+            if (!ps) { ADD("param %s removed; ", n); continue; }
+            const char *now = st->params[ps - st->schema->params];
+            if (strcmp(now, v)) ADD("param %s %s -> %s; ", n, v, now);
+        }
+        sqlite3_finalize(q);
+    }
+    if (sqlite3_prepare_v2(pv->db, "SELECT name, key FROM step_inputs WHERE step_id=?", -1, &q, NULL) == SQLITE_OK) {
+        sqlite3_bind_int64(q, 1, id);
+        while (sqlite3_step(q) == SQLITE_ROW) {
+            const char *n = (const char *)sqlite3_column_text(q, 0), *k = (const char *)sqlite3_column_text(q, 1);
+            for (size_t i = 0; i < st->nin; i++) {
+                if (strcmp(st->inputs[i].name, n)) continue;
+                char now[200];
+                const input_ref *r = &st->inputs[i];
+                if (r->source >= 0) snprintf(now, sizeof now, "source:%s", pl->sources[r->source].digest);
+                else snprintf(now, sizeof now, "%s/%s", pl->steps[r->step].key, r->output);
+                if (strcmp(now, k)) ADD("input %s changed (%s); ", n, r->ref);
+            }
+        }
+        sqlite3_finalize(q);
+    }
+#undef ADD
+    if (used >= 2 && out[used - 2] == ';') out[used - 2] = 0;
+    if (!out[0]) snprintf(out, cap, "key changed");
+}

@@ -1,0 +1,28 @@
+/* run.h — `trishift run`: schedules a resolved pipeline's steps over an
+ * executor, reusing verified store entries, resuming interrupted ones,
+ * publishing new ones by rename, and recording everything. */
+#ifndef TS_RUN_H
+#define TS_RUN_H
+
+#include "pipeline.h"
+#include "provenance.h"
+#include "store.h"
+
+typedef struct {
+    int jobs;              /* -j N */
+    int threads;           /* --threads for every stage */
+    const char *only;      /* --only STEP: that step and what it needs */
+    char **force;          /* --force STEP (repeatable) */
+    size_t nforce;
+    const char *executor;
+    int argc;
+    char **argv;
+} run_opts;
+
+int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opts *o, ts_err *err);
+
+/* Why a step is not cached, from the last record of the same step name in
+ * this pipeline: which params, inputs or binary changed. */
+void explain_stale(prov *pv, const pipeline *pl, const step_def *st, char *out, size_t cap);
+
+#endif

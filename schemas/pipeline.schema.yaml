@@ -1,0 +1,49 @@
+# The shape of a pipeline file, checked by `trishift check` before anything
+# else. The checker understands: type (map, list, string, scalar), properties
+# (the allowed keys, each with its own schema), required, values (schema for
+# every value of a map whose keys are names), names (a map's keys must be
+# identifiers), enum, min_items, doc.
+version: 1
+type: map
+required: [pipeline, steps]
+properties:
+  pipeline:
+    type: string
+    names: true
+    doc: the pipeline's name (letters, digits, '_' and '-')
+  description: {type: string}
+  vars:
+    type: map
+    names: true
+    values: {type: scalar}
+    doc: values that ${name} refers to in params, inputs and source paths
+  sources:
+    type: map
+    names: true
+    doc: data from outside the store, hashed like any artifact
+    values:
+      type: map
+      required: [path]
+      properties:
+        path: {type: string, doc: "a folder or file; ${env.NAME} reads the environment"}
+        hash: {type: string, enum: [content, stat], doc: "content: sha256 of every file; stat: path, size, mtime"}
+        kind: {type: string, doc: "artifact kind (default: folder or file)"}
+        doc: {type: string}
+  steps:
+    type: map
+    names: true
+    min_items: 1
+    values:
+      type: map
+      required: [stage]
+      properties:
+        stage: {type: string, doc: "a stage with a schema in schemas/stages/"}
+        in:
+          type: map
+          names: true
+          values: {type: string, doc: "STEP.OUTPUT or sources.NAME"}
+        params:
+          type: map
+          names: true
+          values: {type: any}
+        doc: {type: string}

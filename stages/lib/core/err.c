@@ -1,0 +1,74 @@
+#include "core/err.h"
+
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static long g_alloc_budget = -1; /* <0: unlimited */
+
+void ts_alloc_fault_init(void) {
+    const char *s = getenv("TS_FAIL_ALLOC_AFTER");
+    if (s && *s) g_alloc_budget = strtol(s, NULL, 10);
+}
+
+static int alloc_allowed(void) {
+    if (g_alloc_budget < 0) return 1;
+    if (g_alloc_budget == 0) return 0;
+    g_alloc_budget--;
+    return 1;
+}
+
+int ts_fail(ts_err *err, int code, const char *fmt, ...) {
+    if (!err) return code;
+    if (err->code != TS_OK) return err->code;
+    err->code = code;
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(err->msg, sizeof err->msg, fmt, ap);
+    va_end(ap);
+    return code;
+}
+
+int ts_wrap(ts_err *err, const char *fmt, ...) {
+    if (!err) return TS_EINTERNAL;
+    char prefix[512], old[sizeof err->msg];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(prefix, sizeof prefix, fmt, ap);
+    va_end(ap);
+    memcpy(old, err->msg, sizeof old);
+    snprintf(err->msg, sizeof err->msg, "%.500s: %.500s", prefix, old);
+    if (err->code == TS_OK) err->code = TS_EINTERNAL;
+    return err->code;
+}
+
+void ts_err_clear(ts_err *err) {
+    err->code = TS_OK;
+    err->msg[0] = 0;
+}
+
+void *ts_malloc(size_t n, ts_err *err) {
+    void *p = alloc_allowed() ? malloc(n ? n : 1) : NULL;
+    if (!p) ts_fail(err, TS_EINTERNAL, "out of memory (%zu bytes)", n);
+    return p;
+}
+
+void *ts_calloc(size_t n, size_t size, ts_err *err) {
+    void *p = alloc_allowed() ? calloc(n ? n : 1, size ? size : 1) : NULL;
+    if (!p) ts_fail(err, TS_EINTERNAL, "out of memory (%zu x %zu bytes)", n, size);
+    return p;
+}
+
+void *ts_realloc(void *old, size_t n, ts_err *err) {
+    void *p = alloc_allowed() ? realloc(old, n ? n : 1) : NULL;
+    if (!p) ts_fail(err, TS_EINTERNAL, "out of memory (%zu bytes)", n);
+    return p;
+}
+
+char *ts_strdup(const char *s) {
+    size_t n = strlen(s) + 1;
+    char *p = malloc(n);
+    if (p) memcpy(p, s, n);
+    return p;
+}

@@ -1,0 +1,271 @@
+#include "core/stage.h"
+
+#include <errno.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/fsutil.h"
+#include "core/ytree.h"
+
+static volatile sig_atomic_t g_interrupted = 0;
+
+static void on_signal(int sig) {
+    (void)sig;
+    g_interrupted = 1;
+}
+
+int stage_interrupted(void) { return g_interrupted != 0; }
+
+static void print_help(const stage_ctx *s) {
+    const stage_schema *sc = &s->schema;
+    printf("usage: %s --in NAME=PATH ... --out NAME=PATH ... [--param KEY=VALUE ...]\n", s->prog);
+    printf("       [--params FILE.yaml] [--work DIR] [--resume] [--threads N]\n");
+    printf("       [--metrics FILE.yaml] [--progress auto|bar|lines|none]\n\n");
+    if (sc->summary) printf("%s\n\n", sc->summary);
+    printf("schema version %d%s\n\n", sc->version, sc->resumable ? ", resumable (--resume continues a killed run)" : "");
+    printf("inputs:\n");
+    if (!sc->nin) printf("  (none)\n");
+    for (size_t i = 0; i < sc->nin; i++)
+        printf("  %-16s %-12s %s%s\n", sc->inputs[i].name, sc->inputs[i].kind, sc->inputs[i].optional ? "(optional) " : "",
+               sc->inputs[i].doc ? sc->inputs[i].doc : "");
+    printf("outputs:\n");
+    for (size_t i = 0; i < sc->nout; i++)
+        printf("  %-16s %-12s %s\n", sc->outputs[i].name, sc->outputs[i].kind, sc->outputs[i].doc ? sc->outputs[i].doc : "");
+    printf("params:\n");
+    for (size_t i = 0; i < sc->nparams; i++) {
+        const param_spec *p = &sc->params[i];
+        char range[128] = "";
+        if (p->has_min || p->has_max) {
+            char lo[32] = "", hi[32] = "";
+            if (p->has_min) snprintf(lo, sizeof lo, "%.17g", p->min);
+            if (p->has_max) snprintf(hi, sizeof hi, "%.17g", p->max);
+            snprintf(range, sizeof range, " in [%s, %s]", lo, hi);
+        }
+        printf("  %-16s %-10s default %s%s\n", p->name, param_type_name(p->type), p->def ? p->def : "(required)", range);
+        if (p->nchoices) {
+            char names[512];
+            schema_names(names, sizeof names, (const char *const *)p->choices, p->nchoices);
+            printf("  %-16s one of: %s\n", "", names);
+        }
+        if (p->doc) printf("  %-16s %s\n", "", p->doc);
+    }
+    printf("\nexit codes: 0 done, 2 bad input or usage, 3 internal error, 75 interrupted (resumable)\n");
+}
+
+static int find_port(const port_spec *ports, size_t n, const char *name) {
+    for (size_t i = 0; i < n; i++)
+        if (!strcmp(ports[i].name, name)) return (int)i;
+    return -1;
+}
+
+static int set_param(stage_ctx *s, const char *name, const char *value, const char *where, ts_err *err) {
+    const param_spec *p = schema_param(&s->schema, name);
+    if (!p) {
+        const char *names[256];
+        size_t n = 0;
+        for (size_t i = 0; i < s->schema.nparams && n < 256; i++) names[n++] = s->schema.params[i].name;
+        char list[1024];
+        schema_names(list, sizeof list, names, n);
+        return ts_fail(err, TS_EINPUT, "%s: unknown param '%s' for stage %s (known: %s)", where, name, s->schema.stage, list);
+    }
+    char canon[4096], why[256];
+    if (param_canon(p, value, canon, sizeof canon, why, sizeof why))
+        return ts_fail(err, TS_EINPUT, "%s: param %s: %s", where, name, why);
+    size_t idx = (size_t)(p - s->schema.params);
+    free(s->param[idx]);
+    s->param[idx] = ts_strdup(canon);
+    return s->param[idx] ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory");
+}
+
+static int load_params_file(stage_ctx *s, const char *path, ts_err *err) {
+    ytdoc doc;
+    int rc = yt_load_file(&doc, path, err);
+    if (rc) return rc;
+    const ytnode *r = doc.root;
+    if (r && r->kind != YT_MAP) rc = ts_fail(err, TS_EINPUT, YT_POS_FMT ": a params file must be a mapping of name: value", YT_POS(r));
+    for (size_t i = 0; !rc && r && i < r->n; i++) {
+        const ytnode *k = r->keys[i], *v = r->items[i];
+        char where[512], joined[4096] = "";
+        snprintf(where, sizeof where, YT_POS_FMT, YT_POS(k));
+        const char *text = v->kind == YT_SCALAR ? v->str : NULL;
+        if (v->kind == YT_SEQ) {
+            size_t used = 0;
+            for (size_t j = 0; j < v->n && v->items[j]->kind == YT_SCALAR && used < sizeof joined; j++)
+                used += (size_t)snprintf(joined + used, sizeof joined - used, "%s%s", j ? "," : "", v->items[j]->str);
+            text = joined;
+        }
+        if (!text) rc = ts_fail(err, TS_EINPUT, "%s: param %s must be a value, not a %s", where, k->str, yt_kind_name(v->kind));
+        else rc = set_param(s, k->str, text, where, err);
+    }
+    yt_free(&doc);
+    return rc;
+}
+
+static int split_kv(const char *arg, const char *flag, char *key, size_t kcap, const char **val, ts_err *err) {
+    const char *eq = strchr(arg, '=');
+    if (!eq || eq == arg) return ts_fail(err, TS_EINPUT, "%s expects NAME=VALUE, got '%s'", flag, arg);
+    size_t n = (size_t)(eq - arg);
+    if (n >= kcap) return ts_fail(err, TS_EINPUT, "%s: name too long in '%s'", flag, arg);
+    memcpy(key, arg, n);
+    key[n] = 0;
+    *val = eq + 1;
+    return TS_OK;
+}
+
+int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const char *schema_text, ts_err *err) {
+    memset(s, 0, sizeof *s);
+    s->prog = prog;
+    s->threads = 1;
+    s->progress = PROG_AUTO;
+    metrics_init(&s->metrics);
+    ts_alloc_fault_init();
+    int rc = schema_load_string(&s->schema, prog, schema_text, err);
+    if (rc) return ts_wrap(err, "embedded schema"), TS_EINTERNAL;
+    s->in = ts_calloc(s->schema.nin + 1, sizeof *s->in, err);
+    s->out = ts_calloc(s->schema.nout + 1, sizeof *s->out, err);
+    s->param = ts_calloc(s->schema.nparams + 1, sizeof *s->param, err);
+    if (!s->in || !s->out || !s->param) return TS_EINTERNAL;
+    for (size_t i = 0; i < s->schema.nparams; i++)
+        if (s->schema.params[i].def) s->param[i] = ts_strdup(s->schema.params[i].def);
+
+    /* --params files first, so --param on the command line overrides them. */
+    for (int i = 1; i < argc; i++)
+        if (!strcmp(argv[i], "--params")) {
+            if (i + 1 >= argc) return ts_fail(err, TS_EINPUT, "--params needs a file");
+            if ((rc = load_params_file(s, argv[++i], err))) return rc;
+        }
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        char key[256];
+        const char *val;
+        int needs = !strcmp(a, "--in") || !strcmp(a, "--out") || !strcmp(a, "--param") || !strcmp(a, "--params") ||
+                    !strcmp(a, "--work") || !strcmp(a, "--threads") || !strcmp(a, "--metrics") || !strcmp(a, "--progress");
+        if (needs && i + 1 >= argc) return ts_fail(err, TS_EINPUT, "%s needs a value (see %s --help)", a, prog);
+        if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+            print_help(s);
+            s->help_shown = 1;
+            return TS_OK;
+        } else if (!strcmp(a, "--in") || !strcmp(a, "--out")) {
+            int is_in = a[2] == 'i';
+            if ((rc = split_kv(argv[++i], a, key, sizeof key, &val, err))) return rc;
+            const port_spec *ports = is_in ? s->schema.inputs : s->schema.outputs;
+            size_t n = is_in ? s->schema.nin : s->schema.nout;
+            int idx = find_port(ports, n, key);
+            if (idx < 0) {
+                const char *names[64];
+                size_t k = 0;
+                for (size_t j = 0; j < n && k < 64; j++) names[k++] = ports[j].name;
+                char list[512];
+                schema_names(list, sizeof list, names, k);
+                return ts_fail(err, TS_EINPUT, "%s %s: stage %s has no %s named '%s' (it has: %s)", a, argv[i],
+                               s->schema.stage, is_in ? "input" : "output", key, list);
+            }
+            if (!*val) return ts_fail(err, TS_EINPUT, "%s %s: empty path", a, argv[i]);
+            char **slot = is_in ? &s->in[idx] : &s->out[idx];
+            free(*slot);
+            *slot = ts_strdup(val);
+        } else if (!strcmp(a, "--param")) {
+            if ((rc = split_kv(argv[++i], a, key, sizeof key, &val, err))) return rc;
+            char where[300];
+            snprintf(where, sizeof where, "--param %s", argv[i]);
+            if ((rc = set_param(s, key, val, where, err))) return rc;
+        } else if (!strcmp(a, "--params")) {
+            i++;
+        } else if (!strcmp(a, "--work")) {
+            s->work = argv[++i];
+        } else if (!strcmp(a, "--resume")) {
+            s->resume = 1;
+        } else if (!strcmp(a, "--threads")) {
+            char *end;
+            errno = 0;
+            long t = strtol(argv[++i], &end, 10);
+            if (*end || errno || t < 1 || t > 1024) return ts_fail(err, TS_EINPUT, "--threads: expected 1..1024, got '%s'", argv[i]);
+            s->threads = (int)t;
+        } else if (!strcmp(a, "--metrics")) {
+            s->metrics_path = argv[++i];
+        } else if (!strcmp(a, "--progress")) {
+            if (progress_parse_mode(argv[++i], &s->progress))
+                return ts_fail(err, TS_EINPUT, "--progress: expected auto, bar, lines or none, got '%s'", argv[i]);
+        } else {
+            return ts_fail(err, TS_EINPUT, "unknown argument '%s' (see %s --help)", a, prog);
+        }
+    }
+    for (size_t i = 0; i < s->schema.nparams; i++)
+        if (!s->param[i]) return ts_fail(err, TS_EINPUT, "param %s is required (--param %s=VALUE)", s->schema.params[i].name, s->schema.params[i].name);
+    for (size_t i = 0; i < s->schema.nin; i++)
+        if (!s->in[i] && !s->schema.inputs[i].optional)
+            return ts_fail(err, TS_EINPUT, "input %s (%s) is required: --in %s=PATH", s->schema.inputs[i].name, s->schema.inputs[i].kind, s->schema.inputs[i].name);
+    for (size_t i = 0; i < s->schema.nout; i++)
+        if (!s->out[i]) return ts_fail(err, TS_EINPUT, "output %s is required: --out %s=PATH", s->schema.outputs[i].name, s->schema.outputs[i].name);
+    if (s->work && (rc = fs_mkdir_p(s->work, err))) return rc;
+
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    return TS_OK;
+}
+
+int stage_finish(stage_ctx *s, int rc, ts_err *err) {
+    if (rc == TS_OK && !s->help_shown && s->metrics_path) rc = metrics_write(&s->metrics, s->metrics_path, err);
+    if (rc != TS_OK) {
+        if (rc == TS_EINTR && !err->msg[0]) snprintf(err->msg, sizeof err->msg, "interrupted; run again with --resume to continue");
+        fprintf(stderr, "%s: %s: %s\n", s->prog, rc == TS_EINTR ? "interrupted" : "error", err->msg[0] ? err->msg : "failed");
+    }
+    if (s->in) for (size_t i = 0; i < s->schema.nin; i++) free(s->in[i]);
+    if (s->out) for (size_t i = 0; i < s->schema.nout; i++) free(s->out[i]);
+    if (s->param) for (size_t i = 0; i < s->schema.nparams; i++) free(s->param[i]);
+    free(s->in);
+    free(s->out);
+    free(s->param);
+    metrics_free(&s->metrics);
+    schema_free(&s->schema);
+    if (rc == TS_EFAIL) rc = TS_EINTERNAL;
+    return rc;
+}
+
+const char *stage_in(const stage_ctx *s, const char *name) {
+    int i = find_port(s->schema.inputs, s->schema.nin, name);
+    return i < 0 ? NULL : s->in[i];
+}
+
+const char *stage_out(const stage_ctx *s, const char *name) {
+    int i = find_port(s->schema.outputs, s->schema.nout, name);
+    return i < 0 ? NULL : s->out[i];
+}
+
+static const char *pval(const stage_ctx *s, const char *name) {
+    const param_spec *p = schema_param(&s->schema, name);
+    if (!p) {
+        fprintf(stderr, "%s: internal error: no param '%s' in the schema\n", s->prog, name);
+        abort(); /* a programming error, caught by the first test that runs the stage */
+    }
+    return s->param[p - s->schema.params];
+}
+
+long long stage_int(const stage_ctx *s, const char *name) { return strtoll(pval(s, name), NULL, 10); }
+double stage_float(const stage_ctx *s, const char *name) { return strtod(pval(s, name), NULL); }
+int stage_bool(const stage_ctx *s, const char *name) { return !strcmp(pval(s, name), "true"); }
+const char *stage_str(const stage_ctx *s, const char *name) { return pval(s, name); }
+
+int stage_out_dir_begin(const char *out, int resume, char *partial, size_t cap, int *resumed, ts_err *err) {
+    if (snprintf(partial, cap, "%s.partial", out) >= (int)cap) return ts_fail(err, TS_EINPUT, "%s: path too long", out);
+    *resumed = 0;
+    int rc;
+    if (resume && fs_is_dir(partial)) {
+        *resumed = 1;
+        return TS_OK;
+    }
+    if ((rc = fs_rm_rf(partial, err))) return rc;
+    return fs_mkdir_p(partial, err);
+}
+
+int stage_out_dir_commit(const char *out, const char *partial, ts_err *err) {
+    int rc;
+    if (fs_exists(out) && (rc = fs_rm_rf(out, err))) return rc;
+    return fs_rename_durable(partial, out, err);
+}

@@ -1,0 +1,55 @@
+/* stage.h — the stage contract (DESIGN §5) shared by every stage's main():
+ *
+ *   trishift-<stage> --in NAME=PATH ... --out NAME=PATH ... [--param KEY=VALUE ...]
+ *                    [--params FILE.yaml] [--work DIR] [--resume] [--threads N]
+ *                    [--metrics FILE.yaml] [--progress auto|bar|lines|none]
+ *
+ * Parsing and --help come from the stage's embedded interface schema, so a
+ * stage cannot accept what the runner would reject or the other way round.
+ * Exit codes: 0 done, 2 bad input or usage, 3 internal error, 75 interrupted. */
+#ifndef TS_STAGE_H
+#define TS_STAGE_H
+
+#include "core/err.h"
+#include "core/metrics.h"
+#include "core/progress.h"
+#include "core/schema.h"
+
+typedef struct {
+    const char *prog;     /* "trishift-synth" */
+    stage_schema schema;
+    char **in;            /* per schema input: path or NULL */
+    char **out;           /* per schema output: path or NULL */
+    char **param;         /* per schema param: canonical value */
+    const char *work;     /* scratch folder or NULL */
+    int resume;
+    int threads;
+    const char *metrics_path;
+    prog_mode progress;
+    ts_metrics metrics;
+    int help_shown;
+} stage_ctx;
+
+/* Returns TS_OK to go on; with --help, prints it, sets help_shown, returns TS_OK. */
+int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const char *schema_text, ts_err *err);
+/* Writes metrics on success, prints the error otherwise, frees; returns the exit code. */
+int stage_finish(stage_ctx *s, int rc, ts_err *err);
+
+const char *stage_in(const stage_ctx *s, const char *name);   /* NULL if not given */
+const char *stage_out(const stage_ctx *s, const char *name);
+long long stage_int(const stage_ctx *s, const char *name);
+double stage_float(const stage_ctx *s, const char *name);
+int stage_bool(const stage_ctx *s, const char *name);
+const char *stage_str(const stage_ctx *s, const char *name);
+
+/* Signals: SIGINT/SIGTERM set a flag that long loops poll; the stage then
+ * checkpoints and returns TS_EINTR (exit 75). */
+int stage_interrupted(void);
+
+/* A folder output built in "<out>.partial" and published by rename, so it
+ * appears complete or not at all. With resume, an existing partial folder is
+ * kept (the stage skips what it already holds); otherwise it is wiped. */
+int stage_out_dir_begin(const char *out, int resume, char *partial, size_t cap, int *resumed, ts_err *err);
+int stage_out_dir_commit(const char *out, const char *partial, ts_err *err);
+
+#endif

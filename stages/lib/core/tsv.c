@@ -1,0 +1,88 @@
+#include "core/tsv.h"
+
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/fsutil.h"
+
+static size_t split(char *line, char **cells, size_t max) {
+    size_t n = 0;
+    char *p = line;
+    for (;;) {
+        char *tab = strchr(p, '\t');
+        if (n < max) cells[n] = p;
+        n++;
+        if (!tab) break;
+        *tab = 0;
+        p = tab + 1;
+    }
+    return n;
+}
+
+int tsv_read(tsv_table *t, const char *path, ts_err *err) {
+    memset(t, 0, sizeof *t);
+    size_t len;
+    int rc = fs_read_all(path, (size_t)1 << 30, &t->text, &len, err);
+    if (rc) return rc;
+    if (memchr(t->text, 0, len)) { tsv_free(t); return ts_fail(err, TS_EINPUT, "%s: binary data in a text table", path); }
+    size_t nlines = 0;
+    for (size_t i = 0; i < len; i++) nlines += t->text[i] == '\n';
+    char **lines = ts_calloc(nlines + 2, sizeof *lines, err);
+    if (!lines) { tsv_free(t); return TS_EINTERNAL; }
+    size_t nl = 0;
+    for (char *p = t->text; *p;) {
+        char *nlp = strchr(p, '\n');
+        if (nlp) *nlp = 0;
+        size_t L = strlen(p);
+        if (L && p[L - 1] == '\r') p[L - 1] = 0;
+        if (*p) lines[nl++] = p;
+        if (!nlp) break;
+        p = nlp + 1;
+    }
+    if (!nl) { free(lines); tsv_free(t); return ts_fail(err, TS_EINPUT, "%s: empty table (no header line)", path); }
+    size_t nc = split(lines[0], NULL, 0);
+    t->header = ts_calloc(nc, sizeof *t->header, err);
+    t->rows = ts_calloc(nl, sizeof *t->rows, err);
+    if (!t->header || !t->rows) { free(lines); tsv_free(t); return TS_EINTERNAL; }
+    split(lines[0], t->header, nc);
+    t->ncols = nc;
+    for (size_t i = 1; i < nl; i++) {
+        char **cells = ts_calloc(nc, sizeof *cells, err);
+        if (!cells) { free(lines); tsv_free(t); return TS_EINTERNAL; }
+        t->rows[t->nrows++] = cells;
+        size_t got = split(lines[i], cells, nc);
+        if (got != nc) {
+            free(lines);
+            tsv_free(t);
+            return ts_fail(err, TS_EINPUT, "%s: line %zu has %zu fields, the header has %zu", path, i + 1, got, nc);
+        }
+    }
+    free(lines);
+    return TS_OK;
+}
+
+void tsv_free(tsv_table *t) {
+    for (size_t i = 0; i < t->nrows; i++) free(t->rows[i]);
+    free(t->rows);
+    free(t->header);
+    free(t->text);
+    memset(t, 0, sizeof *t);
+}
+
+int tsv_col(const tsv_table *t, const char *name) {
+    for (size_t i = 0; i < t->ncols; i++)
+        if (!strcmp(t->header[i], name)) return (int)i;
+    return -1;
+}
+
+int tsv_require(const tsv_table *t, const char *path, const char *const *cols, size_t n, ts_err *err) {
+    for (size_t i = 0; i < n; i++)
+        if (tsv_col(t, cols[i]) < 0) return ts_fail(err, TS_EINPUT, "%s: missing column '%s'", path, cols[i]);
+    return TS_OK;
+}
+
+void tsv_clean(char *out, size_t cap, const char *s) {
+    size_t j = 0;
+    for (; *s && j + 1 < cap; s++) out[j++] = (*s == '\t' || *s == '\n' || *s == '\r') ? ' ' : *s;
+    out[j] = 0;
+}

@@ -1,0 +1,45 @@
+/* meshset.h — the meshset artifact (schemas/artifacts/meshset.yaml):
+ * a folder with index.tsv and meshes/<id>.ply (binary little-endian).
+ *
+ * index.tsv columns: id, domain, file, vertices, faces, source, split,
+ * counterpart (the first six as DESIGN §4 fixes them; split and counterpart
+ * follow, "-" where not applicable). */
+#ifndef TS_MESHSET_H
+#define TS_MESHSET_H
+
+#include <stddef.h>
+
+#include "core/err.h"
+#include "core/tsv.h"
+#include "geom/mesh.h"
+
+#define MESHSET_HEADER "id\tdomain\tfile\tvertices\tfaces\tsource\tsplit\tcounterpart"
+
+typedef struct {
+    char id[128], domain[64], file[256], source[512], split[32], counterpart[160];
+    size_t vertices, faces;
+} meshset_row;
+
+/* Formats a row as one index.tsv line without the newline. */
+void meshset_format_row(const meshset_row *r, char *out, size_t cap);
+/* Writes dir/meshes/<id>.ply and fills r->file, r->vertices, r->faces. */
+int meshset_put_mesh(const char *dir, meshset_row *r, const mesh *m, ts_err *err);
+int meshset_write_index(const char *dir, const meshset_row *rows, size_t n, ts_err *err);
+
+typedef struct {
+    char dir[4096];
+    tsv_table t;
+    int c_id, c_domain, c_file, c_split, c_counterpart;
+} meshset;
+
+int meshset_open(meshset *s, const char *dir, ts_err *err);
+void meshset_close(meshset *s);
+size_t meshset_count(const meshset *s);
+const char *meshset_id(const meshset *s, size_t i);
+const char *meshset_domain(const meshset *s, size_t i);
+const char *meshset_split(const meshset *s, size_t i);   /* "-" if the set has no split column */
+int meshset_load(const meshset *s, size_t i, mesh *m, ts_err *err);
+/* Ids must be safe file names: letters, digits, '-', '_', '.', not leading '.'. */
+int meshset_valid_id(const char *id);
+
+#endif

@@ -1,0 +1,285 @@
+/* trishift-synth — procedural furniture as the embedded default data set.
+ *
+ * Shape i of domain D is built from the RNG stream (seed, D, i) alone, so a
+ * larger count extends a set without changing its first shapes. Resumable:
+ * finished shapes are recorded in the partial output, and --resume skips them. */
+#include <limits.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "core/rng.h"
+#include "core/stage.h"
+#include "core/tsv.h"
+#include "furniture.h"
+#include "geom/meshset.h"
+
+extern const char ts_stage_schema_text[];
+
+typedef struct {
+    furniture_domain dom;       /* native sub-domain */
+    furniture_domain cp_dom;    /* counterpart's sub-domain */
+    const char *label;          /* domain written to index.tsv */
+    const char *cp_label;
+    int index;
+    char id[64], cp_id[128], split[8];
+    furniture f, cp;
+} item;
+
+static const char *family_label(furniture_domain d) { return domain_is_chair(d) ? "chair" : "table"; }
+
+/* Builds the item list: one or two sub-domains, count each. */
+static item *plan(const char *kind, int count, double test_fraction, uint64_t seed, size_t *n, ts_err *err) {
+    furniture_domain doms[2];
+    int ndom = 1, union_kind = 0;
+    if (!strcmp(kind, "armchair")) doms[0] = DOM_ARMCHAIR;
+    else if (!strcmp(kind, "armless_chair")) doms[0] = DOM_ARMLESS;
+    else if (!strcmp(kind, "table_tall")) doms[0] = DOM_TABLE_TALL;
+    else if (!strcmp(kind, "table_short")) doms[0] = DOM_TABLE_SHORT;
+    else if (!strcmp(kind, "chair")) { doms[0] = DOM_ARMCHAIR; doms[1] = DOM_ARMLESS; ndom = 2; union_kind = 1; }
+    else { doms[0] = DOM_TABLE_TALL; doms[1] = DOM_TABLE_SHORT; ndom = 2; union_kind = 1; }
+    item *items = ts_calloc((size_t)ndom * (size_t)count, sizeof *items, err);
+    if (!items) return NULL;
+    int ntest = (int)lround(count * test_fraction);
+    size_t k = 0;
+    for (int di = 0; di < ndom; di++)
+        for (int i = 0; i < count; i++, k++) {
+            item *it = &items[k];
+            it->dom = doms[di];
+            it->index = i;
+            ts_rng r;
+            rng_stream(&r, seed, hash64_str(domain_name(it->dom)) ^ (uint64_t)i * 0x9e3779b97f4a7c15ULL);
+            furniture_draw(&it->f, it->dom, &r);
+            snprintf(it->id, sizeof it->id, "%s-%04d", domain_name(it->dom), i);
+            snprintf(it->split, sizeof it->split, "%s", i >= count - ntest ? "test" : "train");
+            if (union_kind) {
+                /* chair <-> table: the counterpart changes family */
+                it->label = family_label(it->dom);
+                it->cp_dom = domain_is_chair(it->dom) ? DOM_TABLE_TALL : DOM_ARMLESS;
+                it->cp_label = domain_is_chair(it->dom) ? "table" : "chair";
+            } else {
+                it->label = domain_name(it->dom);
+                it->cp_dom = domain_counterpart(it->dom);
+                it->cp_label = domain_name(it->cp_dom);
+            }
+            snprintf(it->cp_id, sizeof it->cp_id, "%s-from-%s", it->cp_label, it->id);
+            furniture_to_domain(&it->f, it->dom, it->cp_dom, &it->cp);
+        }
+    *n = k;
+    return items;
+}
+
+/* How a shape was placed in the canonical frame: p' = (p - mid) * scale. */
+typedef struct {
+    double scale, mid[3];
+} placement;
+
+static int build_normalized(const furniture *f, furniture_domain d, int seg, mesh *m, placement *pl, ts_err *err) {
+    mesh_init(m);
+    furniture_build(f, d, seg, m);
+    if (m->oom) { mesh_free(m); return ts_fail(err, TS_EINTERNAL, "out of memory building a mesh"); }
+    float lo[3], hi[3];
+    mesh_bbox(m, lo, hi);
+    for (int k = 0; k < 3; k++) pl->mid[k] = 0.5 * ((double)lo[k] + hi[k]);
+    pl->scale = mesh_normalize(m, 1.0);
+    return TS_OK;
+}
+
+/* Builds, normalises and writes one mesh. */
+static int make_mesh(const furniture *f, furniture_domain d, int seg, const char *dir, meshset_row *row, placement *pl, ts_err *err) {
+    mesh m;
+    int rc = build_normalized(f, d, seg, &m, pl, err);
+    if (rc) return ts_wrap(err, "%s", row->id);
+    rc = meshset_put_mesh(dir, row, &m, err);
+    mesh_free(&m);
+    return rc;
+}
+
+static void fill_row(meshset_row *r, const char *id, const char *domain, const char *split, const char *cp, const char *source) {
+    memset(r, 0, sizeof *r);
+    snprintf(r->id, sizeof r->id, "%s", id);
+    snprintf(r->domain, sizeof r->domain, "%s", domain);
+    snprintf(r->split, sizeof r->split, "%s", split);
+    snprintf(r->counterpart, sizeof r->counterpart, "%s", cp);
+    snprintf(r->source, sizeof r->source, "%s", source);
+}
+
+/* params.tsv: the generating parameters, plus where the seat top and the
+ * backrest's front face land in the canonical frame (for checks). */
+static int write_params(const char *dir, const item *items, size_t n, const placement *pls, ts_err *err) {
+    char path[PATH_MAX];
+    if (fs_join(path, sizeof path, dir, "params.tsv")) return ts_fail(err, TS_EINPUT, "%s: path too long", dir);
+    fs_atomic a;
+    int rc = fs_atomic_open(&a, path, err);
+    if (rc) return rc;
+    fprintf(a.f, "id\tdomain\tsubdomain\tsplit\tcounterpart\tscale\tseat_top_y\tback_front_z\ttop_style\twidth\tdepth\t"
+                 "thickness\theight\tleg_style\tleg_round\tback_style\tslats\tback_height\tback_tilt_deg\tarm_style\tarm_height\n");
+    static const char *legs[] = {"four", "pedestal", "sled"}, *tlegs[] = {"four", "pedestal", "trestle"};
+    static const char *backs[] = {"solid", "slats", "frame"}, *arms[] = {"none", "post", "panel", "floating"};
+    for (size_t i = 0; i < n; i++) {
+        const item *it = &items[i];
+        const furniture *f = &it->f;
+        int chair = domain_is_chair(it->dom);
+        double s = pls[i].scale, ymid = pls[i].mid[1], zmid = pls[i].mid[2];
+        double top_y = (f->h - ymid) * s;
+        char bf[32] = "-", bs[16] = "-", sl[8] = "-", bh[32] = "-", bt[32] = "-", ah[32] = "-";
+        if (chair) {
+            snprintf(bf, sizeof bf, "%.6f", (-0.5 * f->d + f->back_t - zmid) * s);
+            snprintf(bs, sizeof bs, "%s", backs[f->back_style]);
+            if (f->back_style == BACK_SLATS) snprintf(sl, sizeof sl, "%d", f->slats);
+            snprintf(bh, sizeof bh, "%.4f", f->back_h);
+            snprintf(bt, sizeof bt, "%.2f", f->back_tilt * 180 / M_PI);
+            if (f->arm_style != ARMS_NONE) snprintf(ah, sizeof ah, "%.4f", f->arm_h);
+        }
+        const char *top = chair ? (f->top_style == SEAT_ROUNDED ? "rounded" : "box") : (f->top_style == TOP_ROUND ? "round" : "rect");
+        fprintf(a.f, "%s\t%s\t%s\t%s\t%s\t%.6f\t%.6f\t%s\t%s\t%.4f\t%.4f\t%.4f\t%.4f\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n", it->id,
+                it->label, domain_name(it->dom), it->split, it->cp_id, s, top_y, bf, top, f->w, f->d, f->t, f->h,
+                (chair ? legs : tlegs)[f->leg_style], f->leg_round ? "round" : "square", bs, sl, bh, bt, arms[f->arm_style], ah);
+    }
+    return fs_atomic_commit(&a, err);
+}
+
+/* Rows of shapes finished before an interruption, keyed by id. */
+static int load_done(const char *dir, tsv_table *t, ts_err *err) {
+    char path[PATH_MAX];
+    fs_join(path, sizeof path, dir, ".done.tsv");
+    memset(t, 0, sizeof *t);
+    if (!fs_exists(path)) return TS_OK;
+    return tsv_read(t, path, err);
+}
+
+static int done_row(const tsv_table *t, const char *id, meshset_row *r) {
+    for (size_t i = 0; i < t->nrows; i++) {
+        char **c = t->rows[i];
+        if (strcmp(c[0], id)) continue;
+        fill_row(r, c[0], c[1], c[6], c[7], c[5]);
+        snprintf(r->file, sizeof r->file, "%s", c[2]);
+        r->vertices = strtoull(c[3], NULL, 10);
+        r->faces = strtoull(c[4], NULL, 10);
+        return 1;
+    }
+    return 0;
+}
+
+static int append_done(const char *dir, const meshset_row *r, ts_err *err) {
+    char path[PATH_MAX], line[2048];
+    fs_join(path, sizeof path, dir, ".done.tsv");
+    int fresh = !fs_exists(path);
+    FILE *f = fopen(path, "ab");
+    if (!f) return ts_fail(err, TS_EINTERNAL, "%s: cannot append", path);
+    if (fresh) fprintf(f, "%s\n", MESHSET_HEADER);
+    meshset_format_row(r, line, sizeof line);
+    fprintf(f, "%s\n", line);
+    int bad = fflush(f) != 0 || fsync(fileno(f)) != 0;
+    bad |= fclose(f) != 0;
+    return bad ? ts_fail(err, TS_EINTERNAL, "%s: write failed", path) : TS_OK;
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    const char *kind = stage_str(S, "kind");
+    int count = (int)stage_int(S, "count"), seg = (int)stage_int(S, "segments");
+    int want_cp = stage_bool(S, "counterparts");
+    uint64_t seed = (uint64_t)stage_int(S, "seed");
+    const char *out = stage_out(S, "meshes"), *cp_out = stage_out(S, "counterparts");
+    size_t n = 0;
+    item *items = plan(kind, count, stage_float(S, "test_fraction"), seed, &n, err);
+    if (!items) return TS_EINTERNAL;
+
+    char part[PATH_MAX], cp_part[PATH_MAX];
+    int resumed = 0, cp_resumed = 0, rc;
+    if ((rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err)) ||
+        (rc = stage_out_dir_begin(cp_out, S->resume && resumed, cp_part, sizeof cp_part, &cp_resumed, err))) {
+        free(items);
+        return rc;
+    }
+    tsv_table done = {0}, cp_done = {0};
+    if (resumed && ((rc = load_done(part, &done, err)) || (rc = load_done(cp_part, &cp_done, err)))) {
+        free(items);
+        return ts_wrap(err, "resuming");
+    }
+    if (resumed) fprintf(stderr, "trishift-synth: resuming: %zu of %zu shapes already done\n", done.nrows, n);
+
+    meshset_row *rows = ts_calloc(n, sizeof *rows, err), *cp_rows = ts_calloc(n, sizeof *cp_rows, err);
+    placement *pls = ts_calloc(n, sizeof *pls, err);
+    if (!rows || !cp_rows || !pls) { rc = TS_EINTERNAL; goto out; }
+    ts_progress pr;
+    progress_begin(&pr, S->progress, "synth", "shape", (long)n);
+    size_t ncp = 0, faces = 0, built = 0;
+    for (size_t i = 0; i < n; i++) {
+        const item *it = &items[i];
+        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes; --resume continues", i, n); goto out; }
+        char source[128];
+        snprintf(source, sizeof source, "synth:seed=%llu", (unsigned long long)seed);
+        int have = done_row(&done, it->id, &rows[i]);
+        if (want_cp) {
+            meshset_row *cr = &cp_rows[ncp++];
+            if (!have || !done_row(&cp_done, it->cp_id, cr)) {
+                have = 0;
+                char cp_source[256];
+                snprintf(cp_source, sizeof cp_source, "counterpart-of:%s", it->id);
+                fill_row(cr, it->cp_id, it->cp_label, it->split, it->id, cp_source);
+                placement cpl;
+                if ((rc = make_mesh(&it->cp, it->cp_dom, seg, cp_part, cr, &cpl, err))) goto out;
+                if ((rc = append_done(cp_part, cr, err))) goto out;
+            }
+        }
+        if (!have) {
+            fill_row(&rows[i], it->id, it->label, it->split, it->cp_id, source);
+            if ((rc = make_mesh(&it->f, it->dom, seg, part, &rows[i], &pls[i], err))) goto out;
+            if ((rc = append_done(part, &rows[i], err))) goto out;
+            built++;
+        } else {
+            /* the placement is a pure function of the parameters: rebuild it */
+            mesh m;
+            if ((rc = build_normalized(&it->f, it->dom, seg, &m, &pls[i], err))) goto out;
+            mesh_free(&m);
+        }
+        faces += rows[i].faces;
+        char extra[96];
+        snprintf(extra, sizeof extra, "id=%s", it->id);
+        progress_update(&pr, (long)i + 1, extra);
+    }
+    progress_end(&pr, NULL);
+    if ((rc = write_params(part, items, n, pls, err)) || (rc = meshset_write_index(part, rows, n, err)) ||
+        (rc = meshset_write_index(cp_part, cp_rows, ncp, err)))
+        goto out;
+    char p1[PATH_MAX], p2[PATH_MAX];
+    fs_join(p1, sizeof p1, part, ".done.tsv");
+    fs_join(p2, sizeof p2, cp_part, ".done.tsv");
+    remove(p1);
+    remove(p2);
+    if ((rc = stage_out_dir_commit(out, part, err)) || (rc = stage_out_dir_commit(cp_out, cp_part, err))) goto out;
+
+    metrics_int(&S->metrics, "shapes", (long long)n);
+    metrics_int(&S->metrics, "counterparts", (long long)ncp);
+    metrics_int(&S->metrics, "built_this_run", (long long)built);
+    metrics_num(&S->metrics, "faces_mean", n ? (double)faces / (double)n : 0);
+    static const char *cols[] = {"id", "domain", "split", "faces"};
+    metrics_table(&S->metrics, "shapes", cols, 4);
+    for (size_t i = 0; i < n; i++) {
+        char fc[32];
+        snprintf(fc, sizeof fc, "%zu", rows[i].faces);
+        const char *cells[] = {rows[i].id, rows[i].domain, rows[i].split, fc};
+        metrics_row(&S->metrics, cells, 4);
+    }
+    printf("synth: %zu %s shapes (%zu counterparts) in %s\n", n, kind, ncp, out);
+out:
+    tsv_free(&done);
+    tsv_free(&cp_done);
+    free(rows);
+    free(cp_rows);
+    free(pls);
+    free(items);
+    return rc;
+}
+
+int main(int argc, char **argv) {
+    stage_ctx S;
+    ts_err err = {0};
+    int rc = stage_begin(&S, argc, argv, "trishift-synth", ts_stage_schema_text, &err);
+    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
+    return stage_finish(&S, rc, &err);
+}
