@@ -11,7 +11,7 @@ BIN := $(if $(SAN),$(BUILD)/bin,bin)
 SANFLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
 OPT := $(if $(SAN),-O1 $(SANFLAGS),-O2)
 # snprintf into bounded buffers truncates on purpose (paths are checked where it matters).
-CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -Wall -Wextra -Wno-missing-field-initializers -Wno-format-truncation -Istages/lib -MMD -MP $(EXTRA_CFLAGS)
+CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -Wall -Wextra -Wno-missing-field-initializers -Wno-format-truncation -Istages/lib -Itests -MMD -MP $(EXTRA_CFLAGS)
 LDFLAGS := $(if $(SAN),$(SANFLAGS))
 LIBS := -lyaml -lm
 

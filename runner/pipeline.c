@@ -603,7 +603,7 @@ void pipeline_print(const pipeline *p, const registry *reg) {
                p->sources[i].by_stat ? "stat" : "content", p->sources[i].digest);
     for (size_t o = 0; o < p->nsteps; o++) {
         const step_def *st = &p->steps[p->order[o]];
-        printf("  step %-16s stage %-12s key %.16s\n", st->name, st->stage, st->key);
+        printf("  step %-16s stage %-12s key %s\n", st->name, st->stage, st->key);
         for (size_t k = 0; k < st->nin; k++) printf("      in  %-12s <- %s\n", st->inputs[k].name, st->inputs[k].ref);
         for (size_t k = 0; k < st->schema->nout; k++)
             printf("      out %-12s (%s)\n", st->schema->outputs[k].name, st->schema->outputs[k].kind);

@@ -89,9 +89,10 @@ static int build_normalized(const furniture *f, furniture_domain d, int seg, mes
 }
 
 /* Builds, normalises and writes one mesh. */
-static int make_mesh(const furniture *f, furniture_domain d, int seg, const char *dir, meshset_row *row, placement *pl, ts_err *err) {
+static int make_mesh(const furniture *f, furniture_domain d, int seg, const char *dir, meshset_row *row, ts_err *err) {
     mesh m;
-    int rc = build_normalized(f, d, seg, &m, pl, err);
+    placement pl;
+    int rc = build_normalized(f, d, seg, &m, &pl, err);
     if (rc) return ts_wrap(err, "%s", row->id);
     rc = meshset_put_mesh(dir, row, &m, err);
     mesh_free(&m);
@@ -108,8 +109,10 @@ static void fill_row(meshset_row *r, const char *id, const char *domain, const c
 }
 
 /* params.tsv: the generating parameters, plus where the seat top and the
- * backrest's front face land in the canonical frame (for checks). */
-static int write_params(const char *dir, const item *items, size_t n, const placement *pls, ts_err *err) {
+ * backrest's front face land in the canonical frame (for checks). One row
+ * per shape of the set, or per counterpart when `cp` is set (a chair's
+ * table counterpart has subdomain "table": its height comes from the seat). */
+static int write_params(const char *dir, const item *items, size_t n, int cp, int seg, ts_err *err) {
     char path[PATH_MAX];
     if (fs_join(path, sizeof path, dir, "params.tsv")) return ts_fail(err, TS_EINPUT, "%s: path too long", dir);
     fs_atomic a;
@@ -119,15 +122,19 @@ static int write_params(const char *dir, const item *items, size_t n, const plac
                  "thickness\theight\tleg_style\tleg_round\tback_style\tslats\tback_height\tback_tilt_deg\tarm_style\tarm_height\n");
     static const char *legs[] = {"four", "pedestal", "sled"}, *tlegs[] = {"four", "pedestal", "trestle"};
     static const char *backs[] = {"solid", "slats", "frame"}, *arms[] = {"none", "post", "panel", "floating"};
-    for (size_t i = 0; i < n; i++) {
+    for (size_t i = 0; i < n && !rc; i++) {
         const item *it = &items[i];
-        const furniture *f = &it->f;
-        int chair = domain_is_chair(it->dom);
-        double s = pls[i].scale, ymid = pls[i].mid[1], zmid = pls[i].mid[2];
-        double top_y = (f->h - ymid) * s;
+        const furniture *f = cp ? &it->cp : &it->f;
+        furniture_domain dom = cp ? it->cp_dom : it->dom;
+        int chair = domain_is_chair(dom);
+        placement pl;
+        mesh m;
+        if ((rc = build_normalized(f, dom, seg, &m, &pl, err))) break;
+        mesh_free(&m);
+        double s = pl.scale, top_y = (f->h - pl.mid[1]) * s;
         char bf[32] = "-", bs[16] = "-", sl[8] = "-", bh[32] = "-", bt[32] = "-", ah[32] = "-";
         if (chair) {
-            snprintf(bf, sizeof bf, "%.6f", (-0.5 * f->d + f->back_t - zmid) * s);
+            snprintf(bf, sizeof bf, "%.6f", (-0.5 * f->d + f->back_t - pl.mid[2]) * s);
             snprintf(bs, sizeof bs, "%s", backs[f->back_style]);
             if (f->back_style == BACK_SLATS) snprintf(sl, sizeof sl, "%d", f->slats);
             snprintf(bh, sizeof bh, "%.4f", f->back_h);
@@ -135,10 +142,12 @@ static int write_params(const char *dir, const item *items, size_t n, const plac
             if (f->arm_style != ARMS_NONE) snprintf(ah, sizeof ah, "%.4f", f->arm_h);
         }
         const char *top = chair ? (f->top_style == SEAT_ROUNDED ? "rounded" : "box") : (f->top_style == TOP_ROUND ? "round" : "rect");
-        fprintf(a.f, "%s\t%s\t%s\t%s\t%s\t%.6f\t%.6f\t%s\t%s\t%.4f\t%.4f\t%.4f\t%.4f\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n", it->id,
-                it->label, domain_name(it->dom), it->split, it->cp_id, s, top_y, bf, top, f->w, f->d, f->t, f->h,
-                (chair ? legs : tlegs)[f->leg_style], f->leg_round ? "round" : "square", bs, sl, bh, bt, arms[f->arm_style], ah);
+        fprintf(a.f, "%s\t%s\t%s\t%s\t%s\t%.6f\t%.6f\t%s\t%s\t%.4f\t%.4f\t%.4f\t%.4f\t%s\t%s\t%s\t%s\t%s\t%s\t%s\t%s\n",
+                cp ? it->cp_id : it->id, cp ? it->cp_label : it->label, cp ? it->cp_label : domain_name(dom), it->split, cp ? it->id : it->cp_id, s,
+                top_y, bf, top, f->w, f->d, f->t, f->h, (chair ? legs : tlegs)[f->leg_style], f->leg_round ? "round" : "square", bs,
+                sl, bh, bt, arms[f->arm_style], ah);
     }
+    if (rc) { fs_atomic_abort(&a); return rc; }
     return fs_atomic_commit(&a, err);
 }
 
@@ -203,8 +212,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if (resumed) fprintf(stderr, "trishift-synth: resuming: %zu of %zu shapes already done\n", done.nrows, n);
 
     meshset_row *rows = ts_calloc(n, sizeof *rows, err), *cp_rows = ts_calloc(n, sizeof *cp_rows, err);
-    placement *pls = ts_calloc(n, sizeof *pls, err);
-    if (!rows || !cp_rows || !pls) { rc = TS_EINTERNAL; goto out; }
+    if (!rows || !cp_rows) { rc = TS_EINTERNAL; goto out; }
     ts_progress pr;
     progress_begin(&pr, S->progress, "synth", "shape", (long)n);
     size_t ncp = 0, faces = 0, built = 0;
@@ -221,21 +229,15 @@ static int run(stage_ctx *S, ts_err *err) {
                 char cp_source[256];
                 snprintf(cp_source, sizeof cp_source, "counterpart-of:%s", it->id);
                 fill_row(cr, it->cp_id, it->cp_label, it->split, it->id, cp_source);
-                placement cpl;
-                if ((rc = make_mesh(&it->cp, it->cp_dom, seg, cp_part, cr, &cpl, err))) goto out;
+                if ((rc = make_mesh(&it->cp, it->cp_dom, seg, cp_part, cr, err))) goto out;
                 if ((rc = append_done(cp_part, cr, err))) goto out;
             }
         }
         if (!have) {
             fill_row(&rows[i], it->id, it->label, it->split, it->cp_id, source);
-            if ((rc = make_mesh(&it->f, it->dom, seg, part, &rows[i], &pls[i], err))) goto out;
+            if ((rc = make_mesh(&it->f, it->dom, seg, part, &rows[i], err))) goto out;
             if ((rc = append_done(part, &rows[i], err))) goto out;
             built++;
-        } else {
-            /* the placement is a pure function of the parameters: rebuild it */
-            mesh m;
-            if ((rc = build_normalized(&it->f, it->dom, seg, &m, &pls[i], err))) goto out;
-            mesh_free(&m);
         }
         faces += rows[i].faces;
         char extra[96];
@@ -243,7 +245,8 @@ static int run(stage_ctx *S, ts_err *err) {
         progress_update(&pr, (long)i + 1, extra);
     }
     progress_end(&pr, NULL);
-    if ((rc = write_params(part, items, n, pls, err)) || (rc = meshset_write_index(part, rows, n, err)) ||
+    if ((rc = write_params(part, items, n, 0, seg, err)) || (want_cp && (rc = write_params(cp_part, items, n, 1, seg, err))) ||
+        (rc = meshset_write_index(part, rows, n, err)) ||
         (rc = meshset_write_index(cp_part, cp_rows, ncp, err)))
         goto out;
     char p1[PATH_MAX], p2[PATH_MAX];
@@ -271,7 +274,6 @@ out:
     tsv_free(&cp_done);
     free(rows);
     free(cp_rows);
-    free(pls);
     free(items);
     return rc;
 }

@@ -5,6 +5,13 @@
 
 #include "core/fsutil.h"
 
+static size_t count_fields(const char *line) {
+    size_t n = 1;
+    for (; *line; line++) n += *line == '\t';
+    return n;
+}
+
+/* Cuts line at its tabs; stores at most max cell starts; returns the field count. */
 static size_t split(char *line, char **cells, size_t max) {
     size_t n = 0;
     char *p = line;
@@ -40,7 +47,7 @@ int tsv_read(tsv_table *t, const char *path, ts_err *err) {
         p = nlp + 1;
     }
     if (!nl) { free(lines); tsv_free(t); return ts_fail(err, TS_EINPUT, "%s: empty table (no header line)", path); }
-    size_t nc = split(lines[0], NULL, 0);
+    size_t nc = count_fields(lines[0]);
     t->header = ts_calloc(nc, sizeof *t->header, err);
     t->rows = ts_calloc(nl, sizeof *t->rows, err);
     if (!t->header || !t->rows) { free(lines); tsv_free(t); return TS_EINTERNAL; }

@@ -135,7 +135,8 @@ void mesh_cylinder(mesh *m, const double p0[3], const double p1[3], double r, in
 void mesh_rounded_slab(mesh *m, double cx, double cz, double hx, double hz, double rc, double y0, double y1, int seg) {
     if (rc > hx) rc = hx;
     if (rc > hz) rc = hz;
-    /* Outline counter-clockwise seen from +y: corners with quarter arcs. */
+    /* Outline: the four corners in turn, each a quarter arc; the direction
+     * (sin a, cos a) in (x, z) sweeps a full turn once. */
     int per = seg < 1 ? 1 : seg, n = 4 * (per + 1);
     double (*pt)[2] = malloc((size_t)n * sizeof *pt);
     if (!pt) { m->oom = 1; return; }
@@ -143,9 +144,9 @@ void mesh_rounded_slab(mesh *m, double cx, double cz, double hx, double hz, doub
     int k = 0;
     for (int c = 0; c < 4; c++) {
         double ox = cx + corner[c][0] * (hx - rc), oz = cz + corner[c][1] * (hz - rc);
-        double a0 = (c == 0) ? M_PI / 2 : (c == 1) ? 0 : (c == 2) ? -M_PI / 2 : -M_PI;
+        double a0 = c * M_PI / 2;
         for (int i = 0; i <= per; i++) {
-            double a = a0 - (M_PI / 2) * i / per;
+            double a = a0 + (M_PI / 2) * i / per;
             pt[k][0] = ox + rc * sin(a);
             pt[k][1] = oz + rc * cos(a);
             k++;
@@ -163,7 +164,7 @@ void mesh_rounded_slab(mesh *m, double cx, double cz, double hx, double hz, doub
         int j = (i + 1) % n;
         area += pt[i][0] * pt[j][1] - pt[j][0] * pt[i][1];
     }
-    int ccw_xz = area > 0; /* counter-clockwise in (x,z) means clockwise seen from +y */
+    int ccw_xz = area > 0;
     for (int i = 0; i < n; i++) {
         int j = (i + 1) % n;
         int32_t a0 = base + 2 * i, a1 = a0 + 1, b0 = base + 2 * j, b1 = b0 + 1;

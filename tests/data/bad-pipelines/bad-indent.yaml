@@ -1,0 +1,6 @@
+# expect: - invalid YAML
+pipeline: t
+steps:
+  a:
+    stage: synth
+   params: {}

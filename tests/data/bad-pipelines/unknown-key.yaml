@@ -1,0 +1,6 @@
+# expect: 5:5 unknown key 'parms' in steps.a (expected: stage, in, params, doc)
+pipeline: t
+steps:
+  a:
+    parms: {count: 3}
+    stage: synth

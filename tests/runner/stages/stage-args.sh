@@ -1,0 +1,15 @@
+# Parses the stage contract's arguments into IN, OUT, P, WORK, METRICS, RESUME.
+declare -A IN OUT P
+WORK="" METRICS="" RESUME=0
+while [ $# -gt 0 ]; do
+    case $1 in
+        --in) IN[${2%%=*}]=${2#*=}; shift 2 ;;
+        --out) OUT[${2%%=*}]=${2#*=}; shift 2 ;;
+        --param) P[${2%%=*}]=${2#*=}; shift 2 ;;
+        --work) WORK=$2; shift 2 ;;
+        --metrics) METRICS=$2; shift 2 ;;
+        --resume) RESUME=1; shift ;;
+        --progress | --threads) shift 2 ;;
+        *) echo "unknown argument $1" >&2; exit 2 ;;
+    esac
+done

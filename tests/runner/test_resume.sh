@@ -1,0 +1,144 @@
+#!/usr/bin/env bash
+# Interrupted steps resume: kill -9 of the runner or of the stage, SIGINT to
+# the runner; a resumed result equals an uninterrupted one; two runners on
+# one store build each key once and both succeed; -j runs steps in parallel.
+. "$(dirname "$0")/lib.sh"
+export TSLOW_LOG=$T/tslow.log
+cat >"$T/slow.yaml" <<'YAML'
+pipeline: slow
+steps:
+  slow: {stage: tslow, params: {steps: 40, label: a}}
+  after: {stage: tslow, in: {upstream: slow.out}, params: {steps: 2, label: b}}
+YAML
+ks=$(key slow "$T/slow.yaml")
+work=$TRISHIFT_STORE/work/$ks
+
+wait_for_steps() { # wait until the slow step has done at least $1 steps
+    for _ in $(seq 1 400); do
+        [ -f "$work/scratch/state" ] && [ "$(cat "$work/scratch/state" 2>/dev/null || echo 0)" -ge "$1" ] && return 0
+        sleep 0.02
+    done
+    return 1
+}
+
+# --- kill -9 the runner: the stage checkpoints (SIGTERM from its dead parent) ---
+"$TS" run "$T/slow.yaml" >/dev/null 2>&1 &
+runner=$!
+wait_for_steps 5
+check "slow step started" test $? = 0
+{ kill -9 $runner; wait $runner; } 2>/dev/null
+wait $runner 2>/dev/null
+for _ in $(seq 1 100); do pgrep -f "trishift-tslow.*$ks" >/dev/null || break; sleep 0.05; done
+check "the stage does not outlive a killed runner" test -z "$(pgrep -f "trishift-tslow.*$ks")"
+check "the work folder is kept" test -d "$work/scratch"
+check "nothing published" test ! -e "$TRISHIFT_STORE/store/$ks"
+"$TS" status "$T/slow.yaml" >"$T/status"
+check "status says partial" contains "$T/status" "partial"
+: >"$TSLOW_LOG"
+"$TS" run "$T/slow.yaml" >/dev/null 2>"$T/err"
+check "the next run succeeds" test $? = 0
+r=$(last_run)
+check "provenance marks the killed run" test "$(sqlite3 "$TRISHIFT_STORE/provenance.db" "SELECT status FROM runs WHERE id=$((r - 1))")" = killed
+check "the step was resumed, not restarted" test "$(status_of "$r" slow)" = resumed
+from=$(sed -n 's/^resume from //p' "$TSLOW_LOG" | head -1)
+check "the stage continued from its checkpoint" test -n "$from" -a "${from:-0}" -ge 5
+check "resumed output is right" test "$(cat "$TRISHIFT_STORE/store/$ks/out")" = "label=a steps=40"
+cp "$TRISHIFT_STORE/store/$ks/out" "$T/resumed.out"
+"$TS" run "$T/slow.yaml" --force slow >/dev/null 2>&1
+check "resumed output equals an uninterrupted run" cmp -s "$T/resumed.out" "$TRISHIFT_STORE/store/$ks/out"
+
+# --- kill -9 the stage itself ---------------------------------------------------
+"$TS" run "$T/slow.yaml" --set slow.label=k >"$T/out" 2>"$T/err" &
+runner=$!
+ks=$(key slow "$T/slow.yaml" --set slow.label=k)
+work=$TRISHIFT_STORE/work/$ks
+wait_for_steps 5
+pkill -9 -f "trishift-tslow.*$ks"
+wait $runner
+rc=$?
+check "a killed stage fails the run" test $rc = 1
+check "the runner says it was killed" contains "$T/err" "killed by signal 9"
+: >"$TSLOW_LOG"
+"$TS" run "$T/slow.yaml" --set slow.label=k >/dev/null 2>&1
+check "after kill -9 of the stage the next run resumes" test "$(status_of "$(last_run)" slow)" = resumed
+check "... from where it was" grep -q '^resume from [1-9]' "$TSLOW_LOG"
+
+# --- SIGINT to the runner: stages are asked to checkpoint, exit 75 ---------------------
+"$TS" run "$T/slow.yaml" --set slow.label=i >/dev/null 2>&1 &
+runner=$!
+ks=$(key slow "$T/slow.yaml" --set slow.label=i)
+work=$TRISHIFT_STORE/work/$ks
+wait_for_steps 3
+kill -INT $runner
+wait $runner
+check "SIGINT: the runner exits 75" test $? = 75
+check "SIGINT: the step is recorded as interrupted" test "$(status_of "$(last_run)" slow)" = interrupted
+"$TS" run "$T/slow.yaml" --set slow.label=i >/dev/null 2>&1
+check "SIGINT: the next run resumes" test "$(status_of "$(last_run)" slow)" = resumed
+
+# --- a synth step killed mid-way resumes with identical output ---------------------------
+cat >"$T/synth.yaml" <<'YAML'
+pipeline: big
+steps:
+  chairs: {stage: synth, params: {kind: chair, count: 400, segments: 96, counterparts: true}}
+YAML
+kc=$(key chairs "$T/synth.yaml")
+"$TS" run "$T/synth.yaml" >/dev/null 2>&1 &
+runner=$!
+for _ in $(seq 1 500); do
+    n=$(cat "$TRISHIFT_STORE/work/$kc/out/meshes.partial/.done.tsv" 2>/dev/null | wc -l)
+    [ "$n" -gt 30 ] && break
+    sleep 0.01
+done
+{ kill -9 $runner; wait $runner; } 2>/dev/null
+wait $runner 2>/dev/null
+check "synth killed mid-way left a partial output" test -d "$TRISHIFT_STORE/work/$kc/out/meshes.partial" -a ! -e "$TRISHIFT_STORE/store/$kc"
+"$TS" run "$T/synth.yaml" >/dev/null 2>&1
+check "synth resumed" test "$(status_of "$(last_run)" chairs)" = resumed
+check "synth said how much was done" grep -q "resuming: [0-9]* of 800 shapes already done" "$TRISHIFT_STORE/store/$kc/log.txt"
+( cd "$TRISHIFT_STORE/store/$kc" && find meshes counterparts -type f | sort | xargs sha256sum ) >"$T/resumed.sum"
+"$BIN/trishift-synth" --out meshes="$T/ref/meshes" --out counterparts="$T/ref/counterparts" --param kind=chair --param count=400 \
+    --param segments=96 --param counterparts=true --progress none >/dev/null
+( cd "$T/ref" && find meshes counterparts -type f | sort | xargs sha256sum ) >"$T/ref.sum"
+check "resumed synth output equals an uninterrupted run, file by file" cmp -s "$T/resumed.sum" "$T/ref.sum"
+
+# --- two runners on one store -------------------------------------------------------
+cat >"$T/two.yaml" <<'YAML'
+pipeline: two
+steps:
+  s1: {stage: tslow, params: {steps: 15, label: two}}
+  s2: {stage: tslow, in: {upstream: s1.out}, params: {steps: 3, label: two2}}
+YAML
+: >"$TSLOW_LOG"
+"$TS" run "$T/two.yaml" >"$T/a.out" 2>"$T/a.err" &
+a=$!
+"$TS" run "$T/two.yaml" >"$T/b.out" 2>"$T/b.err" &
+b=$!
+wait $a
+ra=$?
+wait $b
+rb=$?
+check "two concurrent runners both succeed" test "$ra$rb" = 00
+check "each key was executed once" test "$(grep -c '^start' "$TSLOW_LOG")" = 2
+check "one of them waited for the other" eval 'grep -q "waiting: another runner" "$T/a.err" "$T/b.err"'
+check "both print the same outputs" cmp -s "$T/a.out" "$T/b.out"
+check "the database is intact" test "$(sqlite3 "$TRISHIFT_STORE/provenance.db" 'PRAGMA integrity_check')" = ok
+check "the database is in WAL mode" test "$(sqlite3 "$TRISHIFT_STORE/provenance.db" 'PRAGMA journal_mode')" = wal
+
+# --- -j runs independent steps at the same time ---------------------------------------
+cat >"$T/par.yaml" <<'YAML'
+pipeline: par
+steps:
+  p1: {stage: tslow, params: {steps: 12, label: p1}}
+  p2: {stage: tslow, params: {steps: 12, label: p2}}
+YAML
+: >"$TSLOW_LOG"
+"$TS" run "$T/par.yaml" -j 2 >/dev/null 2>&1
+check "-j 2 runs both steps" test "$(grep -c '^start' "$TSLOW_LOG")" = 2
+# the second step starts before the first one ends
+overlap() { awk '/^start/ { s[++ns] = $2 } /^end/ { e[++ne] = $2 } END { exit !(s[2] < e[1]) }' "$TSLOW_LOG"; }
+check "-j 2 runs independent steps at the same time" overlap
+: >"$TSLOW_LOG"
+"$TS" run "$T/par.yaml" -j 1 --force p1 --force p2 >/dev/null 2>&1
+check "-j 1 runs them one after the other" eval '! overlap'
+check "--force of two steps reruns both" test "$(grep -c '^start' "$TSLOW_LOG")" = 2
