@@ -25,16 +25,18 @@ CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
 RUNNER_SRC := $(wildcard runner/*.c)
 UNIT_SRC := $(wildcard tests/unit/test_*.c)
+BENCH_SRC := $(wildcard tests/bench/bench_*.c)
 
 obj = $(patsubst %.c,$(BUILD)/obj/%.o,$(1))
 CORE_LIB := $(BUILD)/libts_core.a
 GEOM_LIB := $(BUILD)/libts_geom.a
 UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
+BENCH_BINS := $(patsubst tests/bench/%.c,$(BUILD)/bench/%,$(BENCH_SRC))
 STAGE_BINS := $(patsubst %,$(BIN)/trishift-%,$(STAGES))
 
 .PHONY: all build deps test demo bench clean
 all: build
-build: $(BIN)/trishift $(STAGE_BINS) $(UNIT_BINS)
+build: $(BIN)/trishift $(STAGE_BINS) $(UNIT_BINS) $(BENCH_BINS)
 
 deps:
 	@missing=$$(for p in $(DEB_PKGS); do \
@@ -64,6 +66,7 @@ $(BUILD)/gen/schema_%.S: schemas/stages/%.yaml
 $(BUILD)/gen/schema_%.o: $(BUILD)/gen/schema_%.S schemas/stages/%.yaml
 	$(CC) -c $< -o $@
 
+.SECONDARY:
 .SECONDEXPANSION:
 $(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB)
 	@mkdir -p $(dir $@)
@@ -74,6 +77,10 @@ $(BIN)/trishift: $(call obj,$(RUNNER_SRC)) $(CORE_LIB)
 	$(CC) $(LDFLAGS) -o $@ $^ -lsqlite3 $(LIBS)
 
 $(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(GEOM_LIB) $(CORE_LIB)
+	@mkdir -p $(dir $@)
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIBS)
+
+$(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(GEOM_LIB) $(CORE_LIB)
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $^ $(LIBS)
 
@@ -88,7 +95,7 @@ demo: deps
 
 bench: deps
 	@$(MAKE) --no-print-directory build
-	@BIN=$(BIN) bash tests/bench.sh $(BENCH)
+	@BUILD=$(BUILD) bash tests/bench.sh $(BENCH)
 
 clean:
 	rm -rf build bin

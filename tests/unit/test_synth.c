@@ -277,12 +277,26 @@ int main(void) {
     rc = synth("bad4", "--param count=99999999999999999999");
     CHECK("huge count refused", rc == 2 && err_has("bad4", "out of the 64-bit integer range"), "exit %d", rc);
 
-    /* allocation failure: exit 3 with a message, nothing published */
-    setenv("TS_FAIL_ALLOC_AFTER", "120", 1);
-    rc = synth("oom", "--param count=20");
-    unsetenv("TS_FAIL_ALLOC_AFTER");
-    path(bad, sizeof bad, "oom", "m");
-    CHECK("allocation failure reported, nothing published", rc == 3 && err_has("oom", "out of memory") && !fs_exists(bad), "exit %d", rc);
+    /* allocation failures anywhere: exit 3 with a message, never a crash,
+     * never a published half-written output */
+    int budgets[] = {5, 60, 200, 260, 300, 350, 400, 800, 1600}, fault_ok = 1, failed_some = 0;
+    for (size_t bi = 0; bi < sizeof budgets / sizeof *budgets; bi++) {
+        char b[32], o[32];
+        snprintf(b, sizeof b, "%d", budgets[bi]);
+        snprintf(o, sizeof o, "oom%zu", bi);
+        setenv("TS_FAIL_ALLOC_AFTER", b, 1);
+        rc = synth(o, "--param count=20 --param counterparts=true");
+        unsetenv("TS_FAIL_ALLOC_AFTER");
+        path(bad, sizeof bad, o, "m");
+        if (rc == 3) {
+            failed_some++;
+            if (!err_has(o, "out of memory") || fs_exists(bad)) fault_ok = 0;
+        } else if (rc != 0) {
+            fault_ok = 0;
+            printf("  budget %d: exit %d\n", budgets[bi], rc);
+        }
+    }
+    CHECK("allocation failures give exit 3 and publish nothing", fault_ok && failed_some >= 3, "ok %d, %d runs failed", fault_ok, failed_some);
 
     char help[512];
     snprintf(help, sizeof help, "%s/trishift-synth --help > %s/help.txt", g_bin, g_dir);

@@ -164,7 +164,12 @@ int yt_load_string(ytdoc *doc, const char *name, const char *text, size_t len, t
         if (rc) break;
     }
     yaml_parser_delete(&L.p);
-    if (rc) { node_free(doc->root); doc->root = NULL; }
+    if (rc) { /* the message holds the file name; the caller owns nothing */
+        node_free(doc->root);
+        free(doc->file);
+        memset(doc, 0, sizeof *doc);
+        return rc;
+    }
     /* An empty document or one holding only "~" counts as empty. */
     if (!rc && doc->root && doc->root->kind == YT_SCALAR && doc->root->plain &&
         (!doc->root->str[0] || !strcmp(doc->root->str, "~") || !strcmp(doc->root->str, "null"))) {

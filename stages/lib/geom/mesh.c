@@ -19,7 +19,7 @@ void mesh_free(mesh *m) {
 int32_t mesh_vertex(mesh *m, double x, double y, double z) {
     if (m->nv == m->capv) {
         size_t nc = m->capv ? m->capv * 2 : 256;
-        float *nv = realloc(m->v, nc * 3 * sizeof *nv);
+        float *nv = ts_realloc(m->v, nc * 3 * sizeof *nv, NULL);
         if (!nv || nc > INT32_MAX) { m->oom = 1; return 0; }
         m->v = nv;
         m->capv = nc;
@@ -32,7 +32,7 @@ int32_t mesh_vertex(mesh *m, double x, double y, double z) {
 void mesh_tri(mesh *m, int32_t a, int32_t b, int32_t c) {
     if (m->nf == m->capf) {
         size_t nc = m->capf ? m->capf * 2 : 256;
-        int32_t *nf = realloc(m->f, nc * 3 * sizeof *nf);
+        int32_t *nf = ts_realloc(m->f, nc * 3 * sizeof *nf, NULL);
         if (!nf) { m->oom = 1; return; }
         m->f = nf;
         m->capf = nc;
