@@ -118,7 +118,7 @@ static void test_io(void) {
     fs_write_atomic(q, data, len, &e);
     ts_err_clear(&e);
     rc = mesh_read_ply(&r, q, &e);
-    CHECK("ply wrong magic refused", rc == TS_EINPUT && strstr(e.msg, "not a binary"), "%s", e.msg);
+    CHECK("ply wrong magic refused", rc == TS_EINPUT && strstr(e.msg, "wrong magic"), "%s", e.msg);
     free(data);
 
     /* a meshset of two */

@@ -51,8 +51,7 @@ double mesh_area(const mesh *m);
 
 /* Binary little-endian PLY: vertex x,y,z float; face list uchar int. */
 int mesh_write_ply(const mesh *m, const char *path, ts_err *err);
-/* Reads PLY files in the layout mesh_write_ply writes (the import stage's
- * readers handle the general formats). */
+/* Reads any PLY file (meshio.c holds the readers of every format). */
 int mesh_read_ply(mesh *m, const char *path, ts_err *err);
 
 #endif

@@ -1,0 +1,136 @@
+#include "geom/chamfer.h"
+
+#include <float.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Clouds up to this many point pairs go through the brute loop. */
+#define BRUTE_PAIRS (1u << 23)
+
+__attribute__((target_clones("avx512f", "avx2", "default")))
+double chamfer_one_sided_brute(const float *a, size_t na, const float *b, size_t nb) {
+    /* structure of arrays so the inner loop is a plain vector min */
+    float *bx = malloc((nb + 16) * 3 * sizeof(float));
+    if (!bx) return NAN;
+    float *by = bx + nb + 16, *bz = by + nb + 16;
+    for (size_t j = 0; j < nb; j++) { bx[j] = b[3 * j]; by[j] = b[3 * j + 1]; bz[j] = b[3 * j + 2]; }
+    double sum = 0;
+    for (size_t i = 0; i < na; i++) {
+        float x = a[3 * i], y = a[3 * i + 1], z = a[3 * i + 2], best = FLT_MAX;
+        for (size_t j = 0; j < nb; j++) {
+            float dx = bx[j] - x, dy = by[j] - y, dz = bz[j] - z;
+            float d = dx * dx + dy * dy + dz * dz;
+            best = d < best ? d : best;
+        }
+        sum += best;
+    }
+    free(bx);
+    return na ? sum / (double)na : 0;
+}
+
+double chamfer_one_sided_tree(const float *a, size_t na, const kdtree *b) {
+    double sum = 0;
+    for (size_t i = 0; i < na; i++) sum += kd_nearest(b, a + 3 * i, NULL);
+    return na ? sum / (double)na : 0;
+}
+
+double chamfer_one_sided(const float *a, size_t na, const float *b, size_t nb, ts_err *err) {
+    if (!nb) return ts_fail(err, TS_EINPUT, "Chamfer distance to an empty cloud"), NAN;
+    if ((double)na * (double)nb <= BRUTE_PAIRS) return chamfer_one_sided_brute(a, na, b, nb);
+    kdtree t;
+    if (kd_build(&t, b, nb, err)) return NAN;
+    double d = chamfer_one_sided_tree(a, na, &t);
+    kd_free(&t);
+    return d;
+}
+
+double chamfer(const float *a, size_t na, const float *b, size_t nb, ts_err *err) {
+    return chamfer_one_sided(a, na, b, nb, err) + chamfer_one_sided(b, nb, a, na, err);
+}
+
+/* --- MMD ------------------------------------------------------------------ */
+
+typedef struct {
+    float lo[3], hi[3];
+} box3;
+
+static void cloud_box(const float *p, size_t n, box3 *b) {
+    for (int k = 0; k < 3; k++) { b->lo[k] = FLT_MAX; b->hi[k] = -FLT_MAX; }
+    for (size_t i = 0; i < n; i++)
+        for (int k = 0; k < 3; k++) {
+            if (p[3 * i + k] < b->lo[k]) b->lo[k] = p[3 * i + k];
+            if (p[3 * i + k] > b->hi[k]) b->hi[k] = p[3 * i + k];
+        }
+}
+
+/* mean over p of the squared distance to box b: never more than the mean
+ * squared distance to the nearest point inside b */
+static double box_bound(const float *p, size_t n, const box3 *b) {
+    double s = 0;
+    for (size_t i = 0; i < n; i++) {
+        double d = 0;
+        for (int k = 0; k < 3; k++) {
+            double v = p[3 * i + k], e = v < b->lo[k] ? b->lo[k] - v : v > b->hi[k] ? v - b->hi[k] : 0;
+            d += e * e;
+        }
+        s += d;
+    }
+    return s / (double)n;
+}
+
+typedef struct {
+    double lb;
+    size_t j;
+} cand;
+
+static int cmp_cand(const void *a, const void *b) {
+    double x = ((const cand *)a)->lb, y = ((const cand *)b)->lb;
+    return x < y ? -1 : x > y;
+}
+
+/* one-sided distance with an early exit once the running sum passes limit·n */
+static double one_sided_limited(const float *a, size_t n, const kdtree *t, double limit) {
+    double sum = 0, stop = limit * (double)n;
+    for (size_t i = 0; i < n; i++) {
+        sum += kd_nearest(t, a + 3 * i, NULL);
+        if (sum > stop) return INFINITY;
+    }
+    return sum / (double)n;
+}
+
+int mmd_chamfer(const float *const *queries, size_t nq, const float *const *refs, size_t nr, size_t npts, double *mmd,
+                size_t *match, ts_err *err) {
+    if (!nr || !nq || !npts) return ts_fail(err, TS_EINPUT, "MMD needs non-empty query and reference sets");
+    box3 *qb = ts_malloc(nq * sizeof *qb, err), *rb = ts_malloc(nr * sizeof *rb, err);
+    kdtree *qt = ts_calloc(nq, sizeof *qt, err), *rt = ts_calloc(nr, sizeof *rt, err);
+    cand *c = ts_malloc(nr * sizeof *c, err);
+    int rc = (!qb || !rb || !qt || !rt || !c) ? TS_EINTERNAL : TS_OK;
+    for (size_t i = 0; !rc && i < nq; i++) { cloud_box(queries[i], npts, &qb[i]); rc = kd_build(&qt[i], queries[i], npts, err); }
+    for (size_t j = 0; !rc && j < nr; j++) { cloud_box(refs[j], npts, &rb[j]); rc = kd_build(&rt[j], refs[j], npts, err); }
+    double total = 0;
+    for (size_t i = 0; !rc && i < nq; i++) {
+        for (size_t j = 0; j < nr; j++) {
+            c[j].j = j;
+            c[j].lb = box_bound(queries[i], npts, &rb[j]) + box_bound(refs[j], npts, &qb[i]);
+        }
+        qsort(c, nr, sizeof *c, cmp_cand);
+        double best = INFINITY;
+        size_t bj = 0;
+        for (size_t k = 0; k < nr && c[k].lb < best; k++) {
+            size_t j = c[k].j;
+            double ab = one_sided_limited(queries[i], npts, &rt[j], best);
+            if (!(ab < best)) continue;
+            double ba = one_sided_limited(refs[j], npts, &qt[i], best - ab);
+            double d = ab + ba;
+            if (d < best) { best = d; bj = j; }
+        }
+        total += best;
+        if (match) match[i] = bj;
+    }
+    if (!rc) *mmd = total / (double)nq;
+    for (size_t i = 0; qt && i < nq; i++) kd_free(&qt[i]);
+    for (size_t j = 0; rt && j < nr; j++) kd_free(&rt[j]);
+    free(qb); free(rb); free(qt); free(rt); free(c);
+    return rc;
+}

@@ -1,0 +1,37 @@
+/* meshops.h — clean-up and topology of triangle meshes: welding,
+ * degenerate faces, edge manifoldness and orientation, components, Euler
+ * characteristic and genus. */
+#ifndef TS_MESHOPS_H
+#define TS_MESHOPS_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "geom/mesh.h"
+
+/* Merges vertices within tol (0: bitwise-equal positions only), remaps the
+ * faces and drops unused vertices. Returns how many vertices were merged. */
+size_t mesh_weld(mesh *m, double tol);
+/* Drops faces with a repeated vertex, of zero area, or repeating another
+ * face's vertex set (either orientation). Returns how many were dropped. */
+size_t mesh_drop_degenerate(mesh *m);
+/* Reverses every face. */
+void mesh_flip(mesh *m);
+/* Labels faces by connected component (faces sharing a vertex); returns the count. */
+size_t mesh_components(const mesh *m, int32_t *face_label);
+
+typedef struct {
+    size_t vertices, edges, faces;       /* vertices used by faces */
+    size_t boundary_edges;               /* used by one face */
+    size_t nonmanifold_edges;            /* used by three or more */
+    size_t misoriented_edges;            /* two faces traversing it the same way */
+    size_t components;
+    long euler;                          /* V - E + F */
+    long genus;                          /* sum over components, closed manifolds only; -1 otherwise */
+    int closed, manifold, oriented;      /* closed: no boundary; manifold: no edge with >2 faces */
+    double area, volume;
+} mesh_topology;
+
+void mesh_topology_of(const mesh *m, mesh_topology *t);
+
+#endif

@@ -1,0 +1,16 @@
+/* surface.h — area-weighted uniform sampling of a mesh surface. */
+#ifndef TS_SURFACE_H
+#define TS_SURFACE_H
+
+#include <stddef.h>
+
+#include "core/err.h"
+#include "core/rng.h"
+#include "geom/mesh.h"
+
+/* n points, uniform over the surface area, into out[n][3]; with normals
+ * (unnormalised face normals made unit) into nrm[n][3] if not NULL. The
+ * same rng state gives the same points. */
+int surface_sample(const mesh *m, size_t n, ts_rng *r, float *out, float *nrm, ts_err *err);
+
+#endif
