@@ -19,10 +19,17 @@ LIBS := -lyaml -lm
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libhdf5-dev libopenvdb-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3
 
-STAGES := synth
+STAGES := synth import watertight sample
+CXX ?= g++
+CXXFLAGS := -std=c++17 -g $(OPT) -Wall -Wextra -Istages/lib -MMD -MP
+# Stages that use the OpenVDB shim link it and OpenVDB's own dependencies.
+VDB_LIBS := $(BUILD)/libts_io.a -lopenvdb -ltbb -lImath-3_1 -lstdc++
+LIBS_watertight := $(VDB_LIBS)
+LIBS_sample := $(VDB_LIBS)
 
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
+IO_SRC := $(wildcard stages/lib/io/*.cpp)
 RUNNER_SRC := $(wildcard runner/*.c)
 UNIT_SRC := $(wildcard tests/unit/test_*.c)
 BENCH_SRC := $(wildcard tests/bench/bench_*.c)
@@ -30,6 +37,7 @@ BENCH_SRC := $(wildcard tests/bench/bench_*.c)
 obj = $(patsubst %.c,$(BUILD)/obj/%.o,$(1))
 CORE_LIB := $(BUILD)/libts_core.a
 GEOM_LIB := $(BUILD)/libts_geom.a
+IO_LIB := $(BUILD)/libts_io.a
 UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
 BENCH_BINS := $(patsubst tests/bench/%.c,$(BUILD)/bench/%,$(BENCH_SRC))
 STAGE_BINS := $(patsubst %,$(BIN)/trishift-%,$(STAGES))
@@ -51,6 +59,14 @@ $(BUILD)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -c $< -o $@
 
+$(BUILD)/obj/%.o: %.cpp
+	@mkdir -p $(dir $@)
+	$(CXX) $(CXXFLAGS) -c $< -o $@
+
+$(IO_LIB): $(patsubst %.cpp,$(BUILD)/obj/%.o,$(IO_SRC))
+	@mkdir -p $(dir $@)
+	ar rcs $@ $^
+
 $(CORE_LIB): $(call obj,$(CORE_SRC))
 	@mkdir -p $(dir $@)
 	ar rcs $@ $^
@@ -68,21 +84,21 @@ $(BUILD)/gen/schema_%.o: $(BUILD)/gen/schema_%.S schemas/stages/%.yaml
 
 .SECONDARY:
 .SECONDEXPANSION:
-$(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB)
+$(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB) $$(if $$(LIBS_$$*),$(IO_LIB))
 	@mkdir -p $(dir $@)
-	$(CC) $(LDFLAGS) -o $@ $^ $(LIBS)
+	$(CC) $(LDFLAGS) -o $@ $(filter %.o,$^) $(GEOM_LIB) $(CORE_LIB) $(LIBS_$*) $(LIBS) -lpthread
 
 $(BIN)/trishift: $(call obj,$(RUNNER_SRC)) $(CORE_LIB)
 	@mkdir -p $(dir $@)
-	$(CC) $(LDFLAGS) -o $@ $^ -lsqlite3 $(LIBS)
+	$(CC) $(LDFLAGS) -o $@ $^ -lsqlite3 $(LIBS) -lpthread
 
-$(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(GEOM_LIB) $(CORE_LIB)
+$(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)
-	$(CC) $(LDFLAGS) -o $@ $^ $(LIBS)
+	$(CC) $(LDFLAGS) -o $@ $< $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
 
-$(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(GEOM_LIB) $(CORE_LIB)
+$(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)
-	$(CC) $(LDFLAGS) -o $@ $^ $(LIBS)
+	$(CC) $(LDFLAGS) -o $@ $< $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
 
 test: deps
 	@$(MAKE) --no-print-directory build

@@ -151,42 +151,6 @@ static int write_params(const char *dir, const item *items, size_t n, int cp, in
     return fs_atomic_commit(&a, err);
 }
 
-/* Rows of shapes finished before an interruption, keyed by id. */
-static int load_done(const char *dir, tsv_table *t, ts_err *err) {
-    char path[PATH_MAX];
-    fs_join(path, sizeof path, dir, ".done.tsv");
-    memset(t, 0, sizeof *t);
-    if (!fs_exists(path)) return TS_OK;
-    return tsv_read(t, path, err);
-}
-
-static int done_row(const tsv_table *t, const char *id, meshset_row *r) {
-    for (size_t i = 0; i < t->nrows; i++) {
-        char **c = t->rows[i];
-        if (strcmp(c[0], id)) continue;
-        fill_row(r, c[0], c[1], c[6], c[7], c[5]);
-        snprintf(r->file, sizeof r->file, "%s", c[2]);
-        r->vertices = strtoull(c[3], NULL, 10);
-        r->faces = strtoull(c[4], NULL, 10);
-        return 1;
-    }
-    return 0;
-}
-
-static int append_done(const char *dir, const meshset_row *r, ts_err *err) {
-    char path[PATH_MAX], line[2048];
-    fs_join(path, sizeof path, dir, ".done.tsv");
-    int fresh = !fs_exists(path);
-    FILE *f = fopen(path, "ab");
-    if (!f) return ts_fail(err, TS_EINTERNAL, "%s: cannot append", path);
-    if (fresh) fprintf(f, "%s\n", MESHSET_HEADER);
-    meshset_format_row(r, line, sizeof line);
-    fprintf(f, "%s\n", line);
-    int bad = fflush(f) != 0 || fsync(fileno(f)) != 0;
-    bad |= fclose(f) != 0;
-    return bad ? ts_fail(err, TS_EINTERNAL, "%s: write failed", path) : TS_OK;
-}
-
 static int run(stage_ctx *S, ts_err *err) {
     const char *kind = stage_str(S, "kind");
     int count = (int)stage_int(S, "count"), seg = (int)stage_int(S, "segments");
@@ -205,7 +169,7 @@ static int run(stage_ctx *S, ts_err *err) {
         return rc;
     }
     tsv_table done = {0}, cp_done = {0};
-    if (resumed && ((rc = load_done(part, &done, err)) || (rc = load_done(cp_part, &cp_done, err)))) {
+    if (resumed && ((rc = meshset_done_load(part, &done, err)) || (rc = meshset_done_load(cp_part, &cp_done, err)))) {
         free(items);
         return ts_wrap(err, "resuming");
     }
@@ -221,22 +185,22 @@ static int run(stage_ctx *S, ts_err *err) {
         if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes; --resume continues", i, n); goto out; }
         char source[128];
         snprintf(source, sizeof source, "synth:seed=%llu", (unsigned long long)seed);
-        int have = done_row(&done, it->id, &rows[i]);
+        int have = meshset_done_get(&done, it->id, &rows[i]);
         if (want_cp) {
             meshset_row *cr = &cp_rows[ncp++];
-            if (!have || !done_row(&cp_done, it->cp_id, cr)) {
+            if (!have || !meshset_done_get(&cp_done, it->cp_id, cr)) {
                 have = 0;
                 char cp_source[256];
                 snprintf(cp_source, sizeof cp_source, "counterpart-of:%s", it->id);
                 fill_row(cr, it->cp_id, it->cp_label, it->split, it->id, cp_source);
                 if ((rc = make_mesh(&it->cp, it->cp_dom, seg, cp_part, cr, err))) goto out;
-                if ((rc = append_done(cp_part, cr, err))) goto out;
+                if ((rc = meshset_done_append(cp_part, cr, err))) goto out;
             }
         }
         if (!have) {
             fill_row(&rows[i], it->id, it->label, it->split, it->cp_id, source);
             if ((rc = make_mesh(&it->f, it->dom, seg, part, &rows[i], err))) goto out;
-            if ((rc = append_done(part, &rows[i], err))) goto out;
+            if ((rc = meshset_done_append(part, &rows[i], err))) goto out;
             built++;
         }
         faces += rows[i].faces;
@@ -249,11 +213,8 @@ static int run(stage_ctx *S, ts_err *err) {
         (rc = meshset_write_index(part, rows, n, err)) ||
         (rc = meshset_write_index(cp_part, cp_rows, ncp, err)))
         goto out;
-    char p1[PATH_MAX], p2[PATH_MAX];
-    fs_join(p1, sizeof p1, part, ".done.tsv");
-    fs_join(p2, sizeof p2, cp_part, ".done.tsv");
-    remove(p1);
-    remove(p2);
+    meshset_done_remove(part);
+    meshset_done_remove(cp_part);
     if ((rc = stage_out_dir_commit(out, part, err)) || (rc = stage_out_dir_commit(cp_out, cp_part, err))) goto out;
 
     metrics_int(&S->metrics, "shapes", (long long)n);

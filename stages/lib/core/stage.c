@@ -257,6 +257,16 @@ int stage_out_dir_begin(const char *out, int resume, char *partial, size_t cap, 
     *resumed = 0;
     int rc;
     if (resume && fs_is_dir(partial)) {
+        /* temp files of atomic writes cut short by a kill are not results */
+        fs_list l;
+        if ((rc = fs_walk(partial, &l, err))) return rc;
+        for (size_t i = 0; i < l.n; i++)
+            if (strstr(l.paths[i], ".tmp.")) {
+                char p[8192];
+                snprintf(p, sizeof p, "%s/%s", partial, l.paths[i]);
+                remove(p);
+            }
+        fs_list_free(&l);
         *resumed = 1;
         return TS_OK;
     }

@@ -1,9 +1,13 @@
 #include "core/tsv.h"
 
+#include <errno.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "core/fsutil.h"
+
+#include <unistd.h>
 
 static size_t count_fields(const char *line) {
     size_t n = 1;
@@ -26,11 +30,18 @@ static size_t split(char *line, char **cells, size_t max) {
     return n;
 }
 
+static int tsv_parse(tsv_table *t, const char *path, size_t len, ts_err *err);
+
 int tsv_read(tsv_table *t, const char *path, ts_err *err) {
     memset(t, 0, sizeof *t);
     size_t len;
     int rc = fs_read_all(path, (size_t)1 << 30, &t->text, &len, err);
     if (rc) return rc;
+    return tsv_parse(t, path, len, err);
+}
+
+/* Parses t->text (len bytes), which t then owns. */
+static int tsv_parse(tsv_table *t, const char *path, size_t len, ts_err *err) {
     if (memchr(t->text, 0, len)) { tsv_free(t); return ts_fail(err, TS_EINPUT, "%s: binary data in a text table", path); }
     size_t nlines = 0;
     for (size_t i = 0; i < len; i++) nlines += t->text[i] == '\n';
@@ -92,4 +103,33 @@ void tsv_clean(char *out, size_t cap, const char *s) {
     size_t j = 0;
     for (; *s && j + 1 < cap; s++) out[j++] = (*s == '\t' || *s == '\n' || *s == '\r') ? ' ' : *s;
     out[j] = 0;
+}
+
+int tsv_log_append(const char *path, const char *header, const char *line, ts_err *err) {
+    int fresh = !fs_exists(path);
+    FILE *f = fopen(path, "ab");
+    if (!f) return ts_fail(err, TS_EINTERNAL, "%s: cannot append: %s", path, strerror(errno));
+    if (fresh) fprintf(f, "%s\n", header);
+    fprintf(f, "%s\n", line);
+    int bad = fflush(f) != 0 || fsync(fileno(f)) != 0;
+    bad |= fclose(f) != 0;
+    return bad ? ts_fail(err, TS_EINTERNAL, "%s: write failed", path) : TS_OK;
+}
+
+int tsv_log_load(const char *path, tsv_table *t, ts_err *err) {
+    memset(t, 0, sizeof *t);
+    if (!fs_exists(path)) return TS_OK;
+    size_t len;
+    int rc = fs_read_all(path, (size_t)1 << 30, &t->text, &len, err);
+    if (rc) return rc;
+    /* a kill during an append leaves a last line without its newline: not a record */
+    while (len && t->text[len - 1] != '\n') t->text[--len] = 0;
+    if (!len) { free(t->text); t->text = NULL; return TS_OK; }
+    return tsv_parse(t, path, len, err);
+}
+
+char **tsv_find(const tsv_table *t, const char *key) {
+    for (size_t i = 0; i < t->nrows; i++)
+        if (!strcmp(t->rows[i][0], key)) return t->rows[i];
+    return NULL;
 }

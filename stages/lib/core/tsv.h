@@ -23,4 +23,11 @@ int tsv_require(const tsv_table *t, const char *path, const char *const *cols, s
 /* Copies s into out with tabs and newlines replaced by spaces. */
 void tsv_clean(char *out, size_t cap, const char *s);
 
+/* Append-only TSV logs that survive a kill: each line is flushed and fsynced
+ * before the call returns (finished items of a resumable stage, rejects). */
+int tsv_log_append(const char *path, const char *header, const char *line, ts_err *err);
+/* Loads a log if it exists (an empty table otherwise). */
+int tsv_log_load(const char *path, tsv_table *t, ts_err *err);
+/* Row whose first column is key, or NULL. */
+char **tsv_find(const tsv_table *t, const char *key);
 #endif

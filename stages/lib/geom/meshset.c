@@ -2,6 +2,7 @@
 
 #include <limits.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "core/fsutil.h"
@@ -82,4 +83,56 @@ int meshset_load(const meshset *s, size_t i, mesh *m, ts_err *err) {
     char path[PATH_MAX];
     if (fs_join(path, sizeof path, s->dir, s->t.rows[i][s->c_file])) return ts_fail(err, TS_EINPUT, "%s: path too long", s->dir);
     return mesh_read_ply(m, path, err);
+}
+
+void meshset_row_parse(char **c, meshset_row *r) {
+    memset(r, 0, sizeof *r);
+    snprintf(r->id, sizeof r->id, "%s", c[0]);
+    snprintf(r->domain, sizeof r->domain, "%s", c[1]);
+    snprintf(r->file, sizeof r->file, "%s", c[2]);
+    r->vertices = strtoull(c[3], NULL, 10);
+    r->faces = strtoull(c[4], NULL, 10);
+    snprintf(r->source, sizeof r->source, "%s", c[5]);
+    snprintf(r->split, sizeof r->split, "%s", c[6]);
+    snprintf(r->counterpart, sizeof r->counterpart, "%s", c[7]);
+}
+
+static void done_path(const char *dir, char *p, size_t cap) { snprintf(p, cap, "%s/.done.tsv", dir); }
+
+int meshset_done_append(const char *dir, const meshset_row *r, ts_err *err) {
+    char p[PATH_MAX + 16], line[2048];
+    done_path(dir, p, sizeof p);
+    meshset_format_row(r, line, sizeof line);
+    return tsv_log_append(p, MESHSET_HEADER, line, err);
+}
+
+int meshset_done_load(const char *dir, tsv_table *t, ts_err *err) {
+    char p[PATH_MAX + 16];
+    done_path(dir, p, sizeof p);
+    int rc = tsv_log_load(p, t, err);
+    if (!rc && t->nrows && t->ncols != 8) { tsv_free(t); return ts_fail(err, TS_EINPUT, "%s: not a record of finished items", p); }
+    return rc;
+}
+
+int meshset_done_get(const tsv_table *t, const char *id, meshset_row *r) {
+    char **c = tsv_find(t, id);
+    if (!c) return 0;
+    meshset_row_parse(c, r);
+    return 1;
+}
+
+void meshset_done_remove(const char *dir) {
+    char p[PATH_MAX + 16];
+    done_path(dir, p, sizeof p);
+    remove(p);
+}
+
+int meshset_reject(const char *dir, const char *id, const char *file, const char *reason, ts_err *err) {
+    char p[PATH_MAX + 16], line[2048], a[256], b[600], c[1024];
+    snprintf(p, sizeof p, "%s/rejects.tsv", dir);
+    tsv_clean(a, sizeof a, id);
+    tsv_clean(b, sizeof b, file);
+    tsv_clean(c, sizeof c, reason);
+    snprintf(line, sizeof line, "%s\t%s\t%s", a, b, c);
+    return tsv_log_append(p, REJECTS_HEADER, line, err);
 }
