@@ -160,8 +160,21 @@ extern "C" double vdb_levelset_band(const vdb_levelset *ls) { return ls->band; }
 
 extern "C" void vdb_levelset_free(vdb_levelset *ls) { delete ls; }
 
+// The header is: magic (8), file version (4), library major and minor (4+4),
+// "has grid offsets" (1), then the UUID as 36 ASCII characters.
+static int stamp_uuid(const char *path, const char *uuid, char *msg, size_t cap) {
+    const long at = 21;
+    FILE *f = std::fopen(path, "r+b");
+    if (!f) return fail(msg, cap, "cannot reopen the file to stamp its UUID");
+    char old[36];
+    int ok = std::fseek(f, at, SEEK_SET) == 0 && std::fread(old, 1, 36, f) == 36 && old[8] == '-' && old[13] == '-' &&
+             std::fseek(f, at, SEEK_SET) == 0 && std::fwrite(uuid, 1, 36, f) == 36;
+    ok &= std::fclose(f) == 0;
+    return ok ? 0 : fail(msg, cap, "unexpected .vdb header layout; cannot stamp the UUID");
+}
+
 extern "C" int vdb_write_samples(const char *path, const vdb_levelset *ls, const float *pts, const float *occ, size_t n, const char *const *meta_kv,
-                                 size_t nmeta, char *msg, size_t cap) {
+                                 size_t nmeta, const char *uuid, char *msg, size_t cap) {
     try {
         init_once();
         std::vector<Vec3R> pos(n);
@@ -188,6 +201,7 @@ extern "C" int vdb_write_samples(const char *path, const vdb_levelset *ls, const
         for (size_t i = 0; i + 1 < 2 * nmeta; i += 2) meta.insertMeta(meta_kv[i], StringMetadata(meta_kv[i + 1]));
         file.write(grids, meta);
         file.close();
+        if (uuid && std::strlen(uuid) == 36) return stamp_uuid(path, uuid, msg, cap);
         return 0;
     } catch (const std::exception &e) {
         return fail(msg, cap, e.what());

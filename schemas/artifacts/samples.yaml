@@ -1,0 +1,12 @@
+# samples — occupancy samples per shape (DESIGN §4).
+kind: samples
+form: folder
+required: [index.tsv]
+files:
+  index.tsv: "id, domain, split, file, points, inside_fraction, counterpart"
+  <id>.vdb: >-
+    OpenVDB file with FloatGrid "sdf" (level set of the watertight mesh,
+    class level set) and PointDataGrid "points" with float attribute "occ"
+    (1 inside, 0 outside, decided exactly against the mesh); file metadata
+    id, domain, split, uniform, near_surface, sigma
+  rejects.tsv: id, file, reason

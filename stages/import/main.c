@@ -1,0 +1,300 @@
+/* trishift-import — a folder of meshes into a meshset in the canonical frame.
+ *
+ * Finds shapes by layout (flat folder, ShapeNetCore v1 or v2), optionally
+ * keeps only those named in split lists (which give domain and split), reads
+ * each with the geometry readers, welds exact duplicates, drops degenerate
+ * faces, turns the data's up axis into +Y and normalises. A shape that
+ * cannot be read is recorded in rejects.tsv with its reason. Resumable. */
+#include <dirent.h>
+#include <limits.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+
+#include "core/fsutil.h"
+#include "core/stage.h"
+#include "core/tsv.h"
+#include "geom/meshio.h"
+#include "geom/meshops.h"
+#include "geom/meshset.h"
+
+extern const char ts_stage_schema_text[];
+
+typedef struct {
+    char id[128], path[PATH_MAX], domain[64], split[16];
+} shape;
+
+typedef struct {
+    shape *s;
+    size_t n, cap;
+} shape_list;
+
+static int push(shape_list *l, const char *id, const char *path, const char *domain, ts_err *err) {
+    if (l->n == l->cap) {
+        size_t nc = l->cap ? 2 * l->cap : 64;
+        shape *ns = ts_realloc(l->s, nc * sizeof *ns, err);
+        if (!ns) return TS_EINTERNAL;
+        l->s = ns;
+        l->cap = nc;
+    }
+    shape *s = &l->s[l->n++];
+    memset(s, 0, sizeof *s);
+    snprintf(s->id, sizeof s->id, "%s", id);
+    snprintf(s->path, sizeof s->path, "%s", path);
+    snprintf(s->domain, sizeof s->domain, "%s", domain);
+    snprintf(s->split, sizeof s->split, "-");
+    return TS_OK;
+}
+
+/* A file name made into a safe id: other characters become '_'. */
+static void safe_id(const char *in, char *out, size_t cap) {
+    size_t j = 0;
+    for (; *in && j + 1 < cap; in++) {
+        char c = *in;
+        out[j++] = ((c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '-' || c == '_' || c == '.') ? c : '_';
+    }
+    out[j] = 0;
+    if (out[0] == '.') out[0] = '_';
+}
+
+static int cmp_shape(const void *a, const void *b) { return strcmp(((const shape *)a)->id, ((const shape *)b)->id); }
+
+static const char *base_name(const char *p) {
+    const char *s = strrchr(p, '/');
+    return s ? s + 1 : p;
+}
+
+static int discover(const char *root, const char *layout, const char *synset, const char *domain, shape_list *out, char *used_layout,
+                    ts_err *err) {
+    fs_list l;
+    int rc = fs_walk(root, &l, err);
+    if (rc) return rc;
+    int v1 = 0, v2 = 0;
+    for (size_t i = 0; i < l.n; i++) {
+        size_t L = strlen(l.paths[i]);
+        if (L >= 28 && !strcmp(l.paths[i] + L - 28, "/models/model_normalized.obj")) v2++;
+        else if (L >= 10 && !strcmp(l.paths[i] + L - 10, "/model.obj")) v1++;
+    }
+    const char *lay = layout;
+    if (!strcmp(layout, "auto")) lay = v2 ? "shapenet_v2" : v1 ? "shapenet_v1" : "flat";
+    snprintf(used_layout, 32, "%s", lay);
+    for (size_t i = 0; i < l.n && !rc; i++) {
+        const char *rel = l.paths[i];
+        char full[PATH_MAX], id[128], dom[64];
+        fs_join(full, sizeof full, root, rel);
+        if (!strcmp(lay, "flat")) {
+            if (mesh_format_of(rel) == MESH_FMT_UNKNOWN) continue;
+            char stem[256];
+            snprintf(stem, sizeof stem, "%s", base_name(rel));
+            char *dot = strrchr(stem, '.');
+            if (dot) *dot = 0;
+            safe_id(stem, id, sizeof id);
+            /* the folder a file sits in names its domain unless the param does */
+            char folder[256] = "";
+            const char *slash = strrchr(rel, '/');
+            if (slash) {
+                snprintf(folder, sizeof folder, "%.*s", (int)(slash - rel), rel);
+                const char *s2 = strrchr(folder, '/');
+                if (s2) memmove(folder, s2 + 1, strlen(s2));
+            }
+            snprintf(dom, sizeof dom, "%s", *domain ? domain : *folder ? folder : base_name(root));
+        } else {
+            const char *tail = !strcmp(lay, "shapenet_v2") ? "/models/model_normalized.obj" : "/model.obj";
+            size_t L = strlen(rel), T = strlen(tail);
+            if (L <= T || strcmp(rel + L - T, tail)) continue;
+            /* <synset>/<model><tail> */
+            char head[PATH_MAX];
+            snprintf(head, sizeof head, "%.*s", (int)(L - T), rel);
+            char *s = strchr(head, '/');
+            if (!s || strchr(s + 1, '/')) continue;
+            *s = 0;
+            if (*synset && strcmp(head, synset)) continue;
+            safe_id(s + 1, id, sizeof id);
+            snprintf(dom, sizeof dom, "%s", *domain ? domain : head);
+        }
+        rc = push(out, id, full, dom, err);
+    }
+    fs_list_free(&l);
+    if (rc) return rc;
+    qsort(out->s, out->n, sizeof *out->s, cmp_shape);
+    for (size_t i = 1; i < out->n; i++)
+        if (!strcmp(out->s[i].id, out->s[i - 1].id))
+            return ts_fail(err, TS_EINPUT, "two shapes would both be '%s': %s and %s", out->s[i].id, out->s[i - 1].path, out->s[i].path);
+    return TS_OK;
+}
+
+/* Split lists: <domain>_<train|test|val>.txt or <domain>.txt, one id per line. */
+static int apply_splits(const char *dir, shape_list *l, ts_err *err) {
+    fs_list files;
+    int rc = fs_walk(dir, &files, err);
+    if (rc) return rc;
+    unsigned char *keep = calloc(l->n + 1, 1);
+    size_t listed = 0, missing = 0;
+    for (size_t f = 0; f < files.n && !rc; f++) {
+        const char *name = base_name(files.paths[f]);
+        size_t L = strlen(name);
+        if (L < 5 || strcasecmp(name + L - 4, ".txt")) continue;
+        char dom[64], split[16] = "-";
+        snprintf(dom, sizeof dom, "%.*s", (int)(L - 4), name);
+        char *us = strrchr(dom, '_');
+        if (us && (!strcmp(us + 1, "train") || !strcmp(us + 1, "test") || !strcmp(us + 1, "val"))) {
+            snprintf(split, sizeof split, "%s", us + 1);
+            *us = 0;
+        }
+        char full[PATH_MAX], *text;
+        fs_join(full, sizeof full, dir, files.paths[f]);
+        if ((rc = fs_read_all(full, 64 << 20, &text, NULL, err))) break;
+        long line = 0;
+        char *save = NULL;
+        for (char *tok = strtok_r(text, "\n", &save); tok; tok = strtok_r(NULL, "\n", &save)) {
+            line++;
+            tok[strcspn(tok, "\r \t")] = 0;
+            if (!*tok || *tok == '#') continue;
+            char id[128];
+            safe_id(tok, id, sizeof id);
+            shape key;
+            snprintf(key.id, sizeof key.id, "%s", id);
+            shape *s = bsearch(&key, l->s, l->n, sizeof *l->s, cmp_shape);
+            listed++;
+            if (!s) { missing++; continue; }
+            size_t k = (size_t)(s - l->s);
+            if (keep[k]) {
+                fprintf(stderr, "trishift-import: %s:%ld: %s is already listed as %s/%s; keeping that\n", full, line, id, s->domain, s->split);
+                continue;
+            }
+            keep[k] = 1;
+            snprintf(s->domain, sizeof s->domain, "%s", dom);
+            snprintf(s->split, sizeof s->split, "%s", split);
+        }
+        free(text);
+    }
+    fs_list_free(&files);
+    if (!rc && listed == 0) rc = ts_fail(err, TS_EINPUT, "%s: no split lists (<domain>_<split>.txt) with ids found", dir);
+    if (!rc) {
+        size_t n = 0;
+        for (size_t i = 0; i < l->n; i++) if (keep[i]) l->s[n++] = l->s[i];
+        l->n = n;
+        if (missing) fprintf(stderr, "trishift-import: %zu listed ids have no mesh in the input\n", missing);
+    }
+    free(keep);
+    return rc;
+}
+
+/* Rotation taking the data's up axis to +Y (right-handed, no mirroring). */
+static void make_up_y(mesh *m, const char *up) {
+    for (size_t i = 0; i < m->nv; i++) {
+        float *p = m->v + 3 * i, x = p[0], y = p[1], z = p[2];
+        if (!strcmp(up, "z")) { p[0] = x; p[1] = z; p[2] = -y; }
+        else if (!strcmp(up, "x")) { p[0] = -y; p[1] = x; p[2] = z; }
+        else if (!strcmp(up, "-y")) { p[0] = x; p[1] = -y; p[2] = -z; }
+        else if (!strcmp(up, "-z")) { p[0] = x; p[1] = -z; p[2] = y; }
+        else if (!strcmp(up, "-x")) { p[0] = y; p[1] = -x; p[2] = z; }
+    }
+}
+
+static int import_one(const shape *s, const stage_ctx *S, const char *part, meshset_row *row, char *why, size_t whycap, ts_err *err) {
+    mesh m;
+    ts_err e = {0};
+    int rc = mesh_read(&m, s->path, &e);
+    if (rc == TS_EINTERNAL) return ts_fail(err, TS_EINTERNAL, "%s", e.msg);
+    if (rc) { snprintf(why, whycap, "%s", e.msg); return TS_OK; }
+    mesh_weld(&m, stage_float(S, "weld"));
+    mesh_drop_degenerate(&m);
+    if (m.oom) { mesh_free(&m); return ts_fail(err, TS_EINTERNAL, "%s: out of memory", s->path); }
+    float lo[3], hi[3];
+    mesh_bbox(&m, lo, hi);
+    double ext = 0;
+    for (int k = 0; k < 3; k++) if (hi[k] - lo[k] > ext) ext = hi[k] - lo[k];
+    if (m.nf == 0) snprintf(why, whycap, "%s: no faces left after dropping degenerate ones", s->path);
+    else if (!(ext > 0)) snprintf(why, whycap, "%s: all vertices at one point", s->path);
+    if (why[0]) { mesh_free(&m); return TS_OK; }
+    make_up_y(&m, stage_str(S, "up"));
+    mesh_normalize(&m, 1.0);
+    memset(row, 0, sizeof *row);
+    snprintf(row->id, sizeof row->id, "%s", s->id);
+    snprintf(row->domain, sizeof row->domain, "%s", s->domain);
+    snprintf(row->split, sizeof row->split, "%s", s->split);
+    snprintf(row->source, sizeof row->source, "%s", s->path);
+    rc = meshset_put_mesh(part, row, &m, err);
+    mesh_free(&m);
+    return rc;
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    const char *in = stage_in(S, "meshes"), *out = stage_out(S, "meshes"), *splits = stage_in(S, "splits");
+    if (!fs_is_dir(in)) return ts_fail(err, TS_EINPUT, "input meshes: %s is not a folder", in);
+    shape_list l = {0};
+    char layout[32];
+    int rc = discover(in, stage_str(S, "layout"), stage_str(S, "synset"), stage_str(S, "domain"), &l, layout, err);
+    if (!rc && splits) rc = apply_splits(splits, &l, err);
+    if (!rc && !l.n) rc = ts_fail(err, TS_EINPUT, "%s: no meshes found (layout %s%s%s)", in, layout, *stage_str(S, "synset") ? ", synset " : "", stage_str(S, "synset"));
+    if (rc) { free(l.s); return rc; }
+    char part[PATH_MAX];
+    int resumed = 0;
+    if ((rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err))) { free(l.s); return rc; }
+    tsv_table done = {0}, rej = {0};
+    char rej_path[PATH_MAX + 16];
+    snprintf(rej_path, sizeof rej_path, "%s/rejects.tsv", part);
+    if (resumed && ((rc = meshset_done_load(part, &done, err)) || (rc = tsv_log_load(rej_path, &rej, err)))) { free(l.s); return rc; }
+    if (resumed) fprintf(stderr, "trishift-import: resuming: %zu of %zu shapes already done\n", done.nrows + rej.nrows, l.n);
+    meshset_row *rows = ts_calloc(l.n, sizeof *rows, err);
+    if (!rows) { free(l.s); tsv_free(&done); tsv_free(&rej); return TS_EINTERNAL; }
+    size_t nrows = 0, nrej = rej.nrows, faces = 0;
+    long long max_rej = stage_int(S, "max_rejects");
+    ts_progress pr;
+    progress_begin(&pr, S->progress, "import", "shape", (long)l.n);
+    for (size_t i = 0; i < l.n && !rc; i++) {
+        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", i, l.n); break; }
+        if (tsv_find(&rej, l.s[i].id)) continue;
+        meshset_row *row = &rows[nrows];
+        if (!meshset_done_get(&done, l.s[i].id, row)) {
+            char why[1024] = "";
+            if ((rc = import_one(&l.s[i], S, part, row, why, sizeof why, err))) break;
+            if (why[0]) {
+                fprintf(stderr, "trishift-import: rejected %s: %s\n", l.s[i].id, why);
+                if ((rc = meshset_reject(part, l.s[i].id, l.s[i].path, why, err))) break;
+                if (max_rej >= 0 && (long long)++nrej > max_rej)
+                    rc = ts_fail(err, TS_EINPUT, "%zu shapes rejected, more than max_rejects=%lld (see %s)", nrej, max_rej, rej_path);
+                continue;
+            }
+            if ((rc = meshset_done_append(part, row, err))) break;
+        }
+        faces += row->faces;
+        nrows++;
+        char extra[160];
+        snprintf(extra, sizeof extra, "id=%s", l.s[i].id);
+        progress_update(&pr, (long)i + 1, extra);
+    }
+    if (!rc) {
+        progress_end(&pr, NULL);
+        if (!fs_exists(rej_path)) rc = fs_write_atomic(rej_path, REJECTS_HEADER "\n", strlen(REJECTS_HEADER) + 1, err);
+    }
+    if (!rc && nrows == 0) rc = ts_fail(err, TS_EINPUT, "every one of the %zu shapes was rejected (see %s)", l.n, rej_path);
+    if (!rc) rc = meshset_write_index(part, rows, nrows, err);
+    if (!rc) {
+        meshset_done_remove(part);
+        rc = stage_out_dir_commit(out, part, err);
+    }
+    if (!rc) {
+        metrics_str(&S->metrics, "layout", layout);
+        metrics_int(&S->metrics, "found", (long long)l.n);
+        metrics_int(&S->metrics, "imported", (long long)nrows);
+        metrics_int(&S->metrics, "rejected", (long long)nrej);
+        metrics_num(&S->metrics, "faces_mean", nrows ? (double)faces / (double)nrows : 0);
+        printf("import: %zu shapes (%zu rejected) from %s (%s) into %s\n", nrows, nrej, in, layout, out);
+    }
+    free(rows);
+    free(l.s);
+    tsv_free(&done);
+    tsv_free(&rej);
+    return rc;
+}
+
+int main(int argc, char **argv) {
+    stage_ctx S;
+    ts_err err = {0};
+    int rc = stage_begin(&S, argc, argv, "trishift-import", ts_stage_schema_text, &err);
+    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
+    return stage_finish(&S, rc, &err);
+}

@@ -1,0 +1,197 @@
+/* trishift-sample — occupancy samples per shape into OpenVDB files.
+ *
+ * Point i of shape k comes from the RNG stream (seed, k): the uniform points
+ * first, then the near-surface ones, so the set does not depend on the
+ * thread count. Occupancy is decided per point against the watertight mesh;
+ * points more than two voxels from the surface take the level set's sign,
+ * which agrees there, and the rest are decided exactly by ray parity. */
+#include <limits.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "core/parallel.h"
+#include "core/rng.h"
+#include "core/sha256.h"
+#include "core/stage.h"
+#include "core/tsv.h"
+#include "geom/bvh.h"
+#include "geom/meshset.h"
+#include "geom/surface.h"
+#include "io/vdb.h"
+
+extern const char ts_stage_schema_text[];
+
+#define SAMPLES_HEADER "id\tdomain\tsplit\tfile\tpoints\tinside_fraction\tcounterpart"
+#define CUBE 0.55
+
+typedef struct {
+    const float *p;
+    float *occ;
+    const bvh *b;
+    const vdb_levelset *ls;
+    double near;       /* below this |sdf| the mesh decides */
+    size_t exact[64];  /* per thread */
+} occ_job;
+
+static void occ_range(void *ctx, size_t begin, size_t end, int thread) {
+    occ_job *J = ctx;
+    size_t exact = 0;
+    for (size_t i = begin; i < end; i++) {
+        float s = vdb_levelset_value(J->ls, J->p + 3 * i);
+        if (fabsf(s) > J->near) J->occ[i] = s < 0 ? 1.0f : 0.0f;
+        else { J->occ[i] = (float)bvh_inside(J->b, J->p + 3 * i); exact++; }
+    }
+    if (thread < 64) J->exact[thread] += exact;
+}
+
+static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const char *part, char *row, size_t rowcap, char *why, size_t wcap,
+                      ts_err *err) {
+    mesh m;
+    ts_err e = {0};
+    int rc = meshset_load(in, k, &m, &e);
+    if (rc) { snprintf(why, wcap, "%s", e.msg); return rc == TS_EINTERNAL ? ts_fail(err, rc, "%s", e.msg) : TS_OK; }
+    size_t nu = (size_t)stage_int(S, "uniform"), ns = (size_t)stage_int(S, "near_surface"), n = nu + ns;
+    double sigma = stage_float(S, "sigma"), sigma2 = stage_float(S, "sigma2"), voxel = stage_float(S, "voxel");
+    float *p = ts_malloc((n + 1) * 3 * sizeof *p, err), *occ = ts_malloc((n + 1) * sizeof *occ, err);
+    if (!p || !occ) { free(p); free(occ); mesh_free(&m); return TS_EINTERNAL; }
+    ts_rng r;
+    rng_stream(&r, (uint64_t)stage_int(S, "seed"), hash64_str(meshset_id(in, k)));
+    for (size_t i = 0; i < 3 * nu; i++) p[i] = (float)rng_range(&r, -CUBE, CUBE);
+    if (ns && (rc = surface_sample(&m, ns, &r, p + 3 * nu, NULL, err))) goto out;
+    for (size_t i = nu; i < n; i++) {
+        double s = (sigma2 > 0 && (i - nu) % 2) ? sigma2 : sigma;
+        for (int d = 0; d < 3; d++) {
+            double v = p[3 * i + d] + s * rng_normal(&r);
+            p[3 * i + d] = (float)(v < -CUBE ? -CUBE : v > CUBE ? CUBE : v);
+        }
+    }
+    char msg[512];
+    vdb_levelset *ls = vdb_levelset_new(m.v, m.nv, m.f, m.nf, voxel, 3.0, msg, sizeof msg);
+    if (!ls) { snprintf(why, wcap, "OpenVDB level set: %s", msg); goto out; }
+    bvh b;
+    if ((rc = bvh_build(&b, &m, err))) { vdb_levelset_free(ls); goto out; }
+    occ_job J = {p, occ, &b, ls, 2 * voxel, {0}};
+    ts_parallel_for(n, S->threads, occ_range, &J);
+    size_t inside = 0;
+    for (size_t i = 0; i < nu; i++) inside += occ[i] > 0.5f;
+    const char *id = meshset_id(in, k);
+    char file[300], path[PATH_MAX], tmp[PATH_MAX + 32], su[32], sn[32], sg[32];
+    snprintf(file, sizeof file, "%s.vdb", id);
+    snprintf(path, sizeof path, "%s/%s", part, file);
+    snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
+    snprintf(su, sizeof su, "%zu", nu);
+    snprintf(sn, sizeof sn, "%zu", ns);
+    snprintf(sg, sizeof sg, "%g", sigma);
+    const char *meta[] = {"id", id, "domain", meshset_domain(in, k), "split", meshset_split(in, k), "uniform", su, "near_surface", sn, "sigma", sg,
+                          "frame", "canonical: centred, longest side 1, +Y up, front +Z; points in [-0.55, 0.55]^3"};
+    /* a UUID that is a function of the shape and the params, not random */
+    char uuid[40], hex[65], key[512];
+    snprintf(key, sizeof key, "%s|%zu|%zu|%.17g|%.17g|%.17g|%lld", id, nu, ns, sigma, sigma2, voxel, stage_int(S, "seed"));
+    sha256_hex(key, strlen(key), hex);
+    snprintf(uuid, sizeof uuid, "%.8s-%.4s-%.4s-%.4s-%.12s", hex, hex + 8, hex + 12, hex + 16, hex + 20);
+    if (vdb_write_samples(tmp, ls, p, occ, n, meta, 7, uuid, msg, sizeof msg)) {
+        unlink(tmp);
+        rc = ts_fail(err, TS_EINTERNAL, "%s: writing samples: %s", path, msg);
+    } else {
+        fs_fsync_path(tmp);
+        rc = fs_rename_durable(tmp, path, err);
+    }
+    bvh_free(&b);
+    vdb_levelset_free(ls);
+    if (!rc) {
+        const char *cp = in->c_counterpart >= 0 ? in->t.rows[k][in->c_counterpart] : "-";
+        snprintf(row, rowcap, "%s\t%s\t%s\t%s\t%zu\t%.6f\t%s", id, meshset_domain(in, k), meshset_split(in, k), file, n,
+                 nu ? (double)inside / (double)nu : 0, cp);
+    }
+out:
+    free(p);
+    free(occ);
+    mesh_free(&m);
+    return rc;
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    meshset in;
+    int rc = meshset_open(&in, stage_in(S, "meshes"), err);
+    if (rc) return rc;
+    if (stage_int(S, "uniform") + stage_int(S, "near_surface") == 0) { meshset_close(&in); return ts_fail(err, TS_EINPUT, "uniform and near_surface are both 0"); }
+    size_t n = meshset_count(&in);
+    const char *out = stage_out(S, "samples");
+    char part[PATH_MAX], done_path[PATH_MAX + 16], rej_path[PATH_MAX + 16];
+    int resumed = 0;
+    if ((rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err))) { meshset_close(&in); return rc; }
+    snprintf(done_path, sizeof done_path, "%s/.done.tsv", part);
+    snprintf(rej_path, sizeof rej_path, "%s/rejects.tsv", part);
+    tsv_table done = {0}, rej = {0};
+    if (resumed && ((rc = tsv_log_load(done_path, &done, err)) || (rc = tsv_log_load(rej_path, &rej, err)))) { meshset_close(&in); return rc; }
+    if (resumed) fprintf(stderr, "trishift-sample: resuming: %zu of %zu shapes already done\n", done.nrows + rej.nrows, n);
+    fs_atomic idx;
+    char idx_path[PATH_MAX + 16];
+    snprintf(idx_path, sizeof idx_path, "%s/index.tsv", part);
+    long long max_rej = stage_int(S, "max_rejects");
+    size_t nrej = rej.nrows, nrows = 0;
+    char **lines = ts_calloc(n + 1, sizeof *lines, err);
+    if (!lines) rc = TS_EINTERNAL;
+    ts_progress pr;
+    progress_begin(&pr, S->progress, "sample", "shape", (long)n);
+    for (size_t k = 0; k < n && !rc; k++) {
+        const char *id = meshset_id(&in, k);
+        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", k, n); break; }
+        if (tsv_find(&rej, id)) continue;
+        char row[2048], why[1024] = "";
+        char **d = tsv_find(&done, id);
+        if (d) {
+            size_t used = 0;
+            for (size_t c = 0; c < done.ncols; c++) used += (size_t)snprintf(row + used, sizeof row - used, "%s%s", c ? "\t" : "", d[c]);
+        } else {
+            if ((rc = sample_one(&in, k, S, part, row, sizeof row, why, sizeof why, err))) break;
+            if (why[0]) {
+                fprintf(stderr, "trishift-sample: rejected %s: %s\n", id, why);
+                if ((rc = meshset_reject(part, id, in.t.rows[k][in.c_file], why, err))) break;
+                if (max_rej >= 0 && (long long)++nrej > max_rej) rc = ts_fail(err, TS_EINPUT, "%zu shapes rejected, more than max_rejects=%lld", nrej, max_rej);
+                continue;
+            }
+            if ((rc = tsv_log_append(done_path, SAMPLES_HEADER, row, err))) break;
+        }
+        lines[nrows++] = ts_strdup(row);
+        char extra[200];
+        snprintf(extra, sizeof extra, "id=%s", id);
+        progress_update(&pr, (long)k + 1, extra);
+    }
+    if (!rc) progress_end(&pr, NULL);
+    if (!rc && !nrows) rc = ts_fail(err, TS_EINPUT, "every one of the %zu shapes was rejected (see %s)", n, rej_path);
+    if (!rc && !fs_exists(rej_path)) rc = fs_write_atomic(rej_path, REJECTS_HEADER "\n", strlen(REJECTS_HEADER) + 1, err);
+    if (!rc && !(rc = fs_atomic_open(&idx, idx_path, err))) {
+        fprintf(idx.f, "%s\n", SAMPLES_HEADER);
+        for (size_t i = 0; i < nrows; i++) fprintf(idx.f, "%s\n", lines[i]);
+        rc = fs_atomic_commit(&idx, err);
+    }
+    if (!rc) {
+        remove(done_path);
+        rc = stage_out_dir_commit(out, part, err);
+    }
+    if (!rc) {
+        metrics_int(&S->metrics, "shapes", (long long)nrows);
+        metrics_int(&S->metrics, "rejected", (long long)nrej);
+        metrics_int(&S->metrics, "points_per_shape", stage_int(S, "uniform") + stage_int(S, "near_surface"));
+        printf("sample: %zu shapes sampled (%zu rejected) in %s\n", nrows, nrej, out);
+    }
+    for (size_t i = 0; lines && i < nrows; i++) free(lines[i]);
+    free(lines);
+    tsv_free(&done);
+    tsv_free(&rej);
+    meshset_close(&in);
+    return rc;
+}
+
+int main(int argc, char **argv) {
+    stage_ctx S;
+    ts_err err = {0};
+    int rc = stage_begin(&S, argc, argv, "trishift-sample", ts_stage_schema_text, &err);
+    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
+    return stage_finish(&S, rc, &err);
+}

@@ -1,0 +1,204 @@
+/* trishift-watertight — closed, oriented, manifold meshes through OpenVDB.
+ *
+ * Each output is verified before it is kept: closed, edge-manifold,
+ * consistently oriented, positive volume; and no part of the input lost:
+ * every input surface sample lies inside the output solid or within
+ * offset + 2 voxels of its surface. The one-sided Chamfer distance is the
+ * mean squared distance from the input samples to the output surface, over
+ * the samples of the visible surface (internal faces deep inside the solid
+ * left out); for an offset of r it is about r². Resumable. */
+#include <limits.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/fsutil.h"
+#include "core/progress.h"
+#include "core/rng.h"
+#include "core/stage.h"
+#include "core/tsv.h"
+#include "geom/bvh.h"
+#include "geom/meshops.h"
+#include "geom/meshset.h"
+#include "geom/surface.h"
+#include "io/vdb.h"
+
+extern const char ts_stage_schema_text[];
+
+#define REPORT_HEADER "id\tfaces_in\tfaces_out\tcomponents_in\tcomponents_out\tgenus\tvolume\tchamfer_in_out\tmax_distance\tlost_fraction\tseconds"
+
+typedef struct {
+    size_t faces_in, faces_out, comp_in, comp_out;
+    long genus;
+    double volume, chamfer, max_dist, lost, seconds;
+} report;
+
+/* Measures how well `out` covers `in`; fills r. */
+static int measure(const mesh *in, const mesh *out, const stage_ctx *S, uint64_t stream, double reach, report *r, ts_err *err) {
+    size_t n = (size_t)stage_int(S, "check_points");
+    float *p = ts_malloc(n * 3 * sizeof *p, err);
+    if (!p) return TS_EINTERNAL;
+    ts_rng rng;
+    rng_stream(&rng, (uint64_t)stage_int(S, "seed"), stream);
+    int rc = surface_sample(in, n, &rng, p, NULL, err);
+    bvh b;
+    if (!rc) rc = bvh_build(&b, out, err);
+    if (rc) { free(p); return rc; }
+    double sum = 0, maxd = 0;
+    size_t outside = 0, lost = 0;
+    for (size_t i = 0; i < n; i++) {
+        double d2 = bvh_distance2(&b, p + 3 * i, NULL), d = sqrt(d2);
+        int inside = bvh_inside(&b, p + 3 * i);
+        if (inside && d > reach) continue; /* internal faces, deep inside the solid */
+        outside++;
+        sum += d2;
+        if (d > maxd) maxd = d;
+        if (!inside && d > reach) lost++;
+    }
+    bvh_free(&b);
+    free(p);
+    r->chamfer = outside ? sum / (double)outside : 0;
+    r->max_dist = maxd;
+    r->lost = (double)lost / (double)n;
+    return TS_OK;
+}
+
+/* Returns TS_OK with why[0] set when the shape is rejected. */
+static int process(const meshset *in, size_t i, const stage_ctx *S, const char *part, meshset_row *row, report *rep, char *why, size_t wcap,
+                   ts_err *err) {
+    mesh m;
+    ts_err e = {0};
+    double t0 = ts_now();
+    int rc = meshset_load(in, i, &m, &e);
+    if (rc) { snprintf(why, wcap, "%s", e.msg); return rc == TS_EINTERNAL ? ts_fail(err, rc, "%s", e.msg) : TS_OK; }
+    double voxel = stage_float(S, "voxel"), offset = stage_float(S, "offset") * voxel;
+    vdb_mesh vm;
+    char msg[512];
+    if (vdb_watertight(m.v, m.nv, m.f, m.nf, voxel, offset, stage_float(S, "adaptivity"), &vm, msg, sizeof msg)) {
+        snprintf(why, wcap, "OpenVDB: %s", msg);
+        mesh_free(&m);
+        return TS_OK;
+    }
+    mesh w;
+    mesh_init(&w);
+    w.v = vm.v; w.f = vm.f; w.nv = w.capv = vm.nv; w.nf = w.capf = vm.nf;
+    mesh_drop_degenerate(&w);
+    mesh_topology t;
+    mesh_topology_of(&w, &t);
+    memset(rep, 0, sizeof *rep);
+    rep->faces_in = m.nf;
+    rep->faces_out = w.nf;
+    rep->comp_in = mesh_components(&m, NULL);
+    rep->comp_out = t.components;
+    rep->genus = t.genus;
+    rep->volume = t.volume;
+    if (!t.closed) snprintf(why, wcap, "output not closed (%zu boundary edges)", t.boundary_edges);
+    else if (!t.manifold) snprintf(why, wcap, "output not manifold (%zu edges with more than two faces)", t.nonmanifold_edges);
+    else if (!t.oriented) snprintf(why, wcap, "output not consistently oriented (%zu edges)", t.misoriented_edges);
+    else if (!(t.volume > 0)) snprintf(why, wcap, "output has non-positive volume %g", t.volume);
+    if (!why[0]) {
+        rc = measure(&m, &w, S, (uint64_t)i, offset + 2 * voxel, rep, err);
+        if (!rc && rep->lost > 0)
+            snprintf(why, wcap, "%.2f%% of the input surface is farther than %.3g from the output (a part was lost)", 100 * rep->lost, offset + 2 * voxel);
+    }
+    rep->seconds = ts_now() - t0;
+    if (!rc && !why[0]) {
+        memset(row, 0, sizeof *row);
+        tsv_table *tt = (tsv_table *)&in->t;
+        char **cells = tt->rows[i];
+        snprintf(row->id, sizeof row->id, "%s", cells[in->c_id]);
+        snprintf(row->domain, sizeof row->domain, "%s", cells[in->c_domain]);
+        snprintf(row->split, sizeof row->split, "%s", meshset_split(in, i));
+        snprintf(row->counterpart, sizeof row->counterpart, "%s", in->c_counterpart >= 0 ? cells[in->c_counterpart] : "-");
+        snprintf(row->source, sizeof row->source, "watertight:%s", cells[in->c_file]);
+        rc = meshset_put_mesh(part, row, &w, err);
+    }
+    mesh_free(&w);
+    mesh_free(&m);
+    return rc;
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    meshset in;
+    int rc = meshset_open(&in, stage_in(S, "meshes"), err);
+    if (rc) return rc;
+    size_t n = meshset_count(&in);
+    const char *out = stage_out(S, "meshes");
+    char part[PATH_MAX], rep_path[PATH_MAX + 16], rej_path[PATH_MAX + 16];
+    int resumed = 0;
+    if ((rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err))) { meshset_close(&in); return rc; }
+    snprintf(rep_path, sizeof rep_path, "%s/report.tsv", part);
+    snprintf(rej_path, sizeof rej_path, "%s/rejects.tsv", part);
+    tsv_table done = {0}, rej = {0};
+    if (resumed && ((rc = meshset_done_load(part, &done, err)) || (rc = tsv_log_load(rej_path, &rej, err)))) { meshset_close(&in); return rc; }
+    if (resumed) fprintf(stderr, "trishift-watertight: resuming: %zu of %zu shapes already done\n", done.nrows + rej.nrows, n);
+    meshset_row *rows = ts_calloc(n + 1, sizeof *rows, err);
+    if (!rows) rc = TS_EINTERNAL;
+    size_t nrows = 0, nrej = rej.nrows;
+    long long max_rej = stage_int(S, "max_rejects");
+    double cham_sum = 0, sec_sum = 0, cham_max = 0;
+    ts_progress pr;
+    progress_begin(&pr, S->progress, "watertight", "shape", (long)n);
+    for (size_t i = 0; i < n && !rc; i++) {
+        const char *id = meshset_id(&in, i);
+        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", i, n); break; }
+        if (tsv_find(&rej, id)) continue;
+        meshset_row *row = &rows[nrows];
+        if (!meshset_done_get(&done, id, row)) {
+            char why[1024] = "";
+            report r;
+            if ((rc = process(&in, i, S, part, row, &r, why, sizeof why, err))) break;
+            if (why[0]) {
+                fprintf(stderr, "trishift-watertight: rejected %s: %s\n", id, why);
+                if ((rc = meshset_reject(part, id, in.t.rows[i][in.c_file], why, err))) break;
+                if (max_rej >= 0 && (long long)++nrej > max_rej)
+                    rc = ts_fail(err, TS_EINPUT, "%zu shapes rejected, more than max_rejects=%lld (see %s)", nrej, max_rej, rej_path);
+                continue;
+            }
+            char line[1024];
+            snprintf(line, sizeof line, "%s\t%zu\t%zu\t%zu\t%zu\t%ld\t%.6g\t%.6g\t%.6g\t%.6g\t%.3f", id, r.faces_in, r.faces_out, r.comp_in,
+                     r.comp_out, r.genus, r.volume, r.chamfer, r.max_dist, r.lost, r.seconds);
+            if ((rc = tsv_log_append(rep_path, REPORT_HEADER, line, err)) || (rc = meshset_done_append(part, row, err))) break;
+            cham_sum += r.chamfer;
+            sec_sum += r.seconds;
+            if (r.chamfer > cham_max) cham_max = r.chamfer;
+        }
+        nrows++;
+        char extra[200];
+        snprintf(extra, sizeof extra, "id=%s", id);
+        progress_update(&pr, (long)i + 1, extra);
+    }
+    if (!rc) progress_end(&pr, NULL);
+    if (!rc && nrows == 0) rc = ts_fail(err, TS_EINPUT, "every one of the %zu shapes was rejected (see %s)", n, rej_path);
+    if (!rc && !fs_exists(rej_path)) rc = fs_write_atomic(rej_path, REJECTS_HEADER "\n", strlen(REJECTS_HEADER) + 1, err);
+    if (!rc && !fs_exists(rep_path)) rc = fs_write_atomic(rep_path, REPORT_HEADER "\n", strlen(REPORT_HEADER) + 1, err);
+    if (!rc) rc = meshset_write_index(part, rows, nrows, err);
+    if (!rc) {
+        meshset_done_remove(part);
+        rc = stage_out_dir_commit(out, part, err);
+    }
+    if (!rc) {
+        size_t fresh = nrows - done.nrows;
+        metrics_int(&S->metrics, "shapes", (long long)nrows);
+        metrics_int(&S->metrics, "rejected", (long long)nrej);
+        metrics_num(&S->metrics, "voxel", stage_float(S, "voxel"));
+        metrics_num(&S->metrics, "chamfer_in_out_mean", fresh ? cham_sum / (double)fresh : 0);
+        metrics_num(&S->metrics, "chamfer_in_out_max", cham_max);
+        metrics_num(&S->metrics, "seconds_per_shape", fresh ? sec_sum / (double)fresh : 0);
+        printf("watertight: %zu shapes closed (%zu rejected) in %s\n", nrows, nrej, out);
+    }
+    free(rows);
+    tsv_free(&done);
+    tsv_free(&rej);
+    meshset_close(&in);
+    return rc;
+}
+
+int main(int argc, char **argv) {
+    stage_ctx S;
+    ts_err err = {0};
+    int rc = stage_begin(&S, argc, argv, "trishift-watertight", ts_stage_schema_text, &err);
+    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
+    return stage_finish(&S, rc, &err);
+}
