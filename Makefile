@@ -16,7 +16,7 @@ LDFLAGS := $(if $(SAN),$(SANFLAGS))
 LIBS := -lyaml -lm
 
 # Debian packages the build, the tests and the later stages need.
-DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libhdf5-dev libopenvdb-dev libyaml-dev libsqlite3-dev \
+DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3
 
 STAGES := synth import watertight sample
@@ -42,7 +42,7 @@ UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
 BENCH_BINS := $(patsubst tests/bench/%.c,$(BUILD)/bench/%,$(BENCH_SRC))
 STAGE_BINS := $(patsubst %,$(BIN)/trishift-%,$(STAGES))
 
-.PHONY: all build deps test demo bench clean
+.PHONY: all build deps test demo bench fuzz clean
 all: build
 build: $(BIN)/trishift $(STAGE_BINS) $(UNIT_BINS) $(BENCH_BINS)
 
@@ -112,6 +112,27 @@ demo: deps
 bench: deps
 	@$(MAKE) --no-print-directory build
 	@BUILD=$(BUILD) bash tests/bench.sh $(BENCH)
+
+# Fuzzing (separate from make test): libFuzzer with ASan, one binary per mesh
+# reader and one for the YAML loader, each run FUZZ_SECONDS on the corpus.
+FUZZ_SECONDS ?= 60
+FUZZ_FLAGS := -fsanitize=fuzzer,address,undefined -g -O1 -std=c11 -D_GNU_SOURCE -Istages/lib
+FUZZ_LIBSRC := $(GEOM_SRC) $(CORE_SRC)
+fuzz: deps
+	@command -v clang >/dev/null || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq clang)
+	@mkdir -p build/fuzz
+	@set -e; for f in obj off ply stl; do \
+	  F=$$(echo $$f | tr a-z A-Z); \
+	  clang $(FUZZ_FLAGS) -DFUZZ_FORMAT=MESH_FMT_$$F tests/fuzz/fuzz_mesh.c $(FUZZ_LIBSRC) -lyaml -lm -o build/fuzz/fuzz_$$f; \
+	  rm -rf build/fuzz/corpus_$$f; mkdir -p build/fuzz/corpus_$$f; \
+	  cp tests/data/meshes/good/*.$$f tests/data/meshes/bad/*.$$f build/fuzz/corpus_$$f/ 2>/dev/null || true; \
+	  echo "fuzz: $$f reader for $(FUZZ_SECONDS) s"; \
+	  build/fuzz/fuzz_$$f -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=2048 -artifact_prefix=build/fuzz/crash_$$f- build/fuzz/corpus_$$f 2>&1 | tail -1; \
+	done
+	@clang $(FUZZ_FLAGS) tests/fuzz/fuzz_yaml.c $(FUZZ_LIBSRC) -lyaml -lm -o build/fuzz/fuzz_yaml
+	@rm -rf build/fuzz/corpus_yaml; mkdir -p build/fuzz/corpus_yaml; cp pipelines/*.yaml schemas/stages/*.yaml tests/data/bad-pipelines/*.yaml build/fuzz/corpus_yaml/
+	@echo "fuzz: YAML loader for $(FUZZ_SECONDS) s"
+	@build/fuzz/fuzz_yaml -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=2048 -artifact_prefix=build/fuzz/crash_yaml- build/fuzz/corpus_yaml 2>&1 | tail -1
 
 clean:
 	rm -rf build bin
