@@ -109,7 +109,13 @@ demo: deps
 	$(BIN)/trishift run pipelines/demo.yaml
 	@echo "demo: outputs are listed above; 'bin/trishift status pipelines/demo.yaml' shows each step"
 
+# Peers for make bench: Debian's Python with the libraries it compares against.
+BENCH_PKGS := python3-numpy python3-scipy python3-skimage python3-h5py python3-torch
 bench: deps
+	@missing=$$(for p in $(BENCH_PKGS); do \
+	    dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null | grep -q 'install ok installed' || echo $$p; done); \
+	if [ -n "$$missing" ]; then echo "bench: installing:" $$missing; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; fi
 	@$(MAKE) --no-print-directory build
 	@BUILD=$(BUILD) bash tests/bench.sh $(BENCH)
 
@@ -127,12 +133,12 @@ fuzz: deps
 	  rm -rf build/fuzz/corpus_$$f; mkdir -p build/fuzz/corpus_$$f; \
 	  cp tests/data/meshes/good/*.$$f tests/data/meshes/bad/*.$$f build/fuzz/corpus_$$f/ 2>/dev/null || true; \
 	  echo "fuzz: $$f reader for $(FUZZ_SECONDS) s"; \
-	  build/fuzz/fuzz_$$f -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=2048 -artifact_prefix=build/fuzz/crash_$$f- build/fuzz/corpus_$$f 2>&1 | tail -1; \
+	  build/fuzz/fuzz_$$f -max_total_time=$(FUZZ_SECONDS) -timeout=10 -rss_limit_mb=2048 -artifact_prefix=build/fuzz/crash_$$f- build/fuzz/corpus_$$f 2>&1 | tail -1; \
 	done
 	@clang $(FUZZ_FLAGS) tests/fuzz/fuzz_yaml.c $(FUZZ_LIBSRC) -lyaml -lm -o build/fuzz/fuzz_yaml
 	@rm -rf build/fuzz/corpus_yaml; mkdir -p build/fuzz/corpus_yaml; cp pipelines/*.yaml schemas/stages/*.yaml tests/data/bad-pipelines/*.yaml build/fuzz/corpus_yaml/
 	@echo "fuzz: YAML loader for $(FUZZ_SECONDS) s"
-	@build/fuzz/fuzz_yaml -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=2048 -artifact_prefix=build/fuzz/crash_yaml- build/fuzz/corpus_yaml 2>&1 | tail -1
+	@build/fuzz/fuzz_yaml -max_total_time=$(FUZZ_SECONDS) -timeout=10 -rss_limit_mb=2048 -artifact_prefix=build/fuzz/crash_yaml- build/fuzz/corpus_yaml 2>&1 | tail -1
 
 clean:
 	rm -rf build bin

@@ -1,9 +1,13 @@
 # The demo pipeline: what exists so far, grown stage by stage.
+# Procedural furniture -> closed meshes -> occupancy samples for the
+# armchair -> armless chair translation (and tables for chair <-> table).
 pipeline: demo
 description: procedural furniture for the armchair -> armless chair translation
 vars:
   count: 24
   seed: 1
+  voxel: 0.0078125   # 1/128 of the frame; the paper's scale is 1/256
+  points: 20000      # per kind (uniform, near surface); paper: 250000
 steps:
   armchairs:
     stage: synth
@@ -14,3 +18,13 @@ steps:
   tables:
     stage: synth
     params: {kind: table, count: 12, seed: "${seed}", counterparts: true}
+  tight_armchairs: {stage: watertight, in: {meshes: armchairs.meshes}, params: {voxel: "${voxel}"}}
+  tight_armless:   {stage: watertight, in: {meshes: armless.meshes}, params: {voxel: "${voxel}"}}
+  samples_armchairs:
+    stage: sample
+    in: {meshes: tight_armchairs.meshes}
+    params: {uniform: "${points}", near_surface: "${points}", voxel: "${voxel}", seed: "${seed}"}
+  samples_armless:
+    stage: sample
+    in: {meshes: tight_armless.meshes}
+    params: {uniform: "${points}", near_surface: "${points}", voxel: "${voxel}", seed: "${seed}"}

@@ -151,6 +151,26 @@ static void test_chamfer(void) {
     CHECK("k-d tree nearest equals brute force", same, "see above");
     double ct = chamfer_one_sided_tree(a, na, &t), cb = chamfer_one_sided_brute(a, na, b, nb);
     CHECK_NEAR("chamfer: tree equals brute", ct, cb, 1e-9 * cb);
+    /* the vector loop's tails: query counts off the row block, clouds off the lane width */
+    int tails_ok = 1;
+    size_t sizes[][2] = {{1, 1}, {5, 17}, {3, 33}, {7, 2}};
+    for (int k = 0; k < 4; k++) {
+        size_t qa = sizes[k][0], qb = sizes[k][1];
+        double naive = 0;
+        for (size_t i = 0; i < qa; i++) {
+            float best = 1e30f;
+            for (size_t j = 0; j < qb; j++) {
+                float dx = a[3 * i] - b[3 * j], dy = a[3 * i + 1] - b[3 * j + 1], dz = a[3 * i + 2] - b[3 * j + 2];
+                float dd = dx * dx + dy * dy + dz * dz;
+                if (dd < best) best = dd;
+            }
+            naive += best;
+        }
+        naive /= (double)qa;
+        double got = chamfer_one_sided_brute(a, qa, b, qb);
+        if (fabs(got - naive) > 1e-6 * naive) { tails_ok = 0; printf("  %zu x %zu: %g vs %g\n", qa, qb, got, naive); }
+    }
+    CHECK("brute chamfer at sizes off the vector width", tails_ok, "see above");
     kd_free(&t);
     free(a);
     free(b);

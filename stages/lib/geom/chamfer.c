@@ -1,6 +1,7 @@
 #include "geom/chamfer.h"
 
 #include <float.h>
+#include <immintrin.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -8,24 +9,77 @@
 /* Clouds up to this many point pairs go through the brute loop. */
 #define BRUTE_PAIRS (1u << 23)
 
-__attribute__((target_clones("avx512f", "avx2", "default")))
-double chamfer_one_sided_brute(const float *a, size_t na, const float *b, size_t nb) {
-    /* structure of arrays so the inner loop is a plain vector min */
-    float *bx = malloc((nb + 16) * 3 * sizeof(float));
-    if (!bx) return NAN;
-    float *by = bx + nb + 16, *bz = by + nb + 16;
-    for (size_t j = 0; j < nb; j++) { bx[j] = b[3 * j]; by[j] = b[3 * j + 1]; bz[j] = b[3 * j + 2]; }
-    double sum = 0;
-    for (size_t i = 0; i < na; i++) {
-        float x = a[3 * i], y = a[3 * i + 1], z = a[3 * i + 2], best = FLT_MAX;
-        for (size_t j = 0; j < nb; j++) {
-            float dx = bx[j] - x, dy = by[j] - y, dz = bz[j] - z;
-            float d = dx * dx + dy * dy + dz * dz;
-            best = d < best ? d : best;
+/* 16 lanes: one AVX-512 register, two AVX2 ones, four SSE ones. */
+typedef float v16f __attribute__((vector_size(64)));
+typedef int32_t v16i __attribute__((vector_size(64)));
+#define LANES 16
+#define ROWS 4 /* query points per pass over b: each load of b serves four */
+
+/* best[r] = lane-wise min over the vectors of b of |b - q[r]|^2. The
+ * AVX-512 path uses vminps; the portable one a compare and a blend. */
+__attribute__((target("avx512f"))) static void brute_rows_avx512(const v16f *vx, const v16f *vy, const v16f *vz, size_t nv, const v16f *qx,
+                                                                 const v16f *qy, const v16f *qz, v16f *best) {
+    __m512 b0 = (__m512)best[0], b1 = (__m512)best[1], b2 = (__m512)best[2], b3 = (__m512)best[3];
+    for (size_t j = 0; j < nv; j++) {
+        v16f x = vx[j], y = vy[j], z = vz[j];
+#define ROW(r, acc)                                                         \
+        {                                                                   \
+            v16f dx = x - qx[r], dy = y - qy[r], dz = z - qz[r];            \
+            acc = _mm512_min_ps(acc, (__m512)(dx * dx + dy * dy + dz * dz)); \
         }
-        sum += best;
+        ROW(0, b0) ROW(1, b1) ROW(2, b2) ROW(3, b3)
+#undef ROW
     }
-    free(bx);
+    best[0] = (v16f)b0, best[1] = (v16f)b1, best[2] = (v16f)b2, best[3] = (v16f)b3;
+}
+
+__attribute__((target_clones("avx2", "default"))) static void brute_rows_generic(const v16f *vx, const v16f *vy, const v16f *vz, size_t nv,
+                                                                                 const v16f *qx, const v16f *qy, const v16f *qz, v16f *best) {
+    for (size_t j = 0; j < nv; j++) {
+        v16f x = vx[j], y = vy[j], z = vz[j];
+        for (int r = 0; r < ROWS; r++) {
+            v16f dx = x - qx[r], dy = y - qy[r], dz = z - qz[r];
+            v16f d = dx * dx + dy * dy + dz * dz;
+            v16i lt = d < best[r]; /* all ones where closer */
+            best[r] = (v16f)(((v16i)d & lt) | ((v16i)best[r] & ~lt));
+        }
+    }
+}
+
+static void brute_rows(const v16f *vx, const v16f *vy, const v16f *vz, size_t nv, const v16f *qx, const v16f *qy, const v16f *qz, v16f *best) {
+    if (__builtin_cpu_supports("avx512f")) brute_rows_avx512(vx, vy, vz, nv, qx, qy, qz, best);
+    else brute_rows_generic(vx, vy, vz, nv, qx, qy, qz, best);
+}
+
+double chamfer_one_sided_brute(const float *a, size_t na, const float *b, size_t nb) {
+    /* b as structure of arrays, padded to whole vectors with far-away points */
+    size_t nbp = (nb + LANES - 1) / LANES * LANES;
+    v16f *soa = aligned_alloc(64, 3 * (nbp ? nbp : LANES) * sizeof(float));
+    if (!soa) return NAN;
+    float *bx = (float *)soa, *by = bx + nbp, *bz = by + nbp;
+    for (size_t j = 0; j < nbp; j++) {
+        int real = j < nb;
+        bx[j] = real ? b[3 * j] : 1e18f;
+        by[j] = real ? b[3 * j + 1] : 1e18f;
+        bz[j] = real ? b[3 * j + 2] : 1e18f;
+    }
+    const v16f *vx = (const v16f *)bx, *vy = (const v16f *)by, *vz = (const v16f *)bz;
+    size_t nv = nbp / LANES;
+    double sum = 0;
+    for (size_t i0 = 0; i0 < na; i0 += ROWS) {
+        v16f qx[ROWS], qy[ROWS], qz[ROWS], best[ROWS];
+        for (int r = 0; r < ROWS; r++) {
+            size_t i = i0 + r < na ? i0 + r : na - 1;
+            for (int l = 0; l < LANES; l++) { qx[r][l] = a[3 * i]; qy[r][l] = a[3 * i + 1]; qz[r][l] = a[3 * i + 2]; best[r][l] = FLT_MAX; }
+        }
+        brute_rows(vx, vy, vz, nv, qx, qy, qz, best);
+        for (int r = 0; r < ROWS && i0 + r < na; r++) {
+            float m = best[r][0];
+            for (int l = 1; l < LANES; l++) m = best[r][l] < m ? best[r][l] : m;
+            sum += m;
+        }
+    }
+    free(soa);
     return na ? sum / (double)na : 0;
 }
 

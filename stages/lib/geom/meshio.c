@@ -296,7 +296,7 @@ static int read_ply(mesh *m, const char *name, const char *data, size_t len, ts_
         long long min = 0;
         for (int k = 0; k < elems[i].nprops; k++)
             min += elems[i].props[k].count_type ? (long long)ply_size(elems[i].props[k].count_type) : (long long)ply_size(elems[i].props[k].type);
-        if (fmt == 0) min = elems[i].nprops * 2;
+        if (fmt == 0) min = elems[i].nprops ? elems[i].nprops * 2 : 1; /* every ASCII item is a line */
         if (min > 0 && elems[i].count > (long long)body / min + 1)
             return ts_fail(err, TS_EINPUT, "%s: element %s claims %lld items, more than the %zu-byte body can hold", name, elems[i].name, elems[i].count, body);
     }
@@ -318,6 +318,7 @@ static int read_ply(mesh *m, const char *name, const char *data, size_t len, ts_
         if (is_v && (ix < 0 || iy < 0 || iz < 0)) { rc = ts_fail(err, TS_EINPUT, "%s: vertex element lacks x, y or z", name); break; }
         if (is_f && ii < 0) { rc = ts_fail(err, TS_EINPUT, "%s: face element lacks vertex_indices", name); break; }
         if (is_v) nv_total = e->count;
+        if (e->nprops == 0 && fmt != 0) continue; /* binary items without properties occupy no bytes */
         for (long long item = 0; item < e->count && !rc; item++) {
             double xyz[3] = {0, 0, 0};
             size_t n = 0;

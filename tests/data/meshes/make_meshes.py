@@ -69,4 +69,6 @@ b("short-binary.stl", b" " * 80 + struct.pack("<I", 1000) + b"\0" * 100, "not an
 b("four-vertex-facet.stl", "solid x\nfacet normal 0 0 0\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nvertex 1 1 0\nendloop\nendfacet\nendsolid\n", "line 7: more than 3 vertices in a facet")
 b("unknown-format.xyz", "0 0 0\n", "unknown mesh format")
 b("empty.ply", "", "wrong magic")
+# found by fuzzing: items without properties take no bytes, so the count is no bound on the work
+b("propertyless-element.ply", "ply\nformat binary_little_endian 1.0\nelement junk 2000000000\nend_header\n".encode(), "no vertices", "wb")
 w("bad/EXPECT.tsv", "file\tmessage\n" + "".join("%s\t%s\n" % x for x in bad))
