@@ -12,6 +12,7 @@
 #include <string.h>
 #include <strings.h>
 
+#include "core/rejects.h"
 #include "core/fsutil.h"
 #include "core/stage.h"
 #include "core/tsv.h"
@@ -233,29 +234,25 @@ static int run(stage_ctx *S, ts_err *err) {
     char part[PATH_MAX];
     int resumed = 0;
     if ((rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err))) { free(l.s); return rc; }
-    tsv_table done = {0}, rej = {0};
-    char rej_path[PATH_MAX + 16];
-    snprintf(rej_path, sizeof rej_path, "%s/rejects.tsv", part);
-    if (resumed && ((rc = meshset_done_load(part, &done, err)) || (rc = tsv_log_load(rej_path, &rej, err)))) { free(l.s); return rc; }
-    if (resumed) fprintf(stderr, "trishift-import: resuming: %zu of %zu shapes already done\n", done.nrows + rej.nrows, l.n);
+    tsv_table done = {0};
+    rejects rej;
+    if ((rc = rejects_begin(&rej, "trishift-import", part, resumed, stage_int(S, "max_rejects"), err)) ||
+        (resumed && (rc = meshset_done_load(part, &done, err)))) { free(l.s); rejects_free(&rej); return rc; }
+    if (resumed) fprintf(stderr, "trishift-import: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, l.n);
     meshset_row *rows = ts_calloc(l.n, sizeof *rows, err);
-    if (!rows) { free(l.s); tsv_free(&done); tsv_free(&rej); return TS_EINTERNAL; }
-    size_t nrows = 0, nrej = rej.nrows, faces = 0;
-    long long max_rej = stage_int(S, "max_rejects");
+    if (!rows) { free(l.s); tsv_free(&done); rejects_free(&rej); return TS_EINTERNAL; }
+    size_t nrows = 0, faces = 0;
     ts_progress pr;
     progress_begin(&pr, S->progress, "import", "shape", (long)l.n);
     for (size_t i = 0; i < l.n && !rc; i++) {
         if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", i, l.n); break; }
-        if (tsv_find(&rej, l.s[i].id)) continue;
+        if (rejects_earlier(&rej, l.s[i].id)) continue;
         meshset_row *row = &rows[nrows];
         if (!meshset_done_get(&done, l.s[i].id, row)) {
             char why[1024] = "";
             if ((rc = import_one(&l.s[i], S, part, row, why, sizeof why, err))) break;
             if (why[0]) {
-                fprintf(stderr, "trishift-import: rejected %s: %s\n", l.s[i].id, why);
-                if ((rc = meshset_reject(part, l.s[i].id, l.s[i].path, why, err))) break;
-                if (max_rej >= 0 && (long long)++nrej > max_rej)
-                    rc = ts_fail(err, TS_EINPUT, "%zu shapes rejected, more than max_rejects=%lld (see %s)", nrej, max_rej, rej_path);
+                rc = rejects_add(&rej, l.s[i].id, l.s[i].path, why, err);
                 continue;
             }
             if ((rc = meshset_done_append(part, row, err))) break;
@@ -266,11 +263,8 @@ static int run(stage_ctx *S, ts_err *err) {
         snprintf(extra, sizeof extra, "id=%s", l.s[i].id);
         progress_update(&pr, (long)i + 1, extra);
     }
-    if (!rc) {
-        progress_end(&pr, NULL);
-        if (!fs_exists(rej_path)) rc = fs_write_atomic(rej_path, REJECTS_HEADER "\n", strlen(REJECTS_HEADER) + 1, err);
-    }
-    if (!rc && nrows == 0) rc = ts_fail(err, TS_EINPUT, "every one of the %zu shapes was rejected (see %s)", l.n, rej_path);
+    if (!rc) progress_end(&pr, NULL);
+    if (!rc) rc = rejects_finish(&rej, nrows, l.n, err);
     if (!rc) rc = meshset_write_index(part, rows, nrows, err);
     if (!rc) {
         meshset_done_remove(part);
@@ -280,14 +274,14 @@ static int run(stage_ctx *S, ts_err *err) {
         metrics_str(&S->metrics, "layout", layout);
         metrics_int(&S->metrics, "found", (long long)l.n);
         metrics_int(&S->metrics, "imported", (long long)nrows);
-        metrics_int(&S->metrics, "rejected", (long long)nrej);
+        metrics_int(&S->metrics, "rejected", (long long)rej.n);
         metrics_num(&S->metrics, "faces_mean", nrows ? (double)faces / (double)nrows : 0);
-        printf("import: %zu shapes (%zu rejected) from %s (%s) into %s\n", nrows, nrej, in, layout, out);
+        printf("import: %zu shapes (%zu rejected) from %s (%s) into %s\n", nrows, rej.n, in, layout, out);
     }
     free(rows);
     free(l.s);
     tsv_free(&done);
-    tsv_free(&rej);
+    rejects_free(&rej);
     return rc;
 }
 

@@ -12,6 +12,7 @@
 #include <string.h>
 #include <unistd.h>
 
+#include "core/rejects.h"
 #include "core/fsutil.h"
 #include "core/parallel.h"
 #include "core/rng.h"
@@ -121,19 +122,19 @@ static int run(stage_ctx *S, ts_err *err) {
     if (stage_int(S, "uniform") + stage_int(S, "near_surface") == 0) { meshset_close(&in); return ts_fail(err, TS_EINPUT, "uniform and near_surface are both 0"); }
     size_t n = meshset_count(&in);
     const char *out = stage_out(S, "samples");
-    char part[PATH_MAX], done_path[PATH_MAX + 16], rej_path[PATH_MAX + 16];
+    char part[PATH_MAX], done_path[PATH_MAX + 16];
     int resumed = 0;
     if ((rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err))) { meshset_close(&in); return rc; }
     snprintf(done_path, sizeof done_path, "%s/.done.tsv", part);
-    snprintf(rej_path, sizeof rej_path, "%s/rejects.tsv", part);
-    tsv_table done = {0}, rej = {0};
-    if (resumed && ((rc = tsv_log_load(done_path, &done, err)) || (rc = tsv_log_load(rej_path, &rej, err)))) { meshset_close(&in); return rc; }
-    if (resumed) fprintf(stderr, "trishift-sample: resuming: %zu of %zu shapes already done\n", done.nrows + rej.nrows, n);
+    tsv_table done = {0};
+    rejects rej;
+    if ((rc = rejects_begin(&rej, "trishift-sample", part, resumed, stage_int(S, "max_rejects"), err)) ||
+        (resumed && (rc = tsv_log_load(done_path, &done, err)))) { rejects_free(&rej); meshset_close(&in); return rc; }
+    if (resumed) fprintf(stderr, "trishift-sample: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
     fs_atomic idx;
     char idx_path[PATH_MAX + 16];
     snprintf(idx_path, sizeof idx_path, "%s/index.tsv", part);
-    long long max_rej = stage_int(S, "max_rejects");
-    size_t nrej = rej.nrows, nrows = 0;
+    size_t nrows = 0;
     char **lines = ts_calloc(n + 1, sizeof *lines, err);
     if (!lines) rc = TS_EINTERNAL;
     ts_progress pr;
@@ -141,7 +142,7 @@ static int run(stage_ctx *S, ts_err *err) {
     for (size_t k = 0; k < n && !rc; k++) {
         const char *id = meshset_id(&in, k);
         if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", k, n); break; }
-        if (tsv_find(&rej, id)) continue;
+        if (rejects_earlier(&rej, id)) continue;
         char row[2048], why[1024] = "";
         char **d = tsv_find(&done, id);
         if (d) {
@@ -150,9 +151,7 @@ static int run(stage_ctx *S, ts_err *err) {
         } else {
             if ((rc = sample_one(&in, k, S, part, row, sizeof row, why, sizeof why, err))) break;
             if (why[0]) {
-                fprintf(stderr, "trishift-sample: rejected %s: %s\n", id, why);
-                if ((rc = meshset_reject(part, id, in.t.rows[k][in.c_file], why, err))) break;
-                if (max_rej >= 0 && (long long)++nrej > max_rej) rc = ts_fail(err, TS_EINPUT, "%zu shapes rejected, more than max_rejects=%lld", nrej, max_rej);
+                rc = rejects_add(&rej, id, in.t.rows[k][in.c_file], why, err);
                 continue;
             }
             if ((rc = tsv_log_append(done_path, SAMPLES_HEADER, row, err))) break;
@@ -163,8 +162,7 @@ static int run(stage_ctx *S, ts_err *err) {
         progress_update(&pr, (long)k + 1, extra);
     }
     if (!rc) progress_end(&pr, NULL);
-    if (!rc && !nrows) rc = ts_fail(err, TS_EINPUT, "every one of the %zu shapes was rejected (see %s)", n, rej_path);
-    if (!rc && !fs_exists(rej_path)) rc = fs_write_atomic(rej_path, REJECTS_HEADER "\n", strlen(REJECTS_HEADER) + 1, err);
+    if (!rc) rc = rejects_finish(&rej, nrows, n, err);
     if (!rc && !(rc = fs_atomic_open(&idx, idx_path, err))) {
         fprintf(idx.f, "%s\n", SAMPLES_HEADER);
         for (size_t i = 0; i < nrows; i++) fprintf(idx.f, "%s\n", lines[i]);
@@ -176,14 +174,14 @@ static int run(stage_ctx *S, ts_err *err) {
     }
     if (!rc) {
         metrics_int(&S->metrics, "shapes", (long long)nrows);
-        metrics_int(&S->metrics, "rejected", (long long)nrej);
+        metrics_int(&S->metrics, "rejected", (long long)rej.n);
         metrics_int(&S->metrics, "points_per_shape", stage_int(S, "uniform") + stage_int(S, "near_surface"));
-        printf("sample: %zu shapes sampled (%zu rejected) in %s\n", nrows, nrej, out);
+        printf("sample: %zu shapes sampled (%zu rejected) in %s\n", nrows, rej.n, out);
     }
     for (size_t i = 0; lines && i < nrows; i++) free(lines[i]);
     free(lines);
     tsv_free(&done);
-    tsv_free(&rej);
+    rejects_free(&rej);
     meshset_close(&in);
     return rc;
 }

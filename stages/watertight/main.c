@@ -13,6 +13,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "core/rejects.h"
 #include "core/fsutil.h"
 #include "core/progress.h"
 #include "core/rng.h"
@@ -125,35 +126,32 @@ static int run(stage_ctx *S, ts_err *err) {
     if (rc) return rc;
     size_t n = meshset_count(&in);
     const char *out = stage_out(S, "meshes");
-    char part[PATH_MAX], rep_path[PATH_MAX + 16], rej_path[PATH_MAX + 16];
+    char part[PATH_MAX], rep_path[PATH_MAX + 16];
     int resumed = 0;
     if ((rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err))) { meshset_close(&in); return rc; }
     snprintf(rep_path, sizeof rep_path, "%s/report.tsv", part);
-    snprintf(rej_path, sizeof rej_path, "%s/rejects.tsv", part);
-    tsv_table done = {0}, rej = {0};
-    if (resumed && ((rc = meshset_done_load(part, &done, err)) || (rc = tsv_log_load(rej_path, &rej, err)))) { meshset_close(&in); return rc; }
-    if (resumed) fprintf(stderr, "trishift-watertight: resuming: %zu of %zu shapes already done\n", done.nrows + rej.nrows, n);
+    tsv_table done = {0};
+    rejects rej;
+    if ((rc = rejects_begin(&rej, "trishift-watertight", part, resumed, stage_int(S, "max_rejects"), err)) ||
+        (resumed && (rc = meshset_done_load(part, &done, err)))) { rejects_free(&rej); meshset_close(&in); return rc; }
+    if (resumed) fprintf(stderr, "trishift-watertight: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
     meshset_row *rows = ts_calloc(n + 1, sizeof *rows, err);
     if (!rows) rc = TS_EINTERNAL;
-    size_t nrows = 0, nrej = rej.nrows;
-    long long max_rej = stage_int(S, "max_rejects");
+    size_t nrows = 0;
     double cham_sum = 0, sec_sum = 0, cham_max = 0;
     ts_progress pr;
     progress_begin(&pr, S->progress, "watertight", "shape", (long)n);
     for (size_t i = 0; i < n && !rc; i++) {
         const char *id = meshset_id(&in, i);
         if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", i, n); break; }
-        if (tsv_find(&rej, id)) continue;
+        if (rejects_earlier(&rej, id)) continue;
         meshset_row *row = &rows[nrows];
         if (!meshset_done_get(&done, id, row)) {
             char why[1024] = "";
             report r;
             if ((rc = process(&in, i, S, part, row, &r, why, sizeof why, err))) break;
             if (why[0]) {
-                fprintf(stderr, "trishift-watertight: rejected %s: %s\n", id, why);
-                if ((rc = meshset_reject(part, id, in.t.rows[i][in.c_file], why, err))) break;
-                if (max_rej >= 0 && (long long)++nrej > max_rej)
-                    rc = ts_fail(err, TS_EINPUT, "%zu shapes rejected, more than max_rejects=%lld (see %s)", nrej, max_rej, rej_path);
+                rc = rejects_add(&rej, id, in.t.rows[i][in.c_file], why, err);
                 continue;
             }
             char line[1024];
@@ -170,8 +168,7 @@ static int run(stage_ctx *S, ts_err *err) {
         progress_update(&pr, (long)i + 1, extra);
     }
     if (!rc) progress_end(&pr, NULL);
-    if (!rc && nrows == 0) rc = ts_fail(err, TS_EINPUT, "every one of the %zu shapes was rejected (see %s)", n, rej_path);
-    if (!rc && !fs_exists(rej_path)) rc = fs_write_atomic(rej_path, REJECTS_HEADER "\n", strlen(REJECTS_HEADER) + 1, err);
+    if (!rc) rc = rejects_finish(&rej, nrows, n, err);
     if (!rc && !fs_exists(rep_path)) rc = fs_write_atomic(rep_path, REPORT_HEADER "\n", strlen(REPORT_HEADER) + 1, err);
     if (!rc) rc = meshset_write_index(part, rows, nrows, err);
     if (!rc) {
@@ -181,16 +178,16 @@ static int run(stage_ctx *S, ts_err *err) {
     if (!rc) {
         size_t fresh = nrows - done.nrows;
         metrics_int(&S->metrics, "shapes", (long long)nrows);
-        metrics_int(&S->metrics, "rejected", (long long)nrej);
+        metrics_int(&S->metrics, "rejected", (long long)rej.n);
         metrics_num(&S->metrics, "voxel", stage_float(S, "voxel"));
         metrics_num(&S->metrics, "chamfer_in_out_mean", fresh ? cham_sum / (double)fresh : 0);
         metrics_num(&S->metrics, "chamfer_in_out_max", cham_max);
         metrics_num(&S->metrics, "seconds_per_shape", fresh ? sec_sum / (double)fresh : 0);
-        printf("watertight: %zu shapes closed (%zu rejected) in %s\n", nrows, nrej, out);
+        printf("watertight: %zu shapes closed (%zu rejected) in %s\n", nrows, rej.n, out);
     }
     free(rows);
     tsv_free(&done);
-    tsv_free(&rej);
+    rejects_free(&rej);
     meshset_close(&in);
     return rc;
 }

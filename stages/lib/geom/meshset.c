@@ -127,12 +127,3 @@ void meshset_done_remove(const char *dir) {
     remove(p);
 }
 
-int meshset_reject(const char *dir, const char *id, const char *file, const char *reason, ts_err *err) {
-    char p[PATH_MAX + 16], line[2048], a[256], b[600], c[1024];
-    snprintf(p, sizeof p, "%s/rejects.tsv", dir);
-    tsv_clean(a, sizeof a, id);
-    tsv_clean(b, sizeof b, file);
-    tsv_clean(c, sizeof c, reason);
-    snprintf(line, sizeof line, "%s\t%s\t%s", a, b, c);
-    return tsv_log_append(p, REJECTS_HEADER, line, err);
-}

@@ -30,13 +30,11 @@ int meshset_write_index(const char *dir, const meshset_row *rows, size_t n, ts_e
 void meshset_row_parse(char **cells, meshset_row *r);
 
 /* Resumable set stages record every finished item as an index row in
- * <partial>/.done.tsv; rejects go to <partial>/rejects.tsv (id, file, reason). */
+ * <partial>/.done.tsv; rejects go to core/rejects.h. */
 int meshset_done_append(const char *dir, const meshset_row *r, ts_err *err);
 int meshset_done_load(const char *dir, tsv_table *t, ts_err *err);
 int meshset_done_get(const tsv_table *t, const char *id, meshset_row *r); /* 1 if found */
 void meshset_done_remove(const char *dir);
-#define REJECTS_HEADER "id\tfile\treason"
-int meshset_reject(const char *dir, const char *id, const char *file, const char *reason, ts_err *err);
 
 typedef struct {
     char dir[4096];
