@@ -11,7 +11,9 @@ BIN := $(if $(SAN),$(BUILD)/bin,bin)
 SANFLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
 OPT := $(if $(SAN),-O1 $(SANFLAGS),-O2)
 # snprintf into bounded buffers truncates on purpose (paths are checked where it matters).
-CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -Wall -Wextra -Wno-missing-field-initializers -Wno-format-truncation -Istages/lib -Itests -MMD -MP $(EXTRA_CFLAGS)
+# HDF5 and OpenBLAS headers live in per-variant folders on Debian.
+DEPS_CFLAGS := -I/usr/include/hdf5/serial -I/usr/include/x86_64-linux-gnu/openblas-pthread
+CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -Wall -Wextra -Wno-missing-field-initializers -Wno-format-truncation -Istages/lib -Itests $(DEPS_CFLAGS) -MMD -MP $(EXTRA_CFLAGS)
 LDFLAGS := $(if $(SAN),$(SANFLAGS))
 LIBS := -lyaml -lm
 
@@ -30,6 +32,7 @@ LIBS_sample := $(VDB_LIBS)
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
 IO_SRC := $(wildcard stages/lib/io/*.cpp)
+NN_SRC := $(wildcard stages/lib/nn/*.c)
 RUNNER_SRC := $(wildcard runner/*.c)
 UNIT_SRC := $(wildcard tests/unit/test_*.c)
 BENCH_SRC := $(wildcard tests/bench/bench_*.c)
@@ -38,6 +41,9 @@ obj = $(patsubst %.c,$(BUILD)/obj/%.o,$(1))
 CORE_LIB := $(BUILD)/libts_core.a
 GEOM_LIB := $(BUILD)/libts_geom.a
 IO_LIB := $(BUILD)/libts_io.a
+NN_LIB := $(BUILD)/libts_nn.a
+# The NN core links OpenBLAS (GEMM) and HDF5 (weights, checkpoints, planes).
+NN_LIBS := $(NN_LIB) -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -lopenblas
 UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
 BENCH_BINS := $(patsubst tests/bench/%.c,$(BUILD)/bench/%,$(BENCH_SRC))
 STAGE_BINS := $(patsubst %,$(BIN)/trishift-%,$(STAGES))
@@ -73,6 +79,9 @@ $(CORE_LIB): $(call obj,$(CORE_SRC))
 $(GEOM_LIB): $(call obj,$(GEOM_SRC))
 	@mkdir -p $(dir $@)
 	ar rcs $@ $^
+$(NN_LIB): $(call obj,$(NN_SRC))
+	@mkdir -p $(dir $@)
+	ar rcs $@ $^
 
 # Each stage embeds its interface schema, so --help and parsing match the
 # file the runner validates pipelines against.
@@ -92,13 +101,13 @@ $(BIN)/trishift: $(call obj,$(RUNNER_SRC)) $(CORE_LIB)
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $^ -lsqlite3 $(LIBS) -lpthread
 
-$(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
+$(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)
-	$(CC) $(LDFLAGS) -o $@ $< $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
+	$(CC) $(LDFLAGS) -o $@ $< $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
 
-$(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
+$(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)
-	$(CC) $(LDFLAGS) -o $@ $< $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
+	$(CC) $(LDFLAGS) -o $@ $< $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
 
 test: deps
 	@$(MAKE) --no-print-directory build

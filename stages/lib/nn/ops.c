@@ -1,0 +1,362 @@
+#include "nn/ops.h"
+
+#include <cblas.h>
+#include <math.h>
+#include <string.h>
+
+/* ---------------------------------------------------------------- linear */
+
+void linear_forward(float *out, const float *in, const float *w, const float *b, int N, int In, int O) {
+    /* out[N][O] = in[N][In] . w^T */
+    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, N, O, In, 1.0f, in, In, w, In, 0.0f, out, O);
+    if (b)
+        for (int n = 0; n < N; n++)
+            for (int o = 0; o < O; o++) out[(size_t)n * O + o] += b[o];
+}
+
+void linear_backward(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int N, int In, int O) {
+    /* din[N][In] += dout[N][O] . w[O][In];  dw[O][In] += dout^T . in */
+    if (din) cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, N, In, O, 1.0f, dout, O, w, In, 1.0f, din, In);
+    if (dw) cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, O, In, N, 1.0f, dout, O, in, In, 1.0f, dw, In);
+    if (db)
+        for (int n = 0; n < N; n++)
+            for (int o = 0; o < O; o++) db[o] += dout[(size_t)n * O + o];
+}
+
+/* ---------------------------------------------------------------- conv2d */
+
+conv_dims conv_dims_make(int B, int C, int H, int W, int O, int k, int stride, int pad) {
+    conv_dims d = {B, C, H, W, O, k, stride, pad, (H + 2 * pad - k) / stride + 1, (W + 2 * pad - k) / stride + 1};
+    return d;
+}
+
+static int conv_is_pointwise(const conv_dims *d) { return d->k == 1 && d->stride == 1 && d->pad == 0; }
+
+size_t conv2d_scratch_size(const conv_dims *d) {
+    if (conv_is_pointwise(d)) return 0;
+    return 2 * (size_t)d->C * d->k * d->k * (size_t)d->Ho * d->Wo; /* im2col and its gradient */
+}
+
+/* col[C*k*k][Ho*Wo] of one image; zero where the window leaves the image */
+static void im2col(float *col, const float *img, const conv_dims *d) {
+    size_t P = (size_t)d->Ho * d->Wo;
+    for (int c = 0; c < d->C; c++)
+        for (int ky = 0; ky < d->k; ky++)
+            for (int kx = 0; kx < d->k; kx++) {
+                float *row = col + ((size_t)(c * d->k + ky) * d->k + kx) * P;
+                const float *plane = img + (size_t)c * d->H * d->W;
+                for (int oy = 0; oy < d->Ho; oy++) {
+                    int iy = oy * d->stride - d->pad + ky;
+                    float *r = row + (size_t)oy * d->Wo;
+                    if (iy < 0 || iy >= d->H) { memset(r, 0, (size_t)d->Wo * sizeof *r); continue; }
+                    const float *src = plane + (size_t)iy * d->W;
+                    for (int ox = 0; ox < d->Wo; ox++) {
+                        int ix = ox * d->stride - d->pad + kx;
+                        r[ox] = ix >= 0 && ix < d->W ? src[ix] : 0.0f;
+                    }
+                }
+            }
+}
+
+/* img += the columns scattered back (the adjoint of im2col) */
+static void col2im_add(float *img, const float *col, const conv_dims *d) {
+    size_t P = (size_t)d->Ho * d->Wo;
+    for (int c = 0; c < d->C; c++)
+        for (int ky = 0; ky < d->k; ky++)
+            for (int kx = 0; kx < d->k; kx++) {
+                const float *row = col + ((size_t)(c * d->k + ky) * d->k + kx) * P;
+                float *plane = img + (size_t)c * d->H * d->W;
+                for (int oy = 0; oy < d->Ho; oy++) {
+                    int iy = oy * d->stride - d->pad + ky;
+                    if (iy < 0 || iy >= d->H) continue;
+                    const float *r = row + (size_t)oy * d->Wo;
+                    float *dst = plane + (size_t)iy * d->W;
+                    for (int ox = 0; ox < d->Wo; ox++) {
+                        int ix = ox * d->stride - d->pad + kx;
+                        if (ix >= 0 && ix < d->W) dst[ix] += r[ox];
+                    }
+                }
+            }
+}
+
+void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch) {
+    int K = d->C * d->k * d->k, P = d->Ho * d->Wo;
+    for (int n = 0; n < d->B; n++) {
+        const float *img = in + (size_t)n * d->C * d->H * d->W;
+        float *o = out + (size_t)n * d->O * P;
+        const float *col = img;
+        if (!conv_is_pointwise(d)) { im2col(scratch, img, d); col = scratch; }
+        /* o[O][P] = w[O][K] . col[K][P] */
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, d->O, P, K, 1.0f, w, K, col, P, 0.0f, o, P);
+        if (b)
+            for (int c = 0; c < d->O; c++)
+                for (int p = 0; p < P; p++) o[(size_t)c * P + p] += b[c];
+    }
+}
+
+void conv2d_backward(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, const conv_dims *d, float *scratch) {
+    int K = d->C * d->k * d->k, P = d->Ho * d->Wo;
+    int pointwise = conv_is_pointwise(d);
+    float *col = scratch, *dcol = scratch ? scratch + (size_t)K * P : NULL;
+    for (int n = 0; n < d->B; n++) {
+        const float *img = in + (size_t)n * d->C * d->H * d->W;
+        const float *g = dout + (size_t)n * d->O * P;
+        if (db)
+            for (int c = 0; c < d->O; c++) {
+                float s = 0;
+                for (int p = 0; p < P; p++) s += g[(size_t)c * P + p];
+                db[c] += s;
+            }
+        if (dw) {
+            const float *cm = img;
+            if (!pointwise) { im2col(col, img, d); cm = col; }
+            /* dw[O][K] += g[O][P] . col^T */
+            cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, d->O, K, P, 1.0f, g, P, cm, P, 1.0f, dw, K);
+        }
+        if (din) {
+            float *di = din + (size_t)n * d->C * d->H * d->W;
+            /* dcol[K][P] = w^T . g */
+            if (pointwise) cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, K, P, d->O, 1.0f, w, K, g, P, 1.0f, di, P);
+            else {
+                cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, K, P, d->O, 1.0f, w, K, g, P, 0.0f, dcol, P);
+                col2im_add(di, dcol, d);
+            }
+        }
+    }
+}
+
+/* ------------------------------------------------------------ group norm */
+
+void groupnorm_forward(float *out, float *mean, float *rstd, const float *in, const float *gamma, const float *beta, int B, int C, int S, int G,
+                       float eps) {
+    int cg = C / G;
+    size_t m = (size_t)cg * S;
+    for (int b = 0; b < B; b++)
+        for (int g = 0; g < G; g++) {
+            const float *x = in + ((size_t)b * C + (size_t)g * cg) * S;
+            float *y = out + ((size_t)b * C + (size_t)g * cg) * S;
+            double s = 0, s2 = 0;
+            for (size_t i = 0; i < m; i++) s += x[i];
+            double mu = s / (double)m;
+            for (size_t i = 0; i < m; i++) { double e = x[i] - mu; s2 += e * e; }
+            double r = 1.0 / sqrt(s2 / (double)m + eps); /* biased variance, as PyTorch */
+            mean[b * G + g] = (float)mu;
+            rstd[b * G + g] = (float)r;
+            for (int c = 0; c < cg; c++) {
+                int ch = g * cg + c;
+                float ga = gamma ? gamma[ch] : 1.0f, be = beta ? beta[ch] : 0.0f;
+                for (int i = 0; i < S; i++) {
+                    size_t k = (size_t)c * S + i;
+                    y[k] = (float)((x[k] - mu) * r) * ga + be;
+                }
+            }
+        }
+}
+
+void groupnorm_backward(float *din, float *dgamma, float *dbeta, const float *dout, const float *in, const float *mean, const float *rstd,
+                        const float *gamma, int B, int C, int S, int G) {
+    int cg = C / G;
+    size_t m = (size_t)cg * S;
+    for (int b = 0; b < B; b++)
+        for (int g = 0; g < G; g++) {
+            size_t base = ((size_t)b * C + (size_t)g * cg) * S;
+            const float *x = in + base, *dy = dout + base;
+            double mu = mean[b * G + g], r = rstd[b * G + g];
+            double sum_dxh = 0, sum_dxh_xh = 0;
+            for (int c = 0; c < cg; c++) {
+                int ch = g * cg + c;
+                double ga = gamma ? gamma[ch] : 1.0, sg = 0, sgx = 0;
+                for (int i = 0; i < S; i++) {
+                    size_t k = (size_t)c * S + i;
+                    double xh = (x[k] - mu) * r;
+                    sg += dy[k];
+                    sgx += dy[k] * xh;
+                }
+                if (dbeta) dbeta[ch] += (float)sg;
+                if (dgamma) dgamma[ch] += (float)sgx;
+                sum_dxh += ga * sg;
+                sum_dxh_xh += ga * sgx;
+            }
+            if (!din) continue;
+            double a = sum_dxh / (double)m, bb = sum_dxh_xh / (double)m;
+            for (int c = 0; c < cg; c++) {
+                int ch = g * cg + c;
+                double ga = gamma ? gamma[ch] : 1.0;
+                for (int i = 0; i < S; i++) {
+                    size_t k = (size_t)c * S + i;
+                    double xh = (x[k] - mu) * r;
+                    din[base + k] += (float)(r * (ga * dy[k] - a - xh * bb));
+                }
+            }
+        }
+}
+
+/* ----------------------------------------------------------- activations */
+
+void silu_forward(float *out, const float *in, size_t n) {
+    for (size_t i = 0; i < n; i++) out[i] = in[i] / (1.0f + expf(-in[i]));
+}
+
+void silu_backward(float *din, const float *dout, const float *in, size_t n) {
+    for (size_t i = 0; i < n; i++) {
+        float s = 1.0f / (1.0f + expf(-in[i]));
+        din[i] += dout[i] * s * (1.0f + in[i] * (1.0f - s));
+    }
+}
+
+void relu_forward(float *out, const float *in, size_t n) {
+    for (size_t i = 0; i < n; i++) out[i] = in[i] > 0 ? in[i] : 0.0f;
+}
+
+void relu_backward(float *din, const float *dout, const float *in, size_t n) {
+    for (size_t i = 0; i < n; i++) din[i] += in[i] > 0 ? dout[i] : 0.0f;
+}
+
+/* ------------------------------------------------------------ resampling */
+
+void upsample2x_forward(float *out, const float *in, int BC, int H, int W) {
+    for (size_t p = 0; p < (size_t)BC; p++)
+        for (int y = 0; y < 2 * H; y++)
+            for (int x = 0; x < 2 * W; x++) out[(p * 2 * H + y) * 2 * W + x] = in[(p * H + y / 2) * W + x / 2];
+}
+
+void upsample2x_backward(float *din, const float *dout, int BC, int H, int W) {
+    for (size_t p = 0; p < (size_t)BC; p++)
+        for (int y = 0; y < 2 * H; y++)
+            for (int x = 0; x < 2 * W; x++) din[(p * H + y / 2) * W + x / 2] += dout[(p * 2 * H + y) * 2 * W + x];
+}
+
+void avgpool2x_forward(float *out, const float *in, int BC, int H, int W) {
+    int h = H / 2, w = W / 2;
+    for (size_t p = 0; p < (size_t)BC; p++)
+        for (int y = 0; y < h; y++)
+            for (int x = 0; x < w; x++) {
+                const float *s = in + (p * H + 2 * y) * W + 2 * x;
+                out[(p * h + y) * w + x] = 0.25f * (s[0] + s[1] + s[W] + s[W + 1]);
+            }
+}
+
+void avgpool2x_backward(float *din, const float *dout, int BC, int H, int W) {
+    int h = H / 2, w = W / 2;
+    for (size_t p = 0; p < (size_t)BC; p++)
+        for (int y = 0; y < h; y++)
+            for (int x = 0; x < w; x++) {
+                float g = 0.25f * dout[(p * h + y) * w + x];
+                float *s = din + (p * H + 2 * y) * W + 2 * x;
+                s[0] += g, s[1] += g, s[W] += g, s[W + 1] += g;
+            }
+}
+
+/* ------------------------------------------------------ timestep embedding */
+
+void timestep_embedding(float *out, const float *t, int N, int dim, float max_period) {
+    int half = dim / 2;
+    for (int n = 0; n < N; n++) {
+        float *o = out + (size_t)n * dim;
+        for (int i = 0; i < half; i++) {
+            /* in double: float32 rounding of t * f alone is ~1e-4 rad at t ~ 1000 */
+            double f = exp(-log((double)max_period) * i / half), a = (double)t[n] * f;
+            o[i] = (float)cos(a);
+            o[half + i] = (float)sin(a);
+        }
+        if (dim % 2) o[dim - 1] = 0.0f;
+    }
+}
+
+/* -------------------------------------------------------------- attention */
+
+size_t attention_scratch_size(int T) { return (size_t)T * T; }
+
+void attention_forward(float *out, float *wsave, const float *qkv, int B, int heads, int ch, int T) {
+    float scale = 1.0f / sqrtf((float)ch);
+    for (int n = 0; n < B * heads; n++) {
+        const float *q = qkv + (size_t)n * 3 * ch * T, *k = q + (size_t)ch * T, *v = k + (size_t)ch * T;
+        float *w = wsave + (size_t)n * T * T, *o = out + (size_t)n * ch * T;
+        /* w[T][T] = q^T k / sqrt(ch) */
+        cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, T, T, ch, scale, q, T, k, T, 0.0f, w, T);
+        for (int t = 0; t < T; t++) {
+            float *r = w + (size_t)t * T, mx = r[0];
+            for (int s = 1; s < T; s++) mx = r[s] > mx ? r[s] : mx;
+            double sum = 0;
+            for (int s = 0; s < T; s++) { r[s] = expf(r[s] - mx); sum += r[s]; }
+            float inv = (float)(1.0 / sum);
+            for (int s = 0; s < T; s++) r[s] *= inv;
+        }
+        /* o[ch][T] = v[ch][T] . w^T */
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, ch, T, T, 1.0f, v, T, w, T, 0.0f, o, T);
+    }
+}
+
+void attention_backward(float *dqkv, const float *dout, const float *qkv, const float *wsave, int B, int heads, int ch, int T, float *scratch) {
+    float scale = 1.0f / sqrtf((float)ch);
+    for (int n = 0; n < B * heads; n++) {
+        const float *q = qkv + (size_t)n * 3 * ch * T, *k = q + (size_t)ch * T, *v = k + (size_t)ch * T;
+        float *dq = dqkv + (size_t)n * 3 * ch * T, *dk = dq + (size_t)ch * T, *dv = dk + (size_t)ch * T;
+        const float *w = wsave + (size_t)n * T * T, *g = dout + (size_t)n * ch * T;
+        float *ds = scratch;
+        /* dv[ch][T] += g[ch][T] . w[T][T];  dw[T][T] = g^T . v */
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, ch, T, T, 1.0f, g, T, w, T, 1.0f, dv, T);
+        cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, T, T, ch, 1.0f, g, T, v, T, 0.0f, ds, T);
+        /* through the softmax: ds = w * (dw - sum_s w dw) */
+        for (int t = 0; t < T; t++) {
+            const float *wr = w + (size_t)t * T;
+            float *r = ds + (size_t)t * T;
+            double dot = 0;
+            for (int s = 0; s < T; s++) dot += (double)wr[s] * r[s];
+            for (int s = 0; s < T; s++) r[s] = wr[s] * (r[s] - (float)dot);
+        }
+        /* dq[ch][T] += k . ds^T / sqrt(ch);  dk[ch][T] += q . ds / sqrt(ch) */
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, ch, T, T, scale, k, T, ds, T, 1.0f, dq, T);
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, ch, T, T, scale, q, T, ds, T, 1.0f, dk, T);
+    }
+}
+
+/* ----------------------------------------------------------------- losses */
+
+double mse_forward(const float *pred, const float *target, size_t n) {
+    double s = 0;
+    for (size_t i = 0; i < n; i++) { double e = (double)pred[i] - target[i]; s += e * e; }
+    return n ? s / (double)n : 0;
+}
+
+void mse_backward(float *dpred, const float *pred, const float *target, size_t n, float scale) {
+    float c = 2.0f * scale / (float)n;
+    for (size_t i = 0; i < n; i++) dpred[i] += c * (pred[i] - target[i]);
+}
+
+double bce_logits_forward(const float *logit, const float *target, size_t n) {
+    double s = 0;
+    for (size_t i = 0; i < n; i++) {
+        double x = logit[i], z = target[i];
+        s += (x > 0 ? x : 0) - x * z + log1p(exp(-fabs(x)));
+    }
+    return n ? s / (double)n : 0;
+}
+
+void bce_logits_backward(float *dlogit, const float *logit, const float *target, size_t n, float scale) {
+    float c = scale / (float)n;
+    for (size_t i = 0; i < n; i++) dlogit[i] += c * (1.0f / (1.0f + expf(-logit[i])) - target[i]);
+}
+
+double cross_entropy_forward(const float *logits, const int *labels, int N, int K) {
+    double s = 0;
+    for (int n = 0; n < N; n++) {
+        const float *l = logits + (size_t)n * K;
+        double mx = l[0], z = 0;
+        for (int k = 1; k < K; k++) mx = l[k] > mx ? l[k] : mx;
+        for (int k = 0; k < K; k++) z += exp(l[k] - mx);
+        s += mx + log(z) - l[labels[n]];
+    }
+    return N ? s / N : 0;
+}
+
+void cross_entropy_backward(float *dlogits, const float *logits, const int *labels, int N, int K, float scale) {
+    for (int n = 0; n < N; n++) {
+        const float *l = logits + (size_t)n * K;
+        float *d = dlogits + (size_t)n * K;
+        double mx = l[0], z = 0;
+        for (int k = 1; k < K; k++) mx = l[k] > mx ? l[k] : mx;
+        for (int k = 0; k < K; k++) z += exp(l[k] - mx);
+        for (int k = 0; k < K; k++) d[k] += (float)(scale / N * (exp(l[k] - mx) / z - (k == labels[n])));
+    }
+}

@@ -1,0 +1,71 @@
+/* ops.h — the neural-network kernels, llm.c style: plain functions over
+ * float32 arrays, NCHW, with the shapes in the comments.
+ *
+ * Every *_backward ACCUMULATES into its gradient outputs (din, dw, db), so
+ * a tensor used twice gets the sum of both gradients; any gradient pointer
+ * may be NULL when it is not wanted. Weights use PyTorch's layouts, so a
+ * state_dict loads without transposes: Linear w[out][in], Conv2d
+ * w[out][in][k][k]. */
+#ifndef TS_NN_OPS_H
+#define TS_NN_OPS_H
+
+#include <stddef.h>
+
+/* ---- linear: out[N][O] = in[N][In] . w[O][In]^T + b[O] ------------------- */
+void linear_forward(float *out, const float *in, const float *w, const float *b, int N, int In, int O);
+void linear_backward(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int N, int In, int O);
+
+/* ---- conv2d: in[B][C][H][W] * w[O][C][k][k] + b[O] -> out[B][O][Ho][Wo] -- */
+typedef struct {
+    int B, C, H, W, O, k, stride, pad;
+    int Ho, Wo;
+} conv_dims;
+conv_dims conv_dims_make(int B, int C, int H, int W, int O, int k, int stride, int pad);
+/* floats of scratch the conv needs (one image's im2col matrix; 0 for 1x1 stride 1) */
+size_t conv2d_scratch_size(const conv_dims *d);
+void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch);
+void conv2d_backward(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, const conv_dims *d, float *scratch);
+
+/* ---- group norm over in[B][C][S] (S = H*W), G groups, affine gamma/beta[C] */
+/* mean/rstd[B][G] are saved for the backward pass. */
+void groupnorm_forward(float *out, float *mean, float *rstd, const float *in, const float *gamma, const float *beta, int B, int C, int S, int G,
+                       float eps);
+void groupnorm_backward(float *din, float *dgamma, float *dbeta, const float *dout, const float *in, const float *mean, const float *rstd,
+                        const float *gamma, int B, int C, int S, int G);
+
+/* ---- elementwise activations over n values ---------------------------- */
+void silu_forward(float *out, const float *in, size_t n);
+void silu_backward(float *din, const float *dout, const float *in, size_t n);
+void relu_forward(float *out, const float *in, size_t n);
+void relu_backward(float *din, const float *dout, const float *in, size_t n);
+
+/* ---- resampling over in[BC][H][W] (BC = B*C) ---------------------------- */
+void upsample2x_forward(float *out, const float *in, int BC, int H, int W);           /* out[BC][2H][2W], nearest */
+void upsample2x_backward(float *din, const float *dout, int BC, int H, int W);
+void avgpool2x_forward(float *out, const float *in, int BC, int H, int W);            /* out[BC][H/2][W/2], H, W even */
+void avgpool2x_backward(float *din, const float *dout, int BC, int H, int W);
+
+/* ---- sinusoidal timestep embedding (guided-diffusion's) ----------------
+ * out[N][dim] = [cos(t f_0..f_{h-1}), sin(t f_0..f_{h-1})], f_i = P^(-i/h),
+ * h = dim/2, P = max_period; a trailing zero when dim is odd. */
+void timestep_embedding(float *out, const float *t, int N, int dim, float max_period);
+
+/* ---- multi-head self-attention (guided-diffusion's QKVAttentionLegacy) --
+ * qkv[B][heads*3*ch][T]: per head, channels q, k, v of ch each;
+ * out[B][heads*ch][T] = v . softmax_s(q_t . k_s / sqrt(ch))^T;
+ * wsave[B*heads][T][T] keeps the softmax for the backward pass. */
+void attention_forward(float *out, float *wsave, const float *qkv, int B, int heads, int ch, int T);
+void attention_backward(float *dqkv, const float *dout, const float *qkv, const float *wsave, int B, int heads, int ch, int T, float *scratch);
+/* floats of scratch attention_backward needs */
+size_t attention_scratch_size(int T);
+
+/* ---- losses: return the mean loss; backward adds scale * dloss/dx ------- */
+double mse_forward(const float *pred, const float *target, size_t n);
+void mse_backward(float *dpred, const float *pred, const float *target, size_t n, float scale);
+double bce_logits_forward(const float *logit, const float *target, size_t n);
+void bce_logits_backward(float *dlogit, const float *logit, const float *target, size_t n, float scale);
+/* logits[N][K], labels[N] in [0, K) */
+double cross_entropy_forward(const float *logits, const int *labels, int N, int K);
+void cross_entropy_backward(float *dlogits, const float *logits, const int *labels, int N, int K, float scale);
+
+#endif

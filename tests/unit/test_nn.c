@@ -1,0 +1,274 @@
+/* The NN kernels against PyTorch (fixtures from tests/reference/
+ * make_fixtures.py in tests/data/nn/ops.h5) and against central finite
+ * differences of L = sum(out * dout), for every input and parameter. Each
+ * comparison prints its normalized error: max |ours - ref| / max |ref|.
+ * Gradients are checked on buffers that already hold a value, so a
+ * backward that overwrites instead of accumulating fails. */
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/rng.h"
+#include "nn/h5.h"
+#include "nn/ops.h"
+#include "testhelp.h"
+
+#define FIX "tests/data/nn/ops.h5"
+#define OP_TOL 1e-5
+#define PREFILL 0.5f
+
+static h5file F;
+
+static float *get(const char *grp, const char *name, size_t *n) {
+    char path[256];
+    snprintf(path, sizeof path, "%s/%s", grp, name);
+    float *d = NULL;
+    ts_err e = {0};
+    if (h5_read_f32(&F, path, &d, n, NULL, NULL, &e)) {
+        printf("  fixture: %s\n", e.msg);
+        exit(1);
+    }
+    return d;
+}
+
+static int *get_i(const char *grp, const char *name) {
+    char path[256];
+    snprintf(path, sizeof path, "%s/%s", grp, name);
+    int *d = NULL;
+    ts_err e = {0};
+    if (h5_read_i32(&F, path, &d, NULL, &e)) { printf("  fixture: %s\n", e.msg); exit(1); }
+    return d;
+}
+
+static double nerr(const float *got, const float *ref, size_t n) {
+    double md = 0, mr = 0;
+    for (size_t i = 0; i < n; i++) {
+        double d = fabs((double)got[i] - ref[i]);
+        if (d > md) md = d;
+        if (fabs(ref[i]) > mr) mr = fabs(ref[i]);
+    }
+    return md / (mr > 0 ? mr : 1);
+}
+
+static void compare(const char *what, const float *got, const float *ref, size_t n, double tol) {
+    char name[200];
+    double e = nerr(got, ref, n);
+    snprintf(name, sizeof name, "%s matches PyTorch (maxdiff %.2e)", what, e);
+    CHECK(name, e <= tol, "normalized error %.3g > %.1g", e, tol);
+}
+
+/* ---- one kernel as a case: named tensors with gradients, forward, backward */
+#define MAXT 4
+typedef struct opcase opcase;
+struct opcase {
+    const char *name;
+    int nt;
+    const char *tname[MAXT];
+    float *t[MAXT], *g[MAXT];
+    size_t tn[MAXT];
+    float *out, *dout;
+    size_t nout;
+    int dims[8];
+    float *save_a, *save_b, *scratch;
+    void (*fwd)(opcase *);
+    void (*bwd)(opcase *);
+};
+
+static double loss_of(opcase *c) {
+    c->fwd(c);
+    double s = 0;
+    for (size_t i = 0; i < c->nout; i++) s += (double)c->out[i] * c->dout[i];
+    return s;
+}
+
+/* loads the case's tensors from its fixture group, runs forward and backward,
+ * compares with PyTorch, then checks the gradients by finite differences */
+static void run_case(opcase *c, const char *grp, double fd_tol) {
+    size_t n;
+    for (int i = 0; i < c->nt; i++) {
+        c->t[i] = get(grp, c->tname[i], &c->tn[i]);
+        c->g[i] = malloc(c->tn[i] * sizeof(float));
+        for (size_t k = 0; k < c->tn[i]; k++) c->g[i][k] = PREFILL;
+    }
+    float *ref_out = get(grp, "out", &c->nout);
+    c->dout = get(grp, "dout", &n);
+    c->out = calloc(c->nout, sizeof(float));
+    c->fwd(c);
+    char what[200];
+    snprintf(what, sizeof what, "%s forward", c->name);
+    compare(what, c->out, ref_out, c->nout, OP_TOL);
+    c->bwd(c);
+    for (int i = 0; i < c->nt; i++) {
+        char dn[32];
+        snprintf(dn, sizeof dn, "d%s", c->tname[i]);
+        float *ref = get(grp, dn, &n);
+        for (size_t k = 0; k < n; k++) c->g[i][k] -= PREFILL;
+        snprintf(what, sizeof what, "%s backward d%s", c->name, c->tname[i]);
+        compare(what, c->g[i], ref, n, OP_TOL);
+        /* finite differences on up to 24 coordinates of this tensor */
+        double worst = 0, gmax = 0;
+        for (size_t k = 0; k < n; k++) gmax = fmax(gmax, fabs(c->g[i][k]));
+        ts_rng r;
+        rng_seed(&r, 99);
+        size_t probes = n < 24 ? n : 24;
+        for (size_t p = 0; p < probes; p++) {
+            size_t k = n <= 24 ? p : (size_t)rng_int(&r, 0, (int)n - 1);
+            float keep = c->t[i][k];
+            double h = 1e-2 * fmax(1.0, fabs(keep));
+            c->t[i][k] = (float)(keep + h);
+            double lp = loss_of(c);
+            c->t[i][k] = (float)(keep - h);
+            double lm = loss_of(c);
+            c->t[i][k] = keep;
+            double fd = (lp - lm) / (2 * h);
+            worst = fmax(worst, fabs(fd - c->g[i][k]));
+        }
+        double rel = worst / (gmax > 0 ? gmax : 1);
+        snprintf(what, sizeof what, "%s d%s by finite differences (maxdiff %.2e)", c->name, c->tname[i], rel);
+        CHECK(what, rel <= fd_tol, "normalized error %.3g > %.1g", rel, fd_tol);
+        free(ref);
+    }
+    c->fwd(c); /* leave out consistent for callers */
+    for (int i = 0; i < c->nt; i++) { free(c->t[i]); free(c->g[i]); }
+    free(ref_out);
+    free(c->dout);
+    free(c->out);
+}
+
+/* ---- the kernels as cases */
+
+static void lin_f(opcase *c) { linear_forward(c->out, c->t[0], c->t[1], c->t[2], c->dims[0], c->dims[1], c->dims[2]); }
+static void lin_b(opcase *c) { linear_backward(c->g[0], c->g[1], c->g[2], c->dout, c->t[0], c->t[1], c->dims[0], c->dims[1], c->dims[2]); }
+
+static conv_dims cd_of(opcase *c) { int *d = c->dims; return conv_dims_make(d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]); }
+static void conv_f(opcase *c) { conv_dims d = cd_of(c); conv2d_forward(c->out, c->t[0], c->t[1], c->t[2], &d, c->scratch); }
+static void conv_b(opcase *c) { conv_dims d = cd_of(c); conv2d_backward(c->g[0], c->g[1], c->g[2], c->dout, c->t[0], c->t[1], &d, c->scratch); }
+
+static void gn_f(opcase *c) {
+    int *d = c->dims;
+    groupnorm_forward(c->out, c->save_a, c->save_b, c->t[0], c->t[1], c->t[2], d[0], d[1], d[2], d[3], 1e-5f);
+}
+static void gn_b(opcase *c) {
+    int *d = c->dims;
+    groupnorm_backward(c->g[0], c->g[1], c->g[2], c->dout, c->t[0], c->save_a, c->save_b, c->t[1], d[0], d[1], d[2], d[3]);
+}
+
+static void silu_f(opcase *c) { silu_forward(c->out, c->t[0], c->nout); }
+static void silu_b(opcase *c) { silu_backward(c->g[0], c->dout, c->t[0], c->nout); }
+static void relu_f(opcase *c) { relu_forward(c->out, c->t[0], c->nout); }
+static void relu_b(opcase *c) { relu_backward(c->g[0], c->dout, c->t[0], c->nout); }
+static void up_f(opcase *c) { upsample2x_forward(c->out, c->t[0], c->dims[0], c->dims[1], c->dims[2]); }
+static void up_b(opcase *c) { upsample2x_backward(c->g[0], c->dout, c->dims[0], c->dims[1], c->dims[2]); }
+static void pool_f(opcase *c) { avgpool2x_forward(c->out, c->t[0], c->dims[0], c->dims[1], c->dims[2]); }
+static void pool_b(opcase *c) { avgpool2x_backward(c->g[0], c->dout, c->dims[0], c->dims[1], c->dims[2]); }
+
+static void att_f(opcase *c) { int *d = c->dims; attention_forward(c->out, c->save_a, c->t[0], d[0], d[1], d[2], d[3]); }
+static void att_b(opcase *c) { int *d = c->dims; attention_backward(c->g[0], c->dout, c->t[0], c->save_a, d[0], d[1], d[2], d[3], c->scratch); }
+
+static void conv_case(const char *grp) {
+    int *dims = get_i(grp, "dims");
+    opcase c = {.name = grp, .nt = 3, .tname = {"x", "w", "b"}, .fwd = conv_f, .bwd = conv_b};
+    memcpy(c.dims, dims, 8 * sizeof(int));
+    conv_dims d = cd_of(&c);
+    c.scratch = malloc((conv2d_scratch_size(&d) + 1) * sizeof(float));
+    run_case(&c, grp, 2e-2);
+    free(c.scratch);
+    free(dims);
+}
+
+static void loss_cases(void) {
+    size_t n;
+    const char *names[] = {"mse", "bce"};
+    for (int k = 0; k < 2; k++) {
+        float *p = get(names[k], "pred", &n), *y = get(names[k], "target", &n), *l = get(names[k], "loss", &(size_t){0}),
+              *dp = get(names[k], "dpred", &n);
+        double ours = k == 0 ? mse_forward(p, y, n) : bce_logits_forward(p, y, n);
+        float *g = malloc(n * sizeof *g);
+        for (size_t i = 0; i < n; i++) g[i] = PREFILL;
+        if (k == 0) mse_backward(g, p, y, n, 1.0f);
+        else bce_logits_backward(g, p, y, n, 1.0f);
+        for (size_t i = 0; i < n; i++) g[i] -= PREFILL;
+        char what[100];
+        snprintf(what, sizeof what, "%s loss", names[k]);
+        float of = (float)ours;
+        compare(what, &of, l, 1, OP_TOL);
+        snprintf(what, sizeof what, "%s gradient", names[k]);
+        compare(what, g, dp, n, OP_TOL);
+        free(p), free(y), free(l), free(dp), free(g);
+    }
+    float *p = get("cross_entropy", "pred", &n), *l = get("cross_entropy", "loss", &(size_t){0}), *dp = get("cross_entropy", "dpred", &n);
+    int *lab = get_i("cross_entropy", "labels");
+    int N = (int)n / 3;
+    float of = (float)cross_entropy_forward(p, lab, N, 3), *g = calloc(n, sizeof *g);
+    cross_entropy_backward(g, p, lab, N, 3, 1.0f);
+    compare("cross-entropy loss", &of, l, 1, OP_TOL);
+    compare("cross-entropy gradient", g, dp, n, OP_TOL);
+    free(p), free(l), free(dp), free(lab), free(g);
+}
+
+static void timestep_cases(void) {
+    size_t n;
+    float *t = get("timestep", "t", &n);
+    int dims[] = {8, 7, 128};
+    for (int k = 0; k < 3; k++) {
+        char name[16], what[64];
+        snprintf(name, sizeof name, "out%d", dims[k]);
+        size_t m;
+        float *ref = get("timestep", name, &m), *o = malloc(m * sizeof *o);
+        timestep_embedding(o, t, (int)n, dims[k], 10000.0f);
+        snprintf(what, sizeof what, "timestep embedding dim %d", dims[k]);
+        compare(what, o, ref, m, OP_TOL);
+        free(ref), free(o);
+    }
+    free(t);
+}
+
+int main(void) {
+    TEST_BEGIN();
+    ts_err e = {0};
+    if (h5_open_read(&F, FIX, &e)) { printf("FAIL fixtures: %s\n", e.msg); return 1; }
+
+    opcase lin = {.name = "linear", .nt = 3, .tname = {"x", "w", "b"}, .dims = {5, 7, 3}, .fwd = lin_f, .bwd = lin_b};
+    run_case(&lin, "linear", 2e-2);
+
+    conv_case("conv3_s1_p1");
+    conv_case("conv3_s2_p1");
+    conv_case("conv3_s1_p0");
+    conv_case("conv1_s1_p0");
+
+    opcase gn = {.name = "groupnorm", .nt = 3, .tname = {"x", "gamma", "beta"}, .dims = {2, 8, 12, 4}, .fwd = gn_f, .bwd = gn_b};
+    gn.save_a = malloc(8 * sizeof(float));
+    gn.save_b = malloc(8 * sizeof(float));
+    run_case(&gn, "groupnorm", 3e-2);
+    free(gn.save_a), free(gn.save_b);
+
+    opcase si = {.name = "silu", .nt = 1, .tname = {"x"}, .fwd = silu_f, .bwd = silu_b};
+    run_case(&si, "silu", 2e-2);
+    opcase re = {.name = "relu", .nt = 1, .tname = {"x"}, .fwd = relu_f, .bwd = relu_b};
+    run_case(&re, "relu", 2e-2);
+    opcase up = {.name = "upsample2x", .nt = 1, .tname = {"x"}, .dims = {6, 3, 4}, .fwd = up_f, .bwd = up_b};
+    run_case(&up, "upsample2x", 1e-3);
+    opcase po = {.name = "avgpool2x", .nt = 1, .tname = {"x"}, .dims = {6, 4, 6}, .fwd = pool_f, .bwd = pool_b};
+    run_case(&po, "avgpool2x", 1e-3);
+
+    opcase at = {.name = "attention", .nt = 1, .tname = {"qkv"}, .dims = {2, 2, 4, 6}, .fwd = att_f, .bwd = att_b};
+    at.save_a = malloc(2 * 2 * 6 * 6 * sizeof(float));
+    at.scratch = malloc(attention_scratch_size(6) * sizeof(float));
+    run_case(&at, "attention", 2e-2);
+    free(at.save_a), free(at.scratch);
+
+    timestep_cases();
+    loss_cases();
+    h5_close(&F);
+
+    /* a fixture that is not there is named */
+    float *d = NULL;
+    ts_err e2 = {0};
+    h5_open_read(&F, FIX, &e2);
+    int rc = h5_read_f32(&F, "linear/nothing", &d, NULL, NULL, NULL, &e2);
+    CHECK("a missing dataset is named", rc == TS_EINPUT && strstr(e2.msg, "linear/nothing"), "rc %d: %s", rc, e2.msg);
+    h5_close(&F);
+    ts_err e3 = {0};
+    rc = h5_open_read(&F, "tests/data/nn/none.h5", &e3);
+    CHECK("a missing file is named", rc == TS_EINPUT && strstr(e3.msg, "none.h5"), "rc %d: %s", rc, e3.msg);
+    return TEST_END();
+}
