@@ -98,4 +98,39 @@ with h5py.File(OUT, "w") as f:
     p, y = torch.randn(6, 3, requires_grad=True), torch.randint(0, 3, (6,))
     l = F.cross_entropy(p, y); l.backward()
     g["pred"], g["labels"], g["loss"], g["dpred"] = p.detach().numpy(), y.int().numpy(), l.detach().reshape(1).numpy(), p.grad.numpy()
+    # triplane sampling: points inside, on and outside the cube [-0.55, 0.55]^3
+    C, R, N = 3, 5, 40
+    pts = torch.rand(N, 3) * 1.3 - 0.65
+    pts[0] = torch.tensor([0.55, -0.55, 0.55])
+    pts[1] = torch.tensor([0.0, 0.0, 0.0])
+
+    def sample(planes):
+        axes = [(0, 1), (0, 2), (1, 2)]  # xy, xz, yz; plane uv: row u, column v
+        feat = 0
+        for k, (a, b) in enumerate(axes):
+            grid = torch.stack([pts[:, b], pts[:, a]], dim=-1) / 0.55  # grid_sample: x = column, y = row
+            s = F.grid_sample(planes[k][None], grid.view(1, 1, N, 2), mode="bilinear", padding_mode="zeros", align_corners=True)
+            feat = feat + s[0, :, 0, :].t()
+        return feat
+    save(f, "triplane_sample", {"planes": torch.randn(3, C, R, R)}, sample,
+         {"points": pts.numpy(), "dims": torch.tensor([C, R, N], dtype=torch.int32).numpy()})
+
+    def crossplane(x):
+        xy, xz, yz = x[:, 0], x[:, 1], x[:, 2]
+        R = x.shape[-1]
+        rows = lambda m: m[..., :, None].expand(*m.shape, R)   # m indexed by the plane's row axis
+        cols = lambda m: m[..., None, :].expand(*m.shape[:-1], R, m.shape[-1])  # by its column axis
+        p_xy = torch.cat([xy, rows(xz.mean(-1)), cols(yz.mean(-1))], dim=1)   # x from xz, y from yz
+        p_xz = torch.cat([xz, rows(xy.mean(-1)), cols(yz.mean(-2))], dim=1)   # x from xy, z from yz
+        p_yz = torch.cat([yz, rows(xy.mean(-2)), cols(xz.mean(-2))], dim=1)   # y from xy, z from xz
+        return torch.stack([p_xy, p_xz, p_yz], dim=1)
+    save(f, "crossplane", {"x": torch.randn(2, 3, 2, 4, 4)}, crossplane,
+         {"dims": torch.tensor([2, 2, 4], dtype=torch.int32).numpy()})
+
+    basis = torch.randn(3, 5)
+    save(f, "fourier", {"x": torch.randn(7, 3) * 0.3},
+         lambda x: torch.cat([torch.sin(2 * math.pi * x @ basis), torch.cos(2 * math.pi * x @ basis)], dim=-1),
+         {"basis": basis.numpy(), "dims": torch.tensor([7, 3, 5], dtype=torch.int32).numpy()})
+    save(f, "maxpool_points", {"x": torch.randn(2, 4, 9)}, lambda x: x.max(dim=2).values,
+         {"dims": torch.tensor([2, 4, 9], dtype=torch.int32).numpy()})
 print("wrote", OUT)

@@ -10,6 +10,7 @@
 #include "core/rng.h"
 #include "nn/h5.h"
 #include "nn/ops.h"
+#include "nn/triplane.h"
 #include "testhelp.h"
 
 #define FIX "tests/data/nn/ops.h5"
@@ -164,6 +165,26 @@ static void pool_b(opcase *c) { avgpool2x_backward(c->g[0], c->dout, c->dims[0],
 static void att_f(opcase *c) { int *d = c->dims; attention_forward(c->out, c->save_a, c->t[0], d[0], d[1], d[2], d[3]); }
 static void att_b(opcase *c) { int *d = c->dims; attention_backward(c->g[0], c->dout, c->t[0], c->save_a, d[0], d[1], d[2], d[3], c->scratch); }
 
+static void tri_f(opcase *c) { triplane_sample_forward(c->out, c->t[0], c->dims[0], c->dims[1], c->save_a, (size_t)c->dims[2]); }
+static void tri_b(opcase *c) { triplane_sample_backward(c->g[0], c->dout, c->dims[0], c->dims[1], c->save_a, (size_t)c->dims[2]); }
+static void cross_f(opcase *c) { crossplane_forward(c->out, c->t[0], c->dims[0], c->dims[1], c->dims[2]); }
+static void cross_b(opcase *c) { crossplane_backward(c->g[0], c->dout, c->dims[0], c->dims[1], c->dims[2]); }
+static void four_f(opcase *c) { fourier_forward(c->out, c->t[0], c->save_a, (size_t)c->dims[0], c->dims[1], c->dims[2]); }
+static void four_b(opcase *c) { fourier_backward(c->g[0], c->dout, c->t[0], c->save_a, (size_t)c->dims[0], c->dims[1], c->dims[2]); }
+static void mp_f(opcase *c) { maxpool_points_forward(c->out, (int *)c->save_b, c->t[0], c->dims[0], c->dims[1], c->dims[2]); }
+static void mp_b(opcase *c) { maxpool_points_backward(c->g[0], c->dout, (int *)c->save_b, c->dims[0], c->dims[1], c->dims[2]); }
+
+/* a case whose dims (and constants, as save_a) come from its fixture group */
+static void fixture_case(opcase c, const char *grp, const char *constant, double fd_tol) {
+    int *dims = get_i(grp, "dims");
+    memcpy(c.dims, dims, 3 * sizeof(int));
+    size_t n;
+    if (constant) c.save_a = get(grp, constant, &n);
+    c.save_b = malloc(4096);
+    run_case(&c, grp, fd_tol);
+    free(c.save_a), free(c.save_b), free(dims);
+}
+
 static void conv_case(const char *grp) {
     int *dims = get_i(grp, "dims");
     opcase c = {.name = grp, .nt = 3, .tname = {"x", "w", "b"}, .fwd = conv_f, .bwd = conv_b};
@@ -255,6 +276,12 @@ int main(void) {
     at.scratch = malloc(attention_scratch_size(6) * sizeof(float));
     run_case(&at, "attention", 2e-2);
     free(at.save_a), free(at.scratch);
+
+    fixture_case((opcase){.name = "triplane sampling", .nt = 1, .tname = {"planes"}, .fwd = tri_f, .bwd = tri_b}, "triplane_sample", "points",
+                 2e-2);
+    fixture_case((opcase){.name = "cross-plane aggregation", .nt = 1, .tname = {"x"}, .fwd = cross_f, .bwd = cross_b}, "crossplane", NULL, 1e-3);
+    fixture_case((opcase){.name = "Fourier features", .nt = 1, .tname = {"x"}, .fwd = four_f, .bwd = four_b}, "fourier", "basis", 2e-2);
+    fixture_case((opcase){.name = "max pool over points", .nt = 1, .tname = {"x"}, .fwd = mp_f, .bwd = mp_b}, "maxpool_points", NULL, 2e-2);
 
     timestep_cases();
     loss_cases();

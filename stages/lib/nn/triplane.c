@@ -1,0 +1,175 @@
+#include "nn/triplane.h"
+
+#include <math.h>
+#include <string.h>
+
+/* plane k's two coordinates of p: xy -> (x, y), xz -> (x, z), yz -> (y, z) */
+static const int PLANE_AXES[3][2] = {{0, 1}, {0, 2}, {1, 2}};
+
+typedef struct {
+    int r0, c0;          /* top-left tap */
+    float wr, wc;        /* weights of the second row and column */
+} tap;
+
+static tap tap_of(float u, float v, int R) {
+    float s = (float)(R - 1) / (2 * TRIPLANE_HALF);
+    float fr = (u + TRIPLANE_HALF) * s, fc = (v + TRIPLANE_HALF) * s;
+    tap t;
+    t.r0 = (int)floorf(fr);
+    t.c0 = (int)floorf(fc);
+    t.wr = fr - (float)t.r0;
+    t.wc = fc - (float)t.c0;
+    return t;
+}
+
+static int inside(int r, int c, int R) { return r >= 0 && r < R && c >= 0 && c < R; }
+
+void triplane_sample_forward(float *feat, const float *planes, int C, int R, const float *p, size_t N) {
+    size_t RR = (size_t)R * R;
+    memset(feat, 0, N * (size_t)C * sizeof *feat);
+    for (size_t n = 0; n < N; n++) {
+        float *f = feat + n * C;
+        for (int k = 0; k < 3; k++) {
+            tap t = tap_of(p[3 * n + PLANE_AXES[k][0]], p[3 * n + PLANE_AXES[k][1]], R);
+            const float *pl = planes + (size_t)k * C * RR;
+            float w[4] = {(1 - t.wr) * (1 - t.wc), (1 - t.wr) * t.wc, t.wr * (1 - t.wc), t.wr * t.wc};
+            for (int q = 0; q < 4; q++) {
+                int r = t.r0 + q / 2, c = t.c0 + q % 2;
+                if (!inside(r, c, R)) continue;
+                const float *src = pl + (size_t)r * R + c;
+                for (int ch = 0; ch < C; ch++) f[ch] += w[q] * src[ch * RR];
+            }
+        }
+    }
+}
+
+void triplane_sample_backward(float *dplanes, const float *dfeat, int C, int R, const float *p, size_t N) {
+    size_t RR = (size_t)R * R;
+    for (size_t n = 0; n < N; n++) {
+        const float *g = dfeat + n * C;
+        for (int k = 0; k < 3; k++) {
+            tap t = tap_of(p[3 * n + PLANE_AXES[k][0]], p[3 * n + PLANE_AXES[k][1]], R);
+            float *pl = dplanes + (size_t)k * C * RR;
+            float w[4] = {(1 - t.wr) * (1 - t.wc), (1 - t.wr) * t.wc, t.wr * (1 - t.wc), t.wr * t.wc};
+            for (int q = 0; q < 4; q++) {
+                int r = t.r0 + q / 2, c = t.c0 + q % 2;
+                if (!inside(r, c, R)) continue;
+                float *dst = pl + (size_t)r * R + c;
+                for (int ch = 0; ch < C; ch++) dst[ch * RR] += w[q] * g[ch];
+            }
+        }
+    }
+}
+
+/* ------------------------------------------------------------ cross-plane */
+
+/* For plane P and another plane Q (both in {xy, xz, yz}): which axis of Q
+ * (0 rows, 1 columns) is averaged away, and whether the resulting vector
+ * runs along P's rows (1) or columns (0). */
+static void cross_axes(int P, int Q, int *q_reduce, int *along_rows) {
+    int shared = -1;
+    for (int a = 0; a < 2; a++)
+        for (int b = 0; b < 2; b++)
+            if (PLANE_AXES[P][a] == PLANE_AXES[Q][b]) { shared = PLANE_AXES[P][a]; *along_rows = a == 0; *q_reduce = b == 0 ? 1 : 0; }
+    (void)shared;
+}
+
+void crossplane_forward(float *out, const float *in, int B, int C, int R) {
+    size_t RR = (size_t)R * R, plane = (size_t)C * RR;
+    float m[R];
+    for (int b = 0; b < B; b++)
+        for (int P = 0; P < 3; P++) {
+            float *o = out + ((size_t)b * 3 + P) * 3 * plane;
+            memcpy(o, in + ((size_t)b * 3 + P) * plane, plane * sizeof *o);
+            int slot = 1;
+            for (int Q = 0; Q < 3; Q++) {
+                if (Q == P) continue;
+                int red, rows;
+                cross_axes(P, Q, &red, &rows);
+                const float *q = in + ((size_t)b * 3 + Q) * plane;
+                float *dst = o + (size_t)slot++ * plane;
+                for (int c = 0; c < C; c++) {
+                    const float *qc = q + (size_t)c * RR;
+                    for (int i = 0; i < R; i++) {
+                        double s = 0;
+                        for (int j = 0; j < R; j++) s += red ? qc[(size_t)i * R + j] : qc[(size_t)j * R + i];
+                        m[i] = (float)(s / R);
+                    }
+                    float *dc = dst + (size_t)c * RR;
+                    for (int i = 0; i < R; i++)
+                        for (int j = 0; j < R; j++) dc[(size_t)i * R + j] = rows ? m[i] : m[j];
+                }
+            }
+        }
+}
+
+void crossplane_backward(float *din, const float *dout, int B, int C, int R) {
+    size_t RR = (size_t)R * R, plane = (size_t)C * RR;
+    float m[R];
+    for (int b = 0; b < B; b++)
+        for (int P = 0; P < 3; P++) {
+            const float *g = dout + ((size_t)b * 3 + P) * 3 * plane;
+            float *dp = din + ((size_t)b * 3 + P) * plane;
+            for (size_t i = 0; i < plane; i++) dp[i] += g[i];
+            int slot = 1;
+            for (int Q = 0; Q < 3; Q++) {
+                if (Q == P) continue;
+                int red, rows;
+                cross_axes(P, Q, &red, &rows);
+                float *dq = din + ((size_t)b * 3 + Q) * plane;
+                const float *gs = g + (size_t)slot++ * plane;
+                for (int c = 0; c < C; c++) {
+                    const float *gc = gs + (size_t)c * RR;
+                    for (int i = 0; i < R; i++) {
+                        double s = 0;
+                        for (int j = 0; j < R; j++) s += rows ? gc[(size_t)i * R + j] : gc[(size_t)j * R + i];
+                        m[i] = (float)(s / R);
+                    }
+                    float *qc = dq + (size_t)c * RR;
+                    for (int i = 0; i < R; i++)
+                        for (int j = 0; j < R; j++) qc[(size_t)i * R + j] += red ? m[i] : m[j];
+                }
+            }
+        }
+}
+
+/* ---------------------------------------------------------------- Fourier */
+
+void fourier_forward(float *out, const float *x, const float *basis, size_t N, int C, int M) {
+    const double tau = 2 * M_PI;
+    for (size_t n = 0; n < N; n++)
+        for (int j = 0; j < M; j++) {
+            double a = 0;
+            for (int c = 0; c < C; c++) a += (double)x[n * C + c] * basis[(size_t)c * M + j];
+            out[n * 2 * M + j] = (float)sin(tau * a);
+            out[n * 2 * M + M + j] = (float)cos(tau * a);
+        }
+}
+
+void fourier_backward(float *dx, const float *dout, const float *x, const float *basis, size_t N, int C, int M) {
+    const double tau = 2 * M_PI;
+    for (size_t n = 0; n < N; n++)
+        for (int j = 0; j < M; j++) {
+            double a = 0;
+            for (int c = 0; c < C; c++) a += (double)x[n * C + c] * basis[(size_t)c * M + j];
+            double ga = tau * (cos(tau * a) * dout[n * 2 * M + j] - sin(tau * a) * dout[n * 2 * M + M + j]);
+            for (int c = 0; c < C; c++) dx[n * C + c] += (float)(ga * basis[(size_t)c * M + j]);
+        }
+}
+
+/* ---------------------------------------------------------- point max pool */
+
+void maxpool_points_forward(float *out, int *argmax, const float *in, int B, int C, int N) {
+    for (size_t bc = 0; bc < (size_t)B * C; bc++) {
+        const float *r = in + bc * N;
+        int best = 0;
+        for (int i = 1; i < N; i++)
+            if (r[i] > r[best]) best = i; /* first maximum, as PyTorch's max */
+        out[bc] = r[best];
+        argmax[bc] = best;
+    }
+}
+
+void maxpool_points_backward(float *din, const float *dout, const int *argmax, int B, int C, int N) {
+    for (size_t bc = 0; bc < (size_t)B * C; bc++) din[bc * N + argmax[bc]] += dout[bc];
+}

@@ -1,0 +1,35 @@
+/* triplane.h — the operations that know a triplane's layout (DESIGN §3):
+ * planes [3][C][R][R] in the order xy, xz, yz, plane uv stored row = u,
+ * column = v, covering [-TRIPLANE_HALF, TRIPLANE_HALF]^2 with grid corners
+ * on the border (align-corners), zero outside. */
+#ifndef TS_NN_TRIPLANE_H
+#define TS_NN_TRIPLANE_H
+
+#include <stddef.h>
+
+#define TRIPLANE_HALF 0.55f
+
+/* feat[N][C] = sum over the three planes of the bilinear sample at the
+ * point's projection; p[N][3]. Matches grid_sample(align_corners=True,
+ * padding_mode="zeros"): each of the four taps outside the grid is zero. */
+void triplane_sample_forward(float *feat, const float *planes, int C, int R, const float *p, size_t N);
+/* dplanes[3][C][R][R] += the transpose of the sampling applied to dfeat */
+void triplane_sample_backward(float *dplanes, const float *dfeat, int C, int R, const float *p, size_t N);
+
+/* Cross-plane aggregation: in[B][3][C][R][R] -> out[B][3][3C][R][R]. For
+ * plane P the other two planes are averaged along their axis that P lacks,
+ * broadcast along P's other axis, and stacked after P's own C channels in
+ * plane order. A 2-D conv on the result with weights shared by the three
+ * planes is the cross-plane conv. */
+void crossplane_forward(float *out, const float *in, int B, int C, int R);
+void crossplane_backward(float *din, const float *dout, int B, int C, int R);
+
+/* Fourier features: x[N][C], basis[C][M] -> out[N][2M] = [sin 2pi xB, cos 2pi xB]. */
+void fourier_forward(float *out, const float *x, const float *basis, size_t N, int C, int M);
+void fourier_backward(float *dx, const float *dout, const float *x, const float *basis, size_t N, int C, int M);
+
+/* Max over points: in[B][C][N] -> out[B][C]; argmax[B][C] for the backward pass. */
+void maxpool_points_forward(float *out, int *argmax, const float *in, int B, int C, int N);
+void maxpool_points_backward(float *din, const float *dout, const int *argmax, int B, int C, int N);
+
+#endif
