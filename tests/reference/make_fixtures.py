@@ -133,4 +133,22 @@ with h5py.File(OUT, "w") as f:
          {"basis": basis.numpy(), "dims": torch.tensor([7, 3, 5], dtype=torch.int32).numpy()})
     save(f, "maxpool_points", {"x": torch.randn(2, 4, 9)}, lambda x: x.max(dim=2).values,
          {"dims": torch.tensor([2, 4, 9], dtype=torch.int32).numpy()})
+    # optimizers: 5 steps from the same start and gradients
+    for name, make in [("adam", lambda ps: torch.optim.Adam(ps, lr=1e-2, weight_decay=0.1)),
+                       ("adamw", lambda ps: torch.optim.AdamW(ps, lr=1e-2, weight_decay=0.1))]:
+        g = f.create_group(name)
+        p0 = torch.randn(17)
+        grads = torch.randn(5, 17)
+        p = p0.clone().requires_grad_(True)
+        opt = make([p])
+        for k in range(5):
+            p.grad = grads[k].clone()
+            opt.step()
+        g["p0"], g["grads"], g["p5"] = p0.numpy(), grads.numpy(), p.detach().numpy()
+    g = f.create_group("clip")
+    grad = torch.randn(30) * 3
+    p = torch.zeros(30, requires_grad=True)
+    p.grad = grad.clone()
+    norm = torch.nn.utils.clip_grad_norm_([p], 1.5)
+    g["g"], g["clipped"], g["norm"] = grad.numpy(), p.grad.numpy(), norm.reshape(1).numpy()
 print("wrote", OUT)

@@ -10,6 +10,7 @@
 #include "core/rng.h"
 #include "nn/h5.h"
 #include "nn/ops.h"
+#include "nn/optim.h"
 #include "nn/triplane.h"
 #include "testhelp.h"
 
@@ -226,6 +227,36 @@ static void loss_cases(void) {
     free(p), free(l), free(dp), free(lab), free(g);
 }
 
+static void optim_cases(void) {
+    const char *names[] = {"adam", "adamw"};
+    for (int k = 0; k < 2; k++) {
+        size_t n, ng;
+        float *p = get(names[k], "p0", &n), *grads = get(names[k], "grads", &ng), *ref = get(names[k], "p5", &n);
+        float *m = calloc(n, sizeof *m), *v = calloc(n, sizeof *v);
+        adam_config c = adam_defaults(1e-2f);
+        c.weight_decay = 0.1f;
+        c.decoupled = k == 1;
+        for (long s = 1; s <= 5; s++) adam_step(p, grads + (s - 1) * n, m, v, n, &c, s);
+        char what[64];
+        snprintf(what, sizeof what, "%s, 5 steps with weight decay", names[k]);
+        compare(what, p, ref, n, OP_TOL);
+        free(p), free(grads), free(ref), free(m), free(v);
+    }
+    size_t n;
+    float *g = get("clip", "g", &n), *ref = get("clip", "clipped", &n), *norm = get("clip", "norm", &(size_t){0});
+    float got = (float)clip_grad_norm(g, n, 1.5);
+    compare("gradient clipping", g, ref, n, OP_TOL);
+    compare("gradient norm", &got, norm, 1, OP_TOL);
+    free(g), free(ref), free(norm);
+    CHECK("lr warm-up then linear anneal",
+          lr_at(1.0f, 0, 10, 100) == 0.1f && lr_at(1.0f, 9, 10, 100) == 1.0f && fabsf(lr_at(1.0f, 50, 10, 100) - 0.5f) < 1e-6f &&
+              lr_at(1.0f, 100, 10, 100) == 0.0f && lr_at(2.0f, 500, 0, 0) == 2.0f,
+          "%g %g %g %g", lr_at(1.0f, 0, 10, 100), lr_at(1.0f, 9, 10, 100), lr_at(1.0f, 50, 10, 100), lr_at(1.0f, 100, 10, 100));
+    float e[2] = {1.0f, 0.0f}, q[2] = {0.0f, 1.0f};
+    ema_update(e, q, 2, 0.9f);
+    CHECK("EMA moves by 1 - rate", fabsf(e[0] - 0.9f) < 1e-7f && fabsf(e[1] - 0.1f) < 1e-7f, "%g %g", e[0], e[1]);
+}
+
 static void timestep_cases(void) {
     size_t n;
     float *t = get("timestep", "t", &n);
@@ -285,6 +316,7 @@ int main(void) {
 
     timestep_cases();
     loss_cases();
+    optim_cases();
     h5_close(&F);
 
     /* a fixture that is not there is named */
