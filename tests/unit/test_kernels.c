@@ -40,6 +40,51 @@ static void mc(const float *v, size_t n, double lo, double hi, double iso, int a
     mc_extract(&g, m, &e);
 }
 
+/* The dense field cut into bricks, keeping those the surface crosses. */
+static void test_mcubes_sparse(void) {
+    size_t n = 129, B = 8, nb = (n - 1) / B, s = B + 1;
+    float *v = field(n, -0.55, 0.55, sphere_sdf);
+    int32_t *coords = malloc(nb * nb * nb * 3 * sizeof *coords);
+    float *vals = malloc(nb * nb * nb * s * s * s * sizeof *vals);
+    size_t active = 0;
+    for (size_t k = 0; k < nb; k++)
+        for (size_t j = 0; j < nb; j++)
+            for (size_t i = 0; i < nb; i++) {
+                float *dst = vals + active * s * s * s;
+                int neg = 0, pos = 0;
+                for (size_t z = 0; z < s; z++)
+                    for (size_t y = 0; y < s; y++)
+                        for (size_t x = 0; x < s; x++) {
+                            float f = v[((k * B + z) * n + j * B + y) * n + i * B + x];
+                            dst[(z * s + y) * s + x] = f;
+                            neg |= f < 0, pos |= f >= 0;
+                        }
+                if (!(neg && pos)) continue;
+                coords[3 * active] = (int32_t)i, coords[3 * active + 1] = (int32_t)j, coords[3 * active + 2] = (int32_t)k;
+                active++;
+            }
+    double h = 1.1 / (double)(n - 1);
+    mc_sparse g = {B, active, coords, vals, {-0.55, -0.55, -0.55}, {h, h, h}, 0.0, 0};
+    mesh sm, dm;
+    mesh_init(&sm);
+    ts_err e = {0};
+    int rc = mc_extract_sparse(&g, &sm, &e);
+    mc(v, n, -0.55, 0.55, 0.0, 0, &dm);
+    mesh_topology ts, td;
+    mesh_topology_of(&sm, &ts);
+    mesh_topology_of(&dm, &td);
+    CHECK("sparse mc: a fraction of the bricks", rc == 0 && active > 0 && active < nb * nb * nb / 3, "rc %d, %zu of %zu bricks", rc, active,
+          nb * nb * nb);
+    CHECK("sparse mc equals dense: same vertices and faces", sm.nv == dm.nv && sm.nf == dm.nf, "sparse %zu/%zu dense %zu/%zu", sm.nv, sm.nf,
+          dm.nv, dm.nf);
+    CHECK_NEAR("sparse mc equals dense: volume", ts.volume, td.volume, 1e-6 * td.volume);
+    CHECK("sparse mc: closed, manifold, oriented, genus 0 across brick faces", ts.closed && ts.manifold && ts.oriented && ts.genus == 0,
+          "boundary %zu nonmanifold %zu genus %ld", ts.boundary_edges, ts.nonmanifold_edges, ts.genus);
+    mesh_free(&sm);
+    mesh_free(&dm);
+    free(v), free(coords), free(vals);
+}
+
 static void test_mcubes(void) {
     const double r = 0.4, V = 4.0 / 3.0 * M_PI * r * r * r, A = 4 * M_PI * r * r;
     size_t n = 128;
@@ -276,6 +321,7 @@ static void test_sampling_and_topology(void) {
 int main(void) {
     TEST_BEGIN();
     test_mcubes();
+    test_mcubes_sparse();
     test_chamfer();
     test_sampling_and_topology();
     return TEST_END();

@@ -5,6 +5,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "geom/meshops.h"
+
 /* Corner c = x + 2y + 4z. Edges 0-3 run along x, 4-7 along y, 8-11 along z. */
 static const int EDGE_CORNERS[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3}, {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
 /* Faces with corners counter-clockwise seen from outside the cube. */
@@ -165,5 +167,24 @@ int mc_extract(const mc_grid *g, mesh *m, ts_err *err) {
         unsigned char *ti = in[0]; in[0] = in[1]; in[1] = ti;
     }
     free(ex[0]); free(ex[1]); free(ey[0]); free(ey[1]); free(ez); free(in[0]); free(in[1]);
+    return m->oom ? ts_fail(err, TS_EINTERNAL, "marching cubes: out of memory") : TS_OK;
+}
+
+int mc_extract_sparse(const mc_sparse *g, mesh *m, ts_err *err) {
+    /* the weld below must not touch vertices that were there before */
+    if (m->nv) return ts_fail(err, TS_EINTERNAL, "mc_extract_sparse: the mesh must start empty");
+    size_t s = g->brick + 1, per = s * s * s;
+    for (size_t b = 0; b < g->nbricks; b++) {
+        mc_grid d = {g->values + b * per, s, s, s, {0, 0, 0}, {g->spacing[0], g->spacing[1], g->spacing[2]}, g->iso, g->inside_above};
+        for (int k = 0; k < 3; k++) d.origin[k] = g->origin[k] + (double)g->coords[3 * b + k] * (double)g->brick * g->spacing[k];
+        int rc = mc_extract(&d, m, err);
+        if (rc) return rc;
+    }
+    /* a vertex on a brick face comes from both bricks, equal up to rounding
+     * of the brick origin; distinct vertices are at least 1e-3 of a cell
+     * apart (mc_extract keeps them off the corners) */
+    double h = g->spacing[0];
+    for (int k = 1; k < 3; k++) h = g->spacing[k] < h ? g->spacing[k] : h;
+    mesh_weld(m, 1e-5 * h);
     return m->oom ? ts_fail(err, TS_EINTERNAL, "marching cubes: out of memory") : TS_OK;
 }

@@ -28,4 +28,20 @@ typedef struct {
 /* Appends the iso-surface to m. */
 int mc_extract(const mc_grid *g, mesh *m, ts_err *err);
 
+/* A sparse grid: only the bricks of `brick`^3 cells that the surface
+ * passes through, each with its (brick+1)^3 samples (neighbouring bricks
+ * repeat the samples of their shared face, with the same values). The
+ * surface must not cross a brick that is left out. */
+typedef struct {
+    size_t brick;            /* cells per brick side */
+    size_t nbricks;
+    const int32_t *coords;   /* [nbricks][3] brick indices: brick (i,j,k) starts at sample (i,j,k)*brick */
+    const float *values;     /* [nbricks][brick+1][brick+1][brick+1], x fastest */
+    double origin[3], spacing[3], iso;
+    int inside_above;
+} mc_sparse;
+/* The same surface as mc_extract on the dense grid: every cell lies in one
+ * brick, and the vertices on brick faces are merged afterwards. */
+int mc_extract_sparse(const mc_sparse *g, mesh *m, ts_err *err);
+
 #endif
