@@ -105,3 +105,31 @@ int h5_write_f32(const h5file *f, const char *name, const float *data, int rank,
 int h5_write_i32(const h5file *f, const char *name, const int *data, int rank, const size_t *dims, ts_err *err) {
     return write_any(f, name, H5T_STD_I32LE, H5T_NATIVE_INT, data, rank, dims, err);
 }
+
+int h5_write_i64(const h5file *f, const char *name, const long long *data, size_t n, ts_err *err) {
+    size_t dims[1] = {n};
+    return write_any(f, name, H5T_STD_I64LE, H5T_NATIVE_LLONG, data, 1, dims, err);
+}
+
+int h5_read_i64(const h5file *f, const char *name, long long **data, size_t *n, ts_err *err) {
+    return read_any(f, name, H5T_NATIVE_LLONG, sizeof(long long), (void **)data, n, NULL, NULL, err);
+}
+
+int h5_shape(const h5file *f, const char *name, int *rank, size_t dims[H5T_MAX_RANK], ts_err *err) {
+    if (!h5_exists(f, name)) return ts_fail(err, TS_EINPUT, "%s: no dataset '%s'", f->path, name);
+    hid_t d = H5Dopen2((hid_t)f->h, name, H5P_DEFAULT);
+    if (d < 0) return ts_fail(err, TS_EINPUT, "%s: '%s' is not a dataset", f->path, name);
+    hid_t s = H5Dget_space(d);
+    int r = H5Sget_simple_extent_ndims(s);
+    hsize_t hd[H5T_MAX_RANK];
+    int rc = TS_OK;
+    if (r < 0 || r > H5T_MAX_RANK) rc = ts_fail(err, TS_EINPUT, "%s: '%s' has rank %d", f->path, name, r);
+    else {
+        H5Sget_simple_extent_dims(s, hd, NULL);
+        for (int i = 0; i < r; i++) dims[i] = (size_t)hd[i];
+        *rank = r;
+    }
+    H5Sclose(s);
+    H5Dclose(d);
+    return rc;
+}

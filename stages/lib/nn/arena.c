@@ -1,0 +1,196 @@
+#include "nn/arena.h"
+
+#include <limits.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "nn/h5.h"
+
+void arena_init(nn_arena *a) { memset(a, 0, sizeof *a); }
+
+void arena_free(nn_arena *a) {
+    free(a->p);
+    free(a->mem);
+    memset(a, 0, sizeof *a);
+}
+
+size_t arena_add(nn_arena *a, const char *name, int rank, const size_t *dims) {
+    if (a->np == a->cap) {
+        size_t cap = a->cap ? 2 * a->cap : 64;
+        nn_param *p = realloc(a->p, cap * sizeof *p);
+        if (!p) { a->oom = 1; return 0; }
+        a->p = p;
+        a->cap = cap;
+    }
+    nn_param *q = &a->p[a->np++];
+    memset(q, 0, sizeof *q);
+    snprintf(q->name, sizeof q->name, "%s", name);
+    q->rank = rank;
+    q->n = 1;
+    for (int i = 0; i < rank; i++) q->dims[i] = dims[i], q->n *= dims[i];
+    /* 16-float alignment keeps every tensor on a cache line and vector boundary */
+    q->off = a->total;
+    a->total += (q->n + 15) / 16 * 16;
+    return q->off;
+}
+
+int arena_alloc(nn_arena *a, ts_err *err) {
+    if (a->oom) return ts_fail(err, TS_EINTERNAL, "out of memory registering parameters");
+    size_t t = a->total ? a->total : 16;
+    a->mem = aligned_alloc(64, 5 * t * sizeof(float));
+    if (!a->mem) return ts_fail(err, TS_EINTERNAL, "out of memory: %zu parameters", a->total);
+    memset(a->mem, 0, 5 * t * sizeof(float));
+    a->params = a->mem, a->grads = a->mem + t, a->m = a->mem + 2 * t, a->v = a->mem + 3 * t, a->ema = a->mem + 4 * t;
+    return TS_OK;
+}
+
+const nn_param *arena_find(const nn_arena *a, const char *name) {
+    for (size_t i = 0; i < a->np; i++)
+        if (!strcmp(a->p[i].name, name)) return &a->p[i];
+    return NULL;
+}
+
+void arena_zero_grad(nn_arena *a) { memset(a->grads, 0, a->total * sizeof(float)); }
+
+void arena_init_uniform(nn_arena *a, size_t off, size_t n, double bound, ts_rng *r) {
+    for (size_t i = 0; i < n; i++) a->params[off + i] = (float)rng_range(r, -bound, bound);
+}
+
+static void shape_str(char *out, size_t cap, int rank, const size_t *dims) {
+    size_t u = (size_t)snprintf(out, cap, "[");
+    for (int i = 0; i < rank && u < cap; i++) u += (size_t)snprintf(out + u, cap - u, "%s%zu", i ? ", " : "", dims[i]);
+    if (u < cap) snprintf(out + u, cap - u, "]");
+}
+
+static int write_block(const nn_arena *a, h5file *f, const char *group, const float *block, ts_err *err) {
+    for (size_t i = 0; i < a->np; i++) {
+        char name[160];
+        snprintf(name, sizeof name, "%s/%s", group, a->p[i].name);
+        int rc = h5_write_f32(f, name, block + a->p[i].off, a->p[i].rank, a->p[i].dims, err);
+        if (rc) return rc;
+    }
+    return TS_OK;
+}
+
+/* writes through fill() into path's temp name, then fsync and rename */
+static int save_atomic(const char *path, int (*fill)(h5file *, const void *, ts_err *), const void *ctx, ts_err *err) {
+    char tmp[PATH_MAX + 32];
+    snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
+    h5file f;
+    int rc = h5_create(&f, tmp, err);
+    if (rc) return rc;
+    rc = fill(&f, ctx, err);
+    h5_close(&f);
+    if (!rc && fs_fsync_path(tmp)) rc = ts_fail(err, TS_EINTERNAL, "%s: fsync failed", tmp);
+    if (!rc) rc = fs_rename_durable(tmp, path, err);
+    if (rc) unlink(tmp);
+    return rc;
+}
+
+typedef struct {
+    const nn_arena *a;
+    int with_ema;
+    const nn_train_state *s;
+} save_ctx;
+
+static int fill_weights(h5file *f, const void *vctx, ts_err *err) {
+    const save_ctx *c = vctx;
+    int rc = write_block(c->a, f, "params", c->a->params, err);
+    if (!rc && c->with_ema) rc = write_block(c->a, f, "ema", c->a->ema, err);
+    return rc;
+}
+
+int arena_save(const nn_arena *a, const char *path, int with_ema, ts_err *err) {
+    save_ctx c = {a, with_ema, NULL};
+    return save_atomic(path, fill_weights, &c, err);
+}
+
+static int fill_state(h5file *f, const void *vctx, ts_err *err) {
+    const save_ctx *c = vctx;
+    int rc = fill_weights(f, vctx, err);
+    if (!rc) rc = write_block(c->a, f, "adam_m", c->a->m, err);
+    if (!rc) rc = write_block(c->a, f, "adam_v", c->a->v, err);
+    long long st[5] = {c->s->step};
+    for (int i = 0; i < 4; i++) memcpy(&st[1 + i], &c->s->rng.s[i], sizeof(long long));
+    if (!rc) rc = h5_write_i64(f, "state/step_rng", st, 5, err);
+    if (!rc) rc = h5_write_i64(f, "state/extra", c->s->extra ? c->s->extra : st, c->s->extra ? c->s->nextra : 0, err);
+    return rc;
+}
+
+int arena_save_state(const nn_arena *a, const char *path, const nn_train_state *s, ts_err *err) {
+    save_ctx c = {a, 1, s};
+    return save_atomic(path, fill_state, &c, err);
+}
+
+/* checks every parameter's name and shape in group before anything is read */
+static int check_group(const nn_arena *a, const h5file *f, const char *group, ts_err *err) {
+    for (size_t i = 0; i < a->np; i++) {
+        char name[160], want[80], got[80];
+        snprintf(name, sizeof name, "%s/%s", group, a->p[i].name);
+        int rank;
+        size_t dims[H5T_MAX_RANK];
+        if (!h5_exists(f, name)) return ts_fail(err, TS_EINPUT, "%s: no tensor '%s' (the model has it, shape %s)", f->path, name,
+                                                 (shape_str(want, sizeof want, a->p[i].rank, a->p[i].dims), want));
+        int rc = h5_shape(f, name, &rank, dims, err);
+        if (rc) return rc;
+        int same = rank == a->p[i].rank;
+        for (int k = 0; same && k < rank; k++) same = dims[k] == a->p[i].dims[k];
+        if (!same) {
+            shape_str(want, sizeof want, a->p[i].rank, a->p[i].dims);
+            shape_str(got, sizeof got, rank, dims);
+            return ts_fail(err, TS_EINPUT, "%s: tensor '%s' has shape %s, the model needs %s", f->path, name, got, want);
+        }
+    }
+    return TS_OK;
+}
+
+static int read_group(nn_arena *a, const h5file *f, const char *group, float *dst, ts_err *err) {
+    for (size_t i = 0; i < a->np; i++) {
+        char name[160];
+        snprintf(name, sizeof name, "%s/%s", group, a->p[i].name);
+        float *d;
+        size_t n;
+        int rc = h5_read_f32(f, name, &d, &n, NULL, NULL, err);
+        if (rc) return rc;
+        memcpy(dst + a->p[i].off, d, n * sizeof *d);
+        free(d);
+    }
+    return TS_OK;
+}
+
+int arena_load(nn_arena *a, const char *path, const char *group, float *dst_block, ts_err *err) {
+    h5file f;
+    int rc = h5_open_read(&f, path, err);
+    if (rc) return rc;
+    rc = check_group(a, &f, group, err);
+    if (!rc) rc = read_group(a, &f, group, dst_block ? dst_block : a->params, err);
+    h5_close(&f);
+    return rc;
+}
+
+int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng, long long **extra, size_t *nextra, ts_err *err) {
+    h5file f;
+    int rc = h5_open_read(&f, path, err);
+    if (rc) return rc;
+    const char *groups[] = {"params", "ema", "adam_m", "adam_v"};
+    float *blocks[] = {a->params, a->ema, a->m, a->v};
+    for (int g = 0; g < 4 && !rc; g++) rc = check_group(a, &f, groups[g], err);
+    long long *st = NULL, *ex = NULL;
+    size_t n = 0, ne = 0;
+    if (!rc) rc = h5_read_i64(&f, "state/step_rng", &st, &n, err);
+    if (!rc && n != 5) rc = ts_fail(err, TS_EINPUT, "%s: state/step_rng has %zu values, needs 5", path, n);
+    if (!rc) rc = h5_read_i64(&f, "state/extra", &ex, &ne, err);
+    for (int g = 0; g < 4 && !rc; g++) rc = read_group(a, &f, groups[g], blocks[g], err);
+    h5_close(&f);
+    if (!rc) {
+        *step = st[0];
+        for (int i = 0; i < 4; i++) memcpy(&rng->s[i], &st[1 + i], sizeof(long long));
+        if (extra) { *extra = ne ? ex : NULL; *nextra = ne; ex = ne ? NULL : ex; }
+    }
+    free(st);
+    free(ex);
+    return rc;
+}

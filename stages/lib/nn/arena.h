@@ -1,0 +1,65 @@
+/* arena.h — a model's parameters by name, with their gradients, Adam
+ * moments and EMA copy, in one allocation: five equal blocks [params |
+ * grads | m | v | ema], each parameter at the same offset in every block.
+ * Names and shapes are guided-diffusion's state_dict ones, so weights move
+ * between PyTorch and here by name.
+ *
+ * Build: arena_add() every parameter (offsets are fixed then), arena_alloc()
+ * once; kernels then read arena_p(a, off) / arena_g(a, off). */
+#ifndef TS_NN_ARENA_H
+#define TS_NN_ARENA_H
+
+#include <stddef.h>
+
+#include "core/err.h"
+#include "core/rng.h"
+
+typedef struct {
+    char name[96];
+    size_t off, n;
+    int rank;
+    size_t dims[4];
+} nn_param;
+
+typedef struct {
+    nn_param *p;
+    size_t np, cap, total;
+    float *mem; /* 5 * total floats */
+    float *params, *grads, *m, *v, *ema;
+    int oom;    /* an arena_add failed; arena_alloc reports it */
+} nn_arena;
+
+void arena_init(nn_arena *a);
+void arena_free(nn_arena *a);
+/* Registers a parameter; returns its offset. */
+size_t arena_add(nn_arena *a, const char *name, int rank, const size_t *dims);
+int arena_alloc(nn_arena *a, ts_err *err); /* everything zero */
+static inline float *arena_p(const nn_arena *a, size_t off) { return a->params + off; }
+static inline float *arena_g(const nn_arena *a, size_t off) { return a->grads + off; }
+const nn_param *arena_find(const nn_arena *a, const char *name);
+void arena_zero_grad(nn_arena *a);
+
+/* Initialisers as PyTorch's defaults: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for
+ * conv and linear weights and biases (kaiming_uniform with a = sqrt(5)). */
+void arena_init_uniform(nn_arena *a, size_t off, size_t n, double bound, ts_rng *r);
+
+/* Weights to HDF5, one dataset per name ("params/<name>", and "ema/<name>"
+ * if with_ema), written to a temp name, fsync'd and renamed. */
+int arena_save(const nn_arena *a, const char *path, int with_ema, ts_err *err);
+/* Loads "<group>/<name>" for every parameter: a missing name or a shape
+ * that differs fails naming the tensor and both shapes; nothing changes then. */
+int arena_load(nn_arena *a, const char *path, const char *group, float *dst_block, ts_err *err);
+
+/* Full training state: params, ema, Adam moments, step, RNG state and any
+ * extra int64 state (data order), so a resumed run continues bit-exactly. */
+typedef struct {
+    long long step;
+    ts_rng rng;
+    const long long *extra; /* written */
+    size_t nextra;
+} nn_train_state;
+int arena_save_state(const nn_arena *a, const char *path, const nn_train_state *s, ts_err *err);
+/* *extra is malloc'd (NULL when none). */
+int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng, long long **extra, size_t *nextra, ts_err *err);
+
+#endif

@@ -1,0 +1,455 @@
+#include "nn/layers.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "nn/ops.h"
+#include "nn/triplane.h"
+
+#define GN_GROUPS 32
+#define GN_EPS 1e-5f
+
+float *buf_get(nn_buf *b, size_t n) {
+    if (n > b->cap) {
+        free(b->d);
+        b->d = aligned_alloc(64, (n + 15) / 16 * 16 * sizeof(float));
+        if (!b->d) {
+            fprintf(stderr, "out of memory: %zu floats for a layer buffer\n", n);
+            exit(3);
+        }
+        b->cap = n;
+    }
+    return b->d;
+}
+
+float *buf_zero(nn_buf *b, size_t n) {
+    float *d = buf_get(b, n);
+    memset(d, 0, n * sizeof *d);
+    return d;
+}
+
+void buf_free(nn_buf *b) {
+    free(b->d);
+    b->d = NULL;
+    b->cap = 0;
+}
+
+static void name2(char *out, size_t cap, const char *a, const char *b) { snprintf(out, cap, "%s.%s", a, b); }
+
+/* ------------------------------------------------------------------ conv */
+
+void conv_init(nn_conv *c, nn_arena *a, const char *name, int cin, int cout, int k, int stride, int cross, int rank3) {
+    memset(c, 0, sizeof *c);
+    c->cin = cin, c->cout = cout, c->k = k, c->stride = stride, c->pad = k / 2, c->cross = cross && k == 3, c->has_bias = 1;
+    int cin_eff = c->cross ? 3 * cin : cin;
+    char n[128];
+    name2(n, sizeof n, name, "weight");
+    size_t d4[4] = {(size_t)cout, (size_t)cin_eff, (size_t)k, (size_t)k};
+    c->w = arena_add(a, n, rank3 ? 3 : 4, d4);
+    name2(n, sizeof n, name, "bias");
+    size_t d1[1] = {(size_t)cout};
+    c->b = arena_add(a, n, 1, d1);
+}
+
+void conv_reset(nn_conv *c, nn_arena *a, ts_rng *r, int zero) {
+    size_t fan_in = (size_t)(c->cross ? 3 * c->cin : c->cin) * c->k * c->k, nw = fan_in * c->cout;
+    double bound = zero ? 0 : 1.0 / sqrt((double)fan_in);
+    arena_init_uniform(a, c->w, nw, bound, r);
+    arena_init_uniform(a, c->b, (size_t)c->cout, bound, r);
+}
+
+t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x) {
+    c->x = x;
+    t4 in = x;
+    if (c->cross) {
+        in.c = 3 * x.c;
+        in.d = buf_get(&c->agg, t4_len(in));
+        crossplane_forward(in.d, x.d, x.n / 3, x.c, x.h);
+    }
+    conv_dims d = conv_dims_make(in.n, in.c, in.h, in.w, c->cout, c->k, c->stride, c->pad);
+    float *scratch = buf_get(&c->scratch, conv2d_scratch_size(&d) + 1);
+    t4 y = {NULL, x.n, c->cout, d.Ho, d.Wo};
+    y.d = buf_get(&c->out, t4_len(y));
+    conv2d_forward(y.d, in.d, arena_p(a, c->w), arena_p(a, c->b), &d, scratch);
+    return y;
+}
+
+t4 conv_bwd(nn_conv *c, nn_arena *a, t4 dy) {
+    t4 x = c->x, in = x;
+    if (c->cross) in.c = 3 * x.c, in.d = c->agg.d;
+    conv_dims d = conv_dims_make(in.n, in.c, in.h, in.w, c->cout, c->k, c->stride, c->pad);
+    t4 dx = x;
+    dx.d = buf_zero(&c->dx, t4_len(x));
+    if (c->cross) {
+        float *dagg = buf_zero(&c->dagg, t4_len(in));
+        conv2d_backward(dagg, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, c->scratch.d);
+        crossplane_backward(dx.d, dagg, x.n / 3, x.c, x.h);
+    } else {
+        conv2d_backward(dx.d, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, c->scratch.d);
+    }
+    return dx;
+}
+
+void conv_free(nn_conv *c) {
+    buf_free(&c->agg), buf_free(&c->dagg), buf_free(&c->scratch), buf_free(&c->out), buf_free(&c->dx);
+}
+
+/* ------------------------------------------------------------ group norm */
+
+void gn_init(nn_gn *g, nn_arena *a, const char *name, int c) {
+    memset(g, 0, sizeof *g);
+    g->c = c, g->groups = GN_GROUPS;
+    char n[128];
+    size_t d1[1] = {(size_t)c};
+    name2(n, sizeof n, name, "weight");
+    g->g = arena_add(a, n, 1, d1);
+    name2(n, sizeof n, name, "bias");
+    g->b = arena_add(a, n, 1, d1);
+}
+
+void gn_reset(nn_gn *g, nn_arena *a) {
+    for (int i = 0; i < g->c; i++) arena_p(a, g->g)[i] = 1.0f, arena_p(a, g->b)[i] = 0.0f;
+}
+
+t4 gn_fwd(nn_gn *g, const nn_arena *a, t4 x) {
+    g->x = x;
+    t4 y = x;
+    y.d = buf_get(&g->out, t4_len(x));
+    float *mean = buf_get(&g->mean, (size_t)x.n * g->groups), *rstd = buf_get(&g->rstd, (size_t)x.n * g->groups);
+    groupnorm_forward(y.d, mean, rstd, x.d, arena_p(a, g->g), arena_p(a, g->b), x.n, x.c, x.h * x.w, g->groups, GN_EPS);
+    return y;
+}
+
+t4 gn_bwd(nn_gn *g, nn_arena *a, t4 dy) {
+    t4 dx = g->x;
+    dx.d = buf_zero(&g->dx, t4_len(dx));
+    groupnorm_backward(dx.d, arena_g(a, g->g), arena_g(a, g->b), dy.d, g->x.d, g->mean.d, g->rstd.d, arena_p(a, g->g), g->x.n, g->x.c,
+                       g->x.h * g->x.w, g->groups);
+    return dx;
+}
+
+void gn_free(nn_gn *g) { buf_free(&g->out), buf_free(&g->dx), buf_free(&g->mean), buf_free(&g->rstd); }
+
+/* ---------------------------------------------------------------- linear */
+
+void linear_init(nn_linear *l, nn_arena *a, const char *name, int in, int out) {
+    memset(l, 0, sizeof *l);
+    l->in = in, l->out_f = out;
+    char n[128];
+    size_t d2[2] = {(size_t)out, (size_t)in}, d1[1] = {(size_t)out};
+    name2(n, sizeof n, name, "weight");
+    l->w = arena_add(a, n, 2, d2);
+    name2(n, sizeof n, name, "bias");
+    l->b = arena_add(a, n, 1, d1);
+}
+
+void linear_reset(nn_linear *l, nn_arena *a, ts_rng *r) {
+    double bound = 1.0 / sqrt((double)l->in);
+    arena_init_uniform(a, l->w, (size_t)l->in * l->out_f, bound, r);
+    arena_init_uniform(a, l->b, (size_t)l->out_f, bound, r);
+}
+
+float *linear_fwd(nn_linear *l, const nn_arena *a, const float *x, int n) {
+    l->x = x, l->n = n;
+    float *y = buf_get(&l->out, (size_t)n * l->out_f);
+    linear_forward(y, x, arena_p(a, l->w), arena_p(a, l->b), n, l->in, l->out_f);
+    return y;
+}
+
+float *linear_bwd(nn_linear *l, nn_arena *a, const float *dy) {
+    float *dx = buf_zero(&l->dx, (size_t)l->n * l->in);
+    linear_backward(dx, arena_g(a, l->w), arena_g(a, l->b), dy, l->x, arena_p(a, l->w), l->n, l->in, l->out_f);
+    return dx;
+}
+
+void linear_free(nn_linear *l) { buf_free(&l->out), buf_free(&l->dx); }
+
+/* ------------------------------------------------------------------ SiLU */
+
+float *silu_fwd(nn_silu *s, const float *x, size_t n) {
+    s->x = x, s->n = n;
+    float *y = buf_get(&s->out, n);
+    silu_forward(y, x, n);
+    return y;
+}
+
+float *silu_bwd(nn_silu *s, const float *dy) {
+    float *dx = buf_zero(&s->dx, s->n);
+    silu_backward(dx, dy, s->x, s->n);
+    return dx;
+}
+
+void silu_free(nn_silu *s) { buf_free(&s->out), buf_free(&s->dx); }
+
+/* -------------------------------------------------------------- resample */
+
+void resample_init(nn_resample *s, nn_arena *a, const char *name, int c, int up, int use_conv, int cross) {
+    memset(s, 0, sizeof *s);
+    s->up = up, s->use_conv = use_conv, s->c = c;
+    char n[128];
+    name2(n, sizeof n, name, up ? "conv" : "op");
+    if (use_conv) conv_init(&s->conv, a, n, c, c, 3, up ? 1 : 2, cross, 0);
+}
+
+void resample_reset(nn_resample *s, nn_arena *a, ts_rng *r) {
+    if (s->use_conv) conv_reset(&s->conv, a, r, 0);
+}
+
+/* the parameter-free part: nearest 2x up or 2x average down */
+static t4 updown_fwd(nn_buf *out, t4 x, int up) {
+    t4 y = {NULL, x.n, x.c, up ? 2 * x.h : x.h / 2, up ? 2 * x.w : x.w / 2};
+    y.d = buf_get(out, t4_len(y));
+    if (up) upsample2x_forward(y.d, x.d, x.n * x.c, x.h, x.w);
+    else avgpool2x_forward(y.d, x.d, x.n * x.c, x.h, x.w);
+    return y;
+}
+
+static t4 updown_bwd(nn_buf *dxb, t4 x, t4 dy, int up) {
+    t4 dx = x;
+    dx.d = buf_zero(dxb, t4_len(x));
+    if (up) upsample2x_backward(dx.d, dy.d, x.n * x.c, x.h, x.w);
+    else avgpool2x_backward(dx.d, dy.d, x.n * x.c, x.h, x.w);
+    return dx;
+}
+
+t4 resample_fwd(nn_resample *s, const nn_arena *a, t4 x) {
+    s->x = x;
+    if (s->up) {
+        t4 m = updown_fwd(&s->mid, x, 1);
+        return s->use_conv ? conv_fwd(&s->conv, a, m) : m;
+    }
+    return s->use_conv ? conv_fwd(&s->conv, a, x) : updown_fwd(&s->out, x, 0);
+}
+
+t4 resample_bwd(nn_resample *s, nn_arena *a, t4 dy) {
+    if (s->up) {
+        t4 dm = s->use_conv ? conv_bwd(&s->conv, a, dy) : dy;
+        return updown_bwd(&s->dx, s->x, dm, 1);
+    }
+    return s->use_conv ? conv_bwd(&s->conv, a, dy) : updown_bwd(&s->dx, s->x, dy, 0);
+}
+
+void resample_free(nn_resample *s) {
+    conv_free(&s->conv);
+    buf_free(&s->out), buf_free(&s->dx), buf_free(&s->mid), buf_free(&s->dmid);
+}
+
+/* -------------------------------------------------------------- ResBlock */
+
+void resblock_init(nn_resblock *r, nn_arena *a, const char *name, int cin, int cout, int emb_dim, int updown, int scale_shift,
+                   float dropout, int cross) {
+    memset(r, 0, sizeof *r);
+    r->cin = cin, r->cout = cout, r->updown = updown, r->scale_shift = scale_shift, r->dropout = dropout, r->planes = cross ? 3 : 1;
+    char n[160];
+    snprintf(n, sizeof n, "%s.in_layers.0", name);
+    gn_init(&r->in_norm, a, n, cin);
+    snprintf(n, sizeof n, "%s.in_layers.2", name);
+    conv_init(&r->in_conv, a, n, cin, cout, 3, 1, cross, 0);
+    snprintf(n, sizeof n, "%s.emb_layers.1", name);
+    linear_init(&r->emb_lin, a, n, emb_dim, scale_shift ? 2 * cout : cout);
+    snprintf(n, sizeof n, "%s.out_layers.0", name);
+    gn_init(&r->out_norm, a, n, cout);
+    snprintf(n, sizeof n, "%s.out_layers.3", name);
+    conv_init(&r->out_conv, a, n, cout, cout, 3, 1, cross, 0);
+    r->has_skip = cin != cout;
+    snprintf(n, sizeof n, "%s.skip_connection", name);
+    if (r->has_skip) conv_init(&r->skip, a, n, cin, cout, 1, 1, 0, 0);
+}
+
+void resblock_reset(nn_resblock *r, nn_arena *a, ts_rng *rng) {
+    gn_reset(&r->in_norm, a);
+    conv_reset(&r->in_conv, a, rng, 0);
+    linear_reset(&r->emb_lin, a, rng);
+    gn_reset(&r->out_norm, a);
+    conv_reset(&r->out_conv, a, rng, 1); /* zero_module */
+    if (r->has_skip) conv_reset(&r->skip, a, rng, 0);
+}
+
+t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rng *rng) {
+    r->x = x;
+    int B = x.n / r->planes;
+    t4 h = gn_fwd(&r->in_norm, a, x);
+    h.d = silu_fwd(&r->in_act, h.d, t4_len(h));
+    t4 xs = x;
+    if (r->updown) {
+        h = updown_fwd(&r->h_upd, h, r->updown > 0);
+        xs = updown_fwd(&r->x_upd, x, r->updown > 0);
+    }
+    h = conv_fwd(&r->in_conv, a, h);
+    const float *ea = silu_fwd(&r->emb_act, emb, (size_t)B * r->emb_lin.in);
+    r->emb_out = linear_fwd(&r->emb_lin, a, ea, B);
+    size_t S = (size_t)h.h * h.w;
+    int E = r->emb_lin.out_f;
+    t4 t;
+    if (r->scale_shift) {
+        t4 hn = gn_fwd(&r->out_norm, a, h);
+        r->h_norm_out = hn;
+        t = hn;
+        t.d = buf_get(&r->h_mod, t4_len(hn));
+        for (int i = 0; i < hn.n; i++)
+            for (int c = 0; c < hn.c; c++) {
+                const float *e = r->emb_out + (size_t)(i / r->planes) * E;
+                float sc = 1.0f + e[c], sh = e[hn.c + c];
+                const float *src = hn.d + ((size_t)i * hn.c + c) * S;
+                float *dst = t.d + ((size_t)i * hn.c + c) * S;
+                for (size_t k = 0; k < S; k++) dst[k] = src[k] * sc + sh;
+            }
+    } else {
+        t4 hp = h;
+        hp.d = buf_get(&r->h_mod, t4_len(h));
+        for (int i = 0; i < h.n; i++)
+            for (int c = 0; c < h.c; c++) {
+                float e = r->emb_out[(size_t)(i / r->planes) * E + c];
+                const float *src = h.d + ((size_t)i * h.c + c) * S;
+                float *dst = hp.d + ((size_t)i * h.c + c) * S;
+                for (size_t k = 0; k < S; k++) dst[k] = src[k] + e;
+            }
+        t = gn_fwd(&r->out_norm, a, hp);
+    }
+    t4 act = t;
+    act.d = silu_fwd(&r->out_act, t.d, t4_len(t));
+    if (rng && r->dropout > 0) {
+        size_t n = t4_len(act);
+        float *m = buf_get(&r->mask, n), *o = buf_get(&r->h_drop, n), keep = 1.0f / (1.0f - r->dropout);
+        for (size_t k = 0; k < n; k++) {
+            m[k] = rng_uniform(rng) < r->dropout ? 0.0f : keep;
+            o[k] = act.d[k] * m[k];
+        }
+        act.d = o;
+    } else {
+        buf_free(&r->mask);
+    }
+    t4 h3 = conv_fwd(&r->out_conv, a, act);
+    t4 sk = r->has_skip ? conv_fwd(&r->skip, a, xs) : xs;
+    t4 y = h3;
+    y.d = buf_get(&r->out, t4_len(h3));
+    for (size_t k = 0; k < t4_len(y); k++) y.d[k] = sk.d[k] + h3.d[k];
+    return y;
+}
+
+t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
+    int B = r->x.n / r->planes, E = r->emb_lin.out_f;
+    t4 dxs = r->has_skip ? conv_bwd(&r->skip, a, dy) : dy;
+    t4 d = conv_bwd(&r->out_conv, a, dy);
+    if (r->mask.d) {
+        float *m = buf_get(&r->dtmp, t4_len(d));
+        for (size_t k = 0; k < t4_len(d); k++) m[k] = d.d[k] * r->mask.d[k];
+        d.d = m;
+    }
+    d.d = silu_bwd(&r->out_act, d.d);
+    float *de = buf_zero(&r->demb, (size_t)B * E);
+    size_t S = (size_t)d.h * d.w;
+    t4 dh2;
+    if (r->scale_shift) {
+        t4 hn = r->h_norm_out, dhn = hn;
+        dhn.d = buf_get(&r->h_drop, t4_len(hn)); /* free by now: the dropout output is consumed */
+        for (int i = 0; i < hn.n; i++)
+            for (int c = 0; c < hn.c; c++) {
+                const float *e = r->emb_out + (size_t)(i / r->planes) * E;
+                float *dei = de + (size_t)(i / r->planes) * E;
+                const float *g = d.d + ((size_t)i * hn.c + c) * S, *hv = hn.d + ((size_t)i * hn.c + c) * S;
+                float *dst = dhn.d + ((size_t)i * hn.c + c) * S, sc = 1.0f + e[c];
+                double ds = 0, dsh = 0;
+                for (size_t k = 0; k < S; k++) {
+                    dst[k] = g[k] * sc;
+                    ds += (double)g[k] * hv[k];
+                    dsh += g[k];
+                }
+                dei[c] += (float)ds;
+                dei[hn.c + c] += (float)dsh;
+            }
+        dh2 = gn_bwd(&r->out_norm, a, dhn);
+    } else {
+        dh2 = gn_bwd(&r->out_norm, a, d);
+        for (int i = 0; i < dh2.n; i++)
+            for (int c = 0; c < dh2.c; c++) {
+                const float *g = dh2.d + ((size_t)i * dh2.c + c) * S;
+                double s = 0;
+                for (size_t k = 0; k < S; k++) s += g[k];
+                de[(size_t)(i / r->planes) * E + c] += (float)s;
+            }
+    }
+    float *dea = linear_bwd(&r->emb_lin, a, de);
+    float *demb = silu_bwd(&r->emb_act, dea);
+    for (size_t k = 0; k < (size_t)B * r->emb_lin.in; k++) demb_acc[k] += demb[k];
+    t4 dh = conv_bwd(&r->in_conv, a, dh2);
+    t4 dx_skip = dxs;
+    if (r->updown) {
+        t4 xin = r->x;
+        t4 hin = {r->in_act.out.d, xin.n, xin.c, xin.h, xin.w};
+        dh = updown_bwd(&r->dxs, hin, dh, r->updown > 0);
+        /* the skip path's gradient goes through its own resampling */
+        dx_skip = updown_bwd(&r->x_upd, xin, dxs, r->updown > 0);
+    }
+    dh.d = silu_bwd(&r->in_act, dh.d);
+    t4 dx = gn_bwd(&r->in_norm, a, dh);
+    t4 out = dx;
+    out.d = buf_get(&r->dx, t4_len(dx));
+    for (size_t k = 0; k < t4_len(dx); k++) out.d[k] = dx.d[k] + dx_skip.d[k];
+    return out;
+}
+
+void resblock_free(nn_resblock *r) {
+    gn_free(&r->in_norm), silu_free(&r->in_act), conv_free(&r->in_conv), silu_free(&r->emb_act), linear_free(&r->emb_lin);
+    gn_free(&r->out_norm), silu_free(&r->out_act), conv_free(&r->out_conv), conv_free(&r->skip);
+    buf_free(&r->h_upd), buf_free(&r->x_upd), buf_free(&r->h_mod), buf_free(&r->h_drop), buf_free(&r->mask), buf_free(&r->out);
+    buf_free(&r->dx), buf_free(&r->dtmp), buf_free(&r->dxs), buf_free(&r->demb);
+}
+
+/* ------------------------------------------------------------- attention */
+
+void attn_init(nn_attn *t, nn_arena *a, const char *name, int c, int heads) {
+    memset(t, 0, sizeof *t);
+    t->c = c, t->heads = heads;
+    char n[160];
+    snprintf(n, sizeof n, "%s.norm", name);
+    gn_init(&t->norm, a, n, c);
+    snprintf(n, sizeof n, "%s.qkv", name);
+    conv_init(&t->qkv, a, n, c, 3 * c, 1, 1, 0, 1);
+    snprintf(n, sizeof n, "%s.proj_out", name);
+    conv_init(&t->proj, a, n, c, c, 1, 1, 0, 1);
+}
+
+void attn_reset(nn_attn *t, nn_arena *a, ts_rng *r) {
+    gn_reset(&t->norm, a);
+    conv_reset(&t->qkv, a, r, 0);
+    conv_reset(&t->proj, a, r, 1); /* zero_module */
+}
+
+t4 attn_fwd(nn_attn *t, const nn_arena *a, t4 x) {
+    t->x = x;
+    int T = x.h * x.w, ch = t->c / t->heads;
+    t4 h = gn_fwd(&t->norm, a, x);
+    t4 q = conv_fwd(&t->qkv, a, h);
+    t4 at = {NULL, x.n, t->c, x.h, x.w};
+    at.d = buf_get(&t->att, t4_len(at));
+    float *ws = buf_get(&t->wsave, (size_t)x.n * t->heads * T * T);
+    attention_forward(at.d, ws, q.d, x.n, t->heads, ch, T);
+    t4 p = conv_fwd(&t->proj, a, at);
+    t4 y = x;
+    y.d = buf_get(&t->out, t4_len(x));
+    for (size_t k = 0; k < t4_len(x); k++) y.d[k] = x.d[k] + p.d[k];
+    return y;
+}
+
+t4 attn_bwd(nn_attn *t, nn_arena *a, t4 dy) {
+    t4 x = t->x;
+    int T = x.h * x.w, ch = t->c / t->heads;
+    t4 dat = conv_bwd(&t->proj, a, dy);
+    t4 dq = {NULL, x.n, 3 * t->c, x.h, x.w};
+    dq.d = buf_zero(&t->dqkv, t4_len(dq));
+    attention_backward(dq.d, dat.d, t->qkv.out.d, t->wsave.d, x.n, t->heads, ch, T, buf_get(&t->scratch, attention_scratch_size(T)));
+    t4 dh = conv_bwd(&t->qkv, a, dq);
+    t4 dx = gn_bwd(&t->norm, a, dh);
+    t4 out = x;
+    out.d = buf_get(&t->dx, t4_len(x));
+    for (size_t k = 0; k < t4_len(x); k++) out.d[k] = dy.d[k] + dx.d[k];
+    return out;
+}
+
+void attn_free(nn_attn *t) {
+    gn_free(&t->norm), conv_free(&t->qkv), conv_free(&t->proj);
+    buf_free(&t->att), buf_free(&t->wsave), buf_free(&t->scratch), buf_free(&t->datt), buf_free(&t->dqkv), buf_free(&t->out), buf_free(&t->dx);
+}

@@ -1,0 +1,136 @@
+/* layers.h — the building blocks of the models as small structs with a
+ * forward and a backward: each owns its output and input-gradient buffers
+ * and remembers (a pointer to) its input, so a block's backward can run
+ * right after the forward of the whole model. Parameters live in the
+ * model's arena under guided-diffusion's names.
+ *
+ * Tensors are t4: n images of [c][h][w]. In cross-plane mode the n images
+ * are B triplanes of three planes each (n = 3B, plane-major within a
+ * triplane), and every 3x3 convolution is a cross-plane convolution. */
+#ifndef TS_NN_LAYERS_H
+#define TS_NN_LAYERS_H
+
+#include <stddef.h>
+
+#include "core/rng.h"
+#include "nn/arena.h"
+
+typedef struct {
+    float *d;
+    int n, c, h, w;
+} t4;
+static inline size_t t4_len(t4 t) { return (size_t)t.n * t.c * t.h * t.w; }
+
+/* A buffer that grows to the largest size asked of it. Running out of
+ * memory mid-model ends the process with exit 3 and a message. */
+typedef struct {
+    float *d;
+    size_t cap;
+} nn_buf;
+float *buf_get(nn_buf *b, size_t n);
+float *buf_zero(nn_buf *b, size_t n);
+void buf_free(nn_buf *b);
+
+typedef struct {
+    size_t w, b;
+    int cin, cout, k, stride, pad, cross, has_bias;
+    t4 x;
+    nn_buf agg, dagg, scratch, out, dx;
+} nn_conv;
+/* rank3: stored as conv1d weights [out][in][1] (attention's qkv, proj_out) */
+void conv_init(nn_conv *c, nn_arena *a, const char *name, int cin, int cout, int k, int stride, int cross, int rank3);
+void conv_reset(nn_conv *c, nn_arena *a, ts_rng *r, int zero); /* PyTorch's default init, or zeros */
+t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x);
+t4 conv_bwd(nn_conv *c, nn_arena *a, t4 dy);
+void conv_free(nn_conv *c);
+
+typedef struct {
+    size_t g, b;
+    int c, groups;
+    t4 x;
+    nn_buf out, dx, mean, rstd;
+} nn_gn;
+void gn_init(nn_gn *g, nn_arena *a, const char *name, int c);
+void gn_reset(nn_gn *g, nn_arena *a);
+t4 gn_fwd(nn_gn *g, const nn_arena *a, t4 x);
+t4 gn_bwd(nn_gn *g, nn_arena *a, t4 dy);
+void gn_free(nn_gn *g);
+
+typedef struct {
+    size_t w, b;
+    int in, out_f;
+    const float *x;
+    int n;
+    nn_buf out, dx;
+} nn_linear;
+void linear_init(nn_linear *l, nn_arena *a, const char *name, int in, int out);
+void linear_reset(nn_linear *l, nn_arena *a, ts_rng *r);
+float *linear_fwd(nn_linear *l, const nn_arena *a, const float *x, int n);
+float *linear_bwd(nn_linear *l, nn_arena *a, const float *dy);
+void linear_free(nn_linear *l);
+
+/* SiLU over a tensor, keeping its input */
+typedef struct {
+    const float *x;
+    size_t n;
+    nn_buf out, dx;
+} nn_silu;
+float *silu_fwd(nn_silu *s, const float *x, size_t n);
+float *silu_bwd(nn_silu *s, const float *dy);
+void silu_free(nn_silu *s);
+
+/* guided-diffusion's ResBlock (up/down: -1 down, 0 none, 1 up) */
+typedef struct {
+    int cin, cout, updown, scale_shift, planes;
+    float dropout;
+    nn_gn in_norm;
+    nn_silu in_act;
+    nn_conv in_conv;
+    nn_silu emb_act;
+    nn_linear emb_lin;
+    nn_gn out_norm;
+    nn_silu out_act;
+    nn_conv out_conv;
+    nn_conv skip;
+    int has_skip;
+    t4 x, h_norm_out; /* saved */
+    nn_buf h_upd, x_upd, h_mod, h_drop, mask, out, dx, dtmp, dxs, demb;
+    float *emb_out;
+} nn_resblock;
+void resblock_init(nn_resblock *r, nn_arena *a, const char *name, int cin, int cout, int emb_dim, int updown, int scale_shift,
+                   float dropout, int cross);
+void resblock_reset(nn_resblock *r, nn_arena *a, ts_rng *rng);
+/* emb[B][emb_dim], B = x.n / planes; rng for dropout (NULL: no dropout, as in eval) */
+t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rng *rng);
+/* returns dx; adds demb into demb_acc[B][emb_dim] */
+t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc);
+void resblock_free(nn_resblock *r);
+
+/* guided-diffusion's AttentionBlock (legacy qkv order) */
+typedef struct {
+    int c, heads;
+    nn_gn norm;
+    nn_conv qkv, proj;
+    t4 x;
+    nn_buf att, wsave, scratch, datt, dqkv, out, dx;
+} nn_attn;
+void attn_init(nn_attn *t, nn_arena *a, const char *name, int c, int heads);
+void attn_reset(nn_attn *t, nn_arena *a, ts_rng *r);
+t4 attn_fwd(nn_attn *t, const nn_arena *a, t4 x);
+t4 attn_bwd(nn_attn *t, nn_arena *a, t4 dy);
+void attn_free(nn_attn *t);
+
+/* Downsample (conv 3x3 stride 2, or 2x average pool) / Upsample (nearest 2x, then conv 3x3) */
+typedef struct {
+    int up, use_conv, c;
+    nn_conv conv;
+    t4 x;
+    nn_buf out, dx, mid, dmid;
+} nn_resample;
+void resample_init(nn_resample *s, nn_arena *a, const char *name, int c, int up, int use_conv, int cross);
+void resample_reset(nn_resample *s, nn_arena *a, ts_rng *r);
+t4 resample_fwd(nn_resample *s, const nn_arena *a, t4 x);
+t4 resample_bwd(nn_resample *s, nn_arena *a, t4 dy);
+void resample_free(nn_resample *s);
+
+#endif

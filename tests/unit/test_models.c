@@ -1,0 +1,265 @@
+/* Whole models against PyTorch: the fixture (tests/reference/
+ * make_model_fixtures.py -> tests/data/nn/models.h5) holds guided-diffusion
+ * state_dicts with random weights, an input, the output, an upstream
+ * gradient and every gradient. The C model loads the weights by name,
+ * and its output, input gradient and every parameter gradient must match
+ * to a normalized error of 1e-4. */
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "nn/h5.h"
+#include "nn/ops.h"
+#include "nn/optim.h"
+#include "nn/unet.h"
+#include "testhelp.h"
+
+#define FIX "tests/data/nn/models.h5"
+#define MODEL_TOL 1e-4
+
+static double nerr(const float *got, const float *ref, size_t n) {
+    double md = 0, mr = 0;
+    for (size_t i = 0; i < n; i++) {
+        double d = fabs((double)got[i] - ref[i]);
+        if (d > md) md = d;
+        if (fabs(ref[i]) > mr) mr = fabs(ref[i]);
+    }
+    return md / (mr > 0 ? mr : 1);
+}
+
+static float *get(h5file *f, const char *grp, const char *name, size_t *n) {
+    char path[256];
+    snprintf(path, sizeof path, "%s/%s", grp, name);
+    float *d = NULL;
+    ts_err e = {0};
+    if (h5_read_f32(f, path, &d, n, NULL, NULL, &e)) { printf("  fixture: %s\n", e.msg); exit(1); }
+    return d;
+}
+
+static unet_config small_config(int cross, int scale_shift, int updown, int mult1) {
+    unet_config c = {0};
+    c.in_channels = c.out_channels = cross ? 4 : 12;
+    c.model_channels = 32;
+    c.num_res_blocks = 1;
+    c.levels = 2;
+    c.channel_mult[0] = 1, c.channel_mult[1] = mult1;
+    c.n_attention = 1, c.attention_ds[0] = 2;
+    c.num_head_channels = 16;
+    c.use_scale_shift_norm = scale_shift, c.resblock_updown = updown, c.cross = cross;
+    return c;
+}
+
+static void unet_case(const char *grp, int cross, int ss, int updown, int mult1) {
+    h5file f;
+    ts_err e = {0};
+    if (h5_open_read(&f, FIX, &e)) { printf("FAIL fixtures: %s\n", e.msg); exit(1); }
+    unet u;
+    unet_config c = small_config(cross, ss, updown, mult1);
+    int rc = unet_build(&u, &c, &e);
+    char what[200], pg[64];
+    snprintf(pg, sizeof pg, "%s/params", grp);
+    if (!rc) rc = arena_load(&u.arena, FIX, pg, NULL, &e);
+    snprintf(what, sizeof what, "%s: builds and loads the state_dict by name", grp);
+    CHECK(what, rc == 0, "%s", e.msg);
+    if (rc) { h5_close(&f); return; }
+    size_t n, nt, nparams_ref;
+    float *np = get(&f, grp, "nparams", &nparams_ref);
+    size_t count = 0;
+    for (size_t i = 0; i < u.arena.np; i++) count += u.arena.p[i].n;
+    snprintf(what, sizeof what, "%s: parameter count equals PyTorch's (%zu)", grp, count);
+    CHECK(what, (double)count == np[0], "ours %zu, PyTorch %.0f", count, np[0]);
+    float *x = get(&f, grp, "x", &n), *t = get(&f, grp, "t", &nt), *out = get(&f, grp, "out", &n), *dout = get(&f, grp, "dout", &n),
+          *dx = get(&f, grp, "dx", &n);
+    int planes = cross ? 3 : 1;
+    t4 xin = {x, (int)nt * planes, c.in_channels, 8, 8};
+    t4 y = unet_forward(&u, xin, t, NULL);
+    double ef = nerr(y.d, out, t4_len(y));
+    snprintf(what, sizeof what, "%s forward matches PyTorch (maxdiff %.2e)", grp, ef);
+    CHECK(what, ef <= MODEL_TOL && t4_len(y) == n, "normalized error %.3g", ef);
+    arena_zero_grad(&u.arena);
+    t4 dyt = y;
+    dyt.d = dout;
+    t4 g = unet_backward(&u, dyt);
+    double ex = nerr(g.d, dx, n);
+    snprintf(what, sizeof what, "%s input gradient matches PyTorch (maxdiff %.2e)", grp, ex);
+    CHECK(what, ex <= MODEL_TOL, "normalized error %.3g", ex);
+    /* A conv bias right before GroupNorm with one channel per group has a
+     * gradient of exactly 0 in theory; both sides then hold rounding noise.
+     * So each tensor's error is normalized by its largest gradient, but by
+     * no less than 1e-3 of the model's largest. */
+    double gmax = 0;
+    for (size_t i = 0; i < u.arena.np; i++) {
+        char name[160];
+        snprintf(name, sizeof name, "grads/%s", u.arena.p[i].name);
+        size_t m;
+        float *ref = get(&f, grp, name, &m);
+        for (size_t k = 0; k < m; k++) gmax = fmax(gmax, fabs(ref[k]));
+        free(ref);
+    }
+    double worst = 0;
+    const char *worst_name = "";
+    for (size_t i = 0; i < u.arena.np; i++) {
+        char name[160];
+        snprintf(name, sizeof name, "grads/%s", u.arena.p[i].name);
+        size_t m;
+        float *ref = get(&f, grp, name, &m);
+        const float *got = arena_g(&u.arena, u.arena.p[i].off);
+        double md = 0, mr = 0;
+        for (size_t k = 0; k < m; k++) md = fmax(md, fabs((double)got[k] - ref[k])), mr = fmax(mr, fabs(ref[k]));
+        double er = md / fmax(mr, 1e-3 * gmax);
+        if (er > worst) worst = er, worst_name = u.arena.p[i].name;
+        if (er > MODEL_TOL) printf("  %s: %.3g\n", u.arena.p[i].name, er);
+        free(ref);
+    }
+    snprintf(what, sizeof what, "%s: all %zu parameter gradients match PyTorch (maxdiff %.2e)", grp, u.arena.np, worst);
+    CHECK(what, worst <= MODEL_TOL, "worst %s: %.3g", worst_name, worst);
+    free(np), free(x), free(t), free(out), free(dout), free(dx);
+    unet_free(&u);
+    h5_close(&f);
+}
+
+/* ---- training: a tiny cross-plane UNet, one fixed batch */
+
+typedef struct {
+    float *x, *target, *t, *dy;
+    int B, C, R;
+} batch;
+
+static batch make_batch(uint64_t seed) {
+    batch b = {0};
+    b.B = 2, b.C = 4, b.R = 8;
+    size_t n = (size_t)b.B * 3 * b.C * b.R * b.R;
+    b.x = malloc(n * sizeof(float)), b.target = malloc(n * sizeof(float)), b.dy = malloc(n * sizeof(float)), b.t = malloc(2 * sizeof(float));
+    ts_rng r;
+    rng_seed(&r, seed);
+    for (size_t i = 0; i < n; i++) b.x[i] = (float)rng_normal(&r), b.target[i] = (float)rng_normal(&r);
+    b.t[0] = 10, b.t[1] = 500;
+    return b;
+}
+
+static void free_batch(batch *b) { free(b->x), free(b->target), free(b->dy), free(b->t); }
+
+static unet_config tiny_config(float dropout) {
+    unet_config c = {0};
+    c.in_channels = c.out_channels = 4;
+    c.model_channels = 32;
+    c.num_res_blocks = 1;
+    c.levels = 2;
+    c.channel_mult[0] = 1, c.channel_mult[1] = 1;
+    c.n_attention = 1, c.attention_ds[0] = 2;
+    c.num_head_channels = 32;
+    c.use_scale_shift_norm = 1, c.cross = 1, c.dropout = dropout;
+    return c;
+}
+
+/* one step: loss, backward, clip, Adam, EMA; returns the loss */
+static double train_step(unet *u, batch *b, ts_rng *rng, long step) {
+    t4 x = {b->x, 3 * b->B, b->C, b->R, b->R};
+    arena_zero_grad(&u->arena);
+    t4 y = unet_forward(u, x, b->t, rng);
+    size_t n = t4_len(y);
+    double loss = mse_forward(y.d, b->target, n);
+    memset(b->dy, 0, n * sizeof(float));
+    mse_backward(b->dy, y.d, b->target, n, 1.0f);
+    t4 dy = y;
+    dy.d = b->dy;
+    unet_backward(u, dy);
+    nn_arena *a = &u->arena;
+    clip_grad_norm(a->grads, a->total, 1.0);
+    adam_config ac = adam_defaults(2e-3f);
+    adam_step(a->params, a->grads, a->m, a->v, a->total, &ac, step);
+    ema_update(a->ema, a->params, a->total, 0.99f);
+    return loss;
+}
+
+static void test_overfit(void) {
+    unet u;
+    ts_err e = {0};
+    unet_config c = tiny_config(0);
+    int rc = unet_build(&u, &c, &e);
+    CHECK("tiny cross-plane UNet builds", rc == 0, "%s", e.msg);
+    if (rc) return;
+    unet_reset(&u, 7);
+    batch b = make_batch(5);
+    double first = 0, last = 0;
+    long steps = 60;
+    for (long s = 1; s <= steps; s++) {
+        double l = train_step(&u, &b, NULL, s);
+        if (s == 1) first = l;
+        last = l;
+    }
+    printf("  overfit: loss %.4g -> %.4g in %ld steps\n", first, last, steps);
+    CHECK("a tiny UNet overfits one batch: loss falls 100x", last < first / 100, "loss %.4g -> %.4g", first, last);
+    unet_free(&u);
+    free_batch(&b);
+}
+
+/* N steps straight == N/2, save the training state, load it into a new
+ * model, N/2 more: bitwise, dropout (and so the RNG) included */
+static void test_resume_bitwise(void) {
+    const long N = 8;
+    unet a, b;
+    ts_err e = {0};
+    unet_config c = tiny_config(0.1f);
+    unet_build(&a, &c, &e);
+    unet_reset(&a, 3);
+    batch d = make_batch(9);
+    ts_rng r;
+    rng_seed(&r, 11);
+    for (long s = 1; s <= N; s++) train_step(&a, &d, &r, s);
+
+    unet_build(&b, &c, &e);
+    unet_reset(&b, 3);
+    ts_rng r2;
+    rng_seed(&r2, 11);
+    for (long s = 1; s <= N / 2; s++) train_step(&b, &d, &r2, s);
+    char path[] = "/tmp/ts-state-XXXXXX";
+    int fd = mkstemp(path);
+    close(fd);
+    long long order[3] = {2, 0, 1};
+    nn_train_state st = {N / 2, r2, order, 3};
+    int rc = arena_save_state(&b.arena, path, &st, &e);
+    unet_free(&b);
+    unet_build(&b, &c, &e);
+    unet_reset(&b, 99); /* different weights: the load must replace them all */
+    long long step = 0, *extra = NULL;
+    size_t nextra = 0;
+    ts_rng r3;
+    if (!rc) rc = arena_load_state(&b.arena, path, &step, &r3, &extra, &nextra, &e);
+    CHECK("training state saves and loads", rc == 0 && step == N / 2 && nextra == 3 && extra && extra[0] == 2 && extra[2] == 1, "rc %d %s step %lld",
+          rc, e.msg, step);
+    for (long s = step + 1; s <= N; s++) train_step(&b, &d, &r3, s);
+    size_t bytes = a.arena.total * sizeof(float);
+    CHECK("N steps = N/2 + save + load + N/2, bitwise (weights, EMA, moments)",
+          !memcmp(a.arena.params, b.arena.params, bytes) && !memcmp(a.arena.ema, b.arena.ema, bytes) && !memcmp(a.arena.m, b.arena.m, bytes) &&
+              !memcmp(a.arena.v, b.arena.v, bytes),
+          "differ");
+
+    /* a checkpoint of another shape is refused, naming the tensor, and changes nothing */
+    unet w;
+    unet_config cw = c;
+    cw.in_channels = cw.out_channels = 8;
+    unet_build(&w, &cw, &e);
+    float keep = w.arena.params[0];
+    ts_err e2 = {0};
+    rc = arena_load_state(&w.arena, path, &step, &r3, NULL, NULL, &e2);
+    CHECK("a checkpoint of other shapes is refused, naming the tensor and both shapes",
+          rc == TS_EINPUT && strstr(e2.msg, "input_blocks.0.0.weight") && strstr(e2.msg, "[32, 12, 3, 3]") && strstr(e2.msg, "[32, 24, 3, 3]") &&
+              w.arena.params[0] == keep,
+          "rc %d: %s", rc, e2.msg);
+    unlink(path);
+    free(extra);
+    unet_free(&w);
+    unet_free(&a);
+    unet_free(&b);
+    free_batch(&d);
+}
+
+int main(void) {
+    TEST_BEGIN();
+    unet_case("unet_cross", 1, 1, 1, 1);
+    unet_case("unet_concat", 0, 0, 0, 2);
+    test_overfit();
+    test_resume_bitwise();
+    return TEST_END();
+}
