@@ -188,9 +188,52 @@ class UNet(nn.Module):
         return self.out(h)
 
 
+class AttentionPool(nn.Module):
+    """guided-diffusion's AttentionPool2d with the new-order QKVAttention;
+    in cross-plane mode the tokens of a triplane's three planes are pooled
+    together (mean token first, then plane after plane)."""
+    def __init__(self, spatial, c, head_ch, out, planes):
+        super().__init__()
+        self.planes, self.heads = planes, c // head_ch
+        self.positional_embedding = nn.Parameter(torch.randn(c, planes * spatial ** 2 + 1) / c ** 0.5)
+        self.qkv_proj = nn.Conv1d(c, 3 * c, 1)
+        self.c_proj = nn.Conv1d(c, out, 1)
+
+    def forward(self, x):
+        n, c, hh, ww = x.shape
+        b = n // self.planes
+        x = x.reshape(b, self.planes, c, hh * ww).permute(0, 2, 1, 3).reshape(b, c, -1)
+        x = torch.cat([x.mean(dim=-1, keepdim=True), x], dim=-1) + self.positional_embedding[None]
+        qkv = self.qkv_proj(x)
+        bs, width, length = qkv.shape
+        ch = width // (3 * self.heads)
+        q, k, v = qkv.chunk(3, dim=1)
+        s = 1 / math.sqrt(math.sqrt(ch))
+        w = torch.einsum("bct,bcs->bts", (q * s).reshape(bs * self.heads, ch, length), (k * s).reshape(bs * self.heads, ch, length))
+        w = torch.softmax(w, dim=-1)
+        a = torch.einsum("bts,bcs->bct", w, v.reshape(bs * self.heads, ch, length)).reshape(bs, -1, length)
+        return self.c_proj(a)[:, :, 0]
+
+
+class EncoderUNet(UNet):
+    """EncoderUNetModel(pool="attention"): the UNet's encoder half."""
+    def __init__(self, cin, cout, mc, mult, nres, attn_ds, head_ch, ss, updown, cross, image_size):
+        super().__init__(cin, cout, mc, mult, nres, attn_ds, head_ch, ss, updown, cross)
+        del self.output_blocks
+        ch, ds = mult[-1] * mc, 2 ** (len(mult) - 1)
+        self.out = nn.Sequential(norm(ch), nn.SiLU(), AttentionPool(image_size // ds, ch, head_ch, cout, 3 if cross else 1))
+
+    def forward(self, x, t):
+        emb = self.time_embed(timestep_embedding(t, self.mc))
+        h = x
+        for m in self.input_blocks:
+            h = m(h, emb)
+        return self.out(self.middle_block(h, emb))
+
+
 def unet_case(f, name, B, C, R, cross, **kw):
     cin = C if cross else 3 * C
-    model = UNet(cin, cin, **kw, cross=cross)
+    model = EncoderUNet(cin, 2, **kw, cross=cross, image_size=R) if name.startswith("classifier") else UNet(cin, cin, **kw, cross=cross)
     with torch.no_grad():
         for pname, p in model.named_parameters():
             p.copy_(torch.randn_like(p) * 0.15)
@@ -219,4 +262,5 @@ with h5py.File(OUT, "w") as f:
     common = dict(mc=32, nres=1, attn_ds=(2,), head_ch=16)
     unet_case(f, "unet_cross", 2, 4, 8, True, ss=True, updown=True, mult=(1, 1), **common)
     unet_case(f, "unet_concat", 2, 4, 8, False, ss=False, updown=False, mult=(1, 2), **common)
+    unet_case(f, "classifier_cross", 2, 4, 8, True, ss=True, updown=True, mult=(1, 1), **common)
 print("wrote", OUT)

@@ -49,12 +49,13 @@ static unet_config small_config(int cross, int scale_shift, int updown, int mult
     return c;
 }
 
-static void unet_case(const char *grp, int cross, int ss, int updown, int mult1) {
+static void unet_case(const char *grp, int cross, int ss, int updown, int mult1, int encoder) {
     h5file f;
     ts_err e = {0};
     if (h5_open_read(&f, FIX, &e)) { printf("FAIL fixtures: %s\n", e.msg); exit(1); }
     unet u;
     unet_config c = small_config(cross, ss, updown, mult1);
+    if (encoder) c.encoder = 1, c.image_size = 8, c.out_channels = 2;
     int rc = unet_build(&u, &c, &e);
     char what[200], pg[64];
     snprintf(pg, sizeof pg, "%s/params", grp);
@@ -68,14 +69,15 @@ static void unet_case(const char *grp, int cross, int ss, int updown, int mult1)
     for (size_t i = 0; i < u.arena.np; i++) count += u.arena.p[i].n;
     snprintf(what, sizeof what, "%s: parameter count equals PyTorch's (%zu)", grp, count);
     CHECK(what, (double)count == np[0], "ours %zu, PyTorch %.0f", count, np[0]);
-    float *x = get(&f, grp, "x", &n), *t = get(&f, grp, "t", &nt), *out = get(&f, grp, "out", &n), *dout = get(&f, grp, "dout", &n),
+    size_t nout;
+    float *x = get(&f, grp, "x", &n), *t = get(&f, grp, "t", &nt), *out = get(&f, grp, "out", &nout), *dout = get(&f, grp, "dout", &nout),
           *dx = get(&f, grp, "dx", &n);
     int planes = cross ? 3 : 1;
     t4 xin = {x, (int)nt * planes, c.in_channels, 8, 8};
     t4 y = unet_forward(&u, xin, t, NULL);
     double ef = nerr(y.d, out, t4_len(y));
     snprintf(what, sizeof what, "%s forward matches PyTorch (maxdiff %.2e)", grp, ef);
-    CHECK(what, ef <= MODEL_TOL && t4_len(y) == n, "normalized error %.3g", ef);
+    CHECK(what, ef <= MODEL_TOL && t4_len(y) == nout, "normalized error %.3g, %zu outputs (want %zu)", ef, t4_len(y), nout);
     arena_zero_grad(&u.arena);
     t4 dyt = y;
     dyt.d = dout;
@@ -257,8 +259,9 @@ static void test_resume_bitwise(void) {
 
 int main(void) {
     TEST_BEGIN();
-    unet_case("unet_cross", 1, 1, 1, 1);
-    unet_case("unet_concat", 0, 0, 0, 2);
+    unet_case("unet_cross", 1, 1, 1, 1, 0);
+    unet_case("unet_concat", 0, 0, 0, 2, 0);
+    unet_case("classifier_cross", 1, 1, 1, 1, 1);
     test_overfit();
     test_resume_bitwise();
     return TEST_END();

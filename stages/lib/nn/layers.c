@@ -453,3 +453,104 @@ void attn_free(nn_attn *t) {
     gn_free(&t->norm), conv_free(&t->qkv), conv_free(&t->proj);
     buf_free(&t->att), buf_free(&t->wsave), buf_free(&t->scratch), buf_free(&t->datt), buf_free(&t->dqkv), buf_free(&t->out), buf_free(&t->dx);
 }
+
+/* ------------------------------------------------------- attention pool */
+
+void attnpool_init(nn_attnpool *p, nn_arena *a, const char *name, int c, int spatial, int head_channels, int out, int planes) {
+    memset(p, 0, sizeof *p);
+    p->c = c, p->out_c = out, p->heads = c / head_channels, p->planes = planes, p->tokens = planes * spatial * spatial + 1;
+    char n[160];
+    snprintf(n, sizeof n, "%s.positional_embedding", name);
+    size_t d2[2] = {(size_t)c, (size_t)p->tokens};
+    p->pos = arena_add(a, n, 2, d2);
+    snprintf(n, sizeof n, "%s.qkv_proj", name);
+    conv_init(&p->qkv, a, n, c, 3 * c, 1, 1, 0, 1);
+    snprintf(n, sizeof n, "%s.c_proj", name);
+    conv_init(&p->proj, a, n, c, out, 1, 1, 0, 1);
+}
+
+void attnpool_reset(nn_attnpool *p, nn_arena *a, ts_rng *r) {
+    float *pos = arena_p(a, p->pos), s = 1.0f / sqrtf((float)p->c);
+    for (size_t i = 0; i < (size_t)p->c * p->tokens; i++) pos[i] = (float)rng_normal(r) * s;
+    conv_reset(&p->qkv, a, r, 0);
+    conv_reset(&p->proj, a, r, 0);
+}
+
+/* new order [q heads | k heads | v heads] <-> legacy [head: q k v], per sample */
+static void qkv_to_legacy(float *dst, const float *src, int B, int heads, int ch, int T, int back) {
+    size_t blk = (size_t)ch * T;
+    for (int b = 0; b < B; b++)
+        for (int h = 0; h < heads; h++)
+            for (int j = 0; j < 3; j++) {
+                const size_t leg = ((size_t)b * 3 * heads + (size_t)h * 3 + j) * blk, neu = ((size_t)b * 3 * heads + (size_t)j * heads + h) * blk;
+                if (back) memcpy(dst + neu, src + leg, blk * sizeof(float));
+                else memcpy(dst + leg, src + neu, blk * sizeof(float));
+            }
+}
+
+float *attnpool_fwd(nn_attnpool *p, const nn_arena *a, t4 x) {
+    p->x = x;
+    int B = x.n / p->planes, C = p->c, T = p->tokens, HW = x.h * x.w, ch = C / p->heads;
+    t4 z = {NULL, B, C, T, 1};
+    z.d = buf_get(&p->z, t4_len(z));
+    const float *pos = arena_p(a, p->pos);
+    for (int b = 0; b < B; b++)
+        for (int c = 0; c < C; c++) {
+            float *zr = z.d + ((size_t)b * C + c) * T;
+            double mean = 0;
+            for (int pl = 0; pl < p->planes; pl++) {
+                const float *src = x.d + (((size_t)b * p->planes + pl) * C + c) * HW;
+                for (int s = 0; s < HW; s++) { zr[1 + pl * HW + s] = src[s]; mean += src[s]; }
+            }
+            zr[0] = (float)(mean / (T - 1));
+            for (int t = 0; t < T; t++) zr[t] += pos[(size_t)c * T + t];
+        }
+    t4 q = conv_fwd(&p->qkv, a, z);
+    float *leg = buf_get(&p->legacy, t4_len(q));
+    qkv_to_legacy(leg, q.d, B, p->heads, ch, T, 0);
+    t4 at = {NULL, B, C, T, 1};
+    at.d = buf_get(&p->att, t4_len(at));
+    attention_forward(at.d, buf_get(&p->wsave, (size_t)B * p->heads * T * T), leg, B, p->heads, ch, T);
+    t4 o = conv_fwd(&p->proj, a, at);
+    float *logits = buf_get(&p->logits, (size_t)B * p->out_c);
+    for (int b = 0; b < B; b++)
+        for (int k = 0; k < p->out_c; k++) logits[(size_t)b * p->out_c + k] = o.d[((size_t)b * p->out_c + k) * T];
+    return logits;
+}
+
+t4 attnpool_bwd(nn_attnpool *p, nn_arena *a, const float *dlogits) {
+    t4 x = p->x;
+    int B = x.n / p->planes, C = p->c, T = p->tokens, HW = x.h * x.w, ch = C / p->heads;
+    t4 dpo = {NULL, B, p->out_c, T, 1};
+    dpo.d = buf_zero(&p->dproj, t4_len(dpo));
+    for (int b = 0; b < B; b++)
+        for (int k = 0; k < p->out_c; k++) dpo.d[((size_t)b * p->out_c + k) * T] = dlogits[(size_t)b * p->out_c + k];
+    t4 dat = conv_bwd(&p->proj, a, dpo);
+    size_t nq = (size_t)B * 3 * C * T;
+    float *dleg = buf_zero(&p->dleg, nq);
+    attention_backward(dleg, dat.d, p->legacy.d, p->wsave.d, B, p->heads, ch, T, buf_get(&p->scratch, attention_scratch_size(T)));
+    t4 dq = {NULL, B, 3 * C, T, 1};
+    dq.d = buf_get(&p->dqkv, nq);
+    qkv_to_legacy(dq.d, dleg, B, p->heads, ch, T, 1);
+    t4 dz = conv_bwd(&p->qkv, a, dq);
+    float *dpos = arena_g(a, p->pos);
+    t4 dx = x;
+    dx.d = buf_get(&p->dx, t4_len(x));
+    for (int b = 0; b < B; b++)
+        for (int c = 0; c < C; c++) {
+            const float *g = dz.d + ((size_t)b * C + c) * T;
+            for (int t = 0; t < T; t++) dpos[(size_t)c * T + t] += g[t];
+            float gm = g[0] / (float)(T - 1);
+            for (int pl = 0; pl < p->planes; pl++) {
+                float *dst = dx.d + (((size_t)b * p->planes + pl) * C + c) * HW;
+                for (int s = 0; s < HW; s++) dst[s] = g[1 + pl * HW + s] + gm;
+            }
+        }
+    return dx;
+}
+
+void attnpool_free(nn_attnpool *p) {
+    conv_free(&p->qkv), conv_free(&p->proj);
+    buf_free(&p->z), buf_free(&p->legacy), buf_free(&p->att), buf_free(&p->wsave), buf_free(&p->scratch), buf_free(&p->dproj);
+    buf_free(&p->dleg), buf_free(&p->dqkv), buf_free(&p->dz), buf_free(&p->dx), buf_free(&p->logits);
+}

@@ -120,6 +120,24 @@ t4 attn_fwd(nn_attn *t, const nn_arena *a, t4 x);
 t4 attn_bwd(nn_attn *t, nn_arena *a, t4 dy);
 void attn_free(nn_attn *t);
 
+/* guided-diffusion's AttentionPool2d: tokens are the mean and every position
+ * (of all `planes` planes of a triplane together), plus a learned
+ * positional embedding, through one attention layer (QKVAttention, the new
+ * head order); the output is token 0 projected to `out` channels. */
+typedef struct {
+    int c, out_c, heads, planes, tokens; /* tokens = planes * H * W + 1 */
+    size_t pos;
+    nn_conv qkv, proj;
+    t4 x;
+    nn_buf z, legacy, att, wsave, scratch, dproj, dleg, dqkv, dz, dx, logits;
+} nn_attnpool;
+void attnpool_init(nn_attnpool *p, nn_arena *a, const char *name, int c, int spatial, int head_channels, int out, int planes);
+void attnpool_reset(nn_attnpool *p, nn_arena *a, ts_rng *r);
+/* x: n = B * planes images [c][h][w] -> logits [B][out] */
+float *attnpool_fwd(nn_attnpool *p, const nn_arena *a, t4 x);
+t4 attnpool_bwd(nn_attnpool *p, nn_arena *a, const float *dlogits);
+void attnpool_free(nn_attnpool *p);
+
 /* Downsample (conv 3x3 stride 2, or 2x average pool) / Upsample (nearest 2x, then conv 3x3) */
 typedef struct {
     int up, use_conv, c;

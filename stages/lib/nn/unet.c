@@ -89,6 +89,17 @@ int unet_build(unet *u, const unet_config *c, ts_err *err) {
     resblock_init(add_layer(&u->mid, UL_RES, sizeof(nn_resblock)), a, "middle_block.0", ch, ch, E, 0, c->use_scale_shift_norm, c->dropout, cross);
     attn_init(add_layer(&u->mid, UL_ATTN, sizeof(nn_attn)), a, "middle_block.1", ch, heads_for(c, ch));
     resblock_init(add_layer(&u->mid, UL_RES, sizeof(nn_resblock)), a, "middle_block.2", ch, ch, E, 0, c->use_scale_shift_norm, c->dropout, cross);
+    if (c->encoder) {
+        free(chans);
+        if (c->image_size % ds || c->num_head_channels <= 0) return ts_fail(err, TS_EINPUT, "encoder: image_size %d must be a multiple of %d and num_head_channels set", c->image_size, ds);
+        gn_init(&u->out_norm, a, "out.0", ch);
+        attnpool_init(&u->pool, a, "out.2", ch, c->image_size / ds, c->num_head_channels, c->out_channels, cross ? 3 : 1);
+        u->dskip = calloc((size_t)u->nin, sizeof(nn_buf));
+        if (!u->dskip) return ts_fail(err, TS_EINTERNAL, "out of memory building the model");
+        rc = arena_alloc(a, err);
+        if (!rc) unet_reset(u, 0);
+        return rc;
+    }
     for (int level = c->levels - 1; level >= 0; level--) {
         for (int i = 0; i <= c->num_res_blocks; i++) {
             unet_block *b = &u->outb[u->nout];
@@ -141,7 +152,8 @@ void unet_reset(unet *u, uint64_t seed) {
     reset_block(&u->mid, a, &r);
     for (int i = 0; i < u->nout; i++) reset_block(&u->outb[i], a, &r);
     gn_reset(&u->out_norm, a);
-    conv_reset(&u->out_conv, a, &r, 1);
+    if (u->cfg.encoder) attnpool_reset(&u->pool, a, &r);
+    else conv_reset(&u->out_conv, a, &r, 1);
     memcpy(a->ema, a->params, a->total * sizeof(float));
 }
 
@@ -167,6 +179,7 @@ void unet_free(unet *u) {
     for (int i = 0; u->dskip && i < u->nin; i++) buf_free(&u->dskip[i]);
     free(u->in), free(u->outb), free(u->cat), free(u->dcat), free(u->dskip);
     linear_free(&u->te0), linear_free(&u->te2), silu_free(&u->te_act), gn_free(&u->out_norm), silu_free(&u->out_act), conv_free(&u->out_conv);
+    attnpool_free(&u->pool);
     buf_free(&u->tsin), buf_free(&u->demb), buf_free(&u->dtmp);
     arena_free(&u->arena);
 }
@@ -204,6 +217,12 @@ t4 unet_forward(unet *u, t4 x, const float *t, ts_rng *rng) {
     t4 h = x;
     for (int i = 0; i < u->nin; i++) h = block_fwd(u, &u->in[i], h, rng);
     h = block_fwd(u, &u->mid, h, rng);
+    if (u->cfg.encoder) {
+        h = gn_fwd(&u->out_norm, a, h);
+        h.d = silu_fwd(&u->out_act, h.d, t4_len(h));
+        t4 lg = {attnpool_fwd(&u->pool, a, h), B, u->cfg.out_channels, 1, 1};
+        return lg;
+    }
     for (int i = 0; i < u->nout; i++) {
         t4 s = u->in[u->nin - 1 - i].out;
         t4 c = {NULL, h.n, h.c + s.c, h.h, h.w};
@@ -225,9 +244,9 @@ t4 unet_backward(unet *u, t4 dy) {
     float *demb = buf_zero(&u->demb, (size_t)u->B * u->emb_dim);
     for (int i = 0; i < u->nin; i++) {
         t4 o = u->in[i].out;
-        buf_zero(&u->dskip[i], t4_len(o));
+        buf_zero(&u->dskip[i], t4_len(o)); /* the encoder uses them as plain gradient buffers */
     }
-    t4 d = conv_bwd(&u->out_conv, a, dy);
+    t4 d = u->cfg.encoder ? attnpool_bwd(&u->pool, a, dy.d) : conv_bwd(&u->out_conv, a, dy);
     d.d = silu_bwd(&u->out_act, d.d);
     d = gn_bwd(&u->out_norm, a, d);
     for (int i = u->nout - 1; i >= 0; i--) {

@@ -21,6 +21,9 @@ typedef struct {
     int num_heads, num_head_channels;                /* num_head_channels > 0 overrides num_heads */
     float dropout;
     int use_scale_shift_norm, resblock_updown, cross;
+    /* EncoderUNetModel with pool "attention": no output blocks; out_channels
+     * logits per triplane from an attention pool over image_size/ds^2 positions */
+    int encoder, image_size;
 } unet_config;
 
 enum { UL_CONV, UL_RES, UL_ATTN, UL_RESAMPLE };
@@ -45,6 +48,7 @@ typedef struct {
     nn_gn out_norm;
     nn_silu out_act;
     nn_conv out_conv;
+    nn_attnpool pool;
     /* per forward */
     int B;
     float *emb;
@@ -58,7 +62,8 @@ int unet_build(unet *u, const unet_config *c, ts_err *err);
 void unet_reset(unet *u, uint64_t seed);
 void unet_free(unet *u);
 /* x: n images (3B in cross-plane mode) of in_channels x R x R; t[B] timesteps.
- * rng for dropout, NULL for none. Returns the output (owned by the model). */
+ * rng for dropout, NULL for none. Returns the output (owned by the model):
+ * like x for the UNet, logits {B, out_channels, 1, 1} for the encoder. */
 t4 unet_forward(unet *u, t4 x, const float *t, ts_rng *rng);
 /* Accumulates parameter gradients into the arena; returns dL/dx. */
 t4 unet_backward(unet *u, t4 dy);
