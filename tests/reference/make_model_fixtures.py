@@ -263,4 +263,61 @@ with h5py.File(OUT, "w") as f:
     unet_case(f, "unet_cross", 2, 4, 8, True, ss=True, updown=True, mult=(1, 1), **common)
     unet_case(f, "unet_concat", 2, 4, 8, False, ss=False, updown=False, mult=(1, 2), **common)
     unet_case(f, "classifier_cross", 2, 4, 8, True, ss=True, updown=True, mult=(1, 1), **common)
+    # PointNet (small widths; the structure of the default 64-128-1024 / 512-256)
+    class PointNet(nn.Module):
+        def __init__(self, mlp, fc, k):
+            super().__init__()
+            self.mlp1, self.mlp2, self.mlp3 = nn.Linear(3, mlp[0]), nn.Linear(mlp[0], mlp[1]), nn.Linear(mlp[1], mlp[2])
+            self.fc1, self.fc2, self.fc3 = nn.Linear(mlp[2], fc[0]), nn.Linear(fc[0], fc[1]), nn.Linear(fc[1], k)
+
+        def forward(self, x):  # [B, N, 3]
+            h = self.mlp3(F.relu(self.mlp2(F.relu(self.mlp1(x)))))
+            g = h.max(dim=1).values
+            return self.fc3(F.relu(self.fc2(F.relu(self.fc1(g)))))
+
+    def save_model(name, model, inputs, fn, extra):
+        leaves = {k: v.clone().requires_grad_(True) for k, v in inputs.items()}
+        out = fn(model, **leaves)
+        dout = torch.randn_like(out)
+        (out * dout).sum().backward()
+        g = f.create_group(name)
+        for pname, p in model.named_parameters():
+            g["params/" + pname] = p.detach().numpy()
+            if p.grad is not None:
+                g["grads/" + pname] = p.grad.numpy()
+        for k, v in leaves.items():
+            g[k] = v.detach().numpy()
+            g["d" + k] = v.grad.numpy()
+        g["out"], g["dout"] = out.detach().numpy(), dout.numpy()
+        for k, v in extra.items():
+            g[k] = v
+
+    pn = PointNet((16, 32, 64), (32, 16), 5)
+    save_model("pointnet", pn, {"pts": torch.randn(3, 50, 3) * 0.3}, lambda m, pts: m(pts),
+               {"dims": torch.tensor([16, 32, 64, 32, 16, 5, 3, 50], dtype=torch.int32).numpy()})
+
+    # occupancy decoder: triplane feature -> Fourier -> 3 x (FC 128, ReLU) -> 1
+    C, R, M, H, N = 4, 8, 16, 128, 60
+
+    class Decoder(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.basis = torch.randn(C, M)
+            self.fc1, self.fc2, self.fc3, self.out = nn.Linear(2 * M, H), nn.Linear(H, H), nn.Linear(H, H), nn.Linear(H, 1)
+
+    dec = Decoder()
+    pts = torch.rand(N, 3) * 1.1 - 0.55
+
+    def decode(m, planes):
+        axes = [(0, 1), (0, 2), (1, 2)]
+        feat = 0
+        for k, (a, b) in enumerate(axes):
+            grid = torch.stack([pts[:, b], pts[:, a]], dim=-1) / 0.55
+            feat = feat + F.grid_sample(planes[k][None], grid.view(1, 1, N, 2), mode="bilinear", padding_mode="zeros", align_corners=True)[0, :, 0, :].t()
+        z = 2 * math.pi * feat @ m.basis
+        h = torch.cat([torch.sin(z), torch.cos(z)], dim=-1)
+        h = F.relu(m.fc3(F.relu(m.fc2(F.relu(m.fc1(h))))))
+        return m.out(h)[:, 0]
+    save_model("decoder", dec, {"planes": torch.randn(3, C, R, R) * 0.1}, decode,
+               {"points": pts.numpy(), "params/fourier.basis": dec.basis.numpy(), "dims": torch.tensor([C, R, M, H, N], dtype=torch.int32).numpy()})
 print("wrote", OUT)

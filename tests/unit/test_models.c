@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include "nn/h5.h"
+#include "nn/mlp.h"
 #include "nn/ops.h"
 #include "nn/optim.h"
 #include "nn/unet.h"
@@ -117,6 +118,84 @@ static void unet_case(const char *grp, int cross, int ss, int updown, int mult1,
     CHECK(what, worst <= MODEL_TOL, "worst %s: %.3g", worst_name, worst);
     free(np), free(x), free(t), free(out), free(dout), free(dx);
     unet_free(&u);
+    h5_close(&f);
+}
+
+/* compares every parameter gradient of an arena with "<grp>/grads/<name>"
+ * (parameters without one in the fixture get no gradient: must be zero) */
+static void compare_grads(h5file *f, const char *grp, const nn_arena *a) {
+    double worst = 0;
+    const char *worst_name = "";
+    for (size_t i = 0; i < a->np; i++) {
+        char name[200];
+        snprintf(name, sizeof name, "%s/grads/%s", grp, a->p[i].name);
+        const float *got = a->grads + a->p[i].off;
+        double er;
+        if (h5_exists(f, name)) {
+            size_t m;
+            float *ref = get(f, grp, name + strlen(grp) + 1, &m);
+            er = nerr(got, ref, m);
+            free(ref);
+        } else {
+            er = 0;
+            for (size_t k = 0; k < a->p[i].n; k++) er = fmax(er, fabs(got[k]));
+        }
+        if (er > worst) worst = er, worst_name = a->p[i].name;
+    }
+    char what[200];
+    snprintf(what, sizeof what, "%s: all %zu parameter gradients match PyTorch (maxdiff %.2e)", grp, a->np, worst);
+    CHECK(what, worst <= MODEL_TOL, "worst %s: %.3g", worst_name, worst);
+}
+
+static void pointnet_case(void) {
+    h5file f;
+    ts_err e = {0};
+    h5_open_read(&f, FIX, &e);
+    pointnet p;
+    int mlp[3] = {16, 32, 64}, fc[2] = {32, 16};
+    int rc = pointnet_build(&p, mlp, fc, 5, 1, &e);
+    if (!rc) rc = arena_load(&p.arena, FIX, "pointnet/params", NULL, &e);
+    CHECK("pointnet: builds and loads by name", rc == 0, "%s", e.msg);
+    size_t n, no;
+    float *pts = get(&f, "pointnet", "pts", &n), *out = get(&f, "pointnet", "out", &no), *dout = get(&f, "pointnet", "dout", &no);
+    float *lg = pointnet_forward(&p, pts, 3, 50);
+    double ef = nerr(lg, out, no);
+    char what[120];
+    snprintf(what, sizeof what, "pointnet forward matches PyTorch (maxdiff %.2e)", ef);
+    CHECK(what, ef <= MODEL_TOL, "normalized error %.3g", ef);
+    arena_zero_grad(&p.arena);
+    pointnet_backward(&p, dout);
+    compare_grads(&f, "pointnet", &p.arena);
+    free(pts), free(out), free(dout);
+    pointnet_free(&p);
+    h5_close(&f);
+}
+
+static void decoder_case(void) {
+    h5file f;
+    ts_err e = {0};
+    h5_open_read(&f, FIX, &e);
+    decoder d;
+    int rc = decoder_build(&d, 4, 8, 16, 128, 1, &e);
+    if (!rc) rc = arena_load(&d.arena, FIX, "decoder/params", NULL, &e);
+    CHECK("decoder: builds and loads by name", rc == 0, "%s", e.msg);
+    size_t n, no, np;
+    float *planes = get(&f, "decoder", "planes", &np), *pts = get(&f, "decoder", "points", &n), *out = get(&f, "decoder", "out", &no),
+          *dout = get(&f, "decoder", "dout", &no), *dplanes_ref = get(&f, "decoder", "dplanes", &np);
+    float *y = decoder_forward(&d, planes, pts, n / 3);
+    double ef = nerr(y, out, no);
+    char what[120];
+    snprintf(what, sizeof what, "decoder forward matches PyTorch (maxdiff %.2e)", ef);
+    CHECK(what, ef <= MODEL_TOL, "normalized error %.3g", ef);
+    arena_zero_grad(&d.arena);
+    float *dpl = calloc(np, sizeof *dpl);
+    decoder_backward(&d, dout, dpl);
+    double ep = nerr(dpl, dplanes_ref, np);
+    snprintf(what, sizeof what, "decoder gradient to the planes matches PyTorch (maxdiff %.2e)", ep);
+    CHECK(what, ep <= MODEL_TOL, "normalized error %.3g", ep);
+    compare_grads(&f, "decoder", &d.arena);
+    free(planes), free(pts), free(out), free(dout), free(dplanes_ref), free(dpl);
+    decoder_free(&d);
     h5_close(&f);
 }
 
@@ -262,6 +341,8 @@ int main(void) {
     unet_case("unet_cross", 1, 1, 1, 1, 0);
     unet_case("unet_concat", 0, 0, 0, 2, 0);
     unet_case("classifier_cross", 1, 1, 1, 1, 1);
+    pointnet_case();
+    decoder_case();
     test_overfit();
     test_resume_bitwise();
     return TEST_END();

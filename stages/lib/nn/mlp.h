@@ -1,0 +1,50 @@
+/* mlp.h — the two point-wise models.
+ *
+ * PointNet classifier: a shared per-point MLP (widths mlp[0..2], default
+ * 64-128-1024; ReLU after the first two, none before the pool, as
+ * PointNet's feature net), max over the points, then FC fc[0], fc[1]
+ * (default 512-256) with ReLU and a final FC to k classes. The pooled
+ * global feature and the last hidden layer are kept for FID-style scores.
+ *
+ * Occupancy decoder (DESIGN §3): the triplane feature of a point (sum of
+ * the three bilinear samples), Fourier features [sin 2 pi f B, cos 2 pi f B]
+ * with a fixed Gaussian B (scale 1; a parameter never given a gradient),
+ * three FC layers of `hidden` with ReLU, and one output value (occupancy
+ * or logit). Backward gives the gradient to the MLP and to the planes. */
+#ifndef TS_NN_MLP_H
+#define TS_NN_MLP_H
+
+#include "core/err.h"
+#include "nn/layers.h"
+
+typedef struct {
+    int mlp[3], fc[2], classes;
+    nn_arena arena;
+    nn_linear l[3], f[3];
+    int B, N;
+    nn_buf h[5], dh[5], pooled, dpooled, argmax;
+    float *hidden; /* [B][fc[1]] after ReLU */
+} pointnet;
+int pointnet_build(pointnet *p, const int mlp[3], const int fc[2], int classes, uint64_t seed, ts_err *err);
+void pointnet_free(pointnet *p);
+/* pts[B][N][3] -> logits[B][classes]; p->pooled.d holds [B][mlp[2]] */
+float *pointnet_forward(pointnet *p, const float *pts, int B, int N);
+void pointnet_backward(pointnet *p, const float *dlogits);
+
+typedef struct {
+    int C, R, M, hidden;
+    nn_arena arena;
+    size_t basis;
+    nn_linear l[4];
+    const float *planes, *pts;
+    size_t N;
+    nn_buf feat, four, h[3], a[3], dfeat, dfour, dh;
+} decoder;
+int decoder_build(decoder *d, int C, int R, int M, int hidden, uint64_t seed, ts_err *err);
+void decoder_free(decoder *d);
+/* planes[3][C][R][R], pts[N][3] -> out[N] */
+float *decoder_forward(decoder *d, const float *planes, const float *pts, size_t N);
+/* MLP gradients into the arena; dplanes[3][C][R][R] += (if not NULL) */
+void decoder_backward(decoder *d, const float *dout, float *dplanes);
+
+#endif
