@@ -4,10 +4,13 @@
 #include <math.h>
 #include <string.h>
 
+double nn_forward_flops;
+
 /* ---------------------------------------------------------------- linear */
 
 void linear_forward(float *out, const float *in, const float *w, const float *b, int N, int In, int O) {
     /* out[N][O] = in[N][In] . w^T */
+    nn_forward_flops += 2.0 * N * O * In;
     cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, N, O, In, 1.0f, in, In, w, In, 0.0f, out, O);
     if (b)
         for (int n = 0; n < N; n++)
@@ -81,6 +84,7 @@ static void col2im_add(float *img, const float *col, const conv_dims *d) {
 
 void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch) {
     int K = d->C * d->k * d->k, P = d->Ho * d->Wo;
+    nn_forward_flops += 2.0 * d->B * d->O * (double)K * P;
     for (int n = 0; n < d->B; n++) {
         const float *img = in + (size_t)n * d->C * d->H * d->W;
         float *o = out + (size_t)n * d->O * P;
@@ -269,6 +273,7 @@ size_t attention_scratch_size(int T) { return (size_t)T * T; }
 
 void attention_forward(float *out, float *wsave, const float *qkv, int B, int heads, int ch, int T) {
     float scale = 1.0f / sqrtf((float)ch);
+    nn_forward_flops += 4.0 * B * heads * (double)ch * T * T;
     for (int n = 0; n < B * heads; n++) {
         const float *q = qkv + (size_t)n * 3 * ch * T, *k = q + (size_t)ch * T, *v = k + (size_t)ch * T;
         float *w = wsave + (size_t)n * T * T, *o = out + (size_t)n * ch * T;

@@ -11,6 +11,10 @@
 
 #include <stddef.h>
 
+/* Multiply-add FLOPs (x2) of the forward kernels since start, for
+ * benchmarks; counted by the calling thread's kernels, not atomically. */
+extern double nn_forward_flops;
+
 /* ---- linear: out[N][O] = in[N][In] . w[O][In]^T + b[O] ------------------- */
 void linear_forward(float *out, const float *in, const float *w, const float *b, int N, int In, int O);
 void linear_backward(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int N, int In, int O);

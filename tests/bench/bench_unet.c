@@ -1,0 +1,151 @@
+/* UNet forward and training step (forward, MSE, backward, Adam) against the
+ * same model in PyTorch CPU, in one run, at 1 and 2 threads: guided-diffusion
+ * configurations A (32x32, mult 1,2,2) and B (64x64, mult 1,2,2,4) in the
+ * concat layout, and the demo-size model in concat and cross-plane modes.
+ * PyTorch runs twice: with glibc's default allocator and with the settings
+ * that avoid its page-fault storm (its best case). Also reported: achieved
+ * GFLOP/s (forward), the OpenBLAS sgemm rate of the same run (the ceiling),
+ * minor page faults per step and peak resident memory. */
+#include <cblas.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/resource.h>
+
+#include "core/progress.h"
+#include "core/rng.h"
+#include "nn/ops.h"
+#include "nn/optim.h"
+#include "nn/unet.h"
+
+void openblas_set_num_threads(int);
+
+typedef struct {
+    const char *name;
+    int B, R, C, cross, mc, levels, mult[4], n_attn, attn[2];
+    int reps;
+} bench_cfg;
+
+static const bench_cfg CFGS[] = {
+    {"demo_concat", 16, 32, 4, 0, 32, 2, {1, 2}, 1, {4}, 3},
+    {"demo_cross", 16, 32, 4, 1, 32, 2, {1, 2}, 1, {4}, 3},
+    {"A", 4, 32, 32, 0, 64, 3, {1, 2, 2}, 2, {2, 4}, 3},
+    {"B", 4, 64, 32, 0, 64, 4, {1, 2, 2, 4}, 2, {4, 8}, 2},
+};
+
+static double sgemm_gflops(void) {
+    int n = 1024;
+    float *a = malloc(sizeof(float) * n * n), *b = malloc(sizeof(float) * n * n), *c = malloc(sizeof(float) * n * n);
+    for (int i = 0; i < n * n; i++) a[i] = b[i] = 0.5f;
+    double best = 1e30;
+    for (int k = 0; k < 4; k++) {
+        double t0 = ts_now();
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, n, n, n, 1.0f, a, n, b, n, 0.0f, c, n);
+        double t = ts_now() - t0;
+        if (t < best) best = t;
+    }
+    free(a), free(b), free(c);
+    return 2.0 * n * n * (double)n / best * 1e-9;
+}
+
+static long minflt(void) {
+    struct rusage u;
+    getrusage(RUSAGE_SELF, &u);
+    return u.ru_minflt;
+}
+
+static double peak_mb(void) {
+    struct rusage u;
+    getrusage(RUSAGE_SELF, &u);
+    return u.ru_maxrss / 1024.0;
+}
+
+static int peer(const char *name, int threads, int tuned, double out[4]) {
+    char cmd[512];
+    snprintf(cmd, sizeof cmd, "%s OPENBLAS_NUM_THREADS=1 /usr/bin/python3 tests/bench/peer_unet.py %s %d",
+             tuned ? "MALLOC_MMAP_THRESHOLD_=33554432 MALLOC_TRIM_THRESHOLD_=17179869184 MALLOC_TOP_PAD_=268435456" : "", name, threads);
+    FILE *p = popen(cmd, "r");
+    if (!p) return -1;
+    int n = fscanf(p, "%lf %lf %lf %lf", &out[0], &out[1], &out[2], &out[3]);
+    pclose(p);
+    return n == 4 ? 0 : -1;
+}
+
+int main(int argc, char **argv) {
+    const char *filter = argc > 1 ? argv[1] : "";
+    if (strncmp("unet", filter, strlen(filter) < 4 ? strlen(filter) : 4)) return 0;
+    const char *only = strlen(filter) > 5 ? filter + 5 : ""; /* unet_A, unet_demo... */
+    for (size_t k = 0; k < sizeof CFGS / sizeof *CFGS; k++) {
+        const bench_cfg *b = &CFGS[k];
+        if (only[0] && strncmp(only, b->name, strlen(only))) continue;
+        unet_config c = {0};
+        c.in_channels = c.out_channels = b->cross ? b->C : 3 * b->C;
+        c.model_channels = b->mc, c.num_res_blocks = b->cross || !strncmp(b->name, "demo", 4) ? 1 : 2, c.levels = b->levels;
+        memcpy(c.channel_mult, b->mult, sizeof b->mult);
+        c.n_attention = b->n_attn;
+        memcpy(c.attention_ds, b->attn, sizeof b->attn);
+        c.num_head_channels = 32, c.use_scale_shift_norm = 1, c.cross = b->cross;
+        unet u;
+        ts_err e = {0};
+        if (unet_build(&u, &c, &e)) { fprintf(stderr, "bench: %s\n", e.msg); return 1; }
+        int n = b->B * (b->cross ? 3 : 1);
+        t4 x = {NULL, n, c.in_channels, b->R, b->R};
+        size_t len = t4_len(x);
+        x.d = malloc(len * sizeof(float));
+        float *target = malloc(len * sizeof(float)), *dy = malloc(len * sizeof(float)), *t = malloc((size_t)b->B * sizeof(float));
+        ts_rng r;
+        rng_seed(&r, 1);
+        for (size_t i = 0; i < len; i++) x.d[i] = (float)rng_normal(&r), target[i] = (float)rng_normal(&r);
+        for (int i = 0; i < b->B; i++) t[i] = (float)rng_range(&r, 0, 1000);
+        size_t nparams = 0;
+        for (size_t i = 0; i < u.arena.np; i++) nparams += u.arena.p[i].n;
+        for (int threads = 1; threads <= 2; threads++) {
+            openblas_set_num_threads(threads);
+            double ceiling = sgemm_gflops();
+            unet_forward(&u, x, t, NULL); /* warm-up: buffers reach their size */
+            double tf = 1e30, flops = 0;
+            for (int rep = 0; rep < b->reps; rep++) {
+                double f0 = nn_forward_flops, t0 = ts_now();
+                unet_forward(&u, x, t, NULL);
+                double dt = ts_now() - t0;
+                flops = nn_forward_flops - f0;
+                if (dt < tf) tf = dt;
+            }
+            adam_config ac = adam_defaults(1e-4f);
+            double tstep = 1e30;
+            long faults = 0;
+            for (int rep = 0; rep <= b->reps; rep++) {
+                long f0 = minflt();
+                double t0 = ts_now();
+                arena_zero_grad(&u.arena);
+                t4 y = unet_forward(&u, x, t, NULL);
+                memset(dy, 0, len * sizeof(float));
+                mse_backward(dy, y.d, target, len, 1.0f);
+                t4 dyt = y;
+                dyt.d = dy;
+                unet_backward(&u, dyt);
+                adam_step(u.arena.params, u.arena.grads, u.arena.m, u.arena.v, u.arena.total, &ac, rep + 1);
+                double dt = ts_now() - t0;
+                if (rep) {
+                    faults += minflt() - f0;
+                    if (dt < tstep) tstep = dt;
+                }
+            }
+            double pt[4] = {0}, pd[4] = {0};
+            int ok = !peer(b->name, threads, 1, pt), okd = !peer(b->name, threads, 0, pd);
+            printf("bench unet_%s_forward_t%d ours=%.1fms peer=torch-tuned-malloc peer_value=%.1fms speedup=%.2f gflops=%.1f sgemm_gflops=%.0f "
+                   "params=%.2fM gflop=%.2f\n",
+                   b->name, threads, tf * 1e3, ok ? pt[0] * 1e3 : 0, ok ? pt[0] / tf : 0, flops / tf * 1e-9, ceiling, nparams * 1e-6, flops * 1e-9);
+            printf("bench unet_%s_step_t%d ours=%.1fms peer=torch-tuned-malloc peer_value=%.1fms speedup=%.2f faults_per_step=%ld peer_faults=%.0f "
+                   "peak_mb=%.0f peer_peak_mb=%.0f\n",
+                   b->name, threads, tstep * 1e3, ok ? pt[1] * 1e3 : 0, ok ? pt[1] / tstep : 0, faults / b->reps, ok ? pt[2] : 0, peak_mb(),
+                   ok ? pt[3] : 0);
+            printf("bench unet_%s_step_t%d_vs_default_malloc ours=%.1fms peer=torch-default-malloc peer_value=%.1fms speedup=%.2f peer_faults=%.0f\n",
+                   b->name, threads, tstep * 1e3, okd ? pd[1] * 1e3 : 0, okd ? pd[1] / tstep : 0, okd ? pd[2] : 0);
+            fflush(stdout);
+        }
+        unet_free(&u);
+        free(x.d), free(target), free(dy), free(t);
+    }
+    return 0;
+}
