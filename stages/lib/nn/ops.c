@@ -40,6 +40,14 @@ size_t conv2d_scratch_size(const conv_dims *d) {
     return 2 * (size_t)d->C * d->k * d->k * (size_t)d->Ho * d->Wo; /* im2col and its gradient */
 }
 
+/* the output columns [ox0, ox1) whose input column ox*stride - pad + kx is inside the image */
+static void valid_cols(const conv_dims *d, int kx, int *ox0, int *ox1) {
+    int off = kx - d->pad, lo = 0, hi = d->Wo;
+    while (lo < hi && lo * d->stride + off < 0) lo++;
+    while (hi > lo && (hi - 1) * d->stride + off >= d->W) hi--;
+    *ox0 = lo, *ox1 = hi;
+}
+
 /* col[C*k*k][Ho*Wo] of one image; zero where the window leaves the image */
 static void im2col(float *col, const float *img, const conv_dims *d) {
     size_t P = (size_t)d->Ho * d->Wo;
@@ -48,15 +56,18 @@ static void im2col(float *col, const float *img, const conv_dims *d) {
             for (int kx = 0; kx < d->k; kx++) {
                 float *row = col + ((size_t)(c * d->k + ky) * d->k + kx) * P;
                 const float *plane = img + (size_t)c * d->H * d->W;
+                int ox0, ox1, off = kx - d->pad;
+                valid_cols(d, kx, &ox0, &ox1);
                 for (int oy = 0; oy < d->Ho; oy++) {
                     int iy = oy * d->stride - d->pad + ky;
                     float *r = row + (size_t)oy * d->Wo;
-                    if (iy < 0 || iy >= d->H) { memset(r, 0, (size_t)d->Wo * sizeof *r); continue; }
+                    if (iy < 0 || iy >= d->H || ox0 >= ox1) { memset(r, 0, (size_t)d->Wo * sizeof *r); continue; }
                     const float *src = plane + (size_t)iy * d->W;
-                    for (int ox = 0; ox < d->Wo; ox++) {
-                        int ix = ox * d->stride - d->pad + kx;
-                        r[ox] = ix >= 0 && ix < d->W ? src[ix] : 0.0f;
-                    }
+                    for (int ox = 0; ox < ox0; ox++) r[ox] = 0.0f;
+                    if (d->stride == 1) memcpy(r + ox0, src + ox0 + off, (size_t)(ox1 - ox0) * sizeof *r);
+                    else
+                        for (int ox = ox0; ox < ox1; ox++) r[ox] = src[ox * d->stride + off];
+                    for (int ox = ox1; ox < d->Wo; ox++) r[ox] = 0.0f;
                 }
             }
 }
@@ -69,15 +80,14 @@ static void col2im_add(float *img, const float *col, const conv_dims *d) {
             for (int kx = 0; kx < d->k; kx++) {
                 const float *row = col + ((size_t)(c * d->k + ky) * d->k + kx) * P;
                 float *plane = img + (size_t)c * d->H * d->W;
+                int ox0, ox1, off = kx - d->pad;
+                valid_cols(d, kx, &ox0, &ox1);
                 for (int oy = 0; oy < d->Ho; oy++) {
                     int iy = oy * d->stride - d->pad + ky;
                     if (iy < 0 || iy >= d->H) continue;
                     const float *r = row + (size_t)oy * d->Wo;
                     float *dst = plane + (size_t)iy * d->W;
-                    for (int ox = 0; ox < d->Wo; ox++) {
-                        int ix = ox * d->stride - d->pad + kx;
-                        if (ix >= 0 && ix < d->W) dst[ix] += r[ox];
-                    }
+                    for (int ox = ox0; ox < ox1; ox++) dst[ox * d->stride + off] += r[ox];
                 }
             }
 }
