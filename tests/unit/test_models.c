@@ -299,7 +299,7 @@ static void test_resume_bitwise(void) {
     close(fd);
     long long order[3] = {2, 0, 1};
     nn_train_state st = {N / 2, r2, order, 3};
-    int rc = arena_save_state(&b.arena, path, &st, &e);
+    int rc = arena_save_state(&b.arena, path, &st, "model_channels: 32\n", &e);
     unet_free(&b);
     unet_build(&b, &c, &e);
     unet_reset(&b, 99); /* different weights: the load must replace them all */
@@ -309,6 +309,14 @@ static void test_resume_bitwise(void) {
     if (!rc) rc = arena_load_state(&b.arena, path, &step, &r3, &extra, &nextra, &e);
     CHECK("training state saves and loads", rc == 0 && step == N / 2 && nextra == 3 && extra && extra[0] == 2 && extra[2] == 1, "rc %d %s step %lld",
           rc, e.msg, step);
+    h5file hf;
+    char *cfg = NULL;
+    int ok = !h5_open_read(&hf, path, &e) && !h5_get_attr(&hf, "config", &cfg, &e) && !strcmp(cfg, "model_channels: 32\n") &&
+             h5_exists(&hf, "weights/out.2.weight") && h5_exists(&hf, "ema/out.2.weight") && h5_exists(&hf, "adam/m/out.2.weight") &&
+             h5_exists(&hf, "adam/v/out.2.weight");
+    CHECK("checkpoint layout: /weights, /ema, /adam/{m,v}, config attribute", ok, "%s", e.msg);
+    free(cfg);
+    h5_close(&hf);
     for (long s = step + 1; s <= N; s++) train_step(&b, &d, &r3, s);
     size_t bytes = a.arena.total * sizeof(float);
     CHECK("N steps = N/2 + save + load + N/2, bitwise (weights, EMA, moments)",
@@ -325,7 +333,7 @@ static void test_resume_bitwise(void) {
     ts_err e2 = {0};
     rc = arena_load_state(&w.arena, path, &step, &r3, NULL, NULL, &e2);
     CHECK("a checkpoint of other shapes is refused, naming the tensor and both shapes",
-          rc == TS_EINPUT && strstr(e2.msg, "input_blocks.0.0.weight") && strstr(e2.msg, "[32, 12, 3, 3]") && strstr(e2.msg, "[32, 24, 3, 3]") &&
+          rc == TS_EINPUT && strstr(e2.msg, "weights/input_blocks.0.0.weight") && strstr(e2.msg, "[32, 12, 3, 3]") && strstr(e2.msg, "[32, 24, 3, 3]") &&
               w.arena.params[0] == keep,
           "rc %d: %s", rc, e2.msg);
     unlink(path);

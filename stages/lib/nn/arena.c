@@ -94,34 +94,37 @@ typedef struct {
     const nn_arena *a;
     int with_ema;
     const nn_train_state *s;
+    const char *config;
 } save_ctx;
 
 static int fill_weights(h5file *f, const void *vctx, ts_err *err) {
     const save_ctx *c = vctx;
-    int rc = write_block(c->a, f, "params", c->a->params, err);
+    int rc = write_block(c->a, f, "weights", c->a->params, err);
     if (!rc && c->with_ema) rc = write_block(c->a, f, "ema", c->a->ema, err);
+    if (!rc && c->config) rc = h5_set_attr(f, "config", c->config, err);
     return rc;
 }
 
-int arena_save(const nn_arena *a, const char *path, int with_ema, ts_err *err) {
-    save_ctx c = {a, with_ema, NULL};
+int arena_save(const nn_arena *a, const char *path, int with_ema, const char *config, ts_err *err) {
+    save_ctx c = {a, with_ema, NULL, config};
     return save_atomic(path, fill_weights, &c, err);
 }
 
 static int fill_state(h5file *f, const void *vctx, ts_err *err) {
     const save_ctx *c = vctx;
     int rc = fill_weights(f, vctx, err);
-    if (!rc) rc = write_block(c->a, f, "adam_m", c->a->m, err);
-    if (!rc) rc = write_block(c->a, f, "adam_v", c->a->v, err);
-    long long st[5] = {c->s->step};
-    for (int i = 0; i < 4; i++) memcpy(&st[1 + i], &c->s->rng.s[i], sizeof(long long));
-    if (!rc) rc = h5_write_i64(f, "state/step_rng", st, 5, err);
-    if (!rc) rc = h5_write_i64(f, "state/extra", c->s->extra ? c->s->extra : st, c->s->extra ? c->s->nextra : 0, err);
+    if (!rc) rc = write_block(c->a, f, "adam/m", c->a->m, err);
+    if (!rc) rc = write_block(c->a, f, "adam/v", c->a->v, err);
+    long long st[4], step = c->s->step;
+    for (int i = 0; i < 4; i++) memcpy(&st[i], &c->s->rng.s[i], sizeof(long long));
+    if (!rc) rc = h5_write_i64(f, "step", &step, 1, err);
+    if (!rc) rc = h5_write_i64(f, "rng", st, 4, err);
+    if (!rc) rc = h5_write_i64(f, "data_cursor", c->s->extra ? c->s->extra : st, c->s->extra ? c->s->nextra : 0, err);
     return rc;
 }
 
-int arena_save_state(const nn_arena *a, const char *path, const nn_train_state *s, ts_err *err) {
-    save_ctx c = {a, 1, s};
+int arena_save_state(const nn_arena *a, const char *path, const nn_train_state *s, const char *config, ts_err *err) {
+    save_ctx c = {a, 1, s, config};
     return save_atomic(path, fill_state, &c, err);
 }
 
@@ -175,22 +178,24 @@ int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng
     h5file f;
     int rc = h5_open_read(&f, path, err);
     if (rc) return rc;
-    const char *groups[] = {"params", "ema", "adam_m", "adam_v"};
+    const char *groups[] = {"weights", "ema", "adam/m", "adam/v"};
     float *blocks[] = {a->params, a->ema, a->m, a->v};
     for (int g = 0; g < 4 && !rc; g++) rc = check_group(a, &f, groups[g], err);
-    long long *st = NULL, *ex = NULL;
-    size_t n = 0, ne = 0;
-    if (!rc) rc = h5_read_i64(&f, "state/step_rng", &st, &n, err);
-    if (!rc && n != 5) rc = ts_fail(err, TS_EINPUT, "%s: state/step_rng has %zu values, needs 5", path, n);
-    if (!rc) rc = h5_read_i64(&f, "state/extra", &ex, &ne, err);
+    long long *st = NULL, *ex = NULL, *sp = NULL;
+    size_t n = 0, ne = 0, ns = 0;
+    if (!rc) rc = h5_read_i64(&f, "step", &sp, &ns, err);
+    if (!rc) rc = h5_read_i64(&f, "rng", &st, &n, err);
+    if (!rc && (n != 4 || ns != 1)) rc = ts_fail(err, TS_EINPUT, "%s: step or rng state has the wrong size", path);
+    if (!rc) rc = h5_read_i64(&f, "data_cursor", &ex, &ne, err);
     for (int g = 0; g < 4 && !rc; g++) rc = read_group(a, &f, groups[g], blocks[g], err);
     h5_close(&f);
     if (!rc) {
-        *step = st[0];
-        for (int i = 0; i < 4; i++) memcpy(&rng->s[i], &st[1 + i], sizeof(long long));
+        *step = sp[0];
+        for (int i = 0; i < 4; i++) memcpy(&rng->s[i], &st[i], sizeof(long long));
         if (extra) { *extra = ne ? ex : NULL; *nextra = ne; ex = ne ? NULL : ex; }
     }
     free(st);
+    free(sp);
     free(ex);
     return rc;
 }

@@ -43,22 +43,25 @@ void arena_zero_grad(nn_arena *a);
  * conv and linear weights and biases (kaiming_uniform with a = sqrt(5)). */
 void arena_init_uniform(nn_arena *a, size_t off, size_t n, double bound, ts_rng *r);
 
-/* Weights to HDF5, one dataset per name ("params/<name>", and "ema/<name>"
- * if with_ema), written to a temp name, fsync'd and renamed. */
-int arena_save(const nn_arena *a, const char *path, int with_ema, ts_err *err);
-/* Loads "<group>/<name>" for every parameter: a missing name or a shape
- * that differs fails naming the tensor and both shapes; nothing changes then. */
+/* Weights to HDF5 (DESIGN §4): "/weights/<name>", "/ema/<name>" if with_ema,
+ * the file attribute "config" (YAML text) if not NULL; written to a temp
+ * name, fsync'd and renamed. */
+int arena_save(const nn_arena *a, const char *path, int with_ema, const char *config, ts_err *err);
+/* Loads "<group>/<name>" for every parameter ("weights" or "ema" for a
+ * model file): a missing name or a shape that differs fails naming the
+ * tensor and both shapes; nothing changes then. */
 int arena_load(nn_arena *a, const char *path, const char *group, float *dst_block, ts_err *err);
 
-/* Full training state: params, ema, Adam moments, step, RNG state and any
- * extra int64 state (data order), so a resumed run continues bit-exactly. */
+/* Full training state: the model file plus "/adam/m/<name>", "/adam/v/<name>",
+ * "/step", "/rng" and "/data_cursor" (any int64 state, e.g. the data order),
+ * so a resumed run continues bit-exactly. */
 typedef struct {
     long long step;
     ts_rng rng;
     const long long *extra; /* written */
     size_t nextra;
 } nn_train_state;
-int arena_save_state(const nn_arena *a, const char *path, const nn_train_state *s, ts_err *err);
+int arena_save_state(const nn_arena *a, const char *path, const nn_train_state *s, const char *config, ts_err *err);
 /* *extra is malloc'd (NULL when none). */
 int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng, long long **extra, size_t *nextra, ts_err *err);
 

@@ -133,3 +133,34 @@ int h5_shape(const h5file *f, const char *name, int *rank, size_t dims[H5T_MAX_R
     H5Dclose(d);
     return rc;
 }
+
+int h5_set_attr(const h5file *f, const char *name, const char *value, ts_err *err) {
+    if (H5Aexists((hid_t)f->h, name) > 0) H5Adelete((hid_t)f->h, name);
+    hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, strlen(value) + 1);
+    hid_t s = H5Screate(H5S_SCALAR);
+    hid_t a = H5Acreate2((hid_t)f->h, name, t, s, H5P_DEFAULT, H5P_DEFAULT);
+    int rc = TS_OK;
+    if (a < 0 || H5Awrite(a, t, value) < 0) rc = ts_fail(err, TS_EINTERNAL, "%s: cannot write attribute '%s'", f->path, name);
+    if (a >= 0) H5Aclose(a);
+    H5Sclose(s);
+    H5Tclose(t);
+    return rc;
+}
+
+int h5_get_attr(const h5file *f, const char *name, char **value, ts_err *err) {
+    if (H5Aexists((hid_t)f->h, name) <= 0) return ts_fail(err, TS_EINPUT, "%s: no attribute '%s'", f->path, name);
+    hid_t a = H5Aopen((hid_t)f->h, name, H5P_DEFAULT);
+    hid_t t = H5Aget_type(a);
+    int rc = TS_OK;
+    if (H5Tget_class(t) != H5T_STRING || H5Tis_variable_str(t) > 0) rc = ts_fail(err, TS_EINPUT, "%s: attribute '%s' is not a fixed-length string", f->path, name);
+    else {
+        size_t n = H5Tget_size(t);
+        char *v = calloc(n + 1, 1);
+        if (!v || H5Aread(a, t, v) < 0) { free(v); rc = ts_fail(err, TS_EINPUT, "%s: cannot read attribute '%s'", f->path, name); }
+        else *value = v;
+    }
+    H5Tclose(t);
+    H5Aclose(a);
+    return rc;
+}

@@ -28,6 +28,9 @@ int h5_write_f32(const h5file *f, const char *name, const float *data, int rank,
 int h5_write_i32(const h5file *f, const char *name, const int *data, int rank, const size_t *dims, ts_err *err);
 int h5_write_i64(const h5file *f, const char *name, const long long *data, size_t n, ts_err *err);
 int h5_read_i64(const h5file *f, const char *name, long long **data, size_t *n, ts_err *err);
+/* A string attribute on the file's root group (replaced if present), and reading it (malloc'd). */
+int h5_set_attr(const h5file *f, const char *name, const char *value, ts_err *err);
+int h5_get_attr(const h5file *f, const char *name, char **value, ts_err *err);
 /* Shape of a dataset without reading it. */
 int h5_shape(const h5file *f, const char *name, int *rank, size_t dims[H5T_MAX_RANK], ts_err *err);
 
