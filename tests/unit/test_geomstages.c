@@ -300,6 +300,16 @@ static void test_sample(void) {
     }
     CHECK("sphere occupancy equals |p| < r for every point", wrong == 0 && checked > 490000, "%zu wrong of %zu", wrong, checked);
     CHECK("near-surface points concentrate at the surface", near > 100000, "%zu within 0.03", near);
+    /* points come back in the order they were drawn: the uniform ones first, spread over
+     * the cube, then the near-surface ones, every one close to the sphere */
+    size_t near_tail = 0, far_head = 0;
+    for (size_t i = 0; i < n; i++) {
+        double rr = sqrt((double)pts[3 * i] * pts[3 * i] + (double)pts[3 * i + 1] * pts[3 * i + 1] + (double)pts[3 * i + 2] * pts[3 * i + 2]);
+        if (i >= 400000) near_tail += fabs(rr - R) < 0.06;
+        else far_head += fabs(rr - R) > 0.1;
+    }
+    CHECK("points read back in the written order (uniform first, then near-surface)", near_tail == 100000 && far_head > 200000,
+          "%zu of 100000 tail points near the surface, %zu head points far", near_tail, far_head);
     free(pts);
     free(occ);
     /* inside fraction of the uniform points = volume / cube volume within 1% (index.tsv) */

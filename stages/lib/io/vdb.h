@@ -35,12 +35,14 @@ double vdb_levelset_band(const vdb_levelset *ls); /* half width of the band, wor
 void vdb_levelset_free(vdb_levelset *ls);
 
 /* samples file: FloatGrid "sdf" (the level set) and PointDataGrid "points"
- * with float attribute "occ"; metadata as string key/value pairs. OpenVDB
+ * with float attribute "occ" and int attribute "id" (the point's index); metadata as string key/value pairs. OpenVDB
  * stamps every file with a random UUID; `uuid` (36 characters, 8-4-4-4-12
  * hex) replaces it so that the same inputs give the same bytes. */
 int vdb_write_samples(const char *path, const vdb_levelset *ls, const float *pts, const float *occ, size_t n, const char *const *meta_kv,
                       size_t nmeta, const char *uuid, char *msg, size_t cap);
-/* Reads the points and occupancy (in the file's point order). */
+/* Reads the points and occupancy in the order they were written (the
+ * file keeps it in an int attribute "id"; files without it come in the
+ * grid's voxel order). */
 int vdb_read_samples(const char *path, float **pts, float **occ, size_t *n, char *msg, size_t cap);
 
 void vdb_mesh_free(vdb_mesh *m);

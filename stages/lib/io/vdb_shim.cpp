@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <memory>
 #include <mutex>
 #include <vector>
 
@@ -190,6 +191,13 @@ extern "C" int vdb_write_samples(const char *path, const vdb_levelset *ls, const
         points::PointAttributeVector<float> occw(o);
         points::populateAttribute<points::PointDataTree, tools::PointIndexTree, points::PointAttributeVector<float>>(grid->tree(), index->tree(),
                                                                                                                       "occ", occw);
+        // the grid orders points by voxel; "id" keeps each point's place in the caller's order
+        std::vector<int32_t> ids(n);
+        for (size_t i = 0; i < n; i++) ids[i] = (int32_t)i;
+        points::appendAttribute<int32_t>(grid->tree(), "id");
+        points::PointAttributeVector<int32_t> idw(ids);
+        points::populateAttribute<points::PointDataTree, tools::PointIndexTree, points::PointAttributeVector<int32_t>>(grid->tree(), index->tree(),
+                                                                                                                        "id", idw);
         grid->setName("points");
         GridPtrVec grids;
         FloatGrid::Ptr sdf = ls->grid->deepCopy();
@@ -226,15 +234,26 @@ extern "C" int vdb_read_samples(const char *path, float **pts_out, float **occ_o
         Index64 n = points::pointCount(grid->tree());
         float *P = static_cast<float *>(std::malloc(n * 3 * sizeof(float) + 1)), *O = static_cast<float *>(std::malloc(n * sizeof(float) + 1));
         if (!P || !O) { std::free(P); std::free(O); return fail(msg, cap, "out of memory"); }
+        int has_id = leaf0->attributeSet().find("id") != points::AttributeSet::INVALID_POS;
+        std::vector<unsigned char> seen(has_id ? n : 0, 0);
         size_t k = 0;
         for (auto leaf = grid->tree().cbeginLeaf(); leaf; ++leaf) {
             points::AttributeHandle<Vec3f> ph(leaf->constAttributeArray("P"));
             points::AttributeHandle<float> oh(leaf->constAttributeArray("occ"));
+            std::unique_ptr<points::AttributeHandle<int32_t>> ih;
+            if (has_id) ih.reset(new points::AttributeHandle<int32_t>(leaf->constAttributeArray("id")));
             for (auto idx = leaf->beginIndexOn(); idx; ++idx) {
                 Vec3d w = grid->transform().indexToWorld(Vec3d(ph.get(*idx)) + idx.getCoord().asVec3d());
                 if (k >= n) break;
-                P[3 * k] = (float)w[0]; P[3 * k + 1] = (float)w[1]; P[3 * k + 2] = (float)w[2];
-                O[k] = oh.get(*idx);
+                size_t at = k;
+                if (has_id) {
+                    int32_t id = ih->get(*idx);
+                    if (id < 0 || (Index64)id >= n || seen[id]) { std::free(P); std::free(O); return fail(msg, cap, "point ids are not a permutation"); }
+                    seen[id] = 1;
+                    at = (size_t)id;
+                }
+                P[3 * at] = (float)w[0]; P[3 * at + 1] = (float)w[1]; P[3 * at + 2] = (float)w[2];
+                O[at] = oh.get(*idx);
                 k++;
             }
         }
