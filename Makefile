@@ -21,13 +21,15 @@ LIBS := -lyaml -lm
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3
 
-STAGES := synth import watertight sample
+STAGES := synth import watertight sample fit normalize
 CXX ?= g++
 CXXFLAGS := -std=c++17 -g $(OPT) -Wall -Wextra -Istages/lib -MMD -MP
 # Stages that use the OpenVDB shim link it and OpenVDB's own dependencies.
 VDB_LIBS := $(BUILD)/libts_io.a -lopenvdb -ltbb -lImath-3_1 -lstdc++
 LIBS_watertight := $(VDB_LIBS)
 LIBS_sample := $(VDB_LIBS)
+LIBS_fit = $(NN_LIBS) $(VDB_LIBS)
+LIBS_normalize = $(NN_LIBS)
 
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
@@ -93,9 +95,9 @@ $(BUILD)/gen/schema_%.o: $(BUILD)/gen/schema_%.S schemas/stages/%.yaml
 
 .SECONDARY:
 .SECONDEXPANSION:
-$(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB) $$(if $$(LIBS_$$*),$(IO_LIB))
+$(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB) $$(if $$(LIBS_$$*),$(IO_LIB) $(NN_LIB))
 	@mkdir -p $(dir $@)
-	$(CC) $(LDFLAGS) -o $@ $(filter %.o,$^) $(GEOM_LIB) $(CORE_LIB) $(LIBS_$*) $(LIBS) -lpthread
+	$(CC) $(LDFLAGS) -o $@ $(filter %.o,$^) $(LIBS_$*) $(GEOM_LIB) $(CORE_LIB) $(LIBS) -lpthread
 
 $(BIN)/trishift: $(call obj,$(RUNNER_SRC)) $(CORE_LIB)
 	@mkdir -p $(dir $@)

@@ -26,7 +26,7 @@
 
 extern const char ts_stage_schema_text[];
 
-#define SAMPLES_HEADER "id\tdomain\tsplit\tfile\tpoints\tinside_fraction\tcounterpart"
+#define SAMPLES_HEADER "id\tdomain\tsplit\tfile\tpoints\tuniform\tinside_fraction\tcounterpart"
 #define CUBE 0.55
 
 typedef struct {
@@ -105,7 +105,7 @@ static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const cha
     vdb_levelset_free(ls);
     if (!rc) {
         const char *cp = in->c_counterpart >= 0 ? in->t.rows[k][in->c_counterpart] : "-";
-        snprintf(row, rowcap, "%s\t%s\t%s\t%s\t%zu\t%.6f\t%s", id, meshset_domain(in, k), meshset_split(in, k), file, n,
+        snprintf(row, rowcap, "%s\t%s\t%s\t%s\t%zu\t%zu\t%.6f\t%s", id, meshset_domain(in, k), meshset_split(in, k), file, n, nu,
                  nu ? (double)inside / (double)nu : 0, cp);
     }
 out:

@@ -177,7 +177,7 @@ static void decoder_case(void) {
     h5_open_read(&f, FIX, &e);
     decoder d;
     int rc = decoder_build(&d, 4, 8, 16, 128, 1, &e);
-    if (!rc) rc = arena_load(&d.arena, FIX, "decoder/params", NULL, &e);
+    if (!rc) rc = arena_load(d.a, FIX, "decoder/params", NULL, &e);
     CHECK("decoder: builds and loads by name", rc == 0, "%s", e.msg);
     size_t n, no, np;
     float *planes = get(&f, "decoder", "planes", &np), *pts = get(&f, "decoder", "points", &n), *out = get(&f, "decoder", "out", &no),
@@ -187,13 +187,13 @@ static void decoder_case(void) {
     char what[120];
     snprintf(what, sizeof what, "decoder forward matches PyTorch (maxdiff %.2e)", ef);
     CHECK(what, ef <= MODEL_TOL, "normalized error %.3g", ef);
-    arena_zero_grad(&d.arena);
+    arena_zero_grad(d.a);
     float *dpl = calloc(np, sizeof *dpl);
     decoder_backward(&d, dout, dpl);
     double ep = nerr(dpl, dplanes_ref, np);
     snprintf(what, sizeof what, "decoder gradient to the planes matches PyTorch (maxdiff %.2e)", ep);
     CHECK(what, ep <= MODEL_TOL, "normalized error %.3g", ep);
-    compare_grads(&f, "decoder", &d.arena);
+    compare_grads(&f, "decoder", d.a);
     free(planes), free(pts), free(out), free(dout), free(dplanes_ref), free(dpl);
     decoder_free(&d);
     h5_close(&f);

@@ -81,20 +81,161 @@ int h5_read_i32(const h5file *f, const char *name, int **data, size_t *n, ts_err
     return read_any(f, name, H5T_NATIVE_INT, sizeof(int), (void **)data, n, NULL, NULL, err);
 }
 
+/* Creates the groups on name's path that are missing, without timestamps
+ * (HDF5 records creation times by default, which would make equal content
+ * give different bytes). */
+static int make_parents(const h5file *f, const char *name, ts_err *err) {
+    char buf[1024];
+    snprintf(buf, sizeof buf, "%s", name);
+    for (char *p = buf; (p = strchr(p + 1, '/'));) {
+        *p = 0;
+        if (H5Lexists((hid_t)f->h, buf, H5P_DEFAULT) <= 0) {
+            hid_t gcpl = H5Pcreate(H5P_GROUP_CREATE);
+            H5Pset_obj_track_times(gcpl, 0);
+            hid_t g = H5Gcreate2((hid_t)f->h, buf, H5P_DEFAULT, gcpl, H5P_DEFAULT);
+            H5Pclose(gcpl);
+            if (g < 0) return ts_fail(err, TS_EINTERNAL, "%s: cannot create group '%s'", f->path, buf);
+            H5Gclose(g);
+        }
+        *p = '/';
+    }
+    return TS_OK;
+}
+
+/* A new dataset (chunk: NULL for contiguous); returns its id or < 0. */
+static hid_t create_dataset(const h5file *f, const char *name, hid_t filetype, int rank, const size_t *dims, const size_t *chunk, ts_err *err) {
+    if (make_parents(f, name, err)) return -1;
+    hsize_t hd[H5T_MAX_RANK], hc[H5T_MAX_RANK];
+    for (int i = 0; i < rank; i++) hd[i] = dims[i], hc[i] = chunk ? chunk[i] : 0;
+    hid_t s = H5Screate_simple(rank, hd, NULL);
+    hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
+    H5Pset_obj_track_times(dcpl, 0);
+    if (chunk) H5Pset_chunk(dcpl, rank, hc);
+    hid_t d = H5Dcreate2((hid_t)f->h, name, filetype, s, H5P_DEFAULT, dcpl, H5P_DEFAULT);
+    H5Pclose(dcpl);
+    H5Sclose(s);
+    if (d < 0) ts_fail(err, TS_EINTERNAL, "%s: cannot create dataset '%s'", f->path, name);
+    return d;
+}
+
 static int write_any(const h5file *f, const char *name, hid_t filetype, hid_t memtype, const void *data, int rank, const size_t *dims,
                      ts_err *err) {
-    hid_t lcpl = H5Pcreate(H5P_LINK_CREATE);
-    H5Pset_create_intermediate_group(lcpl, 1);
-    hsize_t hd[H5T_MAX_RANK];
-    for (int i = 0; i < rank; i++) hd[i] = dims[i];
-    hid_t s = H5Screate_simple(rank, hd, NULL);
-    hid_t d = H5Dcreate2((hid_t)f->h, name, filetype, s, lcpl, H5P_DEFAULT, H5P_DEFAULT);
+    hid_t d = create_dataset(f, name, filetype, rank, dims, NULL, err);
+    if (d < 0) return TS_EINTERNAL;
     int rc = TS_OK;
-    if (d < 0 || H5Dwrite(d, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0)
-        rc = ts_fail(err, TS_EINTERNAL, "%s: cannot write dataset '%s'", f->path, name);
+    if (H5Dwrite(d, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0) rc = ts_fail(err, TS_EINTERNAL, "%s: cannot write dataset '%s'", f->path, name);
+    H5Dclose(d);
+    return rc;
+}
+
+int h5_create_f32(const h5file *f, const char *name, int rank, const size_t *dims, const size_t *chunk, ts_err *err) {
+    hid_t d = create_dataset(f, name, H5T_IEEE_F32LE, rank, dims, chunk, err);
+    if (d < 0) return TS_EINTERNAL;
+    H5Dclose(d);
+    return TS_OK;
+}
+
+/* rows [first, first + count) along the first dimension */
+static int slab(const h5file *f, const char *name, size_t first, size_t count, float *data, int write, ts_err *err) {
+    hid_t d = H5Dopen2((hid_t)f->h, name, H5P_DEFAULT);
+    if (d < 0) return ts_fail(err, TS_EINPUT, "%s: no dataset '%s'", f->path, name);
+    hid_t fs = H5Dget_space(d);
+    int r = H5Sget_simple_extent_ndims(fs);
+    hsize_t dims[H5T_MAX_RANK], start[H5T_MAX_RANK] = {0}, cnt[H5T_MAX_RANK];
+    H5Sget_simple_extent_dims(fs, dims, NULL);
+    int rc = TS_OK;
+    if (r < 1 || first + count > dims[0]) rc = ts_fail(err, TS_EINPUT, "%s: '%s' has %llu rows, asked for %zu..%zu", f->path, name,
+                                                       (unsigned long long)(r < 1 ? 0 : dims[0]), first, first + count);
+    else {
+        for (int i = 0; i < r; i++) cnt[i] = dims[i];
+        start[0] = first, cnt[0] = count;
+        H5Sselect_hyperslab(fs, H5S_SELECT_SET, start, NULL, cnt, NULL);
+        hid_t ms = H5Screate_simple(r, cnt, NULL);
+        herr_t e = write ? H5Dwrite(d, H5T_NATIVE_FLOAT, ms, fs, H5P_DEFAULT, data) : H5Dread(d, H5T_NATIVE_FLOAT, ms, fs, H5P_DEFAULT, data);
+        if (e < 0) rc = ts_fail(err, write ? TS_EINTERNAL : TS_EINPUT, "%s: cannot %s rows of '%s'", f->path, write ? "write" : "read", name);
+        H5Sclose(ms);
+    }
+    H5Sclose(fs);
+    H5Dclose(d);
+    return rc;
+}
+
+int h5_write_rows(const h5file *f, const char *name, size_t first, size_t count, const float *data, ts_err *err) {
+    return slab(f, name, first, count, (float *)data, 1, err);
+}
+
+int h5_read_rows(const h5file *f, const char *name, size_t first, size_t count, float *data, ts_err *err) {
+    return slab(f, name, first, count, data, 0, err);
+}
+
+int h5_write_strings(const h5file *f, const char *name, const char *const *s, size_t n, ts_err *err) {
+    size_t w = 1;
+    for (size_t i = 0; i < n; i++) w = strlen(s[i]) + 1 > w ? strlen(s[i]) + 1 : w;
+    char *buf = calloc(n ? n : 1, w);
+    if (!buf) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (size_t i = 0; i < n; i++) memcpy(buf + i * w, s[i], strlen(s[i]));
+    hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, w);
+    size_t dims[1] = {n};
+    hid_t d = create_dataset(f, name, t, 1, dims, NULL, err);
+    int rc = d < 0 ? TS_EINTERNAL : TS_OK;
+    if (d >= 0 && n && H5Dwrite(d, t, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf) < 0) rc = ts_fail(err, TS_EINTERNAL, "%s: cannot write '%s'", f->path, name);
     if (d >= 0) H5Dclose(d);
+    H5Tclose(t);
+    free(buf);
+    return rc;
+}
+
+int h5_read_strings(const h5file *f, const char *name, char ***out, size_t *n, ts_err *err) {
+    if (!h5_exists(f, name)) return ts_fail(err, TS_EINPUT, "%s: no dataset '%s'", f->path, name);
+    hid_t d = H5Dopen2((hid_t)f->h, name, H5P_DEFAULT);
+    hid_t t = H5Dget_type(d), s = H5Dget_space(d);
+    int rc = TS_OK;
+    if (H5Tget_class(t) != H5T_STRING || H5Tis_variable_str(t) > 0 || H5Sget_simple_extent_ndims(s) != 1)
+        rc = ts_fail(err, TS_EINPUT, "%s: '%s' is not a list of fixed-length strings", f->path, name);
+    else {
+        hsize_t cnt;
+        H5Sget_simple_extent_dims(s, &cnt, NULL);
+        size_t w = H5Tget_size(t);
+        char *buf = calloc(cnt ? cnt : 1, w), **v = calloc(cnt + 1, sizeof *v);
+        hid_t mt = H5Tcopy(H5T_C_S1);
+        H5Tset_size(mt, w);
+        if (!buf || !v || (cnt && H5Dread(d, mt, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf) < 0)) rc = ts_fail(err, TS_EINPUT, "%s: cannot read '%s'", f->path, name);
+        for (hsize_t i = 0; !rc && i < cnt; i++) {
+            v[i] = calloc(w + 1, 1);
+            if (v[i]) memcpy(v[i], buf + i * w, w);
+        }
+        H5Tclose(mt);
+        free(buf);
+        if (rc) free(v);
+        else *out = v, *n = (size_t)cnt;
+    }
+    H5Tclose(t);
     H5Sclose(s);
-    H5Pclose(lcpl);
+    H5Dclose(d);
+    return rc;
+}
+
+void h5_free_strings(char **s, size_t n) {
+    for (size_t i = 0; s && i < n; i++) free(s[i]);
+    free(s);
+}
+
+int h5_set_attr_f64(const h5file *f, const char *name, double value, ts_err *err) {
+    if (H5Aexists((hid_t)f->h, name) > 0) H5Adelete((hid_t)f->h, name);
+    hid_t s = H5Screate(H5S_SCALAR);
+    hid_t a = H5Acreate2((hid_t)f->h, name, H5T_IEEE_F64LE, s, H5P_DEFAULT, H5P_DEFAULT);
+    int rc = a < 0 || H5Awrite(a, H5T_NATIVE_DOUBLE, &value) < 0 ? ts_fail(err, TS_EINTERNAL, "%s: cannot write attribute '%s'", f->path, name) : TS_OK;
+    if (a >= 0) H5Aclose(a);
+    H5Sclose(s);
+    return rc;
+}
+
+int h5_get_attr_f64(const h5file *f, const char *name, double *value, ts_err *err) {
+    if (H5Aexists((hid_t)f->h, name) <= 0) return ts_fail(err, TS_EINPUT, "%s: no attribute '%s'", f->path, name);
+    hid_t a = H5Aopen((hid_t)f->h, name, H5P_DEFAULT);
+    int rc = H5Aread(a, H5T_NATIVE_DOUBLE, value) < 0 ? ts_fail(err, TS_EINPUT, "%s: attribute '%s' is not a number", f->path, name) : TS_OK;
+    H5Aclose(a);
     return rc;
 }
 

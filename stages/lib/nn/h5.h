@@ -31,6 +31,18 @@ int h5_read_i64(const h5file *f, const char *name, long long **data, size_t *n, 
 /* A string attribute on the file's root group (replaced if present), and reading it (malloc'd). */
 int h5_set_attr(const h5file *f, const char *name, const char *value, ts_err *err);
 int h5_get_attr(const h5file *f, const char *name, char **value, ts_err *err);
+/* Numeric attributes on the root group. */
+int h5_set_attr_f64(const h5file *f, const char *name, double value, ts_err *err);
+int h5_get_attr_f64(const h5file *f, const char *name, double *value, ts_err *err);
+/* A float dataset written in pieces: created with its full shape (chunk:
+ * NULL for contiguous), then rows along the first dimension. */
+int h5_create_f32(const h5file *f, const char *name, int rank, const size_t *dims, const size_t *chunk, ts_err *err);
+int h5_write_rows(const h5file *f, const char *name, size_t first, size_t count, const float *data, ts_err *err);
+int h5_read_rows(const h5file *f, const char *name, size_t first, size_t count, float *data, ts_err *err);
+/* Lists of fixed-length strings (ids, domains); *out malloc'd, freed by h5_free_strings. */
+int h5_write_strings(const h5file *f, const char *name, const char *const *s, size_t n, ts_err *err);
+int h5_read_strings(const h5file *f, const char *name, char ***out, size_t *n, ts_err *err);
+void h5_free_strings(char **s, size_t n);
 /* Shape of a dataset without reading it. */
 int h5_shape(const h5file *f, const char *name, int *rank, size_t dims[H5T_MAX_RANK], ts_err *err);
 

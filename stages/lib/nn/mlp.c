@@ -95,38 +95,57 @@ void pointnet_backward(pointnet *p, const float *dlogits) {
 
 /* ---------------------------------------------------------------- decoder */
 
-int decoder_build(decoder *d, int C, int R, int M, int hidden, uint64_t seed, ts_err *err) {
+void decoder_register(decoder *d, nn_arena *a, int C, int R, int M, int hidden) {
     memset(d, 0, sizeof *d);
-    d->C = C, d->R = R, d->M = M, d->hidden = hidden;
-    arena_init(&d->arena);
+    d->C = C, d->R = R, d->M = M, d->hidden = hidden, d->a = a;
     size_t bd[2] = {(size_t)C, (size_t)M};
-    d->basis = arena_add(&d->arena, "fourier.basis", 2, bd);
+    d->basis = arena_add(a, "fourier.basis", 2, bd);
     const char *names[4] = {"fc1", "fc2", "fc3", "out"};
     int in = 2 * M;
     for (int i = 0; i < 4; i++) {
         int out = i < 3 ? hidden : 1;
-        linear_init(&d->l[i], &d->arena, names[i], in, out);
+        linear_init(&d->l[i], a, names[i], in, out);
         in = out;
     }
-    int rc = arena_alloc(&d->arena, err);
-    if (rc) return rc;
+}
+
+void decoder_reset(decoder *d, uint64_t seed) {
     ts_rng r;
     rng_seed(&r, seed);
-    float *B = arena_p(&d->arena, d->basis);
-    for (size_t i = 0; i < (size_t)C * M; i++) B[i] = (float)rng_normal(&r); /* scale 1 */
-    for (int i = 0; i < 4; i++) linear_reset(&d->l[i], &d->arena, &r);
-    return TS_OK;
+    float *B = arena_p(d->a, d->basis);
+    for (size_t i = 0; i < (size_t)d->C * d->M; i++) B[i] = (float)rng_normal(&r); /* scale 1 */
+    for (int i = 0; i < 4; i++) linear_reset(&d->l[i], d->a, &r);
+}
+
+int decoder_build(decoder *d, int C, int R, int M, int hidden, uint64_t seed, ts_err *err) {
+    nn_arena tmp;
+    arena_init(&tmp);
+    decoder_register(d, &tmp, C, R, M, hidden);
+    d->own = tmp;
+    d->a = &d->own;
+    int rc = arena_alloc(d->a, err);
+    if (!rc) decoder_reset(d, seed);
+    return rc;
+}
+
+void decoder_view(decoder *dst, const decoder *src) {
+    memset(dst, 0, sizeof *dst);
+    dst->C = src->C, dst->R = src->R, dst->M = src->M, dst->hidden = src->hidden, dst->a = src->a, dst->basis = src->basis;
+    dst->frozen = src->frozen;
+    for (int i = 0; i < 4; i++) {
+        dst->l[i].w = src->l[i].w, dst->l[i].b = src->l[i].b, dst->l[i].in = src->l[i].in, dst->l[i].out_f = src->l[i].out_f;
+    }
 }
 
 void decoder_free(decoder *d) {
     for (int i = 0; i < 4; i++) linear_free(&d->l[i]);
-    buf_free(&d->feat), buf_free(&d->four), buf_free(&d->dfeat), buf_free(&d->dfour), buf_free(&d->dh);
-    for (int i = 0; i < 3; i++) buf_free(&d->h[i]), buf_free(&d->a[i]);
-    arena_free(&d->arena);
+    buf_free(&d->feat), buf_free(&d->four), buf_free(&d->dfeat), buf_free(&d->dh);
+    for (int i = 0; i < 3; i++) buf_free(&d->a1[i]);
+    if (d->a == &d->own) arena_free(&d->own);
 }
 
 float *decoder_forward(decoder *d, const float *planes, const float *pts, size_t N) {
-    const nn_arena *a = &d->arena;
+    const nn_arena *a = d->a;
     d->planes = planes, d->pts = pts, d->N = N;
     float *f = buf_get(&d->feat, N * d->C);
     triplane_sample_forward(f, planes, d->C, d->R, pts, N);
@@ -135,24 +154,31 @@ float *decoder_forward(decoder *d, const float *planes, const float *pts, size_t
     const float *x = ff;
     for (int i = 0; i < 3; i++) {
         float *h = linear_fwd(&d->l[i], a, x, (int)N);
-        float *r = buf_get(&d->a[i], N * d->hidden);
+        float *r = buf_get(&d->a1[i], N * d->hidden);
         relu_forward(r, h, N * d->hidden);
         x = r;
     }
     return linear_fwd(&d->l[3], a, x, (int)N);
 }
 
+/* a linear layer's backward, with or without its weight gradients */
+static float *lin_back(decoder *d, nn_linear *l, const float *dy) {
+    if (!d->frozen) return linear_bwd(l, d->a, dy);
+    float *dx = buf_zero(&l->dx, (size_t)l->n * l->in);
+    linear_backward(dx, NULL, NULL, dy, l->x, arena_p(d->a, l->w), l->n, l->in, l->out_f);
+    return dx;
+}
+
 void decoder_backward(decoder *d, const float *dout, float *dplanes) {
-    nn_arena *a = &d->arena;
     size_t N = d->N;
-    float *g = linear_bwd(&d->l[3], a, dout);
+    float *g = lin_back(d, &d->l[3], dout);
     for (int i = 2; i >= 0; i--) {
         float *t = buf_zero(&d->dh, N * d->hidden);
         relu_backward(t, g, d->l[i].out.d, N * d->hidden);
-        g = linear_bwd(&d->l[i], a, t);
+        g = lin_back(d, &d->l[i], t);
     }
     if (!dplanes) return;
     float *df = buf_zero(&d->dfeat, N * d->C);
-    fourier_backward(df, g, d->feat.d, arena_p(a, d->basis), N, d->C, d->M);
+    fourier_backward(df, g, d->feat.d, arena_p(d->a, d->basis), N, d->C, d->M);
     triplane_sample_backward(dplanes, df, d->C, d->R, d->pts, N);
 }

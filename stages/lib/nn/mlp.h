@@ -33,18 +33,27 @@ void pointnet_backward(pointnet *p, const float *dlogits);
 
 typedef struct {
     int C, R, M, hidden;
-    nn_arena arena;
+    nn_arena *a;      /* where its weights live (owned only when built by decoder_build) */
+    nn_arena own;
     size_t basis;
     nn_linear l[4];
+    int frozen;       /* backward gives no weight gradients (fitting planes to a fixed decoder) */
     const float *planes, *pts;
     size_t N;
-    nn_buf feat, four, h[3], a[3], dfeat, dfour, dh;
+    nn_buf feat, four, a1[3], dfeat, dh;
 } decoder;
+/* Registers the weights (fourier.basis, fc1, fc2, fc3, out) in an arena that
+ * is allocated afterwards; decoder_reset then draws them. */
+void decoder_register(decoder *d, nn_arena *a, int C, int R, int M, int hidden);
+void decoder_reset(decoder *d, uint64_t seed);
+/* The decoder in an arena of its own. */
 int decoder_build(decoder *d, int C, int R, int M, int hidden, uint64_t seed, ts_err *err);
+/* A second decoder over the same weights with buffers of its own (one per thread). */
+void decoder_view(decoder *dst, const decoder *src);
 void decoder_free(decoder *d);
 /* planes[3][C][R][R], pts[N][3] -> out[N] */
 float *decoder_forward(decoder *d, const float *planes, const float *pts, size_t N);
-/* MLP gradients into the arena; dplanes[3][C][R][R] += (if not NULL) */
+/* weight gradients into the arena unless frozen; dplanes[3][C][R][R] += (if not NULL) */
 void decoder_backward(decoder *d, const float *dout, float *dplanes);
 
 #endif

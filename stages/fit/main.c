@@ -1,0 +1,671 @@
+/* trishift-fit — triplanes from occupancy samples, and the decoder that reads them.
+ *
+ * Stage A: the decoder and the triplanes of a subset drawn round-robin from
+ * every input domain are optimised together (Adam; the decoder at `lr`, the
+ * planes at `lr_planes`), checkpointed every `checkpoint_every` steps and
+ * on SIGINT/SIGTERM. Stage B: every other shape's triplane is fitted to the
+ * frozen decoder, shapes in parallel, each with its own RNG stream, so the
+ * result does not depend on the thread count; finished shapes are recorded,
+ * so a kill loses only the shapes in flight. Every step draws a fresh batch
+ * of points per shape; the last `holdout` of the uniform points is never
+ * drawn and scores the fit (IoU of the decoded occupancy). */
+#include <limits.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "core/parallel.h"
+#include "core/rejects.h"
+#include "core/rng.h"
+#include "core/stage.h"
+#include "core/tsv.h"
+#include "io/vdb.h"
+#include "nn/arena.h"
+#include "nn/h5.h"
+#include "nn/mlp.h"
+#include "nn/ops.h"
+#include "nn/optim.h"
+#include "nn/triplane.h"
+
+extern const char ts_stage_schema_text[];
+void openblas_set_num_threads(int);
+
+#define FITS_HEADER "id\tdomain\tsplit\tstage\tloss\tiou"
+#define PLANE_INIT_STD 0.1
+#define EVAL_POINTS 20000
+
+typedef struct {
+    char id[128], domain[64], split[16], file[PATH_MAX + 8];
+    float *pts, *occ;
+    size_t n, nu, nh; /* points, uniform ones (first), held out (the last nh of the uniform ones) */
+    int in_subset;
+} shape;
+
+typedef struct {
+    int C, R, M, H, P, bce;
+    double tv, l2, lr, lr_planes;
+    long steps_a, steps_b, checkpoint_every;
+    uint64_t seed;
+    size_t plane_len; /* 3 C R R */
+} fit_cfg;
+
+/* ------------------------------------------------------------ samples in */
+
+static int load_set(const char *dir, shape **shapes, size_t *n, size_t *cap, rejects *rej, ts_err *err) {
+    char path[PATH_MAX + 16];
+    snprintf(path, sizeof path, "%s/index.tsv", dir);
+    tsv_table t;
+    int rc = tsv_read(&t, path, err);
+    if (rc) return rc;
+    const char *need[] = {"id", "domain", "split", "file", "points", "uniform"};
+    if ((rc = tsv_require(&t, path, need, 6, err))) { tsv_free(&t); return rc; }
+    int ci = tsv_col(&t, "id"), cd = tsv_col(&t, "domain"), cs = tsv_col(&t, "split"), cf = tsv_col(&t, "file"), cu = tsv_col(&t, "uniform");
+    for (size_t r = 0; r < t.nrows && !rc; r++) {
+        for (size_t k = 0; k < *n; k++)
+            if (!strcmp((*shapes)[k].id, t.rows[r][ci])) {
+                rc = ts_fail(err, TS_EINPUT, "%s: shape id '%s' appears in two sample sets", path, t.rows[r][ci]);
+                break;
+            }
+        if (rc) break;
+        if (rejects_earlier(rej, t.rows[r][ci])) continue;
+        if (*n == *cap) {
+            *cap = *cap ? 2 * *cap : 64;
+            shape *s = realloc(*shapes, *cap * sizeof *s);
+            if (!s) { rc = ts_fail(err, TS_EINTERNAL, "out of memory"); break; }
+            *shapes = s;
+        }
+        shape *s = &(*shapes)[*n];
+        memset(s, 0, sizeof *s);
+        snprintf(s->id, sizeof s->id, "%s", t.rows[r][ci]);
+        snprintf(s->domain, sizeof s->domain, "%s", t.rows[r][cd]);
+        snprintf(s->split, sizeof s->split, "%s", t.rows[r][cs]);
+        snprintf(s->file, sizeof s->file, "%s/%s", dir, t.rows[r][cf]);
+        char msg[512];
+        if (vdb_read_samples(s->file, &s->pts, &s->occ, &s->n, msg, sizeof msg)) {
+            rc = rejects_add(rej, s->id, s->file, msg, err);
+            continue;
+        }
+        long long nu = atoll(t.rows[r][cu]);
+        s->nu = nu < 0 || (size_t)nu > s->n ? s->n : (size_t)nu;
+        if (s->n < 16) {
+            free(s->pts), free(s->occ);
+            rc = rejects_add(rej, s->id, s->file, "fewer than 16 points", err);
+            continue;
+        }
+        (*n)++;
+    }
+    tsv_free(&t);
+    return rc;
+}
+
+/* ------------------------------------------------------------ the objective */
+
+typedef struct {
+    float *bp, *bo, *dy; /* batch points, occupancy, dloss/dout */
+    size_t cap;
+} batch_buf;
+
+static void batch_reserve(batch_buf *b, size_t n) {
+    if (n <= b->cap) return;
+    free(b->bp), free(b->bo), free(b->dy);
+    b->bp = malloc(3 * n * sizeof(float)), b->bo = malloc(n * sizeof(float)), b->dy = malloc(n * sizeof(float));
+    if (!b->bp || !b->bo || !b->dy) { fprintf(stderr, "trishift-fit: out of memory\n"); exit(3); }
+    b->cap = n;
+}
+
+static void batch_free(batch_buf *b) { free(b->bp), free(b->bo), free(b->dy); }
+
+/* P points drawn from the fitting pool: everything but the held-out uniform ones */
+static void draw_batch(const shape *s, size_t P, ts_rng *r, batch_buf *b) {
+    size_t pool = s->n - s->nh, cut = s->nu - s->nh;
+    for (size_t i = 0; i < P; i++) {
+        size_t k = (size_t)(rng_u64(r) % pool);
+        if (k >= cut) k += s->nh;
+        memcpy(b->bp + 3 * i, s->pts + 3 * k, 3 * sizeof(float));
+        b->bo[i] = s->occ[k];
+    }
+}
+
+/* data term of one shape's batch (mean), adding scale * its gradient to
+ * the decoder (unless frozen) and to dplanes */
+static double data_term(decoder *d, const float *planes, float *dplanes, batch_buf *b, size_t P, const fit_cfg *c, float scale) {
+    float *y = decoder_forward(d, planes, b->bp, P);
+    memset(b->dy, 0, P * sizeof(float));
+    double loss;
+    if (c->bce) {
+        loss = bce_logits_forward(y, b->bo, P);
+        bce_logits_backward(b->dy, y, b->bo, P, scale);
+    } else {
+        loss = mse_forward(y, b->bo, P);
+        mse_backward(b->dy, y, b->bo, P, scale);
+    }
+    decoder_backward(d, b->dy, dplanes);
+    return loss;
+}
+
+/* TV (mean squared neighbour difference along both axes) and L2 on the planes */
+static double plane_regs(const float *p, float *g, const fit_cfg *c, float scale) {
+    double loss = 0;
+    int R = c->R;
+    size_t planes = 3 * (size_t)c->C, edges = planes * 2 * (size_t)R * (R - 1);
+    if (c->tv > 0 && R > 1) {
+        double s = 0, k = c->tv / (double)edges;
+        for (size_t q = 0; q < planes; q++) {
+            const float *a = p + q * R * R;
+            float *ga = g + q * R * R;
+            for (int i = 0; i < R; i++)
+                for (int j = 0; j < R; j++) {
+                    if (i + 1 < R) {
+                        float dv = a[(i + 1) * R + j] - a[i * R + j];
+                        s += (double)dv * dv;
+                        float gg = (float)(2 * k * dv * scale);
+                        ga[(i + 1) * R + j] += gg, ga[i * R + j] -= gg;
+                    }
+                    if (j + 1 < R) {
+                        float dv = a[i * R + j + 1] - a[i * R + j];
+                        s += (double)dv * dv;
+                        float gg = (float)(2 * k * dv * scale);
+                        ga[i * R + j + 1] += gg, ga[i * R + j] -= gg;
+                    }
+                }
+        }
+        loss += k * s;
+    }
+    if (c->l2 > 0) {
+        double s = 0, k = c->l2 / (double)c->plane_len;
+        for (size_t i = 0; i < c->plane_len; i++) {
+            s += (double)p[i] * p[i];
+            g[i] += (float)(2 * k * p[i] * scale);
+        }
+        loss += k * s;
+    }
+    return loss;
+}
+
+static void init_planes(float *p, const shape *s, const fit_cfg *c) {
+    ts_rng r;
+    rng_stream(&r, c->seed, hash64_str(s->id) ^ 0x706c616e6573ull);
+    for (size_t i = 0; i < c->plane_len; i++) p[i] = (float)(PLANE_INIT_STD * rng_normal(&r));
+}
+
+/* Final scores: the data loss over (up to EVAL_POINTS of) the fitting pool
+ * and the IoU of the decoded occupancy on the held-out uniform points. */
+static void score(decoder *d, const float *planes, const shape *s, const fit_cfg *c, batch_buf *b, double *loss, double *iou) {
+    size_t pool = s->n - s->nh, P = pool < EVAL_POINTS ? pool : EVAL_POINTS, cut = s->nu - s->nh;
+    batch_reserve(b, P > s->nh ? P : s->nh + 1);
+    for (size_t i = 0; i < P; i++) {
+        size_t k = i * pool / P;
+        if (k >= cut) k += s->nh;
+        memcpy(b->bp + 3 * i, s->pts + 3 * k, 3 * sizeof(float));
+        b->bo[i] = s->occ[k];
+    }
+    float *y = decoder_forward(d, planes, b->bp, P);
+    *loss = c->bce ? bce_logits_forward(y, b->bo, P) : mse_forward(y, b->bo, P);
+    size_t inter = 0, uni = 0;
+    if (s->nh) {
+        y = decoder_forward(d, planes, s->pts + 3 * cut, s->nh);
+        for (size_t i = 0; i < s->nh; i++) {
+            int pred = c->bce ? y[i] > 0 : y[i] > 0.5f, gt = s->occ[cut + i] > 0.5f;
+            inter += pred && gt, uni += pred || gt;
+        }
+    }
+    *iou = uni ? (double)inter / (double)uni : 1.0;
+}
+
+/* ------------------------------------------------------------ per-shape record */
+
+static void planes_path(char *out, size_t cap, const char *part, const char *id) { snprintf(out, cap, "%s/.planes/%s.f32", part, id); }
+
+static int record_shape(const char *part, const shape *s, const float *planes, const fit_cfg *c, const char *stage, double loss, double iou,
+                        pthread_mutex_t *mu, ts_err *err) {
+    char path[PATH_MAX + 300], line[512];
+    planes_path(path, sizeof path, part, s->id);
+    int rc = fs_write_atomic(path, planes, c->plane_len * sizeof(float), err);
+    snprintf(line, sizeof line, "%s\t%s\t%s\t%s\t%.6g\t%.6f", s->id, s->domain, s->split, stage, loss, iou);
+    char done[PATH_MAX + 32];
+    snprintf(done, sizeof done, "%s/.done.tsv", part);
+    if (mu) pthread_mutex_lock(mu);
+    if (!rc) rc = tsv_log_append(done, FITS_HEADER, line, err);
+    if (mu) pthread_mutex_unlock(mu);
+    return rc;
+}
+
+/* ------------------------------------------------------------ stage A */
+
+static int stage_a(stage_ctx *S, const fit_cfg *c, shape *sh, size_t *subset, size_t nsub, decoder *dec, nn_arena *a, const char *part,
+                   size_t *dec_total, ts_err *err) {
+    decoder_register(dec, a, c->C, c->R, c->M, c->H);
+    *dec_total = a->total;
+    size_t *off = malloc((nsub + 1) * sizeof *off);
+    if (!off) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (size_t k = 0; k < nsub; k++) {
+        char name[160];
+        snprintf(name, sizeof name, "planes/%s", sh[subset[k]].id);
+        size_t dims[4] = {3, (size_t)c->C, (size_t)c->R, (size_t)c->R};
+        off[k] = arena_add(a, name, 4, dims);
+    }
+    int rc = arena_alloc(a, err);
+    if (rc) { free(off); return rc; }
+    decoder_reset(dec, c->seed);
+    for (size_t k = 0; k < nsub; k++) init_planes(a->params + off[k], &sh[subset[k]], c);
+    ts_rng r;
+    rng_stream(&r, c->seed, 0x5354414745415ull);
+    long step = 0;
+    char ckpt[PATH_MAX + 32];
+    snprintf(ckpt, sizeof ckpt, "%s/.stage_a.h5", part);
+    if (S->resume && fs_exists(ckpt)) {
+        long long st = 0;
+        if ((rc = arena_load_state(a, ckpt, &st, &r, NULL, NULL, err))) { free(off); return rc; }
+        step = (long)st;
+        fprintf(stderr, "trishift-fit: resuming stage A at step %ld of %ld\n", step, c->steps_a);
+    }
+    adam_config ad = adam_defaults((float)c->lr), ap = adam_defaults((float)c->lr_planes);
+    batch_buf b = {0};
+    batch_reserve(&b, (size_t)c->P);
+    ts_progress pr;
+    progress_begin(&pr, S->progress, "fit", "step", c->steps_a);
+    float scale = 1.0f / (float)nsub;
+    while (step < c->steps_a && !rc) {
+        if (stage_interrupted()) {
+            nn_train_state ts = {step, r, NULL, 0};
+            rc = arena_save_state(a, ckpt, &ts, NULL, err);
+            if (!rc) rc = ts_fail(err, TS_EINTR, "interrupted in stage A at step %ld; checkpoint saved", step);
+            break;
+        }
+        arena_zero_grad(a);
+        double loss = 0;
+        for (size_t k = 0; k < nsub; k++) {
+            const shape *s = &sh[subset[k]];
+            draw_batch(s, (size_t)c->P, &r, &b);
+            loss += scale * data_term(dec, a->params + off[k], a->grads + off[k], &b, (size_t)c->P, c, scale);
+            loss += scale * plane_regs(a->params + off[k], a->grads + off[k], c, scale);
+        }
+        step++;
+        adam_step(a->params, a->grads, a->m, a->v, *dec_total, &ad, step);
+        adam_step(a->params + *dec_total, a->grads + *dec_total, a->m + *dec_total, a->v + *dec_total, a->total - *dec_total, &ap, step);
+        if (step % 10 == 0 || step == c->steps_a) {
+            char extra[96];
+            snprintf(extra, sizeof extra, "stage=A loss=%.5f", loss);
+            progress_update(&pr, step, extra);
+        }
+        if (step % c->checkpoint_every == 0 && step < c->steps_a) {
+            nn_train_state ts = {step, r, NULL, 0};
+            rc = arena_save_state(a, ckpt, &ts, NULL, err);
+        }
+    }
+    if (!rc) progress_end(&pr, "stage=A");
+    for (size_t k = 0; k < nsub && !rc; k++) {
+        double loss, iou;
+        score(dec, a->params + off[k], &sh[subset[k]], c, &b, &loss, &iou);
+        rc = record_shape(part, &sh[subset[k]], a->params + off[k], c, "A", loss, iou, NULL, err);
+    }
+    batch_free(&b);
+    free(off);
+    return rc;
+}
+
+/* ------------------------------------------------------------ stage B */
+
+typedef struct {
+    const fit_cfg *c;
+    shape *sh;
+    const size_t *todo;
+    decoder *views;
+    const char *part;
+    pthread_mutex_t mu;
+    ts_progress *pr;
+    long done;
+    int rc;
+    ts_err err;
+} stage_b_job;
+
+static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
+    stage_b_job *J = ctx;
+    const fit_cfg *c = J->c;
+    decoder *d = &J->views[thread];
+    float *p = malloc(c->plane_len * sizeof *p), *g = malloc(c->plane_len * sizeof *g), *m = calloc(c->plane_len, sizeof *m),
+          *v = calloc(c->plane_len, sizeof *v);
+    batch_buf b = {0};
+    batch_reserve(&b, (size_t)c->P);
+    adam_config ap = adam_defaults((float)c->lr_planes);
+    for (size_t i = begin; i < end && p && g && m && v; i++) {
+        pthread_mutex_lock(&J->mu);
+        int stop = J->rc != 0;
+        pthread_mutex_unlock(&J->mu);
+        if (stop || stage_interrupted()) break;
+        const shape *s = &J->sh[J->todo[i]];
+        init_planes(p, s, c);
+        memset(m, 0, c->plane_len * sizeof *m), memset(v, 0, c->plane_len * sizeof *v);
+        ts_rng r;
+        rng_stream(&r, c->seed, hash64_str(s->id));
+        int cut = 0;
+        for (long step = 1; step <= c->steps_b; step++) {
+            if (stage_interrupted()) { cut = 1; break; }
+            memset(g, 0, c->plane_len * sizeof *g);
+            draw_batch(s, (size_t)c->P, &r, &b);
+            data_term(d, p, g, &b, (size_t)c->P, c, 1.0f);
+            plane_regs(p, g, c, 1.0f);
+            adam_step(p, g, m, v, c->plane_len, &ap, step);
+        }
+        if (cut) break;
+        double loss, iou;
+        score(d, p, s, c, &b, &loss, &iou);
+        ts_err e = {0};
+        int rc = record_shape(J->part, s, p, c, "B", loss, iou, &J->mu, &e);
+        pthread_mutex_lock(&J->mu);
+        if (rc && !J->rc) J->rc = rc, J->err = e;
+        J->done++;
+        char extra[200];
+        snprintf(extra, sizeof extra, "stage=B id=%s iou=%.3f", s->id, iou);
+        progress_update(J->pr, J->done, extra);
+        pthread_mutex_unlock(&J->mu);
+    }
+    if (!p || !g || !m || !v) {
+        pthread_mutex_lock(&J->mu);
+        if (!J->rc) J->rc = ts_fail(&J->err, TS_EINTERNAL, "out of memory");
+        pthread_mutex_unlock(&J->mu);
+    }
+    free(p), free(g), free(m), free(v);
+    batch_free(&b);
+}
+
+/* ------------------------------------------------------------ output */
+
+static int write_triplanes(const char *part, shape *sh, size_t n, const tsv_table *done, const decoder *dec, size_t dec_total, const fit_cfg *c,
+                           ts_err *err) {
+    char path[PATH_MAX + 32], tmp[PATH_MAX + 48];
+    snprintf(path, sizeof path, "%s/triplanes.h5", part);
+    snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
+    h5file f;
+    int rc = h5_create(&f, tmp, err);
+    if (rc) return rc;
+    size_t dims[5] = {n, 3, (size_t)c->C, (size_t)c->R, (size_t)c->R}, chunk[5] = {1, 3, (size_t)c->C, (size_t)c->R, (size_t)c->R};
+    rc = h5_create_f32(&f, "planes", 5, dims, chunk, err);
+    float *buf = malloc(c->plane_len * sizeof *buf);
+    const char **ids = calloc(n + 1, sizeof *ids), **doms = calloc(n + 1, sizeof *doms), **splits = calloc(n + 1, sizeof *splits);
+    if (!buf || !ids || !doms || !splits) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (size_t k = 0; k < n && !rc; k++) {
+        char pp[PATH_MAX + 300], *data = NULL;
+        size_t len = 0;
+        planes_path(pp, sizeof pp, part, sh[k].id);
+        rc = fs_read_all(pp, c->plane_len * sizeof(float) + 1, &data, &len, err);
+        if (!rc && len != c->plane_len * sizeof(float)) rc = ts_fail(err, TS_EINTERNAL, "%s: %zu bytes, expected %zu", pp, len, c->plane_len * sizeof(float));
+        if (!rc) rc = h5_write_rows(&f, "planes", k, 1, (const float *)data, err);
+        free(data);
+        ids[k] = sh[k].id, doms[k] = sh[k].domain, splits[k] = sh[k].split;
+    }
+    if (!rc) rc = h5_write_strings(&f, "ids", ids, n, err);
+    if (!rc) rc = h5_write_strings(&f, "domains", doms, n, err);
+    if (!rc) rc = h5_write_strings(&f, "splits", splits, n, err);
+    for (size_t i = 0; i < dec->a->np && !rc; i++) {
+        const nn_param *q = &dec->a->p[i];
+        if (q->off >= dec_total) continue; /* stage A's planes live in the same arena */
+        char name[200];
+        snprintf(name, sizeof name, "decoder/%s", q->name);
+        rc = h5_write_f32(&f, name, dec->a->params + q->off, q->rank, q->dims, err);
+    }
+    if (!rc) rc = h5_set_attr_f64(&f, "R", c->R, err);
+    if (!rc) rc = h5_set_attr_f64(&f, "C", c->C, err);
+    if (!rc) rc = h5_set_attr_f64(&f, "fourier_features", c->M, err);
+    if (!rc) rc = h5_set_attr_f64(&f, "hidden", c->H, err);
+    if (!rc) rc = h5_set_attr_f64(&f, "bound", TRIPLANE_HALF, err);
+    if (!rc) rc = h5_set_attr(&f, "loss", c->bce ? "bce" : "l2", err);
+    if (!rc) rc = h5_set_attr(&f, "plane_order", "xy,xz,yz", err);
+    h5_close(&f);
+    free(buf), free(ids), free(doms), free(splits);
+    (void)done;
+    if (!rc) rc = fs_rename_durable(tmp, path, err);
+    if (rc) unlink(tmp);
+    return rc;
+}
+
+/* the decoder of an earlier fit: its size from the attributes, its weights by name */
+static int load_decoder(const char *dir, fit_cfg *c, decoder *dec, nn_arena *a, ts_err *err) {
+    char path[PATH_MAX + 32];
+    snprintf(path, sizeof path, "%s/triplanes.h5", dir);
+    h5file f;
+    int rc = h5_open_read(&f, path, err);
+    if (rc) return rc;
+    double R, C, M, H;
+    char *loss = NULL;
+    rc = h5_get_attr_f64(&f, "R", &R, err);
+    if (!rc) rc = h5_get_attr_f64(&f, "C", &C, err);
+    if (!rc) rc = h5_get_attr_f64(&f, "fourier_features", &M, err);
+    if (!rc) rc = h5_get_attr_f64(&f, "hidden", &H, err);
+    if (!rc) rc = h5_get_attr(&f, "loss", &loss, err);
+    h5_close(&f);
+    if (rc) return rc;
+    if ((int)R != c->R || (int)C != c->C)
+        rc = ts_fail(err, TS_EINPUT, "%s: the decoder reads R=%d C=%d triplanes, but this fit asks for R=%d C=%d (set resolution and channels to match)",
+                     path, (int)R, (int)C, c->R, c->C);
+    if (!rc && strcmp(loss, c->bce ? "bce" : "l2"))
+        rc = ts_fail(err, TS_EINPUT, "%s: the decoder was fitted with loss %s, this fit asks for %s", path, loss, c->bce ? "bce" : "l2");
+    free(loss);
+    if (rc) return rc;
+    c->M = (int)M, c->H = (int)H;
+    decoder_register(dec, a, c->C, c->R, c->M, c->H);
+    if ((rc = arena_alloc(a, err))) return rc;
+    return arena_load(a, path, "decoder", NULL, err);
+}
+
+/* ------------------------------------------------------------ run */
+
+static int cmp_subset(const void *x, const void *y) {
+    const uint64_t *a = x, *b = y;
+    return a[0] < b[0] ? -1 : a[0] > b[0];
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    fit_cfg c = {0};
+    c.R = (int)stage_int(S, "resolution"), c.C = (int)stage_int(S, "channels"), c.M = (int)stage_int(S, "fourier_features");
+    c.H = (int)stage_int(S, "hidden"), c.P = (int)stage_int(S, "points_per_step"), c.bce = !strcmp(stage_str(S, "loss"), "bce");
+    c.tv = stage_float(S, "tv"), c.l2 = stage_float(S, "l2_planes"), c.lr = stage_float(S, "lr"), c.lr_planes = stage_float(S, "lr_planes");
+    c.steps_a = stage_int(S, "steps_a"), c.steps_b = stage_int(S, "steps_b"), c.seed = (uint64_t)stage_int(S, "seed");
+    c.checkpoint_every = stage_int(S, "checkpoint_every");
+    c.plane_len = 3 * (size_t)c.C * c.R * c.R;
+    const char *out = stage_out(S, "triplanes");
+    char part[PATH_MAX];
+    int resumed = 0, rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err);
+    if (rc) return rc;
+    char dirp[PATH_MAX + 16];
+    snprintf(dirp, sizeof dirp, "%s/.planes", part);
+    if ((rc = fs_mkdir_p(dirp, err))) return rc;
+    rejects rej;
+    if ((rc = rejects_begin(&rej, "trishift-fit", part, resumed, stage_int(S, "max_rejects"), err))) return rc;
+
+    shape *sh = NULL;
+    size_t n = 0, cap = 0, total_rows = 0;
+    const char *sets[] = {"samples", "samples2", "samples3", "samples4"};
+    for (int k = 0; k < 4 && !rc; k++)
+        if (stage_in(S, sets[k])) rc = load_set(stage_in(S, sets[k]), &sh, &n, &cap, &rej, err);
+    total_rows = n + rej.n;
+    double holdout = stage_float(S, "holdout");
+    for (size_t k = 0; k < n; k++) sh[k].nh = (size_t)(holdout * (double)sh[k].nu);
+
+    char donep[PATH_MAX + 32];
+    snprintf(donep, sizeof donep, "%s/.done.tsv", part);
+    tsv_table done = {0};
+    if (!rc && resumed) rc = tsv_log_load(donep, &done, err);
+
+    nn_arena arena;
+    arena_init(&arena);
+    decoder dec;
+    memset(&dec, 0, sizeof dec);
+    size_t dec_total = 0;
+    int dec_ready = 0;
+    if (!rc && n == 0) rc = rejects_finish(&rej, 0, total_rows, err);
+    if (!rc && stage_in(S, "decoder")) {
+        rc = load_decoder(stage_in(S, "decoder"), &c, &dec, &arena, err);
+        dec_total = arena.total;
+        dec_ready = !rc;
+    } else if (!rc) {
+        /* the subset: round-robin over the domains, each domain's shapes in a seeded order */
+        uint64_t (*order)[2] = malloc((n + 1) * sizeof *order);
+        size_t *subset = malloc((n + 1) * sizeof *subset), nsub = 0, want = (size_t)stage_int(S, "subset");
+        if (!order || !subset) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+        for (size_t k = 0; k < n && !rc; k++) order[k][0] = hash64_str(sh[k].id) ^ (c.seed * 0x9E3779B97F4A7C15ull), order[k][1] = k;
+        if (!rc) qsort(order, n, sizeof *order, cmp_subset);
+        /* pass p takes the p-th shape (in the seeded order) of every domain, domains in order of first appearance */
+        for (size_t pass = 0; !rc && nsub < want && nsub < n; pass++) {
+            int added = 0;
+            for (size_t k = 0; k < n && nsub < want; k++) {
+                int first = 1;
+                for (size_t j = 0; j < k && first; j++) first = strcmp(sh[j].domain, sh[k].domain) != 0;
+                if (!first) continue;
+                size_t seen = 0;
+                for (size_t q = 0; q < n; q++) {
+                    shape *t = &sh[order[q][1]];
+                    if (strcmp(t->domain, sh[k].domain)) continue;
+                    if (seen++ == pass) { t->in_subset = 1, subset[nsub++] = order[q][1], added = 1; break; }
+                }
+            }
+            if (!added) break;
+        }
+        char marker[PATH_MAX + 32];
+        snprintf(marker, sizeof marker, "%s/.stage_a_done", part);
+        if (!rc && resumed && fs_exists(marker)) {
+            /* stage A finished before the interruption: its decoder is in the checkpoint */
+            decoder_register(&dec, &arena, c.C, c.R, c.M, c.H);
+            dec_total = arena.total;
+            for (size_t k = 0; k < nsub; k++) {
+                char name[160];
+                snprintf(name, sizeof name, "planes/%s", sh[subset[k]].id);
+                size_t dims[4] = {3, (size_t)c.C, (size_t)c.R, (size_t)c.R};
+                arena_add(&arena, name, 4, dims);
+            }
+            char ck[PATH_MAX + 32];
+            snprintf(ck, sizeof ck, "%s/.stage_a.h5", part);
+            long long st;
+            ts_rng rr;
+            rc = arena_alloc(&arena, err);
+            if (!rc) rc = arena_load_state(&arena, ck, &st, &rr, NULL, NULL, err);
+        } else if (!rc) {
+            rc = stage_a(S, &c, sh, subset, nsub, &dec, &arena, part, &dec_total, err);
+            if (!rc) {
+                char ck[PATH_MAX + 32];
+                snprintf(ck, sizeof ck, "%s/.stage_a.h5", part);
+                nn_train_state ts = {c.steps_a, {{0}}, NULL, 0};
+                rc = arena_save_state(&arena, ck, &ts, NULL, err);
+                if (!rc) rc = fs_write_atomic(marker, "done\n", 5, err);
+            }
+        }
+        dec_ready = !rc;
+        free(order);
+        free(subset);
+    }
+    if (!rc) { /* stage A's shapes are recorded now */
+        tsv_free(&done);
+        rc = tsv_log_load(donep, &done, err);
+    }
+
+    /* stage B over everything not yet recorded */
+    if (dec_ready) {
+        dec.frozen = 1;
+        size_t *todo = malloc((n + 1) * sizeof *todo), ntodo = 0;
+        for (size_t k = 0; k < n && todo; k++)
+            if (!tsv_find(&done, sh[k].id)) todo[ntodo++] = k;
+        int threads = S->threads < 1 ? 1 : S->threads;
+        decoder *views = calloc((size_t)threads, sizeof *views);
+        if (!todo || !views) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+        if (!rc && ntodo) {
+            for (int t = 0; t < threads; t++) decoder_view(&views[t], &dec);
+            openblas_set_num_threads(1); /* the shapes are the parallelism */
+            ts_progress pr;
+            progress_begin(&pr, S->progress, "fit", "shape", (long)ntodo);
+            stage_b_job J = {&c, sh, todo, views, part, PTHREAD_MUTEX_INITIALIZER, &pr, 0, 0, {0}};
+            ts_parallel_for(ntodo, threads, stage_b_range, &J);
+            if (J.rc) rc = J.rc, *err = J.err;
+            else if (stage_interrupted()) rc = ts_fail(err, TS_EINTR, "interrupted in stage B after %ld of %zu shapes", J.done, ntodo);
+            else progress_end(&pr, "stage=B");
+            for (int t = 0; t < threads; t++) decoder_free(&views[t]);
+        }
+        free(views);
+        free(todo);
+    }
+    if (!rc) {
+        tsv_free(&done);
+        rc = tsv_log_load(donep, &done, err);
+    }
+    if (!rc) rc = rejects_finish(&rej, n, total_rows, err);
+    if (!rc) rc = write_triplanes(part, sh, n, &done, &dec, dec_total, &c, err);
+    /* fits.tsv in the shapes' order, and the summary */
+    if (!rc) {
+        char fp[PATH_MAX + 16];
+        snprintf(fp, sizeof fp, "%s/fits.tsv", part);
+        fs_atomic fa;
+        double sum = 0, worst = 2;
+        const char *worst_id = "";
+        size_t cnt = 0;
+        const char *cols[] = {"id", "iou"};
+        metrics_table(&S->metrics, "worst_fits", cols, 2);
+        if (!(rc = fs_atomic_open(&fa, fp, err))) {
+            fprintf(fa.f, "%s\n", FITS_HEADER);
+            for (size_t k = 0; k < n; k++) {
+                char **row = tsv_find(&done, sh[k].id);
+                if (!row) continue;
+                fprintf(fa.f, "%s\t%s\t%s\t%s\t%s\t%s\n", row[0], row[1], row[2], row[3], row[4], row[5]);
+                double iou = atof(row[5]);
+                sum += iou, cnt++;
+                if (iou < worst) worst = iou, worst_id = sh[k].id;
+            }
+            rc = fs_atomic_commit(&fa, err);
+        }
+        /* the five worst, for the report */
+        unsigned char *taken = calloc(n + 1, 1);
+        for (int w = 0; w < 5 && !rc && taken; w++) {
+            double best = 2;
+            size_t bk = n;
+            for (size_t k = 0; k < n; k++) {
+                char **row = tsv_find(&done, sh[k].id);
+                if (!row || taken[k]) continue;
+                double iou = atof(row[5]);
+                if (iou < best) best = iou, bk = k;
+            }
+            if (bk == n) break;
+            char v[32];
+            snprintf(v, sizeof v, "%.4f", best);
+            const char *cells[] = {sh[bk].id, v};
+            metrics_row(&S->metrics, cells, 2);
+            taken[bk] = 1;
+        }
+        free(taken);
+        metrics_int(&S->metrics, "shapes", (long long)cnt);
+        metrics_int(&S->metrics, "rejected", (long long)rej.n);
+        metrics_num(&S->metrics, "iou_mean", cnt ? sum / (double)cnt : 0);
+        metrics_num(&S->metrics, "iou_min", cnt ? worst : 0);
+        metrics_str(&S->metrics, "iou_worst_id", worst_id);
+        metrics_str(&S->metrics, "loss", c.bce ? "bce" : "l2");
+        if (!rc) printf("fit: %zu shapes, mean IoU %.4f (worst %.4f, %s) in %s\n", cnt, cnt ? sum / (double)cnt : 0, worst, worst_id, out);
+    }
+    if (!rc) {
+        /* scratch of the partial output: not part of the result */
+        char p[PATH_MAX + 32];
+        snprintf(p, sizeof p, "%s/.planes", part);
+        rc = fs_rm_rf(p, err);
+        const char *scratch[] = {".done.tsv", ".stage_a.h5", ".stage_a_done"};
+        for (int i = 0; i < 3 && !rc; i++) {
+            snprintf(p, sizeof p, "%s/%s", part, scratch[i]);
+            remove(p);
+        }
+    }
+    if (!rc) rc = stage_out_dir_commit(out, part, err);
+    decoder_free(&dec);
+    arena_free(&arena);
+    for (size_t k = 0; k < n; k++) free(sh[k].pts), free(sh[k].occ);
+    free(sh);
+    tsv_free(&done);
+    rejects_free(&rej);
+    return rc;
+}
+
+int main(int argc, char **argv) {
+    stage_ctx S;
+    ts_err err = {0};
+    int rc = stage_begin(&S, argc, argv, "trishift-fit", ts_stage_schema_text, &err);
+    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
+    return stage_finish(&S, rc, &err);
+}

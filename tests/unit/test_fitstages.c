@@ -1,0 +1,308 @@
+/* fit and normalize as a user runs them: a sphere and a cube fitted to
+ * IoU >= 0.97; a fitted synth chair decoded and meshed close to its
+ * surface; stage B independent of the thread count; SIGTERM in stage A and
+ * SIGKILL in stage B resumed to the same bytes; normalize's inverse, reused
+ * statistics, and bad inputs. */
+#include <math.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "core/rng.h"
+#include "core/tsv.h"
+#include "geom/chamfer.h"
+#include "geom/mcubes.h"
+#include "geom/meshset.h"
+#include "geom/surface.h"
+#include "nn/arena.h"
+#include "nn/h5.h"
+#include "nn/mlp.h"
+#include "testhelp.h"
+
+static char D[64] = "/tmp/ts-fitstages-XXXXXX";
+static const char *BIN = "bin";
+
+static int sh(const char *fmt, ...) {
+    char cmd[8192];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(cmd, sizeof cmd, fmt, ap);
+    va_end(ap);
+    int st = system(cmd);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+static void uv_sphere(mesh *m, double r, int nu, int nv) {
+    mesh_init(m);
+    int32_t top = mesh_vertex(m, 0, r, 0), bot = mesh_vertex(m, 0, -r, 0);
+    for (int i = 1; i < nv; i++)
+        for (int j = 0; j < nu; j++) {
+            double th = M_PI * i / nv, ph = 2 * M_PI * j / nu;
+            mesh_vertex(m, r * sin(th) * cos(ph), r * cos(th), r * sin(th) * sin(ph));
+        }
+#define RING(i, j) (2 + ((i) - 1) * nu + ((j) % nu))
+    for (int j = 0; j < nu; j++) {
+        mesh_tri(m, top, RING(1, j + 1), RING(1, j));
+        mesh_tri(m, bot, RING(nv - 1, j), RING(nv - 1, j + 1));
+        for (int i = 1; i + 1 < nv; i++) mesh_quad(m, RING(i, j), RING(i, j + 1), RING(i + 1, j + 1), RING(i + 1, j));
+    }
+#undef RING
+}
+
+static int same_file(const char *a, const char *b) {
+    char *x = NULL, *y = NULL;
+    size_t nx = 0, ny = 0;
+    ts_err e = {0};
+    int ok = !fs_read_all(a, 1 << 28, &x, &nx, &e) && !fs_read_all(b, 1 << 28, &y, &ny, &e) && nx == ny && !memcmp(x, y, nx);
+    free(x), free(y);
+    return ok;
+}
+
+static double fits_iou(const char *dir, const char *id) {
+    char p[512];
+    snprintf(p, sizeof p, "%s/fits.tsv", dir);
+    tsv_table t;
+    ts_err e = {0};
+    if (tsv_read(&t, p, &e)) return -1;
+    double v = -1;
+    char **row = tsv_find(&t, id);
+    if (row) v = atof(row[tsv_col(&t, "iou")]);
+    tsv_free(&t);
+    return v;
+}
+
+#define FIT_SMALL "--param resolution=16 --param channels=4 --param fourier_features=16 --param hidden=64 --param points_per_step=1024"
+
+/* sphere and cube: the analytic shapes of the fit */
+static void test_analytic(void) {
+    char dir[512];
+    snprintf(dir, sizeof dir, "%s/shapes", D);
+    mesh m;
+    ts_err e = {0};
+    meshset_row rows[2] = {{"sphere", "ball", "", "test", "train", "-", 0, 0}, {"cube", "box", "", "test", "train", "-", 0, 0}};
+    uv_sphere(&m, 0.4, 64, 32);
+    meshset_put_mesh(dir, &rows[0], &m, &e);
+    mesh_free(&m);
+    mesh_init(&m);
+    mesh_box(&m, 0, 0, 0, 0.35, 0.35, 0.35);
+    meshset_put_mesh(dir, &rows[1], &m, &e);
+    mesh_free(&m);
+    meshset_write_index(dir, rows, 2, &e);
+    int rc = sh("%s/trishift-sample --in meshes=%s/shapes --out samples=%s/s --param uniform=20000 --param near_surface=20000 --progress none "
+                ">/dev/null 2>&1",
+                BIN, D, D);
+    rc |= sh("%s/trishift-fit --in samples=%s/s --out triplanes=%s/fa " FIT_SMALL " --param subset=2 --param steps_a=500 --param steps_b=0 "
+             "--progress none >%s/fa.log 2>&1",
+             BIN, D, D, D);
+    CHECK("sample + fit of a sphere and a cube run", rc == 0, "rc %d (see %s/fa.log)", rc, D);
+    char out[512];
+    snprintf(out, sizeof out, "%s/fa", D);
+    double is = fits_iou(out, "sphere"), ic = fits_iou(out, "cube");
+    CHECK("sphere fits to IoU >= 0.97 on held-out points", is >= 0.97, "IoU %.4f", is);
+    CHECK("cube fits to IoU >= 0.97 on held-out points", ic >= 0.97, "IoU %.4f", ic);
+
+    /* the layout of triplanes.h5 */
+    char p[600];
+    snprintf(p, sizeof p, "%s/fa/triplanes.h5", D);
+    h5file f;
+    int rank = 0;
+    size_t dims[H5T_MAX_RANK] = {0};
+    double R = 0;
+    char **ids = NULL;
+    size_t nid = 0;
+    int ok = !h5_open_read(&f, p, &e) && !h5_shape(&f, "planes", &rank, dims, &e) && !h5_get_attr_f64(&f, "R", &R, &e) &&
+             !h5_read_strings(&f, "ids", &ids, &nid, &e) && h5_exists(&f, "decoder/fc1.weight") && h5_exists(&f, "domains") &&
+             h5_exists(&f, "splits");
+    CHECK("triplanes.h5: /planes [2,3,4,16,16], /ids, /domains, /splits, /decoder, attributes",
+          ok && rank == 5 && dims[0] == 2 && dims[1] == 3 && dims[2] == 4 && dims[3] == 16 && R == 16 && nid == 2 && !strcmp(ids[0], "sphere"),
+          "%s", e.msg);
+    h5_free_strings(ids, nid);
+    h5_close(&f);
+}
+
+/* A synth chair: fitted, decoded on a grid, meshed by marching cubes, and
+ * compared with its watertight mesh. Also: stage B against the decoder,
+ * thread counts, resume after SIGTERM (stage A) and SIGKILL (stage B). */
+static void test_chair_and_resume(void) {
+    int rc = sh("%s/trishift-synth --out meshes=%s/syn --out counterparts=%s/syn_cp --param kind=armchair --param count=4 --param test_fraction=0 --progress none >/dev/null 2>&1 && "
+                "%s/trishift-watertight --in meshes=%s/syn --out meshes=%s/wt --param voxel=0.0078125 --progress none >/dev/null 2>&1 && "
+                "%s/trishift-sample --in meshes=%s/wt --out samples=%s/cs --param uniform=20000 --param near_surface=20000 --progress none >/dev/null 2>&1",
+                BIN, D, D, BIN, D, D, BIN, D, D);
+    CHECK("synth chairs made watertight and sampled", rc == 0, "rc %d", rc);
+    const char *fit = "--param resolution=32 --param channels=4 --param fourier_features=16 --param hidden=64 --param points_per_step=1024 "
+                      "--param tv=3 --param checkpoint_every=20";
+    rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/fc %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 "
+            "--progress none >%s/fc.log 2>&1",
+            BIN, D, D, fit, D);
+    CHECK("fit of four chairs runs (2 in stage A, 2 in stage B)", rc == 0, "rc %d", rc);
+
+    /* decode armchair-0000 on a 64^3 grid and mesh it */
+    char p[600];
+    snprintf(p, sizeof p, "%s/fc/triplanes.h5", D);
+    h5file f;
+    ts_err e = {0};
+    float *planes = NULL;
+    size_t n;
+    char **ids = NULL;
+    size_t nid = 0;
+    decoder dec;
+    int ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &planes, &n, NULL, NULL, &e) && !h5_read_strings(&f, "ids", &ids, &nid, &e);
+    h5_close(&f);
+    ok = ok && !decoder_build(&dec, 4, 32, 16, 64, 0, &e) && !arena_load(dec.a, p, "decoder", NULL, &e);
+    CHECK("the decoder loads from triplanes.h5 by name", ok, "%s", e.msg);
+    if (!ok) return;
+    size_t G = 64, k0 = 0;
+    for (size_t k = 0; k < nid; k++)
+        if (!strcmp(ids[k], "armchair-0000")) k0 = k;
+    float *pts = malloc(G * G * G * 3 * sizeof *pts), *val = malloc(G * G * G * sizeof *val);
+    double h = 1.1 / (double)(G - 1);
+    for (size_t z = 0; z < G; z++)
+        for (size_t y = 0; y < G; y++)
+            for (size_t x = 0; x < G; x++) {
+                float *q = pts + 3 * ((z * G + y) * G + x);
+                q[0] = (float)(-0.55 + h * x), q[1] = (float)(-0.55 + h * y), q[2] = (float)(-0.55 + h * z);
+            }
+    float *y = decoder_forward(&dec, planes + k0 * 3 * 4 * 32 * 32, pts, G * G * G);
+    memcpy(val, y, G * G * G * sizeof *val);
+    mc_grid g = {val, G, G, G, {-0.55, -0.55, -0.55}, {h, h, h}, 0.5, 1};
+    mesh out, ref;
+    mesh_init(&out);
+    mc_extract(&g, &out, &e);
+    snprintf(p, sizeof p, "%s/wt/meshes/armchair-0000.ply", D);
+    int rr = mesh_read_ply(&ref, p, &e);
+    double cd = 1;
+    if (!rr && out.nf) {
+        size_t ns = 4096;
+        float *a = malloc(ns * 3 * sizeof *a), *b = malloc(ns * 3 * sizeof *b);
+        ts_rng r;
+        rng_seed(&r, 1);
+        surface_sample(&ref, ns, &r, a, NULL, &e);
+        surface_sample(&out, ns, &r, b, NULL, &e);
+        cd = chamfer_one_sided(a, ns, b, ns, &e); /* from the true surface to the decoded one */
+        free(a), free(b);
+        mesh_free(&ref);
+    }
+    printf("  decoded chair: %zu faces, one-sided Chamfer %.3g\n", out.nf, cd);
+    CHECK("a decoded, meshed synth chair lies within Chamfer 2e-3 (mean squared distance) of its surface", cd < 2e-3, "Chamfer %.3g", cd);
+    mesh_free(&out);
+    free(pts), free(val), free(planes);
+    h5_free_strings(ids, nid);
+    decoder_free(&dec);
+
+    /* stage B only, against that decoder: 1 and 2 threads give the same bytes */
+    rc = sh("%s/trishift-fit --in samples=%s/cs --in decoder=%s/fc --out triplanes=%s/b1 %s --param steps_b=60 --threads 1 --progress none >/dev/null 2>&1",
+            BIN, D, D, D, fit);
+    rc |= sh("%s/trishift-fit --in samples=%s/cs --in decoder=%s/fc --out triplanes=%s/b2 %s --param steps_b=60 --threads 2 --progress none >/dev/null 2>&1",
+             BIN, D, D, D, fit);
+    char a1[512], a2[512];
+    snprintf(a1, sizeof a1, "%s/b1/triplanes.h5", D);
+    snprintf(a2, sizeof a2, "%s/b2/triplanes.h5", D);
+    CHECK("stage B against a decoder: 1 and 2 threads give the same bytes", rc == 0 && same_file(a1, a2), "rc %d", rc);
+
+    /* a decoder of another size is refused, naming both */
+    rc = sh("%s/trishift-fit --in samples=%s/cs --in decoder=%s/fc --out triplanes=%s/bad --param resolution=16 --progress none >%s/bad.log 2>&1", BIN,
+            D, D, D, D);
+    char *log = NULL;
+    size_t ln = 0;
+    snprintf(p, sizeof p, "%s/bad.log", D);
+    fs_read_all(p, 1 << 20, &log, &ln, &e);
+    snprintf(p, sizeof p, "%s/bad", D);
+    CHECK("a decoder for R=32 refused for an R=16 fit: exit 2, both named, no output", rc == 2 && log && strstr(log, "R=32") && strstr(log, "R=16") && !fs_exists(p),
+          "rc %d: %s", rc, log ? log : "");
+    free(log);
+
+    /* SIGTERM in stage A -> 75 with a checkpoint; resume -> the uninterrupted bytes */
+    rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 "
+            "--progress lines >%s/r1.log 2>&1 & pid=$!; "
+            "while ! grep -q 'step=1[0-9]0/' %s/r1.log 2>/dev/null; do sleep 0.05; done; kill -TERM $pid; wait $pid",
+            BIN, D, D, fit, D, D);
+    CHECK("SIGTERM in stage A: exit 75", rc == 75, "rc %d", rc);
+    rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 --resume "
+            "--progress lines >%s/r1b.log 2>&1 & pid=$!; "
+            "while ! grep -q 'stage=B id=' %s/r1b.log 2>/dev/null; do sleep 0.02; done; kill -KILL $pid; wait $pid 2>/dev/null",
+            BIN, D, D, fit, D, D);
+    CHECK("resumed, then SIGKILL in stage B", rc == 137, "rc %d", rc);
+    rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 --resume "
+            "--progress none >>%s/r1c.log 2>&1",
+            BIN, D, D, fit, D);
+    snprintf(a1, sizeof a1, "%s/r1/triplanes.h5", D);
+    snprintf(a2, sizeof a2, "%s/fc/triplanes.h5", D);
+    CHECK("resumed twice: triplanes.h5 equals the uninterrupted run's, byte for byte", rc == 0 && same_file(a1, a2), "rc %d", rc);
+    snprintf(a1, sizeof a1, "%s/r1/fits.tsv", D);
+    snprintf(a2, sizeof a2, "%s/fc/fits.tsv", D);
+    CHECK("... and fits.tsv too", same_file(a1, a2), "differ");
+}
+
+static void test_normalize(void) {
+    int rc = sh("%s/trishift-normalize --in triplanes=%s/fc --out planes=%s/n1 --param split=all --progress none >/dev/null 2>&1 && "
+                "%s/trishift-normalize --in triplanes=%s/fc --out planes=%s/n0 --param split=all --param smooth=none --progress none >/dev/null 2>&1 && "
+                "%s/trishift-normalize --in triplanes=%s/b1 --in stats=%s/n1 --out planes=%s/n2 --progress none --metrics %s/n2.yaml >/dev/null 2>&1",
+                BIN, D, D, BIN, D, D, BIN, D, D, D, D);
+    CHECK("normalize runs (computed and reused statistics)", rc == 0, "rc %d", rc);
+    char p[512];
+    ts_err e = {0};
+    float *orig = NULL, *y = NULL, *lo = NULL, *hi = NULL, *lo2 = NULL, *sm = NULL;
+    size_t n, no, nc, ns;
+    h5file f;
+    snprintf(p, sizeof p, "%s/fc/triplanes.h5", D);
+    int ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &orig, &no, NULL, NULL, &e);
+    h5_close(&f);
+    snprintf(p, sizeof p, "%s/n0/planes.h5", D);
+    ok = ok && !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &y, &n, NULL, NULL, &e) && !h5_read_f32(&f, "stats/lo", &lo, &nc, NULL, NULL, &e) &&
+         !h5_read_f32(&f, "stats/hi", &hi, &nc, NULL, NULL, &e) && !h5_read_f32(&f, "smoothed", &sm, &ns, NULL, NULL, &e);
+    h5_close(&f);
+    CHECK("planes.h5 holds the planes, stats/lo and stats/hi per channel, smoothed counts", ok && n == no && nc == 4 && ns == 4, "%s", e.msg);
+    if (!ok) return;
+    /* invert: x = lo + (y + 1) / 2 (hi - lo) */
+    double worst = 0, ymax = 0;
+    size_t RR = 32 * 32;
+    for (size_t i = 0; i < n; i++) {
+        int c = (int)((i / RR) % 4);
+        double x = lo[c] + ((double)y[i] + 1) / 2 * ((double)hi[c] - lo[c]);
+        worst = fmax(worst, fabs(x - orig[i]) / fmax(1e-3, fabs(orig[i])));
+        ymax = fmax(ymax, fabs(y[i]));
+    }
+    CHECK("normalize then invert gives the planes back (no smoothing)", worst < 1e-5, "relative error %.3g", worst);
+    free(y), y = NULL;
+    snprintf(p, sizeof p, "%s/n1/planes.h5", D);
+    ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &y, &n, NULL, NULL, &e);
+    h5_close(&f);
+    double m1 = 0;
+    for (size_t i = 0; ok && i < n; i++) m1 = fmax(m1, fabs(y[i]));
+    CHECK("with smoothing every value lies in [-threshold, threshold]", ok && m1 <= 1.0, "max %.4f (unsmoothed max %.4f)", m1, ymax);
+    snprintf(p, sizeof p, "%s/n2/planes.h5", D);
+    ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "stats/lo", &lo2, &nc, NULL, NULL, &e);
+    h5_close(&f);
+    char *met = NULL;
+    size_t ml = 0;
+    snprintf(p, sizeof p, "%s/n2.yaml", D);
+    fs_read_all(p, 1 << 20, &met, &ml, &e);
+    free(lo);
+    snprintf(p, sizeof p, "%s/n1/planes.h5", D);
+    h5_open_read(&f, p, &e);
+    h5_read_f32(&f, "stats/lo", &lo, &nc, NULL, NULL, &e);
+    h5_close(&f);
+    CHECK("statistics given as input are reused, not recomputed", ok && met && strstr(met, "reused") && !memcmp(lo, lo2, 4 * sizeof(float)),
+          "%s", met ? met : e.msg);
+    free(met), free(orig), free(y), free(lo), free(hi), free(lo2), free(sm);
+    rc = sh("%s/trishift-normalize --in triplanes=%s/cs --out planes=%s/n3 --progress none >/dev/null 2>&1", BIN, D, D);
+    CHECK("normalize of something that is not a triplanes set: exit 2", rc == 2, "rc %d", rc);
+}
+
+int main(void) {
+    TEST_BEGIN();
+    if (!mkdtemp(D)) return 1;
+    if (getenv("BIN")) BIN = getenv("BIN");
+    test_analytic();
+    test_chair_and_resume();
+    test_normalize();
+    char cmd[128];
+    snprintf(cmd, sizeof cmd, "rm -rf %s", D);
+    if (th_failed == 0 && system(cmd)) return 1;
+    return TEST_END();
+}
