@@ -28,3 +28,11 @@ steps:
     stage: sample
     in: {meshes: tight_armless.meshes}
     params: {uniform: "${points}", near_surface: "${points}", voxel: "${voxel}", seed: "${seed}"}
+  # one decoder for both chair domains: stage A draws its subset from both
+  triplanes_chairs:
+    stage: fit
+    in: {samples: samples_armchairs.samples, samples2: samples_armless.samples}
+    params: {subset: 12, steps_a: 800, steps_b: 300, tv: 3, seed: "${seed}"}
+  planes_chairs:
+    stage: normalize
+    in: {triplanes: triplanes_chairs.triplanes}

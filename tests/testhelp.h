@@ -9,6 +9,7 @@
 #define TS_TESTHELP_H
 
 #include <math.h>
+#include <stddef.h>
 #include <stdio.h>
 
 static int th_passed = 0, th_failed = 0;
@@ -35,6 +36,17 @@ static int th_passed = 0, th_failed = 0;
         CHECK(name, fabs(th_g - th_w) <= (tol), "got %.9g, want %.9g (diff %.3g, tol %.3g)", th_g, th_w, \
               fabs(th_g - th_w), (double)(tol));                                              \
     } while (0)
+
+/* max |got - ref| / max |ref|: the error measure of the numeric tests */
+static inline double th_normalized_error(const float *got, const float *ref, size_t n) {
+    double md = 0, mr = 0;
+    for (size_t i = 0; i < n; i++) {
+        double d = fabs((double)got[i] - ref[i]);
+        if (d > md) md = d;
+        if (fabs(ref[i]) > mr) mr = fabs(ref[i]);
+    }
+    return md / (mr > 0 ? mr : 1);
+}
 
 #define TEST_END() (printf("# %d passed, %d failed\n", th_passed, th_failed), th_failed ? 1 : 0)
 

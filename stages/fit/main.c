@@ -31,7 +31,6 @@
 #include "nn/optim.h"
 #include "nn/triplane.h"
 
-extern const char ts_stage_schema_text[];
 void openblas_set_num_threads(int);
 
 #define FITS_HEADER "id\tdomain\tsplit\tstage\tloss\tiou"
@@ -662,10 +661,4 @@ static int run(stage_ctx *S, ts_err *err) {
     return rc;
 }
 
-int main(int argc, char **argv) {
-    stage_ctx S;
-    ts_err err = {0};
-    int rc = stage_begin(&S, argc, argv, "trishift-fit", ts_stage_schema_text, &err);
-    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
-    return stage_finish(&S, rc, &err);
-}
+STAGE_MAIN("trishift-fit", run)

@@ -20,7 +20,6 @@
 #include "geom/meshops.h"
 #include "geom/meshset.h"
 
-extern const char ts_stage_schema_text[];
 
 typedef struct {
     char id[128], path[PATH_MAX], domain[64], split[16];
@@ -285,10 +284,4 @@ static int run(stage_ctx *S, ts_err *err) {
     return rc;
 }
 
-int main(int argc, char **argv) {
-    stage_ctx S;
-    ts_err err = {0};
-    int rc = stage_begin(&S, argc, argv, "trishift-import", ts_stage_schema_text, &err);
-    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
-    return stage_finish(&S, rc, &err);
-}
+STAGE_MAIN("trishift-import", run)

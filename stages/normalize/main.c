@@ -19,7 +19,6 @@
 #include "nn/h5.h"
 #include "nn/mlp.h"
 
-extern const char ts_stage_schema_text[];
 
 typedef struct {
     size_t N;
@@ -254,10 +253,4 @@ static int run(stage_ctx *S, ts_err *err) {
     return rc;
 }
 
-int main(int argc, char **argv) {
-    stage_ctx S;
-    ts_err err = {0};
-    int rc = stage_begin(&S, argc, argv, "trishift-normalize", ts_stage_schema_text, &err);
-    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
-    return stage_finish(&S, rc, &err);
-}
+STAGE_MAIN("trishift-normalize", run)

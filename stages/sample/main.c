@@ -24,7 +24,6 @@
 #include "geom/surface.h"
 #include "io/vdb.h"
 
-extern const char ts_stage_schema_text[];
 
 #define SAMPLES_HEADER "id\tdomain\tsplit\tfile\tpoints\tuniform\tinside_fraction\tcounterpart"
 #define CUBE 0.55
@@ -186,10 +185,4 @@ static int run(stage_ctx *S, ts_err *err) {
     return rc;
 }
 
-int main(int argc, char **argv) {
-    stage_ctx S;
-    ts_err err = {0};
-    int rc = stage_begin(&S, argc, argv, "trishift-sample", ts_stage_schema_text, &err);
-    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
-    return stage_finish(&S, rc, &err);
-}
+STAGE_MAIN("trishift-sample", run)

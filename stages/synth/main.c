@@ -17,7 +17,6 @@
 #include "furniture.h"
 #include "geom/meshset.h"
 
-extern const char ts_stage_schema_text[];
 
 typedef struct {
     furniture_domain dom;       /* native sub-domain */
@@ -239,10 +238,4 @@ out:
     return rc;
 }
 
-int main(int argc, char **argv) {
-    stage_ctx S;
-    ts_err err = {0};
-    int rc = stage_begin(&S, argc, argv, "trishift-synth", ts_stage_schema_text, &err);
-    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
-    return stage_finish(&S, rc, &err);
-}
+STAGE_MAIN("trishift-synth", run)

@@ -25,7 +25,6 @@
 #include "geom/surface.h"
 #include "io/vdb.h"
 
-extern const char ts_stage_schema_text[];
 
 #define REPORT_HEADER "id\tfaces_in\tfaces_out\tcomponents_in\tcomponents_out\tgenus\tvolume\tchamfer_in_out\tmax_distance\tlost_fraction\tseconds"
 
@@ -192,10 +191,4 @@ static int run(stage_ctx *S, ts_err *err) {
     return rc;
 }
 
-int main(int argc, char **argv) {
-    stage_ctx S;
-    ts_err err = {0};
-    int rc = stage_begin(&S, argc, argv, "trishift-watertight", ts_stage_schema_text, &err);
-    if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);
-    return stage_finish(&S, rc, &err);
-}
+STAGE_MAIN("trishift-watertight", run)

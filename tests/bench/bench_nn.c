@@ -10,6 +10,7 @@
 #include "core/progress.h"
 #include "core/rng.h"
 #include "nn/ops.h"
+#include "bench/benchhelp.h"
 
 void openblas_set_num_threads(int);
 
@@ -19,20 +20,6 @@ static float *randn(size_t n, ts_rng *r) {
     return x;
 }
 
-static double sgemm_gflops(int n) {
-    ts_rng r;
-    rng_seed(&r, 1);
-    float *a = randn((size_t)n * n, &r), *b = randn((size_t)n * n, &r), *c = calloc((size_t)n * n, sizeof *c);
-    double best = 1e30;
-    for (int k = 0; k < 5; k++) {
-        double t0 = ts_now();
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, n, n, n, 1.0f, a, n, b, n, 0.0f, c, n);
-        double t = ts_now() - t0;
-        if (t < best) best = t;
-    }
-    free(a), free(b), free(c);
-    return 2.0 * n * n * (double)n / best * 1e-9;
-}
 
 int main(int argc, char **argv) {
     const char *filter = argc > 1 ? argv[1] : "";

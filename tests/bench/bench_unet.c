@@ -17,6 +17,7 @@
 #include "nn/ops.h"
 #include "nn/optim.h"
 #include "nn/unet.h"
+#include "bench/benchhelp.h"
 
 void openblas_set_num_threads(int);
 
@@ -33,20 +34,6 @@ static const bench_cfg CFGS[] = {
     {"B", 4, 64, 32, 0, 64, 4, {1, 2, 2, 4}, 2, {4, 8}, 2},
 };
 
-static double sgemm_gflops(void) {
-    int n = 1024;
-    float *a = malloc(sizeof(float) * n * n), *b = malloc(sizeof(float) * n * n), *c = malloc(sizeof(float) * n * n);
-    for (int i = 0; i < n * n; i++) a[i] = b[i] = 0.5f;
-    double best = 1e30;
-    for (int k = 0; k < 4; k++) {
-        double t0 = ts_now();
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, n, n, n, 1.0f, a, n, b, n, 0.0f, c, n);
-        double t = ts_now() - t0;
-        if (t < best) best = t;
-    }
-    free(a), free(b), free(c);
-    return 2.0 * n * n * (double)n / best * 1e-9;
-}
 
 static long minflt(void) {
     struct rusage u;
@@ -101,7 +88,7 @@ int main(int argc, char **argv) {
         for (size_t i = 0; i < u.arena.np; i++) nparams += u.arena.p[i].n;
         for (int threads = 1; threads <= 2; threads++) {
             openblas_set_num_threads(threads);
-            double ceiling = sgemm_gflops();
+            double ceiling = sgemm_gflops(1024);
             unet_forward(&u, x, t, NULL); /* warm-up: buffers reach their size */
             double tf = 1e30, flops = 0;
             for (int rep = 0; rep < b->reps; rep++) {

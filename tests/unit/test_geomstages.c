@@ -19,6 +19,7 @@
 #include "geom/meshset.h"
 #include "io/vdb.h"
 #include "testhelp.h"
+#include "testshapes.h"
 
 static char D[64] = "/tmp/ts-geomstages-XXXXXX";
 static const char *BIN = "bin";
@@ -68,22 +69,6 @@ static void grid_cube(mesh *m, int n, int skip) {
     mesh_weld(m, 0);
 }
 
-static void sphere(mesh *m, double r, int nu, int nv) {
-    mesh_init(m);
-    int32_t top = mesh_vertex(m, 0, r, 0), bot = mesh_vertex(m, 0, -r, 0);
-    for (int i = 1; i < nv; i++)
-        for (int j = 0; j < nu; j++) {
-            double th = M_PI * i / nv, ph = 2 * M_PI * j / nu;
-            mesh_vertex(m, r * sin(th) * cos(ph), r * cos(th), r * sin(th) * sin(ph));
-        }
-#define RING(i, j) (2 + ((i) - 1) * nu + ((j) % nu))
-    for (int j = 0; j < nu; j++) {
-        mesh_tri(m, top, RING(1, j + 1), RING(1, j));
-        mesh_tri(m, bot, RING(nv - 1, j), RING(nv - 1, j + 1));
-        for (int i = 1; i + 1 < nv; i++) mesh_quad(m, RING(i, j), RING(i, j + 1), RING(i + 1, j + 1), RING(i + 1, j));
-    }
-#undef RING
-}
 
 typedef struct {
     mesh_topology t;
@@ -260,7 +245,7 @@ static void test_watertight(void) {
 static void test_sample(void) {
     const double R = 0.4;
     mesh m;
-    sphere(&m, R, 256, 128);
+    uv_sphere(&m, R, 256, 128);
     char dir[512];
     snprintf(dir, sizeof dir, "%s/sph", D);
     meshset_row row = {"sphere", "ball", "", "test", "train", "-", 0, 0};

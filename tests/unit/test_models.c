@@ -18,15 +18,7 @@
 #define FIX "tests/data/nn/models.h5"
 #define MODEL_TOL 1e-4
 
-static double nerr(const float *got, const float *ref, size_t n) {
-    double md = 0, mr = 0;
-    for (size_t i = 0; i < n; i++) {
-        double d = fabs((double)got[i] - ref[i]);
-        if (d > md) md = d;
-        if (fabs(ref[i]) > mr) mr = fabs(ref[i]);
-    }
-    return md / (mr > 0 ? mr : 1);
-}
+#define nerr th_normalized_error
 
 static float *get(h5file *f, const char *grp, const char *name, size_t *n) {
     char path[256];

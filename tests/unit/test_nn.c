@@ -41,15 +41,7 @@ static int *get_i(const char *grp, const char *name) {
     return d;
 }
 
-static double nerr(const float *got, const float *ref, size_t n) {
-    double md = 0, mr = 0;
-    for (size_t i = 0; i < n; i++) {
-        double d = fabs((double)got[i] - ref[i]);
-        if (d > md) md = d;
-        if (fabs(ref[i]) > mr) mr = fabs(ref[i]);
-    }
-    return md / (mr > 0 ? mr : 1);
-}
+#define nerr th_normalized_error
 
 static void compare(const char *what, const float *got, const float *ref, size_t n, double tol) {
     char name[200];

@@ -52,4 +52,17 @@ int stage_interrupted(void);
 int stage_out_dir_begin(const char *out, int resume, char *partial, size_t cap, int *resumed, ts_err *err);
 int stage_out_dir_commit(const char *out, const char *partial, ts_err *err);
 
+/* The schema text the build embeds into every stage executable. */
+extern const char ts_stage_schema_text[];
+
+/* main() of a stage: the contract around run(stage_ctx *, ts_err *). */
+#define STAGE_MAIN(prog, run)                                                         \
+    int main(int argc, char **argv) {                                                 \
+        stage_ctx S;                                                                  \
+        ts_err err = {0};                                                             \
+        int rc = stage_begin(&S, argc, argv, prog, ts_stage_schema_text, &err);       \
+        if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);                         \
+        return stage_finish(&S, rc, &err);                                            \
+    }
+
 #endif
