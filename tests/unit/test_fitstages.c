@@ -108,6 +108,20 @@ static void test_analytic(void) {
           "%s", e.msg);
     h5_free_strings(ids, nid);
     h5_close(&f);
+
+    /* a shape whose samples are missing is rejected with the reason; the others are fitted */
+    rc = sh("mkdir -p %s/sb && cp %s/s/index.tsv %s/sb/ && ln -s %s/s/sphere.vdb %s/s/cube.vdb %s/sb/ && "
+            "printf 'ghost\\tball\\ttrain\\tghost.vdb\\t10\\t5\\t0.5\\t-\\n' >> %s/sb/index.tsv && "
+            "%s/trishift-fit --in samples=%s/sb --out triplanes=%s/fr " FIT_SMALL " --param subset=2 --param steps_a=20 --param steps_b=0 "
+            "--progress none >/dev/null 2>&1",
+            D, D, D, D, D, D, D, BIN, D, D);
+    char rp[512], *rj = NULL;
+    size_t rl = 0;
+    snprintf(rp, sizeof rp, "%s/fr/rejects.tsv", D);
+    fs_read_all(rp, 1 << 20, &rj, &rl, &e);
+    CHECK("missing samples: the shape goes to rejects.tsv with the reason, the rest are fitted",
+          rc == 0 && rj && strstr(rj, "ghost\t") && strstr(rj, "ghost.vdb") && fits_iou(out, "sphere") > 0, "rc %d: %s", rc, rj ? rj : "");
+    free(rj);
 }
 
 /* A synth chair: fitted, decoded on a grid, meshed by marching cubes, and
