@@ -21,19 +21,21 @@ LIBS := -lyaml -lm
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3
 
-STAGES := synth import watertight sample fit normalize
+STAGES := synth import watertight sample fit normalize train
 CXX ?= g++
 CXXFLAGS := -std=c++17 -g $(OPT) -Wall -Wextra -Istages/lib -MMD -MP
 # Stages that use the OpenVDB shim link it and OpenVDB's own dependencies.
-VDB_LIBS := $(BUILD)/libts_io.a -lopenvdb -ltbb -lImath-3_1 -lstdc++
+VDB_LIBS := $(BUILD)/libts_io.a -lopenvdb -ltbb -lImath-3_1 -lstdc++ -lpng
 LIBS_watertight := $(VDB_LIBS)
 LIBS_sample := $(VDB_LIBS)
 LIBS_fit = $(NN_LIBS) $(VDB_LIBS)
 LIBS_normalize = $(NN_LIBS)
+LIBS_train = $(NN_LIBS) $(VDB_LIBS)
 
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
 IO_SRC := $(wildcard stages/lib/io/*.cpp)
+IO_CSRC := $(wildcard stages/lib/io/*.c)
 NN_SRC := $(wildcard stages/lib/nn/*.c)
 RUNNER_SRC := $(wildcard runner/*.c)
 UNIT_SRC := $(wildcard tests/unit/test_*.c)
@@ -71,7 +73,7 @@ $(BUILD)/obj/%.o: %.cpp
 	@mkdir -p $(dir $@)
 	$(CXX) $(CXXFLAGS) -c $< -o $@
 
-$(IO_LIB): $(patsubst %.cpp,$(BUILD)/obj/%.o,$(IO_SRC))
+$(IO_LIB): $(patsubst %.cpp,$(BUILD)/obj/%.o,$(IO_SRC)) $(call obj,$(IO_CSRC))
 	@mkdir -p $(dir $@)
 	ar rcs $@ $^
 

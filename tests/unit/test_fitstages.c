@@ -218,12 +218,13 @@ static void test_chair_and_resume(void) {
     /* SIGTERM in stage A -> 75 with a checkpoint; resume -> the uninterrupted bytes */
     rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 "
             "--progress lines >%s/r1.log 2>&1 & pid=$!; "
-            "while ! grep -q 'step=1[0-9]0/' %s/r1.log 2>/dev/null; do sleep 0.05; done; kill -TERM $pid; wait $pid",
+            "while kill -0 $pid 2>/dev/null; do s=$(grep -o 'step=[0-9]*' %s/r1.log 2>/dev/null | tail -1 | cut -d= -f2); "
+            "[ \"${s:-0}\" -ge 100 ] && break; sleep 0.02; done; kill -TERM $pid; wait $pid",
             BIN, D, D, fit, D, D);
     CHECK("SIGTERM in stage A: exit 75", rc == 75, "rc %d", rc);
     rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 --resume "
             "--progress lines >%s/r1b.log 2>&1 & pid=$!; "
-            "while ! grep -q 'stage=B id=' %s/r1b.log 2>/dev/null; do sleep 0.02; done; kill -KILL $pid; wait $pid 2>/dev/null",
+            "while kill -0 $pid 2>/dev/null && ! grep -q 'stage=B id=' %s/r1b.log 2>/dev/null; do sleep 0.02; done; kill -KILL $pid; wait $pid 2>/dev/null",
             BIN, D, D, fit, D, D);
     CHECK("resumed, then SIGKILL in stage B", rc == 137, "rc %d", rc);
     rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 --resume "

@@ -120,6 +120,9 @@ static int fill_state(h5file *f, const void *vctx, ts_err *err) {
     if (!rc) rc = h5_write_i64(f, "step", &step, 1, err);
     if (!rc) rc = h5_write_i64(f, "rng", st, 4, err);
     if (!rc) rc = h5_write_i64(f, "data_cursor", c->s->extra ? c->s->extra : st, c->s->extra ? c->s->nextra : 0, err);
+    size_t nh[1] = {c->s->nhistory};
+    float none = 0;
+    if (!rc) rc = h5_write_f32(f, "loss_history", c->s->history ? c->s->history : &none, 1, nh, err);
     return rc;
 }
 
@@ -197,5 +200,15 @@ int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng
     free(st);
     free(sp);
     free(ex);
+    return rc;
+}
+
+int arena_load_history(const char *path, float **h, size_t *n, ts_err *err) {
+    h5file f;
+    int rc = h5_open_read(&f, path, err);
+    if (rc) return rc;
+    *h = NULL, *n = 0;
+    if (h5_exists(&f, "loss_history")) rc = h5_read_f32(&f, "loss_history", h, n, NULL, NULL, err);
+    h5_close(&f);
     return rc;
 }

@@ -60,9 +60,13 @@ typedef struct {
     ts_rng rng;
     const long long *extra; /* written */
     size_t nextra;
+    const float *history;   /* e.g. the loss of every step so far ("/loss_history") */
+    size_t nhistory;
 } nn_train_state;
 int arena_save_state(const nn_arena *a, const char *path, const nn_train_state *s, const char *config, ts_err *err);
 /* *extra is malloc'd (NULL when none). */
 int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng, long long **extra, size_t *nextra, ts_err *err);
+/* The history a checkpoint holds (*h malloc'd; empty when it has none). */
+int arena_load_history(const char *path, float **h, size_t *n, ts_err *err);
 
 #endif

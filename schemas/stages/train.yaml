@@ -1,0 +1,38 @@
+stage: train
+version: 1
+summary: >-
+  A DDPM (epsilon prediction, MSE, t uniform, linear beta schedule scaled as
+  guided-diffusion scales it when T is not 1000) on the normalized planes of
+  one domain's train split, with guided-diffusion's UNet in cross-plane or
+  concat mode. Adam, EMA, gradient clipping, dropout. Checkpoints (weights,
+  EMA, Adam moments, step, RNG state, data order, loss history) every
+  checkpoint_every steps and on SIGINT/SIGTERM; a resumed run ends with the
+  weights of an uninterrupted one, bit for bit, at the same thread count.
+resumable: true
+inputs:
+  planes: {kind: planes, doc: normalized triplanes}
+outputs:
+  model: {kind: model}
+params:
+  domain: {type: string, default: "", doc: "the domain to learn (needed when the planes hold several)"}
+  split: {type: string, default: train, doc: "the split to learn from (all: every shape)"}
+  diffusion_steps: {type: int, default: 1000, min: 2, max: 100000, doc: T}
+  plane_mode: {type: string, default: crossplane, choices: [crossplane, concat]}
+  model_channels: {type: int, default: 32, min: 32, max: 4096}
+  channel_mult: {type: int_list, default: "1,2"}
+  num_res_blocks: {type: int, default: 1, min: 1, max: 16}
+  attention_resolutions: {type: int_list, default: "8", doc: "resolutions (R / downsampling) with attention, as guided-diffusion's flag"}
+  num_head_channels: {type: int, default: 32, min: 1}
+  dropout: {type: float, default: 0, min: 0, max: 0.9}
+  use_scale_shift_norm: {type: bool, default: true}
+  resblock_updown: {type: bool, default: false}
+  lr: {type: float, default: 0.0001, min: 0, max: 1}
+  batch_size: {type: int, default: 16, min: 1, max: 65536}
+  ema_rate: {type: float, default: 0.999, min: 0, max: 1}
+  grad_clip: {type: float, default: 1, min: 0, doc: "clip the gradient norm to this (0: off)"}
+  steps: {type: int, default: 2000, min: 1, max: 100000000}
+  checkpoint_every: {type: int, default: 200, min: 1}
+  samples: {type: int, default: 0, min: 0, max: 100000, doc: "EMA samples generated from noise at the end (0: none)"}
+  resolution: {type: int, default: 0, min: 0, doc: "expected R (0: take it from the planes)"}
+  channels: {type: int, default: 0, min: 0, doc: "expected C (0: take it from the planes)"}
+  seed: {type: int, default: 0, min: 0}

@@ -1,0 +1,236 @@
+/* train as a user runs it, on small synthetic plane sets written here:
+ * the loss falls in both plane modes; one memorised triplane comes back
+ * from pure noise; the model file's names, shapes and config; SIGKILL at
+ * several points, each resumed, ends with the uninterrupted run's bytes;
+ * inputs that do not fit are refused naming both shapes. */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "core/rng.h"
+#include "core/tsv.h"
+#include "nn/h5.h"
+#include "testhelp.h"
+
+static char D[64] = "/tmp/ts-train-XXXXXX";
+static const char *BIN = "bin";
+
+static int sh(const char *fmt, ...) {
+    char cmd[8192];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(cmd, sizeof cmd, fmt, ap);
+    va_end(ap);
+    int st = system(cmd);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+static int same_file(const char *a, const char *b) {
+    char *x = NULL, *y = NULL;
+    size_t nx = 0, ny = 0;
+    ts_err e = {0};
+    int ok = !fs_read_all(a, 1 << 28, &x, &nx, &e) && !fs_read_all(b, 1 << 28, &y, &ny, &e) && nx == ny && !memcmp(x, y, nx);
+    free(x), free(y);
+    return ok;
+}
+
+/* A planes set of n smooth random triplanes (sums of a few waves, within
+ * [-0.8, 0.8]); domains alternate between `dom0` and `dom1`. */
+static void make_planes(const char *dir, int n, int C, int R, const char *dom0, const char *dom1, uint64_t seed) {
+    ts_err e = {0};
+    fs_mkdir_p(dir, &e);
+    char p[512];
+    snprintf(p, sizeof p, "%s/planes.h5", dir);
+    size_t per = 3 * (size_t)C * R * R;
+    float *x = malloc((size_t)n * per * sizeof *x);
+    ts_rng r;
+    rng_seed(&r, seed);
+    for (int s = 0; s < n; s++)
+        for (int q = 0; q < 3 * C; q++) {
+            double a = rng_range(&r, 0.2, 0.4), fu = rng_range(&r, 0.5, 2), fv = rng_range(&r, 0.5, 2), ph = rng_range(&r, 0, 6.28);
+            for (int i = 0; i < R; i++)
+                for (int j = 0; j < R; j++)
+                    x[(size_t)s * per + ((size_t)q * R + i) * R + j] = (float)(a * sin(fu * i * 6.28 / R + ph) + a * cos(fv * j * 6.28 / R - ph));
+        }
+    h5file f;
+    h5_create(&f, p, &e);
+    size_t dims[5] = {(size_t)n, 3, (size_t)C, (size_t)R, (size_t)R};
+    h5_create_f32(&f, "planes", 5, dims, NULL, &e);
+    h5_write_rows(&f, "planes", 0, (size_t)n, x, &e);
+    char **ids = calloc((size_t)n, sizeof *ids);
+    const char **doms = calloc((size_t)n, sizeof *doms), **splits = calloc((size_t)n, sizeof *splits);
+    for (int s = 0; s < n; s++) {
+        ids[s] = malloc(16);
+        snprintf(ids[s], 16, "s%03d", s);
+        doms[s] = s % 2 ? dom1 : dom0;
+        splits[s] = "train";
+    }
+    h5_write_strings(&f, "ids", (const char *const *)ids, (size_t)n, &e);
+    h5_write_strings(&f, "domains", doms, (size_t)n, &e);
+    h5_write_strings(&f, "splits", splits, (size_t)n, &e);
+    h5_set_attr_f64(&f, "R", R, &e);
+    h5_set_attr_f64(&f, "C", C, &e);
+    h5_set_attr_f64(&f, "fourier_features", 8, &e);
+    h5_set_attr_f64(&f, "hidden", 16, &e);
+    h5_set_attr_f64(&f, "bound", 0.55, &e);
+    h5_set_attr(&f, "loss", "l2", &e);
+    h5_set_attr(&f, "plane_order", "xy,xz,yz", &e);
+    h5_close(&f);
+    for (int s = 0; s < n; s++) free(ids[s]);
+    free(ids), free(doms), free(splits), free(x);
+}
+
+/* mean of the first and last k losses of loss.tsv */
+static void loss_ends(const char *dir, int k, double *first, double *last) {
+    char p[512];
+    snprintf(p, sizeof p, "%s/loss.tsv", dir);
+    tsv_table t;
+    ts_err e = {0};
+    *first = *last = NAN;
+    if (tsv_read(&t, p, &e)) return;
+    double a = 0, b = 0;
+    for (int i = 0; i < k && (size_t)i < t.nrows; i++) a += atof(t.rows[i][1]), b += atof(t.rows[t.nrows - 1 - i][1]);
+    *first = a / k, *last = b / k;
+    tsv_free(&t);
+}
+
+#define TINY "--param model_channels=32 --param channel_mult=1,1 --param num_res_blocks=1 --param attention_resolutions=4 --param num_head_channels=32"
+
+static void test_loss_falls(void) {
+    char dir[256];
+    snprintf(dir, sizeof dir, "%s/syn", D);
+    make_planes(dir, 8, 2, 8, "box", "box", 1);
+    const char *modes[] = {"crossplane", "concat"};
+    for (int m = 0; m < 2; m++) {
+        int rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/m%d " TINY " --param plane_mode=%s --param diffusion_steps=100 --param steps=150 "
+                    "--param batch_size=4 --param lr=0.001 --param ema_rate=0.9 --progress none >%s/m%d.log 2>&1",
+                    BIN, D, D, m, modes[m], D, m);
+        char out[256], what[160];
+        snprintf(out, sizeof out, "%s/m%d", D, m);
+        double a, b;
+        loss_ends(out, 15, &a, &b);
+        printf("  %s: loss %.4f -> %.4f\n", modes[m], a, b);
+        snprintf(what, sizeof what, "%s: trains, and the loss falls by half or more", modes[m]);
+        CHECK(what, rc == 0 && b < 0.5 * a, "rc %d, loss %.4f -> %.4f", rc, a, b);
+        char png[300];
+        snprintf(png, sizeof png, "%s/loss.png", out);
+        char *data = NULL;
+        size_t n = 0;
+        ts_err e = {0};
+        fs_read_all(png, 1 << 24, &data, &n, &e);
+        snprintf(what, sizeof what, "%s: loss.png is a PNG", modes[m]);
+        CHECK(what, data && n > 100 && !memcmp(data, "\x89PNG", 4), "%zu bytes", n);
+        free(data);
+    }
+    /* the model file: names and shapes of guided-diffusion, the config */
+    char p[300];
+    snprintf(p, sizeof p, "%s/m0/model.h5", D);
+    h5file f;
+    ts_err e = {0};
+    int rank = 0;
+    size_t dims[H5T_MAX_RANK] = {0};
+    char *cfg = NULL;
+    int ok = !h5_open_read(&f, p, &e) && !h5_shape(&f, "weights/input_blocks.0.0.weight", &rank, dims, &e) && h5_exists(&f, "ema/out.2.weight") &&
+             h5_exists(&f, "weights/middle_block.1.qkv.weight") && h5_exists(&f, "weights/time_embed.0.weight") && !h5_get_attr(&f, "config", &cfg, &e);
+    h5_close(&f);
+    CHECK("model.h5: guided-diffusion names, cross-plane input conv [32, 3*2, 3, 3], EMA, config",
+          ok && rank == 4 && dims[0] == 32 && dims[1] == 6 && dims[2] == 3 && cfg && strstr(cfg, "plane_mode: crossplane"), "%s", e.msg);
+    free(cfg);
+}
+
+static void test_memorise(void) {
+    char dir[256];
+    snprintf(dir, sizeof dir, "%s/one", D);
+    make_planes(dir, 1, 2, 8, "box", "box", 7);
+    int rc = sh("%s/trishift-train --in planes=%s/one --out model=%s/mem " TINY " --param diffusion_steps=50 --param steps=1200 --param batch_size=4 "
+                "--param lr=0.003 --param ema_rate=0.9 --param samples=2 --progress none >%s/mem.log 2>&1",
+                BIN, D, D, D);
+    CHECK("a single triplane trains and samples", rc == 0, "rc %d", rc);
+    char p[300];
+    snprintf(p, sizeof p, "%s/one/planes.h5", D);
+    h5file f;
+    ts_err e = {0};
+    float *ref = NULL, *got = NULL;
+    size_t n = 0, m = 0;
+    h5_open_read(&f, p, &e);
+    h5_read_f32(&f, "planes", &ref, &n, NULL, NULL, &e);
+    h5_close(&f);
+    snprintf(p, sizeof p, "%s/mem/samples.h5", D);
+    int ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &got, &m, NULL, NULL, &e);
+    h5_close(&f);
+    double worst = 0;
+    for (size_t s = 0; ok && s < m / n; s++) {
+        double mae = 0;
+        for (size_t i = 0; i < n; i++) mae += fabs((double)got[s * n + i] - ref[i]);
+        worst = fmax(worst, mae / (double)n);
+    }
+    printf("  memorised triplane: mean |sample - data| %.4f (data values up to 0.8)\n", worst);
+    CHECK("sampling from pure noise gives the memorised triplane back (mean abs error < 0.1)", ok && m == 2 * n && worst < 0.1, "error %.4f", worst);
+    free(ref), free(got);
+}
+
+static void test_resume(void) {
+    const char *args = TINY " --param diffusion_steps=50 --param steps=60 --param batch_size=4 --param lr=0.001 --param dropout=0.1 "
+                            "--param checkpoint_every=7";
+    int rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/straight %s --progress none >/dev/null 2>&1", BIN, D, D, args);
+    /* three kills, each after some progress, each resumed */
+    const int at[3] = {10, 30, 45};
+    for (int k = 0; k < 3 && !rc; k++) {
+        rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/killed %s %s --progress lines >%s/k%d.log 2>&1 & pid=$!; "
+                "while kill -0 $pid 2>/dev/null; do s=$(grep -o 'step=[0-9]*' %s/k%d.log 2>/dev/null | tail -1 | cut -d= -f2); "
+                "[ \"${s:-0}\" -ge %d ] && break; sleep 0.01; done; kill -KILL $pid 2>/dev/null; wait $pid 2>/dev/null",
+                BIN, D, D, args, k ? "--resume" : "", D, k, D, k, at[k]);
+        rc = rc == 137 ? 0 : rc;
+    }
+    CHECK("killed with SIGKILL after steps 10, 30 and 45", rc == 0, "rc %d", rc);
+    rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/killed %s --resume --progress none >/dev/null 2>&1", BIN, D, D, args);
+    char a[300], b[300];
+    snprintf(a, sizeof a, "%s/straight/model.h5", D);
+    snprintf(b, sizeof b, "%s/killed/model.h5", D);
+    CHECK("resumed three times: model.h5 (weights and EMA) equals the uninterrupted run's, bit for bit", rc == 0 && same_file(a, b), "rc %d", rc);
+    snprintf(a, sizeof a, "%s/straight/loss.tsv", D);
+    snprintf(b, sizeof b, "%s/killed/loss.tsv", D);
+    CHECK("... and so does the loss history", same_file(a, b), "differ");
+}
+
+static void test_bad(void) {
+    char log[300], *txt = NULL;
+    size_t n = 0;
+    ts_err e = {0};
+    int rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/bad1 " TINY " --param channels=8 --progress none >%s/bad1.log 2>&1", BIN, D, D, D);
+    snprintf(log, sizeof log, "%s/bad1.log", D);
+    fs_read_all(log, 1 << 20, &txt, &n, &e);
+    CHECK("planes of another C: exit 2 naming both shapes, no output", rc == 2 && txt && strstr(txt, "[3, 2, 8, 8]") && strstr(txt, "[3, 8, 8, 8]"),
+          "rc %d: %s", rc, txt ? txt : "");
+    free(txt), txt = NULL;
+    char dir[256];
+    snprintf(dir, sizeof dir, "%s/two", D);
+    make_planes(dir, 4, 2, 8, "chair", "table", 3);
+    rc = sh("%s/trishift-train --in planes=%s/two --out model=%s/bad2 " TINY " --progress none >%s/bad2.log 2>&1", BIN, D, D, D);
+    snprintf(log, sizeof log, "%s/bad2.log", D);
+    fs_read_all(log, 1 << 20, &txt, &n, &e);
+    CHECK("two domains and no domain param: exit 2 naming both", rc == 2 && txt && strstr(txt, "chair") && strstr(txt, "table"), "rc %d: %s", rc,
+          txt ? txt : "");
+    free(txt);
+    snprintf(log, sizeof log, "%s/bad1", D);
+    CHECK("... and no output left", !fs_exists(log), "exists");
+}
+
+int main(void) {
+    TEST_BEGIN();
+    if (!mkdtemp(D)) return 1;
+    if (getenv("BIN")) BIN = getenv("BIN");
+    test_loss_falls();
+    test_memorise();
+    test_resume();
+    test_bad();
+    char cmd[128];
+    snprintf(cmd, sizeof cmd, "rm -rf %s", D);
+    if (th_failed == 0 && system(cmd)) return 1;
+    return TEST_END();
+}
