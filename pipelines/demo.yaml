@@ -36,3 +36,8 @@ steps:
   planes_chairs:
     stage: normalize
     in: {triplanes: triplanes_chairs.triplanes}
+  # the diffusion model of the target domain (armchair -> armless chair)
+  diffusion_armless:
+    stage: train
+    in: {planes: planes_chairs.planes}
+    params: {domain: armless_chair, plane_mode: crossplane, batch_size: 4, steps: 200, checkpoint_every: 50, samples: 2, seed: "${seed}"}
