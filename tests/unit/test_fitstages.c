@@ -23,30 +23,14 @@
 #include "nn/h5.h"
 #include "nn/mlp.h"
 #include "testhelp.h"
+#include "teststage.h"
 #include "testshapes.h"
 
 static char D[64] = "/tmp/ts-fitstages-XXXXXX";
 static const char *BIN = "bin";
 
-static int sh(const char *fmt, ...) {
-    char cmd[8192];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(cmd, sizeof cmd, fmt, ap);
-    va_end(ap);
-    int st = system(cmd);
-    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
 
 
-static int same_file(const char *a, const char *b) {
-    char *x = NULL, *y = NULL;
-    size_t nx = 0, ny = 0;
-    ts_err e = {0};
-    int ok = !fs_read_all(a, 1 << 28, &x, &nx, &e) && !fs_read_all(b, 1 << 28, &y, &ny, &e) && nx == ny && !memcmp(x, y, nx);
-    free(x), free(y);
-    return ok;
-}
 
 static double fits_iou(const char *dir, const char *id) {
     char p[512];

@@ -19,20 +19,12 @@
 #include "geom/meshset.h"
 #include "io/vdb.h"
 #include "testhelp.h"
+#include "teststage.h"
 #include "testshapes.h"
 
 static char D[64] = "/tmp/ts-geomstages-XXXXXX";
 static const char *BIN = "bin";
 
-static int sh(const char *fmt, ...) {
-    char cmd[8192];
-    va_list ap;
-    va_start(ap, fmt);
-    vsnprintf(cmd, sizeof cmd, fmt, ap);
-    va_end(ap);
-    int st = system(cmd);
-    return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
 
 static void put(const char *rel, const mesh *m) {
     char p[512], dir[512];

@@ -12,6 +12,7 @@
 #include "nn/ops.h"
 #include "nn/optim.h"
 #include "nn/triplane.h"
+#include "nn/layers.h"
 #include "testhelp.h"
 
 #define FIX "tests/data/nn/ops.h5"
@@ -219,6 +220,52 @@ static void loss_cases(void) {
     free(p), free(l), free(dp), free(lab), free(g);
 }
 
+/* The cross-plane conv layer (plane channels through the GEMM, aggregated
+ * ones as 1-D convolutions) against building the 3C-channel aggregate and
+ * convolving it, at stride 1 and 2 and an odd size. */
+static void crossconv_case(int stride, int R) {
+    int B = 2, C = 3, O = 5;
+    nn_arena a;
+    arena_init(&a);
+    nn_conv cv;
+    conv_init(&cv, &a, "c", C, O, 3, stride, 1, 0);
+    ts_err e = {0};
+    arena_alloc(&a, &e);
+    ts_rng r;
+    rng_seed(&r, 77 + stride);
+    for (size_t i = 0; i < a.total; i++) a.params[i] = (float)rng_normal(&r) * 0.3f;
+    size_t nx = (size_t)B * 3 * C * R * R;
+    float *x = malloc(nx * sizeof *x);
+    for (size_t i = 0; i < nx; i++) x[i] = (float)rng_normal(&r);
+    t4 xin = {x, 3 * B, C, R, R};
+    t4 y = conv_fwd(&cv, &a, xin);
+    /* reference */
+    float *agg = malloc(nx * 3 * sizeof *agg);
+    crossplane_forward(agg, x, B, C, R);
+    conv_dims d = conv_dims_make(3 * B, 3 * C, R, R, O, 3, stride, 1);
+    float *sc = malloc((conv2d_scratch_size(&d) + 1) * sizeof *sc), *yr = malloc(t4_len(y) * sizeof *yr);
+    conv2d_forward(yr, agg, arena_p(&a, cv.w), arena_p(&a, cv.b), &d, sc);
+    char what[120];
+    snprintf(what, sizeof what, "cross-plane conv stride %d, R %d: forward equals aggregate + conv (maxdiff %.2e)", stride, R, nerr(y.d, yr, t4_len(y)));
+    CHECK(what, nerr(y.d, yr, t4_len(y)) < 1e-5 && y.h == d.Ho, "see maxdiff");
+    float *dy = malloc(t4_len(y) * sizeof *dy);
+    for (size_t i = 0; i < t4_len(y); i++) dy[i] = (float)rng_normal(&r);
+    t4 dyt = y;
+    dyt.d = dy;
+    arena_zero_grad(&a);
+    t4 dx = conv_bwd(&cv, &a, dyt);
+    size_t nw = (size_t)O * 3 * C * 9;
+    float *dagg = calloc(nx * 3, sizeof *dagg), *dxr = calloc(nx, sizeof *dxr), *dwr = calloc(nw, sizeof *dwr), *dbr = calloc((size_t)O, sizeof *dbr);
+    conv2d_backward(dagg, dwr, dbr, dy, agg, arena_p(&a, cv.w), &d, sc);
+    crossplane_backward(dxr, dagg, B, C, R);
+    double ex = nerr(dx.d, dxr, nx), ew = nerr(arena_g(&a, cv.w), dwr, nw), eb = nerr(arena_g(&a, cv.b), dbr, (size_t)O);
+    snprintf(what, sizeof what, "cross-plane conv stride %d, R %d: dx, dw, db equal the reference (maxdiff %.2e %.2e %.2e)", stride, R, ex, ew, eb);
+    CHECK(what, ex < 1e-5 && ew < 1e-5 && eb < 1e-5, "see maxdiff");
+    free(x), free(agg), free(sc), free(yr), free(dy), free(dagg), free(dxr), free(dwr), free(dbr);
+    conv_free(&cv);
+    arena_free(&a);
+}
+
 static void optim_cases(void) {
     const char *names[] = {"adam", "adamw"};
     for (int k = 0; k < 2; k++) {
@@ -309,6 +356,9 @@ int main(void) {
     timestep_cases();
     loss_cases();
     optim_cases();
+    crossconv_case(1, 6);
+    crossconv_case(2, 8);
+    crossconv_case(2, 7);
     h5_close(&F);
 
     /* a fixture that is not there is named */

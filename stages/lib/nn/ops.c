@@ -93,6 +93,10 @@ static void col2im_add(float *img, const float *col, const conv_dims *d) {
 }
 
 void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch) {
+    conv2d_forward_ld(out, in, w, d->C * d->k * d->k, b, d, scratch);
+}
+
+void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch) {
     int K = d->C * d->k * d->k, P = d->Ho * d->Wo;
     nn_forward_flops += 2.0 * d->B * d->O * (double)K * P;
     for (int n = 0; n < d->B; n++) {
@@ -101,7 +105,7 @@ void conv2d_forward(float *out, const float *in, const float *w, const float *b,
         const float *col = img;
         if (!conv_is_pointwise(d)) { im2col(scratch, img, d); col = scratch; }
         /* o[O][P] = w[O][K] . col[K][P] */
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, d->O, P, K, 1.0f, w, K, col, P, 0.0f, o, P);
+        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, d->O, P, K, 1.0f, w, ldw, col, P, 0.0f, o, P);
         if (b)
             for (int c = 0; c < d->O; c++)
                 for (int p = 0; p < P; p++) o[(size_t)c * P + p] += b[c];
@@ -109,6 +113,11 @@ void conv2d_forward(float *out, const float *in, const float *w, const float *b,
 }
 
 void conv2d_backward(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, const conv_dims *d, float *scratch) {
+    conv2d_backward_ld(din, dw, db, dout, in, w, d->C * d->k * d->k, d, scratch);
+}
+
+void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
+                        float *scratch) {
     int K = d->C * d->k * d->k, P = d->Ho * d->Wo;
     int pointwise = conv_is_pointwise(d);
     float *col = scratch, *dcol = scratch ? scratch + (size_t)K * P : NULL;
@@ -125,14 +134,14 @@ void conv2d_backward(float *din, float *dw, float *db, const float *dout, const 
             const float *cm = img;
             if (!pointwise) { im2col(col, img, d); cm = col; }
             /* dw[O][K] += g[O][P] . col^T */
-            cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, d->O, K, P, 1.0f, g, P, cm, P, 1.0f, dw, K);
+            cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, d->O, K, P, 1.0f, g, P, cm, P, 1.0f, dw, ldw);
         }
         if (din) {
             float *di = din + (size_t)n * d->C * d->H * d->W;
             /* dcol[K][P] = w^T . g */
-            if (pointwise) cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, K, P, d->O, 1.0f, w, K, g, P, 1.0f, di, P);
+            if (pointwise) cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, K, P, d->O, 1.0f, w, ldw, g, P, 1.0f, di, P);
             else {
-                cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, K, P, d->O, 1.0f, w, K, g, P, 0.0f, dcol, P);
+                cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, K, P, d->O, 1.0f, w, ldw, g, P, 0.0f, dcol, P);
                 col2im_add(di, dcol, d);
             }
         }
@@ -374,4 +383,93 @@ void cross_entropy_backward(float *dlogits, const float *logits, const int *labe
         for (int k = 0; k < K; k++) z += exp(l[k] - mx);
         for (int k = 0; k < K; k++) d[k] += (float)(scale / N * (exp(l[k] - mx) / z - (k == labels[n])));
     }
+}
+
+/* ------------------------------------------- conv of a broadcast input */
+
+/* bit k set: tap k of the 3 lands inside [0, n) for output index o */
+static unsigned tap_mask(int o, int stride, int pad, int n) {
+    unsigned m = 0;
+    for (int k = 0; k < 3; k++) {
+        int i = o * stride - pad + k;
+        if (i >= 0 && i < n) m |= 1u << k;
+    }
+    return m;
+}
+
+/* A 3x3 conv whose input channel c is constant along one axis: along_rows
+ * (value at (i, j) is v[c][i]) or along columns (v[c][j]). Its output
+ * depends on one index only, plus which taps of the other axis fall
+ * inside the image, so it costs O C 9 R instead of O C 9 R^2.
+ * w: [O][..][3][3] with row stride ldw (the block of these C channels).
+ * y[O][Ho][Wo] += ... */
+void conv3_broadcast_forward(float *y, const float *v, int along_rows, const float *w, int ldw, int C, int R, int O, int stride, int pad, int Ho,
+                             int Wo, float *scratch) {
+    int No = along_rows ? Ho : Wo, Nb = along_rows ? Wo : Ho; /* outputs along v's axis, along the broadcast axis */
+    float *z = scratch; /* [8 masks][O][No] */
+    unsigned seen = 0;
+    for (int q = 0; q < Nb; q++) seen |= 1u << tap_mask(q, stride, pad, R);
+    for (unsigned msk = 0; msk < 8; msk++) {
+        if (!(seen >> msk & 1)) continue;
+        float *zm = z + (size_t)msk * O * No;
+        for (int o = 0; o < O; o++)
+            for (int a = 0; a < No; a++) {
+                double s = 0;
+                for (int c = 0; c < C; c++) {
+                    const float *wc = w + (size_t)o * ldw + (size_t)c * 9;
+                    for (int t = 0; t < 3; t++) {
+                        int i = a * stride - pad + t;
+                        if (i < 0 || i >= R) continue;
+                        float ws = 0; /* the taps of the broadcast axis that land inside */
+                        for (int u = 0; u < 3; u++)
+                            if (msk >> u & 1) ws += along_rows ? wc[t * 3 + u] : wc[u * 3 + t];
+                        s += (double)ws * v[(size_t)c * R + i];
+                    }
+                }
+                zm[(size_t)o * No + a] = (float)s;
+            }
+    }
+    for (int o = 0; o < O; o++)
+        for (int io = 0; io < Ho; io++)
+            for (int jo = 0; jo < Wo; jo++) {
+                unsigned msk = tap_mask(along_rows ? jo : io, stride, pad, R);
+                y[((size_t)o * Ho + io) * Wo + jo] += z[((size_t)msk * O + o) * No + (along_rows ? io : jo)];
+            }
+}
+
+size_t conv3_broadcast_scratch(int O, int R) { return (size_t)8 * O * R + (size_t)3 * O * R; }
+
+void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, int along_rows, const float *w, int C, int R, int O,
+                              int stride, int pad, int Ho, int Wo, float *scratch) {
+    int No = along_rows ? Ho : Wo;
+    /* G[u][o][a]: dy summed over the broadcast-axis outputs whose tap u lands inside */
+    float *G = scratch;
+    memset(G, 0, (size_t)3 * O * No * sizeof *G);
+    for (int o = 0; o < O; o++)
+        for (int io = 0; io < Ho; io++)
+            for (int jo = 0; jo < Wo; jo++) {
+                unsigned msk = tap_mask(along_rows ? jo : io, stride, pad, R);
+                float g = dy[((size_t)o * Ho + io) * Wo + jo];
+                int a = along_rows ? io : jo;
+                for (int u = 0; u < 3; u++)
+                    if (msk >> u & 1) G[((size_t)u * O + o) * No + a] += g;
+            }
+    for (int o = 0; o < O; o++)
+        for (int c = 0; c < C; c++) {
+            const float *wc = w + (size_t)o * ldw + (size_t)c * 9;
+            float *dwc = dw ? dw + (size_t)o * ldw + (size_t)c * 9 : NULL;
+            for (int t = 0; t < 3; t++)
+                for (int u = 0; u < 3; u++) {
+                    int widx = along_rows ? t * 3 + u : u * 3 + t;
+                    double s = 0;
+                    for (int a = 0; a < No; a++) {
+                        int i = a * stride - pad + t;
+                        if (i < 0 || i >= R) continue;
+                        float g = G[((size_t)u * O + o) * No + a];
+                        s += (double)g * v[(size_t)c * R + i];
+                        if (dv) dv[(size_t)c * R + i] += wc[widx] * g;
+                    }
+                    if (dwc) dwc[widx] += (float)s;
+                }
+        }
 }

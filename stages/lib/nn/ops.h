@@ -29,6 +29,20 @@ conv_dims conv_dims_make(int B, int C, int H, int W, int O, int k, int stride, i
 size_t conv2d_scratch_size(const conv_dims *d);
 void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch);
 void conv2d_backward(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, const conv_dims *d, float *scratch);
+/* The same with the weight rows ldw floats apart (a block of input channels of a wider weight). */
+void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch);
+void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
+                        float *scratch);
+
+/* ---- 3x3 conv (padding pad, stride) of C channels of an R x R image that are
+ * constant along one axis: channel c is v[c][i] at (i, j) (along_rows) or
+ * v[c][j]; w: those channels' block of a weight with row stride ldw. Cost
+ * O C 9 R instead of O C 9 R^2 (the cross-plane conv's aggregated channels). */
+size_t conv3_broadcast_scratch(int O, int R);
+void conv3_broadcast_forward(float *y, const float *v, int along_rows, const float *w, int ldw, int C, int R, int O, int stride, int pad, int Ho,
+                             int Wo, float *scratch);
+void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, int along_rows, const float *w, int C, int R, int O,
+                              int stride, int pad, int Ho, int Wo, float *scratch);
 
 /* ---- group norm over in[B][C][S] (S = H*W), G groups, affine gamma/beta[C] */
 /* mean/rstd[B][G] are saved for the backward pass. */

@@ -133,6 +133,50 @@ void crossplane_backward(float *din, const float *dout, int B, int C, int R) {
         }
 }
 
+int crossplane_along_rows(int P, int slot) {
+    int Q = slot == 0 ? (P == 0 ? 1 : 0) : (P == 2 ? 1 : 2), red, rows;
+    cross_axes(P, Q, &red, &rows);
+    return rows;
+}
+
+void crossplane_means(float *m, const float *in, int B, int C, int R) {
+    size_t RR = (size_t)R * R, plane = (size_t)C * RR;
+    for (int b = 0; b < B; b++)
+        for (int P = 0; P < 3; P++)
+            for (int slot = 0; slot < 2; slot++) {
+                int Q = slot == 0 ? (P == 0 ? 1 : 0) : (P == 2 ? 1 : 2), red, rows;
+                cross_axes(P, Q, &red, &rows);
+                const float *q = in + ((size_t)b * 3 + Q) * plane;
+                float *dst = m + (((size_t)b * 3 + P) * 2 + slot) * C * R;
+                for (int c = 0; c < C; c++)
+                    for (int i = 0; i < R; i++) {
+                        double s = 0;
+                        for (int j = 0; j < R; j++) s += red ? q[c * RR + (size_t)i * R + j] : q[c * RR + (size_t)j * R + i];
+                        dst[(size_t)c * R + i] = (float)(s / R);
+                    }
+            }
+}
+
+void crossplane_means_backward(float *din, const float *dm, int B, int C, int R) {
+    size_t RR = (size_t)R * R, plane = (size_t)C * RR;
+    for (int b = 0; b < B; b++)
+        for (int P = 0; P < 3; P++)
+            for (int slot = 0; slot < 2; slot++) {
+                int Q = slot == 0 ? (P == 0 ? 1 : 0) : (P == 2 ? 1 : 2), red, rows;
+                cross_axes(P, Q, &red, &rows);
+                float *q = din + ((size_t)b * 3 + Q) * plane;
+                const float *g = dm + (((size_t)b * 3 + P) * 2 + slot) * C * R;
+                for (int c = 0; c < C; c++)
+                    for (int i = 0; i < R; i++) {
+                        float v = g[(size_t)c * R + i] / (float)R;
+                        for (int j = 0; j < R; j++) {
+                            if (red) q[c * RR + (size_t)i * R + j] += v;
+                            else q[c * RR + (size_t)j * R + i] += v;
+                        }
+                    }
+            }
+}
+
 /* ---------------------------------------------------------------- Fourier */
 
 void fourier_forward(float *out, const float *x, const float *basis, size_t N, int C, int M) {

@@ -24,6 +24,14 @@ void triplane_sample_backward(float *dplanes, const float *dfeat, int C, int R, 
 void crossplane_forward(float *out, const float *in, int B, int C, int R);
 void crossplane_backward(float *din, const float *dout, int B, int C, int R);
 
+/* The same aggregation kept as its vectors: m[B][3][2][C][R], for plane P
+ * and slot s (the other two planes in plane order) the mean along the
+ * averaged axis; crossplane_along_rows(P, s) says whether the vector runs
+ * along P's rows (value at (i, j) is m[i]) or its columns (m[j]). */
+void crossplane_means(float *m, const float *in, int B, int C, int R);
+void crossplane_means_backward(float *din, const float *dm, int B, int C, int R);
+int crossplane_along_rows(int P, int slot);
+
 /* Fourier features: x[N][C], basis[C][M] -> out[N][2M] = [sin 2pi xB, cos 2pi xB]. */
 void fourier_forward(float *out, const float *x, const float *basis, size_t N, int C, int M);
 void fourier_backward(float *dx, const float *dout, const float *x, const float *basis, size_t N, int C, int M);
