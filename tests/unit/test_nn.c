@@ -164,7 +164,12 @@ static void tri_b(opcase *c) { triplane_sample_backward(c->g[0], c->dout, c->dim
 static void cross_f(opcase *c) { crossplane_forward(c->out, c->t[0], c->dims[0], c->dims[1], c->dims[2]); }
 static void cross_b(opcase *c) { crossplane_backward(c->g[0], c->dout, c->dims[0], c->dims[1], c->dims[2]); }
 static void four_f(opcase *c) { fourier_forward(c->out, c->t[0], c->save_a, (size_t)c->dims[0], c->dims[1], c->dims[2]); }
-static void four_b(opcase *c) { fourier_backward(c->g[0], c->dout, c->t[0], c->save_a, (size_t)c->dims[0], c->dims[1], c->dims[2]); }
+static void four_b(opcase *c) {
+    float *o = malloc(c->nout * sizeof *o);
+    fourier_forward(o, c->t[0], c->save_a, (size_t)c->dims[0], c->dims[1], c->dims[2]);
+    fourier_backward(c->g[0], c->dout, o, c->save_a, (size_t)c->dims[0], c->dims[1], c->dims[2]);
+    free(o);
+}
 static void mp_f(opcase *c) { maxpool_points_forward(c->out, (int *)c->save_b, c->t[0], c->dims[0], c->dims[1], c->dims[2]); }
 static void mp_b(opcase *c) { maxpool_points_backward(c->g[0], c->dout, (int *)c->save_b, c->dims[0], c->dims[1], c->dims[2]); }
 

@@ -179,6 +179,6 @@ void decoder_backward(decoder *d, const float *dout, float *dplanes) {
     }
     if (!dplanes) return;
     float *df = buf_zero(&d->dfeat, N * d->C);
-    fourier_backward(df, g, d->feat.d, arena_p(d->a, d->basis), N, d->C, d->M);
+    fourier_backward(df, g, d->four.d, arena_p(d->a, d->basis), N, d->C, d->M);
     triplane_sample_backward(dplanes, df, d->C, d->R, d->pts, N);
 }

@@ -180,24 +180,22 @@ void crossplane_means_backward(float *din, const float *dm, int B, int C, int R)
 /* ---------------------------------------------------------------- Fourier */
 
 void fourier_forward(float *out, const float *x, const float *basis, size_t N, int C, int M) {
-    const double tau = 2 * M_PI;
+    const float tau = (float)(2 * M_PI);
     for (size_t n = 0; n < N; n++)
         for (int j = 0; j < M; j++) {
-            double a = 0;
-            for (int c = 0; c < C; c++) a += (double)x[n * C + c] * basis[(size_t)c * M + j];
-            out[n * 2 * M + j] = (float)sin(tau * a);
-            out[n * 2 * M + M + j] = (float)cos(tau * a);
+            float a = 0;
+            for (int c = 0; c < C; c++) a += x[n * C + c] * basis[(size_t)c * M + j];
+            sincosf(tau * a, &out[n * 2 * M + j], &out[n * 2 * M + M + j]);
         }
 }
 
-void fourier_backward(float *dx, const float *dout, const float *x, const float *basis, size_t N, int C, int M) {
-    const double tau = 2 * M_PI;
+void fourier_backward(float *dx, const float *dout, const float *out, const float *basis, size_t N, int C, int M) {
+    const float tau = (float)(2 * M_PI);
     for (size_t n = 0; n < N; n++)
         for (int j = 0; j < M; j++) {
-            double a = 0;
-            for (int c = 0; c < C; c++) a += (double)x[n * C + c] * basis[(size_t)c * M + j];
-            double ga = tau * (cos(tau * a) * dout[n * 2 * M + j] - sin(tau * a) * dout[n * 2 * M + M + j]);
-            for (int c = 0; c < C; c++) dx[n * C + c] += (float)(ga * basis[(size_t)c * M + j]);
+            /* d sin = cos, d cos = -sin: both are the forward's output */
+            float ga = tau * (out[n * 2 * M + M + j] * dout[n * 2 * M + j] - out[n * 2 * M + j] * dout[n * 2 * M + M + j]);
+            for (int c = 0; c < C; c++) dx[n * C + c] += ga * basis[(size_t)c * M + j];
         }
 }
 

@@ -32,9 +32,10 @@ void crossplane_means(float *m, const float *in, int B, int C, int R);
 void crossplane_means_backward(float *din, const float *dm, int B, int C, int R);
 int crossplane_along_rows(int P, int slot);
 
-/* Fourier features: x[N][C], basis[C][M] -> out[N][2M] = [sin 2pi xB, cos 2pi xB]. */
+/* Fourier features: x[N][C], basis[C][M] -> out[N][2M] = [sin 2pi xB, cos 2pi xB];
+ * the backward takes the forward's output (sin and cos are each other's derivative). */
 void fourier_forward(float *out, const float *x, const float *basis, size_t N, int C, int M);
-void fourier_backward(float *dx, const float *dout, const float *x, const float *basis, size_t N, int C, int M);
+void fourier_backward(float *dx, const float *dout, const float *out, const float *basis, size_t N, int C, int M);
 
 /* Max over points: in[B][C][N] -> out[B][C]; argmax[B][C] for the backward pass. */
 void maxpool_points_forward(float *out, int *argmax, const float *in, int B, int C, int N);
