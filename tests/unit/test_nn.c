@@ -12,7 +12,6 @@
 #include "nn/ops.h"
 #include "nn/optim.h"
 #include "nn/triplane.h"
-#include "nn/layers.h"
 #include "testhelp.h"
 
 #define FIX "tests/data/nn/ops.h5"
@@ -225,50 +224,56 @@ static void loss_cases(void) {
     free(p), free(l), free(dp), free(lab), free(g);
 }
 
-/* The cross-plane conv layer (plane channels through the GEMM, aggregated
- * ones as 1-D convolutions) against building the 3C-channel aggregate and
- * convolving it, at stride 1 and 2 and an odd size. */
+/* The cross-plane conv computed without the 3C-channel aggregate (the
+ * plane's channels through the GEMM conv, the aggregated ones as 1-D
+ * convolutions of their vectors) against aggregate + conv, at stride 1
+ * and 2 and an odd size: forward and every gradient. */
 static void crossconv_case(int stride, int R) {
-    int B = 2, C = 3, O = 5;
-    nn_arena a;
-    arena_init(&a);
-    nn_conv cv;
-    conv_init(&cv, &a, "c", C, O, 3, stride, 1, 0);
-    ts_err e = {0};
-    arena_alloc(&a, &e);
+    int B = 2, C = 3, O = 5, n = 3 * B, ldw = 3 * C * 9;
     ts_rng r;
     rng_seed(&r, 77 + stride);
-    for (size_t i = 0; i < a.total; i++) a.params[i] = (float)rng_normal(&r) * 0.3f;
-    size_t nx = (size_t)B * 3 * C * R * R;
-    float *x = malloc(nx * sizeof *x);
+    size_t nx = (size_t)n * C * R * R, nw = (size_t)O * ldw;
+    float *x = malloc(nx * sizeof *x), *w = malloc(nw * sizeof *w), *b = malloc((size_t)O * sizeof *b);
     for (size_t i = 0; i < nx; i++) x[i] = (float)rng_normal(&r);
-    t4 xin = {x, 3 * B, C, R, R};
-    t4 y = conv_fwd(&cv, &a, xin);
+    for (size_t i = 0; i < nw; i++) w[i] = (float)rng_normal(&r) * 0.3f;
+    for (int i = 0; i < O; i++) b[i] = (float)rng_normal(&r);
     /* reference */
     float *agg = malloc(nx * 3 * sizeof *agg);
     crossplane_forward(agg, x, B, C, R);
-    conv_dims d = conv_dims_make(3 * B, 3 * C, R, R, O, 3, stride, 1);
-    float *sc = malloc((conv2d_scratch_size(&d) + 1) * sizeof *sc), *yr = malloc(t4_len(y) * sizeof *yr);
-    conv2d_forward(yr, agg, arena_p(&a, cv.w), arena_p(&a, cv.b), &d, sc);
-    char what[120];
-    snprintf(what, sizeof what, "cross-plane conv stride %d, R %d: forward equals aggregate + conv (maxdiff %.2e)", stride, R, nerr(y.d, yr, t4_len(y)));
-    CHECK(what, nerr(y.d, yr, t4_len(y)) < 1e-5 && y.h == d.Ho, "see maxdiff");
-    float *dy = malloc(t4_len(y) * sizeof *dy);
-    for (size_t i = 0; i < t4_len(y); i++) dy[i] = (float)rng_normal(&r);
-    t4 dyt = y;
-    dyt.d = dy;
-    arena_zero_grad(&a);
-    t4 dx = conv_bwd(&cv, &a, dyt);
-    size_t nw = (size_t)O * 3 * C * 9;
+    conv_dims d3 = conv_dims_make(n, 3 * C, R, R, O, 3, stride, 1), d1 = conv_dims_make(n, C, R, R, O, 3, stride, 1);
+    size_t ny = (size_t)n * O * d3.Ho * d3.Wo, per = (size_t)O * d3.Ho * d3.Wo;
+    float *sc = malloc((conv2d_scratch_size(&d3) + 1) * sizeof *sc), *yr = malloc(ny * sizeof *yr), *y = malloc(ny * sizeof *y);
+    conv2d_forward(yr, agg, w, b, &d3, sc);
+    /* without the aggregate */
+    float *m = malloc((size_t)n * 2 * C * R * sizeof *m), *bs = malloc(conv3_broadcast_scratch(O, R) * sizeof *bs);
+    conv2d_forward_ld(y, x, w, ldw, b, &d1, sc);
+    crossplane_means(m, x, B, C, R);
+    for (int k = 0; k < n; k++)
+        for (int slot = 0; slot < 2; slot++)
+            conv3_broadcast_forward(y + k * per, m + ((size_t)k * 2 + slot) * C * R, crossplane_along_rows(k % 3, slot), w + (size_t)(1 + slot) * C * 9, ldw,
+                                    C, R, O, stride, 1, d3.Ho, d3.Wo, bs);
+    char what[160];
+    snprintf(what, sizeof what, "cross-plane conv by 1-D convolutions, stride %d, R %d: forward equals aggregate + conv (maxdiff %.2e)", stride, R,
+             nerr(y, yr, ny));
+    CHECK(what, nerr(y, yr, ny) < 1e-5, "see maxdiff");
+    float *dy = malloc(ny * sizeof *dy);
+    for (size_t i = 0; i < ny; i++) dy[i] = (float)rng_normal(&r);
     float *dagg = calloc(nx * 3, sizeof *dagg), *dxr = calloc(nx, sizeof *dxr), *dwr = calloc(nw, sizeof *dwr), *dbr = calloc((size_t)O, sizeof *dbr);
-    conv2d_backward(dagg, dwr, dbr, dy, agg, arena_p(&a, cv.w), &d, sc);
+    conv2d_backward(dagg, dwr, dbr, dy, agg, w, &d3, sc);
     crossplane_backward(dxr, dagg, B, C, R);
-    double ex = nerr(dx.d, dxr, nx), ew = nerr(arena_g(&a, cv.w), dwr, nw), eb = nerr(arena_g(&a, cv.b), dbr, (size_t)O);
-    snprintf(what, sizeof what, "cross-plane conv stride %d, R %d: dx, dw, db equal the reference (maxdiff %.2e %.2e %.2e)", stride, R, ex, ew, eb);
+    float *dx = calloc(nx, sizeof *dx), *dw = calloc(nw, sizeof *dw), *db = calloc((size_t)O, sizeof *db), *dm = calloc((size_t)n * 2 * C * R, sizeof *dm);
+    conv2d_backward_ld(dx, dw, db, dy, x, w, ldw, &d1, sc);
+    for (int k = 0; k < n; k++)
+        for (int slot = 0; slot < 2; slot++)
+            conv3_broadcast_backward(dm + ((size_t)k * 2 + slot) * C * R, dw + (size_t)(1 + slot) * C * 9, ldw, dy + k * per, m + ((size_t)k * 2 + slot) * C * R,
+                                     crossplane_along_rows(k % 3, slot), w + (size_t)(1 + slot) * C * 9, C, R, O, stride, 1, d3.Ho, d3.Wo, bs);
+    crossplane_means_backward(dx, dm, B, C, R);
+    double ex = nerr(dx, dxr, nx), ew = nerr(dw, dwr, nw), eb = nerr(db, dbr, (size_t)O);
+    snprintf(what, sizeof what, "cross-plane conv by 1-D convolutions, stride %d, R %d: dx, dw, db equal the reference (maxdiff %.2e %.2e %.2e)", stride, R,
+             ex, ew, eb);
     CHECK(what, ex < 1e-5 && ew < 1e-5 && eb < 1e-5, "see maxdiff");
-    free(x), free(agg), free(sc), free(yr), free(dy), free(dagg), free(dxr), free(dwr), free(dbr);
-    conv_free(&cv);
-    arena_free(&a);
+    free(x), free(w), free(b), free(agg), free(sc), free(yr), free(y), free(m), free(bs), free(dy), free(dagg), free(dxr), free(dwr), free(dbr);
+    free(dx), free(dw), free(db), free(dm);
 }
 
 static void optim_cases(void) {

@@ -60,50 +60,38 @@ void conv_reset(nn_conv *c, nn_arena *a, ts_rng *r, int zero) {
     arena_init_uniform(a, c->b, (size_t)c->cout, bound, r);
 }
 
-/* The cross-plane conv without building the 3C-channel input: the plane's
- * own C channels through the GEMM conv, the two aggregated blocks (constant
- * along one axis) as 1-D convolutions of their vectors. */
+/* The cross-plane conv builds the 3C-channel aggregate and runs one GEMM
+ * conv on it. (conv3_broadcast_* compute the aggregated channels' share as
+ * 1-D convolutions instead; per image and unvectorised they are slower
+ * today, so this path stays until they run as batched GEMMs.) */
 t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x) {
     c->x = x;
-    const float *w = arena_p(a, c->w);
-    int ldw = (c->cross ? 3 : 1) * c->cin * c->k * c->k;
-    conv_dims d = conv_dims_make(x.n, x.c, x.h, x.w, c->cout, c->k, c->stride, c->pad);
+    t4 in = x;
+    if (c->cross) {
+        in.c = 3 * x.c;
+        in.d = buf_get(&c->agg, t4_len(in));
+        crossplane_forward(in.d, x.d, x.n / 3, x.c, x.h);
+    }
+    conv_dims d = conv_dims_make(in.n, in.c, in.h, in.w, c->cout, c->k, c->stride, c->pad);
     float *scratch = buf_get(&c->scratch, conv2d_scratch_size(&d) + 1);
     t4 y = {NULL, x.n, c->cout, d.Ho, d.Wo};
     y.d = buf_get(&c->out, t4_len(y));
-    conv2d_forward_ld(y.d, x.d, w, ldw, arena_p(a, c->b), &d, scratch);
-    if (c->cross) {
-        int C = x.c, R = x.h;
-        float *m = buf_get(&c->agg, (size_t)x.n * 2 * C * R), *bs = buf_get(&c->bscratch, conv3_broadcast_scratch(c->cout, R));
-        crossplane_means(m, x.d, x.n / 3, C, R);
-        size_t per = (size_t)c->cout * d.Ho * d.Wo;
-        for (int n = 0; n < x.n; n++)
-            for (int slot = 0; slot < 2; slot++)
-                conv3_broadcast_forward(y.d + n * per, m + ((size_t)n * 2 + slot) * C * R, crossplane_along_rows(n % 3, slot), w + (size_t)(1 + slot) * C * 9,
-                                        ldw, C, R, c->cout, c->stride, c->pad, d.Ho, d.Wo, bs);
-    }
+    conv2d_forward(y.d, in.d, arena_p(a, c->w), arena_p(a, c->b), &d, scratch);
     return y;
 }
 
 t4 conv_bwd(nn_conv *c, nn_arena *a, t4 dy) {
-    t4 x = c->x;
-    const float *w = arena_p(a, c->w);
-    float *dw = arena_g(a, c->w);
-    int ldw = (c->cross ? 3 : 1) * c->cin * c->k * c->k;
-    conv_dims d = conv_dims_make(x.n, x.c, x.h, x.w, c->cout, c->k, c->stride, c->pad);
+    t4 x = c->x, in = x;
+    if (c->cross) in.c = 3 * x.c, in.d = c->agg.d;
+    conv_dims d = conv_dims_make(in.n, in.c, in.h, in.w, c->cout, c->k, c->stride, c->pad);
     t4 dx = x;
     dx.d = buf_zero(&c->dx, t4_len(x));
-    conv2d_backward_ld(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, ldw, &d, c->scratch.d);
     if (c->cross) {
-        int C = x.c, R = x.h;
-        float *dm = buf_zero(&c->dagg, (size_t)x.n * 2 * C * R);
-        size_t per = (size_t)c->cout * d.Ho * d.Wo;
-        for (int n = 0; n < x.n; n++)
-            for (int slot = 0; slot < 2; slot++)
-                conv3_broadcast_backward(dm + ((size_t)n * 2 + slot) * C * R, dw + (size_t)(1 + slot) * C * 9, ldw, dy.d + n * per,
-                                         c->agg.d + ((size_t)n * 2 + slot) * C * R, crossplane_along_rows(n % 3, slot), w + (size_t)(1 + slot) * C * 9, C, R,
-                                         c->cout, c->stride, c->pad, d.Ho, d.Wo, c->bscratch.d);
-        crossplane_means_backward(dx.d, dm, x.n / 3, C, R);
+        float *dagg = buf_zero(&c->dagg, t4_len(in));
+        conv2d_backward(dagg, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, c->scratch.d);
+        crossplane_backward(dx.d, dagg, x.n / 3, x.c, x.h);
+    } else {
+        conv2d_backward(dx.d, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, c->scratch.d);
     }
     return dx;
 }
