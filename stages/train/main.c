@@ -62,7 +62,7 @@ static void shuffle(long long *order, size_t n, ts_rng *r) {
 }
 
 static int write_samples(const char *path, const char *planes_path, unet *u, const ddpm *dd, int count, int batch, int C, int R, int cross,
-                         uint64_t seed, ts_err *err) {
+                         uint64_t seed, prog_mode pm, ts_err *err) {
     nn_arena *a = &u->arena;
     /* sample with the EMA weights */
     float *keep = malloc(a->total * sizeof(float));
@@ -74,6 +74,9 @@ static int write_samples(const char *path, const char *planes_path, unet *u, con
     memcpy(a->params, a->ema, a->total * sizeof(float));
     ts_rng r;
     rng_stream(&r, seed, 0x73616d706c6573ull);
+    ts_progress pr;
+    long total = (long)((count + batch - 1) / batch) * dd->T, done = 0;
+    progress_begin(&pr, pm, "train", "sampling_step", total);
     for (int s0 = 0; s0 < count; s0 += batch) {
         int b = count - s0 < batch ? count - s0 : batch;
         size_t n = (size_t)b * per;
@@ -84,9 +87,11 @@ static int write_samples(const char *path, const char *planes_path, unet *u, con
             t4 eps = unet_forward(u, in, tt, NULL);
             ddpm_p_step(dd, t, x, eps.d, nx, n, &r);
             memcpy(x, nx, n * sizeof(float));
+            progress_update(&pr, ++done, "samples");
         }
         memcpy(all + (size_t)s0 * per, x, n * sizeof(float));
     }
+    progress_end(&pr, "samples");
     memcpy(a->params, keep, a->total * sizeof(float));
     /* in the planes layout, with the statistics and decoder of the training set */
     char tmp[PATH_MAX + 48];
@@ -316,7 +321,7 @@ static int run(stage_ctx *S, ts_err *err) {
     int ns = (int)stage_int(S, "samples");
     if (!rc && ns > 0) {
         snprintf(p, sizeof p, "%s/samples.h5", part);
-        rc = write_samples(p, in_path, &u, &dd, ns, (int)B, C, R, cross, (uint64_t)stage_int(S, "seed"), err);
+        rc = write_samples(p, in_path, &u, &dd, ns, (int)B, C, R, cross, (uint64_t)stage_int(S, "seed"), S->progress, err);
     }
     if (!rc) {
         remove(ckpt);

@@ -13,13 +13,14 @@
 typedef float v16f __attribute__((vector_size(64)));
 typedef int32_t v16i __attribute__((vector_size(64)));
 #define LANES 16
-#define ROWS 4 /* query points per pass over b: each load of b serves four */
+#define ROWS 8 /* query points per pass over b: eight independent min chains hide vminps latency */
 
 /* best[r] = lane-wise min over the vectors of b of |b - q[r]|^2. The
  * AVX-512 path uses vminps; the portable one a compare and a blend. */
 __attribute__((target("avx512f"))) static void brute_rows_avx512(const v16f *vx, const v16f *vy, const v16f *vz, size_t nv, const v16f *qx,
                                                                  const v16f *qy, const v16f *qz, v16f *best) {
     __m512 b0 = (__m512)best[0], b1 = (__m512)best[1], b2 = (__m512)best[2], b3 = (__m512)best[3];
+    __m512 b4 = (__m512)best[4], b5 = (__m512)best[5], b6 = (__m512)best[6], b7 = (__m512)best[7];
     for (size_t j = 0; j < nv; j++) {
         v16f x = vx[j], y = vy[j], z = vz[j];
 #define ROW(r, acc)                                                         \
@@ -27,10 +28,11 @@ __attribute__((target("avx512f"))) static void brute_rows_avx512(const v16f *vx,
             v16f dx = x - qx[r], dy = y - qy[r], dz = z - qz[r];            \
             acc = _mm512_min_ps(acc, (__m512)(dx * dx + dy * dy + dz * dz)); \
         }
-        ROW(0, b0) ROW(1, b1) ROW(2, b2) ROW(3, b3)
+        ROW(0, b0) ROW(1, b1) ROW(2, b2) ROW(3, b3) ROW(4, b4) ROW(5, b5) ROW(6, b6) ROW(7, b7)
 #undef ROW
     }
     best[0] = (v16f)b0, best[1] = (v16f)b1, best[2] = (v16f)b2, best[3] = (v16f)b3;
+    best[4] = (v16f)b4, best[5] = (v16f)b5, best[6] = (v16f)b6, best[7] = (v16f)b7;
 }
 
 __attribute__((target_clones("avx2", "default"))) static void brute_rows_generic(const v16f *vx, const v16f *vy, const v16f *vz, size_t nv,
