@@ -29,6 +29,7 @@
 #include "nn/mlp.h"
 #include "nn/ops.h"
 #include "nn/optim.h"
+#include "nn/planeset.h"
 #include "nn/triplane.h"
 
 void openblas_set_num_threads(int);
@@ -374,19 +375,16 @@ static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
 
 /* ------------------------------------------------------------ output */
 
-static int write_triplanes(const char *part, shape *sh, size_t n, const tsv_table *done, const decoder *dec, size_t dec_total, const fit_cfg *c,
-                           ts_err *err) {
+static int write_triplanes(const char *part, shape *sh, size_t n, const decoder *dec, size_t dec_total, const fit_cfg *c, ts_err *err) {
     char path[PATH_MAX + 32], tmp[PATH_MAX + 48];
     snprintf(path, sizeof path, "%s/triplanes.h5", part);
     snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
     h5file f;
     int rc = h5_create(&f, tmp, err);
     if (rc) return rc;
-    size_t dims[5] = {n, 3, (size_t)c->C, (size_t)c->R, (size_t)c->R}, chunk[5] = {1, 3, (size_t)c->C, (size_t)c->R, (size_t)c->R};
-    rc = h5_create_f32(&f, "planes", 5, dims, chunk, err);
-    float *buf = malloc(c->plane_len * sizeof *buf);
-    const char **ids = calloc(n + 1, sizeof *ids), **doms = calloc(n + 1, sizeof *doms), **splits = calloc(n + 1, sizeof *splits);
-    if (!buf || !ids || !doms || !splits) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    rc = planeset_create_planes(&f, n, c->C, c->R, err);
+    char **ids = calloc(n + 1, sizeof *ids), **doms = calloc(n + 1, sizeof *doms), **splits = calloc(n + 1, sizeof *splits);
+    if (!ids || !doms || !splits) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     for (size_t k = 0; k < n && !rc; k++) {
         char pp[PATH_MAX + 300], *data = NULL;
         size_t len = 0;
@@ -397,26 +395,13 @@ static int write_triplanes(const char *part, shape *sh, size_t n, const tsv_tabl
         free(data);
         ids[k] = sh[k].id, doms[k] = sh[k].domain, splits[k] = sh[k].split;
     }
-    if (!rc) rc = h5_write_strings(&f, "ids", ids, n, err);
-    if (!rc) rc = h5_write_strings(&f, "domains", doms, n, err);
-    if (!rc) rc = h5_write_strings(&f, "splits", splits, n, err);
-    for (size_t i = 0; i < dec->a->np && !rc; i++) {
-        const nn_param *q = &dec->a->p[i];
-        if (q->off >= dec_total) continue; /* stage A's planes live in the same arena */
-        char name[200];
-        snprintf(name, sizeof name, "decoder/%s", q->name);
-        rc = h5_write_f32(&f, name, dec->a->params + q->off, q->rank, q->dims, err);
-    }
-    if (!rc) rc = h5_set_attr_f64(&f, "R", c->R, err);
-    if (!rc) rc = h5_set_attr_f64(&f, "C", c->C, err);
-    if (!rc) rc = h5_set_attr_f64(&f, "fourier_features", c->M, err);
-    if (!rc) rc = h5_set_attr_f64(&f, "hidden", c->H, err);
-    if (!rc) rc = h5_set_attr_f64(&f, "bound", TRIPLANE_HALF, err);
-    if (!rc) rc = h5_set_attr(&f, "loss", c->bce ? "bce" : "l2", err);
-    if (!rc) rc = h5_set_attr(&f, "plane_order", "xy,xz,yz", err);
+    planeset meta = {.N = n, .C = c->C, .R = c->R, .ids = ids, .domains = doms, .splits = splits, .M = c->M, .H = c->H, .bound = TRIPLANE_HALF,
+                     .loss = c->bce ? "bce" : "l2"};
+    if (!rc) rc = planeset_write_meta(&f, &meta, err);
+    /* stage A's planes live in the same arena, after the decoder */
+    if (!rc) rc = planeset_write_decoder(&f, dec->a, dec_total, err);
     h5_close(&f);
-    free(buf), free(ids), free(doms), free(splits);
-    (void)done;
+    free(ids), free(doms), free(splits);
     if (!rc) rc = fs_rename_durable(tmp, path, err);
     if (rc) unlink(tmp);
     return rc;
@@ -590,7 +575,7 @@ static int run(stage_ctx *S, ts_err *err) {
         rc = tsv_log_load(donep, &done, err);
     }
     if (!rc) rc = rejects_finish(&rej, n, total_rows, err);
-    if (!rc) rc = write_triplanes(part, sh, n, &done, &dec, dec_total, &c, err);
+    if (!rc) rc = write_triplanes(part, sh, n, &dec, dec_total, &c, err);
     /* fits.tsv in the shapes' order, and the summary */
     if (!rc) {
         char fp[PATH_MAX + 16];

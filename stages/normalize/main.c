@@ -17,7 +17,6 @@
 #include "core/stage.h"
 #include "nn/arena.h"
 #include "nn/h5.h"
-#include "nn/mlp.h"
 #include "nn/planeset.h"
 
 
@@ -146,13 +145,7 @@ static int run(stage_ctx *S, ts_err *err) {
     /* the decoder goes along, so translated planes can be decoded */
     nn_arena da;
     arena_init(&da);
-    decoder dec;
-    memset(&dec, 0, sizeof dec);
-    if (!rc) {
-        decoder_register(&dec, &da, C, R, (int)ps.M, (int)ps.H);
-        rc = arena_alloc(&da, err);
-        if (!rc) rc = arena_load(&da, in_path, "decoder", NULL, err);
-    }
+    if (!rc) rc = planeset_load_decoder(&da, in_path, &ps, err);
     const char *out = stage_out(S, "planes");
     char part[PATH_MAX];
     int resumed;
@@ -163,30 +156,16 @@ static int run(stage_ctx *S, ts_err *err) {
         snprintf(tmpp, sizeof tmpp, "%s.tmp.%ld", path, (long)getpid());
         h5file f;
         if (!(rc = h5_create(&f, tmpp, err))) {
-            size_t dims[5] = {ps.N, 3, (size_t)C, (size_t)R, (size_t)R}, chunk[5] = {1, 3, (size_t)C, (size_t)R, (size_t)R}, dc[1] = {(size_t)C},
-                   dn[1] = {ps.N};
-            rc = h5_create_f32(&f, "planes", 5, dims, chunk, err);
+            size_t dc[1] = {(size_t)C}, dn[1] = {ps.N};
+            rc = planeset_create_planes(&f, ps.N, C, R, err);
             if (!rc && ps.N) rc = h5_write_rows(&f, "planes", 0, ps.N, ps.planes, err);
-            if (!rc) rc = h5_write_strings(&f, "ids", (const char *const *)ps.ids, ps.N, err);
-            if (!rc) rc = h5_write_strings(&f, "domains", (const char *const *)ps.domains, ps.N, err);
-            if (!rc) rc = h5_write_strings(&f, "splits", (const char *const *)ps.splits, ps.N, err);
+            if (!rc) rc = planeset_write_meta(&f, &ps, err);
             if (!rc) rc = h5_write_f32(&f, "stats/mean", fm, 1, dc, err);
             if (!rc) rc = h5_write_f32(&f, "stats/std", fs, 1, dc, err);
             if (!rc) rc = h5_write_f32(&f, "stats/lo", lo, 1, dc, err);
             if (!rc) rc = h5_write_f32(&f, "stats/hi", hi, 1, dc, err);
             if (!rc) rc = h5_write_f32(&f, "smoothed", smoothed, 1, dn, err);
-            for (size_t i = 0; i < da.np && !rc; i++) {
-                char name[200];
-                snprintf(name, sizeof name, "decoder/%s", da.p[i].name);
-                rc = h5_write_f32(&f, name, da.params + da.p[i].off, da.p[i].rank, da.p[i].dims, err);
-            }
-            if (!rc) rc = h5_set_attr_f64(&f, "R", R, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "C", C, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "fourier_features", ps.M, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "hidden", ps.H, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "bound", ps.bound, err);
-            if (!rc) rc = h5_set_attr(&f, "loss", ps.loss, err);
-            if (!rc) rc = h5_set_attr(&f, "plane_order", ps.order, err);
+            if (!rc) rc = planeset_write_decoder(&f, &da, da.total, err);
             if (!rc) rc = h5_set_attr_f64(&f, "k", k, err);
             if (!rc) rc = h5_set_attr_f64(&f, "threshold", thr, err);
             if (!rc) rc = h5_set_attr(&f, "smooth", smooth, err);
@@ -206,7 +185,6 @@ static int run(stage_ctx *S, ts_err *err) {
         printf("normalize: %zu shapes, statistics %s from %zu shapes, %zu values smoothed, in %s\n", ps.N, stats_in ? "reused" : "computed", used,
                total_smoothed, out);
     }
-    decoder_free(&dec);
     arena_free(&da);
     free(mean), free(sd), free(lo), free(hi), free(fm), free(fs), free(smoothed);
     planeset_free(&ps);

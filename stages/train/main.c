@@ -20,7 +20,6 @@
 #include "nn/arena.h"
 #include "nn/diffusion.h"
 #include "nn/h5.h"
-#include "nn/mlp.h"
 #include "nn/ops.h"
 #include "nn/optim.h"
 #include "nn/planeset.h"
@@ -61,9 +60,10 @@ static void shuffle(long long *order, size_t n, ts_rng *r) {
     }
 }
 
-static int write_samples(const char *path, const char *planes_path, unet *u, const ddpm *dd, int count, int batch, int C, int R, int cross,
-                         uint64_t seed, prog_mode pm, ts_err *err) {
+static int write_samples(const char *path, const char *planes_path, const planeset *ps, const char *domain, unet *u, const ddpm *dd, int count,
+                         int batch, int cross, uint64_t seed, prog_mode pm, ts_err *err) {
     nn_arena *a = &u->arena;
+    int C = ps->C, R = ps->R;
     /* sample with the EMA weights */
     float *keep = malloc(a->total * sizeof(float));
     size_t per = 3 * (size_t)C * R * R;
@@ -99,17 +99,22 @@ static int write_samples(const char *path, const char *planes_path, unet *u, con
     h5file f, src;
     int rc = h5_create(&f, tmp, err);
     if (!rc) {
-        size_t dims[5] = {(size_t)count, 3, (size_t)C, (size_t)R, (size_t)R}, chunk[5] = {1, 3, (size_t)C, (size_t)R, (size_t)R};
-        rc = h5_create_f32(&f, "planes", 5, dims, chunk, err);
+        rc = planeset_create_planes(&f, (size_t)count, C, R, err);
         if (!rc) rc = h5_write_rows(&f, "planes", 0, (size_t)count, all, err);
-        char **ids = calloc((size_t)count + 1, sizeof *ids);
-        for (int i = 0; ids && i < count; i++) {
+        char **ids = calloc((size_t)count + 1, sizeof *ids), **doms = calloc((size_t)count + 1, sizeof *doms),
+             **splits = calloc((size_t)count + 1, sizeof *splits);
+        for (int i = 0; ids && doms && splits && i < count; i++) {
             ids[i] = malloc(32);
             if (ids[i]) snprintf(ids[i], 32, "sample-%04d", i);
+            doms[i] = (char *)domain, splits[i] = "sample";
         }
-        if (!rc) rc = h5_write_strings(&f, "ids", (const char *const *)ids, (size_t)count, err);
+        planeset meta = *ps;
+        meta.N = (size_t)count, meta.ids = ids, meta.domains = doms, meta.splits = splits;
+        if (!ids || !doms || !splits) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+        if (!rc) rc = planeset_write_meta(&f, &meta, err);
         h5_free_strings(ids, (size_t)count);
-        /* statistics, decoder and attributes travel from the training planes */
+        free(doms), free(splits);
+        /* statistics and decoder travel from the training planes */
         if (!rc && !(rc = h5_open_read(&src, planes_path, err))) {
             const char *copy[] = {"stats/mean", "stats/std", "stats/lo", "stats/hi"};
             for (int i = 0; i < 4 && !rc; i++) {
@@ -121,31 +126,14 @@ static int write_samples(const char *path, const char *planes_path, unet *u, con
                 if (!rc) rc = h5_write_f32(&f, copy[i], d, rank, dm, err);
                 free(d);
             }
-            decoder dec;
-            nn_arena da;
-            arena_init(&da);
-            double M = 0, H = 0;
-            if (!rc) rc = h5_get_attr_f64(&src, "fourier_features", &M, err);
-            if (!rc) rc = h5_get_attr_f64(&src, "hidden", &H, err);
             int has_decoder = h5_exists(&src, "decoder/fc1.weight");
             h5_close(&src);
             if (!rc && has_decoder) {
-                decoder_register(&dec, &da, C, R, (int)M, (int)H);
-                rc = arena_alloc(&da, err);
-                if (!rc) rc = arena_load(&da, planes_path, "decoder", NULL, err);
-                for (size_t i = 0; i < da.np && !rc; i++) {
-                    char name[200];
-                    snprintf(name, sizeof name, "decoder/%s", da.p[i].name);
-                    rc = h5_write_f32(&f, name, da.params + da.p[i].off, da.p[i].rank, da.p[i].dims, err);
-                }
-                decoder_free(&dec);
+                nn_arena da;
+                rc = planeset_load_decoder(&da, planes_path, ps, err);
+                if (!rc) rc = planeset_write_decoder(&f, &da, da.total, err);
+                arena_free(&da);
             }
-            arena_free(&da);
-            if (!rc) rc = h5_set_attr_f64(&f, "R", R, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "C", C, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "fourier_features", M, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "hidden", H, err);
-            if (!rc) rc = h5_set_attr(&f, "plane_order", "xy,xz,yz", err);
         }
         h5_close(&f);
         if (!rc) rc = fs_rename_durable(tmp, path, err);
@@ -321,7 +309,7 @@ static int run(stage_ctx *S, ts_err *err) {
     int ns = (int)stage_int(S, "samples");
     if (!rc && ns > 0) {
         snprintf(p, sizeof p, "%s/samples.h5", part);
-        rc = write_samples(p, in_path, &u, &dd, ns, (int)B, C, R, cross, (uint64_t)stage_int(S, "seed"), S->progress, err);
+        rc = write_samples(p, in_path, &ps, domain, &u, &dd, ns, (int)B, cross, (uint64_t)stage_int(S, "seed"), S->progress, err);
     }
     if (!rc) {
         remove(ckpt);

@@ -1,9 +1,11 @@
 #include "nn/planeset.h"
 
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "nn/h5.h"
+#include "nn/mlp.h"
 
 void planeset_free(planeset *p) {
     free(p->planes);
@@ -36,3 +38,44 @@ int planeset_read(const char *path, planeset *p, ts_err *err) {
     return rc;
 }
 
+
+int planeset_write_meta(const h5file *f, const planeset *p, ts_err *err) {
+    int rc = h5_write_strings(f, "ids", (const char *const *)p->ids, p->N, err);
+    if (!rc) rc = h5_write_strings(f, "domains", (const char *const *)p->domains, p->N, err);
+    if (!rc) rc = h5_write_strings(f, "splits", (const char *const *)p->splits, p->N, err);
+    if (!rc) rc = h5_set_attr_f64(f, "R", p->R, err);
+    if (!rc) rc = h5_set_attr_f64(f, "C", p->C, err);
+    if (!rc) rc = h5_set_attr_f64(f, "fourier_features", p->M, err);
+    if (!rc) rc = h5_set_attr_f64(f, "hidden", p->H, err);
+    if (!rc) rc = h5_set_attr_f64(f, "bound", p->bound, err);
+    if (!rc) rc = h5_set_attr(f, "loss", p->loss ? p->loss : "l2", err);
+    if (!rc) rc = h5_set_attr(f, "plane_order", p->order ? p->order : "xy,xz,yz", err);
+    return rc;
+}
+
+int planeset_create_planes(const h5file *f, size_t N, int C, int R, ts_err *err) {
+    size_t dims[5] = {N, 3, (size_t)C, (size_t)R, (size_t)R}, chunk[5] = {1, 3, (size_t)C, (size_t)R, (size_t)R};
+    return h5_create_f32(f, "planes", 5, dims, chunk, err);
+}
+
+int planeset_write_decoder(const h5file *f, const nn_arena *a, size_t limit, ts_err *err) {
+    int rc = TS_OK;
+    for (size_t i = 0; i < a->np && !rc; i++) {
+        const nn_param *q = &a->p[i];
+        if (q->off >= limit) continue;
+        char name[200];
+        snprintf(name, sizeof name, "decoder/%s", q->name);
+        rc = h5_write_f32(f, name, a->params + q->off, q->rank, q->dims, err);
+    }
+    return rc;
+}
+
+int planeset_load_decoder(nn_arena *a, const char *path, const planeset *p, ts_err *err) {
+    arena_init(a);
+    decoder d;
+    decoder_register(&d, a, p->C, p->R, (int)p->M, (int)p->H);
+    int rc = arena_alloc(a, err);
+    if (!rc) rc = arena_load(a, path, "decoder", NULL, err);
+    decoder_free(&d);
+    return rc;
+}

@@ -7,6 +7,8 @@
 #include <stddef.h>
 
 #include "core/err.h"
+#include "nn/arena.h"
+#include "nn/h5.h"
 
 typedef struct {
     size_t N;
@@ -21,5 +23,17 @@ typedef struct {
 /* Reads the whole file; a shape or count that does not fit is named. */
 int planeset_read(const char *path, planeset *p, ts_err *err);
 void planeset_free(planeset *p);
+
+/* What every plane file carries besides /planes: /ids, /domains, /splits
+ * (p->N of each) and the attributes R, C, fourier_features, hidden, bound,
+ * loss, plane_order (NULL loss or order: "l2", "xy,xz,yz"). */
+int planeset_write_meta(const h5file *f, const planeset *p, ts_err *err);
+/* /planes [N, 3, C, R, R], one shape per chunk, created empty. */
+int planeset_create_planes(const h5file *f, size_t N, int C, int R, ts_err *err);
+/* The decoder's weights as /decoder/<name>: those of an arena below offset
+ * `limit` (the arena may hold more, like stage A's planes). */
+int planeset_write_decoder(const h5file *f, const nn_arena *a, size_t limit, ts_err *err);
+/* The decoder of a plane file (its size from p) into a fresh arena a. */
+int planeset_load_decoder(nn_arena *a, const char *path, const planeset *p, ts_err *err);
 
 #endif
