@@ -44,27 +44,22 @@ int h5_exists(const h5file *f, const char *name) {
 
 static int read_any(const h5file *f, const char *name, hid_t memtype, size_t elem, void **data, size_t *n, int *rank, size_t *dims,
                     ts_err *err) {
-    if (!h5_exists(f, name)) return ts_fail(err, TS_EINPUT, "%s: no dataset '%s'", f->path, name);
-    hid_t d = H5Dopen2((hid_t)f->h, name, H5P_DEFAULT);
-    if (d < 0) return ts_fail(err, TS_EINPUT, "%s: '%s' is not a dataset", f->path, name);
-    hid_t s = H5Dget_space(d);
-    int r = H5Sget_simple_extent_ndims(s);
-    hsize_t hd[H5T_MAX_RANK];
-    if (r < 0 || r > H5T_MAX_RANK) { H5Sclose(s); H5Dclose(d); return ts_fail(err, TS_EINPUT, "%s: '%s' has rank %d", f->path, name, r); }
-    H5Sget_simple_extent_dims(s, hd, NULL);
+    int r;
+    size_t shape[H5T_MAX_RANK];
+    int rc = h5_shape(f, name, &r, shape, err);
+    if (rc) return rc;
     size_t count = 1;
     for (int i = 0; i < r; i++) {
-        count *= (size_t)hd[i];
-        if (dims) dims[i] = (size_t)hd[i];
+        count *= shape[i];
+        if (dims) dims[i] = shape[i];
     }
+    hid_t d = H5Dopen2((hid_t)f->h, name, H5P_DEFAULT);
     void *buf = malloc((count ? count : 1) * elem);
-    int rc = TS_OK;
     if (!buf) rc = ts_fail(err, TS_EINTERNAL, "out of memory reading %s:%s", f->path, name);
     else if (H5Dread(d, memtype, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf) < 0) {
         free(buf);
         rc = ts_fail(err, TS_EINPUT, "%s: cannot read '%s' as numbers", f->path, name);
     }
-    H5Sclose(s);
     H5Dclose(d);
     if (rc) return rc;
     *data = buf;

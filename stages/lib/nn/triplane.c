@@ -67,11 +67,30 @@ void triplane_sample_backward(float *dplanes, const float *dfeat, int C, int R, 
  * (0 rows, 1 columns) is averaged away, and whether the resulting vector
  * runs along P's rows (1) or columns (0). */
 static void cross_axes(int P, int Q, int *q_reduce, int *along_rows) {
-    int shared = -1;
     for (int a = 0; a < 2; a++)
         for (int b = 0; b < 2; b++)
-            if (PLANE_AXES[P][a] == PLANE_AXES[Q][b]) { shared = PLANE_AXES[P][a]; *along_rows = a == 0; *q_reduce = b == 0 ? 1 : 0; }
-    (void)shared;
+            if (PLANE_AXES[P][a] == PLANE_AXES[Q][b]) *along_rows = a == 0, *q_reduce = b == 0;
+}
+
+/* the plane in slot 0 or 1 of plane P: the other two, in plane order */
+static int other_plane(int P, int slot) { return slot == 0 ? (P == 0 ? 1 : 0) : (P == 2 ? 1 : 2); }
+
+/* m[i] = mean over j of a[i][j] (by_row) or of a[j][i], for an R x R plane */
+static void axis_mean(float *m, const float *a, int R, int by_row) {
+    for (int i = 0; i < R; i++) {
+        double s = 0;
+        for (int j = 0; j < R; j++) s += by_row ? a[(size_t)i * R + j] : a[(size_t)j * R + i];
+        m[i] = (float)(s / R);
+    }
+}
+
+/* a[i][j] = v[i] (by_row) or v[j]; with add, += instead */
+static void axis_spread(float *a, const float *v, int R, int by_row, int add) {
+    for (int i = 0; i < R; i++)
+        for (int j = 0; j < R; j++) {
+            float x = by_row ? v[i] : v[j];
+            a[(size_t)i * R + j] = add ? a[(size_t)i * R + j] + x : x;
+        }
 }
 
 void crossplane_forward(float *out, const float *in, int B, int C, int R) {
@@ -81,23 +100,14 @@ void crossplane_forward(float *out, const float *in, int B, int C, int R) {
         for (int P = 0; P < 3; P++) {
             float *o = out + ((size_t)b * 3 + P) * 3 * plane;
             memcpy(o, in + ((size_t)b * 3 + P) * plane, plane * sizeof *o);
-            int slot = 1;
-            for (int Q = 0; Q < 3; Q++) {
-                if (Q == P) continue;
-                int red, rows;
+            for (int slot = 0; slot < 2; slot++) {
+                int Q = other_plane(P, slot), red, rows;
                 cross_axes(P, Q, &red, &rows);
                 const float *q = in + ((size_t)b * 3 + Q) * plane;
-                float *dst = o + (size_t)slot++ * plane;
+                float *dst = o + (size_t)(slot + 1) * plane;
                 for (int c = 0; c < C; c++) {
-                    const float *qc = q + (size_t)c * RR;
-                    for (int i = 0; i < R; i++) {
-                        double s = 0;
-                        for (int j = 0; j < R; j++) s += red ? qc[(size_t)i * R + j] : qc[(size_t)j * R + i];
-                        m[i] = (float)(s / R);
-                    }
-                    float *dc = dst + (size_t)c * RR;
-                    for (int i = 0; i < R; i++)
-                        for (int j = 0; j < R; j++) dc[(size_t)i * R + j] = rows ? m[i] : m[j];
+                    axis_mean(m, q + (size_t)c * RR, R, red);
+                    axis_spread(dst + (size_t)c * RR, m, R, rows, 0);
                 }
             }
         }
@@ -111,31 +121,22 @@ void crossplane_backward(float *din, const float *dout, int B, int C, int R) {
             const float *g = dout + ((size_t)b * 3 + P) * 3 * plane;
             float *dp = din + ((size_t)b * 3 + P) * plane;
             for (size_t i = 0; i < plane; i++) dp[i] += g[i];
-            int slot = 1;
-            for (int Q = 0; Q < 3; Q++) {
-                if (Q == P) continue;
-                int red, rows;
+            for (int slot = 0; slot < 2; slot++) {
+                int Q = other_plane(P, slot), red, rows;
                 cross_axes(P, Q, &red, &rows);
                 float *dq = din + ((size_t)b * 3 + Q) * plane;
-                const float *gs = g + (size_t)slot++ * plane;
+                const float *gs = g + (size_t)(slot + 1) * plane;
                 for (int c = 0; c < C; c++) {
-                    const float *gc = gs + (size_t)c * RR;
-                    for (int i = 0; i < R; i++) {
-                        double s = 0;
-                        for (int j = 0; j < R; j++) s += rows ? gc[(size_t)i * R + j] : gc[(size_t)j * R + i];
-                        m[i] = (float)(s / R);
-                    }
-                    float *qc = dq + (size_t)c * RR;
-                    for (int i = 0; i < R; i++)
-                        for (int j = 0; j < R; j++) qc[(size_t)i * R + j] += red ? m[i] : m[j];
+                    axis_mean(m, gs + (size_t)c * RR, R, rows);
+                    axis_spread(dq + (size_t)c * RR, m, R, red, 1);
                 }
             }
         }
 }
 
 int crossplane_along_rows(int P, int slot) {
-    int Q = slot == 0 ? (P == 0 ? 1 : 0) : (P == 2 ? 1 : 2), red, rows;
-    cross_axes(P, Q, &red, &rows);
+    int red, rows;
+    cross_axes(P, other_plane(P, slot), &red, &rows);
     return rows;
 }
 
@@ -144,36 +145,28 @@ void crossplane_means(float *m, const float *in, int B, int C, int R) {
     for (int b = 0; b < B; b++)
         for (int P = 0; P < 3; P++)
             for (int slot = 0; slot < 2; slot++) {
-                int Q = slot == 0 ? (P == 0 ? 1 : 0) : (P == 2 ? 1 : 2), red, rows;
+                int Q = other_plane(P, slot), red, rows;
                 cross_axes(P, Q, &red, &rows);
                 const float *q = in + ((size_t)b * 3 + Q) * plane;
                 float *dst = m + (((size_t)b * 3 + P) * 2 + slot) * C * R;
-                for (int c = 0; c < C; c++)
-                    for (int i = 0; i < R; i++) {
-                        double s = 0;
-                        for (int j = 0; j < R; j++) s += red ? q[c * RR + (size_t)i * R + j] : q[c * RR + (size_t)j * R + i];
-                        dst[(size_t)c * R + i] = (float)(s / R);
-                    }
+                for (int c = 0; c < C; c++) axis_mean(dst + (size_t)c * R, q + (size_t)c * RR, R, red);
             }
 }
 
 void crossplane_means_backward(float *din, const float *dm, int B, int C, int R) {
     size_t RR = (size_t)R * R, plane = (size_t)C * RR;
+    float v[R];
     for (int b = 0; b < B; b++)
         for (int P = 0; P < 3; P++)
             for (int slot = 0; slot < 2; slot++) {
-                int Q = slot == 0 ? (P == 0 ? 1 : 0) : (P == 2 ? 1 : 2), red, rows;
+                int Q = other_plane(P, slot), red, rows;
                 cross_axes(P, Q, &red, &rows);
                 float *q = din + ((size_t)b * 3 + Q) * plane;
                 const float *g = dm + (((size_t)b * 3 + P) * 2 + slot) * C * R;
-                for (int c = 0; c < C; c++)
-                    for (int i = 0; i < R; i++) {
-                        float v = g[(size_t)c * R + i] / (float)R;
-                        for (int j = 0; j < R; j++) {
-                            if (red) q[c * RR + (size_t)i * R + j] += v;
-                            else q[c * RR + (size_t)j * R + i] += v;
-                        }
-                    }
+                for (int c = 0; c < C; c++) {
+                    for (int i = 0; i < R; i++) v[i] = g[(size_t)c * R + i] / (float)R;
+                    axis_spread(q + (size_t)c * RR, v, R, red, 1);
+                }
             }
 }
 
