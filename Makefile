@@ -18,7 +18,7 @@ LDFLAGS := $(if $(SAN),$(SANFLAGS))
 LIBS := -lyaml -lm
 
 # Debian packages the build, the tests and the later stages need.
-DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
+DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libdnnl-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3
 
 STAGES := synth import watertight sample fit normalize train
@@ -46,8 +46,8 @@ CORE_LIB := $(BUILD)/libts_core.a
 GEOM_LIB := $(BUILD)/libts_geom.a
 IO_LIB := $(BUILD)/libts_io.a
 NN_LIB := $(BUILD)/libts_nn.a
-# The NN core links OpenBLAS (GEMM) and HDF5 (weights, checkpoints, planes).
-NN_LIBS := $(NN_LIB) -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -lopenblas
+# The NN core links oneDNN and OpenBLAS (GEMM, see nn/gemm.h) and HDF5 (weights, checkpoints, planes).
+NN_LIBS := $(NN_LIB) -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -ldnnl -lgomp -lopenblas
 UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
 BENCH_BINS := $(patsubst tests/bench/%.c,$(BUILD)/bench/%,$(BENCH_SRC))
 STAGE_BINS := $(patsubst %,$(BIN)/trishift-%,$(STAGES))

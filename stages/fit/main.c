@@ -25,6 +25,7 @@
 #include "core/tsv.h"
 #include "io/vdb.h"
 #include "nn/arena.h"
+#include "nn/gemm.h"
 #include "nn/h5.h"
 #include "nn/mlp.h"
 #include "nn/ops.h"
@@ -32,7 +33,6 @@
 #include "nn/planeset.h"
 #include "nn/triplane.h"
 
-void openblas_set_num_threads(int);
 
 #define FITS_HEADER "id\tdomain\tsplit\tstage\tloss\tiou"
 #define PLANE_INIT_STD 0.1
@@ -251,6 +251,7 @@ static int stage_a(stage_ctx *S, const fit_cfg *c, shape *sh, size_t *subset, si
     int rc = arena_alloc(a, err);
     if (rc) { free(off); return rc; }
     decoder_reset(dec, c->seed);
+    nn_set_threads(S->threads); /* stage A's bytes depend on the thread count, as training's do */
     for (size_t k = 0; k < nsub; k++) init_planes(a->params + off[k], &sh[subset[k]], c);
     ts_rng r;
     rng_stream(&r, c->seed, 0x5354414745415ull);
@@ -327,6 +328,7 @@ static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
     stage_b_job *J = ctx;
     const fit_cfg *c = J->c;
     decoder *d = &J->views[thread];
+    nn_set_threads(1); /* the shapes are the parallelism */
     float *p = malloc(c->plane_len * sizeof *p), *g = malloc(c->plane_len * sizeof *g), *m = calloc(c->plane_len, sizeof *m),
           *v = calloc(c->plane_len, sizeof *v);
     batch_buf b = {0};
@@ -557,7 +559,6 @@ static int run(stage_ctx *S, ts_err *err) {
         if (!todo || !views) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
         if (!rc && ntodo) {
             for (int t = 0; t < threads; t++) decoder_view(&views[t], &dec);
-            openblas_set_num_threads(1); /* the shapes are the parallelism */
             ts_progress pr;
             progress_begin(&pr, S->progress, "fit", "shape", (long)ntodo);
             stage_b_job J = {&c, sh, todo, views, part, PTHREAD_MUTEX_INITIALIZER, &pr, 0, 0, {0}};

@@ -19,13 +19,13 @@
 #include "io/plot.h"
 #include "nn/arena.h"
 #include "nn/diffusion.h"
+#include "nn/gemm.h"
 #include "nn/h5.h"
 #include "nn/ops.h"
 #include "nn/optim.h"
 #include "nn/planeset.h"
 #include "nn/unet.h"
 
-void openblas_set_num_threads(int);
 
 static int parse_ints(const char *s, int *out, int cap) {
     int n = 0;
@@ -198,7 +198,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if (rc) { free(data); planeset_free(&ps); return rc; }
     unet_reset(&u, (uint64_t)stage_int(S, "seed"));
     nn_arena *a = &u.arena;
-    openblas_set_num_threads(S->threads < 1 ? 1 : S->threads);
+    nn_set_threads(S->threads);
 
     const char *out = stage_out(S, "model");
     char part[PATH_MAX], ckpt[PATH_MAX + 32];

@@ -8,11 +8,11 @@
 
 #include "core/progress.h"
 #include "core/rng.h"
+#include "nn/gemm.h"
 #include "nn/mlp.h"
 #include "nn/ops.h"
 #include "nn/optim.h"
 
-void openblas_set_num_threads(int);
 
 int main(int argc, char **argv) {
     const char *filter = argc > 1 ? argv[1] : "";
@@ -34,7 +34,7 @@ int main(int argc, char **argv) {
     }
     adam_config ac = adam_defaults(1e-3f);
     for (int threads = 1; threads <= 2; threads++) {
-        openblas_set_num_threads(threads);
+        nn_set_threads(threads);
         double best = 1e30;
         for (int rep = 0; rep < 23; rep++) {
             double t0 = ts_now();

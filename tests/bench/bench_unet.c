@@ -4,9 +4,8 @@
  * concat layout, and the demo-size model in concat and cross-plane modes.
  * PyTorch runs twice: with glibc's default allocator and with the settings
  * that avoid its page-fault storm (its best case). Also reported: achieved
- * GFLOP/s (forward), the OpenBLAS sgemm rate of the same run (the ceiling),
+ * GFLOP/s (forward), the best sgemm rate of the same run (the ceiling),
  * minor page faults per step and peak resident memory. */
-#include <cblas.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -19,7 +18,6 @@
 #include "nn/unet.h"
 #include "bench/benchhelp.h"
 
-void openblas_set_num_threads(int);
 
 typedef struct {
     const char *name;
@@ -87,8 +85,8 @@ int main(int argc, char **argv) {
         size_t nparams = 0;
         for (size_t i = 0; i < u.arena.np; i++) nparams += u.arena.p[i].n;
         for (int threads = 1; threads <= 2; threads++) {
-            openblas_set_num_threads(threads);
-            double ceiling = sgemm_gflops(1024);
+            nn_set_threads(threads);
+            double cb = sgemm_gflops(1024, GEMM_OPENBLAS), cd = sgemm_gflops(1024, GEMM_DNNL), ceiling = cb > cd ? cb : cd;
             unet_forward(&u, x, t, NULL); /* warm-up: buffers reach their size */
             double tf = 1e30, flops = 0;
             for (int rep = 0; rep < b->reps; rep++) {

@@ -1,6 +1,6 @@
 #include "nn/ops.h"
 
-#include <cblas.h>
+#include "nn/gemm.h"
 #include <math.h>
 #include <string.h>
 
@@ -11,7 +11,7 @@ double nn_forward_flops;
 void linear_forward(float *out, const float *in, const float *w, const float *b, int N, int In, int O) {
     /* out[N][O] = in[N][In] . w^T */
     nn_forward_flops += 2.0 * N * O * In;
-    cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, N, O, In, 1.0f, in, In, w, In, 0.0f, out, O);
+    gemm(0, 1, N, O, In, 1.0f, in, In, w, In, 0.0f, out, O);
     if (b)
         for (int n = 0; n < N; n++)
             for (int o = 0; o < O; o++) out[(size_t)n * O + o] += b[o];
@@ -19,8 +19,8 @@ void linear_forward(float *out, const float *in, const float *w, const float *b,
 
 void linear_backward(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int N, int In, int O) {
     /* din[N][In] += dout[N][O] . w[O][In];  dw[O][In] += dout^T . in */
-    if (din) cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, N, In, O, 1.0f, dout, O, w, In, 1.0f, din, In);
-    if (dw) cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, O, In, N, 1.0f, dout, O, in, In, 1.0f, dw, In);
+    if (din) gemm(0, 0, N, In, O, 1.0f, dout, O, w, In, 1.0f, din, In);
+    if (dw) gemm(1, 0, O, In, N, 1.0f, dout, O, in, In, 1.0f, dw, In);
     if (db)
         for (int n = 0; n < N; n++)
             for (int o = 0; o < O; o++) db[o] += dout[(size_t)n * O + o];
@@ -105,7 +105,7 @@ void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, con
         const float *col = img;
         if (!conv_is_pointwise(d)) { im2col(scratch, img, d); col = scratch; }
         /* o[O][P] = w[O][K] . col[K][P] */
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, d->O, P, K, 1.0f, w, ldw, col, P, 0.0f, o, P);
+        gemm(0, 0, d->O, P, K, 1.0f, w, ldw, col, P, 0.0f, o, P);
         if (b)
             for (int c = 0; c < d->O; c++)
                 for (int p = 0; p < P; p++) o[(size_t)c * P + p] += b[c];
@@ -134,14 +134,14 @@ void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, con
             const float *cm = img;
             if (!pointwise) { im2col(col, img, d); cm = col; }
             /* dw[O][K] += g[O][P] . col^T */
-            cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, d->O, K, P, 1.0f, g, P, cm, P, 1.0f, dw, ldw);
+            gemm(0, 1, d->O, K, P, 1.0f, g, P, cm, P, 1.0f, dw, ldw);
         }
         if (din) {
             float *di = din + (size_t)n * d->C * d->H * d->W;
             /* dcol[K][P] = w^T . g */
-            if (pointwise) cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, K, P, d->O, 1.0f, w, ldw, g, P, 1.0f, di, P);
+            if (pointwise) gemm(1, 0, K, P, d->O, 1.0f, w, ldw, g, P, 1.0f, di, P);
             else {
-                cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, K, P, d->O, 1.0f, w, ldw, g, P, 0.0f, dcol, P);
+                gemm(1, 0, K, P, d->O, 1.0f, w, ldw, g, P, 0.0f, dcol, P);
                 col2im_add(di, dcol, d);
             }
         }
@@ -297,7 +297,7 @@ void attention_forward(float *out, float *wsave, const float *qkv, int B, int he
         const float *q = qkv + (size_t)n * 3 * ch * T, *k = q + (size_t)ch * T, *v = k + (size_t)ch * T;
         float *w = wsave + (size_t)n * T * T, *o = out + (size_t)n * ch * T;
         /* w[T][T] = q^T k / sqrt(ch) */
-        cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, T, T, ch, scale, q, T, k, T, 0.0f, w, T);
+        gemm(1, 0, T, T, ch, scale, q, T, k, T, 0.0f, w, T);
         for (int t = 0; t < T; t++) {
             float *r = w + (size_t)t * T, mx = r[0];
             for (int s = 1; s < T; s++) mx = r[s] > mx ? r[s] : mx;
@@ -307,7 +307,7 @@ void attention_forward(float *out, float *wsave, const float *qkv, int B, int he
             for (int s = 0; s < T; s++) r[s] *= inv;
         }
         /* o[ch][T] = v[ch][T] . w^T */
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, ch, T, T, 1.0f, v, T, w, T, 0.0f, o, T);
+        gemm(0, 1, ch, T, T, 1.0f, v, T, w, T, 0.0f, o, T);
     }
 }
 
@@ -319,8 +319,8 @@ void attention_backward(float *dqkv, const float *dout, const float *qkv, const 
         const float *w = wsave + (size_t)n * T * T, *g = dout + (size_t)n * ch * T;
         float *ds = scratch;
         /* dv[ch][T] += g[ch][T] . w[T][T];  dw[T][T] = g^T . v */
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, ch, T, T, 1.0f, g, T, w, T, 1.0f, dv, T);
-        cblas_sgemm(CblasRowMajor, CblasTrans, CblasNoTrans, T, T, ch, 1.0f, g, T, v, T, 0.0f, ds, T);
+        gemm(0, 0, ch, T, T, 1.0f, g, T, w, T, 1.0f, dv, T);
+        gemm(1, 0, T, T, ch, 1.0f, g, T, v, T, 0.0f, ds, T);
         /* through the softmax: ds = w * (dw - sum_s w dw) */
         for (int t = 0; t < T; t++) {
             const float *wr = w + (size_t)t * T;
@@ -330,8 +330,8 @@ void attention_backward(float *dqkv, const float *dout, const float *qkv, const 
             for (int s = 0; s < T; s++) r[s] = wr[s] * (r[s] - (float)dot);
         }
         /* dq[ch][T] += k . ds^T / sqrt(ch);  dk[ch][T] += q . ds / sqrt(ch) */
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, ch, T, T, scale, k, T, ds, T, 1.0f, dq, T);
-        cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasNoTrans, ch, T, T, scale, q, T, ds, T, 1.0f, dk, T);
+        gemm(0, 1, ch, T, T, scale, k, T, ds, T, 1.0f, dq, T);
+        gemm(0, 0, ch, T, T, scale, q, T, ds, T, 1.0f, dk, T);
     }
 }
 
