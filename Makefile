@@ -65,6 +65,10 @@ deps:
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
 	fi
 
+# The NN kernels: vectorised at -O3 (each in ISA variants, core/isa.h) and
+# threaded with OpenMP, the runtime oneDNN's sgemm uses too. -fno-math-errno
+# and -fno-trapping-math let sqrtf and selects vectorise; they change no result.
+$(BUILD)/obj/stages/lib/nn/%.o: CFLAGS += -O3 -fopenmp -fno-math-errno -fno-trapping-math
 $(BUILD)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -c $< -o $@

@@ -8,6 +8,8 @@
 #include <string.h>
 #include <unistd.h>
 
+#include "core/isa.h"
+#include "nn/gemm.h"
 #include "nn/h5.h"
 #include "nn/mlp.h"
 #include "nn/ops.h"
@@ -336,11 +338,73 @@ static void test_resume_bitwise(void) {
     free_batch(&d);
 }
 
+/* the tiny UNet after `steps` training steps (0: one forward and backward);
+ * returns its parameters, or with steps 0 its gradients */
+static float *after_steps(int steps) {
+    unet u;
+    ts_err e = {0};
+    unet_config c = tiny_config(0);
+    if (unet_build(&u, &c, &e)) return NULL;
+    unet_reset(&u, 7);
+    batch b = make_batch(5);
+    if (steps)
+        for (long s = 1; s <= steps; s++) train_step(&u, &b, NULL, s);
+    else {
+        t4 x = {b.x, 3 * b.B, b.C, b.R, b.R};
+        arena_zero_grad(&u.arena);
+        t4 y = unet_forward(&u, x, b.t, NULL);
+        memset(b.dy, 0, t4_len(y) * sizeof(float));
+        mse_backward(b.dy, y.d, b.target, t4_len(y), 1.0f);
+        y.d = b.dy;
+        unet_backward(&u, y);
+    }
+    float *p = malloc(u.arena.total * sizeof *p);
+    if (p) memcpy(p, steps ? u.arena.params : u.arena.grads, u.arena.total * sizeof *p);
+    unet_free(&u);
+    free_batch(&b);
+    return p;
+}
+
+/* The vector paths give the bits of the portable one; another thread count
+ * may round differently (GEMM splits, conv batching), but the gradients
+ * agree. (Not the weights after Adam steps: Adam turns a rounding
+ * difference in a near-zero gradient into a different step.) */
+static void test_paths_agree(void) {
+    unet_config c = tiny_config(0);
+    unet u;
+    ts_err e = {0};
+    unet_build(&u, &c, &e);
+    size_t n = u.arena.total;
+    unet_free(&u);
+    isa_level best = isa_best();
+    nn_set_threads(2);
+    float *a = after_steps(3), *g2 = after_steps(0);
+    isa_force(ISA_PORTABLE);
+    float *b = after_steps(3);
+    isa_force(best);
+    nn_set_threads(1);
+    float *g1 = after_steps(0);
+    nn_set_threads(2);
+    char what[160];
+    snprintf(what, sizeof what, "three training steps: %s kernels give the portable ones' bits", isa_name(best));
+    CHECK(what, a && b && !memcmp(a, b, n * sizeof *a), "differ");
+    double ne = g1 && g2 ? nerr(g1, g2, n) : 1;
+    snprintf(what, sizeof what, "gradients at 1 and 2 threads agree (maxdiff %.2e)", ne);
+    CHECK(what, ne <= MODEL_TOL, "normalized error %.3g", ne);
+    free(a), free(b), free(g1), free(g2);
+}
+
 int main(void) {
     TEST_BEGIN();
-    unet_case("unet_cross", 1, 1, 1, 1, 0);
-    unet_case("unet_concat", 0, 0, 0, 2, 0);
-    unet_case("classifier_cross", 1, 1, 1, 1, 1);
+    for (int threads = 2; threads >= 1; threads--) {
+        nn_set_threads(threads);
+        printf("-- models against PyTorch, %d thread%s\n", threads, threads > 1 ? "s" : "");
+        unet_case("unet_cross", 1, 1, 1, 1, 0);
+        unet_case("unet_concat", 0, 0, 0, 2, 0);
+        unet_case("classifier_cross", 1, 1, 1, 1, 1);
+    }
+    nn_set_threads(2);
+    test_paths_agree();
     pointnet_case();
     decoder_case();
     test_overfit();

@@ -7,7 +7,9 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "core/isa.h"
 #include "core/rng.h"
+#include "nn/gemm.h"
 #include "nn/h5.h"
 #include "nn/ops.h"
 #include "nn/optim.h"
@@ -323,11 +325,8 @@ static void timestep_cases(void) {
     free(t);
 }
 
-int main(void) {
-    TEST_BEGIN();
-    ts_err e = {0};
-    if (h5_open_read(&F, FIX, &e)) { printf("FAIL fixtures: %s\n", e.msg); return 1; }
-
+/* every kernel against its fixture and finite differences */
+static void kernel_cases(void) {
     opcase lin = {.name = "linear", .nt = 3, .tname = {"x", "w", "b"}, .dims = {5, 7, 3}, .fwd = lin_f, .bwd = lin_b};
     run_case(&lin, "linear", 2e-2);
 
@@ -369,6 +368,26 @@ int main(void) {
     crossconv_case(1, 6);
     crossconv_case(2, 8);
     crossconv_case(2, 7);
+}
+
+int main(void) {
+    TEST_BEGIN();
+    ts_err e = {0};
+    if (h5_open_read(&F, FIX, &e)) { printf("FAIL fixtures: %s\n", e.msg); return 1; }
+    /* each vector path and thread count (one thread takes a conv image by
+     * image, two batch the images into one GEMM) */
+    isa_level best = isa_best();
+    const struct {
+        isa_level isa;
+        int threads;
+    } runs[] = {{best, 2}, {best, 1}, {ISA_PORTABLE, 2}};
+    for (size_t k = 0; k < sizeof runs / sizeof *runs; k++) {
+        isa_force(runs[k].isa);
+        nn_set_threads(runs[k].threads);
+        printf("-- kernels: %s, %d thread%s\n", isa_name(isa_current()), runs[k].threads, runs[k].threads > 1 ? "s" : "");
+        kernel_cases();
+    }
+    isa_force(best);
     h5_close(&F);
 
     /* a fixture that is not there is named */

@@ -36,6 +36,13 @@ void buf_free(nn_buf *b) {
     b->cap = 0;
 }
 
+/* Layers run one at a time, so one workspace per thread serves them all. */
+static _Thread_local nn_buf workspace;
+
+float *nn_workspace(size_t n) { return buf_get(&workspace, n + 1); }
+
+void nn_workspace_free(void) { buf_free(&workspace); }
+
 static void name2(char *out, size_t cap, const char *a, const char *b) { snprintf(out, cap, "%s.%s", a, b); }
 
 /* ------------------------------------------------------------------ conv */
@@ -73,7 +80,7 @@ t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x) {
         crossplane_forward(in.d, x.d, x.n / 3, x.c, x.h);
     }
     conv_dims d = conv_dims_make(in.n, in.c, in.h, in.w, c->cout, c->k, c->stride, c->pad);
-    float *scratch = buf_get(&c->scratch, conv2d_scratch_size(&d) + 1);
+    float *scratch = nn_workspace(conv2d_scratch_size(&d));
     t4 y = {NULL, x.n, c->cout, d.Ho, d.Wo};
     y.d = buf_get(&c->out, t4_len(y));
     conv2d_forward(y.d, in.d, arena_p(a, c->w), arena_p(a, c->b), &d, scratch);
@@ -88,16 +95,16 @@ t4 conv_bwd(nn_conv *c, nn_arena *a, t4 dy) {
     dx.d = buf_zero(&c->dx, t4_len(x));
     if (c->cross) {
         float *dagg = buf_zero(&c->dagg, t4_len(in));
-        conv2d_backward(dagg, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, c->scratch.d);
+        conv2d_backward(dagg, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, nn_workspace(conv2d_scratch_size(&d)));
         crossplane_backward(dx.d, dagg, x.n / 3, x.c, x.h);
     } else {
-        conv2d_backward(dx.d, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, c->scratch.d);
+        conv2d_backward(dx.d, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, nn_workspace(conv2d_scratch_size(&d)));
     }
     return dx;
 }
 
 void conv_free(nn_conv *c) {
-    buf_free(&c->agg), buf_free(&c->dagg), buf_free(&c->scratch), buf_free(&c->bscratch), buf_free(&c->out), buf_free(&c->dx);
+    buf_free(&c->agg), buf_free(&c->dagg), buf_free(&c->out), buf_free(&c->dx);
 }
 
 /* ------------------------------------------------------------ group norm */
@@ -444,7 +451,7 @@ t4 attn_bwd(nn_attn *t, nn_arena *a, t4 dy) {
     t4 dat = conv_bwd(&t->proj, a, dy);
     t4 dq = {NULL, x.n, 3 * t->c, x.h, x.w};
     dq.d = buf_zero(&t->dqkv, t4_len(dq));
-    attention_backward(dq.d, dat.d, t->qkv.out.d, t->wsave.d, x.n, t->heads, ch, T, buf_get(&t->scratch, attention_scratch_size(T)));
+    attention_backward(dq.d, dat.d, t->qkv.out.d, t->wsave.d, x.n, t->heads, ch, T, nn_workspace(attention_scratch_size(T)));
     t4 dh = conv_bwd(&t->qkv, a, dq);
     t4 dx = gn_bwd(&t->norm, a, dh);
     t4 out = x;
@@ -455,7 +462,7 @@ t4 attn_bwd(nn_attn *t, nn_arena *a, t4 dy) {
 
 void attn_free(nn_attn *t) {
     gn_free(&t->norm), conv_free(&t->qkv), conv_free(&t->proj);
-    buf_free(&t->att), buf_free(&t->wsave), buf_free(&t->scratch), buf_free(&t->datt), buf_free(&t->dqkv), buf_free(&t->out), buf_free(&t->dx);
+    buf_free(&t->att), buf_free(&t->wsave), buf_free(&t->datt), buf_free(&t->dqkv), buf_free(&t->out), buf_free(&t->dx);
 }
 
 /* ------------------------------------------------------- attention pool */
@@ -532,7 +539,7 @@ t4 attnpool_bwd(nn_attnpool *p, nn_arena *a, const float *dlogits) {
     t4 dat = conv_bwd(&p->proj, a, dpo);
     size_t nq = (size_t)B * 3 * C * T;
     float *dleg = buf_zero(&p->dleg, nq);
-    attention_backward(dleg, dat.d, p->legacy.d, p->wsave.d, B, p->heads, ch, T, buf_get(&p->scratch, attention_scratch_size(T)));
+    attention_backward(dleg, dat.d, p->legacy.d, p->wsave.d, B, p->heads, ch, T, nn_workspace(attention_scratch_size(T)));
     t4 dq = {NULL, B, 3 * C, T, 1};
     dq.d = buf_get(&p->dqkv, nq);
     qkv_to_legacy(dq.d, dleg, B, p->heads, ch, T, 1);
@@ -555,6 +562,6 @@ t4 attnpool_bwd(nn_attnpool *p, nn_arena *a, const float *dlogits) {
 
 void attnpool_free(nn_attnpool *p) {
     conv_free(&p->qkv), conv_free(&p->proj);
-    buf_free(&p->z), buf_free(&p->legacy), buf_free(&p->att), buf_free(&p->wsave), buf_free(&p->scratch), buf_free(&p->dproj);
+    buf_free(&p->z), buf_free(&p->legacy), buf_free(&p->att), buf_free(&p->wsave), buf_free(&p->dproj);
     buf_free(&p->dleg), buf_free(&p->dqkv), buf_free(&p->dz), buf_free(&p->dx), buf_free(&p->logits);
 }

@@ -30,12 +30,17 @@ typedef struct {
 float *buf_get(nn_buf *b, size_t n);
 float *buf_zero(nn_buf *b, size_t n);
 void buf_free(nn_buf *b);
+/* The calling thread's scratch for one kernel call (a conv's columns, an
+ * attention gradient): grown as needed, valid until the next call; no layer
+ * keeps it across calls. */
+float *nn_workspace(size_t n);
+void nn_workspace_free(void);
 
 typedef struct {
     size_t w, b;
     int cin, cout, k, stride, pad, cross, has_bias;
     t4 x;
-    nn_buf agg, dagg, scratch, bscratch, out, dx; /* cross-plane: agg holds the aggregated vectors, dagg their gradient */
+    nn_buf agg, dagg, out, dx; /* cross-plane: agg holds the aggregated vectors, dagg their gradient */
 } nn_conv;
 /* rank3: stored as conv1d weights [out][in][1] (attention's qkv, proj_out) */
 void conv_init(nn_conv *c, nn_arena *a, const char *name, int cin, int cout, int k, int stride, int cross, int rank3);
@@ -112,7 +117,7 @@ typedef struct {
     nn_gn norm;
     nn_conv qkv, proj;
     t4 x;
-    nn_buf att, wsave, scratch, datt, dqkv, out, dx;
+    nn_buf att, wsave, datt, dqkv, out, dx;
 } nn_attn;
 void attn_init(nn_attn *t, nn_arena *a, const char *name, int c, int heads);
 void attn_reset(nn_attn *t, nn_arena *a, ts_rng *r);
@@ -129,7 +134,7 @@ typedef struct {
     size_t pos;
     nn_conv qkv, proj;
     t4 x;
-    nn_buf z, legacy, att, wsave, scratch, dproj, dleg, dqkv, dz, dx, logits;
+    nn_buf z, legacy, att, wsave, dproj, dleg, dqkv, dz, dx, logits;
 } nn_attnpool;
 void attnpool_init(nn_attnpool *p, nn_arena *a, const char *name, int c, int spatial, int head_channels, int out, int planes);
 void attnpool_reset(nn_attnpool *p, nn_arena *a, ts_rng *r);

@@ -1,10 +1,14 @@
 #include "nn/ops.h"
 
 #include "nn/gemm.h"
+#include "nn/vmath.h"
+
 #include <math.h>
+#include <omp.h>
 #include <string.h>
 
 double nn_forward_flops;
+
 
 /* ---------------------------------------------------------------- linear */
 
@@ -35,10 +39,71 @@ conv_dims conv_dims_make(int B, int C, int H, int W, int O, int k, int stride, i
 
 static int conv_is_pointwise(const conv_dims *d) { return d->k == 1 && d->stride == 1 && d->pad == 0; }
 
-size_t conv2d_scratch_size(const conv_dims *d) {
-    if (conv_is_pointwise(d)) return 0;
-    return 2 * (size_t)d->C * d->k * d->k * (size_t)d->Ho * d->Wo; /* im2col and its gradient */
+/* stride 1 and an output the input's size: the input gradient is the same
+ * conv of dy with the kernel flipped and in/out swapped, so the backward
+ * pass needs no scatter (col2im) */
+static int conv_is_same(const conv_dims *d) { return d->stride == 1 && d->Ho == d->H && d->Wo == d->W; }
+
+/* Images per GEMM: as many as keep the column matrix under CONV_COLS_MAX
+ * floats, so small images make one wide GEMM (which threads well) and the
+ * workspace stays bounded for large ones. */
+#define CONV_COLS_MAX ((size_t)1 << 22)
+static int conv_group(const conv_dims *d) {
+    if (omp_get_max_threads() == 1) return 1; /* one thread runs small GEMMs as fast; the copies would cost */
+    size_t kk = (size_t)d->k * d->k, per = (d->C > d->O ? d->C : d->O) * kk * (size_t)d->Ho * d->Wo;
+    size_t nb = per ? CONV_COLS_MAX / per : 1;
+    return nb < 1 ? 1 : nb > (size_t)d->B ? d->B : (int)nb;
 }
+
+/* workspace layout of one group of nb images (NP = nb*P columns):
+ *   col [C*kk][NP]   im2col of x (or x gathered, pointwise)
+ *   aux [max(C,O)*kk][NP]   im2col of dy (same conv) or the columns' gradient
+ *   gath [O][NP]     dy gathered / the output before the scatter
+ *   tmp [max(C,O)][NP]   the input gradient before the scatter; dy transposed
+ *   wt  [C][O*kk]    the flipped kernel (same conv)
+ *   dwt [C*kk][O]    the weight gradient transposed */
+typedef struct {
+    float *col, *aux, *gath, *tmp, *wt, *dwt;
+} conv_ws;
+
+static conv_ws conv_ws_layout(float *ws, const conv_dims *d) {
+    size_t kk = (size_t)d->k * d->k, NP = (size_t)conv_group(d) * d->Ho * d->Wo, mx = d->C > d->O ? d->C : d->O;
+    conv_ws w;
+    w.col = ws;
+    w.aux = w.col + d->C * kk * NP;
+    w.gath = w.aux + mx * kk * NP;
+    w.tmp = w.gath + d->O * NP;
+    w.wt = w.tmp + mx * NP;
+    w.dwt = w.wt + kk * d->C * d->O;
+    return w;
+}
+
+size_t conv2d_scratch_size(const conv_dims *d) {
+    size_t kk = (size_t)d->k * d->k, NP = (size_t)conv_group(d) * d->Ho * d->Wo, mx = d->C > d->O ? d->C : d->O;
+    return (d->C * kk + mx * kk + d->O + mx) * NP + 2 * kk * d->C * d->O;
+}
+
+/* dst[c][r] = src[r][c] for src[R][C] (row strides lds, ldd), in 16 x 16 tiles */
+ISA_INLINE void transpose_body(float *dst, size_t ldd, const float *src, size_t lds, int R, int C) {
+    for (int r0 = 0; r0 < R; r0 += 16)
+        for (int c0 = 0; c0 < C; c0 += 16) {
+            int r1 = NN_MIN(r0 + 16, R), c1 = NN_MIN(c0 + 16, C);
+            for (int c = c0; c < c1; c++)
+                for (int r = r0; r < r1; r++) dst[(size_t)c * ldd + r] = src[(size_t)r * lds + c];
+        }
+}
+ISA_VARIANTS(transpose, (float *dst, size_t ldd, const float *src, size_t lds, int R, int C), (dst, ldd, src, lds, R, C))
+
+/* dst[c][r] += src[r][c] */
+ISA_INLINE void transpose_add_body(float *dst, size_t ldd, const float *src, size_t lds, int R, int C) {
+    for (int r0 = 0; r0 < R; r0 += 16)
+        for (int c0 = 0; c0 < C; c0 += 16) {
+            int r1 = NN_MIN(r0 + 16, R), c1 = NN_MIN(c0 + 16, C);
+            for (int c = c0; c < c1; c++)
+                for (int r = r0; r < r1; r++) dst[(size_t)c * ldd + r] += src[(size_t)r * lds + c];
+        }
+}
+ISA_VARIANTS(transpose_add, (float *dst, size_t ldd, const float *src, size_t lds, int R, int C), (dst, ldd, src, lds, R, C))
 
 /* the output columns [ox0, ox1) whose input column ox*stride - pad + kx is inside the image */
 static void valid_cols(const conv_dims *d, int kx, int *ox0, int *ox1) {
@@ -48,48 +113,128 @@ static void valid_cols(const conv_dims *d, int kx, int *ox0, int *ox1) {
     *ox0 = lo, *ox1 = hi;
 }
 
-/* col[C*k*k][Ho*Wo] of one image; zero where the window leaves the image */
-static void im2col(float *col, const float *img, const conv_dims *d) {
-    size_t P = (size_t)d->Ho * d->Wo;
-    for (int c = 0; c < d->C; c++)
-        for (int ky = 0; ky < d->k; ky++)
-            for (int kx = 0; kx < d->k; kx++) {
-                float *row = col + ((size_t)(c * d->k + ky) * d->k + kx) * P;
-                const float *plane = img + (size_t)c * d->H * d->W;
-                int ox0, ox1, off = kx - d->pad;
-                valid_cols(d, kx, &ox0, &ox1);
-                for (int oy = 0; oy < d->Ho; oy++) {
-                    int iy = oy * d->stride - d->pad + ky;
-                    float *r = row + (size_t)oy * d->Wo;
-                    if (iy < 0 || iy >= d->H || ox0 >= ox1) { memset(r, 0, (size_t)d->Wo * sizeof *r); continue; }
-                    const float *src = plane + (size_t)iy * d->W;
-                    for (int ox = 0; ox < ox0; ox++) r[ox] = 0.0f;
-                    if (d->stride == 1) memcpy(r + ox0, src + ox0 + off, (size_t)(ox1 - ox0) * sizeof *r);
-                    else
-                        for (int ox = ox0; ox < ox1; ox++) r[ox] = src[ox * d->stride + off];
-                    for (int ox = ox1; ox < d->Wo; ox++) r[ox] = 0.0f;
+/* rows of col[C*k*k][ldc] (one image's Ho*Wo values each) for channel c;
+ * zero where the window leaves the image */
+ISA_INLINE void im2col_channel_body(float *col, size_t ldc, const float *plane, const conv_dims *d, int c) {
+    int Wo = d->Wo, st = d->stride;
+    for (int ky = 0; ky < d->k; ky++)
+        for (int kx = 0; kx < d->k; kx++) {
+            float *row = col + ((size_t)(c * d->k + ky) * d->k + kx) * ldc;
+            int ox0, ox1, off = kx - d->pad;
+            valid_cols(d, kx, &ox0, &ox1);
+            for (int oy = 0; oy < d->Ho; oy++) {
+                int iy = oy * st - d->pad + ky;
+                float *r = row + (size_t)oy * Wo;
+                if (iy < 0 || iy >= d->H || ox0 >= ox1) {
+                    for (int ox = 0; ox < Wo; ox++) r[ox] = 0.0f;
+                    continue;
                 }
+                const float *src = plane + (size_t)iy * d->W + off;
+                for (int ox = 0; ox < ox0; ox++) r[ox] = 0.0f;
+                if (st == 1)
+                    for (int ox = ox0; ox < ox1; ox++) r[ox] = src[ox];
+                else
+                    for (int ox = ox0; ox < ox1; ox++) r[ox] = src[ox * st];
+                for (int ox = ox1; ox < Wo; ox++) r[ox] = 0.0f;
             }
+        }
+}
+ISA_VARIANTS(im2col_channel, (float *col, size_t ldc, const float *plane, const conv_dims *d, int c), (col, ldc, plane, d, c))
+
+/* The same for a "same" conv: each of the k*k rows of a channel is the plane
+ * shifted, one block copy, then the rows and columns it wraps into zeroed. */
+static void im2col_same_channel(float *col, size_t ldc, const float *plane, const conv_dims *d, int c) {
+    int H = d->H, W = d->W, k = d->k, pad = d->pad;
+    size_t P = (size_t)H * W;
+    for (int ky = 0; ky < k; ky++)
+        for (int kx = 0; kx < k; kx++) {
+            float *row = col + ((size_t)(c * k + ky) * k + kx) * ldc;
+            int dy = ky - pad, dx = kx - pad;
+            int oy0 = dy < 0 ? -dy : 0, oy1 = dy > 0 ? H - dy : H; /* rows whose source row is inside */
+            if (oy0 >= oy1) { memset(row, 0, P * sizeof *row); continue; }
+            memset(row, 0, (size_t)oy0 * W * sizeof *row);
+            memset(row + (size_t)oy1 * W, 0, (size_t)(H - oy1) * W * sizeof *row);
+            /* row[oy*W + ox] = plane[(oy+dy)*W + ox+dx] for the block; the first or
+             * last few values would read outside the plane and are edge columns */
+            long lo = (long)oy0 * W, hi = (long)oy1 * W, shift = (long)dy * W + dx;
+            long a = lo + shift < 0 ? -shift : lo, b = hi + shift > (long)P ? (long)P - shift : hi;
+            if (b > a) memcpy(row + a, plane + a + shift, (size_t)(b - a) * sizeof *row);
+            for (int oy = oy0; oy < oy1; oy++) {
+                float *r = row + (size_t)oy * W;
+                for (int ox = 0; ox < -dx; ox++) r[ox] = 0.0f;
+                for (int ox = W - dx; ox < W; ox++) r[ox] = 0.0f;
+            }
+        }
 }
 
-/* img += the columns scattered back (the adjoint of im2col) */
-static void col2im_add(float *img, const float *col, const conv_dims *d) {
-    size_t P = (size_t)d->Ho * d->Wo;
-    for (int c = 0; c < d->C; c++)
-        for (int ky = 0; ky < d->k; ky++)
-            for (int kx = 0; kx < d->k; kx++) {
-                const float *row = col + ((size_t)(c * d->k + ky) * d->k + kx) * P;
-                float *plane = img + (size_t)c * d->H * d->W;
-                int ox0, ox1, off = kx - d->pad;
-                valid_cols(d, kx, &ox0, &ox1);
-                for (int oy = 0; oy < d->Ho; oy++) {
-                    int iy = oy * d->stride - d->pad + ky;
-                    if (iy < 0 || iy >= d->H) continue;
-                    const float *r = row + (size_t)oy * d->Wo;
-                    float *dst = plane + (size_t)iy * d->W;
-                    for (int ox = ox0; ox < ox1; ox++) dst[ox * d->stride + off] += r[ox];
-                }
+/* col[C*k*k][ldc]: image j of nb at column j*P */
+static void im2col(float *col, size_t ldc, const float *img, int nb, const conv_dims *d) {
+    int same = conv_is_same(d);
+    size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)nb * d->C * P * d->k * d->k > 4 * NN_GRAIN)
+    for (int j = 0; j < nb; j++)
+        for (int c = 0; c < d->C; c++) {
+            const float *src = img + ((size_t)j * d->C + c) * plane;
+            if (same) im2col_same_channel(col + j * P, ldc, src, d, c);
+            else im2col_channel_isa(col + j * P, ldc, src, d, c);
+        }
+}
+
+/* plane c += its rows of col scattered back (the adjoint of im2col) */
+ISA_INLINE void col2im_channel_body(float *plane, const float *col, size_t ldc, const conv_dims *d, int c) {
+    int st = d->stride;
+    for (int ky = 0; ky < d->k; ky++)
+        for (int kx = 0; kx < d->k; kx++) {
+            const float *row = col + ((size_t)(c * d->k + ky) * d->k + kx) * ldc;
+            int ox0, ox1, off = kx - d->pad;
+            valid_cols(d, kx, &ox0, &ox1);
+            for (int oy = 0; oy < d->Ho; oy++) {
+                int iy = oy * st - d->pad + ky;
+                if (iy < 0 || iy >= d->H) continue;
+                const float *r = row + (size_t)oy * d->Wo;
+                float *dst = plane + (size_t)iy * d->W + off;
+                if (st == 1)
+                    for (int ox = ox0; ox < ox1; ox++) dst[ox] += r[ox];
+                else
+                    for (int ox = ox0; ox < ox1; ox++) dst[ox * st] += r[ox];
             }
+        }
+}
+ISA_VARIANTS(col2im_channel, (float *plane, const float *col, size_t ldc, const conv_dims *d, int c), (plane, col, ldc, d, c))
+
+static void col2im_add(float *img, const float *col, size_t ldc, int nb, const conv_dims *d) {
+    size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)nb * d->C * P * d->k * d->k > 4 * NN_GRAIN)
+    for (int j = 0; j < nb; j++)
+        for (int c = 0; c < d->C; c++) col2im_channel_isa(img + ((size_t)j * d->C + c) * plane, col + j * P, ldc, d, c);
+}
+
+/* m[R][nb*P] <-> nb images [R][P]: gather, scatter (with a bias), scatter-add */
+static void gather_images(float *m, const float *img, int nb, int R, size_t P) {
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)nb * R * P > 4 * NN_GRAIN)
+    for (int j = 0; j < nb; j++)
+        for (int r = 0; r < R; r++) memcpy(m + (size_t)r * nb * P + j * P, img + ((size_t)j * R + r) * P, P * sizeof *m);
+}
+
+ISA_INLINE void row_copy_bias_body(float *dst, const float *src, float b, size_t P) {
+    for (size_t p = 0; p < P; p++) dst[p] = src[p] + b;
+}
+ISA_VARIANTS(row_copy_bias, (float *dst, const float *src, float b, size_t P), (dst, src, b, P))
+
+ISA_INLINE void row_add_body(float *dst, const float *src, size_t P) {
+    for (size_t p = 0; p < P; p++) dst[p] += src[p];
+}
+ISA_VARIANTS(row_add, (float *dst, const float *src, size_t P), (dst, src, P))
+
+static void scatter_images(float *img, const float *m, const float *bias, int add, int nb, int R, size_t P) {
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)nb * R * P > 4 * NN_GRAIN)
+    for (int j = 0; j < nb; j++)
+        for (int r = 0; r < R; r++) {
+            float *dst = img + ((size_t)j * R + r) * P;
+            const float *src = m + (size_t)r * nb * P + j * P;
+            if (add) row_add_isa(dst, src, P);
+            else row_copy_bias_isa(dst, src, bias ? bias[r] : 0.0f, P);
+        }
 }
 
 void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch) {
@@ -97,18 +242,26 @@ void conv2d_forward(float *out, const float *in, const float *w, const float *b,
 }
 
 void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch) {
-    int K = d->C * d->k * d->k, P = d->Ho * d->Wo;
+    int K = d->C * d->k * d->k;
+    size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
     nn_forward_flops += 2.0 * d->B * d->O * (double)K * P;
-    for (int n = 0; n < d->B; n++) {
-        const float *img = in + (size_t)n * d->C * d->H * d->W;
-        float *o = out + (size_t)n * d->O * P;
-        const float *col = img;
-        if (!conv_is_pointwise(d)) { im2col(scratch, img, d); col = scratch; }
-        /* o[O][P] = w[O][K] . col[K][P] */
-        gemm(0, 0, d->O, P, K, 1.0f, w, ldw, col, P, 0.0f, o, P);
-        if (b)
-            for (int c = 0; c < d->O; c++)
-                for (int p = 0; p < P; p++) o[(size_t)c * P + p] += b[c];
+    int pointwise = conv_is_pointwise(d), group = conv_group(d);
+    conv_ws ws = conv_ws_layout(scratch, d);
+    for (int n0 = 0; n0 < d->B; n0 += group) {
+        int nb = NN_MIN(group, d->B - n0);
+        size_t NP = (size_t)nb * P;
+        const float *img = in + (size_t)n0 * d->C * plane, *col = img;
+        if (pointwise && nb > 1) gather_images(ws.col, img, nb, d->C, P), col = ws.col;
+        else if (!pointwise) im2col(ws.col, NP, img, nb, d), col = ws.col;
+        float *o = out + (size_t)n0 * d->O * P;
+        /* o[O][NP] = w[O][K] . col[K][NP] */
+        if (nb == 1) {
+            gemm(0, 0, d->O, (int)P, K, 1.0f, w, ldw, col, (int)P, 0.0f, o, (int)P);
+            if (b) scatter_images(o, o, b, 0, 1, d->O, P);
+        } else {
+            gemm(0, 0, d->O, (int)NP, K, 1.0f, w, ldw, col, (int)NP, 0.0f, ws.gath, (int)NP);
+            scatter_images(o, ws.gath, b, 0, nb, d->O, P);
+        }
     }
 }
 
@@ -118,132 +271,208 @@ void conv2d_backward(float *din, float *dw, float *db, const float *dout, const 
 
 void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
                         float *scratch) {
-    int K = d->C * d->k * d->k, P = d->Ho * d->Wo;
-    int pointwise = conv_is_pointwise(d);
-    float *col = scratch, *dcol = scratch ? scratch + (size_t)K * P : NULL;
-    for (int n = 0; n < d->B; n++) {
-        const float *img = in + (size_t)n * d->C * d->H * d->W;
-        const float *g = dout + (size_t)n * d->O * P;
-        if (db)
-            for (int c = 0; c < d->O; c++) {
-                float s = 0;
-                for (int p = 0; p < P; p++) s += g[(size_t)c * P + p];
-                db[c] += s;
-            }
+    int K = d->C * d->k * d->k, kk = d->k * d->k;
+    size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
+    int pointwise = conv_is_pointwise(d), same = !pointwise && conv_is_same(d), group = conv_group(d);
+    conv_ws ws = conv_ws_layout(scratch, d);
+    conv_dims dd = conv_dims_make(1, d->O, d->H, d->W, d->C, d->k, 1, d->pad); /* the flipped conv over dy */
+    if (din && same)
+        for (int c = 0; c < d->C; c++)
+            for (int o = 0; o < d->O; o++)
+                for (int t = 0; t < kk; t++) ws.wt[((size_t)c * d->O + o) * kk + t] = w[(size_t)o * ldw + (size_t)c * kk + (kk - 1 - t)];
+    if (db)
+        for (int c = 0; c < d->O; c++) {
+            double s = 0;
+            for (int n = 0; n < d->B; n++) s += vsum(dout + ((size_t)n * d->O + c) * P, P);
+            db[c] += (float)s;
+        }
+    for (int n0 = 0; n0 < d->B; n0 += group) {
+        int nb = NN_MIN(group, d->B - n0);
+        int NP = (int)(nb * P);
+        const float *img = in + (size_t)n0 * d->C * plane, *g = dout + (size_t)n0 * d->O * P;
+        float *di = din ? din + (size_t)n0 * d->C * plane : NULL;
+        if (nb > 1) gather_images(ws.gath, g, nb, d->O, P), g = ws.gath; /* g[O][NP] */
         if (dw) {
             const float *cm = img;
-            if (!pointwise) { im2col(col, img, d); cm = col; }
-            /* dw[O][K] += g[O][P] . col^T */
-            gemm(0, 1, d->O, K, P, 1.0f, g, P, cm, P, 1.0f, dw, ldw);
+            if (pointwise && nb > 1) gather_images(ws.col, img, nb, d->C, P), cm = ws.col;
+            else if (!pointwise) im2col(ws.col, NP, img, nb, d), cm = ws.col;
+            /* dw[O][K] += g[O][NP] . col^T, as dwt[K][O] = col[K][NP] . g^T[NP][O]:
+             * oneDNN's sgemm runs the plain-layout product 1.3-2.5x faster */
+            transpose_isa(ws.tmp, (size_t)d->O, g, (size_t)NP, d->O, NP);
+            gemm(0, 0, K, d->O, NP, 1.0f, cm, NP, ws.tmp, d->O, n0 ? 1.0f : 0.0f, ws.dwt, d->O);
         }
-        if (din) {
-            float *di = din + (size_t)n * d->C * d->H * d->W;
-            /* dcol[K][P] = w^T . g */
-            if (pointwise) gemm(1, 0, K, P, d->O, 1.0f, w, ldw, g, P, 1.0f, di, P);
-            else {
-                gemm(1, 0, K, P, d->O, 1.0f, w, ldw, g, P, 0.0f, dcol, P);
-                col2im_add(di, dcol, d);
-            }
+        if (!din) continue;
+        /* the input gradient as [C][NP]: straight into din for one image, else via tmp */
+        float *dst = nb == 1 ? di : ws.tmp;
+        float beta = nb == 1 ? 1.0f : 0.0f;
+        if (pointwise) {
+            gemm(1, 0, d->C, NP, d->O, 1.0f, w, ldw, g, NP, beta, dst, NP);
+        } else if (same) {
+            /* dst[C][NP] = wt[C][O*kk] . im2col(dy)[O*kk][NP] */
+            im2col(ws.aux, NP, dout + (size_t)n0 * d->O * P, nb, &dd);
+            gemm(0, 0, d->C, NP, d->O * kk, 1.0f, ws.wt, d->O * kk, ws.aux, NP, beta, dst, NP);
+        } else {
+            /* aux[K][NP] = w^T . g, scattered back */
+            gemm(1, 0, K, NP, d->O, 1.0f, w, ldw, g, NP, 0.0f, ws.aux, NP);
+            col2im_add(di, ws.aux, NP, nb, d);
+            continue;
         }
+        if (nb > 1) scatter_images(di, ws.tmp, NULL, 1, nb, d->C, P);
     }
+    if (dw) transpose_add_isa(dw, (size_t)ldw, ws.dwt, (size_t)d->O, K, d->O);
 }
 
 /* ------------------------------------------------------------ group norm */
 
+/* one (image, group): statistics over its cg channels of S values, then the
+ * normalised, affine output */
+ISA_INLINE void gn_fwd_group_body(float *y, float *mean, float *rstd, const float *x, const float *gamma, const float *beta, int cg, int S,
+                                  float eps) {
+    size_t m = (size_t)cg * S;
+    double mu = vsum(x, m) / (double)m;
+    float muf = (float)mu, acc[VLANES] = {0};
+    size_t i = 0;
+    for (; i + VLANES <= m; i += VLANES)
+        for (int l = 0; l < VLANES; l++) {
+            float e = x[i + l] - muf;
+            acc[l] += e * e;
+        }
+    double s2 = 0;
+    for (; i < m; i++) s2 += (double)(x[i] - muf) * (x[i] - muf);
+    for (int l = 0; l < VLANES; l++) s2 += acc[l];
+    float r = (float)(1.0 / sqrt(s2 / (double)m + eps)); /* biased variance, as PyTorch */
+    *mean = muf, *rstd = r;
+    for (int c = 0; c < cg; c++) {
+        float sc = r * (gamma ? gamma[c] : 1.0f), sh = (beta ? beta[c] : 0.0f) - muf * sc;
+        const float *xc = x + (size_t)c * S;
+        float *yc = y + (size_t)c * S;
+        for (int k = 0; k < S; k++) yc[k] = xc[k] * sc + sh;
+    }
+}
+ISA_VARIANTS(gn_fwd_group,
+             (float *y, float *mean, float *rstd, const float *x, const float *gamma, const float *beta, int cg, int S, float eps),
+             (y, mean, rstd, x, gamma, beta, cg, S, eps))
+
 void groupnorm_forward(float *out, float *mean, float *rstd, const float *in, const float *gamma, const float *beta, int B, int C, int S, int G,
                        float eps) {
     int cg = C / G;
-    size_t m = (size_t)cg * S;
-    for (int b = 0; b < B; b++)
-        for (int g = 0; g < G; g++) {
-            const float *x = in + ((size_t)b * C + (size_t)g * cg) * S;
-            float *y = out + ((size_t)b * C + (size_t)g * cg) * S;
-            double s = 0, s2 = 0;
-            for (size_t i = 0; i < m; i++) s += x[i];
-            double mu = s / (double)m;
-            for (size_t i = 0; i < m; i++) { double e = x[i] - mu; s2 += e * e; }
-            double r = 1.0 / sqrt(s2 / (double)m + eps); /* biased variance, as PyTorch */
-            mean[b * G + g] = (float)mu;
-            rstd[b * G + g] = (float)r;
-            for (int c = 0; c < cg; c++) {
-                int ch = g * cg + c;
-                float ga = gamma ? gamma[ch] : 1.0f, be = beta ? beta[ch] : 0.0f;
-                for (int i = 0; i < S; i++) {
-                    size_t k = (size_t)c * S + i;
-                    y[k] = (float)((x[k] - mu) * r) * ga + be;
-                }
-            }
-        }
+#pragma omp parallel for schedule(static) if ((size_t)B * C * S > 2 * NN_GRAIN)
+    for (int bg = 0; bg < B * G; bg++) {
+        int b = bg / G, g = bg % G;
+        size_t base = ((size_t)b * C + (size_t)g * cg) * S;
+        gn_fwd_group_isa(out + base, mean + bg, rstd + bg, in + base, gamma ? gamma + g * cg : NULL, beta ? beta + g * cg : NULL, cg, S, eps);
+    }
 }
+
+/* one channel of one image: sums of dy and dy * xhat */
+ISA_INLINE void gn_bwd_sums_body(double *sg, double *sgx, const float *x, const float *dy, float mu, float r, int S) {
+    float a1[VLANES] = {0}, a2[VLANES] = {0};
+    int i = 0;
+    for (; i + VLANES <= S; i += VLANES)
+        for (int l = 0; l < VLANES; l++) {
+            float xh = (x[i + l] - mu) * r;
+            a1[l] += dy[i + l];
+            a2[l] += dy[i + l] * xh;
+        }
+    double s1 = 0, s2 = 0;
+    for (; i < S; i++) s1 += dy[i], s2 += (double)dy[i] * ((x[i] - mu) * r);
+    for (int l = 0; l < VLANES; l++) s1 += a1[l], s2 += a2[l];
+    *sg = s1, *sgx = s2;
+}
+ISA_VARIANTS(gn_bwd_sums, (double *sg, double *sgx, const float *x, const float *dy, float mu, float r, int S), (sg, sgx, x, dy, mu, r, S))
+
+ISA_INLINE void gn_bwd_din_body(float *din, const float *x, const float *dy, float mu, float r, float ga, float a, float bb, int S) {
+    float rg = r * ga, ra = r * a, rb = r * bb;
+    for (int i = 0; i < S; i++) din[i] += rg * dy[i] - ra - ((x[i] - mu) * r) * rb;
+}
+ISA_VARIANTS(gn_bwd_din, (float *din, const float *x, const float *dy, float mu, float r, float ga, float a, float bb, int S),
+             (din, x, dy, mu, r, ga, a, bb, S))
 
 void groupnorm_backward(float *din, float *dgamma, float *dbeta, const float *dout, const float *in, const float *mean, const float *rstd,
                         const float *gamma, int B, int C, int S, int G) {
     int cg = C / G;
     size_t m = (size_t)cg * S;
-    for (int b = 0; b < B; b++)
-        for (int g = 0; g < G; g++) {
+    /* over groups, images in order inside: a channel's dgamma/dbeta sum is one thread's */
+#pragma omp parallel for schedule(static) if ((size_t)B * C * S > 2 * NN_GRAIN)
+    for (int g = 0; g < G; g++)
+        for (int b = 0; b < B; b++) {
             size_t base = ((size_t)b * C + (size_t)g * cg) * S;
             const float *x = in + base, *dy = dout + base;
-            double mu = mean[b * G + g], r = rstd[b * G + g];
+            float mu = mean[b * G + g], r = rstd[b * G + g];
             double sum_dxh = 0, sum_dxh_xh = 0;
             for (int c = 0; c < cg; c++) {
                 int ch = g * cg + c;
-                double ga = gamma ? gamma[ch] : 1.0, sg = 0, sgx = 0;
-                for (int i = 0; i < S; i++) {
-                    size_t k = (size_t)c * S + i;
-                    double xh = (x[k] - mu) * r;
-                    sg += dy[k];
-                    sgx += dy[k] * xh;
-                }
+                double ga = gamma ? gamma[ch] : 1.0, sg, sgx;
+                gn_bwd_sums_isa(&sg, &sgx, x + (size_t)c * S, dy + (size_t)c * S, mu, r, S);
                 if (dbeta) dbeta[ch] += (float)sg;
                 if (dgamma) dgamma[ch] += (float)sgx;
                 sum_dxh += ga * sg;
                 sum_dxh_xh += ga * sgx;
             }
             if (!din) continue;
-            double a = sum_dxh / (double)m, bb = sum_dxh_xh / (double)m;
-            for (int c = 0; c < cg; c++) {
-                int ch = g * cg + c;
-                double ga = gamma ? gamma[ch] : 1.0;
-                for (int i = 0; i < S; i++) {
-                    size_t k = (size_t)c * S + i;
-                    double xh = (x[k] - mu) * r;
-                    din[base + k] += (float)(r * (ga * dy[k] - a - xh * bb));
-                }
-            }
+            float a = (float)(sum_dxh / (double)m), bb = (float)(sum_dxh_xh / (double)m);
+            for (int c = 0; c < cg; c++)
+                gn_bwd_din_isa(din + base + (size_t)c * S, x + (size_t)c * S, dy + (size_t)c * S, mu, r, gamma ? gamma[g * cg + c] : 1.0f, a, bb,
+                               S);
         }
 }
 
 /* ----------------------------------------------------------- activations */
 
-void silu_forward(float *out, const float *in, size_t n) {
-    for (size_t i = 0; i < n; i++) out[i] = in[i] / (1.0f + expf(-in[i]));
+ISA_INLINE void silu_fwd_body(float *out, const float *in, size_t n) {
+    for (size_t i = 0; i < n; i++) out[i] = in[i] * vsigmoidf(in[i]);
 }
+ISA_VARIANTS(silu_fwd, (float *out, const float *in, size_t n), (out, in, n))
 
-void silu_backward(float *din, const float *dout, const float *in, size_t n) {
+ISA_INLINE void silu_bwd_body(float *din, const float *dout, const float *in, size_t n) {
     for (size_t i = 0; i < n; i++) {
-        float s = 1.0f / (1.0f + expf(-in[i]));
+        float s = vsigmoidf(in[i]);
         din[i] += dout[i] * s * (1.0f + in[i] * (1.0f - s));
     }
 }
+ISA_VARIANTS(silu_bwd, (float *din, const float *dout, const float *in, size_t n), (din, dout, in, n))
+
+ISA_INLINE void relu_fwd_body(float *out, const float *in, size_t n) {
+    for (size_t i = 0; i < n; i++) out[i] = in[i] > 0 ? in[i] : 0.0f;
+}
+ISA_VARIANTS(relu_fwd, (float *out, const float *in, size_t n), (out, in, n))
+
+ISA_INLINE void relu_bwd_body(float *din, const float *dout, const float *in, size_t n) {
+    for (size_t i = 0; i < n; i++) din[i] += in[i] > 0 ? dout[i] : 0.0f;
+}
+ISA_VARIANTS(relu_bwd, (float *din, const float *dout, const float *in, size_t n), (din, dout, in, n))
+
+void silu_forward(float *out, const float *in, size_t n) {
+#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
+    for (size_t lo = 0; lo < n; lo += NN_GRAIN) silu_fwd_isa(out + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
+}
+
+void silu_backward(float *din, const float *dout, const float *in, size_t n) {
+#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
+    for (size_t lo = 0; lo < n; lo += NN_GRAIN) silu_bwd_isa(din + lo, dout + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
+}
 
 void relu_forward(float *out, const float *in, size_t n) {
-    for (size_t i = 0; i < n; i++) out[i] = in[i] > 0 ? in[i] : 0.0f;
+#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
+    for (size_t lo = 0; lo < n; lo += NN_GRAIN) relu_fwd_isa(out + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
 }
 
 void relu_backward(float *din, const float *dout, const float *in, size_t n) {
-    for (size_t i = 0; i < n; i++) din[i] += in[i] > 0 ? dout[i] : 0.0f;
+#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
+    for (size_t lo = 0; lo < n; lo += NN_GRAIN) relu_bwd_isa(din + lo, dout + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
 }
 
 /* ------------------------------------------------------------ resampling */
 
 void upsample2x_forward(float *out, const float *in, int BC, int H, int W) {
+#pragma omp parallel for schedule(static) if ((size_t)BC * H * W > NN_GRAIN)
     for (size_t p = 0; p < (size_t)BC; p++)
         for (int y = 0; y < 2 * H; y++)
             for (int x = 0; x < 2 * W; x++) out[(p * 2 * H + y) * 2 * W + x] = in[(p * H + y / 2) * W + x / 2];
 }
 
 void upsample2x_backward(float *din, const float *dout, int BC, int H, int W) {
+#pragma omp parallel for schedule(static) if ((size_t)BC * H * W > NN_GRAIN)
     for (size_t p = 0; p < (size_t)BC; p++)
         for (int y = 0; y < 2 * H; y++)
             for (int x = 0; x < 2 * W; x++) din[(p * H + y / 2) * W + x / 2] += dout[(p * 2 * H + y) * 2 * W + x];
@@ -251,6 +480,7 @@ void upsample2x_backward(float *din, const float *dout, int BC, int H, int W) {
 
 void avgpool2x_forward(float *out, const float *in, int BC, int H, int W) {
     int h = H / 2, w = W / 2;
+#pragma omp parallel for schedule(static) if ((size_t)BC * H * W > NN_GRAIN)
     for (size_t p = 0; p < (size_t)BC; p++)
         for (int y = 0; y < h; y++)
             for (int x = 0; x < w; x++) {
@@ -261,6 +491,7 @@ void avgpool2x_forward(float *out, const float *in, int BC, int H, int W) {
 
 void avgpool2x_backward(float *din, const float *dout, int BC, int H, int W) {
     int h = H / 2, w = W / 2;
+#pragma omp parallel for schedule(static) if ((size_t)BC * H * W > NN_GRAIN)
     for (size_t p = 0; p < (size_t)BC; p++)
         for (int y = 0; y < h; y++)
             for (int x = 0; x < w; x++) {
@@ -288,24 +519,49 @@ void timestep_embedding(float *out, const float *t, int N, int dim, float max_pe
 
 /* -------------------------------------------------------------- attention */
 
-size_t attention_scratch_size(int T) { return (size_t)T * T; }
+/* per thread: the gradient of one head's attention weights */
+size_t attention_scratch_size(int T) { return (size_t)T * T * omp_get_max_threads(); }
 
+/* rows of w[T][T] in place: softmax */
+ISA_INLINE void softmax_rows_body(float *w, int rows, int T) {
+    for (int t = 0; t < rows; t++) {
+        float *r = w + (size_t)t * T, mx = r[0];
+        for (int s = 1; s < T; s++) mx = r[s] > mx ? r[s] : mx;
+        for (int s = 0; s < T; s++) r[s] = vexpf(r[s] - mx);
+        float inv = (float)(1.0 / vsum(r, (size_t)T));
+        for (int s = 0; s < T; s++) r[s] *= inv;
+    }
+}
+ISA_VARIANTS(softmax_rows, (float *w, int rows, int T), (w, rows, T))
+
+/* ds = w * (ds - rowsum(w * ds)): the softmax's backward, in place */
+ISA_INLINE void softmax_rows_bwd_body(float *ds, const float *w, int rows, int T) {
+    for (int t = 0; t < rows; t++) {
+        const float *wr = w + (size_t)t * T;
+        float *r = ds + (size_t)t * T, acc[VLANES] = {0};
+        int s = 0;
+        for (; s + VLANES <= T; s += VLANES)
+            for (int l = 0; l < VLANES; l++) acc[l] += wr[s + l] * r[s + l];
+        double dot = 0;
+        for (; s < T; s++) dot += (double)wr[s] * r[s];
+        for (int l = 0; l < VLANES; l++) dot += acc[l];
+        float d = (float)dot;
+        for (s = 0; s < T; s++) r[s] = wr[s] * (r[s] - d);
+    }
+}
+ISA_VARIANTS(softmax_rows_bwd, (float *ds, const float *w, int rows, int T), (ds, w, rows, T))
+
+/* Heads go over the threads, each head's GEMMs on its one thread. */
 void attention_forward(float *out, float *wsave, const float *qkv, int B, int heads, int ch, int T) {
     float scale = 1.0f / sqrtf((float)ch);
     nn_forward_flops += 4.0 * B * heads * (double)ch * T * T;
+#pragma omp parallel for schedule(static) if (B * heads > 1 && (size_t)T * T * ch > NN_GRAIN)
     for (int n = 0; n < B * heads; n++) {
         const float *q = qkv + (size_t)n * 3 * ch * T, *k = q + (size_t)ch * T, *v = k + (size_t)ch * T;
         float *w = wsave + (size_t)n * T * T, *o = out + (size_t)n * ch * T;
         /* w[T][T] = q^T k / sqrt(ch) */
         gemm(1, 0, T, T, ch, scale, q, T, k, T, 0.0f, w, T);
-        for (int t = 0; t < T; t++) {
-            float *r = w + (size_t)t * T, mx = r[0];
-            for (int s = 1; s < T; s++) mx = r[s] > mx ? r[s] : mx;
-            double sum = 0;
-            for (int s = 0; s < T; s++) { r[s] = expf(r[s] - mx); sum += r[s]; }
-            float inv = (float)(1.0 / sum);
-            for (int s = 0; s < T; s++) r[s] *= inv;
-        }
+        softmax_rows_isa(w, T, T);
         /* o[ch][T] = v[ch][T] . w^T */
         gemm(0, 1, ch, T, T, 1.0f, v, T, w, T, 0.0f, o, T);
     }
@@ -313,22 +569,16 @@ void attention_forward(float *out, float *wsave, const float *qkv, int B, int he
 
 void attention_backward(float *dqkv, const float *dout, const float *qkv, const float *wsave, int B, int heads, int ch, int T, float *scratch) {
     float scale = 1.0f / sqrtf((float)ch);
+#pragma omp parallel for schedule(static) if (B * heads > 1 && (size_t)T * T * ch > NN_GRAIN)
     for (int n = 0; n < B * heads; n++) {
         const float *q = qkv + (size_t)n * 3 * ch * T, *k = q + (size_t)ch * T, *v = k + (size_t)ch * T;
         float *dq = dqkv + (size_t)n * 3 * ch * T, *dk = dq + (size_t)ch * T, *dv = dk + (size_t)ch * T;
         const float *w = wsave + (size_t)n * T * T, *g = dout + (size_t)n * ch * T;
-        float *ds = scratch;
+        float *ds = scratch + (size_t)omp_get_thread_num() * T * T;
         /* dv[ch][T] += g[ch][T] . w[T][T];  dw[T][T] = g^T . v */
         gemm(0, 0, ch, T, T, 1.0f, g, T, w, T, 1.0f, dv, T);
         gemm(1, 0, T, T, ch, 1.0f, g, T, v, T, 0.0f, ds, T);
-        /* through the softmax: ds = w * (dw - sum_s w dw) */
-        for (int t = 0; t < T; t++) {
-            const float *wr = w + (size_t)t * T;
-            float *r = ds + (size_t)t * T;
-            double dot = 0;
-            for (int s = 0; s < T; s++) dot += (double)wr[s] * r[s];
-            for (int s = 0; s < T; s++) r[s] = wr[s] * (r[s] - (float)dot);
-        }
+        softmax_rows_bwd_isa(ds, w, T, T);
         /* dq[ch][T] += k . ds^T / sqrt(ch);  dk[ch][T] += q . ds / sqrt(ch) */
         gemm(0, 1, ch, T, T, scale, k, T, ds, T, 1.0f, dq, T);
         gemm(0, 0, ch, T, T, scale, q, T, ds, T, 1.0f, dk, T);
