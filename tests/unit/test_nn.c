@@ -4,6 +4,7 @@
  * comparison prints its normalized error: max |ours - ref| / max |ref|.
  * Gradients are checked on buffers that already hold a value, so a
  * backward that overwrites instead of accumulating fails. */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -14,6 +15,7 @@
 #include "nn/ops.h"
 #include "nn/optim.h"
 #include "nn/triplane.h"
+#include "nn/vmath.h"
 #include "testhelp.h"
 
 #define FIX "tests/data/nn/ops.h5"
@@ -325,6 +327,23 @@ static void timestep_cases(void) {
     free(t);
 }
 
+/* the vectorisable exp and sincos against libm in double */
+static void vmath_cases(void) {
+    double ex = 0, sc = 0;
+    for (int i = -400000; i <= 400000; i++) {
+        float x = (float)i * 2e-4f, y = (float)i * 1e-2f, s, c;
+        double r = fabs(vexpf(x) - exp((double)x)) / exp((double)x);
+        ex = r > ex ? r : ex;
+        vsincosf(y, &s, &c);
+        double d = fmax(fabs(s - sin((double)y)), fabs(c - cos((double)y)));
+        sc = d > sc ? d : sc;
+    }
+    CHECK("vexpf within 2e-7 of exp on [-80, 80] (relative)", ex < 2e-7, "%.3g", ex);
+    CHECK("vsincosf within 2e-7 of sin, cos on [-4000, 4000]", sc < 2e-7, "%.3g", sc);
+    CHECK("vexpf clamps: e^-1000 is tiny and positive, e^1000 finite", vexpf(-1000.0f) > 0 && vexpf(-1000.0f) < 1e-37f && isfinite(vexpf(1000.0f)),
+          "%g %g", vexpf(-1000.0f), vexpf(1000.0f));
+}
+
 /* every kernel against its fixture and finite differences */
 static void kernel_cases(void) {
     opcase lin = {.name = "linear", .nt = 3, .tname = {"x", "w", "b"}, .dims = {5, 7, 3}, .fwd = lin_f, .bwd = lin_b};
@@ -376,6 +395,7 @@ int main(void) {
     if (h5_open_read(&F, FIX, &e)) { printf("FAIL fixtures: %s\n", e.msg); return 1; }
     /* each vector path and thread count (one thread takes a conv image by
      * image, two batch the images into one GEMM) */
+    vmath_cases();
     isa_level best = isa_best();
     const struct {
         isa_level isa;

@@ -3,6 +3,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "nn/vmath.h"
+
 /* plane k's two coordinates of p: xy -> (x, y), xz -> (x, z), yz -> (y, z) */
 static const int PLANE_AXES[3][2] = {{0, 1}, {0, 2}, {1, 2}};
 
@@ -172,24 +174,59 @@ void crossplane_means_backward(float *din, const float *dm, int B, int C, int R)
 
 /* ---------------------------------------------------------------- Fourier */
 
-void fourier_forward(float *out, const float *x, const float *basis, size_t N, int C, int M) {
+/* The features of rows [0, N): a[j] = sum_c x[c] basis[c][j] over c in order,
+ * then sin and cos of 2 pi a; M at most FOURIER_MAX_M per pass. */
+#define FOURIER_MAX_M 256
+ISA_INLINE void fourier_fwd_body(float *out, const float *x, const float *basis, size_t N, int C, int M) {
     const float tau = (float)(2 * M_PI);
     for (size_t n = 0; n < N; n++)
-        for (int j = 0; j < M; j++) {
-            float a = 0;
-            for (int c = 0; c < C; c++) a += x[n * C + c] * basis[(size_t)c * M + j];
-            sincosf(tau * a, &out[n * 2 * M + j], &out[n * 2 * M + M + j]);
+        for (int j0 = 0; j0 < M; j0 += FOURIER_MAX_M) {
+            int m = NN_MIN(FOURIER_MAX_M, M - j0);
+            float a[FOURIER_MAX_M];
+            for (int j = 0; j < m; j++) a[j] = 0.0f;
+            for (int c = 0; c < C; c++) {
+                float xc = x[n * C + c];
+                const float *b = basis + (size_t)c * M + j0;
+                for (int j = 0; j < m; j++) a[j] += xc * b[j];
+            }
+            float *os = out + n * 2 * M + j0, *oc = os + M;
+            for (int j = 0; j < m; j++) vsincosf(tau * a[j], &os[j], &oc[j]);
         }
 }
+ISA_VARIANTS(fourier_fwd, (float *out, const float *x, const float *basis, size_t N, int C, int M), (out, x, basis, N, C, M))
+
+void fourier_forward(float *out, const float *x, const float *basis, size_t N, int C, int M) {
+    const size_t rows = 256;
+#pragma omp parallel for schedule(static) if (N * M > 2 * NN_GRAIN)
+    for (size_t lo = 0; lo < N; lo += rows) fourier_fwd_isa(out + lo * 2 * M, x + lo * C, basis, NN_MIN(rows, N - lo), C, M);
+}
+
+/* d sin = cos, d cos = -sin: both are the forward's output; the sum over j
+ * in VLANES fixed lanes */
+ISA_INLINE void fourier_bwd_body(float *dx, const float *dout, const float *out, const float *basis, size_t N, int C, int M) {
+    const float tau = (float)(2 * M_PI);
+    for (size_t n = 0; n < N; n++) {
+        const float *s = out + n * 2 * M, *co = s + M, *ds = dout + n * 2 * M, *dc = ds + M;
+        for (int c = 0; c < C; c++) {
+            const float *b = basis + (size_t)c * M;
+            float acc[VLANES] = {0};
+            int j = 0;
+            for (; j + VLANES <= M; j += VLANES)
+                for (int l = 0; l < VLANES; l++) acc[l] += tau * (co[j + l] * ds[j + l] - s[j + l] * dc[j + l]) * b[j + l];
+            float t = 0;
+            for (; j < M; j++) t += tau * (co[j] * ds[j] - s[j] * dc[j]) * b[j];
+            for (int l = 0; l < VLANES; l++) t += acc[l];
+            dx[n * C + c] += t;
+        }
+    }
+}
+ISA_VARIANTS(fourier_bwd, (float *dx, const float *dout, const float *out, const float *basis, size_t N, int C, int M),
+             (dx, dout, out, basis, N, C, M))
 
 void fourier_backward(float *dx, const float *dout, const float *out, const float *basis, size_t N, int C, int M) {
-    const float tau = (float)(2 * M_PI);
-    for (size_t n = 0; n < N; n++)
-        for (int j = 0; j < M; j++) {
-            /* d sin = cos, d cos = -sin: both are the forward's output */
-            float ga = tau * (out[n * 2 * M + M + j] * dout[n * 2 * M + j] - out[n * 2 * M + j] * dout[n * 2 * M + M + j]);
-            for (int c = 0; c < C; c++) dx[n * C + c] += ga * basis[(size_t)c * M + j];
-        }
+    const size_t rows = 256;
+#pragma omp parallel for schedule(static) if (N * M > 2 * NN_GRAIN)
+    for (size_t lo = 0; lo < N; lo += rows) fourier_bwd_isa(dx + lo * C, dout + lo * 2 * M, out + lo * 2 * M, basis, NN_MIN(rows, N - lo), C, M);
 }
 
 /* ---------------------------------------------------------- point max pool */

@@ -38,6 +38,21 @@ ISA_INLINE float vexpf(float x) {
     return p * s.f;
 }
 
+/* sin and cos of x, absolute error < 1e-7 for |x| < 8192 (Cephes' sinf and
+ * cosf: x reduced by pi/2 in three parts, the quadrant chosen by selects) */
+ISA_INLINE void vsincosf(float x, float *s, float *c) {
+    float j = (x * 0.636619772367581343f + 12582912.0f) - 12582912.0f; /* nearest multiple of pi/2 */
+    int q = (int)j;
+    float y = ((x - j * 1.5703125f) - j * 4.837512969970703125e-4f) - j * 7.54978995489188216e-8f;
+    float z = y * y;
+    float ps = ((-1.9515295891e-4f * z + 8.3321608736e-3f) * z - 1.6666654611e-1f) * z * y + y;
+    float pc = ((2.443315711809948e-5f * z - 1.388731625493765e-3f) * z + 4.166664568298827e-2f) * z * z - 0.5f * z + 1.0f;
+    int odd = q & 1, neg_s = q & 2, neg_c = (q + 1) & 2;
+    float sv = odd ? pc : ps, cv = odd ? ps : pc;
+    *s = neg_s ? -sv : sv;
+    *c = neg_c ? -cv : cv;
+}
+
 /* 1 / (1 + e^-x) */
 ISA_INLINE float vsigmoidf(float x) { return 1.0f / (1.0f + vexpf(-x)); }
 
