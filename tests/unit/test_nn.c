@@ -10,6 +10,7 @@
 
 #include "core/isa.h"
 #include "core/rng.h"
+#include "nn/diffusion.h"
 #include "nn/gemm.h"
 #include "nn/h5.h"
 #include "nn/ops.h"
@@ -344,6 +345,41 @@ static void vmath_cases(void) {
           "%g %g", vexpf(-1000.0f), vexpf(1000.0f));
 }
 
+/* The DDPM schedule against guided-diffusion's numbers, and the sampler:
+ * given the exact noise (an oracle model), ancestral sampling from pure
+ * noise ends at the data, whatever the posterior noise drawn on the way. */
+static void diffusion_cases(void) {
+    ddpm d;
+    ddpm_init(&d, 1000);
+    /* guided-diffusion, linear schedule, T = 1000: alphas_cumprod[0], [499], [-1] */
+    CHECK("DDPM schedule: abar[0], abar[499], abar[999] as numpy.cumprod of guided-diffusion's betas",
+          fabs(d.abar[0] - 0.9999) < 1e-12 && fabs(d.abar[999] - 4.0358e-5) < 1e-8 && fabs(d.abar[499] - 0.0785872) < 1e-6, "%.10g %.6g %.6g",
+          d.abar[0], d.abar[999], d.abar[499]);
+    ddpm_free(&d);
+    ddpm_init(&d, 50);
+    enum { N = 500 };
+    float x0[N], x[N], eps[N], nx[N];
+    ts_rng r;
+    rng_seed(&r, 4);
+    for (int i = 0; i < N; i++) x0[i] = (float)rng_range(&r, -0.9, 0.9), x[i] = (float)rng_normal(&r);
+    for (int t = d.T - 1; t >= 0; t--) {
+        double a = sqrt(d.abar[t]), b = sqrt(1 - d.abar[t]);
+        for (int i = 0; i < N; i++) eps[i] = (float)((x[i] - a * x0[i]) / b);
+        ddpm_p_step(&d, t, x, eps, nx, N, &r);
+        memcpy(x, nx, sizeof x);
+    }
+    double worst = 0;
+    for (int i = 0; i < N; i++) worst = fmax(worst, fabs(x[i] - x0[i]));
+    CHECK("DDPM sampling with the exact noise ends at the data (T 50)", worst < 1e-4, "max error %.3g", worst);
+    /* q_sample then the exact eps inverts */
+    for (int i = 0; i < N; i++) eps[i] = (float)rng_normal(&r);
+    ddpm_q_sample(&d, 30, x0, eps, x, N);
+    double a = sqrt(d.abar[30]), b = sqrt(1 - d.abar[30]), e = 0;
+    for (int i = 0; i < N; i++) e = fmax(e, fabs(x[i] - (a * x0[i] + b * eps[i])));
+    CHECK("q_sample is sqrt(abar) x0 + sqrt(1 - abar) eps", e < 1e-6, "%.3g", e);
+    ddpm_free(&d);
+}
+
 /* every kernel against its fixture and finite differences */
 static void kernel_cases(void) {
     opcase lin = {.name = "linear", .nt = 3, .tname = {"x", "w", "b"}, .dims = {5, 7, 3}, .fwd = lin_f, .bwd = lin_b};
@@ -396,6 +432,7 @@ int main(void) {
     /* each vector path and thread count (one thread takes a conv image by
      * image, two batch the images into one GEMM) */
     vmath_cases();
+    diffusion_cases();
     isa_level best = isa_best();
     const struct {
         isa_level isa;

@@ -127,14 +127,16 @@ static void test_loss_falls(void) {
     free(cfg);
 }
 
-static void test_memorise(void) {
+static void test_memorise(const char *mode, int steps) {
     char dir[256];
     snprintf(dir, sizeof dir, "%s/one", D);
     make_planes(dir, 1, 2, 8, "box", "box", 7);
-    int rc = sh("%s/trishift-train --in planes=%s/one --out model=%s/mem " TINY " --param diffusion_steps=50 --param steps=1200 --param batch_size=4 "
-                "--param lr=0.003 --param ema_rate=0.9 --param samples=2 --progress none >%s/mem.log 2>&1",
-                BIN, D, D, D);
-    CHECK("a single triplane trains and samples", rc == 0, "rc %d", rc);
+    int rc = sh("%s/trishift-train --in planes=%s/one --out model=%s/mem-%s " TINY " --param plane_mode=%s --param diffusion_steps=50 --param steps=%d "
+                "--param batch_size=4 --param lr=0.003 --param ema_rate=0.9 --param samples=2 --progress none >%s/mem-%s.log 2>&1",
+                BIN, D, D, mode, mode, steps, D, mode);
+    char what[200];
+    snprintf(what, sizeof what, "%s: a single triplane trains and samples", mode);
+    CHECK(what, rc == 0, "rc %d", rc);
     char p[300];
     snprintf(p, sizeof p, "%s/one/planes.h5", D);
     h5file f;
@@ -144,7 +146,7 @@ static void test_memorise(void) {
     h5_open_read(&f, p, &e);
     h5_read_f32(&f, "planes", &ref, &n, NULL, NULL, &e);
     h5_close(&f);
-    snprintf(p, sizeof p, "%s/mem/samples.h5", D);
+    snprintf(p, sizeof p, "%s/mem-%s/samples.h5", D, mode);
     int ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &got, &m, NULL, NULL, &e);
     h5_close(&f);
     double worst = 0;
@@ -153,8 +155,9 @@ static void test_memorise(void) {
         for (size_t i = 0; i < n; i++) mae += fabs((double)got[s * n + i] - ref[i]);
         worst = fmax(worst, mae / (double)n);
     }
-    printf("  memorised triplane: mean |sample - data| %.4f (data values up to 0.8)\n", worst);
-    CHECK("sampling from pure noise gives the memorised triplane back (mean abs error < 0.1)", ok && m == 2 * n && worst < 0.1, "error %.4f", worst);
+    printf("  %s, %d steps: memorised triplane: mean |sample - data| %.4f (data values up to 0.8)\n", mode, steps, worst);
+    snprintf(what, sizeof what, "%s: sampling from pure noise gives the memorised triplane back (mean abs error < 0.1)", mode);
+    CHECK(what, ok && m == 2 * n && worst < 0.1, "error %.4f", worst);
     free(ref), free(got);
 }
 
@@ -210,7 +213,7 @@ int main(void) {
     if (!mkdtemp(D)) return 1;
     if (getenv("BIN")) BIN = getenv("BIN");
     test_loss_falls();
-    test_memorise();
+    test_memorise("crossplane", 2000);
     test_resume();
     test_bad();
     char cmd[128];
