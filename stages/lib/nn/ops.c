@@ -78,7 +78,10 @@ static conv_ws conv_ws_layout(float *ws, const conv_dims *d) {
     return w;
 }
 
+static size_t same_scratch_size(const conv_dims *d);
+
 size_t conv2d_scratch_size(const conv_dims *d) {
+    if (conv_is_same(d) && !conv_is_pointwise(d)) return same_scratch_size(d);
     size_t kk = (size_t)d->k * d->k, NP = (size_t)conv_group(d) * d->Ho * d->Wo, mx = d->C > d->O ? d->C : d->O;
     return (d->C * kk + mx * kk + d->O + mx) * NP + 2 * kk * d->C * d->O;
 }
@@ -93,6 +96,17 @@ ISA_INLINE void transpose_body(float *dst, size_t ldd, const float *src, size_t 
         }
 }
 ISA_VARIANTS(transpose, (float *dst, size_t ldd, const float *src, size_t lds, int R, int C), (dst, ldd, src, lds, R, C))
+
+/* dst[q][r] = src[r * lds + off + q], q < Q: rows of a strided matrix transposed */
+ISA_INLINE void transpose_rows_body(float *dst, size_t ldd, const float *src, size_t lds, size_t off, int R, int Q) {
+    for (int q0 = 0; q0 < Q; q0 += 16)
+        for (int r0 = 0; r0 < R; r0 += 16) {
+            int q1 = NN_MIN(q0 + 16, Q), r1 = NN_MIN(r0 + 16, R);
+            for (int q = q0; q < q1; q++)
+                for (int r = r0; r < r1; r++) dst[(size_t)q * ldd + r] = src[(size_t)r * lds + off + q];
+        }
+}
+ISA_VARIANTS(transpose_rows, (float *dst, size_t ldd, const float *src, size_t lds, size_t off, int R, int Q), (dst, ldd, src, lds, off, R, Q))
 
 /* dst[c][r] += src[r][c] */
 ISA_INLINE void transpose_add_body(float *dst, size_t ldd, const float *src, size_t lds, int R, int C) {
@@ -141,43 +155,12 @@ ISA_INLINE void im2col_channel_body(float *col, size_t ldc, const float *plane, 
 }
 ISA_VARIANTS(im2col_channel, (float *col, size_t ldc, const float *plane, const conv_dims *d, int c), (col, ldc, plane, d, c))
 
-/* The same for a "same" conv: each of the k*k rows of a channel is the plane
- * shifted, one block copy, then the rows and columns it wraps into zeroed. */
-static void im2col_same_channel(float *col, size_t ldc, const float *plane, const conv_dims *d, int c) {
-    int H = d->H, W = d->W, k = d->k, pad = d->pad;
-    size_t P = (size_t)H * W;
-    for (int ky = 0; ky < k; ky++)
-        for (int kx = 0; kx < k; kx++) {
-            float *row = col + ((size_t)(c * k + ky) * k + kx) * ldc;
-            int dy = ky - pad, dx = kx - pad;
-            int oy0 = dy < 0 ? -dy : 0, oy1 = dy > 0 ? H - dy : H; /* rows whose source row is inside */
-            if (oy0 >= oy1) { memset(row, 0, P * sizeof *row); continue; }
-            memset(row, 0, (size_t)oy0 * W * sizeof *row);
-            memset(row + (size_t)oy1 * W, 0, (size_t)(H - oy1) * W * sizeof *row);
-            /* row[oy*W + ox] = plane[(oy+dy)*W + ox+dx] for the block; the first or
-             * last few values would read outside the plane and are edge columns */
-            long lo = (long)oy0 * W, hi = (long)oy1 * W, shift = (long)dy * W + dx;
-            long a = lo + shift < 0 ? -shift : lo, b = hi + shift > (long)P ? (long)P - shift : hi;
-            if (b > a) memcpy(row + a, plane + a + shift, (size_t)(b - a) * sizeof *row);
-            for (int oy = oy0; oy < oy1; oy++) {
-                float *r = row + (size_t)oy * W;
-                for (int ox = 0; ox < -dx; ox++) r[ox] = 0.0f;
-                for (int ox = W - dx; ox < W; ox++) r[ox] = 0.0f;
-            }
-        }
-}
-
 /* col[C*k*k][ldc]: image j of nb at column j*P */
 static void im2col(float *col, size_t ldc, const float *img, int nb, const conv_dims *d) {
-    int same = conv_is_same(d);
     size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
 #pragma omp parallel for collapse(2) schedule(static) if ((size_t)nb * d->C * P * d->k * d->k > 4 * NN_GRAIN)
     for (int j = 0; j < nb; j++)
-        for (int c = 0; c < d->C; c++) {
-            const float *src = img + ((size_t)j * d->C + c) * plane;
-            if (same) im2col_same_channel(col + j * P, ldc, src, d, c);
-            else im2col_channel_isa(col + j * P, ldc, src, d, c);
-        }
+        for (int c = 0; c < d->C; c++) im2col_channel_isa(col + j * P, ldc, img + ((size_t)j * d->C + c) * plane, d, c);
 }
 
 /* plane c += its rows of col scattered back (the adjoint of im2col) */
@@ -237,6 +220,155 @@ static void scatter_images(float *img, const float *m, const float *bias, int ad
         }
 }
 
+/* ---- "same" convs (stride 1, output the input's size) by shifted GEMMs.
+ *
+ * The nb images of a group lie in one padded row per channel: image j's
+ * pixel (y, x) at j*Sp + (y+p)*Wp + (x+p), Wp = W + 2p, Sp = (H + 2p) Wp,
+ * zeros around. Output pixel (y, x) of image j is computed at
+ * q = j*Sp + y*Wp + x, from the input at q + ky*Wp + kx: each kernel row ky
+ * is one GEMM over the k row-shifted copies (k, not k*k, copies as im2col
+ * makes). The q between rows and images are computed and dropped; they read
+ * only padding and other rows, never outside the buffer. */
+typedef struct {
+    int nb, Wp;
+    size_t Sp, ld, nq; /* padded image, row length of a shifted copy, output positions */
+} same_geo;
+
+static same_geo same_geometry(const conv_dims *d, int nb) {
+    same_geo g;
+    g.nb = nb, g.Wp = d->W + 2 * d->pad;
+    g.Sp = (size_t)(d->H + 2 * d->pad) * g.Wp;
+    g.ld = (size_t)nb * g.Sp;
+    g.nq = (size_t)(nb - 1) * g.Sp + (size_t)(d->H - 1) * g.Wp + d->W;
+    return g;
+}
+
+/* images per group: the shifted copies of the wider side under CONV_COLS_MAX floats */
+static int same_group(const conv_dims *d) {
+    size_t mx = d->C > d->O ? d->C : d->O, per = mx * d->k * same_geometry(d, 1).Sp;
+    size_t nb = CONV_COLS_MAX / (per ? per : 1);
+    return nb < 1 ? 1 : nb > (size_t)d->B ? d->B : (int)nb;
+}
+
+/* workspace: xs [C*k][ld], ys [O*k][ld], acc [max(C,O)][ld], wk [k][max][min*k],
+ * dyt [nq][O], dwk [k][C*k][O] */
+static size_t same_scratch_size(const conv_dims *d) {
+    same_geo g = same_geometry(d, same_group(d));
+    size_t mx = d->C > d->O ? d->C : d->O, k = (size_t)d->k;
+    return (d->C * k + d->O * k + mx) * g.ld + 2 * k * k * d->C * d->O + g.nq * d->O;
+}
+
+/* rows [ch*k + s][ld] for s < k: channel ch of the nb images, padded, shifted left by s */
+static void shifted_copies(float *xs, const float *img, int nb, int Cn, const conv_dims *d, const same_geo *g) {
+    int k = d->k, p = d->pad, H = d->H, W = d->W;
+    size_t plane = (size_t)H * W;
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)Cn * k * g->ld > 4 * NN_GRAIN)
+    for (int ch = 0; ch < Cn; ch++)
+        for (int sft = 0; sft < k; sft++) {
+            float *row = xs + ((size_t)ch * k + sft) * g->ld;
+            memset(row, 0, g->ld * sizeof *row);
+            for (int j = 0; j < nb; j++) {
+                const float *src = img + ((size_t)j * Cn + ch) * plane;
+                for (int y = 0; y < H; y++) {
+                    /* (y+p, x+p) shifted left by sft: x = 0 lands at ... + p - sft >= 0 */
+                    long at = (long)j * g->Sp + (long)(y + p) * g->Wp + p - sft;
+                    long x0 = at < 0 ? -at : 0; /* only image 0, row 0 with sft > p */
+                    memcpy(row + at + x0, src + (size_t)y * W + x0, (size_t)(W - x0) * sizeof *row);
+                }
+            }
+        }
+}
+
+/* acc[R][ld] (R = O or C) = sum over ky of wk[ky][R][Cn*k] . xs[Cn*k][ld] at column offset ky*Wp */
+static void shifted_gemms(float *acc, const float *wk, const float *xs, int R, int Cn, const conv_dims *d, const same_geo *g) {
+    int K = Cn * d->k;
+    for (int ky = 0; ky < d->k; ky++)
+        gemm(0, 0, R, (int)g->nq, K, 1.0f, wk + (size_t)ky * R * K, K, xs + (size_t)ky * g->Wp, (int)g->ld, ky ? 1.0f : 0.0f, acc, (int)g->ld);
+}
+
+/* images[j][r] (+)= acc[r][j*Sp + y*Wp + x] (+ bias[r]) */
+static void unpad_images(float *img, const float *acc, const float *bias, int add, int R, const conv_dims *d, const same_geo *g) {
+    int H = d->H, W = d->W;
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)g->nb * R * H * W > 4 * NN_GRAIN)
+    for (int j = 0; j < g->nb; j++)
+        for (int r = 0; r < R; r++) {
+            float *dst = img + ((size_t)j * R + r) * H * W;
+            const float *src = acc + (size_t)r * g->ld + (size_t)j * g->Sp;
+            for (int y = 0; y < H; y++) {
+                if (add) row_add_isa(dst + (size_t)y * W, src + (size_t)y * g->Wp, (size_t)W);
+                else row_copy_bias_isa(dst + (size_t)y * W, src + (size_t)y * g->Wp, bias ? bias[r] : 0.0f, (size_t)W);
+            }
+        }
+}
+
+static void same_forward(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch) {
+    int k = d->k, kk = k * k, group = same_group(d);
+    same_geo g0 = same_geometry(d, group);
+    float *xs = scratch, *acc = xs + (size_t)d->C * k * g0.ld + (size_t)d->O * k * g0.ld, *wk = acc + (size_t)(d->C > d->O ? d->C : d->O) * g0.ld;
+    /* wk[ky][o][c*k + kx] = w[o][c][ky][kx] */
+#pragma omp parallel for schedule(static) if ((size_t)d->O * d->C * kk > NN_GRAIN)
+    for (int o = 0; o < d->O; o++)
+        for (int ky = 0; ky < k; ky++)
+            for (int c = 0; c < d->C; c++)
+                for (int kx = 0; kx < k; kx++)
+                    wk[((size_t)ky * d->O + o) * d->C * k + (size_t)c * k + kx] = w[(size_t)o * ldw + (size_t)c * kk + ky * k + kx];
+    for (int n0 = 0; n0 < d->B; n0 += group) {
+        same_geo g = same_geometry(d, NN_MIN(group, d->B - n0));
+        shifted_copies(xs, in + (size_t)n0 * d->C * d->H * d->W, g.nb, d->C, d, &g);
+        shifted_gemms(acc, wk, xs, d->O, d->C, d, &g);
+        unpad_images(out + (size_t)n0 * d->O * d->H * d->W, acc, b, 0, d->O, d, &g);
+    }
+}
+
+static void same_backward(float *din, float *dw, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d, float *scratch) {
+    int k = d->k, kk = k * k, p = d->pad, group = same_group(d);
+    same_geo g0 = same_geometry(d, group);
+    size_t mx = d->C > d->O ? d->C : d->O;
+    float *xs = scratch, *ys = xs + (size_t)d->C * k * g0.ld, *acc = ys + (size_t)d->O * k * g0.ld, *wk = acc + mx * g0.ld;
+    float *dwk = wk + (size_t)kk * d->C * d->O, *dyt = dwk + (size_t)kk * d->C * d->O;
+    /* the input gradient is the same conv of dy with the kernel flipped and in/out
+     * swapped: wk[ky][c][o*k + kx] = w[o][c][k-1-ky][k-1-kx] */
+    if (din) {
+        /* in blocks of 16 output channels: the reads of w stay within few rows */
+#pragma omp parallel for schedule(static) if ((size_t)d->O * d->C * kk > NN_GRAIN)
+        for (int o0 = 0; o0 < d->O; o0 += 16)
+            for (int ky = 0; ky < k; ky++)
+                for (int c = 0; c < d->C; c++)
+                    for (int o = o0; o < NN_MIN(o0 + 16, d->O); o++)
+                        for (int kx = 0; kx < k; kx++)
+                            wk[((size_t)ky * d->C + c) * d->O * k + (size_t)o * k + kx] =
+                                w[(size_t)o * ldw + (size_t)c * kk + (k - 1 - ky) * k + (k - 1 - kx)];
+    }
+    for (int n0 = 0; n0 < d->B; n0 += group) {
+        same_geo g = same_geometry(d, NN_MIN(group, d->B - n0));
+        shifted_copies(ys, dout + (size_t)n0 * d->O * d->H * d->W, g.nb, d->O, d, &g);
+        if (dw) {
+            /* dy at the output positions q is the unshifted padded dy at q + p*Wp + p
+             * (zero at the dropped q); dwk[ky][c*k + kx][o] += xs[c*k + kx][q + ky*Wp] . dy[o][q] */
+            shifted_copies(xs, in + (size_t)n0 * d->C * d->H * d->W, g.nb, d->C, d, &g);
+            /* dy rows are the rows o*k (shift 0) of ys */
+            transpose_rows_isa(dyt, (size_t)d->O, ys, (size_t)k * g.ld, (size_t)p * g.Wp + p, d->O, (int)g.nq);
+            for (int ky = 0; ky < k; ky++)
+                gemm(0, 0, d->C * k, d->O, (int)g.nq, 1.0f, xs + (size_t)ky * g.Wp, (int)g.ld, dyt, d->O, n0 ? 1.0f : 0.0f,
+                     dwk + (size_t)ky * d->C * k * d->O, d->O);
+        }
+        if (din) {
+            shifted_gemms(acc, wk, ys, d->C, d->O, d, &g);
+            unpad_images(din + (size_t)n0 * d->C * d->H * d->W, acc, NULL, 1, d->C, d, &g);
+        }
+    }
+    /* dw[o][c][ky][kx] += dwk[ky][c*k + kx][o] */
+    if (dw)
+#pragma omp parallel for schedule(static) if ((size_t)d->O * d->C * kk > NN_GRAIN)
+        for (int o0 = 0; o0 < d->O; o0 += 16)
+            for (int ky = 0; ky < k; ky++)
+                for (int c = 0; c < d->C; c++)
+                    for (int kx = 0; kx < k; kx++) {
+                        const float *src = dwk + ((size_t)ky * d->C * k + (size_t)c * k + kx) * d->O;
+                        for (int o = o0; o < NN_MIN(o0 + 16, d->O); o++) dw[(size_t)o * ldw + (size_t)c * kk + ky * k + kx] += src[o];
+                    }
+}
+
 void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch) {
     conv2d_forward_ld(out, in, w, d->C * d->k * d->k, b, d, scratch);
 }
@@ -246,6 +378,7 @@ void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, con
     size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
     nn_forward_flops += 2.0 * d->B * d->O * (double)K * P;
     int pointwise = conv_is_pointwise(d), group = conv_group(d);
+    if (!pointwise && conv_is_same(d)) { same_forward(out, in, w, ldw, b, d, scratch); return; }
     conv_ws ws = conv_ws_layout(scratch, d);
     for (int n0 = 0; n0 < d->B; n0 += group) {
         int nb = NN_MIN(group, d->B - n0);
@@ -271,21 +404,17 @@ void conv2d_backward(float *din, float *dw, float *db, const float *dout, const 
 
 void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
                         float *scratch) {
-    int K = d->C * d->k * d->k, kk = d->k * d->k;
+    int K = d->C * d->k * d->k;
     size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
-    int pointwise = conv_is_pointwise(d), same = !pointwise && conv_is_same(d), group = conv_group(d);
+    int pointwise = conv_is_pointwise(d), group = conv_group(d);
     conv_ws ws = conv_ws_layout(scratch, d);
-    conv_dims dd = conv_dims_make(1, d->O, d->H, d->W, d->C, d->k, 1, d->pad); /* the flipped conv over dy */
-    if (din && same)
-        for (int c = 0; c < d->C; c++)
-            for (int o = 0; o < d->O; o++)
-                for (int t = 0; t < kk; t++) ws.wt[((size_t)c * d->O + o) * kk + t] = w[(size_t)o * ldw + (size_t)c * kk + (kk - 1 - t)];
     if (db)
         for (int c = 0; c < d->O; c++) {
             double s = 0;
             for (int n = 0; n < d->B; n++) s += vsum(dout + ((size_t)n * d->O + c) * P, P);
             db[c] += (float)s;
         }
+    if (!pointwise && conv_is_same(d)) { same_backward(din, dw, dout, in, w, ldw, d, scratch); return; }
     for (int n0 = 0; n0 < d->B; n0 += group) {
         int nb = NN_MIN(group, d->B - n0);
         int NP = (int)(nb * P);
@@ -307,10 +436,6 @@ void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, con
         float beta = nb == 1 ? 1.0f : 0.0f;
         if (pointwise) {
             gemm(1, 0, d->C, NP, d->O, 1.0f, w, ldw, g, NP, beta, dst, NP);
-        } else if (same) {
-            /* dst[C][NP] = wt[C][O*kk] . im2col(dy)[O*kk][NP] */
-            im2col(ws.aux, NP, dout + (size_t)n0 * d->O * P, nb, &dd);
-            gemm(0, 0, d->C, NP, d->O * kk, 1.0f, ws.wt, d->O * kk, ws.aux, NP, beta, dst, NP);
         } else {
             /* aux[K][NP] = w^T . g, scattered back */
             gemm(1, 0, K, NP, d->O, 1.0f, w, ldw, g, NP, 0.0f, ws.aux, NP);
