@@ -7,7 +7,7 @@ vars:
   count: 24
   seed: 1
   voxel: 0.0078125   # 1/128 of the frame; the paper's scale is 1/256
-  points: 20000      # per kind (uniform, near surface); paper: 250000
+  points: 100000     # per kind (uniform, near surface); paper: 250000
 steps:
   armchairs:
     stage: synth
@@ -32,7 +32,7 @@ steps:
   triplanes_chairs:
     stage: fit
     in: {samples: samples_armchairs.samples, samples2: samples_armless.samples}
-    params: {subset: 12, steps_a: 800, steps_b: 300, tv: 3, seed: "${seed}"}
+    params: {subset: 12, steps_a: 1500, steps_b: 600, tv: 1, seed: "${seed}"}
   planes_chairs:
     stage: normalize
     in: {triplanes: triplanes_chairs.triplanes}

@@ -23,8 +23,8 @@ params:
   fourier_features: {type: int, default: 32, min: 1, max: 1024, doc: "M: the Fourier layer gives 2M features"}
   hidden: {type: int, default: 128, min: 8, max: 4096, doc: width of the three hidden layers}
   subset: {type: int, default: 16, min: 1, max: 100000, doc: "shapes fitted with the decoder in stage A (paper: 200)"}
-  steps_a: {type: int, default: 1000, min: 0, max: 10000000, doc: optimisation steps of stage A}
-  steps_b: {type: int, default: 400, min: 0, max: 10000000, doc: optimisation steps per shape in stage B}
+  steps_a: {type: int, default: 1500, min: 0, max: 10000000, doc: optimisation steps of stage A}
+  steps_b: {type: int, default: 600, min: 0, max: 10000000, doc: optimisation steps per shape in stage B}
   points_per_step: {type: int, default: 2048, min: 16, max: 10000000, doc: points drawn per shape and step}
   lr: {type: float, default: 0.001, min: 0, max: 1, doc: Adam learning rate of the decoder}
   lr_planes: {type: float, default: 0.01, min: 0, max: 10, doc: Adam learning rate of the triplanes}

@@ -1,5 +1,7 @@
 #include "nn/layers.h"
 
+#include "nn/vmath.h"
+
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -192,6 +194,11 @@ float *silu_bwd(nn_silu *s, const float *dy) {
     return dx;
 }
 
+float *silu_bwd_inplace(nn_silu *s, float *dy) {
+    silu_backward_inplace(dy, s->x, s->n);
+    return dy;
+}
+
 void silu_free(nn_silu *s) { buf_free(&s->out), buf_free(&s->dx); }
 
 /* -------------------------------------------------------------- resample */
@@ -299,6 +306,7 @@ t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rn
         r->h_norm_out = hn;
         t = hn;
         t.d = buf_get(&r->h_mod, t4_len(hn));
+#pragma omp parallel for collapse(2) schedule(static) if (t4_len(hn) > 4 * NN_GRAIN)
         for (int i = 0; i < hn.n; i++)
             for (int c = 0; c < hn.c; c++) {
                 const float *e = r->emb_out + (size_t)(i / r->planes) * E;
@@ -310,6 +318,7 @@ t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rn
     } else {
         t4 hp = h;
         hp.d = buf_get(&r->h_mod, t4_len(h));
+#pragma omp parallel for collapse(2) schedule(static) if (t4_len(h) > 4 * NN_GRAIN)
         for (int i = 0; i < h.n; i++)
             for (int c = 0; c < h.c; c++) {
                 float e = r->emb_out[(size_t)(i / r->planes) * E + c];
@@ -334,10 +343,11 @@ t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rn
     }
     t4 h3 = conv_fwd(&r->out_conv, a, act);
     t4 sk = r->has_skip ? conv_fwd(&r->skip, a, xs) : xs;
-    t4 y = h3;
-    y.d = buf_get(&r->out, t4_len(h3));
-    for (size_t k = 0; k < t4_len(y); k++) y.d[k] = sk.d[k] + h3.d[k];
-    return y;
+    /* into out_conv's output, which its backward pass does not read */
+    size_t n3 = t4_len(h3);
+#pragma omp parallel for schedule(static) if (n3 > 2 * NN_GRAIN)
+    for (size_t k = 0; k < n3; k++) h3.d[k] += sk.d[k];
+    return h3;
 }
 
 t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
@@ -349,15 +359,17 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
         for (size_t k = 0; k < t4_len(d); k++) m[k] = d.d[k] * r->mask.d[k];
         d.d = m;
     }
-    d.d = silu_bwd(&r->out_act, d.d);
+    d.d = silu_bwd_inplace(&r->out_act, d.d); /* d is out_conv's or the mask's gradient buffer, read only here */
     float *de = buf_zero(&r->demb, (size_t)B * E);
     size_t S = (size_t)d.h * d.w;
     t4 dh2;
     if (r->scale_shift) {
         t4 hn = r->h_norm_out, dhn = hn;
         dhn.d = buf_get(&r->h_drop, t4_len(hn)); /* free by now: the dropout output is consumed */
-        for (int i = 0; i < hn.n; i++)
-            for (int c = 0; c < hn.c; c++) {
+        /* over channels, images in order inside: de's sums are one thread's each */
+#pragma omp parallel for schedule(static) if (t4_len(hn) > 4 * NN_GRAIN)
+        for (int c = 0; c < hn.c; c++)
+            for (int i = 0; i < hn.n; i++) {
                 const float *e = r->emb_out + (size_t)(i / r->planes) * E;
                 float *dei = de + (size_t)(i / r->planes) * E;
                 const float *g = d.d + ((size_t)i * hn.c + c) * S, *hv = hn.d + ((size_t)i * hn.c + c) * S;
@@ -394,19 +406,20 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
         /* the skip path's gradient goes through its own resampling */
         dx_skip = updown_bwd(&r->x_upd, xin, dxs, r->updown > 0);
     }
-    dh.d = silu_bwd(&r->in_act, dh.d);
+    dh.d = silu_bwd_inplace(&r->in_act, dh.d); /* in_conv's or the resampling's gradient buffer */
     t4 dx = gn_bwd(&r->in_norm, a, dh);
-    t4 out = dx;
-    out.d = buf_get(&r->dx, t4_len(dx));
-    for (size_t k = 0; k < t4_len(dx); k++) out.d[k] = dx.d[k] + dx_skip.d[k];
-    return out;
+    /* into in_norm's gradient buffer, which only the caller reads */
+    size_t nx = t4_len(dx);
+#pragma omp parallel for schedule(static) if (nx > 2 * NN_GRAIN)
+    for (size_t k = 0; k < nx; k++) dx.d[k] += dx_skip.d[k];
+    return dx;
 }
 
 void resblock_free(nn_resblock *r) {
     gn_free(&r->in_norm), silu_free(&r->in_act), conv_free(&r->in_conv), silu_free(&r->emb_act), linear_free(&r->emb_lin);
     gn_free(&r->out_norm), silu_free(&r->out_act), conv_free(&r->out_conv), conv_free(&r->skip);
-    buf_free(&r->h_upd), buf_free(&r->x_upd), buf_free(&r->h_mod), buf_free(&r->h_drop), buf_free(&r->mask), buf_free(&r->out);
-    buf_free(&r->dx), buf_free(&r->dtmp), buf_free(&r->dxs), buf_free(&r->demb);
+    buf_free(&r->h_upd), buf_free(&r->x_upd), buf_free(&r->h_mod), buf_free(&r->h_drop), buf_free(&r->mask);
+    buf_free(&r->dtmp), buf_free(&r->dxs), buf_free(&r->demb);
 }
 
 /* ------------------------------------------------------------- attention */

@@ -82,6 +82,8 @@ typedef struct {
 } nn_silu;
 float *silu_fwd(nn_silu *s, const float *x, size_t n);
 float *silu_bwd(nn_silu *s, const float *dy);
+/* the same, overwriting dy (a gradient buffer only this call reads) */
+float *silu_bwd_inplace(nn_silu *s, float *dy);
 void silu_free(nn_silu *s);
 
 /* guided-diffusion's ResBlock (up/down: -1 down, 0 none, 1 up) */
@@ -99,7 +101,7 @@ typedef struct {
     nn_conv skip;
     int has_skip;
     t4 x, h_norm_out; /* saved */
-    nn_buf h_upd, x_upd, h_mod, h_drop, mask, out, dx, dtmp, dxs, demb;
+    nn_buf h_upd, x_upd, h_mod, h_drop, mask, dtmp, dxs, demb;
     float *emb_out;
 } nn_resblock;
 void resblock_init(nn_resblock *r, nn_arena *a, const char *name, int cin, int cout, int emb_dim, int updown, int scale_shift,

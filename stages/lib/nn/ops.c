@@ -557,6 +557,15 @@ ISA_INLINE void silu_bwd_body(float *din, const float *dout, const float *in, si
 }
 ISA_VARIANTS(silu_bwd, (float *din, const float *dout, const float *in, size_t n), (din, dout, in, n))
 
+/* d = d * silu'(in): the gradient through SiLU in place */
+ISA_INLINE void silu_bwd_inplace_body(float *d, const float *in, size_t n) {
+    for (size_t i = 0; i < n; i++) {
+        float s = vsigmoidf(in[i]);
+        d[i] = d[i] * s * (1.0f + in[i] * (1.0f - s));
+    }
+}
+ISA_VARIANTS(silu_bwd_inplace, (float *d, const float *in, size_t n), (d, in, n))
+
 ISA_INLINE void relu_fwd_body(float *out, const float *in, size_t n) {
     for (size_t i = 0; i < n; i++) out[i] = in[i] > 0 ? in[i] : 0.0f;
 }
@@ -575,6 +584,11 @@ void silu_forward(float *out, const float *in, size_t n) {
 void silu_backward(float *din, const float *dout, const float *in, size_t n) {
 #pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
     for (size_t lo = 0; lo < n; lo += NN_GRAIN) silu_bwd_isa(din + lo, dout + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
+}
+
+void silu_backward_inplace(float *d, const float *in, size_t n) {
+#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
+    for (size_t lo = 0; lo < n; lo += NN_GRAIN) silu_bwd_inplace_isa(d + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
 }
 
 void relu_forward(float *out, const float *in, size_t n) {

@@ -54,6 +54,8 @@ void groupnorm_backward(float *din, float *dgamma, float *dbeta, const float *do
 /* ---- elementwise activations over n values ---------------------------- */
 void silu_forward(float *out, const float *in, size_t n);
 void silu_backward(float *din, const float *dout, const float *in, size_t n);
+/* d = d * silu'(in), for a gradient buffer nobody else reads (no accumulation) */
+void silu_backward_inplace(float *d, const float *in, size_t n);
 void relu_forward(float *out, const float *in, size_t n);
 void relu_backward(float *din, const float *dout, const float *in, size_t n);
 
