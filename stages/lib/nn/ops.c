@@ -577,28 +577,23 @@ ISA_INLINE void relu_bwd_body(float *din, const float *dout, const float *in, si
 ISA_VARIANTS(relu_bwd, (float *din, const float *dout, const float *in, size_t n), (din, dout, in, n))
 
 void silu_forward(float *out, const float *in, size_t n) {
-#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
-    for (size_t lo = 0; lo < n; lo += NN_GRAIN) silu_fwd_isa(out + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
+    NN_CHUNKS(n, silu_fwd_isa(out + lo, in + lo, len));
 }
 
 void silu_backward(float *din, const float *dout, const float *in, size_t n) {
-#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
-    for (size_t lo = 0; lo < n; lo += NN_GRAIN) silu_bwd_isa(din + lo, dout + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
+    NN_CHUNKS(n, silu_bwd_isa(din + lo, dout + lo, in + lo, len));
 }
 
 void silu_backward_inplace(float *d, const float *in, size_t n) {
-#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
-    for (size_t lo = 0; lo < n; lo += NN_GRAIN) silu_bwd_inplace_isa(d + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
+    NN_CHUNKS(n, silu_bwd_inplace_isa(d + lo, in + lo, len));
 }
 
 void relu_forward(float *out, const float *in, size_t n) {
-#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
-    for (size_t lo = 0; lo < n; lo += NN_GRAIN) relu_fwd_isa(out + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
+    NN_CHUNKS(n, relu_fwd_isa(out + lo, in + lo, len));
 }
 
 void relu_backward(float *din, const float *dout, const float *in, size_t n) {
-#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
-    for (size_t lo = 0; lo < n; lo += NN_GRAIN) relu_bwd_isa(din + lo, dout + lo, in + lo, NN_MIN(NN_GRAIN, n - lo));
+    NN_CHUNKS(n, relu_bwd_isa(din + lo, dout + lo, in + lo, len));
 }
 
 /* ------------------------------------------------------------ resampling */

@@ -33,8 +33,7 @@ ISA_VARIANTS(adam_chunk, (float *p, const float *g, float *m, float *v, size_t n
 void adam_step(float *p, const float *g, float *m, float *v, size_t n, const adam_config *c, long step) {
     float bc1 = 1.0f - powf(c->beta1, (float)step), bc2 = 1.0f - powf(c->beta2, (float)step);
     float step_size = c->lr / bc1, bc2_sqrt = sqrtf(bc2);
-#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
-    for (size_t lo = 0; lo < n; lo += NN_GRAIN) adam_chunk_isa(p + lo, g + lo, m + lo, v + lo, NN_MIN(NN_GRAIN, n - lo), c, step_size, bc2_sqrt);
+    NN_CHUNKS(n, adam_chunk_isa(p + lo, g + lo, m + lo, v + lo, len, c, step_size, bc2_sqrt));
 }
 
 ISA_INLINE void ema_chunk_body(float *ema, const float *p, size_t n, float rate) {
@@ -43,8 +42,7 @@ ISA_INLINE void ema_chunk_body(float *ema, const float *p, size_t n, float rate)
 ISA_VARIANTS(ema_chunk, (float *ema, const float *p, size_t n, float rate), (ema, p, n, rate))
 
 void ema_update(float *ema, const float *p, size_t n, float rate) {
-#pragma omp parallel for schedule(static) if (n > 2 * NN_GRAIN)
-    for (size_t lo = 0; lo < n; lo += NN_GRAIN) ema_chunk_isa(ema + lo, p + lo, NN_MIN(NN_GRAIN, n - lo), rate);
+    NN_CHUNKS(n, ema_chunk_isa(ema + lo, p + lo, len, rate));
 }
 
 ISA_INLINE double sumsq_chunk_body(const float *g, size_t n) {

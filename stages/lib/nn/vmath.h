@@ -14,6 +14,18 @@
 #define NN_GRAIN 16384
 #define NN_MIN(a, b) ((a) < (b) ? (a) : (b))
 
+/* body, with lo and len set, for each NN_GRAIN chunk [lo, lo + len) of
+ * [0, count), over the threads (on this one when count is small) */
+#define NN_CHUNKS(count, body)                                                     \
+    do {                                                                           \
+        size_t nn_count_ = (count);                                                \
+        _Pragma("omp parallel for schedule(static) if (nn_count_ > 2 * NN_GRAIN)") \
+        for (size_t lo = 0; lo < nn_count_; lo += NN_GRAIN) {                      \
+            size_t len = NN_MIN(NN_GRAIN, nn_count_ - lo);                         \
+            body;                                                                  \
+        }                                                                          \
+    } while (0)
+
 /* e^x, relative error < 2e-7 (Cephes' expf: 2^k p(r), r = x - k ln 2);
  * x is clamped to [-87, 88], where the result stays a normal float. */
 ISA_INLINE float vexpf(float x) {
