@@ -89,12 +89,14 @@ t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x) {
     return y;
 }
 
-t4 conv_bwd(nn_conv *c, nn_arena *a, t4 dy) {
+t4 conv_bwd(nn_conv *c, nn_arena *a, t4 dy) { return conv_bwd_into(c, a, dy, &c->dx); }
+
+t4 conv_bwd_into(nn_conv *c, nn_arena *a, t4 dy, nn_buf *into) {
     t4 x = c->x, in = x;
     if (c->cross) in.c = 3 * x.c, in.d = c->agg.d;
     conv_dims d = conv_dims_make(in.n, in.c, in.h, in.w, c->cout, c->k, c->stride, c->pad);
     t4 dx = x;
-    dx.d = buf_zero(&c->dx, t4_len(x));
+    dx.d = buf_zero(into, t4_len(x));
     if (c->cross) {
         float *dagg = buf_zero(&c->dagg, t4_len(in));
         conv2d_backward(dagg, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, nn_workspace(conv2d_scratch_size(&d)));
@@ -135,9 +137,11 @@ t4 gn_fwd(nn_gn *g, const nn_arena *a, t4 x) {
     return y;
 }
 
-t4 gn_bwd(nn_gn *g, nn_arena *a, t4 dy) {
+t4 gn_bwd(nn_gn *g, nn_arena *a, t4 dy) { return gn_bwd_into(g, a, dy, &g->dx); }
+
+t4 gn_bwd_into(nn_gn *g, nn_arena *a, t4 dy, nn_buf *into) {
     t4 dx = g->x;
-    dx.d = buf_zero(&g->dx, t4_len(dx));
+    dx.d = buf_zero(into, t4_len(dx));
     groupnorm_backward(dx.d, arena_g(a, g->g), arena_g(a, g->b), dy.d, g->x.d, g->mean.d, g->rstd.d, arena_p(a, g->g), g->x.n, g->x.c,
                        g->x.h * g->x.w, g->groups);
     return dx;
@@ -350,22 +354,26 @@ t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rn
     return h3;
 }
 
+/* The gradients inside a ResBlock's backward pass are dead when it returns
+ * (it returns in_norm's): one set per thread serves every ResBlock, as
+ * PyTorch frees them after use, instead of one per block. */
+static _Thread_local nn_buf rb_grad[3];
+
+void resblock_grads_free(void) { buf_free(&rb_grad[0]), buf_free(&rb_grad[1]), buf_free(&rb_grad[2]); }
+
 t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
     int B = r->x.n / r->planes, E = r->emb_lin.out_f;
     t4 dxs = r->has_skip ? conv_bwd(&r->skip, a, dy) : dy;
-    t4 d = conv_bwd(&r->out_conv, a, dy);
-    if (r->mask.d) {
-        float *m = buf_get(&r->dtmp, t4_len(d));
-        for (size_t k = 0; k < t4_len(d); k++) m[k] = d.d[k] * r->mask.d[k];
-        d.d = m;
-    }
+    t4 d = conv_bwd_into(&r->out_conv, a, dy, &rb_grad[0]);
+    if (r->mask.d)
+        for (size_t k = 0; k < t4_len(d); k++) d.d[k] *= r->mask.d[k];
     d.d = silu_bwd_inplace(&r->out_act, d.d); /* d is out_conv's or the mask's gradient buffer, read only here */
     float *de = buf_zero(&r->demb, (size_t)B * E);
     size_t S = (size_t)d.h * d.w;
     t4 dh2;
     if (r->scale_shift) {
         t4 hn = r->h_norm_out, dhn = hn;
-        dhn.d = buf_get(&r->h_drop, t4_len(hn)); /* free by now: the dropout output is consumed */
+        dhn.d = buf_get(&rb_grad[1], t4_len(hn));
         /* over channels, images in order inside: de's sums are one thread's each */
 #pragma omp parallel for schedule(static) if (t4_len(hn) > 4 * NN_GRAIN)
         for (int c = 0; c < hn.c; c++)
@@ -383,9 +391,9 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
                 dei[c] += (float)ds;
                 dei[hn.c + c] += (float)dsh;
             }
-        dh2 = gn_bwd(&r->out_norm, a, dhn);
+        dh2 = gn_bwd_into(&r->out_norm, a, dhn, &rb_grad[2]);
     } else {
-        dh2 = gn_bwd(&r->out_norm, a, d);
+        dh2 = gn_bwd_into(&r->out_norm, a, d, &rb_grad[2]);
         for (int i = 0; i < dh2.n; i++)
             for (int c = 0; c < dh2.c; c++) {
                 const float *g = dh2.d + ((size_t)i * dh2.c + c) * S;
@@ -397,7 +405,7 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
     float *dea = linear_bwd(&r->emb_lin, a, de);
     float *demb = silu_bwd(&r->emb_act, dea);
     for (size_t k = 0; k < (size_t)B * r->emb_lin.in; k++) demb_acc[k] += demb[k];
-    t4 dh = conv_bwd(&r->in_conv, a, dh2);
+    t4 dh = conv_bwd_into(&r->in_conv, a, dh2, &rb_grad[0]); /* d is consumed by now */
     t4 dx_skip = dxs;
     if (r->updown) {
         t4 xin = r->x;
@@ -419,7 +427,7 @@ void resblock_free(nn_resblock *r) {
     gn_free(&r->in_norm), silu_free(&r->in_act), conv_free(&r->in_conv), silu_free(&r->emb_act), linear_free(&r->emb_lin);
     gn_free(&r->out_norm), silu_free(&r->out_act), conv_free(&r->out_conv), conv_free(&r->skip);
     buf_free(&r->h_upd), buf_free(&r->x_upd), buf_free(&r->h_mod), buf_free(&r->h_drop), buf_free(&r->mask);
-    buf_free(&r->dtmp), buf_free(&r->dxs), buf_free(&r->demb);
+    buf_free(&r->dxs), buf_free(&r->demb);
 }
 
 /* ------------------------------------------------------------- attention */

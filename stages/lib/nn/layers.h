@@ -47,6 +47,8 @@ void conv_init(nn_conv *c, nn_arena *a, const char *name, int cin, int cout, int
 void conv_reset(nn_conv *c, nn_arena *a, ts_rng *r, int zero); /* PyTorch's default init, or zeros */
 t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x);
 t4 conv_bwd(nn_conv *c, nn_arena *a, t4 dy);
+/* the same with the input gradient in a buffer of the caller's */
+t4 conv_bwd_into(nn_conv *c, nn_arena *a, t4 dy, nn_buf *into);
 void conv_free(nn_conv *c);
 
 typedef struct {
@@ -59,6 +61,7 @@ void gn_init(nn_gn *g, nn_arena *a, const char *name, int c);
 void gn_reset(nn_gn *g, nn_arena *a);
 t4 gn_fwd(nn_gn *g, const nn_arena *a, t4 x);
 t4 gn_bwd(nn_gn *g, nn_arena *a, t4 dy);
+t4 gn_bwd_into(nn_gn *g, nn_arena *a, t4 dy, nn_buf *into);
 void gn_free(nn_gn *g);
 
 typedef struct {
@@ -101,7 +104,7 @@ typedef struct {
     nn_conv skip;
     int has_skip;
     t4 x, h_norm_out; /* saved */
-    nn_buf h_upd, x_upd, h_mod, h_drop, mask, dtmp, dxs, demb;
+    nn_buf h_upd, x_upd, h_mod, h_drop, mask, dxs, demb;
     float *emb_out;
 } nn_resblock;
 void resblock_init(nn_resblock *r, nn_arena *a, const char *name, int cin, int cout, int emb_dim, int updown, int scale_shift,
@@ -112,6 +115,8 @@ t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rn
 /* returns dx; adds demb into demb_acc[B][emb_dim] */
 t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc);
 void resblock_free(nn_resblock *r);
+/* the calling thread's ResBlock gradient buffers (grown again when needed) */
+void resblock_grads_free(void);
 
 /* guided-diffusion's AttentionBlock (legacy qkv order) */
 typedef struct {

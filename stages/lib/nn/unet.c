@@ -170,7 +170,8 @@ static void free_block(unet_block *b) {
 }
 
 void unet_free(unet *u) {
-    nn_workspace_free(); /* grown again by the next model that runs */
+    nn_workspace_free(); /* both grown again by the next model that runs */
+    resblock_grads_free();
     for (int i = 0; i < u->nin; i++) free_block(&u->in[i]);
     free_block(&u->mid);
     for (int i = 0; i < u->nout; i++) {
