@@ -233,8 +233,8 @@ static void loss_cases(void) {
  * plane's channels through the GEMM conv, the aggregated ones as 1-D
  * convolutions of their vectors) against aggregate + conv, at stride 1
  * and 2 and an odd size: forward and every gradient. */
-static void crossconv_case(int stride, int R) {
-    int B = 2, C = 3, O = 5, n = 3 * B, ldw = 3 * C * 9;
+static void crossconv_case(int stride, int R, int B, int C, int O) {
+    int n = 3 * B, ldw = 3 * C * 9;
     ts_rng r;
     rng_seed(&r, 77 + stride);
     size_t nx = (size_t)n * C * R * R, nw = (size_t)O * ldw;
@@ -246,17 +246,17 @@ static void crossconv_case(int stride, int R) {
     float *agg = malloc(nx * 3 * sizeof *agg);
     crossplane_forward(agg, x, B, C, R);
     conv_dims d3 = conv_dims_make(n, 3 * C, R, R, O, 3, stride, 1), d1 = conv_dims_make(n, C, R, R, O, 3, stride, 1);
-    size_t ny = (size_t)n * O * d3.Ho * d3.Wo, per = (size_t)O * d3.Ho * d3.Wo;
+    size_t ny = (size_t)n * O * d3.Ho * d3.Wo;
     float *sc = malloc((conv2d_scratch_size(&d3) + 1) * sizeof *sc), *yr = malloc(ny * sizeof *yr), *y = malloc(ny * sizeof *y);
     conv2d_forward(yr, agg, w, b, &d3, sc);
     /* without the aggregate */
-    float *m = malloc((size_t)n * 2 * C * R * sizeof *m), *bs = malloc(conv3_broadcast_scratch(O, R) * sizeof *bs);
+    unsigned char along[3 * 2];
+    for (int P = 0; P < 3; P++)
+        for (int slot = 0; slot < 2; slot++) along[P * 2 + slot] = (unsigned char)crossplane_along_rows(P, slot);
+    float *m = malloc((size_t)n * 2 * C * R * sizeof *m), *bs = malloc(conv3_broadcast_scratch(n, C, R, O) * sizeof *bs);
     conv2d_forward_ld(y, x, w, ldw, b, &d1, sc);
     crossplane_means(m, x, B, C, R);
-    for (int k = 0; k < n; k++)
-        for (int slot = 0; slot < 2; slot++)
-            conv3_broadcast_forward(y + k * per, m + ((size_t)k * 2 + slot) * C * R, crossplane_along_rows(k % 3, slot), w + (size_t)(1 + slot) * C * 9, ldw,
-                                    C, R, O, stride, 1, d3.Ho, d3.Wo, bs);
+    conv3_broadcast_forward(y, m, along, 3, w + C * 9, ldw, n, 2, C, R, O, stride, 1, d3.Ho, d3.Wo, bs);
     char what[160];
     snprintf(what, sizeof what, "cross-plane conv by 1-D convolutions, stride %d, R %d: forward equals aggregate + conv (maxdiff %.2e)", stride, R,
              nerr(y, yr, ny));
@@ -268,10 +268,7 @@ static void crossconv_case(int stride, int R) {
     crossplane_backward(dxr, dagg, B, C, R);
     float *dx = calloc(nx, sizeof *dx), *dw = calloc(nw, sizeof *dw), *db = calloc((size_t)O, sizeof *db), *dm = calloc((size_t)n * 2 * C * R, sizeof *dm);
     conv2d_backward_ld(dx, dw, db, dy, x, w, ldw, &d1, sc);
-    for (int k = 0; k < n; k++)
-        for (int slot = 0; slot < 2; slot++)
-            conv3_broadcast_backward(dm + ((size_t)k * 2 + slot) * C * R, dw + (size_t)(1 + slot) * C * 9, ldw, dy + k * per, m + ((size_t)k * 2 + slot) * C * R,
-                                     crossplane_along_rows(k % 3, slot), w + (size_t)(1 + slot) * C * 9, C, R, O, stride, 1, d3.Ho, d3.Wo, bs);
+    conv3_broadcast_backward(dm, dw + C * 9, ldw, dy, m, along, 3, w + C * 9, n, 2, C, R, O, stride, 1, d3.Ho, d3.Wo, bs);
     crossplane_means_backward(dx, dm, B, C, R);
     double ex = nerr(dx, dxr, nx), ew = nerr(dw, dwr, nw), eb = nerr(db, dbr, (size_t)O);
     snprintf(what, sizeof what, "cross-plane conv by 1-D convolutions, stride %d, R %d: dx, dw, db equal the reference (maxdiff %.2e %.2e %.2e)", stride, R,
@@ -420,9 +417,11 @@ static void kernel_cases(void) {
     timestep_cases();
     loss_cases();
     optim_cases();
-    crossconv_case(1, 6);
-    crossconv_case(2, 8);
-    crossconv_case(2, 7);
+    crossconv_case(1, 6, 2, 3, 5);
+    crossconv_case(2, 8, 2, 3, 5);
+    crossconv_case(2, 7, 2, 3, 5);
+    crossconv_case(1, 2, 1, 2, 3);
+    crossconv_case(1, 32, 4, 16, 24); /* large enough for the threaded loops */
 }
 
 int main(void) {

@@ -69,41 +69,54 @@ void conv_reset(nn_conv *c, nn_arena *a, ts_rng *r, int zero) {
     arena_init_uniform(a, c->b, (size_t)c->cout, bound, r);
 }
 
-/* The cross-plane conv builds the 3C-channel aggregate and runs one GEMM
- * conv on it. (conv3_broadcast_* compute the aggregated channels' share as
- * 1-D convolutions instead; per image and unvectorised they are slower
- * today, so this path stays until they run as batched GEMMs.) */
+/* The cross-plane conv runs the plane's own C channels through the GEMM
+ * conv (the first C channels of its 3C-channel weight) and adds the share
+ * of the two aggregated blocks as 1-D convolutions of their mean vectors:
+ * a third of the work and none of the memory of building the aggregate. */
+static const unsigned char *cross_along(unsigned char along[3 * 2]) {
+    for (int P = 0; P < 3; P++)
+        for (int s = 0; s < 2; s++) along[2 * P + s] = (unsigned char)crossplane_along_rows(P, s);
+    return along;
+}
+
 t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x) {
     c->x = x;
-    t4 in = x;
-    if (c->cross) {
-        in.c = 3 * x.c;
-        in.d = buf_get(&c->agg, t4_len(in));
-        crossplane_forward(in.d, x.d, x.n / 3, x.c, x.h);
-    }
-    conv_dims d = conv_dims_make(in.n, in.c, in.h, in.w, c->cout, c->k, c->stride, c->pad);
-    float *scratch = nn_workspace(conv2d_scratch_size(&d));
+    conv_dims d = conv_dims_make(x.n, x.c, x.h, x.w, c->cout, c->k, c->stride, c->pad);
     t4 y = {NULL, x.n, c->cout, d.Ho, d.Wo};
     y.d = buf_get(&c->out, t4_len(y));
-    conv2d_forward(y.d, in.d, arena_p(a, c->w), arena_p(a, c->b), &d, scratch);
+    if (!c->cross) {
+        conv2d_forward(y.d, x.d, arena_p(a, c->w), arena_p(a, c->b), &d, nn_workspace(conv2d_scratch_size(&d)));
+        return y;
+    }
+    int ldw = 3 * x.c * 9;
+    const float *w = arena_p(a, c->w);
+    size_t ns = conv2d_scratch_size(&d), nb = conv3_broadcast_scratch(x.n, x.c, x.h, c->cout);
+    float *scratch = nn_workspace(ns > nb ? ns : nb), *m = buf_get(&c->agg, (size_t)x.n * 2 * x.c * x.h);
+    conv2d_forward_ld(y.d, x.d, w, ldw, arena_p(a, c->b), &d, scratch);
+    crossplane_means(m, x.d, x.n / 3, x.c, x.h);
+    conv3_broadcast_forward(y.d, m, cross_along((unsigned char[6]){0}), 3, w + x.c * 9, ldw, x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho, d.Wo, scratch);
     return y;
 }
 
 t4 conv_bwd(nn_conv *c, nn_arena *a, t4 dy) { return conv_bwd_into(c, a, dy, &c->dx); }
 
 t4 conv_bwd_into(nn_conv *c, nn_arena *a, t4 dy, nn_buf *into) {
-    t4 x = c->x, in = x;
-    if (c->cross) in.c = 3 * x.c, in.d = c->agg.d;
-    conv_dims d = conv_dims_make(in.n, in.c, in.h, in.w, c->cout, c->k, c->stride, c->pad);
-    t4 dx = x;
+    t4 x = c->x, dx = x;
+    conv_dims d = conv_dims_make(x.n, x.c, x.h, x.w, c->cout, c->k, c->stride, c->pad);
     dx.d = buf_zero(into, t4_len(x));
-    if (c->cross) {
-        float *dagg = buf_zero(&c->dagg, t4_len(in));
-        conv2d_backward(dagg, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, nn_workspace(conv2d_scratch_size(&d)));
-        crossplane_backward(dx.d, dagg, x.n / 3, x.c, x.h);
-    } else {
-        conv2d_backward(dx.d, arena_g(a, c->w), arena_g(a, c->b), dy.d, in.d, arena_p(a, c->w), &d, nn_workspace(conv2d_scratch_size(&d)));
+    const float *w = arena_p(a, c->w);
+    float *dw = arena_g(a, c->w);
+    if (!c->cross) {
+        conv2d_backward(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, &d, nn_workspace(conv2d_scratch_size(&d)));
+        return dx;
     }
+    int ldw = 3 * x.c * 9;
+    size_t ns = conv2d_scratch_size(&d), nb = conv3_broadcast_scratch(x.n, x.c, x.h, c->cout);
+    float *scratch = nn_workspace(ns > nb ? ns : nb), *dm = buf_zero(&c->dagg, (size_t)x.n * 2 * x.c * x.h);
+    conv2d_backward_ld(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, ldw, &d, scratch);
+    conv3_broadcast_backward(dm, dw + x.c * 9, ldw, dy.d, c->agg.d, cross_along((unsigned char[6]){0}), 3, w + x.c * 9, x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho,
+                             d.Wo, scratch);
+    crossplane_means_backward(dx.d, dm, x.n / 3, x.c, x.h);
     return dx;
 }
 

@@ -34,15 +34,20 @@ void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, con
 void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
                         float *scratch);
 
-/* ---- 3x3 conv (padding pad, stride) of C channels of an R x R image that are
- * constant along one axis: channel c is v[c][i] at (i, j) (along_rows) or
- * v[c][j]; w: those channels' block of a weight with row stride ldw. Cost
- * O C 9 R instead of O C 9 R^2 (the cross-plane conv's aggregated channels). */
-size_t conv3_broadcast_scratch(int O, int R);
-void conv3_broadcast_forward(float *y, const float *v, int along_rows, const float *w, int ldw, int C, int R, int O, int stride, int pad, int Ho,
-                             int Wo, float *scratch);
-void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, int along_rows, const float *w, int C, int R, int O,
-                              int stride, int pad, int Ho, int Wo, float *scratch);
+/* ---- 3x3 conv (padding pad, stride) of channels constant along one axis
+ * (broadcast_conv.c). Each of n images of R x R has S slots of C such
+ * channels, slot s of image k given by its vectors v[k][s][C][R]: channel c
+ * is v[c][i] at (i, j) when along[(k % period)*S + s] (it runs along the
+ * rows) and v[c][j] otherwise. w points at slot 0's block of a weight [O][..][3][3] with row
+ * stride ldw, slot s's block C*9 floats further on. The forward adds the
+ * slots' share to y[n][O][Ho][Wo]; the backward adds to dv and dw. Cost
+ * O C 9 R per slot and image instead of O C 9 R^2 (the cross-plane conv's
+ * aggregated channels). */
+size_t conv3_broadcast_scratch(int n, int C, int R, int O);
+void conv3_broadcast_forward(float *y, const float *v, const unsigned char *along, int period, const float *w, int ldw, int n, int S, int C, int R, int O,
+                             int stride, int pad, int Ho, int Wo, float *scratch);
+void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, const unsigned char *along, int period, const float *w, int n, int S,
+                              int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch);
 
 /* ---- group norm over in[B][C][S] (S = H*W), G groups, affine gamma/beta[C] */
 /* mean/rstd[B][G] are saved for the backward pass. */

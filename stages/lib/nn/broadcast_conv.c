@@ -1,0 +1,182 @@
+/* The share of a 3x3 conv that comes from input channels constant along one
+ * axis (the cross-plane conv's aggregated channels, DESIGN §3). Such a
+ * channel is a vector v[R]; at output (io, jo) the taps along the constant
+ * axis only decide which kernel entries fall inside the image, so the conv
+ * is a 1-D conv of v with the kernel summed over those taps. There are at
+ * most three such tap sets (first row, inner rows, last row), so the work is
+ * a few GEMMs of O x 3C by 3C x (images * R): O C 9 R per image instead of
+ * the O C 9 R^2 of convolving the broadcast channels. */
+#include "nn/ops.h"
+
+#include "nn/gemm.h"
+#include "nn/vmath.h"
+
+#include <assert.h>
+#include <string.h>
+
+#define MAX_TAP_SETS 4
+
+/* bit k set: tap k of the 3 lands inside [0, n) for output index o */
+static unsigned tap_mask(int o, int stride, int pad, int n) {
+    unsigned m = 0;
+    for (int k = 0; k < 3; k++) {
+        int i = o * stride - pad + k;
+        if (i >= 0 && i < n) m |= 1u << k;
+    }
+    return m;
+}
+
+/* The tap sets of the Nb outputs along the constant axis: set[q] indexes masks[]. */
+static int tap_sets(unsigned masks[MAX_TAP_SETS], int *set, int Nb, int stride, int pad, int R) {
+    int ns = 0;
+    for (int q = 0; q < Nb; q++) {
+        unsigned m = tap_mask(q, stride, pad, R);
+        int k = 0;
+        while (k < ns && masks[k] != m) k++;
+        if (k == ns) assert(ns < MAX_TAP_SETS), masks[ns++] = m;
+        set[q] = k;
+    }
+    return ns;
+}
+
+size_t conv3_broadcast_scratch(int n, int C, int R, int O) {
+    /* the 1-D im2col and its gradient, the summed kernels, the per-set outputs or gradients, the summed kernels' gradient */
+    size_t cols = (size_t)3 * C * n * R;
+    return 2 * cols + (size_t)2 * MAX_TAP_SETS * O * 3 * C + (size_t)MAX_TAP_SETS * O * n * R;
+}
+
+/* One slot's images whose vectors run along the same axis. */
+typedef struct {
+    int ng, No, Nb, ns, along;
+    int *img; /* [ng] image index */
+    int *set; /* [Nb] tap set of each output along the constant axis */
+    unsigned masks[MAX_TAP_SETS];
+} bgroup;
+
+static int group_make(bgroup *g, int *img, int *set, const unsigned char *along, int period, int n, int S, int s, int a, int R, int stride, int pad, int Ho,
+                      int Wo) {
+    g->ng = 0, g->along = a, g->img = img, g->set = set;
+    for (int k = 0; k < n; k++)
+        if (along[(k % period) * S + s] == a) img[g->ng++] = k;
+    g->No = a ? Ho : Wo, g->Nb = a ? Wo : Ho;
+    g->ns = tap_sets(g->masks, set, g->Nb, stride, pad, R);
+    return g->ng;
+}
+
+/* col[c*3+t][g*No+q] = v_img(g)[c][q*stride-pad+t], zero outside */
+static void im2col_1d(float *col, const float *v, size_t vstride, const bgroup *g, int C, int R, int stride, int pad) {
+    size_t ld = (size_t)g->ng * g->No;
+#pragma omp parallel for schedule(static) if ((size_t)C * ld * 3 > 4 * NN_GRAIN)
+    for (int c = 0; c < C; c++)
+        for (int t = 0; t < 3; t++) {
+            float *row = col + ((size_t)c * 3 + t) * ld;
+            for (int k = 0; k < g->ng; k++) {
+                const float *vc = v + (size_t)g->img[k] * vstride + (size_t)c * R;
+                for (int q = 0; q < g->No; q++) {
+                    int i = q * stride - pad + t;
+                    row[(size_t)k * g->No + q] = i >= 0 && i < R ? vc[i] : 0.0f;
+                }
+            }
+        }
+}
+
+/* wr[set][o][c*3+t]: the kernel of channel c summed over the taps of the constant axis in the set */
+static void reduce_weights(float *wr, const float *w, int ldw, const bgroup *g, int C, int O) {
+    for (int k = 0; k < g->ns; k++)
+        for (int o = 0; o < O; o++)
+            for (int c = 0; c < C; c++)
+                for (int t = 0; t < 3; t++) {
+                    const float *wc = w + (size_t)o * ldw + (size_t)c * 9;
+                    float s = 0;
+                    for (int u = 0; u < 3; u++)
+                        if (g->masks[k] >> u & 1) s += g->along ? wc[t * 3 + u] : wc[u * 3 + t];
+                    wr[(((size_t)k * O + o) * C + c) * 3 + t] = s;
+                }
+}
+
+void conv3_broadcast_forward(float *y, const float *v, const unsigned char *along, int period, const float *w, int ldw, int n, int S, int C, int R, int O,
+                             int stride, int pad, int Ho, int Wo, float *scratch) {
+    int img[n], set[R + 1];
+    size_t P = (size_t)Ho * Wo;
+    for (int s = 0; s < S; s++)
+        for (int a = 0; a < 2; a++) {
+            bgroup g;
+            if (!group_make(&g, img, set, along, period, n, S, s, a, R, stride, pad, Ho, Wo)) continue;
+            int K = 3 * C, NQ = g.ng * g.No;
+            float *col = scratch, *wr = col + (size_t)2 * 3 * C * n * R, *z = wr + (size_t)MAX_TAP_SETS * O * K;
+            im2col_1d(col, v + (size_t)s * C * R, (size_t)S * C * R, &g, C, R, stride, pad);
+            reduce_weights(wr, w + (size_t)s * C * 9, ldw, &g, C, O);
+            nn_forward_flops += 2.0 * g.ns * O * K * NQ;
+            /* z[set][o][k*No+q] = wr[set][o][K] . col[K][NQ] */
+            gemm(0, 0, g.ns * O, NQ, K, 1.0f, wr, K, col, NQ, 0.0f, z, NQ);
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)g.ng * O * P > 2 * NN_GRAIN)
+            for (int k = 0; k < g.ng; k++)
+                for (int o = 0; o < O; o++) {
+                    float *yo = y + ((size_t)g.img[k] * O + o) * P;
+                    const float *zo = z + (size_t)o * NQ + (size_t)k * g.No;
+                    size_t zset = (size_t)O * NQ;
+                    for (int io = 0; io < Ho; io++)
+                        for (int jo = 0; jo < Wo; jo++)
+                            yo[(size_t)io * Wo + jo] += a ? zo[set[jo] * zset + io] : zo[set[io] * zset + jo];
+                }
+        }
+}
+
+void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, const unsigned char *along, int period, const float *w, int n, int S,
+                              int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch) {
+    int img[n], set[R + 1];
+    size_t P = (size_t)Ho * Wo;
+    for (int s = 0; s < S; s++)
+        for (int a = 0; a < 2; a++) {
+            bgroup g;
+            if (!group_make(&g, img, set, along, period, n, S, s, a, R, stride, pad, Ho, Wo)) continue;
+            int K = 3 * C, NQ = g.ng * g.No;
+            float *col = scratch, *dcol = col + (size_t)3 * C * n * R, *wr = dcol + (size_t)3 * C * n * R, *gs = wr + (size_t)MAX_TAP_SETS * O * K;
+            size_t gset = (size_t)O * NQ;
+            /* gs[set][o][k*No+q]: dy summed over the outputs of each tap set */
+            memset(gs, 0, (size_t)g.ns * gset * sizeof *gs);
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)g.ng * O * P > 2 * NN_GRAIN)
+            for (int k = 0; k < g.ng; k++)
+                for (int o = 0; o < O; o++) {
+                    const float *dyo = dy + ((size_t)g.img[k] * O + o) * P;
+                    float *go = gs + (size_t)o * NQ + (size_t)k * g.No;
+                    for (int io = 0; io < Ho; io++)
+                        for (int jo = 0; jo < Wo; jo++) {
+                            float d = dyo[(size_t)io * Wo + jo];
+                            if (a) go[set[jo] * gset + io] += d;
+                            else go[set[io] * gset + jo] += d;
+                        }
+                }
+            im2col_1d(col, v + (size_t)s * C * R, (size_t)S * C * R, &g, C, R, stride, pad);
+            reduce_weights(wr, w + (size_t)s * C * 9, ldw, &g, C, O);
+            if (dw) {
+                /* dwr[set][o][K] = gs[set][o][NQ] . col^T */
+                float *dwr = gs + (size_t)g.ns * gset;
+                gemm(0, 1, g.ns * O, K, NQ, 1.0f, gs, NQ, col, NQ, 0.0f, dwr, K);
+                for (int o = 0; o < O; o++)
+                    for (int c = 0; c < C; c++)
+                        for (int t = 0; t < 3; t++)
+                            for (int u = 0; u < 3; u++) {
+                                float sum = 0;
+                                for (int k = 0; k < g.ns; k++)
+                                    if (g.masks[k] >> u & 1) sum += dwr[(((size_t)k * O + o) * C + c) * 3 + t];
+                                dw[(size_t)o * ldw + (size_t)s * C * 9 + (size_t)c * 9 + (a ? t * 3 + u : u * 3 + t)] += sum;
+                            }
+            }
+            if (!dv) continue;
+            /* dcol[K][NQ] = wr^T[K][ns O] . gs[ns O][NQ], then the 1-D col2im */
+            gemm(1, 0, K, NQ, g.ns * O, 1.0f, wr, K, gs, NQ, 0.0f, dcol, NQ);
+#pragma omp parallel for schedule(static) if ((size_t)C * NQ * 3 > 4 * NN_GRAIN)
+            for (int c = 0; c < C; c++)
+                for (int k = 0; k < g.ng; k++) {
+                    float *dvc = dv + (size_t)g.img[k] * S * C * R + (size_t)s * C * R + (size_t)c * R;
+                    for (int t = 0; t < 3; t++) {
+                        const float *row = dcol + ((size_t)c * 3 + t) * NQ + (size_t)k * g.No;
+                        for (int q = 0; q < g.No; q++) {
+                            int i = q * stride - pad + t;
+                            if (i >= 0 && i < R) dvc[i] += row[q];
+                        }
+                    }
+                }
+        }
+}
