@@ -218,6 +218,13 @@ float *silu_bwd_inplace(nn_silu *s, float *dy) {
 
 void silu_free(nn_silu *s) { buf_free(&s->out), buf_free(&s->dx); }
 
+/* The gradients inside a block's backward pass are dead when it returns:
+ * one set per thread serves every block, as PyTorch frees them after use,
+ * instead of one set per block. */
+static _Thread_local nn_buf inner_grad[3];
+
+void layer_grads_free(void) { buf_free(&inner_grad[0]), buf_free(&inner_grad[1]), buf_free(&inner_grad[2]); }
+
 /* -------------------------------------------------------------- resample */
 
 void resample_init(nn_resample *s, nn_arena *a, const char *name, int c, int up, int use_conv, int cross) {
@@ -258,17 +265,17 @@ t4 resample_fwd(nn_resample *s, const nn_arena *a, t4 x) {
     return s->use_conv ? conv_fwd(&s->conv, a, x) : updown_fwd(&s->out, x, 0);
 }
 
-t4 resample_bwd(nn_resample *s, nn_arena *a, t4 dy) {
+t4 resample_bwd(nn_resample *s, nn_arena *a, t4 dy, nn_buf *into) {
     if (s->up) {
-        t4 dm = s->use_conv ? conv_bwd(&s->conv, a, dy) : dy;
-        return updown_bwd(&s->dx, s->x, dm, 1);
+        t4 dm = s->use_conv ? conv_bwd_into(&s->conv, a, dy, &inner_grad[0]) : dy;
+        return updown_bwd(into, s->x, dm, 1);
     }
-    return s->use_conv ? conv_bwd(&s->conv, a, dy) : updown_bwd(&s->dx, s->x, dy, 0);
+    return s->use_conv ? conv_bwd_into(&s->conv, a, dy, into) : updown_bwd(into, s->x, dy, 0);
 }
 
 void resample_free(nn_resample *s) {
     conv_free(&s->conv);
-    buf_free(&s->out), buf_free(&s->dx), buf_free(&s->mid), buf_free(&s->dmid);
+    buf_free(&s->out), buf_free(&s->mid);
 }
 
 /* -------------------------------------------------------------- ResBlock */
@@ -367,17 +374,9 @@ t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rn
     return h3;
 }
 
-/* The gradients inside a ResBlock's backward pass are dead when it returns
- * (it returns in_norm's): one set per thread serves every ResBlock, as
- * PyTorch frees them after use, instead of one per block. */
-static _Thread_local nn_buf rb_grad[3];
-
-void resblock_grads_free(void) { buf_free(&rb_grad[0]), buf_free(&rb_grad[1]), buf_free(&rb_grad[2]); }
-
-t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
+t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc, nn_buf *into) {
     int B = r->x.n / r->planes, E = r->emb_lin.out_f;
-    t4 dxs = r->has_skip ? conv_bwd(&r->skip, a, dy) : dy;
-    t4 d = conv_bwd_into(&r->out_conv, a, dy, &rb_grad[0]);
+    t4 d = conv_bwd_into(&r->out_conv, a, dy, &inner_grad[0]);
     if (r->mask.d)
         for (size_t k = 0; k < t4_len(d); k++) d.d[k] *= r->mask.d[k];
     d.d = silu_bwd_inplace(&r->out_act, d.d); /* d is out_conv's or the mask's gradient buffer, read only here */
@@ -386,7 +385,7 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
     t4 dh2;
     if (r->scale_shift) {
         t4 hn = r->h_norm_out, dhn = hn;
-        dhn.d = buf_get(&rb_grad[1], t4_len(hn));
+        dhn.d = buf_get(&inner_grad[1], t4_len(hn));
         /* over channels, images in order inside: de's sums are one thread's each */
 #pragma omp parallel for schedule(static) if (t4_len(hn) > 4 * NN_GRAIN)
         for (int c = 0; c < hn.c; c++)
@@ -404,9 +403,9 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
                 dei[c] += (float)ds;
                 dei[hn.c + c] += (float)dsh;
             }
-        dh2 = gn_bwd_into(&r->out_norm, a, dhn, &rb_grad[2]);
+        dh2 = gn_bwd_into(&r->out_norm, a, dhn, &inner_grad[2]);
     } else {
-        dh2 = gn_bwd_into(&r->out_norm, a, d, &rb_grad[2]);
+        dh2 = gn_bwd_into(&r->out_norm, a, d, &inner_grad[2]);
         for (int i = 0; i < dh2.n; i++)
             for (int c = 0; c < dh2.c; c++) {
                 const float *g = dh2.d + ((size_t)i * dh2.c + c) * S;
@@ -418,18 +417,17 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc) {
     float *dea = linear_bwd(&r->emb_lin, a, de);
     float *demb = silu_bwd(&r->emb_act, dea);
     for (size_t k = 0; k < (size_t)B * r->emb_lin.in; k++) demb_acc[k] += demb[k];
-    t4 dh = conv_bwd_into(&r->in_conv, a, dh2, &rb_grad[0]); /* d is consumed by now */
-    t4 dx_skip = dxs;
+    t4 dh = conv_bwd_into(&r->in_conv, a, dh2, &inner_grad[0]); /* d is consumed by now */
+    t4 xin = r->x;
     if (r->updown) {
-        t4 xin = r->x;
         t4 hin = {r->in_act.out.d, xin.n, xin.c, xin.h, xin.w};
-        dh = updown_bwd(&r->dxs, hin, dh, r->updown > 0);
-        /* the skip path's gradient goes through its own resampling */
-        dx_skip = updown_bwd(&r->x_upd, xin, dxs, r->updown > 0);
+        dh = updown_bwd(&inner_grad[1], hin, dh, r->updown > 0);
     }
     dh.d = silu_bwd_inplace(&r->in_act, dh.d); /* in_conv's or the resampling's gradient buffer */
-    t4 dx = gn_bwd(&r->in_norm, a, dh);
-    /* into in_norm's gradient buffer, which only the caller reads */
+    t4 dx = gn_bwd_into(&r->in_norm, a, dh, into);
+    /* the skip path, dy read again: dh2's buffer is free, then the first one */
+    t4 dx_skip = r->has_skip ? conv_bwd_into(&r->skip, a, dy, &inner_grad[2]) : dy;
+    if (r->updown) dx_skip = updown_bwd(&inner_grad[0], xin, dx_skip, r->updown > 0);
     size_t nx = t4_len(dx);
 #pragma omp parallel for schedule(static) if (nx > 2 * NN_GRAIN)
     for (size_t k = 0; k < nx; k++) dx.d[k] += dx_skip.d[k];
@@ -440,7 +438,7 @@ void resblock_free(nn_resblock *r) {
     gn_free(&r->in_norm), silu_free(&r->in_act), conv_free(&r->in_conv), silu_free(&r->emb_act), linear_free(&r->emb_lin);
     gn_free(&r->out_norm), silu_free(&r->out_act), conv_free(&r->out_conv), conv_free(&r->skip);
     buf_free(&r->h_upd), buf_free(&r->x_upd), buf_free(&r->h_mod), buf_free(&r->h_drop), buf_free(&r->mask);
-    buf_free(&r->dxs), buf_free(&r->demb);
+    buf_free(&r->demb);
 }
 
 /* ------------------------------------------------------------- attention */
@@ -479,24 +477,24 @@ t4 attn_fwd(nn_attn *t, const nn_arena *a, t4 x) {
     return y;
 }
 
-t4 attn_bwd(nn_attn *t, nn_arena *a, t4 dy) {
+t4 attn_bwd(nn_attn *t, nn_arena *a, t4 dy, nn_buf *into) {
     t4 x = t->x;
     int T = x.h * x.w, ch = t->c / t->heads;
-    t4 dat = conv_bwd(&t->proj, a, dy);
+    t4 dat = conv_bwd_into(&t->proj, a, dy, &inner_grad[0]);
     t4 dq = {NULL, x.n, 3 * t->c, x.h, x.w};
-    dq.d = buf_zero(&t->dqkv, t4_len(dq));
+    dq.d = buf_zero(&inner_grad[1], t4_len(dq));
     attention_backward(dq.d, dat.d, t->qkv.out.d, t->wsave.d, x.n, t->heads, ch, T, nn_workspace(attention_scratch_size(T)));
-    t4 dh = conv_bwd(&t->qkv, a, dq);
-    t4 dx = gn_bwd(&t->norm, a, dh);
-    t4 out = x;
-    out.d = buf_get(&t->dx, t4_len(x));
-    for (size_t k = 0; k < t4_len(x); k++) out.d[k] = dy.d[k] + dx.d[k];
-    return out;
+    t4 dh = conv_bwd_into(&t->qkv, a, dq, &inner_grad[0]);
+    t4 dx = gn_bwd_into(&t->norm, a, dh, into);
+    size_t nx = t4_len(x);
+#pragma omp parallel for schedule(static) if (nx > 2 * NN_GRAIN)
+    for (size_t k = 0; k < nx; k++) dx.d[k] += dy.d[k];
+    return dx;
 }
 
 void attn_free(nn_attn *t) {
     gn_free(&t->norm), conv_free(&t->qkv), conv_free(&t->proj);
-    buf_free(&t->att), buf_free(&t->wsave), buf_free(&t->datt), buf_free(&t->dqkv), buf_free(&t->out), buf_free(&t->dx);
+    buf_free(&t->att), buf_free(&t->wsave), buf_free(&t->out);
 }
 
 /* ------------------------------------------------------- attention pool */

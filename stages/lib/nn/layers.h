@@ -104,7 +104,7 @@ typedef struct {
     nn_conv skip;
     int has_skip;
     t4 x, h_norm_out; /* saved */
-    nn_buf h_upd, x_upd, h_mod, h_drop, mask, dxs, demb;
+    nn_buf h_upd, x_upd, h_mod, h_drop, mask, demb;
     float *emb_out;
 } nn_resblock;
 void resblock_init(nn_resblock *r, nn_arena *a, const char *name, int cin, int cout, int emb_dim, int updown, int scale_shift,
@@ -112,11 +112,12 @@ void resblock_init(nn_resblock *r, nn_arena *a, const char *name, int cin, int c
 void resblock_reset(nn_resblock *r, nn_arena *a, ts_rng *rng);
 /* emb[B][emb_dim], B = x.n / planes; rng for dropout (NULL: no dropout, as in eval) */
 t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rng *rng);
-/* returns dx; adds demb into demb_acc[B][emb_dim] */
-t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc);
+/* returns dx, in `into`; adds demb into demb_acc[B][emb_dim] */
+t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc, nn_buf *into);
 void resblock_free(nn_resblock *r);
-/* the calling thread's ResBlock gradient buffers (grown again when needed) */
-void resblock_grads_free(void);
+/* the calling thread's buffers for the gradients inside a ResBlock's,
+ * attention's or resampling's backward pass (grown again when needed) */
+void layer_grads_free(void);
 
 /* guided-diffusion's AttentionBlock (legacy qkv order) */
 typedef struct {
@@ -124,12 +125,12 @@ typedef struct {
     nn_gn norm;
     nn_conv qkv, proj;
     t4 x;
-    nn_buf att, wsave, datt, dqkv, out, dx;
+    nn_buf att, wsave, out;
 } nn_attn;
 void attn_init(nn_attn *t, nn_arena *a, const char *name, int c, int heads);
 void attn_reset(nn_attn *t, nn_arena *a, ts_rng *r);
 t4 attn_fwd(nn_attn *t, const nn_arena *a, t4 x);
-t4 attn_bwd(nn_attn *t, nn_arena *a, t4 dy);
+t4 attn_bwd(nn_attn *t, nn_arena *a, t4 dy, nn_buf *into); /* dx in `into` */
 void attn_free(nn_attn *t);
 
 /* guided-diffusion's AttentionPool2d: tokens are the mean and every position
@@ -155,12 +156,12 @@ typedef struct {
     int up, use_conv, c;
     nn_conv conv;
     t4 x;
-    nn_buf out, dx, mid, dmid;
+    nn_buf out, mid;
 } nn_resample;
 void resample_init(nn_resample *s, nn_arena *a, const char *name, int c, int up, int use_conv, int cross);
 void resample_reset(nn_resample *s, nn_arena *a, ts_rng *r);
 t4 resample_fwd(nn_resample *s, const nn_arena *a, t4 x);
-t4 resample_bwd(nn_resample *s, nn_arena *a, t4 dy);
+t4 resample_bwd(nn_resample *s, nn_arena *a, t4 dy, nn_buf *into); /* dx in `into` */
 void resample_free(nn_resample *s);
 
 #endif

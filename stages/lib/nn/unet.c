@@ -125,9 +125,8 @@ int unet_build(unet *u, const unet_config *c, ts_err *err) {
     gn_init(&u->out_norm, a, "out.0", ch);
     conv_init(&u->out_conv, a, "out.2", input_ch, c->out_channels, 3, 1, cross, 0);
     u->cat = calloc((size_t)u->nout, sizeof(nn_buf));
-    u->dcat = calloc((size_t)u->nout, sizeof(nn_buf));
     u->dskip = calloc((size_t)u->nin, sizeof(nn_buf));
-    if (!u->cat || !u->dcat || !u->dskip) return ts_fail(err, TS_EINTERNAL, "out of memory building the model");
+    if (!u->cat || !u->dskip) return ts_fail(err, TS_EINTERNAL, "out of memory building the model");
     rc = arena_alloc(a, err);
     if (!rc) unet_reset(u, 0);
     return rc;
@@ -171,18 +170,18 @@ static void free_block(unet_block *b) {
 
 void unet_free(unet *u) {
     nn_workspace_free(); /* both grown again by the next model that runs */
-    resblock_grads_free();
+    layer_grads_free();
     for (int i = 0; i < u->nin; i++) free_block(&u->in[i]);
     free_block(&u->mid);
     for (int i = 0; i < u->nout; i++) {
         free_block(&u->outb[i]);
-        if (u->cat) buf_free(&u->cat[i]), buf_free(&u->dcat[i]);
+        if (u->cat) buf_free(&u->cat[i]);
     }
     for (int i = 0; u->dskip && i < u->nin; i++) buf_free(&u->dskip[i]);
-    free(u->in), free(u->outb), free(u->cat), free(u->dcat), free(u->dskip);
+    free(u->in), free(u->outb), free(u->cat), free(u->dskip);
     linear_free(&u->te0), linear_free(&u->te2), silu_free(&u->te_act), gn_free(&u->out_norm), silu_free(&u->out_act), conv_free(&u->out_conv);
     attnpool_free(&u->pool);
-    buf_free(&u->tsin), buf_free(&u->demb), buf_free(&u->dtmp);
+    buf_free(&u->tsin), buf_free(&u->demb), buf_free(&u->flow[0]), buf_free(&u->flow[1]);
     arena_free(&u->arena);
 }
 
@@ -197,13 +196,19 @@ static t4 block_fwd(unet *u, unet_block *b, t4 h, ts_rng *rng) {
     return h;
 }
 
+/* the flow buffer that does not hold d */
+static nn_buf *flow_other(unet *u, const float *d) { return d == u->flow[0].d ? &u->flow[1] : &u->flow[0]; }
+
 static t4 block_bwd(unet *u, unet_block *b, t4 d, float *demb) {
-    for (int i = b->n - 1; i >= 0; i--) switch (b->l[i].kind) {
-        case UL_CONV: d = conv_bwd(b->l[i].l, &u->arena, d); break;
-        case UL_RES: d = resblock_bwd(b->l[i].l, &u->arena, d, demb); break;
-        case UL_ATTN: d = attn_bwd(b->l[i].l, &u->arena, d); break;
-        case UL_RESAMPLE: d = resample_bwd(b->l[i].l, &u->arena, d); break;
+    for (int i = b->n - 1; i >= 0; i--) {
+        nn_buf *into = flow_other(u, d.d);
+        switch (b->l[i].kind) {
+        case UL_CONV: d = conv_bwd_into(b->l[i].l, &u->arena, d, into); break;
+        case UL_RES: d = resblock_bwd(b->l[i].l, &u->arena, d, demb, into); break;
+        case UL_ATTN: d = attn_bwd(b->l[i].l, &u->arena, d, into); break;
+        case UL_RESAMPLE: d = resample_bwd(b->l[i].l, &u->arena, d, into); break;
         }
+    }
     return d;
 }
 
@@ -248,9 +253,9 @@ t4 unet_backward(unet *u, t4 dy) {
         t4 o = u->in[i].out;
         buf_zero(&u->dskip[i], t4_len(o)); /* the encoder uses them as plain gradient buffers */
     }
-    t4 d = u->cfg.encoder ? attnpool_bwd(&u->pool, a, dy.d) : conv_bwd(&u->out_conv, a, dy);
-    d.d = silu_bwd(&u->out_act, d.d);
-    d = gn_bwd(&u->out_norm, a, d);
+    t4 d = u->cfg.encoder ? attnpool_bwd(&u->pool, a, dy.d) : conv_bwd_into(&u->out_conv, a, dy, &u->flow[0]);
+    d.d = u->cfg.encoder ? silu_bwd(&u->out_act, d.d) : silu_bwd_inplace(&u->out_act, d.d);
+    d = gn_bwd_into(&u->out_norm, a, d, flow_other(u, d.d));
     for (int i = u->nout - 1; i >= 0; i--) {
         t4 dc = block_bwd(u, &u->outb[i], d, demb);
         int k = u->nin - 1 - i;
@@ -258,7 +263,7 @@ t4 unet_backward(unet *u, t4 dy) {
         int hc = dc.c - s.c;
         size_t hs = (size_t)hc * dc.h * dc.w, ss = (size_t)s.c * s.h * s.w;
         t4 dh = {NULL, dc.n, hc, dc.h, dc.w};
-        dh.d = buf_get(&u->dcat[i], t4_len(dh));
+        dh.d = buf_get(flow_other(u, dc.d), t4_len(dh));
         float *dsk = u->dskip[k].d;
         for (int n = 0; n < dc.n; n++) {
             memcpy(dh.d + n * hs, dc.d + n * (hs + ss), hs * sizeof(float));

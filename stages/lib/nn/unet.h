@@ -52,7 +52,8 @@ typedef struct {
     /* per forward */
     int B;
     float *emb;
-    nn_buf tsin, demb, *cat, *dcat, *dskip, dtmp;
+    nn_buf tsin, demb, *cat, *dskip;
+    nn_buf flow[2]; /* the gradient between layers: each layer reads one and writes the other */
     t4 x;
 } unet;
 
