@@ -258,25 +258,33 @@ static size_t same_scratch_size(const conv_dims *d) {
     return (d->C * k + d->O * k + mx) * g.ld + 2 * k * k * d->C * d->O + g.nq * d->O;
 }
 
-/* rows [ch*k + s][ld] for s < k: channel ch of the nb images, padded, shifted left by s */
+/* rows [ch*k + s][ld] for s < k: channel ch of the nb images, padded, shifted
+ * left by s. Shift 0 is built with zeros written only into the padding; the
+ * others are one copy of it each, offset by s. */
 static void shifted_copies(float *xs, const float *img, int nb, int Cn, const conv_dims *d, const same_geo *g) {
     int k = d->k, p = d->pad, H = d->H, W = d->W;
-    size_t plane = (size_t)H * W;
-#pragma omp parallel for collapse(2) schedule(static) if ((size_t)Cn * k * g->ld > 4 * NN_GRAIN)
-    for (int ch = 0; ch < Cn; ch++)
-        for (int sft = 0; sft < k; sft++) {
-            float *row = xs + ((size_t)ch * k + sft) * g->ld;
-            memset(row, 0, g->ld * sizeof *row);
-            for (int j = 0; j < nb; j++) {
-                const float *src = img + ((size_t)j * Cn + ch) * plane;
-                for (int y = 0; y < H; y++) {
-                    /* (y+p, x+p) shifted left by sft: x = 0 lands at ... + p - sft >= 0 */
-                    long at = (long)j * g->Sp + (long)(y + p) * g->Wp + p - sft;
-                    long x0 = at < 0 ? -at : 0; /* only image 0, row 0 with sft > p */
-                    memcpy(row + at + x0, src + (size_t)y * W + x0, (size_t)(W - x0) * sizeof *row);
-                }
+    size_t plane = (size_t)H * W, edge = (size_t)p * g->Wp + p; /* zeros before an image's first pixel */
+#pragma omp parallel for schedule(static) if ((size_t)Cn * k * g->ld > 4 * NN_GRAIN)
+    for (int ch = 0; ch < Cn; ch++) {
+        float *row = xs + (size_t)ch * k * g->ld;
+        for (int j = 0; j < nb; j++) {
+            const float *src = img + ((size_t)j * Cn + ch) * plane;
+            float *im = row + (size_t)j * g->Sp;
+            memset(im, 0, edge * sizeof *im);
+            for (int y = 0; y < H; y++) {
+                float *r = im + edge + (size_t)y * g->Wp;
+                memcpy(r, src + (size_t)y * W, (size_t)W * sizeof *r);
+                for (int z = 0; z < 2 * p && y < H - 1; z++) r[W + z] = 0.0f;
             }
+            /* after the last pixel: its right pad and the bottom rows */
+            memset(im + edge + (size_t)(H - 1) * g->Wp + W, 0, (g->Sp - edge - (size_t)(H - 1) * g->Wp - W) * sizeof *im);
         }
+        for (int sft = 1; sft < k; sft++) {
+            float *dst = row + (size_t)sft * g->ld;
+            memcpy(dst, row + sft, (g->ld - sft) * sizeof *dst);
+            memset(dst + g->ld - sft, 0, (size_t)sft * sizeof *dst);
+        }
+    }
 }
 
 /* acc[R][ld] (R = O or C) = sum over ky of wk[ky][R][Cn*k] . xs[Cn*k][ld] at column offset ky*Wp */
