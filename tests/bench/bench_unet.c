@@ -60,6 +60,20 @@ int main(int argc, char **argv) {
     const char *filter = argc > 1 ? argv[1] : "";
     if (strncmp("unet", filter, strlen(filter) < 4 ? strlen(filter) : 4)) return 0;
     const char *only = strlen(filter) > 5 ? filter + 5 : ""; /* unet_A, unet_demo... */
+    size_t nmatch = 0;
+    for (size_t k = 0; k < sizeof CFGS / sizeof *CFGS; k++) nmatch += !strncmp(only, CFGS[k].name, strlen(only));
+    if (nmatch > 1) {
+        /* each configuration in a process of its own, so its peak memory is its own */
+        int rc = 0;
+        for (size_t k = 0; k < sizeof CFGS / sizeof *CFGS; k++) {
+            if (strncmp(only, CFGS[k].name, strlen(only))) continue;
+            char cmd[1024];
+            snprintf(cmd, sizeof cmd, "'%s' unet_%s", argv[0], CFGS[k].name);
+            fflush(stdout);
+            rc |= system(cmd) != 0;
+        }
+        return rc;
+    }
     for (size_t k = 0; k < sizeof CFGS / sizeof *CFGS; k++) {
         const bench_cfg *b = &CFGS[k];
         if (only[0] && strncmp(only, b->name, strlen(only))) continue;

@@ -223,22 +223,27 @@ static void scatter_images(float *img, const float *m, const float *bias, int ad
 /* ---- "same" convs (stride 1, output the input's size) by shifted GEMMs.
  *
  * The nb images of a group lie in one padded row per channel: image j's
- * pixel (y, x) at j*Sp + (y+p)*Wp + (x+p), Wp = W + 2p, Sp = (H + 2p) Wp,
- * zeros around. Output pixel (y, x) of image j is computed at
- * q = j*Sp + y*Wp + x, from the input at q + ky*Wp + kx: each kernel row ky
- * is one GEMM over the k row-shifted copies (k, not k*k, copies as im2col
- * makes). The q between rows and images are computed and dropped; they read
- * only padding and other rows, never outside the buffer. */
+ * pixel (y, x) at lead + j*Sp + y*Wp + x, with p zero columns after each
+ * image row (Wp = W + p), p zero rows after each image (Sp = (H + p) Wp) and
+ * lead = p*Wp + p zeros first (and zeros after, up to a multiple of 16): a row's right padding is the next row's left
+ * padding, an image's bottom rows the next image's top rows, so the padding
+ * costs about half the work it would with a full frame per image. Output
+ * pixel (y, x) of image j is computed at q = j*Sp + y*Wp + x, from the input
+ * at q + ky*Wp + kx: each kernel row ky is one GEMM over the k row-shifted
+ * copies (k, not k*k, copies as im2col makes). The q between rows and images
+ * are computed and dropped; they read only padding and other rows, never
+ * outside the buffer. */
 typedef struct {
     int nb, Wp;
-    size_t Sp, ld, nq; /* padded image, row length of a shifted copy, output positions */
+    size_t Sp, lead, ld, nq; /* padded image, zeros first, row length of a shifted copy, output positions */
 } same_geo;
 
 static same_geo same_geometry(const conv_dims *d, int nb) {
     same_geo g;
-    g.nb = nb, g.Wp = d->W + 2 * d->pad;
-    g.Sp = (size_t)(d->H + 2 * d->pad) * g.Wp;
-    g.ld = (size_t)nb * g.Sp;
+    g.nb = nb, g.Wp = d->W + d->pad;
+    g.Sp = (size_t)(d->H + d->pad) * g.Wp;
+    g.lead = (size_t)d->pad * g.Wp + d->pad;
+    g.ld = (g.lead + (size_t)nb * g.Sp + 15) / 16 * 16; /* rows 64-byte aligned */
     g.nq = (size_t)(nb - 1) * g.Sp + (size_t)(d->H - 1) * g.Wp + d->W;
     return g;
 }
@@ -259,26 +264,25 @@ static size_t same_scratch_size(const conv_dims *d) {
 }
 
 /* rows [ch*k + s][ld] for s < k: channel ch of the nb images, padded, shifted
- * left by s. Shift 0 is built with zeros written only into the padding; the
- * others are one copy of it each, offset by s. */
+ * left by s. Shift 0 is written in one pass, zeros only into the padding;
+ * the others are one copy of it each, offset by s. */
 static void shifted_copies(float *xs, const float *img, int nb, int Cn, const conv_dims *d, const same_geo *g) {
     int k = d->k, p = d->pad, H = d->H, W = d->W;
-    size_t plane = (size_t)H * W, edge = (size_t)p * g->Wp + p; /* zeros before an image's first pixel */
+    size_t plane = (size_t)H * W;
 #pragma omp parallel for schedule(static) if ((size_t)Cn * k * g->ld > 4 * NN_GRAIN)
     for (int ch = 0; ch < Cn; ch++) {
-        float *row = xs + (size_t)ch * k * g->ld;
+        float *row = xs + (size_t)ch * k * g->ld, *at = row + g->lead;
+        memset(row, 0, g->lead * sizeof *row);
         for (int j = 0; j < nb; j++) {
             const float *src = img + ((size_t)j * Cn + ch) * plane;
-            float *im = row + (size_t)j * g->Sp;
-            memset(im, 0, edge * sizeof *im);
-            for (int y = 0; y < H; y++) {
-                float *r = im + edge + (size_t)y * g->Wp;
-                memcpy(r, src + (size_t)y * W, (size_t)W * sizeof *r);
-                for (int z = 0; z < 2 * p && y < H - 1; z++) r[W + z] = 0.0f;
+            for (int y = 0; y < H; y++, at += g->Wp) {
+                memcpy(at, src + (size_t)y * W, (size_t)W * sizeof *at);
+                for (int z = 0; z < p; z++) at[W + z] = 0.0f;
             }
-            /* after the last pixel: its right pad and the bottom rows */
-            memset(im + edge + (size_t)(H - 1) * g->Wp + W, 0, (g->Sp - edge - (size_t)(H - 1) * g->Wp - W) * sizeof *im);
+            memset(at, 0, (size_t)p * g->Wp * sizeof *at);
+            at += (size_t)p * g->Wp;
         }
+        memset(at, 0, (size_t)(row + g->ld - at) * sizeof *at);
         for (int sft = 1; sft < k; sft++) {
             float *dst = row + (size_t)sft * g->ld;
             memcpy(dst, row + sft, (g->ld - sft) * sizeof *dst);
@@ -329,7 +333,7 @@ static void same_forward(float *out, const float *in, const float *w, int ldw, c
 }
 
 static void same_backward(float *din, float *dw, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d, float *scratch) {
-    int k = d->k, kk = k * k, p = d->pad, group = same_group(d);
+    int k = d->k, kk = k * k, group = same_group(d);
     same_geo g0 = same_geometry(d, group);
     size_t mx = d->C > d->O ? d->C : d->O;
     float *xs = scratch, *ys = xs + (size_t)d->C * k * g0.ld, *acc = ys + (size_t)d->O * k * g0.ld, *wk = acc + mx * g0.ld;
@@ -351,11 +355,11 @@ static void same_backward(float *din, float *dw, const float *dout, const float 
         same_geo g = same_geometry(d, NN_MIN(group, d->B - n0));
         shifted_copies(ys, dout + (size_t)n0 * d->O * d->H * d->W, g.nb, d->O, d, &g);
         if (dw) {
-            /* dy at the output positions q is the unshifted padded dy at q + p*Wp + p
+            /* dy at the output positions q is the unshifted padded dy at q + lead
              * (zero at the dropped q); dwk[ky][c*k + kx][o] += xs[c*k + kx][q + ky*Wp] . dy[o][q] */
             shifted_copies(xs, in + (size_t)n0 * d->C * d->H * d->W, g.nb, d->C, d, &g);
             /* dy rows are the rows o*k (shift 0) of ys */
-            transpose_rows_isa(dyt, (size_t)d->O, ys, (size_t)k * g.ld, (size_t)p * g.Wp + p, d->O, (int)g.nq);
+            transpose_rows_isa(dyt, (size_t)d->O, ys, (size_t)k * g.ld, g.lead, d->O, (int)g.nq);
             for (int ky = 0; ky < k; ky++)
                 gemm(0, 0, d->C * k, d->O, (int)g.nq, 1.0f, xs + (size_t)ky * g.Wp, (int)g.ld, dyt, d->O, n0 ? 1.0f : 0.0f,
                      dwk + (size_t)ky * d->C * k * d->O, d->O);
