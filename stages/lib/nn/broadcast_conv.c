@@ -94,6 +94,25 @@ static void reduce_weights(float *wr, const float *w, int ldw, const bgroup *g, 
                 }
 }
 
+/* scratch: col [3C][n R], dcol [3C][n R], wr [sets][O][3C], per-set outputs or
+ * gradients [sets][O][n R], the summed kernels' gradient [sets][O][3C] */
+typedef struct {
+    float *col, *dcol, *wr, *zs, *dwr;
+} bscratch;
+
+/* Slot s's images whose vectors run along axis a: their 1-D columns and the
+ * summed kernels; returns how many there are. */
+static int group_prepare(bgroup *g, bscratch *b, int *img, int *set, const float *v, const unsigned char *along, int period, const float *w, int ldw,
+                         int n, int S, int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch, int s, int a) {
+    if (!group_make(g, img, set, along, period, n, S, s, a, R, stride, pad, Ho, Wo)) return 0;
+    size_t cols = (size_t)3 * C * n * R, K = (size_t)3 * C;
+    b->col = scratch, b->dcol = b->col + cols, b->wr = b->dcol + cols, b->zs = b->wr + (size_t)MAX_TAP_SETS * O * K;
+    b->dwr = b->zs + (size_t)g->ns * O * g->ng * g->No;
+    im2col_1d(b->col, v + (size_t)s * C * R, (size_t)S * C * R, g, C, R, stride, pad);
+    reduce_weights(b->wr, w + (size_t)s * C * 9, ldw, g, C, O);
+    return g->ng;
+}
+
 void conv3_broadcast_forward(float *y, const float *v, const unsigned char *along, int period, const float *w, int ldw, int n, int S, int C, int R, int O,
                              int stride, int pad, int Ho, int Wo, float *scratch) {
     int img[n], set[R + 1];
@@ -101,11 +120,10 @@ void conv3_broadcast_forward(float *y, const float *v, const unsigned char *alon
     for (int s = 0; s < S; s++)
         for (int a = 0; a < 2; a++) {
             bgroup g;
-            if (!group_make(&g, img, set, along, period, n, S, s, a, R, stride, pad, Ho, Wo)) continue;
+            bscratch b;
+            if (!group_prepare(&g, &b, img, set, v, along, period, w, ldw, n, S, C, R, O, stride, pad, Ho, Wo, scratch, s, a)) continue;
             int K = 3 * C, NQ = g.ng * g.No;
-            float *col = scratch, *wr = col + (size_t)2 * 3 * C * n * R, *z = wr + (size_t)MAX_TAP_SETS * O * K;
-            im2col_1d(col, v + (size_t)s * C * R, (size_t)S * C * R, &g, C, R, stride, pad);
-            reduce_weights(wr, w + (size_t)s * C * 9, ldw, &g, C, O);
+            float *col = b.col, *wr = b.wr, *z = b.zs;
             nn_forward_flops += 2.0 * g.ns * O * K * NQ;
             /* z[set][o][k*No+q] = wr[set][o][K] . col[K][NQ] */
             gemm(0, 0, g.ns * O, NQ, K, 1.0f, wr, K, col, NQ, 0.0f, z, NQ);
@@ -129,9 +147,10 @@ void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, co
     for (int s = 0; s < S; s++)
         for (int a = 0; a < 2; a++) {
             bgroup g;
-            if (!group_make(&g, img, set, along, period, n, S, s, a, R, stride, pad, Ho, Wo)) continue;
+            bscratch b;
+            if (!group_prepare(&g, &b, img, set, v, along, period, w, ldw, n, S, C, R, O, stride, pad, Ho, Wo, scratch, s, a)) continue;
             int K = 3 * C, NQ = g.ng * g.No;
-            float *col = scratch, *dcol = col + (size_t)3 * C * n * R, *wr = dcol + (size_t)3 * C * n * R, *gs = wr + (size_t)MAX_TAP_SETS * O * K;
+            float *col = b.col, *dcol = b.dcol, *wr = b.wr, *gs = b.zs;
             size_t gset = (size_t)O * NQ;
             /* gs[set][o][k*No+q]: dy summed over the outputs of each tap set */
             memset(gs, 0, (size_t)g.ns * gset * sizeof *gs);
@@ -147,11 +166,9 @@ void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, co
                             else go[set[io] * gset + jo] += d;
                         }
                 }
-            im2col_1d(col, v + (size_t)s * C * R, (size_t)S * C * R, &g, C, R, stride, pad);
-            reduce_weights(wr, w + (size_t)s * C * 9, ldw, &g, C, O);
             if (dw) {
                 /* dwr[set][o][K] = gs[set][o][NQ] . col^T */
-                float *dwr = gs + (size_t)g.ns * gset;
+                float *dwr = b.dwr;
                 gemm(0, 1, g.ns * O, K, NQ, 1.0f, gs, NQ, col, NQ, 0.0f, dwr, K);
                 for (int o = 0; o < O; o++)
                     for (int c = 0; c < C; c++)
