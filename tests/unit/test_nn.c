@@ -266,13 +266,14 @@ static void crossconv_case(int stride, int R, int B, int C, int O) {
     float *dagg = calloc(nx * 3, sizeof *dagg), *dxr = calloc(nx, sizeof *dxr), *dwr = calloc(nw, sizeof *dwr), *dbr = calloc((size_t)O, sizeof *dbr);
     conv2d_backward(dagg, dwr, dbr, dy, agg, w, &d3, sc);
     crossplane_backward(dxr, dagg, B, C, R);
-    float *dx = calloc(nx, sizeof *dx), *dw = calloc(nw, sizeof *dw), *db = calloc((size_t)O, sizeof *db), *dm = calloc((size_t)n * 2 * C * R, sizeof *dm);
+    float *dx = calloc(nx, sizeof *dx), *dw = calloc(nw, sizeof *dw), *db = calloc((size_t)O, sizeof *db),
+          *dm = calloc((size_t)n * 2 * C * R, sizeof *dm);
     conv2d_backward_ld(dx, dw, db, dy, x, w, ldw, &d1, sc);
     conv3_broadcast_backward(dm, dw + C * 9, ldw, dy, m, along, 3, w + C * 9, n, 2, C, R, O, stride, 1, d3.Ho, d3.Wo, bs);
     crossplane_means_backward(dx, dm, B, C, R);
     double ex = nerr(dx, dxr, nx), ew = nerr(dw, dwr, nw), eb = nerr(db, dbr, (size_t)O);
-    snprintf(what, sizeof what, "cross-plane conv by 1-D convolutions, stride %d, R %d: dx, dw, db equal the reference (maxdiff %.2e %.2e %.2e)", stride, R,
-             ex, ew, eb);
+    snprintf(what, sizeof what, "cross-plane conv by 1-D convolutions, stride %d, R %d: dx, dw, db equal the reference (maxdiff %.2e %.2e %.2e)",
+             stride, R, ex, ew, eb);
     CHECK(what, ex < 1e-5 && ew < 1e-5 && eb < 1e-5, "see maxdiff");
     free(x), free(w), free(b), free(agg), free(sc), free(yr), free(y), free(m), free(bs), free(dy), free(dagg), free(dxr), free(dwr), free(dbr);
     free(dx), free(dw), free(db), free(dm);

@@ -53,8 +53,8 @@ typedef struct {
     unsigned masks[MAX_TAP_SETS];
 } bgroup;
 
-static int group_make(bgroup *g, int *img, int *set, const unsigned char *along, int period, int n, int S, int s, int a, int R, int stride, int pad, int Ho,
-                      int Wo) {
+static int group_make(bgroup *g, int *img, int *set, const unsigned char *along, int period, int n, int S, int s, int a, int R, int stride, int pad,
+                      int Ho, int Wo) {
     g->ng = 0, g->along = a, g->img = img, g->set = set;
     for (int k = 0; k < n; k++)
         if (along[(k % period) * S + s] == a) img[g->ng++] = k;
@@ -113,8 +113,8 @@ static int group_prepare(bgroup *g, bscratch *b, int *img, int *set, const float
     return g->ng;
 }
 
-void conv3_broadcast_forward(float *y, const float *v, const unsigned char *along, int period, const float *w, int ldw, int n, int S, int C, int R, int O,
-                             int stride, int pad, int Ho, int Wo, float *scratch) {
+void conv3_broadcast_forward(float *y, const float *v, const unsigned char *along, int period, const float *w, int ldw, int n, int S, int C, int R,
+                             int O, int stride, int pad, int Ho, int Wo, float *scratch) {
     int img[n], set[R + 1];
     size_t P = (size_t)Ho * Wo;
     for (int s = 0; s < S; s++)
@@ -140,8 +140,8 @@ void conv3_broadcast_forward(float *y, const float *v, const unsigned char *alon
         }
 }
 
-void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, const unsigned char *along, int period, const float *w, int n, int S,
-                              int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch) {
+void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, const unsigned char *along, int period, const float *w,
+                              int n, int S, int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch) {
     int img[n], set[R + 1];
     size_t P = (size_t)Ho * Wo;
     for (int s = 0; s < S; s++)

@@ -91,10 +91,11 @@ t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x) {
     int ldw = 3 * x.c * 9;
     const float *w = arena_p(a, c->w);
     size_t ns = conv2d_scratch_size(&d), nb = conv3_broadcast_scratch(x.n, x.c, x.h, c->cout);
-    float *scratch = nn_workspace(ns > nb ? ns : nb), *m = buf_get(&c->agg, (size_t)x.n * 2 * x.c * x.h);
+    float *scratch = nn_workspace(ns > nb ? ns : nb), *m = buf_get(&c->means, (size_t)x.n * 2 * x.c * x.h);
     conv2d_forward_ld(y.d, x.d, w, ldw, arena_p(a, c->b), &d, scratch);
     crossplane_means(m, x.d, x.n / 3, x.c, x.h);
-    conv3_broadcast_forward(y.d, m, cross_along((unsigned char[6]){0}), 3, w + x.c * 9, ldw, x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho, d.Wo, scratch);
+    conv3_broadcast_forward(y.d, m, cross_along((unsigned char[6]){0}), 3, w + x.c * 9, ldw, x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho, d.Wo,
+                            scratch);
     return y;
 }
 
@@ -112,16 +113,16 @@ t4 conv_bwd_into(nn_conv *c, nn_arena *a, t4 dy, nn_buf *into) {
     }
     int ldw = 3 * x.c * 9;
     size_t ns = conv2d_scratch_size(&d), nb = conv3_broadcast_scratch(x.n, x.c, x.h, c->cout);
-    float *scratch = nn_workspace(ns > nb ? ns : nb), *dm = buf_zero(&c->dagg, (size_t)x.n * 2 * x.c * x.h);
+    float *scratch = nn_workspace(ns > nb ? ns : nb), *dm = buf_zero(&c->dmeans, (size_t)x.n * 2 * x.c * x.h);
     conv2d_backward_ld(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, ldw, &d, scratch);
-    conv3_broadcast_backward(dm, dw + x.c * 9, ldw, dy.d, c->agg.d, cross_along((unsigned char[6]){0}), 3, w + x.c * 9, x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho,
-                             d.Wo, scratch);
+    conv3_broadcast_backward(dm, dw + x.c * 9, ldw, dy.d, c->means.d, cross_along((unsigned char[6]){0}), 3, w + x.c * 9, x.n, 2, x.c, x.h, c->cout,
+                             c->stride, c->pad, d.Ho, d.Wo, scratch);
     crossplane_means_backward(dx.d, dm, x.n / 3, x.c, x.h);
     return dx;
 }
 
 void conv_free(nn_conv *c) {
-    buf_free(&c->agg), buf_free(&c->dagg), buf_free(&c->out), buf_free(&c->dx);
+    buf_free(&c->means), buf_free(&c->dmeans), buf_free(&c->out), buf_free(&c->dx);
 }
 
 /* ------------------------------------------------------------ group norm */

@@ -40,7 +40,7 @@ typedef struct {
     size_t w, b;
     int cin, cout, k, stride, pad, cross, has_bias;
     t4 x;
-    nn_buf agg, dagg, out, dx; /* cross-plane: agg holds the aggregated vectors, dagg their gradient */
+    nn_buf means, dmeans, out, dx; /* cross-plane: the mean vectors of the aggregate, their gradient */
 } nn_conv;
 /* rank3: stored as conv1d weights [out][in][1] (attention's qkv, proj_out) */
 void conv_init(nn_conv *c, nn_arena *a, const char *name, int cin, int cout, int k, int stride, int cross, int rank3);

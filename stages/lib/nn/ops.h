@@ -44,10 +44,10 @@ void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, con
  * O C 9 R per slot and image instead of O C 9 R^2 (the cross-plane conv's
  * aggregated channels). */
 size_t conv3_broadcast_scratch(int n, int C, int R, int O);
-void conv3_broadcast_forward(float *y, const float *v, const unsigned char *along, int period, const float *w, int ldw, int n, int S, int C, int R, int O,
-                             int stride, int pad, int Ho, int Wo, float *scratch);
-void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, const unsigned char *along, int period, const float *w, int n, int S,
-                              int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch);
+void conv3_broadcast_forward(float *y, const float *v, const unsigned char *along, int period, const float *w, int ldw, int n, int S, int C, int R,
+                             int O, int stride, int pad, int Ho, int Wo, float *scratch);
+void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, const unsigned char *along, int period, const float *w,
+                              int n, int S, int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch);
 
 /* ---- group norm over in[B][C][S] (S = H*W), G groups, affine gamma/beta[C] */
 /* mean/rstd[B][G] are saved for the backward pass. */
