@@ -224,15 +224,17 @@ static void scatter_images(float *img, const float *m, const float *bias, int ad
  *
  * The nb images of a group lie in one padded row per channel: image j's
  * pixel (y, x) at lead + j*Sp + y*Wp + x, with p zero columns after each
- * image row (Wp = W + p), p zero rows after each image (Sp = (H + p) Wp) and
- * lead = p*Wp + p zeros first (and zeros after, up to a multiple of 16): a row's right padding is the next row's left
- * padding, an image's bottom rows the next image's top rows, so the padding
- * costs about half the work it would with a full frame per image. Output
- * pixel (y, x) of image j is computed at q = j*Sp + y*Wp + x, from the input
- * at q + ky*Wp + kx: each kernel row ky is one GEMM over the k row-shifted
- * copies (k, not k*k, copies as im2col makes). The q between rows and images
- * are computed and dropped; they read only padding and other rows, never
- * outside the buffer. */
+ * image row (Wp = W + p), p zero rows after each image (Sp = (H + p) Wp),
+ * lead = p*Wp + p zeros first and zeros after up to a multiple of 16: a
+ * row's right padding is the next row's left padding, an image's bottom rows
+ * the next image's top rows, so the padding costs about half the work it
+ * would with a full frame per image. Output pixel (y, x) of image j is
+ * computed at q = j*Sp + y*Wp + x, from the input at q + ky*Wp + kx: each
+ * kernel tap is one GEMM reading the padded row at that offset or, for
+ * narrow inputs, each kernel row one GEMM over k row-shifted copies (k, not
+ * k*k, copies as im2col makes). The q between rows and images are computed
+ * and dropped; they read only padding and other rows, never outside the
+ * buffer. */
 typedef struct {
     int nb, Wp;
     size_t Sp, lead, ld, nq; /* padded image, zeros first, row length of a shifted copy, output positions */
@@ -248,26 +250,41 @@ static same_geo same_geometry(const conv_dims *d, int nb) {
     return g;
 }
 
-/* images per group: the shifted copies of the wider side under CONV_COLS_MAX floats */
+/* Inputs of this many channels or more skip the shifted copies: k*k GEMMs
+ * over K = C, each at its own offset, run within a few percent of k GEMMs
+ * over K = C*k, and the copies cost more than that (measured here from 16
+ * channels up: convs 5-35% faster; below 16 the short GEMMs lose). */
+#define SAME_COPIES_BELOW 16
+static int same_shifts(int channels, int k) { return channels < SAME_COPIES_BELOW ? k : 1; }
+
+/* rows of the padded images in the workspace: the larger of the input's and
+ * the output gradient's copies, or the accumulator */
+static size_t same_rows(const conv_dims *d) {
+    size_t a = (size_t)d->C * same_shifts(d->C, d->k), b = (size_t)d->O * same_shifts(d->O, d->k), mx = d->C > d->O ? d->C : d->O;
+    return a > b ? (a > mx ? a : mx) : (b > mx ? b : mx);
+}
+
+/* images per group: those rows under CONV_COLS_MAX floats */
 static int same_group(const conv_dims *d) {
-    size_t mx = d->C > d->O ? d->C : d->O, per = mx * d->k * same_geometry(d, 1).Sp;
+    size_t per = same_rows(d) * same_geometry(d, 1).Sp;
     size_t nb = CONV_COLS_MAX / (per ? per : 1);
     return nb < 1 ? 1 : nb > (size_t)d->B ? d->B : (int)nb;
 }
 
-/* workspace: xs [C*k][ld], ys [O*k][ld], acc [max(C,O)][ld], wk [k][max][min*k],
- * dyt [nq][O], dwk [k][C*k][O] */
+/* workspace: xs [C*Sx][ld], ys [O*Sy][ld], acc [max(C,O)][ld], wk [k*k][C*O],
+ * dwk [k*k][C*O], dyt [nq][O] */
 static size_t same_scratch_size(const conv_dims *d) {
     same_geo g = same_geometry(d, same_group(d));
     size_t mx = d->C > d->O ? d->C : d->O, k = (size_t)d->k;
-    return (d->C * k + d->O * k + mx) * g.ld + 2 * k * k * d->C * d->O + g.nq * d->O;
+    size_t xs = (size_t)d->C * same_shifts(d->C, d->k), ys = (size_t)d->O * same_shifts(d->O, d->k);
+    return (xs + ys + mx) * g.ld + 2 * k * k * d->C * d->O + g.nq * d->O;
 }
 
-/* rows [ch*k + s][ld] for s < k: channel ch of the nb images, padded, shifted
+/* rows [ch*S + s][ld] for s < S: channel ch of the nb images, padded, shifted
  * left by s. Shift 0 is written in one pass, zeros only into the padding;
  * the others are one copy of it each, offset by s. */
-static void shifted_copies(float *xs, const float *img, int nb, int Cn, const conv_dims *d, const same_geo *g) {
-    int k = d->k, p = d->pad, H = d->H, W = d->W;
+static void shifted_copies(float *xs, const float *img, int nb, int Cn, int S, const conv_dims *d, const same_geo *g) {
+    int k = S, p = d->pad, H = d->H, W = d->W;
     size_t plane = (size_t)H * W;
 #pragma omp parallel for schedule(static) if ((size_t)Cn * k * g->ld > 4 * NN_GRAIN)
     for (int ch = 0; ch < Cn; ch++) {
@@ -291,11 +308,15 @@ static void shifted_copies(float *xs, const float *img, int nb, int Cn, const co
     }
 }
 
-/* acc[R][ld] (R = O or C) = sum over ky of wk[ky][R][Cn*k] . xs[Cn*k][ld] at column offset ky*Wp */
-static void shifted_gemms(float *acc, const float *wk, const float *xs, int R, int Cn, const conv_dims *d, const same_geo *g) {
-    int K = Cn * d->k;
+/* acc[R][ld] (R = O or C) = sum over ky and kx groups j of
+ * wk[ky][j][R][Cn*S] . xs[Cn*S][ld] at column offset ky*Wp + j*S (S shifted
+ * copies: k GEMMs over K = Cn*k, or k*k over K = Cn when S = 1) */
+static void shifted_gemms(float *acc, const float *wk, const float *xs, int R, int Cn, int S, const conv_dims *d, const same_geo *g) {
+    int K = Cn * S, nj = d->k / S;
     for (int ky = 0; ky < d->k; ky++)
-        gemm(0, 0, R, (int)g->nq, K, 1.0f, wk + (size_t)ky * R * K, K, xs + (size_t)ky * g->Wp, (int)g->ld, ky ? 1.0f : 0.0f, acc, (int)g->ld);
+        for (int j = 0; j < nj; j++)
+            gemm(0, 0, R, (int)g->nq, K, 1.0f, wk + ((size_t)ky * nj + j) * R * K, K, xs + (size_t)ky * g->Wp + (size_t)j * S, (int)g->ld,
+                 ky || j ? 1.0f : 0.0f, acc, (int)g->ld);
 }
 
 /* images[j][r] (+)= acc[r][j*Sp + y*Wp + x] (+ bias[r]) */
@@ -314,32 +335,36 @@ static void unpad_images(float *img, const float *acc, const float *bias, int ad
 }
 
 static void same_forward(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch) {
-    int k = d->k, kk = k * k, group = same_group(d);
+    int k = d->k, kk = k * k, group = same_group(d), S = same_shifts(d->C, k), nj = k / S;
     same_geo g0 = same_geometry(d, group);
-    float *xs = scratch, *acc = xs + (size_t)d->C * k * g0.ld + (size_t)d->O * k * g0.ld, *wk = acc + (size_t)(d->C > d->O ? d->C : d->O) * g0.ld;
-    /* wk[ky][o][c*k + kx] = w[o][c][ky][kx] */
+    size_t nxs = (size_t)d->C * same_shifts(d->C, k), nys = (size_t)d->O * same_shifts(d->O, k);
+    float *xs = scratch, *acc = xs + (nxs + nys) * g0.ld, *wk = acc + (size_t)(d->C > d->O ? d->C : d->O) * g0.ld;
+    /* wk[ky][j][o][c*S + s] = w[o][c][ky][j*S + s] */
 #pragma omp parallel for schedule(static) if ((size_t)d->O * d->C * kk > NN_GRAIN)
     for (int o = 0; o < d->O; o++)
         for (int ky = 0; ky < k; ky++)
             for (int c = 0; c < d->C; c++)
                 for (int kx = 0; kx < k; kx++)
-                    wk[((size_t)ky * d->O + o) * d->C * k + (size_t)c * k + kx] = w[(size_t)o * ldw + (size_t)c * kk + ky * k + kx];
+                    wk[(((size_t)ky * nj + kx / S) * d->O + o) * d->C * S + (size_t)c * S + kx % S] = w[(size_t)o * ldw + (size_t)c * kk + ky * k + kx];
     for (int n0 = 0; n0 < d->B; n0 += group) {
         same_geo g = same_geometry(d, NN_MIN(group, d->B - n0));
-        shifted_copies(xs, in + (size_t)n0 * d->C * d->H * d->W, g.nb, d->C, d, &g);
-        shifted_gemms(acc, wk, xs, d->O, d->C, d, &g);
+        shifted_copies(xs, in + (size_t)n0 * d->C * d->H * d->W, g.nb, d->C, S, d, &g);
+        shifted_gemms(acc, wk, xs, d->O, d->C, S, d, &g);
         unpad_images(out + (size_t)n0 * d->O * d->H * d->W, acc, b, 0, d->O, d, &g);
     }
 }
 
 static void same_backward(float *din, float *dw, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d, float *scratch) {
     int k = d->k, kk = k * k, group = same_group(d);
+    /* shifted copies of dy for the input gradient (over O), of x for the weight gradient (over C) */
+    int Sy = din ? same_shifts(d->O, k) : 1, njy = k / Sy, Sx = same_shifts(d->C, k), njx = k / Sx;
     same_geo g0 = same_geometry(d, group);
     size_t mx = d->C > d->O ? d->C : d->O;
-    float *xs = scratch, *ys = xs + (size_t)d->C * k * g0.ld, *acc = ys + (size_t)d->O * k * g0.ld, *wk = acc + mx * g0.ld;
+    size_t nxs = (size_t)d->C * same_shifts(d->C, k), nys = (size_t)d->O * same_shifts(d->O, k);
+    float *xs = scratch, *ys = xs + nxs * g0.ld, *acc = ys + nys * g0.ld, *wk = acc + mx * g0.ld;
     float *dwk = wk + (size_t)kk * d->C * d->O, *dyt = dwk + (size_t)kk * d->C * d->O;
     /* the input gradient is the same conv of dy with the kernel flipped and in/out
-     * swapped: wk[ky][c][o*k + kx] = w[o][c][k-1-ky][k-1-kx] */
+     * swapped: wk[ky][j][c][o*Sy + s] = w[o][c][k-1-ky][k-1-(j*Sy + s)] */
     if (din) {
         /* in blocks of 16 output channels: the reads of w stay within few rows */
 #pragma omp parallel for schedule(static) if ((size_t)d->O * d->C * kk > NN_GRAIN)
@@ -348,35 +373,36 @@ static void same_backward(float *din, float *dw, const float *dout, const float 
                 for (int c = 0; c < d->C; c++)
                     for (int o = o0; o < NN_MIN(o0 + 16, d->O); o++)
                         for (int kx = 0; kx < k; kx++)
-                            wk[((size_t)ky * d->C + c) * d->O * k + (size_t)o * k + kx] =
+                            wk[(((size_t)ky * njy + kx / Sy) * d->C + c) * d->O * Sy + (size_t)o * Sy + kx % Sy] =
                                 w[(size_t)o * ldw + (size_t)c * kk + (k - 1 - ky) * k + (k - 1 - kx)];
     }
     for (int n0 = 0; n0 < d->B; n0 += group) {
         same_geo g = same_geometry(d, NN_MIN(group, d->B - n0));
-        shifted_copies(ys, dout + (size_t)n0 * d->O * d->H * d->W, g.nb, d->O, d, &g);
+        shifted_copies(ys, dout + (size_t)n0 * d->O * d->H * d->W, g.nb, d->O, Sy, d, &g);
         if (dw) {
             /* dy at the output positions q is the unshifted padded dy at q + lead
-             * (zero at the dropped q); dwk[ky][c*k + kx][o] += xs[c*k + kx][q + ky*Wp] . dy[o][q] */
-            shifted_copies(xs, in + (size_t)n0 * d->C * d->H * d->W, g.nb, d->C, d, &g);
-            /* dy rows are the rows o*k (shift 0) of ys */
-            transpose_rows_isa(dyt, (size_t)d->O, ys, (size_t)k * g.ld, g.lead, d->O, (int)g.nq);
+             * (zero at the dropped q); dwk[ky][j][c*Sx + s][o] += xs[c*Sx + s][q + ky*Wp + j*Sx] . dy[o][q] */
+            shifted_copies(xs, in + (size_t)n0 * d->C * d->H * d->W, g.nb, d->C, Sx, d, &g);
+            /* dy rows are the rows o*Sy (shift 0) of ys */
+            transpose_rows_isa(dyt, (size_t)d->O, ys, (size_t)Sy * g.ld, g.lead, d->O, (int)g.nq);
             for (int ky = 0; ky < k; ky++)
-                gemm(0, 0, d->C * k, d->O, (int)g.nq, 1.0f, xs + (size_t)ky * g.Wp, (int)g.ld, dyt, d->O, n0 ? 1.0f : 0.0f,
-                     dwk + (size_t)ky * d->C * k * d->O, d->O);
+                for (int j = 0; j < njx; j++)
+                    gemm(0, 0, d->C * Sx, d->O, (int)g.nq, 1.0f, xs + (size_t)ky * g.Wp + (size_t)j * Sx, (int)g.ld, dyt, d->O, n0 ? 1.0f : 0.0f,
+                         dwk + ((size_t)ky * njx + j) * d->C * Sx * d->O, d->O);
         }
         if (din) {
-            shifted_gemms(acc, wk, ys, d->C, d->O, d, &g);
+            shifted_gemms(acc, wk, ys, d->C, d->O, Sy, d, &g);
             unpad_images(din + (size_t)n0 * d->C * d->H * d->W, acc, NULL, 1, d->C, d, &g);
         }
     }
-    /* dw[o][c][ky][kx] += dwk[ky][c*k + kx][o] */
+    /* dw[o][c][ky][kx] += dwk[ky][kx / Sx][c*Sx + kx % Sx][o] */
     if (dw)
 #pragma omp parallel for schedule(static) if ((size_t)d->O * d->C * kk > NN_GRAIN)
         for (int o0 = 0; o0 < d->O; o0 += 16)
             for (int ky = 0; ky < k; ky++)
                 for (int c = 0; c < d->C; c++)
                     for (int kx = 0; kx < k; kx++) {
-                        const float *src = dwk + ((size_t)ky * d->C * k + (size_t)c * k + kx) * d->O;
+                        const float *src = dwk + ((((size_t)ky * njx + kx / Sx) * d->C + c) * Sx + kx % Sx) * d->O;
                         for (int o = o0; o < NN_MIN(o0 + 16, d->O); o++) dw[(size_t)o * ldw + (size_t)c * kk + ky * k + kx] += src[o];
                     }
 }
