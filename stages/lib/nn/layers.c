@@ -28,7 +28,7 @@ float *buf_get(nn_buf *b, size_t n) {
 
 float *buf_zero(nn_buf *b, size_t n) {
     float *d = buf_get(b, n);
-    memset(d, 0, n * sizeof *d);
+    NN_CHUNKS(n, memset(d + lo, 0, len * sizeof *d));
     return d;
 }
 

@@ -108,6 +108,20 @@ ISA_INLINE void transpose_rows_body(float *dst, size_t ldd, const float *src, si
 }
 ISA_VARIANTS(transpose_rows, (float *dst, size_t ldd, const float *src, size_t lds, size_t off, int R, int Q), (dst, ldd, src, lds, off, R, Q))
 
+/* The same two transposes over column blocks, threaded: each block is one
+ * thread's copy, so the result does not depend on the split. */
+#define TRANSPOSE_BLOCK 1024
+static void transpose_par(float *dst, size_t ldd, const float *src, size_t lds, int R, int C) {
+#pragma omp parallel for schedule(static) if ((size_t)R * C > 4 * NN_GRAIN)
+    for (int c0 = 0; c0 < C; c0 += TRANSPOSE_BLOCK) transpose_isa(dst + (size_t)c0 * ldd, ldd, src + c0, lds, R, NN_MIN(TRANSPOSE_BLOCK, C - c0));
+}
+
+static void transpose_rows_par(float *dst, size_t ldd, const float *src, size_t lds, size_t off, int R, int Q) {
+#pragma omp parallel for schedule(static) if ((size_t)R * Q > 4 * NN_GRAIN)
+    for (int q0 = 0; q0 < Q; q0 += TRANSPOSE_BLOCK)
+        transpose_rows_isa(dst + (size_t)q0 * ldd, ldd, src, lds, off + q0, R, NN_MIN(TRANSPOSE_BLOCK, Q - q0));
+}
+
 /* dst[c][r] += src[r][c] */
 ISA_INLINE void transpose_add_body(float *dst, size_t ldd, const float *src, size_t lds, int R, int C) {
     for (int r0 = 0; r0 < R; r0 += 16)
@@ -384,7 +398,7 @@ static void same_backward(float *din, float *dw, const float *dout, const float 
              * (zero at the dropped q); dwk[ky][j][c*Sx + s][o] += xs[c*Sx + s][q + ky*Wp + j*Sx] . dy[o][q] */
             shifted_copies(xs, in + (size_t)n0 * d->C * d->H * d->W, g.nb, d->C, Sx, d, &g);
             /* dy rows are the rows o*Sy (shift 0) of ys */
-            transpose_rows_isa(dyt, (size_t)d->O, ys, (size_t)Sy * g.ld, g.lead, d->O, (int)g.nq);
+            transpose_rows_par(dyt, (size_t)d->O, ys, (size_t)Sy * g.ld, g.lead, d->O, (int)g.nq);
             for (int ky = 0; ky < k; ky++)
                 for (int j = 0; j < njx; j++)
                     gemm(0, 0, d->C * Sx, d->O, (int)g.nq, 1.0f, xs + (size_t)ky * g.Wp + (size_t)j * Sx, (int)g.ld, dyt, d->O, n0 ? 1.0f : 0.0f,
@@ -465,7 +479,7 @@ void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, con
             else if (!pointwise) im2col(ws.col, NP, img, nb, d), cm = ws.col;
             /* dw[O][K] += g[O][NP] . col^T, as dwt[K][O] = col[K][NP] . g^T[NP][O]:
              * oneDNN's sgemm runs the plain-layout product 1.3-2.5x faster */
-            transpose_isa(ws.tmp, (size_t)d->O, g, (size_t)NP, d->O, NP);
+            transpose_par(ws.tmp, (size_t)d->O, g, (size_t)NP, d->O, NP);
             gemm(0, 0, K, d->O, NP, 1.0f, cm, NP, ws.tmp, d->O, n0 ? 1.0f : 0.0f, ws.dwt, d->O);
         }
         if (!din) continue;
