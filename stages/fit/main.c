@@ -364,6 +364,7 @@ static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
         char extra[200];
         snprintf(extra, sizeof extra, "stage=B id=%s iou=%.3f", s->id, iou);
         progress_update(J->pr, J->done, extra);
+        ts_kill_point("fit.stage_b.shape"); /* the resume test: killed with a shape recorded, others in flight */
         pthread_mutex_unlock(&J->mu);
     }
     if (!p || !g || !m || !v) {

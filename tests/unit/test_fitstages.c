@@ -206,11 +206,11 @@ static void test_chair_and_resume(void) {
             "[ \"${s:-0}\" -ge 100 ] && break; sleep 0.02; done; kill -TERM $pid; wait $pid",
             BIN, D, D, fit, D, D);
     CHECK("SIGTERM in stage A: exit 75", rc == 75, "rc %d", rc);
-    rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 --resume "
-            "--progress lines >%s/r1b.log 2>&1 & pid=$!; "
-            "while kill -0 $pid 2>/dev/null && ! grep -q 'stage=B id=' %s/r1b.log 2>/dev/null; do sleep 0.02; done; kill -KILL $pid; wait $pid 2>/dev/null",
-            BIN, D, D, fit, D, D);
-    CHECK("resumed, then SIGKILL in stage B", rc == 137, "rc %d", rc);
+    /* killed right after stage B records its first shape, the other one in flight */
+    rc = sh("TS_KILL_AT=fit.stage_b.shape:1 %s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 "
+            "--param steps_b=150 --threads 2 --resume --progress none >%s/r1b.log 2>&1",
+            BIN, D, D, fit, D);
+    CHECK("resumed, then SIGKILL in stage B after one shape", rc == 137, "rc %d", rc);
     rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 --resume "
             "--progress none >>%s/r1c.log 2>&1",
             BIN, D, D, fit, D);

@@ -1,6 +1,8 @@
 #include "core/err.h"
 
+#include <signal.h>
 #include <stdarg.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -10,6 +12,14 @@ static long g_alloc_budget = -1; /* <0: unlimited */
 void ts_alloc_fault_init(void) {
     const char *s = getenv("TS_FAIL_ALLOC_AFTER");
     if (s && *s) g_alloc_budget = strtol(s, NULL, 10);
+}
+
+void ts_kill_point(const char *name) {
+    static atomic_long hits;
+    const char *s = getenv("TS_KILL_AT");
+    size_t n = strlen(name);
+    if (!s || strncmp(s, name, n) || s[n] != ':') return;
+    if (atomic_fetch_add(&hits, 1) + 1 == strtol(s + n + 1, NULL, 10)) raise(SIGKILL);
 }
 
 static int alloc_allowed(void) {

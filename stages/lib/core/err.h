@@ -39,4 +39,9 @@ char *ts_strdup(const char *s);
  * family call fails, so tests can prove that out-of-memory is reported. */
 void ts_alloc_fault_init(void);
 
+/* Fault injection: when TS_KILL_AT=NAME:N is set, the N-th call of
+ * ts_kill_point(NAME) kills the process with SIGKILL, so a resume test can
+ * stop a stage at an exact point instead of racing it with a timer. */
+void ts_kill_point(const char *name);
+
 #endif

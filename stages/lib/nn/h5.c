@@ -100,7 +100,7 @@ static int make_parents(const h5file *f, const char *name, ts_err *err) {
 /* A new dataset (chunk: NULL for contiguous); returns its id or < 0. */
 static hid_t create_dataset(const h5file *f, const char *name, hid_t filetype, int rank, const size_t *dims, const size_t *chunk, ts_err *err) {
     if (make_parents(f, name, err)) return -1;
-    hsize_t hd[H5T_MAX_RANK], hc[H5T_MAX_RANK];
+    hsize_t hd[H5T_MAX_RANK] = {0}, hc[H5T_MAX_RANK] = {0};
     for (int i = 0; i < rank; i++) hd[i] = dims[i], hc[i] = chunk ? chunk[i] : 0;
     hid_t s = H5Screate_simple(rank, hd, NULL);
     hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
