@@ -151,8 +151,6 @@ t4 gn_fwd(nn_gn *g, const nn_arena *a, t4 x) {
     return y;
 }
 
-t4 gn_bwd(nn_gn *g, nn_arena *a, t4 dy) { return gn_bwd_into(g, a, dy, &g->dx); }
-
 t4 gn_bwd_into(nn_gn *g, nn_arena *a, t4 dy, nn_buf *into) {
     t4 dx = g->x;
     dx.d = buf_zero(into, t4_len(dx));
@@ -161,7 +159,7 @@ t4 gn_bwd_into(nn_gn *g, nn_arena *a, t4 dy, nn_buf *into) {
     return dx;
 }
 
-void gn_free(nn_gn *g) { buf_free(&g->out), buf_free(&g->dx), buf_free(&g->mean), buf_free(&g->rstd); }
+void gn_free(nn_gn *g) { buf_free(&g->out), buf_free(&g->mean), buf_free(&g->rstd); }
 
 /* ---------------------------------------------------------------- linear */
 

@@ -55,13 +55,12 @@ typedef struct {
     size_t g, b;
     int c, groups;
     t4 x;
-    nn_buf out, dx, mean, rstd;
+    nn_buf out, mean, rstd;
 } nn_gn;
 void gn_init(nn_gn *g, nn_arena *a, const char *name, int c);
 void gn_reset(nn_gn *g, nn_arena *a);
 t4 gn_fwd(nn_gn *g, const nn_arena *a, t4 x);
-t4 gn_bwd(nn_gn *g, nn_arena *a, t4 dy);
-t4 gn_bwd_into(nn_gn *g, nn_arena *a, t4 dy, nn_buf *into);
+t4 gn_bwd_into(nn_gn *g, nn_arena *a, t4 dy, nn_buf *into); /* dx in `into` */
 void gn_free(nn_gn *g);
 
 typedef struct {

@@ -254,7 +254,7 @@ t4 unet_backward(unet *u, t4 dy) {
         buf_zero(&u->dskip[i], t4_len(o)); /* the encoder uses them as plain gradient buffers */
     }
     t4 d = u->cfg.encoder ? attnpool_bwd(&u->pool, a, dy.d) : conv_bwd_into(&u->out_conv, a, dy, &u->flow[0]);
-    d.d = u->cfg.encoder ? silu_bwd(&u->out_act, d.d) : silu_bwd_inplace(&u->out_act, d.d);
+    d.d = silu_bwd_inplace(&u->out_act, d.d); /* out_conv's or the pool's input gradient, read only here */
     d = gn_bwd_into(&u->out_norm, a, d, flow_other(u, d.d));
     for (int i = u->nout - 1; i >= 0; i--) {
         t4 dc = block_bwd(u, &u->outb[i], d, demb);
