@@ -271,38 +271,53 @@ static same_geo same_geometry(const conv_dims *d, int nb) {
 #define SAME_COPIES_BELOW 16
 static int same_shifts(int channels, int k) { return channels < SAME_COPIES_BELOW ? k : 1; }
 
-/* rows of the padded images in the workspace: the larger of the input's and
- * the output gradient's copies, or the accumulator */
-static size_t same_rows(const conv_dims *d) {
-    size_t a = (size_t)d->C * same_shifts(d->C, d->k), b = (size_t)d->O * same_shifts(d->O, d->k), mx = d->C > d->O ? d->C : d->O;
-    return a > b ? (a > mx ? a : mx) : (b > mx ? b : mx);
+/* The workspace of a same conv, as offsets in floats: xs [C*Sx][ld] (the
+ * input's copies), ys [O*Sy][ld] (the output gradient's), acc [max(C,O)][ld],
+ * wk [k*k][C*O], dwk [k*k][C*O], dyt [nq][O]; Sx, Sy from same_shifts. */
+typedef struct {
+    size_t xs, ys, acc, wk, dwk, dyt, size;
+} same_ws;
+
+static same_ws same_layout(const conv_dims *d, const same_geo *g) {
+    size_t mx = d->C > d->O ? d->C : d->O, kk = (size_t)d->k * d->k;
+    same_ws w;
+    w.xs = 0;
+    w.ys = w.xs + (size_t)d->C * same_shifts(d->C, d->k) * g->ld;
+    w.acc = w.ys + (size_t)d->O * same_shifts(d->O, d->k) * g->ld;
+    w.wk = w.acc + mx * g->ld;
+    w.dwk = w.wk + kk * d->C * d->O;
+    w.dyt = w.dwk + kk * d->C * d->O;
+    w.size = w.dyt + g->nq * d->O;
+    return w;
 }
 
-/* images per group: those rows under CONV_COLS_MAX floats */
+/* images per group: the padded rows of the largest block of xs, ys and acc
+ * under CONV_COLS_MAX floats */
 static int same_group(const conv_dims *d) {
-    size_t per = same_rows(d) * same_geometry(d, 1).Sp;
-    size_t nb = CONV_COLS_MAX / (per ? per : 1);
+    same_geo g1 = same_geometry(d, 1);
+    same_ws w = same_layout(d, &g1);
+    size_t rows = w.ys - w.xs;
+    if (w.acc - w.ys > rows) rows = w.acc - w.ys;
+    if (w.wk - w.acc > rows) rows = w.wk - w.acc;
+    rows /= g1.ld;
+    size_t per = rows * g1.Sp, nb = CONV_COLS_MAX / (per ? per : 1);
     return nb < 1 ? 1 : nb > (size_t)d->B ? d->B : (int)nb;
 }
 
-/* workspace: xs [C*Sx][ld], ys [O*Sy][ld], acc [max(C,O)][ld], wk [k*k][C*O],
- * dwk [k*k][C*O], dyt [nq][O] */
 static size_t same_scratch_size(const conv_dims *d) {
     same_geo g = same_geometry(d, same_group(d));
-    size_t mx = d->C > d->O ? d->C : d->O, k = (size_t)d->k;
-    size_t xs = (size_t)d->C * same_shifts(d->C, d->k), ys = (size_t)d->O * same_shifts(d->O, d->k);
-    return (xs + ys + mx) * g.ld + 2 * k * k * d->C * d->O + g.nq * d->O;
+    return same_layout(d, &g).size;
 }
 
 /* rows [ch*S + s][ld] for s < S: channel ch of the nb images, padded, shifted
  * left by s. Shift 0 is written in one pass, zeros only into the padding;
  * the others are one copy of it each, offset by s. */
 static void shifted_copies(float *xs, const float *img, int nb, int Cn, int S, const conv_dims *d, const same_geo *g) {
-    int k = S, p = d->pad, H = d->H, W = d->W;
+    int p = d->pad, H = d->H, W = d->W;
     size_t plane = (size_t)H * W;
-#pragma omp parallel for schedule(static) if ((size_t)Cn * k * g->ld > 4 * NN_GRAIN)
+#pragma omp parallel for schedule(static) if ((size_t)Cn * S * g->ld > 4 * NN_GRAIN)
     for (int ch = 0; ch < Cn; ch++) {
-        float *row = xs + (size_t)ch * k * g->ld, *at = row + g->lead;
+        float *row = xs + (size_t)ch * S * g->ld, *at = row + g->lead;
         memset(row, 0, g->lead * sizeof *row);
         for (int j = 0; j < nb; j++) {
             const float *src = img + ((size_t)j * Cn + ch) * plane;
@@ -314,7 +329,7 @@ static void shifted_copies(float *xs, const float *img, int nb, int Cn, int S, c
             at += (size_t)p * g->Wp;
         }
         memset(at, 0, (size_t)(row + g->ld - at) * sizeof *at);
-        for (int sft = 1; sft < k; sft++) {
+        for (int sft = 1; sft < S; sft++) {
             float *dst = row + (size_t)sft * g->ld;
             memcpy(dst, row + sft, (g->ld - sft) * sizeof *dst);
             memset(dst + g->ld - sft, 0, (size_t)sft * sizeof *dst);
@@ -351,8 +366,8 @@ static void unpad_images(float *img, const float *acc, const float *bias, int ad
 static void same_forward(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch) {
     int k = d->k, kk = k * k, group = same_group(d), S = same_shifts(d->C, k), nj = k / S;
     same_geo g0 = same_geometry(d, group);
-    size_t nxs = (size_t)d->C * same_shifts(d->C, k), nys = (size_t)d->O * same_shifts(d->O, k);
-    float *xs = scratch, *acc = xs + (nxs + nys) * g0.ld, *wk = acc + (size_t)(d->C > d->O ? d->C : d->O) * g0.ld;
+    same_ws ws = same_layout(d, &g0);
+    float *xs = scratch + ws.xs, *acc = scratch + ws.acc, *wk = scratch + ws.wk;
     /* wk[ky][j][o][c*S + s] = w[o][c][ky][j*S + s] */
 #pragma omp parallel for schedule(static) if ((size_t)d->O * d->C * kk > NN_GRAIN)
     for (int o = 0; o < d->O; o++)
@@ -373,10 +388,8 @@ static void same_backward(float *din, float *dw, const float *dout, const float 
     /* shifted copies of dy for the input gradient (over O), of x for the weight gradient (over C) */
     int Sy = din ? same_shifts(d->O, k) : 1, njy = k / Sy, Sx = same_shifts(d->C, k), njx = k / Sx;
     same_geo g0 = same_geometry(d, group);
-    size_t mx = d->C > d->O ? d->C : d->O;
-    size_t nxs = (size_t)d->C * same_shifts(d->C, k), nys = (size_t)d->O * same_shifts(d->O, k);
-    float *xs = scratch, *ys = xs + nxs * g0.ld, *acc = ys + nys * g0.ld, *wk = acc + mx * g0.ld;
-    float *dwk = wk + (size_t)kk * d->C * d->O, *dyt = dwk + (size_t)kk * d->C * d->O;
+    same_ws ws = same_layout(d, &g0);
+    float *xs = scratch + ws.xs, *ys = scratch + ws.ys, *acc = scratch + ws.acc, *wk = scratch + ws.wk, *dwk = scratch + ws.dwk, *dyt = scratch + ws.dyt;
     /* the input gradient is the same conv of dy with the kernel flipped and in/out
      * swapped: wk[ky][j][c][o*Sy + s] = w[o][c][k-1-ky][k-1-(j*Sy + s)] */
     if (din) {
