@@ -20,7 +20,9 @@ void triplane_sample_backward(float *dplanes, const float *dfeat, int C, int R, 
  * plane P the other two planes are averaged along their axis that P lacks,
  * broadcast along P's other axis, and stacked after P's own C channels in
  * plane order. A 2-D conv on the result with weights shared by the three
- * planes is the cross-plane conv. */
+ * planes is the cross-plane conv. The models compute it from the mean
+ * vectors below instead (broadcast_conv.c); this explicit form is the
+ * definition they are tested against. */
 void crossplane_forward(float *out, const float *in, int B, int C, int R);
 void crossplane_backward(float *din, const float *dout, int B, int C, int R);
 
