@@ -210,7 +210,14 @@ static void test_chair_and_resume(void) {
     rc = sh("TS_KILL_AT=fit.stage_b.shape:1 %s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 "
             "--param steps_b=150 --threads 2 --resume --progress none >%s/r1b.log 2>&1",
             BIN, D, D, fit, D);
-    CHECK("resumed, then SIGKILL in stage B after one shape", rc == 137, "rc %d", rc);
+    char *donelog = NULL;
+    size_t dl = 0;
+    snprintf(p, sizeof p, "%s/r1.partial/.done.tsv", D);
+    fs_read_all(p, 1 << 20, &donelog, &dl, &e);
+    snprintf(p, sizeof p, "%s/r1", D);
+    CHECK("resumed, then SIGKILL in stage B after one shape: exit 137, a stage-B shape recorded, no output published",
+          rc == 137 && donelog && strstr(donelog, "\tB\t") && !fs_exists(p), "rc %d: %s", rc, donelog ? donelog : "(no record)");
+    free(donelog);
     rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 --resume "
             "--progress none >>%s/r1c.log 2>&1",
             BIN, D, D, fit, D);
