@@ -31,12 +31,16 @@ LIBS_sample := $(VDB_LIBS)
 LIBS_fit = $(NN_LIBS) $(VDB_LIBS)
 LIBS_normalize = $(NN_LIBS)
 LIBS_train = $(NN_LIBS) $(VDB_LIBS)
+LIBS_classify = $(NN_LIBS) $(VDB_LIBS)
+LIBS_translate = $(NN_LIBS) $(VDB_LIBS)
+LIBS_extract = $(NN_LIBS) $(VDB_LIBS)
 
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
 IO_SRC := $(wildcard stages/lib/io/*.cpp)
 IO_CSRC := $(wildcard stages/lib/io/*.c)
 NN_SRC := $(wildcard stages/lib/nn/*.c)
+DIFF_SRC := $(wildcard stages/lib/diffusion/*.c)
 RUNNER_SRC := $(wildcard runner/*.c)
 UNIT_SRC := $(wildcard tests/unit/test_*.c)
 BENCH_SRC := $(wildcard tests/bench/bench_*.c)
@@ -46,8 +50,9 @@ CORE_LIB := $(BUILD)/libts_core.a
 GEOM_LIB := $(BUILD)/libts_geom.a
 IO_LIB := $(BUILD)/libts_io.a
 NN_LIB := $(BUILD)/libts_nn.a
+DIFF_LIB := $(BUILD)/libts_diffusion.a
 # The NN core links oneDNN and OpenBLAS (GEMM, see nn/gemm.h) and HDF5 (weights, checkpoints, planes).
-NN_LIBS := $(NN_LIB) -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -ldnnl -lgomp -lopenblas
+NN_LIBS := $(DIFF_LIB) $(NN_LIB) -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -ldnnl -lgomp -lopenblas
 UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
 BENCH_BINS := $(patsubst tests/bench/%.c,$(BUILD)/bench/%,$(BENCH_SRC))
 STAGE_BINS := $(patsubst %,$(BIN)/trishift-%,$(STAGES))
@@ -90,6 +95,9 @@ $(GEOM_LIB): $(call obj,$(GEOM_SRC))
 $(NN_LIB): $(call obj,$(NN_SRC))
 	@mkdir -p $(dir $@)
 	ar rcs $@ $^
+$(DIFF_LIB): $(call obj,$(DIFF_SRC))
+	@mkdir -p $(dir $@)
+	ar rcs $@ $^
 
 # Each stage embeds its interface schema, so --help and parsing match the
 # file the runner validates pipelines against.
@@ -101,7 +109,7 @@ $(BUILD)/gen/schema_%.o: $(BUILD)/gen/schema_%.S schemas/stages/%.yaml
 
 .SECONDARY:
 .SECONDEXPANSION:
-$(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB) $$(if $$(LIBS_$$*),$(IO_LIB) $(NN_LIB))
+$(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB) $$(if $$(LIBS_$$*),$(IO_LIB) $(NN_LIB) $(DIFF_LIB))
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $(filter %.o,$^) $(LIBS_$*) $(GEOM_LIB) $(CORE_LIB) $(LIBS) -lpthread
 
@@ -109,11 +117,11 @@ $(BIN)/trishift: $(call obj,$(RUNNER_SRC)) $(CORE_LIB)
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $^ -lsqlite3 $(LIBS) -lpthread
 
-$(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
+$(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $< $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
 
-$(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
+$(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $< $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
 

@@ -37,16 +37,22 @@ static int th_passed = 0, th_failed = 0;
               fabs(th_g - th_w), (double)(tol));                                              \
     } while (0)
 
-/* max |got - ref| / max |ref|: the error measure of the numeric tests */
+/* max |got - ref| / max |ref|: the error measure of the numeric tests. Any
+ * non-finite value on either side is an infinite error, so NaN fails every
+ * bound (a plain `d > max` would skip it). */
 static inline double th_normalized_error(const float *got, const float *ref, size_t n) {
     double md = 0, mr = 0;
     for (size_t i = 0; i < n; i++) {
+        if (!isfinite(got[i]) || !isfinite(ref[i])) return INFINITY;
         double d = fabs((double)got[i] - ref[i]);
         if (d > md) md = d;
         if (fabs(ref[i]) > mr) mr = fabs(ref[i]);
     }
     return md / (mr > 0 ? mr : 1);
 }
+
+/* max that keeps NaN (fmax drops it): a NaN error then fails `err < tol` */
+static inline double th_fmax(double a, double b) { return isnan(a) || isnan(b) ? NAN : a > b ? a : b; }
 
 #define TEST_END() (printf("# %d passed, %d failed\n", th_passed, th_failed), th_failed ? 1 : 0)
 

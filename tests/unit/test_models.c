@@ -102,7 +102,7 @@ static void unet_case(const char *grp, int cross, int ss, int updown, int mult1,
         float *ref = get(&f, grp, name, &m);
         const float *got = arena_g(&u.arena, u.arena.p[i].off);
         double md = 0, mr = 0;
-        for (size_t k = 0; k < m; k++) md = fmax(md, fabs((double)got[k] - ref[k])), mr = fmax(mr, fabs(ref[k]));
+        for (size_t k = 0; k < m; k++) md = th_fmax(md, fabs((double)got[k] - ref[k])), mr = th_fmax(mr, fabs(ref[k]));
         double er = md / fmax(mr, 1e-3 * gmax);
         if (er > worst) worst = er, worst_name = u.arena.p[i].name;
         if (er > MODEL_TOL) printf("  %s: %.3g\n", u.arena.p[i].name, er);
@@ -132,7 +132,7 @@ static void compare_grads(h5file *f, const char *grp, const nn_arena *a) {
             free(ref);
         } else {
             er = 0;
-            for (size_t k = 0; k < a->p[i].n; k++) er = fmax(er, fabs(got[k]));
+            for (size_t k = 0; k < a->p[i].n; k++) er = th_fmax(er, fabs(got[k]));
         }
         if (er > worst) worst = er, worst_name = a->p[i].name;
     }

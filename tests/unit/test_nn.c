@@ -10,7 +10,7 @@
 
 #include "core/isa.h"
 #include "core/rng.h"
-#include "nn/diffusion.h"
+#include "diffusion/schedule.h"
 #include "nn/gemm.h"
 #include "nn/h5.h"
 #include "nn/ops.h"
@@ -119,7 +119,7 @@ static void run_case(opcase *c, const char *grp, double fd_tol) {
             double lm = loss_of(c);
             c->t[i][k] = keep;
             double fd = (lp - lm) / (2 * h);
-            worst = fmax(worst, fabs(fd - c->g[i][k]));
+            worst = th_fmax(worst, fabs(fd - c->g[i][k]));
         }
         double rel = worst / (gmax > 0 ? gmax : 1);
         snprintf(what, sizeof what, "%s d%s by finite differences (maxdiff %.2e)", c->name, c->tname[i], rel);
@@ -345,16 +345,18 @@ static void vmath_cases(void) {
 
 /* The DDPM schedule against guided-diffusion's numbers, and the sampler:
  * given the exact noise (an oracle model), ancestral sampling from pure
- * noise ends at the data, whatever the posterior noise drawn on the way. */
+ * noise ends at the data, whatever the posterior noise drawn on the way.
+ * (The posterior itself is checked against numpy in test_diffusion.) */
 static void diffusion_cases(void) {
-    ddpm d;
-    ddpm_init(&d, 1000);
+    dd_schedule d;
+    ts_err e = {0};
+    dd_schedule_init(&d, 1000, &e);
     /* guided-diffusion, linear schedule, T = 1000: alphas_cumprod[0], [499], [-1] */
     CHECK("DDPM schedule: abar[0], abar[499], abar[999] as numpy.cumprod of guided-diffusion's betas",
           fabs(d.abar[0] - 0.9999) < 1e-12 && fabs(d.abar[999] - 4.0358e-5) < 1e-8 && fabs(d.abar[499] - 0.0785872) < 1e-6, "%.10g %.6g %.6g",
           d.abar[0], d.abar[999], d.abar[499]);
-    ddpm_free(&d);
-    ddpm_init(&d, 50);
+    dd_schedule_free(&d);
+    dd_schedule_init(&d, 50, &e);
     enum { N = 500 };
     float x0[N], x[N], eps[N], nx[N];
     ts_rng r;
@@ -363,19 +365,13 @@ static void diffusion_cases(void) {
     for (int t = d.T - 1; t >= 0; t--) {
         double a = sqrt(d.abar[t]), b = sqrt(1 - d.abar[t]);
         for (int i = 0; i < N; i++) eps[i] = (float)((x[i] - a * x0[i]) / b);
-        ddpm_p_step(&d, t, x, eps, nx, N, &r);
+        dd_ddpm_step(&d, t, x, eps, NULL, nx, N, DD_VAR_SMALL, &r);
         memcpy(x, nx, sizeof x);
     }
     double worst = 0;
-    for (int i = 0; i < N; i++) worst = fmax(worst, fabs(x[i] - x0[i]));
+    for (int i = 0; i < N; i++) worst = th_fmax(worst, fabs(x[i] - x0[i]));
     CHECK("DDPM sampling with the exact noise ends at the data (T 50)", worst < 1e-4, "max error %.3g", worst);
-    /* q_sample then the exact eps inverts */
-    for (int i = 0; i < N; i++) eps[i] = (float)rng_normal(&r);
-    ddpm_q_sample(&d, 30, x0, eps, x, N);
-    double a = sqrt(d.abar[30]), b = sqrt(1 - d.abar[30]), e = 0;
-    for (int i = 0; i < N; i++) e = fmax(e, fabs(x[i] - (a * x0[i] + b * eps[i])));
-    CHECK("q_sample is sqrt(abar) x0 + sqrt(1 - abar) eps", e < 1e-6, "%.3g", e);
-    ddpm_free(&d);
+    dd_schedule_free(&d);
 }
 
 /* every kernel against its fixture and finite differences */

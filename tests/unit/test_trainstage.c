@@ -153,7 +153,7 @@ static void test_memorise(const char *mode, int steps) {
     for (size_t s = 0; ok && s < m / n; s++) {
         double mae = 0;
         for (size_t i = 0; i < n; i++) mae += fabs((double)got[s * n + i] - ref[i]);
-        worst = fmax(worst, mae / (double)n);
+        worst = th_fmax(worst, mae / (double)n);
     }
     printf("  %s, %d steps: memorised triplane: mean |sample - data| %.4f (data values up to 0.8)\n", mode, steps, worst);
     snprintf(what, sizeof what, "%s: sampling from pure noise gives the memorised triplane back (mean abs error < 0.1)", mode);
@@ -165,16 +165,16 @@ static void test_resume(void) {
     const char *args = TINY " --param diffusion_steps=50 --param steps=60 --param batch_size=4 --param lr=0.001 --param dropout=0.1 "
                             "--param checkpoint_every=7";
     int rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/straight %s --progress none >/dev/null 2>&1", BIN, D, D, args);
-    /* three kills, each after some progress, each resumed */
-    const int at[3] = {10, 30, 45};
+    /* three kills at exact steps (TS_KILL_AT counts the steps of each process:
+     * checkpoints every 7, so the runs resume at 7 and 28), each resumed */
+    const int at[3] = {10, 30 - 7, 45 - 28};
+    int killed = 0;
     for (int k = 0; k < 3 && !rc; k++) {
-        rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/killed %s %s --progress lines >%s/k%d.log 2>&1 & pid=$!; "
-                "while kill -0 $pid 2>/dev/null; do s=$(grep -o 'step=[0-9]*' %s/k%d.log 2>/dev/null | tail -1 | cut -d= -f2); "
-                "[ \"${s:-0}\" -ge %d ] && break; sleep 0.01; done; kill -KILL $pid 2>/dev/null; wait $pid 2>/dev/null",
-                BIN, D, D, args, k ? "--resume" : "", D, k, D, k, at[k]);
-        rc = rc == 137 ? 0 : rc;
+        int krc = sh("TS_KILL_AT=train.step:%d %s/trishift-train --in planes=%s/syn --out model=%s/killed %s %s --progress none >%s/k%d.log 2>&1", at[k],
+                     BIN, D, D, args, k ? "--resume" : "", D, k);
+        killed += krc == 137;
     }
-    CHECK("killed with SIGKILL after steps 10, 30 and 45", rc == 0, "rc %d", rc);
+    CHECK("killed with SIGKILL after steps 10, 30 and 45 (each run ended by the signal)", rc == 0 && killed == 3, "rc %d, %d of 3 killed", rc, killed);
     rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/killed %s --resume --progress none >/dev/null 2>&1", BIN, D, D, args);
     char a[300], b[300];
     snprintf(a, sizeof a, "%s/straight/model.h5", D);

@@ -1,0 +1,63 @@
+/* schedule.h — the DDPM arithmetic of guided-diffusion's GaussianDiffusion
+ * (linear beta schedule, epsilon prediction, sigma not learned), in double:
+ * the schedule and posterior coefficients, q_sample and the forward chain,
+ * p_mean_variance from an epsilon prediction with the fixed small or fixed
+ * large variance, ancestral DDPM steps and DDIM steps on any decreasing
+ * sub-sequence of timesteps.
+ *
+ * Timesteps are guided-diffusion's indices 0..T-1: index t is the paper's
+ * step t+1 (x at index t has had t+1 noising steps). */
+#ifndef TS_DIFFUSION_SCHEDULE_H
+#define TS_DIFFUSION_SCHEDULE_H
+
+#include <stddef.h>
+
+#include "core/err.h"
+#include "core/rng.h"
+
+enum { DD_VAR_SMALL = 0, DD_VAR_LARGE = 1 };
+
+typedef struct {
+    int T;
+    /* [T] each, as the arrays of GaussianDiffusion.__init__ */
+    double *beta, *abar, *abar_prev, *sqrt_abar, *sqrt_1m_abar, *sqrt_recip_abar, *sqrt_recipm1_abar;
+    double *post_var, *post_log_var_clipped, *post_coef1, *post_coef2;
+} dd_schedule;
+
+/* guided-diffusion's "linear" schedule: betas from 1e-4 to 0.02 for
+ * T = 1000, both scaled by 1000 / T otherwise (numpy.linspace). */
+int dd_schedule_init(dd_schedule *s, int T, ts_err *err);
+void dd_schedule_free(dd_schedule *s);
+
+/* The model's variance at t: small = the posterior variance, large = beta_t
+ * with index 0 replaced by the posterior variance at 1 (log variance clipped
+ * the same way guided-diffusion does). */
+double dd_model_variance(const dd_schedule *s, int t, int kind);
+
+/* x_t = sqrt(abar_t) x0 + sqrt(1 - abar_t) eps */
+void dd_q_sample(const dd_schedule *s, int t, const float *x0, const float *eps, float *xt, size_t n);
+/* one forward step of the chain: x_t = sqrt(1 - beta_t) x_{t-1} + sqrt(beta_t) eps */
+void dd_q_step(const dd_schedule *s, int t, const float *xprev, const float *eps, float *xt, size_t n);
+/* x0 = sqrt(1/abar_t) x_t - sqrt(1/abar_t - 1) eps, clipped to [-1, 1] if clip */
+void dd_predict_x0(const dd_schedule *s, int t, const float *xt, const float *eps, float *x0, size_t n, int clip);
+/* posterior q(x_{t-1} | x_t, x0): mean = coef1 x0 + coef2 x_t */
+void dd_posterior_mean(const dd_schedule *s, int t, const float *x0, const float *xt, float *mean, size_t n);
+/* p_mean_variance: the mean of p(x_{t-1} | x_t) from eps (x0 predicted and clipped); returns the variance */
+double dd_p_mean(const dd_schedule *s, int t, const float *xt, const float *eps, float *mean, size_t n, int var_kind);
+
+/* An ancestral step x_t -> x_{t-1}: mean (+ shift[i] * variance if shift is
+ * not NULL: guided-diffusion's condition_mean with shift = grad log p) plus
+ * sqrt(variance) noise from r unless t = 0. */
+void dd_ddpm_step(const dd_schedule *s, int t, const float *xt, const float *eps, const float *shift, float *out, size_t n, int var_kind,
+                  ts_rng *r);
+/* A DDIM step from index t to index t_prev (< t; -1: to x0), as
+ * guided-diffusion's ddim_sample on a respaced schedule: x0 predicted and
+ * clipped, eps re-derived from it, sigma = eta sqrt((1 - abar') / (1 - abar))
+ * sqrt(1 - abar / abar'), noise from r where sigma > 0 and t_prev >= 0. */
+void dd_ddim_step(const dd_schedule *s, int t, int t_prev, const float *xt, const float *eps, float *out, size_t n, double eta, ts_rng *r);
+/* `count` timesteps spaced evenly over [0, last] as guided-diffusion's
+ * space_timesteps(T, "ddimN") does for last = T - 1 (always including 0),
+ * written in decreasing order; returns how many (duplicates removed). */
+int dd_spaced_timesteps(int last, int count, int *out);
+
+#endif

@@ -1,0 +1,45 @@
+/* modelcfg.h — a UNet's flags between a stage's params, the YAML `config`
+ * attribute stored with its weights (model.h5, classifier.h5) and back, so
+ * a later stage rebuilds exactly the model that was trained. Besides the
+ * flags the config names what the weights belong to: the plane size, the
+ * domain(s) and the fingerprint of the planes' normalization and decoder. */
+#ifndef TS_NN_MODELCFG_H
+#define TS_NN_MODELCFG_H
+
+#include <stddef.h>
+
+#include "core/err.h"
+#include "core/stage.h"
+#include "nn/unet.h"
+
+#define MODELCFG_MAX_DOMAINS 16
+
+typedef struct {
+    unet_config u;
+    int C, R, T;                  /* plane channels and resolution, diffusion steps */
+    int cross;                    /* plane_mode crossplane */
+    int attention_res[UNET_MAX_LEVELS], n_attention_res; /* as given: resolutions, not factors */
+    char domains[MODELCFG_MAX_DOMAINS][64];
+    int ndomains;                 /* 1 for a diffusion model, the classes of a classifier */
+    char fingerprint[65];         /* planes_fingerprint */
+    long long steps;
+} modelcfg;
+
+/* The UNet flags of a stage (model_channels, channel_mult, num_res_blocks,
+ * attention_resolutions, num_head_channels, dropout, use_scale_shift_norm,
+ * resblock_updown, plane_mode, diffusion_steps) for planes of C x R x R;
+ * a classifier (encoder) when classes > 0. */
+int modelcfg_from_stage(modelcfg *m, const stage_ctx *S, int C, int R, int classes, ts_err *err);
+/* The config as YAML (the `config` attribute). */
+void modelcfg_yaml(const modelcfg *m, char *out, size_t cap);
+/* Reads the config attribute of a model or classifier file. */
+int modelcfg_load(modelcfg *m, const char *h5path, ts_err *err);
+/* Builds the UNet of a model file with its EMA weights (the ones that sample and guide). */
+int modelcfg_build_ema(unet *u, modelcfg *m, const char *h5path, ts_err *err);
+
+/* sha256 (hex) over a planes file's normalization statistics and decoder
+ * weights: two plane sets share it exactly when a model of one reads the
+ * other's planes the same way. */
+int planes_fingerprint(const char *planes_h5, char hex[65], ts_err *err);
+
+#endif

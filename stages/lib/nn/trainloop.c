@@ -1,0 +1,108 @@
+#include "nn/trainloop.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/fsutil.h"
+#include "core/stage.h"
+
+/* epoch order: a seeded shuffle of the n training items */
+static void shuffle(long long *order, size_t n, ts_rng *r) {
+    for (size_t i = 0; i < n; i++) order[i] = (long long)i;
+    for (size_t i = n; i > 1; i--) {
+        size_t j = (size_t)(rng_u64(r) % i);
+        long long t = order[i - 1];
+        order[i - 1] = order[j], order[j] = t;
+    }
+}
+
+static int save(const trainloop *L, long long step, const ts_rng *r, const long long *state, ts_err *err) {
+    nn_train_state st = {step, *r, state, L->nitems + 1, L->history, (size_t)step};
+    return arena_save_state(L->arena, L->checkpoint, &st, L->config, err);
+}
+
+static int load(trainloop *L, long long *step, ts_rng *r, long long *state, ts_err *err) {
+    long long *extra = NULL;
+    size_t ne = 0, nh = 0;
+    float *h = NULL;
+    int rc = arena_load_state(L->arena, L->checkpoint, step, r, &extra, &ne, err);
+    if (!rc && ne != L->nitems + 1)
+        rc = ts_fail(err, TS_EINPUT, "%s: the checkpoint's data order has %zu entries, the data %zu items", L->checkpoint, ne, L->nitems + 1);
+    if (!rc && (*step < 0 || *step > L->steps)) rc = ts_fail(err, TS_EINPUT, "%s: step %lld is outside 0..%ld", L->checkpoint, *step, L->steps);
+    if (!rc) memcpy(state, extra, (L->nitems + 1) * sizeof *state);
+    if (!rc) rc = arena_load_history(L->checkpoint, &h, &nh, err);
+    if (!rc && nh != (size_t)*step) rc = ts_fail(err, TS_EINPUT, "%s: %zu losses for %lld steps", L->checkpoint, nh, *step);
+    if (!rc && nh) memcpy(L->history, h, nh * sizeof *h);
+    free(extra), free(h);
+    return rc;
+}
+
+int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
+    size_t nd = L->nitems;
+    /* state: the epoch order (nd entries) and the cursor into it */
+    long long step = 0, *state = malloc((nd + 1) * sizeof *state);
+    size_t *items = malloc((size_t)L->batch * sizeof *items);
+    L->history = calloc((size_t)L->steps + 1, sizeof *L->history);
+    if (!state || !items || !L->history) {
+        free(state), free(items);
+        return ts_fail(err, TS_EINTERNAL, "out of memory for the training state of %zu items", nd);
+    }
+    ts_rng r;
+    rng_stream(&r, L->seed, L->stream);
+    shuffle(state, nd, &r);
+    state[nd] = 0;
+    int rc = TS_OK;
+    if (L->resume && fs_exists(L->checkpoint)) {
+        rc = load(L, &step, &r, state, err);
+        if (!rc) fprintf(stderr, "trishift-%s: resuming at step %lld of %ld\n", L->stage, step, L->steps);
+    }
+    char kill_name[96];
+    snprintf(kill_name, sizeof kill_name, "%s.step", L->stage);
+    ts_progress pr;
+    progress_begin(&pr, L->progress, L->stage, "step", L->steps);
+    double t0 = ts_now();
+    L->first_step = (long)step;
+    while (!rc && step < L->steps) {
+        if (stage_interrupted()) {
+            rc = save(L, step, &r, state, err);
+            if (!rc) rc = ts_fail(err, TS_EINTR, "interrupted at step %lld of %ld; checkpoint saved", step, L->steps);
+            break;
+        }
+        for (int b = 0; b < L->batch; b++) {
+            if (state[nd] >= (long long)nd) { shuffle(state, nd, &r); state[nd] = 0; }
+            items[b] = (size_t)state[state[nd]++];
+        }
+        arena_zero_grad(L->arena);
+        double loss = 0;
+        if ((rc = fn(ctx, items, L->batch, &r, &loss, err))) break;
+        if (L->grad_clip > 0) clip_grad_norm(L->arena->grads, L->arena->total, L->grad_clip);
+        step++;
+        adam_step(L->arena->params, L->arena->grads, L->arena->m, L->arena->v, L->arena->total, &L->adam, (long)step);
+        ema_update(L->arena->ema, L->arena->params, L->arena->total, L->ema_rate);
+        L->history[step - 1] = (float)loss;
+        if (step % 5 == 0 || step == L->steps) {
+            char extra[96];
+            snprintf(extra, sizeof extra, "loss=%.5f steps_per_s=%.2f", loss, (double)(step - L->first_step) / (ts_now() - t0));
+            progress_update(&pr, (long)step, extra);
+        }
+        if (step % L->checkpoint_every == 0 && step < L->steps) rc = save(L, step, &r, state, err);
+        ts_kill_point(kill_name); /* the resume tests: killed right after a step (and its checkpoint, if due) */
+    }
+    L->seconds = ts_now() - t0;
+    if (!rc) progress_end(&pr, NULL);
+    free(state), free(items);
+    return rc;
+}
+
+double trainloop_final_loss(const trainloop *L) {
+    long tail = L->steps < 50 ? L->steps : 50;
+    double s = 0;
+    for (long i = L->steps - tail; i < L->steps; i++) s += L->history[i];
+    return tail ? s / (double)tail : 0;
+}
+
+void trainloop_free(trainloop *L) {
+    free(L->history);
+    L->history = NULL;
+}

@@ -1,0 +1,50 @@
+/* trainloop.h — the training loop train and classify share: batches in a
+ * seeded per-epoch order, a step callback that fills the arena's gradients
+ * and returns the loss, gradient clipping, Adam or AdamW, EMA, the loss
+ * history, checkpoints every `checkpoint_every` steps and on SIGINT/SIGTERM
+ * (TS_EINTR then), and resume from the checkpoint. The checkpoint holds
+ * everything the next step depends on (weights, EMA, moments, step, RNG
+ * state, epoch order and cursor, loss history), so a resumed run ends with
+ * the uninterrupted run's bytes at the same thread count. */
+#ifndef TS_NN_TRAINLOOP_H
+#define TS_NN_TRAINLOOP_H
+
+#include <stddef.h>
+
+#include "core/err.h"
+#include "core/progress.h"
+#include "core/rng.h"
+#include "nn/arena.h"
+#include "nn/optim.h"
+
+/* One step's forward and backward over the training items items[0..B):
+ * gradients into the arena (zeroed before the call), *loss the batch loss;
+ * r is the loop's RNG (noise, timesteps, dropout). */
+typedef int (*trainloop_step_fn)(void *ctx, const size_t *items, int B, ts_rng *r, double *loss, ts_err *err);
+
+typedef struct {
+    nn_arena *arena;
+    size_t nitems;          /* the epoch order is a shuffle of 0..nitems-1 */
+    int batch;
+    long steps, checkpoint_every;
+    adam_config adam;
+    float ema_rate, grad_clip;
+    uint64_t seed, stream;  /* the loop's RNG: rng_stream(seed, stream) */
+    const char *checkpoint; /* path */
+    const char *config;     /* YAML stored with every checkpoint */
+    const char *stage;      /* "train": progress lines and the kill point "<stage>.step" */
+    prog_mode progress;
+    int resume;             /* load the checkpoint if it exists */
+    /* out */
+    float *history;         /* [steps], malloc'd by the loop */
+    long first_step;        /* where this process started (0, or the resumed step) */
+    double seconds;         /* time in this process's steps */
+} trainloop;
+
+/* Runs to `steps`; TS_EINTR after an interrupt (checkpoint saved). Frees nothing of the caller's. */
+int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err);
+/* The mean of the last min(50, steps) losses. */
+double trainloop_final_loss(const trainloop *L);
+void trainloop_free(trainloop *L);
+
+#endif

@@ -1,0 +1,316 @@
+/* The diffusion library: the schedule, posterior, p_mean and DDIM step
+ * against guided-diffusion's formulas evaluated in numpy
+ * (tests/reference/make_diffusion_fixture.py), the low-pass filter against
+ * PyTorch's avg_pool2d + interpolate, its transposes by the adjoint
+ * identity, the structure and classifier gradients against finite
+ * differences, and DDPM against DDIM (eta 1, every step) on a Gaussian
+ * whose exact epsilon predictor is known in closed form. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/rng.h"
+#include "diffusion/guidance.h"
+#include "diffusion/sample.h"
+#include "diffusion/schedule.h"
+#include "nn/h5.h"
+#include "nn/unet.h"
+#include "testhelp.h"
+
+static const char *FIX = "tests/data/nn/diffusion.h5";
+
+static float *fx(const h5file *f, const char *name, size_t *n) {
+    float *d = NULL;
+    size_t m = 0;
+    ts_err e = {0};
+    if (h5_read_f32(f, name, &d, &m, NULL, NULL, &e)) { printf("FAIL fixture %s: %s\n", name, e.msg); exit(1); }
+    if (n) *n = m;
+    return d;
+}
+
+/* max relative error of the double array against the fixture's */
+static double rel_err_d(const double *got, const float *ref, size_t n) {
+    double w = 0;
+    for (size_t i = 0; i < n; i++) w = th_fmax(w, fabs(got[i] - ref[i]) / fmax(fabs((double)ref[i]), 1e-30));
+    return w;
+}
+
+static void schedule_cases(const h5file *f, int T) {
+    dd_schedule s;
+    ts_err e = {0};
+    char name[128], what[200];
+    CHECK("schedule builds", dd_schedule_init(&s, T, &e) == 0, "%s", e.msg);
+    struct { const char *name; double *arr; } arrs[] = {{"betas", s.beta}, {"alphas_cumprod", s.abar}, {"posterior_variance", s.post_var},
+                                                       {"posterior_log_variance_clipped", s.post_log_var_clipped},
+                                                       {"posterior_mean_coef1", s.post_coef1}, {"posterior_mean_coef2", s.post_coef2}};
+    for (size_t k = 0; k < sizeof arrs / sizeof *arrs; k++) {
+        snprintf(name, sizeof name, "T%d/%s", T, arrs[k].name);
+        size_t n;
+        float *ref = fx(f, name, &n);
+        /* posterior_variance[0] is exactly 0: compare absolutely there */
+        double er = n == (size_t)T ? rel_err_d(arrs[k].arr + (ref[0] == 0), ref + (ref[0] == 0), n - (ref[0] == 0)) : INFINITY;
+        if (ref[0] == 0) er = th_fmax(er, fabs(arrs[k].arr[0]));
+        snprintf(what, sizeof what, "T %d: %s as guided-diffusion's (numpy, relative error < 1e-6)", T, arrs[k].name);
+        CHECK(what, er < 1e-6, "error %.3g", er);
+        free(ref);
+    }
+    snprintf(name, sizeof name, "T%d/large_variance", T);
+    size_t n;
+    float *large = fx(f, name, &n);
+    double lv[1000];
+    for (int t = 0; t < T; t++) lv[t] = dd_model_variance(&s, t, DD_VAR_LARGE);
+    snprintf(what, sizeof what, "T %d: fixed large variance (beta, index 0 = posterior variance at 1)", T);
+    CHECK(what, rel_err_d(lv, large, (size_t)T) < 1e-6, "error %.3g", rel_err_d(lv, large, (size_t)T));
+    free(large);
+
+    size_t nx;
+    float *x0 = fx(f, "x0", &nx), *xt = fx(f, "xt", NULL), *eps = fx(f, "eps", NULL);
+    float *out = malloc(nx * sizeof *out);
+    snprintf(name, sizeof name, "T%d/t", T);
+    size_t nt;
+    float *tl = fx(f, name, &nt);
+    for (size_t k = 0; k < nt; k++) {
+        int t = (int)tl[k];
+        struct { const char *what, *ds; } cmp[] = {{"predicted x0, clipped", "pred_x0"},
+                                                   {"posterior mean given x0", "posterior_mean_given_x0"},
+                                                   {"p_mean from eps", "p_mean"},
+                                                   {"DDIM step to t-7, eta 0", "ddim_eta0"},
+                                                   {"DDIM step to t-7, eta 0.5 (mean and sigma)", "ddim_eta05_mean"}};
+        for (size_t c = 0; c < sizeof cmp / sizeof *cmp; c++) {
+            double sig_err = 0;
+            switch (c) {
+            case 0: dd_predict_x0(&s, t, xt, eps, out, nx, 1); break;
+            case 1: dd_posterior_mean(&s, t, x0, xt, out, nx); break;
+            case 2: dd_p_mean(&s, t, xt, eps, out, nx, DD_VAR_SMALL); break;
+            case 3: dd_ddim_step(&s, t, t - 7 >= 0 ? t - 7 : -1, xt, eps, out, nx, 0.0, NULL); break;
+            case 4: {
+                ts_rng r, copy;
+                rng_seed(&r, 9);
+                copy = r;
+                int tp = t - 7 >= 0 ? t - 7 : -1;
+                dd_ddim_step(&s, t, tp, xt, eps, out, nx, 0.5, &r);
+                snprintf(name, sizeof name, "T%d/at%d/ddim_eta05_sigma", T, t);
+                float *sg = fx(f, name, NULL);
+                /* take the noise back out with the same draws: what is left is the mean */
+                if (tp >= 0 && sg[0] > 0)
+                    for (size_t i = 0; i < nx; i++) out[i] -= (float)(sg[0] * rng_normal(&copy));
+                double ab = s.abar[t], abp = tp >= 0 ? s.abar[tp] : 1;
+                double sigma = 0.5 * sqrt((1 - abp) / (1 - ab)) * sqrt(1 - ab / abp);
+                sig_err = fabs(sigma - sg[0]) / fmax(sg[0], 1e-30);
+                free(sg);
+                break;
+            }
+            }
+            snprintf(name, sizeof name, "T%d/at%d/%s", T, t, cmp[c].ds);
+            float *ref = fx(f, name, NULL);
+            double er = th_fmax(th_normalized_error(out, ref, nx), sig_err);
+            snprintf(what, sizeof what, "T %d, t %d: %s as guided-diffusion's (normalized error < 2e-6)", T, t, cmp[c].what);
+            CHECK(what, er < 2e-6, "error %.3g", er);
+            free(ref);
+        }
+    }
+    free(x0), free(xt), free(eps), free(out), free(tl);
+    dd_schedule_free(&s);
+}
+
+static void lowpass_cases(const h5file *f) {
+    size_t n;
+    float *x = fx(f, "lowpass/x", &n);
+    int R = 12;
+    const char *kinds[] = {"box", "bilinear"};
+    for (int k = 2; k <= 4; k++)
+        for (int kind = 0; kind < 2; kind++) {
+            dd_lowpass lp;
+            ts_err e = {0};
+            dd_lowpass_init(&lp, R, k, kind, &e);
+            int r = R / k;
+            float lo[3 * 36], y[3 * 144], dy[3 * 144], dlo[3 * 36], dx[3 * 144], lo2[3 * 36];
+            dd_lowpass_down(&lp, x, lo, 3);
+            dd_lowpass_up(&lp, lo, y, 3);
+            char name[64], what[160];
+            snprintf(name, sizeof name, "lowpass/k%d/%s", k, kinds[kind]);
+            float *ref = fx(f, name, NULL);
+            double er = th_normalized_error(y, ref, n);
+            snprintf(what, sizeof what, "low-pass k %d %s: as PyTorch avg_pool2d + interpolate (< 1e-6)", k, kinds[kind]);
+            CHECK(what, er < 1e-6, "error %.3g", er);
+            free(ref);
+            /* adjoints: <up lo, dy> = <lo, up^T dy> and <down x, dlo> = <x, down^T dlo> */
+            ts_rng rg;
+            rng_seed(&rg, (uint64_t)(k * 2 + kind));
+            for (int i = 0; i < 3 * R * R; i++) dy[i] = (float)rng_normal(&rg);
+            for (int i = 0; i < 3 * r * r; i++) lo2[i] = (float)rng_normal(&rg);
+            dd_lowpass_up_t(&lp, dy, dlo, 3);
+            dd_lowpass_down_t(&lp, lo2, dx, 3);
+            double a = 0, b = 0, c = 0, d = 0;
+            for (int i = 0; i < 3 * R * R; i++) a += (double)y[i] * dy[i], c += (double)x[i] * dx[i];
+            for (int i = 0; i < 3 * r * r; i++) b += (double)lo[i] * dlo[i], d += (double)lo[i] * lo2[i];
+            snprintf(what, sizeof what, "low-pass k %d %s: up^T and down^T are the transposes (<Ax, y> = <x, A^T y>)", k, kinds[kind]);
+            CHECK(what, fabs(a - b) < 1e-4 * (fabs(a) + 1) && fabs(c - d) < 1e-4 * (fabs(c) + 1), "%.6g %.6g / %.6g %.6g", a, b, c, d);
+        }
+    free(x);
+}
+
+/* the structure loss's gradient against central differences */
+static void structure_grad_cases(void) {
+    int R = 8, n = 6;
+    for (int kind = 0; kind < 2; kind++)
+        for (int red = 0; red < 2; red++) {
+            dd_lowpass lp;
+            ts_err e = {0};
+            dd_lowpass_init(&lp, R, 2, kind, &e);
+            size_t N = (size_t)n * R * R, nl = (size_t)n * 16;
+            float *y = malloc(N * sizeof *y), *f0 = malloc(N * sizeof *f0), *ref = malloc(nl * sizeof *ref), *g = malloc(N * sizeof *g),
+                  *work = malloc((2 * nl + N) * sizeof *work), *g2 = malloc(N * sizeof *g2);
+            ts_rng r;
+            rng_seed(&r, 3 + kind);
+            for (size_t i = 0; i < N; i++) y[i] = (float)rng_normal(&r), f0[i] = (float)rng_normal(&r);
+            dd_lowpass_down(&lp, f0, ref, (size_t)n);
+            dd_structure_loss(&lp, y, ref, (size_t)n, red, g, work);
+            double worst = 0, gmax = 0;
+            for (size_t i = 0; i < N; i += 7) {
+                float keep = y[i];
+                double h = 1e-2;
+                y[i] = keep + (float)h;
+                double lp1 = dd_structure_loss(&lp, y, ref, (size_t)n, red, g2, work);
+                y[i] = keep - (float)h;
+                double lm1 = dd_structure_loss(&lp, y, ref, (size_t)n, red, g2, work);
+                y[i] = keep;
+                double fd = (lp1 - lm1) / (2 * h);
+                worst = th_fmax(worst, fabs(fd - g[i]));
+                gmax = th_fmax(gmax, fabs(g[i]));
+            }
+            char what[160];
+            snprintf(what, sizeof what, "structure loss (%s, %s): gradient matches central differences (normalized < 1e-3)", kind ? "bilinear" : "box",
+                     red ? "mean" : "sum");
+            CHECK(what, worst / fmax(gmax, 1e-12) < 1e-3 && gmax > 0, "error %.3g of %.3g", worst, gmax);
+            free(y), free(f0), free(ref), free(g), free(work), free(g2);
+        }
+}
+
+/* d(-log p_label)/dx of a small cross-plane classifier against central differences */
+static void classifier_grad_cases(void) {
+    for (int cross = 1; cross >= 0; cross--) {
+        unet_config c = {0};
+        int C = 4, R = 8;
+        c.in_channels = cross ? C : 3 * C;
+        c.out_channels = 2;
+        c.model_channels = 32, c.num_res_blocks = 1, c.levels = 2, c.channel_mult[0] = 1, c.channel_mult[1] = 1;
+        c.n_attention = 1, c.attention_ds[0] = 2, c.num_head_channels = 16, c.use_scale_shift_norm = 1, c.cross = cross;
+        c.encoder = 1, c.image_size = R;
+        unet u;
+        ts_err e = {0};
+        if (unet_build(&u, &c, &e)) { CHECK("classifier builds", 0, "%s", e.msg); return; }
+        unet_reset(&u, 11);
+        /* larger output weights so the logits are not all zero-ish */
+        for (size_t i = 0; i < u.arena.total; i++) u.arena.params[i] *= 1.0f;
+        int B = 2;
+        size_t per = 3 * (size_t)C * R * R, N = (size_t)B * per;
+        float *x = malloc(N * sizeof *x), *g = malloc(N * sizeof *g), *g2 = malloc(N * sizeof *g2);
+        ts_rng r;
+        rng_seed(&r, 21);
+        for (size_t i = 0; i < N; i++) x[i] = (float)rng_normal(&r);
+        t4 xt = {x, cross ? 3 * B : B, c.in_channels, R, R};
+        double loss[2], prob[2];
+        dd_classifier_grad(&u, xt, 300, 1, g, loss, prob);
+        double worst = 0, gmax = 0;
+        for (size_t i = 0; i < N; i += 53) gmax = th_fmax(gmax, fabs(g[i]));
+        for (size_t i = 0; i < N; i += 53) {
+            float keep = x[i];
+            double h = 2e-3, lp[2], lm[2];
+            x[i] = keep + (float)h;
+            dd_classifier_grad(&u, xt, 300, 1, g2, lp, NULL);
+            x[i] = keep - (float)h;
+            dd_classifier_grad(&u, xt, 300, 1, g2, lm, NULL);
+            x[i] = keep;
+            int b = (int)(i / per);
+            double fd = (lp[b] - lm[b]) / (2 * h);
+            worst = th_fmax(worst, fabs(fd - g[i]));
+        }
+        char what[200];
+        snprintf(what, sizeof what, "classifier (%s): d cross-entropy / d input matches central differences (normalized < 2e-2)",
+                 cross ? "crossplane" : "concat");
+        CHECK(what, gmax > 0 && worst / gmax < 2e-2, "error %.3g of %.3g", worst, gmax);
+        double pr[2];
+        dd_classifier_prob(&u, xt, 300, 1, pr);
+        snprintf(what, sizeof what, "classifier (%s): the probability alone equals the one of the gradient pass", cross ? "crossplane" : "concat");
+        CHECK(what, fabs(pr[0] - prob[0]) < 1e-6 && fabs(pr[1] - prob[1]) < 1e-6 && fabs(loss[0] + log(prob[0])) < 1e-6, "%g %g", pr[0], prob[0]);
+        free(x), free(g), free(g2);
+        unet_free(&u);
+    }
+}
+
+/* data x0 ~ N(m, s^2): the exact eps predictor is E[eps | x_t] = b (x_t - a m) / (a^2 s^2 + b^2) */
+typedef struct {
+    const dd_schedule *s;
+    double m, sd;
+} gauss_ctx;
+static int gauss_eps(void *vc, const float *x, int B, int t, float *eps, ts_err *err) {
+    (void)err;
+    gauss_ctx *c = vc;
+    double a = c->s->sqrt_abar[t], b = c->s->sqrt_1m_abar[t], den = a * a * c->sd * c->sd + b * b;
+    for (int i = 0; i < B; i++) eps[i] = (float)(b * (x[i] - a * c->m) / den);
+    return TS_OK;
+}
+
+static void sampler_distribution_cases(void) {
+    dd_schedule s;
+    ts_err e = {0};
+    dd_schedule_init(&s, 1000, &e);
+    gauss_ctx g = {&s, 0.2, 0.15};
+    enum { NS = 20000 };
+    double mean[3], var[3];
+    const char *names[] = {"DDPM (small variance)", "DDPM (large variance)", "DDIM, eta 1, every step"};
+    for (int k = 0; k < 3; k++) {
+        dd_sampler sp = {.sched = &s, .sampler = k == 2 ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM, .var_kind = k == 1 ? DD_VAR_LARGE : DD_VAR_SMALL,
+                         .ddim_eta = 1.0, .ddim_steps = 1000, .eps = gauss_eps, .ctx = &g};
+        float *x = malloc(NS * sizeof *x);
+        ts_rng *rn = malloc(NS * sizeof *rn);
+        for (int i = 0; i < NS; i++) rng_stream(&rn[i], 77, (uint64_t)i), x[i] = (float)rng_normal(&rn[i]);
+        int rc = dd_sample(&sp, x, NS, 1, s.T - 1, rn, &e);
+        double a = 0, b = 0;
+        for (int i = 0; i < NS; i++) a += x[i];
+        a /= NS;
+        for (int i = 0; i < NS; i++) b += (x[i] - a) * (x[i] - a);
+        mean[k] = a, var[k] = b / (NS - 1);
+        printf("  %s: mean %.4f (data 0.2), sd %.4f (data 0.15)\n", names[k], mean[k], sqrt(var[k]));
+        char what[200];
+        /* standard error of the mean 0.15 / sqrt(20000) ~ 0.001 */
+        snprintf(what, sizeof what, "%s with the exact eps of a Gaussian ends at N(0.2, 0.15^2): mean within 0.005, sd within 5%%", names[k]);
+        CHECK(what, rc == 0 && fabs(a - 0.2) < 0.005 && fabs(sqrt(var[k]) - 0.15) < 0.0075, "mean %.4f sd %.4f", a, sqrt(var[k]));
+        free(x), free(rn);
+    }
+    CHECK("DDIM eta 1 on every step and DDPM agree in mean (< 0.005) and sd (< 4%)",
+          fabs(mean[2] - mean[0]) < 0.005 && fabs(sqrt(var[2]) / sqrt(var[0]) - 1) < 0.04, "%.4f/%.4f %.4f/%.4f", mean[0], mean[2], sqrt(var[0]),
+          sqrt(var[2]));
+    int ts[101];
+    dd_sampler sp = {.sched = &s, .sampler = DD_SAMPLER_DDIM, .ddim_steps = 10};
+    int n = dd_sampler_timesteps(&sp, 99, ts);
+    CHECK("DDIM 10 of 100 steps: space_timesteps' 99, 88, ..., 0", n == 10 && ts[0] == 99 && ts[1] == 88 && ts[9] == 0 && ts[5] == 44, "%d: %d %d %d",
+          n, ts[0], ts[1], ts[9]);
+    dd_schedule_free(&s);
+}
+
+static void nan_cases(void) {
+    float ref[4] = {1, 2, 3, 4}, got[4] = {NAN, NAN, NAN, NAN}, inf[4] = {1, 2, INFINITY, 4};
+    CHECK("th_normalized_error: an all-NaN output is an infinite error, not 0", isinf(th_normalized_error(got, ref, 4)), "%g",
+          th_normalized_error(got, ref, 4));
+    CHECK("th_normalized_error: one Inf is an infinite error", isinf(th_normalized_error(inf, ref, 4)), "%g", th_normalized_error(inf, ref, 4));
+    CHECK("th_fmax keeps NaN (so `err < tol` fails)", !(th_fmax(0, NAN) < 1) && !(th_fmax(NAN, 0) < 1), "dropped");
+}
+
+int main(void) {
+    TEST_BEGIN();
+    h5file f;
+    ts_err e = {0};
+    if (h5_open_read(&f, FIX, &e)) { printf("FAIL fixture: %s\n", e.msg); return 1; }
+    schedule_cases(&f, 1000);
+    schedule_cases(&f, 50);
+    lowpass_cases(&f);
+    h5_close(&f);
+    structure_grad_cases();
+    classifier_grad_cases();
+    sampler_distribution_cases();
+    nan_cases();
+    return TEST_END();
+}
