@@ -21,7 +21,7 @@ LIBS := -lyaml -lm
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libdnnl-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3
 
-STAGES := synth import watertight sample fit normalize train
+STAGES := synth import watertight sample fit normalize train classify translate extract
 CXX ?= g++
 CXXFLAGS := -std=c++17 -g $(OPT) -Wall -Wextra -Istages/lib -MMD -MP
 # Stages that use the OpenVDB shim link it and OpenVDB's own dependencies.

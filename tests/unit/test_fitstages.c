@@ -15,7 +15,9 @@
 #include "core/fsutil.h"
 #include "core/rng.h"
 #include "core/tsv.h"
+#include "geom/bvh.h"
 #include "geom/chamfer.h"
+#include "geom/meshops.h"
 #include "geom/mcubes.h"
 #include "geom/meshset.h"
 #include "geom/surface.h"
@@ -285,11 +287,97 @@ static void test_normalize(void) {
     CHECK("normalize of something that is not a triplanes set: exit 2", rc == 2, "rc %d", rc);
 }
 
+/* the share of random points of the frame inside both meshes over those inside either */
+static double mesh_iou(const mesh *a, const mesh *b, int n) {
+    bvh x, y;
+    ts_err e = {0};
+    if (bvh_build(&x, a, &e) || bvh_build(&y, b, &e)) return -1;
+    ts_rng r;
+    rng_seed(&r, 99);
+    long both = 0, either = 0;
+    for (int i = 0; i < n; i++) {
+        float p[3] = {(float)rng_range(&r, -0.55, 0.55), (float)rng_range(&r, -0.55, 0.55), (float)rng_range(&r, -0.55, 0.55)};
+        int ia = bvh_inside(&x, p), ib = bvh_inside(&y, p);
+        both += ia && ib, either += ia || ib;
+    }
+    bvh_free(&x), bvh_free(&y);
+    return either ? (double)both / (double)either : 0;
+}
+
+static double report_num(const char *dir, const char *id, const char *col) {
+    char p[512];
+    snprintf(p, sizeof p, "%s/report.tsv", dir);
+    tsv_table t;
+    ts_err e = {0};
+    if (tsv_read(&t, p, &e)) return -1;
+    char **row = tsv_find(&t, id);
+    double v = row && tsv_col(&t, col) >= 0 ? atof(row[tsv_col(&t, col)]) : -1;
+    tsv_free(&t);
+    return v;
+}
+
+/* extract on the fitted sphere: one closed mesh of the sphere's volume;
+ * hierarchical and dense decoding agree at 128^3 with far fewer evaluations */
+static void test_extract(void) {
+    int rc = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xh --param resolution=128 --param res0=16 --param min_component=0.01 --threads 2 --progress none "
+                ">%s/xh.log 2>&1", BIN, D, D, D);
+    rc |= sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xd --param resolution=128 --param mode=dense --threads 2 --progress none "
+             ">%s/xd.log 2>&1", BIN, D, D, D);
+    CHECK("extract (hierarchical and dense) of the fitted sphere and cube runs", rc == 0, "rc %d (see %s/xh.log)", rc, D);
+    char dh[300], dd[300];
+    snprintf(dh, sizeof dh, "%s/xh", D);
+    snprintf(dd, sizeof dd, "%s/xd", D);
+    meshset sh_, sd_;
+    ts_err e = {0};
+    mesh mh, md, ref;
+    mesh_init(&mh), mesh_init(&md), mesh_init(&ref);
+    int ok = !meshset_open(&sh_, dh, &e) && !meshset_open(&sd_, dd, &e);
+    size_t k = 0;
+    while (ok && k < meshset_count(&sh_) && strcmp(meshset_id(&sh_, k), "sphere")) k++;
+    ok = ok && k < meshset_count(&sh_) && !meshset_load(&sh_, k, &mh, &e) && !meshset_load(&sd_, k, &md, &e);
+    CHECK("extract: the sphere's mesh is in the meshset, with its source id", ok && !strcmp(sh_.t.rows[k][tsv_col(&sh_.t, "source")], "sphere"),
+          "%s", e.msg);
+    mesh_topology t;
+    mesh_topology_of(&mh, &t);
+    uv_sphere(&ref, 0.4, 64, 32);
+    mesh_topology tr;
+    mesh_topology_of(&ref, &tr);
+    printf("  extracted sphere: %zu faces, %zu components, volume %.5f (the sphere's %.5f)\n", mh.nf, t.components, t.volume, tr.volume);
+    CHECK("extract: the fitted sphere is one closed, manifold mesh (floating blobs under 1% of the volume dropped)", ok && t.components == 1 && t.closed && t.manifold && t.oriented, "%zu comps, closed %d",
+          t.components, t.closed);
+    CHECK("extract: ... whose volume is the sphere's within 3%", ok && fabs(t.volume / tr.volume - 1) < 0.03, "%.5f vs %.5f", t.volume, tr.volume);
+    double iou = ok ? mesh_iou(&mh, &md, 200000) : -1;
+    double eh = report_num(dh, "sphere", "evaluations"), ed = report_num(dd, "sphere", "evaluations");
+    printf("  hierarchical vs dense at 128^3: IoU %.4f, %.0f vs %.0f decoder evaluations (%.1fx fewer)\n", iou, eh, ed, ed / eh);
+    CHECK("extract: hierarchical and dense occupancy give the same solid at 128^3 (IoU >= 0.99)", iou >= 0.99, "IoU %.4f", iou);
+    CHECK("extract: ... with at least 5x fewer decoder evaluations", eh > 0 && ed >= 5 * eh, "%.0f vs %.0f", eh, ed);
+    double dropped = report_num(dh, "sphere", "dropped_components"), comps_dense = report_num(dd, "sphere", "components");
+    printf("  floating blobs: %.0f dropped by min_component; dense extraction without it keeps %.0f parts\n", dropped, comps_dense);
+    CHECK("extract: min_component dropped the floating blobs the short fit leaves (the report counts them)", dropped >= 1 && comps_dense > 1,
+          "dropped %.0f, dense components %.0f", dropped, comps_dense);
+    if (ok) meshset_close(&sh_), meshset_close(&sd_);
+    mesh_free(&mh), mesh_free(&md), mesh_free(&ref);
+    /* resumable per shape: killed after the first mesh, resumed to the same bytes */
+    rc = sh("TS_KILL_AT=extract.shape:1 %s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xk --param resolution=64 --progress none >/dev/null 2>&1",
+            BIN, D, D);
+    int rc2 = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xk --param resolution=64 --resume --progress none >/dev/null 2>&1", BIN, D, D);
+    rc2 |= sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xs --param resolution=64 --progress none >/dev/null 2>&1", BIN, D, D);
+    char a[300], b[300];
+    snprintf(a, sizeof a, "%s/xk/meshes/cube.ply", D);
+    snprintf(b, sizeof b, "%s/xs/meshes/cube.ply", D);
+    CHECK("extract: SIGKILL after the first shape, resumed: the meshes equal an uninterrupted run's", rc == 137 && rc2 == 0 && same_file(a, b),
+          "rc %d / %d", rc, rc2);
+    rc = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xbad --param resolution=100 --progress none >%s/xbad.log 2>&1", BIN, D, D, D);
+    snprintf(a, sizeof a, "%s/xbad", D);
+    CHECK("extract: a resolution that is not res0 times a power of two: exit 2, no output", rc == 2 && !fs_exists(a), "rc %d", rc);
+}
+
 int main(void) {
     TEST_BEGIN();
     if (!mkdtemp(D)) return 1;
     if (getenv("BIN")) BIN = getenv("BIN");
     test_analytic();
+    test_extract();
     test_chair_and_resume();
     test_normalize();
     char cmd[128];

@@ -70,6 +70,50 @@ static int write_png(const char *path, const canvas *c, ts_err *err) {
     return fclose(f) ? ts_fail(err, TS_EINTERNAL, "%s: write failed", path) : TS_OK;
 }
 
+static int finish_png(const char *path, canvas *c, ts_err *err) {
+    char tmp[4096 + 32];
+    snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
+    int rc = write_png(tmp, c, err);
+    free(c->px);
+    if (!rc) rc = fs_rename_durable(tmp, path, err);
+    if (rc) unlink(tmp);
+    return rc;
+}
+
+int plot_xy_png(const char *path, const double *x, const double *y, size_t n, double xmax, double ylo, double yhi, int width, int height,
+                ts_err *err) {
+    canvas c = {calloc((size_t)width * height, 3), width, height};
+    if (!c.px) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    memset(c.px, 255, (size_t)width * height * 3);
+    const unsigned char axis[3] = {40, 40, 40}, grid[3] = {225, 225, 225}, ink[3] = {20, 80, 170};
+    int L = 56, R = width - 12, T = 12, B = height - 28;
+    if (!(yhi > ylo)) yhi = ylo + 1;
+    if (!(xmax > 0)) xmax = 1;
+    for (int k = 0; k <= 10; k++) {
+        int py = B - (int)(k / 10.0 * (B - T));
+        line(&c, L, py, R, py, grid);
+    }
+    char lab[32];
+    snprintf(lab, sizeof lab, "%.3g", ylo);
+    text(&c, 4, B - 5, lab, 2, axis);
+    snprintf(lab, sizeof lab, "%.3g", yhi);
+    text(&c, 4, T - 5, lab, 2, axis);
+    line(&c, L, T, L, B, axis);
+    line(&c, L, B, R, B, axis);
+    text(&c, L, B + 8, "0", 2, axis);
+    snprintf(lab, sizeof lab, "%g", xmax);
+    text(&c, R - 4 * 2 * (int)strlen(lab), B + 8, lab, 2, axis);
+    int px = -1, py = -1;
+    for (size_t i = 0; i < n; i++) {
+        if (!isfinite(y[i]) || !isfinite(x[i])) continue;
+        int qx = L + (int)(x[i] / xmax * (R - L)), qy = B - (int)((y[i] - ylo) / (yhi - ylo) * (B - T));
+        for (int a = -2; a <= 2; a++) line(&c, qx - 2, qy + a, qx + 2, qy + a, ink);
+        if (px >= 0) line(&c, px, py, qx, qy, ink), line(&c, px, py + 1, qx, qy + 1, ink);
+        px = qx, py = qy;
+    }
+    return finish_png(path, &c, err);
+}
+
 int plot_curve_png(const char *path, const float *y, size_t n, int width, int height, ts_err *err) {
     canvas c = {calloc((size_t)width * height, 3), width, height};
     if (!c.px) return ts_fail(err, TS_EINTERNAL, "out of memory");

@@ -1,0 +1,42 @@
+stage: classify
+version: 1
+summary: >-
+  The time-dependent domain classifier of paper §4.3: guided-diffusion's
+  EncoderUNet with attention pooling (plane_mode crossplane or concat, as
+  train) on the normalized planes of two or more domains. Each step draws t
+  uniformly in [0, t_max] per shape and trains on x_t ~ q(x_t | x_0) with
+  cross-entropy; AdamW, EMA, gradient clipping, checkpoints every
+  checkpoint_every steps and on SIGINT/SIGTERM through the same training
+  loop as train, so a resumed run ends with the uninterrupted run's bytes.
+  Held-out accuracy (the eval_split, EMA weights) per timestep bucket
+  (t < 100, 100-250, 250-500, 500-750, >= 750) goes to accuracy.tsv,
+  accuracy.png and the metrics.
+resumable: true
+inputs:
+  planes: {kind: planes, doc: "normalized triplanes of every domain to tell apart"}
+outputs:
+  classifier: {kind: classifier}
+params:
+  domains: {type: string, default: "", doc: "comma-separated domains in label order (empty: every domain of the planes, in order of first appearance)"}
+  split: {type: string, default: train, doc: "the split to train on (all: every shape)"}
+  eval_split: {type: string, default: test, doc: "the split of the held-out accuracy (the training split when it has no shape)"}
+  diffusion_steps: {type: int, default: 1000, min: 2, max: 100000, doc: "T of the diffusion model it will guide"}
+  t_max: {type: int, default: -1, min: -1, max: 100000, doc: "largest t drawn in training (-1: T - 1)"}
+  plane_mode: {type: string, default: crossplane, choices: [crossplane, concat]}
+  model_channels: {type: int, default: 32, min: 32, max: 4096}
+  channel_mult: {type: int_list, default: "1,2"}
+  num_res_blocks: {type: int, default: 1, min: 1, max: 16}
+  attention_resolutions: {type: int_list, default: "8", doc: "resolutions (R / downsampling) with attention"}
+  num_head_channels: {type: int, default: 32, min: 1, doc: "channels per attention head (the pool's too)"}
+  dropout: {type: float, default: 0, min: 0, max: 0.9}
+  use_scale_shift_norm: {type: bool, default: true}
+  resblock_updown: {type: bool, default: true, doc: "guided-diffusion's classifier default"}
+  lr: {type: float, default: 0.0003, min: 0, max: 1, doc: "AdamW learning rate (guided-diffusion's classifier: 3e-4)"}
+  weight_decay: {type: float, default: 0.05, min: 0, max: 10, doc: "AdamW decoupled weight decay"}
+  batch_size: {type: int, default: 16, min: 1, max: 65536}
+  ema_rate: {type: float, default: 0.999, min: 0, max: 1}
+  grad_clip: {type: float, default: 1, min: 0, doc: "clip the gradient norm to this (0: off)"}
+  steps: {type: int, default: 2000, min: 1, max: 100000000}
+  checkpoint_every: {type: int, default: 200, min: 1}
+  eval_draws: {type: int, default: 8, min: 1, max: 10000, doc: "noisy draws per held-out shape and bucket"}
+  seed: {type: int, default: 0, min: 0}

@@ -1,0 +1,48 @@
+stage: translate
+version: 1
+summary: >-
+  Unpaired translation by guided diffusion (paper §4.2-§4.3): each source
+  shape's normalized planes f_0 are noised for N forward steps (one Markov
+  chain, or one noise draw as EGSDE does), then denoised for N reverse steps
+  by the target domain's diffusion model, every reverse step steered by
+  eq. 12: y_t <- y_t - eta_cls grad L_cls(y_t, t) - eta_str grad
+  ||F(y_t) - F(f_t)||^2, the structure term only while t > S, F a fixed
+  low-pass filter (down by filter_factor, then up). The result goes back
+  through the normalization's inverse into triplanes with the decoder, ready
+  for extract. no_cls and no_spg switch a guidance off (both: SDEdit).
+  Shapes run in batches; SIGTERM keeps the finished batches and --resume
+  skips them.
+resumable: true
+inputs:
+  planes: {kind: planes, doc: "the source shapes' normalized planes (same statistics and decoder as the model's training planes)"}
+  model: {kind: model, doc: "the target domain's diffusion model (train)"}
+  classifier: {kind: classifier, optional: true, doc: "the guiding domain classifier (classify); needed unless no_cls or eta_cls 0"}
+  judge: {kind: classifier, optional: true, doc: "a separate classifier that picks N per shape when N is auto (never the guiding one)"}
+outputs:
+  triplanes: {kind: triplanes}
+params:
+  source_domain: {type: string, default: "", doc: "the domain to translate from (empty: the one domain of the planes that is not the target)"}
+  target_domain: {type: string, default: "", doc: "the classifier's target label (empty: the model's domain)"}
+  split: {type: string, default: test, doc: "the split of the source shapes (all: every shape)"}
+  N: {type: string, default: "500", doc: "forward steps (an integer from 0 to T), or auto: the smallest N of auto_grid the judge accepts"}
+  S: {type: int, default: 250, min: 0, max: 100000, doc: "the structure term acts while t > S (S >= N: never)"}
+  eta_str: {type: float, default: 1, min: 0, max: 1000, doc: "weight of the structure term's gradient"}
+  eta_cls: {type: float, default: 0.2, min: 0, max: 1000, doc: "weight of the classifier term's gradient"}
+  filter_factor: {type: int, default: 4, min: 1, max: 1024, doc: "the low-pass filter averages k x k blocks (divides R)"}
+  filter: {type: string, default: box, choices: [box, bilinear], doc: "how the block averages go back up: repeated (box) or bilinear"}
+  reduction: {type: string, default: sum, choices: [sum, mean], doc: "the structure loss summed over a triplane's values or their mean; the cross-entropy is per shape either way"}
+  guidance_form: {type: string, default: paper, choices: [paper, variance], doc: "paper: y_t minus the weighted gradients; variance: guided-diffusion's condition_mean (the mean moved by variance * eta * grad log p)"}
+  reference: {type: string, default: chain, choices: [chain, same_noise], doc: "f_t from one Markov chain (paper) or from one noise draw (EGSDE)"}
+  sampler: {type: string, default: ddpm, choices: [ddpm, ddim]}
+  steps: {type: int, default: 50, min: 1, max: 100000, doc: "DDIM: timesteps over [0, N)"}
+  ddim_eta: {type: float, default: 0, min: 0, max: 1}
+  variance: {type: string, default: small, choices: [small, large], doc: "DDPM: posterior variance (small) or beta (large)"}
+  samples_per_input: {type: int, default: 1, min: 1, max: 1000}
+  batch_size: {type: int, default: 4, min: 1, max: 4096, doc: "shapes per UNet forward"}
+  no_cls: {type: bool, default: false, doc: "switch the classifier guidance off"}
+  no_spg: {type: bool, default: false, doc: "switch the structure guidance off"}
+  trajectory: {type: string, default: "", doc: "comma-separated paper timesteps t whose y_t are also written (trajectory.h5; empty: none)"}
+  auto_grid: {type: int_list, default: "150,200,300,400,500", doc: "N: auto tries these, smallest first"}
+  auto_confidence: {type: float, default: 0.9, min: 0, max: 1, doc: "N: auto accepts the first N whose result the judge gives this target probability"}
+  auto_s_fraction: {type: float, default: 0.5, min: 0, max: 1, doc: "N: auto uses S = this fraction of N (the paper's N sweep: 0.5)"}
+  seed: {type: int, default: 0, min: 0}

@@ -1,0 +1,267 @@
+/* trishift-classify — the time-dependent domain classifier that guides
+ * translation (paper §4.3): an EncoderUNet on noisy planes x_t of two or
+ * more domains, t uniform in [0, t_max], cross-entropy, AdamW and EMA in the
+ * training loop train uses (nn/trainloop.h). Held-out accuracy per t bucket
+ * with the EMA weights. */
+#include <limits.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/fsutil.h"
+#include "core/rng.h"
+#include "core/stage.h"
+#include "diffusion/schedule.h"
+#include "io/plot.h"
+#include "nn/gemm.h"
+#include "nn/modelcfg.h"
+#include "nn/ops.h"
+#include "nn/planeset.h"
+#include "nn/trainloop.h"
+#include "nn/unet.h"
+
+enum { NBUCKETS = 5 };
+static const int BUCKET_LO[NBUCKETS] = {0, 100, 250, 500, 750}, BUCKET_HI[NBUCKETS] = {100, 250, 500, 750, INT_MAX};
+
+typedef struct {
+    const planeset *ps;
+    const size_t *data;  /* training item -> shape */
+    const int *label;    /* per shape of ps: its class, -1 if not used */
+    unet *u;
+    const dd_schedule *dd;
+    int t_max, classes, planes_per;
+    size_t per;
+    float *xt, *eps, *dl, *tt;
+    int *lab;
+} cls_ctx;
+
+static int cls_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss, ts_err *err) {
+    (void)err;
+    cls_ctx *c = vc;
+    size_t per = c->per;
+    for (int b = 0; b < B; b++) {
+        size_t k = c->data[items[b]];
+        int t = rng_int(r, 0, c->t_max);
+        c->tt[b] = (float)t;
+        c->lab[b] = c->label[k];
+        for (size_t i = 0; i < per; i++) c->eps[(size_t)b * per + i] = (float)rng_normal(r);
+        dd_q_sample(c->dd, t, c->ps->planes + k * per, c->eps + (size_t)b * per, c->xt + (size_t)b * per, per);
+    }
+    t4 in = {c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
+    t4 lg = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? r : NULL);
+    *loss = cross_entropy_forward(lg.d, c->lab, B, c->classes);
+    memset(c->dl, 0, (size_t)B * c->classes * sizeof *c->dl);
+    cross_entropy_backward(c->dl, lg.d, c->lab, B, c->classes, 1.0f);
+    t4 dy = lg;
+    dy.d = c->dl;
+    unet_backward(c->u, dy);
+    return TS_OK;
+}
+
+/* the class list: the param, or every domain in order of first appearance */
+static int pick_domains(const stage_ctx *S, const planeset *ps, const char *path, modelcfg *mc, ts_err *err) {
+    const char *p = stage_str(S, "domains");
+    mc->ndomains = 0;
+    if (p[0]) {
+        char buf[1024];
+        snprintf(buf, sizeof buf, "%s", p);
+        for (char *sv = NULL, *tok = strtok_r(buf, ",", &sv); tok; tok = strtok_r(NULL, ",", &sv)) {
+            while (*tok == ' ') tok++;
+            if (mc->ndomains == MODELCFG_MAX_DOMAINS) return ts_fail(err, TS_EINPUT, "domains: more than %d", MODELCFG_MAX_DOMAINS);
+            snprintf(mc->domains[mc->ndomains++], 64, "%s", tok);
+        }
+    } else {
+        for (size_t i = 0; i < ps->N; i++) {
+            int seen = 0;
+            for (int k = 0; k < mc->ndomains; k++) seen |= !strcmp(mc->domains[k], ps->domains[i]);
+            if (!seen && mc->ndomains < MODELCFG_MAX_DOMAINS) snprintf(mc->domains[mc->ndomains++], 64, "%s", ps->domains[i]);
+        }
+    }
+    if (mc->ndomains < 2) {
+        char have[512] = "";
+        size_t k = 0;
+        for (size_t i = 0; i < ps->N && k < sizeof have - 70; i++)
+            if (!strstr(have, ps->domains[i])) k += (size_t)snprintf(have + k, sizeof have - k, "%s%s", k ? ", " : "", ps->domains[i]);
+        return ts_fail(err, TS_EINPUT, "%s: a classifier needs two or more domains; the planes hold: %s", path, have[0] ? have : "none");
+    }
+    return TS_OK;
+}
+
+/* shapes of a split with a class; labels per shape */
+static size_t select_split(const planeset *ps, const modelcfg *mc, const char *split, int *label, size_t *out) {
+    size_t n = 0;
+    for (size_t i = 0; i < ps->N; i++) {
+        label[i] = -1;
+        for (int k = 0; k < mc->ndomains; k++)
+            if (!strcmp(ps->domains[i], mc->domains[k])) label[i] = k;
+        if (label[i] >= 0 && (!strcmp(split, "all") || !strcmp(ps->splits[i], split))) out[n++] = i;
+    }
+    return n;
+}
+
+/* held-out accuracy per bucket with the EMA weights: eval_draws (t, noise) per shape, seeded per shape */
+static int evaluate(cls_ctx *c, const size_t *eval, size_t ne, int draws, uint64_t seed, double acc[NBUCKETS], long cnt[NBUCKETS], ts_err *err) {
+    nn_arena *a = &c->u->arena;
+    float *keep = malloc(a->total * sizeof(float)), *x = malloc(c->per * sizeof(float)), *eps = malloc(c->per * sizeof(float));
+    if (!keep || !x || !eps) { free(keep), free(x), free(eps); return ts_fail(err, TS_EINTERNAL, "out of memory"); }
+    memcpy(keep, a->params, a->total * sizeof(float));
+    memcpy(a->params, a->ema, a->total * sizeof(float));
+    for (int b = 0; b < NBUCKETS; b++) {
+        long right = 0;
+        cnt[b] = 0;
+        int hi = BUCKET_HI[b] - 1 < c->t_max ? BUCKET_HI[b] - 1 : c->t_max;
+        if (BUCKET_LO[b] > hi) { acc[b] = NAN; continue; }
+        for (size_t s = 0; s < ne; s++) {
+            ts_rng r;
+            rng_stream(&r, seed, 0x6576616cull * 131 + eval[s] * 8 + (uint64_t)b);
+            for (int d = 0; d < draws; d++) {
+                int t = rng_int(&r, BUCKET_LO[b], hi);
+                for (size_t i = 0; i < c->per; i++) eps[i] = (float)rng_normal(&r);
+                dd_q_sample(c->dd, t, c->ps->planes + eval[s] * c->per, eps, x, c->per);
+                float tt = (float)t;
+                t4 in = {x, c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
+                t4 lg = unet_forward(c->u, in, &tt, NULL);
+                int best = 0;
+                for (int k = 1; k < c->classes; k++)
+                    if (lg.d[k] > lg.d[best]) best = k;
+                right += best == c->label[eval[s]];
+                cnt[b]++;
+            }
+        }
+        acc[b] = cnt[b] ? (double)right / (double)cnt[b] : NAN;
+    }
+    memcpy(a->params, keep, a->total * sizeof(float));
+    free(keep), free(x), free(eps);
+    return TS_OK;
+}
+
+static int write_outputs(const char *part, const trainloop *L, const char *cfg, const double acc[NBUCKETS], const long cnt[NBUCKETS], size_t ne,
+                         int t_max, ts_err *err) {
+    char p[PATH_MAX + 32];
+    snprintf(p, sizeof p, "%s/classifier.h5", part);
+    int rc = arena_save(L->arena, p, 1, cfg, err);
+    fs_atomic fa;
+    snprintf(p, sizeof p, "%s/loss.tsv", part);
+    if (!rc && !(rc = fs_atomic_open(&fa, p, err))) {
+        fprintf(fa.f, "step\tloss\n");
+        for (long i = 0; i < L->steps; i++) fprintf(fa.f, "%ld\t%.6g\n", i + 1, L->history[i]);
+        rc = fs_atomic_commit(&fa, err);
+    }
+    snprintf(p, sizeof p, "%s/loss.png", part);
+    if (!rc) rc = plot_curve_png(p, L->history, (size_t)L->steps, 640, 360, err);
+    snprintf(p, sizeof p, "%s/accuracy.tsv", part);
+    double xs[NBUCKETS], ys[NBUCKETS];
+    size_t np = 0;
+    if (!rc && !(rc = fs_atomic_open(&fa, p, err))) {
+        fprintf(fa.f, "bucket\tt_lo\tt_hi\tshapes\tdraws\taccuracy\n");
+        for (int b = 0; b < NBUCKETS; b++) {
+            if (!cnt[b]) continue;
+            int hi = BUCKET_HI[b] - 1 < t_max ? BUCKET_HI[b] - 1 : t_max;
+            fprintf(fa.f, "%d\t%d\t%d\t%zu\t%ld\t%.4f\n", b, BUCKET_LO[b], hi, ne, cnt[b], acc[b]);
+            xs[np] = 0.5 * (BUCKET_LO[b] + hi), ys[np++] = acc[b];
+        }
+        rc = fs_atomic_commit(&fa, err);
+    }
+    snprintf(p, sizeof p, "%s/accuracy.png", part);
+    if (!rc) rc = plot_xy_png(p, xs, ys, np, t_max + 1, 0, 1, 640, 360, err);
+    return rc;
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    char in_path[PATH_MAX + 32];
+    snprintf(in_path, sizeof in_path, "%s/planes.h5", stage_in(S, "planes"));
+    planeset ps;
+    int rc = planeset_read(in_path, &ps, err);
+    if (rc) { planeset_free(&ps); return rc; }
+    modelcfg mc;
+    memset(&mc, 0, sizeof mc);
+    rc = pick_domains(S, &ps, in_path, &mc, err);
+    int nd_keep = mc.ndomains;
+    char keep_domains[MODELCFG_MAX_DOMAINS][64];
+    memcpy(keep_domains, mc.domains, sizeof keep_domains);
+    if (!rc) rc = modelcfg_from_stage(&mc, S, ps.C, ps.R, nd_keep, err);
+    memcpy(mc.domains, keep_domains, sizeof keep_domains);
+    if (!rc) rc = planes_fingerprint(in_path, mc.fingerprint, err);
+    int *label = malloc((ps.N + 1) * sizeof *label);
+    size_t *data = malloc((ps.N + 1) * sizeof *data), *eval = malloc((ps.N + 1) * sizeof *eval), nd = 0, ne = 0;
+    if (!rc && (!label || !data || !eval)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    const char *eval_split = stage_str(S, "eval_split");
+    if (!rc) {
+        nd = select_split(&ps, &mc, stage_str(S, "split"), label, data);
+        ne = select_split(&ps, &mc, eval_split, label, eval);
+        int have[MODELCFG_MAX_DOMAINS] = {0};
+        for (size_t i = 0; i < nd; i++) have[label[data[i]]]++;
+        for (int k = 0; k < mc.ndomains && !rc; k++)
+            if (!have[k]) rc = ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s'", in_path, mc.domains[k], stage_str(S, "split"));
+        if (!rc && !ne) {
+            fprintf(stderr, "trishift-classify: no shape in split '%s': the accuracy is measured on the training split\n", eval_split);
+            eval_split = stage_str(S, "split");
+            memcpy(eval, data, nd * sizeof *eval), ne = nd;
+        }
+    }
+    int t_max = (int)stage_int(S, "t_max");
+    if (!rc && t_max < 0) t_max = mc.T - 1;
+    if (!rc && t_max >= mc.T) rc = ts_fail(err, TS_EINPUT, "t_max %d: at most diffusion_steps - 1 = %d", t_max, mc.T - 1);
+    unet u;
+    memset(&u, 0, sizeof u);
+    if (!rc) rc = unet_build(&u, &mc.u, err);
+    if (rc) { free(label), free(data), free(eval); planeset_free(&ps); return rc; }
+    unet_reset(&u, (uint64_t)stage_int(S, "seed"));
+    nn_set_threads(S->threads);
+
+    const char *out = stage_out(S, "classifier");
+    char part[PATH_MAX], ckpt[PATH_MAX + 32], cfg[4096];
+    int resumed = 0;
+    modelcfg_yaml(&mc, cfg, sizeof cfg);
+    dd_schedule dd = {0};
+    rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err);
+    snprintf(ckpt, sizeof ckpt, "%s/.checkpoint.h5", part);
+    if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
+    int B = (int)stage_int(S, "batch_size");
+    size_t per = 3 * (size_t)ps.C * ps.R * ps.R;
+    cls_ctx c = {.ps = &ps, .data = data, .label = label, .u = &u, .dd = &dd, .t_max = t_max, .classes = mc.ndomains,
+                 .planes_per = mc.cross ? 3 : 1, .per = per};
+    c.xt = malloc((size_t)B * per * sizeof(float)), c.eps = malloc((size_t)B * per * sizeof(float));
+    c.dl = malloc((size_t)B * mc.ndomains * sizeof(float)), c.tt = malloc((size_t)B * sizeof(float)), c.lab = malloc((size_t)B * sizeof(int));
+    if (!rc && (!c.xt || !c.eps || !c.dl || !c.tt || !c.lab)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    adam_config ac = adam_defaults((float)stage_float(S, "lr"));
+    ac.decoupled = 1, ac.weight_decay = (float)stage_float(S, "weight_decay");
+    trainloop L = {.arena = &u.arena, .nitems = nd, .batch = B, .steps = stage_int(S, "steps"), .checkpoint_every = stage_int(S, "checkpoint_every"),
+                   .adam = ac, .ema_rate = (float)stage_float(S, "ema_rate"), .grad_clip = (float)stage_float(S, "grad_clip"),
+                   .seed = (uint64_t)stage_int(S, "seed"), .stream = 0x636c617373ull, .checkpoint = ckpt, .config = cfg, .stage = "classify",
+                   .progress = S->progress, .resume = resumed};
+    if (!rc) rc = trainloop_run(&L, cls_step, &c, err);
+    double acc[NBUCKETS];
+    long cnt[NBUCKETS];
+    if (!rc) rc = evaluate(&c, eval, ne, (int)stage_int(S, "eval_draws"), (uint64_t)stage_int(S, "seed"), acc, cnt, err);
+    if (!rc) rc = write_outputs(part, &L, cfg, acc, cnt, ne, t_max, err);
+    if (!rc) {
+        remove(ckpt);
+        rc = stage_out_dir_commit(out, part, err);
+    }
+    if (!rc) {
+        const char *names[NBUCKETS] = {"accuracy_t_lt_100", "accuracy_t_100_250", "accuracy_t_250_500", "accuracy_t_500_750", "accuracy_t_ge_750"};
+        printf("classify: %d domains, %zu training shapes, %ld steps, loss %.4f -> %.4f; held-out accuracy (%s, %zu shapes):", mc.ndomains, nd,
+               L.steps, L.history[0], trainloop_final_loss(&L), eval_split, ne);
+        for (int b = 0; b < NBUCKETS; b++)
+            if (cnt[b]) {
+                metrics_num(&S->metrics, names[b], acc[b]);
+                printf(" t %d..: %.3f", BUCKET_LO[b], acc[b]);
+            }
+        printf("\n");
+        metrics_num(&S->metrics, "loss_final", trainloop_final_loss(&L));
+        metrics_int(&S->metrics, "shapes", (long long)nd);
+        metrics_int(&S->metrics, "eval_shapes", (long long)ne);
+        metrics_str(&S->metrics, "eval_split", eval_split);
+        metrics_num(&S->metrics, "steps_per_s", L.seconds > 0 ? (double)(L.steps - L.first_step) / L.seconds : 0);
+    }
+    trainloop_free(&L);
+    free(c.xt), free(c.eps), free(c.dl), free(c.tt), free(c.lab), free(label), free(data), free(eval);
+    dd_schedule_free(&dd);
+    unet_free(&u);
+    planeset_free(&ps);
+    return rc;
+}
+
+STAGE_MAIN("trishift-classify", run)

@@ -1,0 +1,244 @@
+/* trishift-extract — triplanes + decoder -> meshes: hierarchical occupancy
+ * decoding (geom/hiergrid.h) and the sparse marching cubes. A shape whose
+ * surface is empty (no cell straddles the level) is rejected with that
+ * reason; the others keep their source id and get their triplane's domain. */
+#include <limits.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "core/fsutil.h"
+#include "core/parallel.h"
+#include "core/rejects.h"
+#include "core/stage.h"
+#include "core/tsv.h"
+#include "geom/hiergrid.h"
+#include "geom/mcubes.h"
+#include "geom/meshops.h"
+#include "geom/meshset.h"
+#include "nn/gemm.h"
+#include "nn/h5.h"
+#include "nn/mlp.h"
+#include "nn/planeset.h"
+#include "nn/triplane.h"
+
+#define REPORT_HEADER "id\tsource\tevaluations\tdense_evaluations\tfaces\tcomponents\tdropped_components\tclosed\tvolume\tseconds"
+#define BRICK 8
+
+typedef struct {
+    decoder *views;   /* one per thread */
+    int threads;
+    const float *planes;
+    const float *pts;
+    float *out;
+    size_t n;
+} field_ctx;
+
+static void field_range(void *vc, size_t b, size_t e, int thread) {
+    field_ctx *c = vc;
+    if (b >= e) return;
+    float *y = decoder_forward(&c->views[thread], c->planes, c->pts + 3 * b, e - b);
+    memcpy(c->out + b, y, (e - b) * sizeof *y);
+}
+
+static int field(void *vc, const float *pts, size_t n, float *out, ts_err *err) {
+    (void)err;
+    field_ctx *c = vc;
+    c->pts = pts, c->out = out, c->n = n;
+    ts_parallel_for(n, c->threads, field_range, c);
+    return TS_OK;
+}
+
+/* drops the connected parts below min_frac of the volume; returns how many */
+static size_t drop_small(mesh *m, double min_frac, ts_err *err) {
+    int32_t *lab = ts_malloc((m->nf + 1) * sizeof *lab, err);
+    if (!lab) return 0;
+    size_t nc = mesh_components(m, lab);
+    double *vol = calloc(nc + 1, sizeof *vol), total = 0;
+    if (!vol) { free(lab); return 0; }
+    for (size_t f = 0; f < m->nf; f++) {
+        const float *a = m->v + 3 * m->f[3 * f], *b = m->v + 3 * m->f[3 * f + 1], *c = m->v + 3 * m->f[3 * f + 2];
+        double v = (a[0] * ((double)b[1] * c[2] - (double)b[2] * c[1]) - a[1] * ((double)b[0] * c[2] - (double)b[2] * c[0]) +
+                    a[2] * ((double)b[0] * c[1] - (double)b[1] * c[0])) / 6.0;
+        vol[lab[f]] += v;
+    }
+    for (size_t k = 0; k < nc; k++) total += vol[k];
+    size_t kept = 0, dropped = 0;
+    for (size_t k = 0; k < nc; k++) dropped += vol[k] < min_frac * total;
+    for (size_t f = 0; f < m->nf; f++)
+        if (!(vol[lab[f]] < min_frac * total)) memmove(m->f + 3 * kept++, m->f + 3 * f, 3 * sizeof *m->f);
+    m->nf = kept;
+    free(lab), free(vol);
+    return dropped;
+}
+
+typedef struct {
+    size_t evals, faces, comps, dropped;
+    int closed;
+    double volume, seconds;
+} shape_report;
+
+/* one shape's mesh; why[0] set when it has none */
+static int extract_one(const stage_ctx *S, const planeset *ps, decoder *views, const float *planes, double iso, mesh *m, shape_report *r, char *why,
+                       size_t wcap, ts_err *err) {
+    double t0 = ts_now();
+    field_ctx fc = {.views = views, .threads = S->threads > 0 ? S->threads : 1, .planes = planes};
+    hg_config hc = {.res = (int)stage_int(S, "resolution"), .res0 = (int)stage_int(S, "res0"), .lo = -ps->bound, .hi = ps->bound, .iso = iso,
+                    .dense = !strcmp(stage_str(S, "mode"), "dense"), .batch = (size_t)stage_int(S, "batch_points"), .field = field, .ctx = &fc};
+    hg_grid g;
+    int rc = hg_sample(&hc, &g, err);
+    if (rc) return rc;
+    double step = (hc.hi - hc.lo) / hc.res;
+    int32_t *coords = NULL;
+    float *bv = NULL;
+    size_t nb = 0;
+    rc = hg_bricks(&hc, &g, BRICK, &coords, &bv, &nb, err);
+    if (!rc && nb) {
+        mc_sparse sp = {.brick = BRICK, .nbricks = nb, .coords = coords, .values = bv, .origin = {hc.lo, hc.lo, hc.lo}, .spacing = {step, step, step},
+                        .iso = iso, .inside_above = 1};
+        rc = mc_extract_sparse(&sp, m, err);
+    }
+    free(coords), free(bv);
+    memset(r, 0, sizeof *r);
+    r->evals = g.evaluations;
+    hg_free(&g);
+    if (rc) return rc;
+    if (!m->nf) {
+        snprintf(why, wcap, "empty surface: no occupancy crosses %g on the %d^3 grid", iso, hc.res);
+        return TS_OK;
+    }
+    double minc = stage_float(S, "min_component");
+    if (minc > 0) r->dropped = drop_small(m, minc, err);
+    mesh_topology t;
+    mesh_topology_of(m, &t);
+    r->faces = m->nf, r->comps = t.components, r->closed = t.closed && t.manifold, r->volume = t.volume;
+    r->seconds = ts_now() - t0;
+    return TS_OK;
+}
+
+static int load_source_ids(const char *path, const planeset *ps, char ***src, ts_err *err) {
+    h5file f;
+    *src = NULL;
+    int rc = h5_open_read(&f, path, err);
+    if (rc) return rc;
+    if (h5_exists(&f, "source_ids")) {
+        size_t n = 0;
+        rc = h5_read_strings(&f, "source_ids", src, &n, err);
+        if (!rc && n != ps->N) rc = ts_fail(err, TS_EINPUT, "%s: %zu source ids for %zu shapes", path, n, ps->N);
+    }
+    h5_close(&f);
+    return rc;
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    char in_path[PATH_MAX + 32];
+    snprintf(in_path, sizeof in_path, "%s/triplanes.h5", stage_in(S, "triplanes"));
+    planeset ps;
+    int rc = planeset_read(in_path, &ps, err);
+    if (rc) { planeset_free(&ps); return rc; }
+    int res = (int)stage_int(S, "resolution");
+    if (res % BRICK) rc = ts_fail(err, TS_EINPUT, "param resolution: %d is not a multiple of %d", res, BRICK);
+    double iso = stage_float(S, "iso");
+    if (iso < 0) iso = ps.loss && !strcmp(ps.loss, "bce") ? 0.0 : 0.5;
+    char **src = NULL;
+    if (!rc) rc = load_source_ids(in_path, &ps, &src, err);
+    nn_arena da;
+    arena_init(&da);
+    decoder dec;
+    memset(&dec, 0, sizeof dec);
+    decoder_register(&dec, &da, ps.C, ps.R, (int)ps.M, (int)ps.H);
+    if (!rc) rc = arena_alloc(&da, err);
+    if (!rc) rc = arena_load(&da, in_path, "decoder", NULL, err);
+    int threads = S->threads > 0 ? S->threads : 1;
+    nn_set_threads(1); /* the points are split between threads instead */
+    decoder *views = calloc((size_t)threads, sizeof *views);
+    if (!rc && !views) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (int t = 0; !rc && t < threads; t++) decoder_view(&views[t], &dec);
+    const char *out = stage_out(S, "meshes"), *split = stage_str(S, "split");
+    char part[PATH_MAX], rep_path[PATH_MAX + 16];
+    int resumed = 0;
+    if (!rc) rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err);
+    snprintf(rep_path, sizeof rep_path, "%s/report.tsv", part);
+    tsv_table done = {0};
+    rejects rej = {0};
+    if (!rc) rc = rejects_begin(&rej, "trishift-extract", part, resumed, stage_int(S, "max_rejects"), err);
+    if (!rc && resumed) rc = meshset_done_load(part, &done, err);
+    meshset_row *rows = rc ? NULL : ts_calloc(ps.N + 1, sizeof *rows, err);
+    if (!rc && !rows) rc = TS_EINTERNAL;
+    size_t nrows = 0, total = 0, evals = 0, dense_evals = 0, fresh = 0, closed = 0;
+    size_t per = 3 * (size_t)ps.C * ps.R * ps.R, n1 = (size_t)res + 1;
+    for (size_t i = 0; i < ps.N; i++) total += !strcmp(split, "all") || !strcmp(ps.splits[i], split);
+    ts_progress pr;
+    progress_begin(&pr, S->progress, "extract", "shape", (long)total);
+    double secs = 0;
+    for (size_t i = 0, k = 0; i < ps.N && !rc; i++) {
+        if (strcmp(split, "all") && strcmp(ps.splits[i], split)) continue;
+        const char *id = ps.ids[i];
+        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", k, total); break; }
+        k++;
+        if (rejects_earlier(&rej, id)) continue;
+        meshset_row *row = &rows[nrows];
+        if (!meshset_done_get(&done, id, row)) {
+            mesh m;
+            mesh_init(&m);
+            shape_report r;
+            char why[512] = "";
+            if (!meshset_valid_id(id)) snprintf(why, sizeof why, "id '%s' is not a safe file name", id);
+            if (!why[0] && (rc = extract_one(S, &ps, views, ps.planes + i * per, iso, &m, &r, why, sizeof why, err))) break;
+            if (why[0]) {
+                mesh_free(&m);
+                rc = rejects_add(&rej, id, in_path, why, err);
+                continue;
+            }
+            memset(row, 0, sizeof *row);
+            snprintf(row->id, sizeof row->id, "%s", id);
+            snprintf(row->domain, sizeof row->domain, "%s", ps.domains[i]);
+            snprintf(row->split, sizeof row->split, "%s", ps.splits[i]);
+            snprintf(row->counterpart, sizeof row->counterpart, "-");
+            snprintf(row->source, sizeof row->source, "%s", src ? src[i] : id);
+            rc = meshset_put_mesh(part, row, &m, err);
+            mesh_free(&m);
+            char line[1024];
+            snprintf(line, sizeof line, "%s\t%s\t%zu\t%zu\t%zu\t%zu\t%zu\t%d\t%.6g\t%.3f", id, row->source, r.evals, n1 * n1 * n1, r.faces, r.comps,
+                     r.dropped, r.closed, r.volume, r.seconds);
+            if (!rc) rc = tsv_log_append(rep_path, REPORT_HEADER, line, err);
+            if (!rc) rc = meshset_done_append(part, row, err);
+            evals += r.evals, dense_evals += n1 * n1 * n1, fresh++, closed += (size_t)r.closed, secs += r.seconds;
+            if (!rc) ts_kill_point("extract.shape");
+        }
+        nrows++;
+        char extra[200];
+        snprintf(extra, sizeof extra, "id=%s", id);
+        progress_update(&pr, (long)k, extra);
+    }
+    if (!rc) progress_end(&pr, NULL);
+    if (!rc) rc = rejects_finish(&rej, nrows, total, err);
+    if (!rc && !fs_exists(rep_path)) rc = fs_write_atomic(rep_path, REPORT_HEADER "\n", strlen(REPORT_HEADER) + 1, err);
+    if (!rc) rc = meshset_write_index(part, rows, nrows, err);
+    if (!rc) {
+        meshset_done_remove(part);
+        rc = stage_out_dir_commit(out, part, err);
+    }
+    if (!rc) {
+        metrics_int(&S->metrics, "shapes", (long long)nrows);
+        metrics_int(&S->metrics, "rejected", (long long)rej.n);
+        metrics_num(&S->metrics, "evaluations_per_shape", fresh ? (double)evals / (double)fresh : 0);
+        metrics_num(&S->metrics, "evaluation_ratio_dense", evals ? (double)dense_evals / (double)evals : 0);
+        metrics_num(&S->metrics, "closed_fraction", fresh ? (double)closed / (double)fresh : 0);
+        metrics_num(&S->metrics, "seconds_per_shape", fresh ? secs / (double)fresh : 0);
+        printf("extract: %zu meshes (%zu rejected) at %d^3, %.1fx fewer decoder evaluations than dense, in %s\n", nrows, rej.n, res,
+               evals ? (double)dense_evals / (double)evals : 0, out);
+    }
+    for (int t = 0; views && t < threads; t++) decoder_free(&views[t]);
+    free(views), free(rows);
+    decoder_free(&dec);
+    arena_free(&da);
+    if (src) h5_free_strings(src, ps.N);
+    tsv_free(&done);
+    rejects_free(&rej);
+    planeset_free(&ps);
+    return rc;
+}
+
+STAGE_MAIN("trishift-extract", run)

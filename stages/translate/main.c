@@ -1,0 +1,608 @@
+/* trishift-translate — source planes -> target-domain triplanes by guided
+ * diffusion (paper §4.2-§4.3, eq. 12). One item is (source shape, sample
+ * k); items run in batches through one UNet forward per reverse step. Each
+ * item draws all its noise from a stream of its own (seed, id, k, N), so
+ * its result does not depend on its batch-mates, the batch size or a
+ * resume. Finished items are recorded in the partial output, so an
+ * interrupt keeps them and --resume skips them. */
+#include <limits.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "core/rng.h"
+#include "core/stage.h"
+#include "diffusion/guidance.h"
+#include "diffusion/sample.h"
+#include "diffusion/schedule.h"
+#include "nn/gemm.h"
+#include "nn/h5.h"
+#include "nn/modelcfg.h"
+#include "nn/planeset.h"
+#include "nn/unet.h"
+
+#define MAX_GRID 32
+#define MAX_TRAJ 64
+
+/* what one finished item records besides its planes */
+typedef struct {
+    double N, S, rms_cls, rms_str, p_target, p_judge, lowpass_rms, seconds;
+} item_stats;
+
+typedef struct {
+    int shape, k;
+} item;
+
+typedef struct {
+    /* inputs */
+    planeset ps;
+    char planes_path[PATH_MAX + 32];
+    float *lo, *hi;            /* [C] the normalization bounds */
+    unet model, cls, judge;
+    modelcfg mcfg, ccfg, jcfg;
+    int has_cls, has_judge, target_label, judge_label;
+    dd_schedule dd;
+    dd_lowpass lp;
+    /* params */
+    const char *source, *target;
+    int N, S, automatic, grid[MAX_GRID], ngrid, reduction, form, chain, spg, clsg, samples;
+    double eta_str, eta_cls, confidence, s_fraction;
+    int traj[MAX_TRAJ], ntraj;
+    uint64_t seed;
+    size_t per, nlo; /* floats per triplane, per low-passed triplane */
+    /* the items */
+    item *items;
+    size_t nitems;
+} tr_job;
+
+/* one batch in flight */
+typedef struct {
+    tr_job *J;
+    int B, N, S;
+    const item *it;
+    float *ref_lo;   /* chain: [B][N - S][nlo] the low-passed f_t for t = S..N-1; same_noise: [B][2][nlo] down(f0), down(eps) */
+    float *g1, *work;
+    double *sum_cls, *sum_str; /* per item: sum over active steps of RMS(applied shift) / sqrt(beta_t) */
+    long *n_cls, *n_str;
+    float *traj;     /* [B][ntraj][per] */
+} tr_batch;
+
+static size_t nlo_of(const tr_job *J) { return 3 * (size_t)J->ps.C * dd_lowpass_r(&J->lp) * dd_lowpass_r(&J->lp); }
+static int images_of(int B, int cross) { return cross ? 3 * B : B; }
+
+/* ---- setup: inputs, their agreement, the items ---- */
+
+static int load_bounds(tr_job *J, ts_err *err) {
+    h5file f;
+    size_t nl = 0, nh = 0;
+    int rc = h5_open_read(&f, J->planes_path, err);
+    if (rc) return rc;
+    if (!h5_exists(&f, "stats/lo") || !h5_exists(&f, "stats/hi"))
+        rc = ts_fail(err, TS_EINPUT, "%s: no /stats/lo and /stats/hi: these planes are not normalized (run normalize first)", J->planes_path);
+    if (!rc) rc = h5_read_f32(&f, "stats/lo", &J->lo, &nl, NULL, NULL, err);
+    if (!rc) rc = h5_read_f32(&f, "stats/hi", &J->hi, &nh, NULL, NULL, err);
+    h5_close(&f);
+    if (!rc && (nl != (size_t)J->ps.C || nh != (size_t)J->ps.C))
+        rc = ts_fail(err, TS_EINPUT, "%s: /stats/lo and /stats/hi have %zu and %zu values for C = %d", J->planes_path, nl, nh, J->ps.C);
+    return rc;
+}
+
+/* a model or classifier of the same planes: same C, R, T and normalization */
+static int check_agrees(const tr_job *J, const modelcfg *m, const char *path, const char *planes_fp, ts_err *err) {
+    if (m->C != J->ps.C || m->R != J->ps.R)
+        return ts_fail(err, TS_EINPUT, "%s is for planes [3, %d, %d, %d], %s holds [3, %d, %d, %d]", path, m->C, m->R, m->R, J->planes_path, J->ps.C,
+                       J->ps.R, J->ps.R);
+    if (m->T != J->mcfg.T) return ts_fail(err, TS_EINPUT, "%s has T = %d, the diffusion model T = %d", path, m->T, J->mcfg.T);
+    if (m->fingerprint[0] && strcmp(m->fingerprint, planes_fp))
+        return ts_fail(err, TS_EINPUT,
+                       "%s was trained on planes normalized with other statistics or another decoder than %s (planes fingerprint %.12s, "
+                       "the source planes' %.12s): normalize the source shapes with the stats input of the target's planes",
+                       path, J->planes_path, m->fingerprint, planes_fp);
+    return TS_OK;
+}
+
+static int label_of(const modelcfg *m, const char *domain, const char *path, int *label, ts_err *err) {
+    char list[MODELCFG_MAX_DOMAINS * 66] = "";
+    size_t k = 0;
+    for (int i = 0; i < m->ndomains; i++) {
+        if (!strcmp(m->domains[i], domain)) { *label = i; return TS_OK; }
+        k += (size_t)snprintf(list + k, sizeof list - k, "%s%s", i ? ", " : "", m->domains[i]);
+    }
+    return ts_fail(err, TS_EINPUT, "%s does not know the target domain '%s' (its domains: %s)", path, domain, list);
+}
+
+static int load_classifier(const char *dir, const char *file, unet *u, modelcfg *m, tr_job *J, const char *fp, int *label, ts_err *err) {
+    char p[PATH_MAX + 32];
+    snprintf(p, sizeof p, "%s/%s", dir, file);
+    int rc = modelcfg_load(m, p, err);
+    if (!rc && !m->u.encoder) rc = ts_fail(err, TS_EINPUT, "%s is a diffusion model, not a classifier", p);
+    if (!rc) rc = check_agrees(J, m, p, fp, err);
+    if (!rc) rc = label_of(m, J->target, p, label, err);
+    if (!rc) rc = modelcfg_build_ema(u, m, p, err);
+    return rc;
+}
+
+static int parse_params(tr_job *J, const stage_ctx *S, ts_err *err) {
+    const char *n = stage_str(S, "N");
+    J->automatic = !strcmp(n, "auto");
+    if (!J->automatic) {
+        char *end;
+        long v = strtol(n, &end, 10);
+        if (end == n || *end || v < 0 || v > 100000) return ts_fail(err, TS_EINPUT, "param N: '%s' is neither an integer from 0 nor auto", n);
+        J->N = (int)v;
+    }
+    J->S = (int)stage_int(S, "S");
+    J->eta_str = stage_float(S, "eta_str"), J->eta_cls = stage_float(S, "eta_cls");
+    J->spg = !stage_bool(S, "no_spg") && J->eta_str > 0;
+    J->clsg = !stage_bool(S, "no_cls") && J->eta_cls > 0;
+    J->reduction = !strcmp(stage_str(S, "reduction"), "mean") ? DD_REDUCE_MEAN : DD_REDUCE_SUM;
+    J->form = !strcmp(stage_str(S, "guidance_form"), "variance") ? DD_GUIDE_VARIANCE : DD_GUIDE_PAPER;
+    J->chain = !strcmp(stage_str(S, "reference"), "chain");
+    J->samples = (int)stage_int(S, "samples_per_input");
+    J->seed = (uint64_t)stage_int(S, "seed");
+    J->confidence = stage_float(S, "auto_confidence"), J->s_fraction = stage_float(S, "auto_s_fraction");
+    const char *g = stage_str(S, "auto_grid");
+    for (J->ngrid = 0; *g && J->ngrid < MAX_GRID;) {
+        char *end;
+        long v = strtol(g, &end, 10);
+        if (end == g) break;
+        J->grid[J->ngrid++] = (int)v;
+        g = *end == ',' ? end + 1 : end;
+    }
+    const char *t = stage_str(S, "trajectory");
+    for (J->ntraj = 0; *t && J->ntraj < MAX_TRAJ;) {
+        char *end;
+        long v = strtol(t, &end, 10);
+        if (end == t) break;
+        J->traj[J->ntraj++] = (int)v;
+        t = *end == ',' ? end + 1 : end;
+    }
+    if (J->automatic && !J->ngrid) return ts_fail(err, TS_EINPUT, "param auto_grid: N auto needs at least one N");
+    return TS_OK;
+}
+
+static int select_items(tr_job *J, const stage_ctx *S, ts_err *err) {
+    const char *split = stage_str(S, "split");
+    J->source = stage_str(S, "source_domain");
+    if (!J->source[0]) {
+        J->source = NULL;
+        for (size_t i = 0; i < J->ps.N; i++) {
+            if (!strcmp(J->ps.domains[i], J->target)) continue;
+            if (J->source && strcmp(J->source, J->ps.domains[i]))
+                return ts_fail(err, TS_EINPUT, "%s: the planes hold domains %s and %s besides the target: set the param source_domain", J->planes_path,
+                               J->source, J->ps.domains[i]);
+            J->source = J->ps.domains[i];
+        }
+        if (!J->source) return ts_fail(err, TS_EINPUT, "%s: every shape is of the target domain '%s': set source_domain", J->planes_path, J->target);
+    }
+    J->items = malloc((J->ps.N * (size_t)J->samples + 1) * sizeof *J->items);
+    if (!J->items) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (size_t i = 0; i < J->ps.N; i++)
+        if (!strcmp(J->ps.domains[i], J->source) && (!strcmp(split, "all") || !strcmp(J->ps.splits[i], split)))
+            for (int k = 0; k < J->samples; k++) J->items[J->nitems++] = (item){(int)i, k};
+    if (!J->nitems) return ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s'", J->planes_path, J->source, split);
+    return TS_OK;
+}
+
+static int setup(tr_job *J, const stage_ctx *S, ts_err *err) {
+    snprintf(J->planes_path, sizeof J->planes_path, "%s/planes.h5", stage_in(S, "planes"));
+    int rc = planeset_read(J->planes_path, &J->ps, err);
+    if (!rc) rc = load_bounds(J, err);
+    if (!rc) rc = parse_params(J, S, err);
+    char fp[65] = "", p[PATH_MAX + 32];
+    if (!rc) rc = planes_fingerprint(J->planes_path, fp, err);
+    snprintf(p, sizeof p, "%s/model.h5", stage_in(S, "model"));
+    if (!rc) rc = modelcfg_load(&J->mcfg, p, err);
+    if (!rc && J->mcfg.u.encoder) rc = ts_fail(err, TS_EINPUT, "%s is a classifier, not a diffusion model", p);
+    if (!rc) rc = check_agrees(J, &J->mcfg, p, fp, err);
+    if (!rc) rc = modelcfg_build_ema(&J->model, &J->mcfg, p, err);
+    if (!rc) {
+        J->target = stage_str(S, "target_domain");
+        if (!J->target[0]) J->target = J->mcfg.domains[0];
+    }
+    if (!rc && !J->automatic && J->N > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param N: %d is more than the model's T = %d", J->N, J->mcfg.T);
+    for (int i = 0; !rc && i < J->ngrid && J->automatic; i++)
+        if (J->grid[i] < 0 || J->grid[i] > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param auto_grid: %d is outside 0..T = %d", J->grid[i], J->mcfg.T);
+    if (!rc && J->clsg && !stage_in(S, "classifier"))
+        rc = ts_fail(err, TS_EINPUT, "input classifier: needed for the classifier guidance (or set no_cls, or eta_cls 0)");
+    if (!rc && J->clsg) rc = load_classifier(stage_in(S, "classifier"), "classifier.h5", &J->cls, &J->ccfg, J, fp, &J->target_label, err);
+    J->has_cls = !rc && J->clsg;
+    if (!rc && J->automatic && !stage_in(S, "judge")) rc = ts_fail(err, TS_EINPUT, "input judge: N auto needs a judge classifier");
+    if (!rc && stage_in(S, "judge")) {
+        rc = load_classifier(stage_in(S, "judge"), "classifier.h5", &J->judge, &J->jcfg, J, fp, &J->judge_label, err);
+        J->has_judge = !rc;
+    }
+    if (!rc) rc = dd_schedule_init(&J->dd, J->mcfg.T, err);
+    if (!rc) rc = dd_lowpass_init(&J->lp, J->ps.R, (int)stage_int(S, "filter_factor"), !strcmp(stage_str(S, "filter"), "bilinear"), err);
+    if (!rc) rc = select_items(J, S, err);
+    J->per = 3 * (size_t)J->ps.C * J->ps.R * J->ps.R;
+    if (!rc) J->nlo = nlo_of(J);
+    return rc;
+}
+
+/* ---- one batch: forward, guided reverse, the item's numbers ---- */
+
+static uint64_t item_stream(const tr_job *J, const item *it, int N) {
+    return hash64_str(J->ps.ids[it->shape]) * 1000003u + (uint64_t)it->k * 7919u + (uint64_t)N;
+}
+
+/* the reference's low-passed form at index t for item b */
+static const float *reference_at(tr_batch *Bt, int b, int t, float *scratch) {
+    tr_job *J = Bt->J;
+    if (J->chain) return Bt->ref_lo + ((size_t)b * (Bt->N - Bt->S) + (size_t)(t - Bt->S)) * J->nlo;
+    const float *f0 = Bt->ref_lo + (size_t)b * 2 * J->nlo, *e = f0 + J->nlo;
+    double a = J->dd.sqrt_abar[t], s = J->dd.sqrt_1m_abar[t];
+    for (size_t i = 0; i < J->nlo; i++) scratch[i] = (float)(a * f0[i] + s * e[i]);
+    return scratch;
+}
+
+static double rms(const float *v, size_t n, double scale) {
+    double s = 0;
+    for (size_t i = 0; i < n; i++) s += (double)v[i] * v[i];
+    return sqrt(s / (double)n) * fabs(scale);
+}
+
+static int guide(void *vc, const float *x, int B, int t, float *g, int *active, ts_err *err) {
+    tr_batch *Bt = vc;
+    tr_job *J = Bt->J;
+    if (stage_interrupted()) return ts_fail(err, TS_EINTR, "interrupted");
+    int str = J->spg && t >= Bt->S, cls = J->has_cls;
+    *active = str || cls;
+    if (!*active) return TS_OK;
+    size_t per = J->per, n = (size_t)B * per;
+    memset(g, 0, n * sizeof *g);
+    /* what the step really moves y by: the gradient itself, or variance times it */
+    double applied = J->form == DD_GUIDE_VARIANCE ? dd_model_variance(&J->dd, t, DD_VAR_SMALL) : 1.0, sb = sqrt(J->dd.beta[t]);
+    if (cls) {
+        t4 in = {(float *)x, images_of(B, J->ccfg.cross), J->ccfg.u.in_channels, J->ps.R, J->ps.R};
+        dd_classifier_grad(&J->cls, in, t, J->target_label, Bt->g1, NULL, NULL);
+        for (int b = 0; b < B; b++) {
+            float *gb = Bt->g1 + (size_t)b * per;
+            Bt->sum_cls[b] += rms(gb, per, J->eta_cls * applied) / sb, Bt->n_cls[b]++;
+            for (size_t i = 0; i < per; i++) g[(size_t)b * per + i] += (float)(J->eta_cls * gb[i]);
+        }
+    }
+    if (str) {
+        float *scratch = Bt->work + 2 * J->nlo + per;
+        for (int b = 0; b < B; b++) {
+            float *gb = Bt->g1 + (size_t)b * per;
+            const float *ref = reference_at(Bt, b, t, scratch);
+            dd_structure_loss(&J->lp, x + (size_t)b * per, ref, 3 * (size_t)J->ps.C, J->reduction, gb, Bt->work);
+            Bt->sum_str[b] += rms(gb, per, J->eta_str * applied) / sb, Bt->n_str[b]++;
+            for (size_t i = 0; i < per; i++) g[(size_t)b * per + i] += (float)(J->eta_str * gb[i]);
+        }
+    }
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(g[i])) return ts_fail(err, TS_EINTERNAL, "the guidance gradient is not finite at t = %d", t);
+    return TS_OK;
+}
+
+static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *err) {
+    tr_batch *Bt = vc;
+    tr_job *J = Bt->J;
+    if (stage_interrupted()) return ts_fail(err, TS_EINTR, "interrupted");
+    float *tt = malloc((size_t)B * sizeof *tt);
+    if (!tt) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (int b = 0; b < B; b++) tt[b] = (float)t;
+    t4 in = {(float *)x, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
+    t4 y = unet_forward(&J->model, in, tt, NULL);
+    memcpy(eps, y.d, (size_t)B * J->per * sizeof *eps);
+    free(tt);
+    return TS_OK;
+}
+
+static void keep_trajectory(void *vc, const float *x, int B, int t_next) {
+    tr_batch *Bt = vc;
+    tr_job *J = Bt->J;
+    for (int k = 0; k < J->ntraj; k++)
+        if (J->traj[k] == t_next + 1) /* index t is the paper's t + 1 */
+            for (int b = 0; b < B; b++) memcpy(Bt->traj + ((size_t)b * J->ntraj + k) * J->per, x + (size_t)b * J->per, J->per * sizeof *x);
+}
+
+/* the forward process: y at index N - 1 into x, the references kept */
+static void forward(tr_batch *Bt, float *x, ts_rng *rngs) {
+    tr_job *J = Bt->J;
+    size_t per = J->per, C3 = 3 * (size_t)J->ps.C;
+    float *eps = Bt->g1;
+    for (int b = 0; b < Bt->B; b++) {
+        const float *f0 = J->ps.planes + (size_t)Bt->it[b].shape * per;
+        float *xb = x + (size_t)b * per;
+        if (Bt->N == 0) { memcpy(xb, f0, per * sizeof *xb); continue; }
+        if (!J->chain) {
+            for (size_t i = 0; i < per; i++) eps[i] = (float)rng_normal(&rngs[b]);
+            dd_q_sample(&J->dd, Bt->N - 1, f0, eps, xb, per);
+            dd_lowpass_down(&J->lp, f0, Bt->ref_lo + (size_t)b * 2 * J->nlo, C3);
+            dd_lowpass_down(&J->lp, eps, Bt->ref_lo + (size_t)b * 2 * J->nlo + J->nlo, C3);
+            continue;
+        }
+        memcpy(xb, f0, per * sizeof *xb);
+        for (int t = 0; t < Bt->N; t++) {
+            for (size_t i = 0; i < per; i++) eps[i] = (float)rng_normal(&rngs[b]);
+            dd_q_step(&J->dd, t, xb, eps, xb, per);
+            if (t >= Bt->S) dd_lowpass_down(&J->lp, xb, Bt->ref_lo + ((size_t)b * (Bt->N - Bt->S) + (size_t)(t - Bt->S)) * J->nlo, C3);
+        }
+    }
+}
+
+/* Translates items it[0..B) at N (S its structure bound) into y[B][per], stats[B], traj[B][ntraj][per]. */
+static int translate_batch(tr_job *J, const item *it, int B, int N, int S, const stage_ctx *St, ts_progress *pr, long *done, const char *extra,
+                           float *y, item_stats *stats, float *traj, ts_err *err) {
+    tr_batch Bt = {.J = J, .B = B, .N = N, .S = S < N ? S : N, .it = it, .traj = traj};
+    size_t per = J->per, nref = J->chain ? (size_t)(N - Bt.S) : 2;
+    Bt.ref_lo = malloc(((size_t)B * nref * J->nlo + 1) * sizeof(float));
+    Bt.g1 = malloc((size_t)B * per * sizeof(float));
+    Bt.work = malloc((3 * J->nlo + per) * sizeof(float));
+    Bt.sum_cls = calloc((size_t)B, sizeof(double)), Bt.sum_str = calloc((size_t)B, sizeof(double));
+    Bt.n_cls = calloc((size_t)B, sizeof(long)), Bt.n_str = calloc((size_t)B, sizeof(long));
+    ts_rng *rngs = malloc((size_t)B * sizeof *rngs);
+    int rc = TS_OK;
+    if (!Bt.ref_lo || !Bt.g1 || !Bt.work || !Bt.sum_cls || !Bt.sum_str || !Bt.n_cls || !Bt.n_str || !rngs)
+        rc = ts_fail(err, TS_EINTERNAL, "out of memory for a batch of %d shapes at N = %d", B, N);
+    double t0 = ts_now();
+    if (!rc) {
+        for (int b = 0; b < B; b++) rng_stream(&rngs[b], J->seed, item_stream(J, &it[b], N));
+        forward(&Bt, y, rngs);
+        if (traj) /* N below a trajectory t: y_t is the input there */
+            for (int k = 0; k < J->ntraj; k++)
+                for (int b = 0; b < B; b++)
+                    memcpy(traj + ((size_t)b * J->ntraj + k) * per, J->ps.planes + (size_t)it[b].shape * per, per * sizeof(float));
+        dd_sampler s = {.sched = &J->dd, .sampler = !strcmp(stage_str(St, "sampler"), "ddim") ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM,
+                        .var_kind = !strcmp(stage_str(St, "variance"), "large") ? DD_VAR_LARGE : DD_VAR_SMALL, .guidance_form = J->form,
+                        .ddim_eta = stage_float(St, "ddim_eta"), .ddim_steps = (int)stage_int(St, "steps"), .eps = eps_of,
+                        .guide = J->spg || J->has_cls ? guide : NULL, .after_step = traj ? keep_trajectory : NULL, .ctx = &Bt,
+                        .progress = pr, .progress_done = done, .progress_extra = extra};
+        if (N > 0) rc = dd_sample(&s, y, B, per, N - 1, rngs, err);
+    }
+    /* the numbers of each finished item */
+    double *pt = calloc((size_t)B, sizeof *pt), *pj = calloc((size_t)B, sizeof *pj);
+    if (!rc && (!pt || !pj)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    if (!rc && J->has_cls) {
+        t4 in = {y, images_of(B, J->ccfg.cross), J->ccfg.u.in_channels, J->ps.R, J->ps.R};
+        dd_classifier_prob(&J->cls, in, 0, J->target_label, pt);
+    }
+    if (!rc && J->has_judge) {
+        t4 in = {y, images_of(B, J->jcfg.cross), J->jcfg.u.in_channels, J->ps.R, J->ps.R};
+        dd_classifier_prob(&J->judge, in, 0, J->judge_label, pj);
+    }
+    for (int b = 0; !rc && b < B; b++) {
+        float *ref = Bt.work + 2 * J->nlo + per; /* down(f0) */
+        dd_lowpass_down(&J->lp, J->ps.planes + (size_t)it[b].shape * per, ref, 3 * (size_t)J->ps.C);
+        double l = dd_structure_loss(&J->lp, y + (size_t)b * per, ref, 3 * (size_t)J->ps.C, DD_REDUCE_MEAN, Bt.g1, Bt.work);
+        stats[b] = (item_stats){N, Bt.S, Bt.n_cls[b] ? Bt.sum_cls[b] / Bt.n_cls[b] : 0, Bt.n_str[b] ? Bt.sum_str[b] / Bt.n_str[b] : 0,
+                                J->has_cls ? pt[b] : NAN, J->has_judge ? pj[b] : NAN, sqrt(l), (ts_now() - t0) / B};
+        for (size_t i = 0; i < per; i++)
+            if (!isfinite(y[(size_t)b * per + i])) {
+                rc = ts_fail(err, TS_EINTERNAL, "shape %s: the translation is not finite", J->ps.ids[it[b].shape]);
+                break;
+            }
+    }
+    free(pt), free(pj);
+    free(Bt.ref_lo), free(Bt.g1), free(Bt.work), free(Bt.sum_cls), free(Bt.sum_str), free(Bt.n_cls), free(Bt.n_str), free(rngs);
+    return rc;
+}
+
+/* ---- finished items: recorded one file each in the partial output ---- */
+
+static void done_path(const char *part, size_t i, char *out, size_t cap) { snprintf(out, cap, "%s/.done/%06zu.bin", part, i); }
+
+static size_t record_size(const tr_job *J) { return (J->per * (1 + (size_t)J->ntraj)) * sizeof(float) + sizeof(item_stats); }
+
+static int record_item(const tr_job *J, const char *part, size_t i, const float *y, const float *traj, const item_stats *st, ts_err *err) {
+    size_t n = record_size(J);
+    char *buf = malloc(n), p[PATH_MAX + 64];
+    if (!buf) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    memcpy(buf, y, J->per * sizeof(float));
+    if (J->ntraj) memcpy(buf + J->per * sizeof(float), traj, J->per * (size_t)J->ntraj * sizeof(float));
+    memcpy(buf + n - sizeof *st, st, sizeof *st);
+    done_path(part, i, p, sizeof p);
+    int rc = fs_write_atomic(p, buf, n, err);
+    free(buf);
+    return rc;
+}
+
+/* 1 when item i was finished by an earlier run (its record read into y, traj, st) */
+static int load_item(const tr_job *J, const char *part, size_t i, float *y, float *traj, item_stats *st) {
+    char p[PATH_MAX + 64], *buf = NULL;
+    size_t n = 0;
+    ts_err e = {0};
+    done_path(part, i, p, sizeof p);
+    if (!fs_exists(p) || fs_read_all(p, record_size(J) + 1, &buf, &n, &e) || n != record_size(J)) { free(buf); return 0; }
+    memcpy(y, buf, J->per * sizeof(float));
+    if (J->ntraj) memcpy(traj, buf + J->per * sizeof(float), J->per * (size_t)J->ntraj * sizeof(float));
+    memcpy(st, buf + n - sizeof *st, sizeof *st);
+    free(buf);
+    return 1;
+}
+
+/* ---- the outputs ---- */
+
+static void denormalize(const tr_job *J, float *x, size_t count) {
+    size_t RR = (size_t)J->ps.R * J->ps.R;
+    for (size_t s = 0; s < count; s++)
+        for (int q = 0; q < 3 * J->ps.C; q++) {
+            int c = q % J->ps.C;
+            float *p = x + s * J->per + (size_t)q * RR;
+            for (size_t i = 0; i < RR; i++) p[i] = J->lo[c] + (p[i] + 1) * 0.5f * (J->hi[c] - J->lo[c]);
+        }
+}
+
+static int write_triplanes(const tr_job *J, const char *part, float *y, ts_err *err) {
+    char p[PATH_MAX + 32];
+    snprintf(p, sizeof p, "%s/triplanes.h5", part);
+    size_t n = J->nitems;
+    char **ids = calloc(n + 1, sizeof *ids), **src = calloc(n + 1, sizeof *src), **doms = calloc(n + 1, sizeof *doms),
+         **splits = calloc(n + 1, sizeof *splits);
+    int rc = !ids || !src || !doms || !splits ? ts_fail(err, TS_EINTERNAL, "out of memory") : TS_OK;
+    for (size_t i = 0; !rc && i < n; i++) {
+        const char *sid = J->ps.ids[J->items[i].shape];
+        ids[i] = malloc(strlen(sid) + 16);
+        if (!ids[i]) { rc = ts_fail(err, TS_EINTERNAL, "out of memory"); break; }
+        if (J->samples > 1) snprintf(ids[i], strlen(sid) + 16, "%s~%d", sid, J->items[i].k);
+        else snprintf(ids[i], strlen(sid) + 16, "%s", sid);
+        src[i] = (char *)sid, doms[i] = (char *)J->target, splits[i] = J->ps.splits[J->items[i].shape];
+    }
+    denormalize(J, y, n);
+    h5file f;
+    if (!rc) rc = h5_create(&f, p, err);
+    if (!rc) {
+        planeset meta = J->ps;
+        meta.N = n, meta.ids = ids, meta.domains = doms, meta.splits = splits;
+        rc = planeset_create_planes(&f, n, J->ps.C, J->ps.R, err);
+        if (!rc) rc = h5_write_rows(&f, "planes", 0, n, y, err);
+        if (!rc) rc = planeset_write_meta(&f, &meta, err);
+        if (!rc) rc = h5_write_strings(&f, "source_ids", (const char *const *)src, n, err);
+        nn_arena da;
+        if (!rc && !(rc = planeset_load_decoder(&da, J->planes_path, &J->ps, err))) {
+            rc = planeset_write_decoder(&f, &da, da.total, err);
+            arena_free(&da);
+        }
+        h5_close(&f);
+    }
+    if (ids) h5_free_strings(ids, n);
+    free(src), free(doms), free(splits);
+    return rc;
+}
+
+static int write_trajectory(const tr_job *J, const char *part, float *traj, ts_err *err) {
+    char p[PATH_MAX + 32];
+    snprintf(p, sizeof p, "%s/trajectory.h5", part);
+    size_t n = J->nitems * (size_t)J->ntraj;
+    denormalize(J, traj, n);
+    h5file f;
+    int rc = h5_create(&f, p, err);
+    if (rc) return rc;
+    size_t dims[6] = {J->nitems, (size_t)J->ntraj, 3, (size_t)J->ps.C, (size_t)J->ps.R, (size_t)J->ps.R}, tn = (size_t)J->ntraj;
+    rc = h5_write_f32(&f, "planes", traj, 6, dims, err);
+    if (!rc) rc = h5_write_i32(&f, "t", J->traj, 1, &tn, err);
+    h5_close(&f);
+    return rc;
+}
+
+static int write_table(const tr_job *J, const char *part, const item_stats *st, ts_err *err) {
+    char p[PATH_MAX + 32];
+    snprintf(p, sizeof p, "%s/per_shape.tsv", part);
+    fs_atomic fa;
+    int rc = fs_atomic_open(&fa, p, err);
+    if (rc) return rc;
+    fprintf(fa.f, "id\tsource_id\tsample\tdomain\tN\tS\tcls_rms_over_sqrt_beta\tstr_rms_over_sqrt_beta\tp_target\tp_judge\tlowpass_rms\tseconds\n");
+    for (size_t i = 0; i < J->nitems; i++) {
+        const char *sid = J->ps.ids[J->items[i].shape];
+        char id[160];
+        if (J->samples > 1) snprintf(id, sizeof id, "%s~%d", sid, J->items[i].k);
+        else snprintf(id, sizeof id, "%s", sid);
+        fprintf(fa.f, "%s\t%s\t%d\t%s\t%d\t%d\t%.6g\t%.6g\t%.6g\t%.6g\t%.6g\t%.3f\n", id, sid, J->items[i].k, J->target, (int)st[i].N, (int)st[i].S,
+                st[i].rms_cls, st[i].rms_str, st[i].p_target, st[i].p_judge, st[i].lowpass_rms, st[i].seconds);
+    }
+    return fs_atomic_commit(&fa, err);
+}
+
+static void summarise(const tr_job *J, stage_ctx *S, const item_stats *st) {
+    double m[6] = {0};
+    for (size_t i = 0; i < J->nitems; i++) {
+        m[0] += st[i].p_target, m[1] += st[i].lowpass_rms, m[2] += st[i].rms_cls, m[3] += st[i].rms_str, m[4] += st[i].N;
+        m[5] += st[i].p_judge;
+    }
+    double n = (double)J->nitems;
+    if (J->has_cls) metrics_num(&S->metrics, "p_target_mean", m[0] / n);
+    if (J->has_judge) metrics_num(&S->metrics, "p_judge_mean", m[5] / n);
+    metrics_num(&S->metrics, "lowpass_rms_mean", m[1] / n);
+    metrics_num(&S->metrics, "cls_rms_over_sqrt_beta_mean", m[2] / n);
+    metrics_num(&S->metrics, "str_rms_over_sqrt_beta_mean", m[3] / n);
+    metrics_num(&S->metrics, "N_mean", m[4] / n);
+    metrics_int(&S->metrics, "shapes", (long long)J->nitems);
+    metrics_str(&S->metrics, "source_domain", J->source);
+    metrics_str(&S->metrics, "target_domain", J->target);
+    printf("translate: %zu %s -> %s, mean N %.0f, ||F(y0) - F(f0)|| rms %.4f", J->nitems, J->source, J->target, m[4] / n, m[1] / n);
+    if (J->has_cls) printf(", classifier p(target) %.3f", m[0] / n);
+    if (J->has_judge) printf(", judge p(target) %.3f", m[5] / n);
+    printf("\n");
+}
+
+/* ---- the run ---- */
+
+/* Every item not yet recorded, in batches; N auto: each grid N on the items no earlier N satisfied. */
+static int translate_all(tr_job *J, stage_ctx *S, const char *part, float *y, float *traj, item_stats *st, ts_err *err) {
+    size_t per = J->per, *todo = malloc((J->nitems + 1) * sizeof *todo), ntodo = 0;
+    item *batch = malloc((size_t)stage_int(S, "batch_size") * sizeof *batch);
+    if (!todo || !batch) { free(todo), free(batch); return ts_fail(err, TS_EINTERNAL, "out of memory"); }
+    for (size_t i = 0; i < J->nitems; i++)
+        if (!load_item(J, part, i, y + i * per, traj ? traj + i * per * J->ntraj : NULL, &st[i])) todo[ntodo++] = i;
+    if (ntodo < J->nitems) fprintf(stderr, "trishift-translate: %zu of %zu shapes done earlier\n", J->nitems - ntodo, J->nitems);
+    int ngrid = J->automatic ? J->ngrid : 1, B = (int)stage_int(S, "batch_size"), rc = TS_OK;
+    /* progress in batch steps (at most: N auto stops early for shapes the judge accepts) */
+    long steps_each = 0, done = 0, batches = (long)((ntodo + (size_t)B - 1) / (size_t)B);
+    for (int g = 0; g < ngrid; g++) steps_each += J->automatic ? J->grid[g] : J->N;
+    ts_progress pr;
+    progress_begin(&pr, S->progress, "translate", "step", batches * steps_each);
+    char extra[64];
+    for (int g = 0; g < ngrid && !rc && ntodo; g++) {
+        int N = J->automatic ? J->grid[g] : J->N, Sb = J->automatic ? (int)lround(J->s_fraction * N) : J->S;
+        size_t keep = 0;
+        for (size_t s0 = 0; s0 < ntodo && !rc; s0 += (size_t)B) {
+            int b = ntodo - s0 < (size_t)B ? (int)(ntodo - s0) : B;
+            for (int k = 0; k < b; k++) batch[k] = J->items[todo[s0 + k]];
+            /* a batch's items share one buffer, copied out per item */
+            float *yb = malloc((size_t)b * per * sizeof *yb), *tb = J->ntraj ? malloc((size_t)b * per * J->ntraj * sizeof *tb) : NULL;
+            item_stats *sb = malloc((size_t)b * sizeof *sb);
+            if (!yb || !sb || (J->ntraj && !tb)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+            snprintf(extra, sizeof extra, "shapes=%zu/%zu N=%d", s0 + (size_t)b, ntodo, N);
+            if (!rc) rc = translate_batch(J, batch, b, N, Sb, S, &pr, &done, extra, yb, sb, tb, err);
+            for (int k = 0; !rc && k < b; k++) {
+                size_t i = todo[s0 + k];
+                int accept = !J->automatic || g == ngrid - 1 || sb[k].p_judge >= J->confidence;
+                if (!accept) { todo[keep++] = i; continue; }
+                memcpy(y + i * per, yb + (size_t)k * per, per * sizeof *y);
+                if (tb) memcpy(traj + i * per * J->ntraj, tb + (size_t)k * per * J->ntraj, per * J->ntraj * sizeof *tb);
+                st[i] = sb[k];
+                rc = record_item(J, part, i, yb + (size_t)k * per, tb ? tb + (size_t)k * per * J->ntraj : NULL, &sb[k], err);
+            }
+            free(yb), free(tb), free(sb);
+            if (!rc) ts_kill_point("translate.batch"); /* the resume test: killed with whole batches recorded */
+        }
+        ntodo = keep;
+    }
+    if (!rc) progress_end(&pr, NULL);
+    free(todo), free(batch);
+    return rc;
+}
+
+static void job_free(tr_job *J) {
+    planeset_free(&J->ps);
+    free(J->lo), free(J->hi), free(J->items);
+    unet_free(&J->model);
+    if (J->has_cls) unet_free(&J->cls);
+    if (J->has_judge) unet_free(&J->judge);
+    dd_schedule_free(&J->dd);
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    tr_job J;
+    memset(&J, 0, sizeof J);
+    int rc = setup(&J, S, err);
+    nn_set_threads(S->threads);
+    const char *out = stage_out(S, "triplanes");
+    char part[PATH_MAX], dd[PATH_MAX + 16];
+    int resumed = 0;
+    if (!rc) rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err);
+    snprintf(dd, sizeof dd, "%s/.done", part);
+    if (!rc) rc = fs_mkdir_p(dd, err);
+    float *y = rc ? NULL : malloc((J.nitems * J.per + 1) * sizeof *y);
+    float *traj = rc || !J.ntraj ? NULL : malloc((J.nitems * J.per * J.ntraj + 1) * sizeof *traj);
+    item_stats *st = rc ? NULL : calloc(J.nitems + 1, sizeof *st);
+    if (!rc && (!y || !st || (J.ntraj && !traj))) rc = ts_fail(err, TS_EINTERNAL, "out of memory for %zu translations", J.nitems);
+    if (!rc) rc = translate_all(&J, S, part, y, traj, st, err);
+    if (!rc) rc = write_table(&J, part, st, err);
+    if (!rc && J.ntraj) rc = write_trajectory(&J, part, traj, err);
+    if (!rc) rc = write_triplanes(&J, part, y, err);
+    if (!rc) rc = fs_rm_rf(dd, err);
+    if (!rc) rc = stage_out_dir_commit(out, part, err);
+    if (!rc) summarise(&J, S, st);
+    free(y), free(traj), free(st);
+    job_free(&J);
+    return rc;
+}
+
+STAGE_MAIN("trishift-translate", run)
