@@ -208,8 +208,11 @@ static int setup(tr_job *J, const stage_ctx *S, ts_err *err) {
         if (J->grid[i] < 0 || J->grid[i] > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param auto_grid: %d is outside 0..T = %d", J->grid[i], J->mcfg.T);
     if (!rc && J->clsg && !stage_in(S, "classifier"))
         rc = ts_fail(err, TS_EINPUT, "input classifier: needed for the classifier guidance (or set no_cls, or eta_cls 0)");
-    if (!rc && J->clsg) rc = load_classifier(stage_in(S, "classifier"), "classifier.h5", &J->cls, &J->ccfg, J, fp, &J->target_label, err);
-    J->has_cls = !rc && J->clsg;
+    /* loaded when given, so p(target) is measured with the guidance off too */
+    if (!rc && stage_in(S, "classifier")) {
+        rc = load_classifier(stage_in(S, "classifier"), "classifier.h5", &J->cls, &J->ccfg, J, fp, &J->target_label, err);
+        J->has_cls = !rc;
+    }
     if (!rc && J->automatic && !stage_in(S, "judge")) rc = ts_fail(err, TS_EINPUT, "input judge: N auto needs a judge classifier");
     if (!rc && stage_in(S, "judge")) {
         rc = load_classifier(stage_in(S, "judge"), "classifier.h5", &J->judge, &J->jcfg, J, fp, &J->judge_label, err);
@@ -249,7 +252,7 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
     tr_batch *Bt = vc;
     tr_job *J = Bt->J;
     if (stage_interrupted()) return ts_fail(err, TS_EINTR, "interrupted");
-    int str = J->spg && t >= Bt->S, cls = J->has_cls;
+    int str = J->spg && t >= Bt->S, cls = J->clsg;
     *active = str || cls;
     if (!*active) return TS_OK;
     size_t per = J->per, n = (size_t)B * per;
@@ -352,7 +355,7 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, const
         dd_sampler s = {.sched = &J->dd, .sampler = !strcmp(stage_str(St, "sampler"), "ddim") ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM,
                         .var_kind = !strcmp(stage_str(St, "variance"), "large") ? DD_VAR_LARGE : DD_VAR_SMALL, .guidance_form = J->form,
                         .ddim_eta = stage_float(St, "ddim_eta"), .ddim_steps = (int)stage_int(St, "steps"), .eps = eps_of,
-                        .guide = J->spg || J->has_cls ? guide : NULL, .after_step = traj ? keep_trajectory : NULL, .ctx = &Bt,
+                        .guide = J->spg || J->clsg ? guide : NULL, .after_step = traj ? keep_trajectory : NULL, .ctx = &Bt,
                         .progress = pr, .progress_done = done, .progress_extra = extra};
         if (N > 0) rc = dd_sample(&s, y, B, per, N - 1, rngs, err);
     }

@@ -1,0 +1,303 @@
+/* classify and translate as a user runs them, on small plane sets written
+ * here: two domains told apart by the classifier; the guidance hook of the
+ * sampler with a zero gradient is plain DDPM bit for bit; N = 0 gives the
+ * input back through the normalization's inverse; structure guidance lowers
+ * ||F(y0) - F(f0)|| against no_spg and classifier guidance raises the
+ * target probability against no_cls; SIGKILL resumes to the same bytes for
+ * classify and translate; mismatched inputs are refused naming both. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
+#include "core/rng.h"
+#include "core/tsv.h"
+#include "diffusion/sample.h"
+#include "diffusion/schedule.h"
+#include "nn/arena.h"
+#include "nn/h5.h"
+#include "nn/mlp.h"
+#include "nn/planeset.h"
+#include "testhelp.h"
+#include "teststage.h"
+
+static char D[64] = "/tmp/ts-translate-XXXXXX";
+static const char *BIN = "bin";
+enum { C = 2, R = 8 };
+
+/* n triplanes of smooth waves; domain "wide" has a broad bump in the middle
+ * of every plane, "thin" none; splits alternate train/test by pairs.
+ * Statistics lo = -2, hi = 2 per channel and a random decoder (M 8, hidden 16). */
+static void make_planes(const char *dir, int n, uint64_t seed, float lo_value) {
+    ts_err e = {0};
+    fs_mkdir_p(dir, &e);
+    char p[512];
+    snprintf(p, sizeof p, "%s/planes.h5", dir);
+    size_t per = 3 * (size_t)C * R * R;
+    float *x = malloc((size_t)n * per * sizeof *x);
+    ts_rng r;
+    rng_seed(&r, seed);
+    for (int s = 0; s < n; s++)
+        for (int q = 0; q < 3 * C; q++) {
+            double a = rng_range(&r, 0.1, 0.25), fu = rng_range(&r, 0.5, 1.5), ph = rng_range(&r, 0, 6.28);
+            for (int i = 0; i < R; i++)
+                for (int j = 0; j < R; j++) {
+                    double bump = s % 2 ? 0 : 0.5 * exp(-((i - 3.5) * (i - 3.5) + (j - 3.5) * (j - 3.5)) / 6.0);
+                    x[(size_t)s * per + ((size_t)q * R + i) * R + j] = (float)(a * sin(fu * (i + j) * 6.28 / R + ph) + bump - 0.2);
+                }
+        }
+    h5file f;
+    h5_create(&f, p, &e);
+    planeset_create_planes(&f, (size_t)n, C, R, &e);
+    h5_write_rows(&f, "planes", 0, (size_t)n, x, &e);
+    char **ids = calloc((size_t)n, sizeof *ids), **doms = calloc((size_t)n, sizeof *doms), **splits = calloc((size_t)n, sizeof *splits);
+    for (int s = 0; s < n; s++) {
+        ids[s] = malloc(16);
+        snprintf(ids[s], 16, "s%03d", s);
+        doms[s] = s % 2 ? "thin" : "wide";
+        splits[s] = (s / 2) % 3 == 2 ? "test" : "train";
+    }
+    planeset meta = {.N = (size_t)n, .C = C, .R = R, .ids = ids, .domains = doms, .splits = splits, .M = 8, .H = 16, .bound = 0.55};
+    planeset_write_meta(&f, &meta, &e);
+    float lo[C], hi[C];
+    for (int c = 0; c < C; c++) lo[c] = lo_value, hi[c] = 2;
+    size_t dc = C;
+    h5_write_f32(&f, "stats/lo", lo, 1, &dc, &e);
+    h5_write_f32(&f, "stats/hi", hi, 1, &dc, &e);
+    decoder d;
+    decoder_build(&d, C, R, 8, 16, 5, &e);
+    planeset_write_decoder(&f, d.a, d.a->total, &e);
+    decoder_free(&d);
+    h5_close(&f);
+    if (e.msg[0]) printf("  make_planes: %s\n", e.msg);
+    for (int s = 0; s < n; s++) free(ids[s]);
+    free(ids), free(doms), free(splits), free(x);
+}
+
+static double tsv_mean(const char *path, const char *col) {
+    tsv_table t;
+    ts_err e = {0};
+    if (tsv_read(&t, path, &e)) return NAN;
+    int c = tsv_col(&t, col);
+    double s = 0;
+    for (size_t i = 0; c >= 0 && i < t.nrows; i++) s += atof(t.rows[i][c]);
+    double m = c >= 0 && t.nrows ? s / (double)t.nrows : NAN;
+    tsv_free(&t);
+    return m;
+}
+
+static char *slurp(const char *path) {
+    char *d = NULL;
+    size_t n = 0;
+    ts_err e = {0};
+    fs_read_all(path, 1 << 22, &d, &n, &e);
+    return d;
+}
+
+#define TINY "--param model_channels=32 --param channel_mult=1,1 --param num_res_blocks=1 --param attention_resolutions=4 --param num_head_channels=32"
+
+static void test_classify(void) {
+    int rc = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/cls " TINY " --param diffusion_steps=1000 --param steps=300 "
+                "--param batch_size=8 --param lr=0.002 --param ema_rate=0.9 --param eval_draws=4 --threads 2 --progress none >%s/cls.log 2>&1",
+                BIN, D, D, D);
+    char p[300];
+    snprintf(p, sizeof p, "%s/cls/accuracy.tsv", D);
+    tsv_table t;
+    ts_err e = {0};
+    double acc0 = -1, acc_hi = -1;
+    if (rc == 0 && !tsv_read(&t, p, &e)) {
+        if (t.nrows) acc0 = atof(t.rows[0][tsv_col(&t, "accuracy")]), acc_hi = atof(t.rows[t.nrows - 1][tsv_col(&t, "accuracy")]);
+        tsv_free(&t);
+    }
+    printf("  classifier: held-out accuracy %.3f at t < 100 (T 1000), %.3f in the last bucket\n", acc0, acc_hi);
+    CHECK("classify: a trivially separable pair of domains, held-out accuracy >= 0.95 at small t", rc == 0 && acc0 >= 0.95, "rc %d, accuracy %.3f",
+          rc, acc0);
+    snprintf(p, sizeof p, "%s/cls/classifier.h5", D);
+    h5file f;
+    char *cfg = NULL;
+    int ok = !h5_open_read(&f, p, &e) && h5_exists(&f, "ema/out.2.c_proj.weight") && !h5_get_attr(&f, "config", &cfg, &e);
+    h5_close(&f);
+    CHECK("classify: classifier.h5 has the EncoderUNet's attention pool and the domains in label order",
+          ok && cfg && strstr(cfg, "domains: [wide, thin]") && strstr(cfg, "kind: classifier"), "%s", cfg ? cfg : e.msg);
+    free(cfg);
+    snprintf(p, sizeof p, "%s/cls/accuracy.png", D);
+    char *png = slurp(p);
+    CHECK("classify: accuracy.png is a PNG", png && !memcmp(png, "\x89PNG", 4), "missing");
+    free(png);
+    /* resume: SIGKILL after step 25 (checkpoint at 20), resumed, equals the uninterrupted run */
+    const char *args = TINY " --param diffusion_steps=1000 --param steps=40 --param batch_size=4 --param checkpoint_every=10 --param eval_draws=1";
+    rc = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/c1 %s --progress none >/dev/null 2>&1", BIN, D, D, args);
+    int k = sh("TS_KILL_AT=classify.step:25 %s/trishift-classify --in planes=%s/p --out classifier=%s/c2 %s --progress none >/dev/null 2>&1", BIN, D,
+               D, args);
+    int r2 = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/c2 %s --resume --progress none >/dev/null 2>&1", BIN, D, D, args);
+    char a[300], b[300];
+    snprintf(a, sizeof a, "%s/c1/classifier.h5", D);
+    snprintf(b, sizeof b, "%s/c2/classifier.h5", D);
+    CHECK("classify: SIGKILL at step 25, resumed: classifier.h5 equals the uninterrupted run's, bit for bit", rc == 0 && k == 137 && r2 == 0 && same_file(a, b),
+          "rc %d, kill %d, resume %d", rc, k, r2);
+    rc = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/c3 %s --param domains=wide --progress none >%s/c3.log 2>&1", BIN, D, D, args, D);
+    snprintf(p, sizeof p, "%s/c3.log", D);
+    char *log = slurp(p);
+    CHECK("classify: one domain is refused (exit 2) naming the domains there are", rc == 2 && log && strstr(log, "wide") && strstr(log, "thin"),
+          "rc %d: %s", rc, log ? log : "");
+    free(log);
+}
+
+/* ---- the sampler's guidance hook ---- */
+typedef struct {
+    const dd_schedule *s;
+} lin_ctx;
+static int lin_eps(void *vc, const float *x, int B, int t, float *eps, ts_err *err) {
+    (void)err;
+    lin_ctx *c = vc;
+    for (int i = 0; i < B * 16; i++) eps[i] = (float)(0.7 * x[i] * c->s->sqrt_1m_abar[t]);
+    return TS_OK;
+}
+static int zero_guide(void *vc, const float *x, int B, int t, float *g, int *active, ts_err *err) {
+    (void)vc, (void)x, (void)t, (void)err;
+    memset(g, 0, (size_t)B * 16 * sizeof *g);
+    *active = 1;
+    return TS_OK;
+}
+
+static void test_hook(void) {
+    dd_schedule s;
+    ts_err e = {0};
+    dd_schedule_init(&s, 60, &e);
+    lin_ctx c = {&s};
+    const char *names[4] = {"DDPM, paper form", "DDPM, variance form", "DDIM, paper form", "DDIM, variance form"};
+    for (int k = 0; k < 4; k++) {
+        float x[2][32];
+        ts_rng r[2][2];
+        for (int v = 0; v < 2; v++) {
+            for (int b = 0; b < 2; b++) {
+                rng_stream(&r[v][b], 5, (uint64_t)b);
+                for (int i = 0; i < 16; i++) x[v][b * 16 + i] = (float)rng_normal(&r[v][b]);
+            }
+            dd_sampler sp = {.sched = &s, .sampler = k >= 2, .guidance_form = k % 2, .ddim_eta = 0.5, .ddim_steps = 12, .eps = lin_eps,
+                             .guide = v ? zero_guide : NULL, .ctx = &c};
+            dd_sample(&sp, x[v], 2, 16, 39, r[v], &e);
+        }
+        char what[160];
+        snprintf(what, sizeof what, "sampler, %s: a zero guidance gradient gives plain sampling bit for bit", names[k]);
+        CHECK(what, !memcmp(x[0], x[1], sizeof x[0]), "differ");
+    }
+    dd_schedule_free(&s);
+}
+
+static void read_planes(const char *path, float **x, size_t *n) {
+    h5file f;
+    ts_err e = {0};
+    *x = NULL, *n = 0;
+    if (!h5_open_read(&f, path, &e)) {
+        h5_read_f32(&f, "planes", x, n, NULL, NULL, &e);
+        h5_close(&f);
+    }
+}
+
+static void test_translate(void) {
+    int rc = sh("%s/trishift-train --in planes=%s/p --out model=%s/m " TINY " --param domain=thin --param split=all --param diffusion_steps=1000 "
+                "--param steps=200 --param batch_size=4 --param lr=0.002 --param ema_rate=0.9 --threads 2 --progress none >%s/m.log 2>&1",
+                BIN, D, D, D);
+    CHECK("train: a model of the target domain for translation", rc == 0, "rc %d", rc);
+    const char *common = "--param N=60 --param S=20 --param eta_str=0.5 --param filter_factor=2 --param batch_size=3 --threads 2 --progress none";
+    char p[300];
+    /* N = 0: the input, through the normalization's inverse (x = lo + (y + 1) / 2 (hi - lo) = -2 + 2 (y + 1)) */
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/t0 --param N=0 --progress none "
+            ">%s/t0.log 2>&1", BIN, D, D, D, D, D);
+    float *in = NULL, *out = NULL;
+    size_t nin, nout;
+    snprintf(p, sizeof p, "%s/p/planes.h5", D);
+    read_planes(p, &in, &nin);
+    snprintf(p, sizeof p, "%s/t0/triplanes.h5", D);
+    read_planes(p, &out, &nout);
+    size_t per = 3 * C * R * R;
+    double worst = nout ? 0 : INFINITY;
+    /* the source shapes of the test split, domain wide: s004, s010, s016, s022 */
+    const int src[4] = {4, 10, 16, 22};
+    for (int k = 0; k < 4 && nout == 4 * per; k++)
+        for (size_t i = 0; i < per; i++) worst = th_fmax(worst, fabs(out[k * per + i] - (-2.0 + 2.0 * (in[src[k] * per + i] + 1.0))));
+    CHECK("translate N = 0: the source planes back, denormalized (within 1e-6)", rc == 0 && worst < 1e-6, "rc %d, error %.3g, %zu values", rc, worst,
+          nout);
+    free(out);
+    /* full, no_spg, no_cls */
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tf %s --param eta_cls=2 "
+            ">%s/tf.log 2>&1", BIN, D, D, D, D, common, D);
+    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/ts %s --param eta_cls=2 --param no_spg=true "
+             ">%s/ts.log 2>&1", BIN, D, D, D, D, common, D);
+    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tc %s --param no_cls=true "
+             ">%s/tc.log 2>&1", BIN, D, D, D, D, common, D);
+    char a[300], b[300], c[300];
+    snprintf(a, sizeof a, "%s/tf/per_shape.tsv", D);
+    snprintf(b, sizeof b, "%s/ts/per_shape.tsv", D);
+    snprintf(c, sizeof c, "%s/tc/per_shape.tsv", D);
+    double lf = tsv_mean(a, "lowpass_rms"), ls = tsv_mean(b, "lowpass_rms"), pf = tsv_mean(a, "p_target"), pc = tsv_mean(c, "p_target");
+    printf("  ||F(y0) - F(f0)|| rms: full %.4f, no_spg %.4f; p(target): full %.3f, no_cls %.3f\n", lf, ls, pf, pc);
+    CHECK("translate: the three variants run", rc == 0, "rc %d (see %s/tf.log)", rc, D);
+    CHECK("translate: structure guidance lowers ||F(y0) - F(f0)|| against no_spg", lf < ls, "%.4f vs %.4f", lf, ls);
+    CHECK("translate: classifier guidance raises the target probability against no_cls", pf > pc, "%.3f vs %.3f", pf, pc);
+    double rs = tsv_mean(a, "str_rms_over_sqrt_beta"), rcl = tsv_mean(a, "cls_rms_over_sqrt_beta"), rsn = tsv_mean(b, "str_rms_over_sqrt_beta");
+    CHECK("translate: per_shape.tsv records each term's RMS against sqrt(beta) (0 where switched off)", rs > 0 && rcl > 0 && rsn == 0, "%g %g %g", rs,
+          rcl, rsn);
+    /* resume: SIGKILL with the first batch of 3 recorded, resumed: the bytes of an uninterrupted run */
+    int k = sh("TS_KILL_AT=translate.batch:1 %s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tk %s "
+               "--param eta_cls=2 >/dev/null 2>&1", BIN, D, D, D, D, common);
+    int r2 = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tk %s --param eta_cls=2 --resume "
+                ">%s/tk.log 2>&1", BIN, D, D, D, D, common, D);
+    snprintf(a, sizeof a, "%s/tf/triplanes.h5", D);
+    snprintf(b, sizeof b, "%s/tk/triplanes.h5", D);
+    char *log = NULL;
+    snprintf(c, sizeof c, "%s/tk.log", D);
+    log = slurp(c);
+    CHECK("translate: SIGKILL after the first batch, resumed (skipping it): triplanes.h5 equals the uninterrupted run's",
+          k == 137 && r2 == 0 && same_file(a, b) && log && strstr(log, "3 of 4 shapes done earlier"), "kill %d, resume %d: %s", k, r2, log ? log : "");
+    free(log);
+    /* batch size does not change a shape's result */
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/t1 %s --param eta_cls=2 "
+            "--param batch_size=1 >/dev/null 2>&1", BIN, D, D, D, D, common);
+    float *x1 = NULL, *x3 = NULL;
+    size_t n1, n3;
+    snprintf(b, sizeof b, "%s/t1/triplanes.h5", D);
+    read_planes(a, &x3, &n3);
+    read_planes(b, &x1, &n1);
+    double dmax = n1 == n3 && n1 ? 0 : INFINITY;
+    for (size_t i = 0; i < n1 && n1 == n3; i++) dmax = th_fmax(dmax, fabs(x1[i] - x3[i]));
+    printf("  batch 1 against batch 3: max difference %.3g\n", dmax);
+    CHECK("translate: a shape's result does not depend on its batch (batch 1 vs 3 within 1e-4)", rc == 0 && dmax < 1e-4, "rc %d, %.3g", rc, dmax);
+    free(x1), free(x3), free(in);
+    /* refused: planes normalized otherwise; no classifier for the guidance */
+    rc = sh("%s/trishift-translate --in planes=%s/q --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tb --progress none >%s/tb.log 2>&1", BIN,
+            D, D, D, D, D);
+    snprintf(c, sizeof c, "%s/tb.log", D);
+    log = slurp(c);
+    CHECK("translate: source planes with other statistics: exit 2 naming the model and the planes",
+          rc == 2 && log && strstr(log, "/m/model.h5") && strstr(log, "/q/planes.h5"), "rc %d: %s", rc, log ? log : "");
+    free(log);
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --out triplanes=%s/tb2 --param N=50 --progress none >%s/tb2.log 2>&1", BIN, D, D, D, D);
+    snprintf(c, sizeof c, "%s/tb2.log", D);
+    log = slurp(c);
+    snprintf(a, sizeof a, "%s/tb2", D);
+    CHECK("translate: classifier guidance without a classifier: exit 2 naming the input, no output",
+          rc == 2 && log && strstr(log, "input classifier") && !fs_exists(a), "rc %d: %s", rc, log ? log : "");
+    free(log);
+}
+
+int main(void) {
+    TEST_BEGIN();
+    if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
+    if (getenv("BIN")) BIN = getenv("BIN");
+    char p[300];
+    snprintf(p, sizeof p, "%s/p", D);
+    make_planes(p, 24, 1, -2);
+    snprintf(p, sizeof p, "%s/q", D);
+    make_planes(p, 24, 1, -3);
+    test_hook();
+    test_classify();
+    test_translate();
+    char cmd[128];
+    snprintf(cmd, sizeof cmd, "rm -rf %s", D);
+    if (th_failed == 0 && system(cmd)) return 1;
+    return TEST_END();
+}
