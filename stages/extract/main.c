@@ -29,6 +29,7 @@
 typedef struct {
     decoder *views;   /* one per thread */
     int threads;
+    double bound, outside; /* samples on the grid's border read as `outside`, so every surface closes inside the grid */
     const float *planes;
     const float *pts;
     float *out;
@@ -47,6 +48,9 @@ static int field(void *vc, const float *pts, size_t n, float *out, ts_err *err) 
     field_ctx *c = vc;
     c->pts = pts, c->out = out, c->n = n;
     ts_parallel_for(n, c->threads, field_range, c);
+    float edge = (float)c->bound * (1 - 1e-6f);
+    for (size_t i = 0; i < n; i++)
+        if (fabsf(pts[3 * i]) >= edge || fabsf(pts[3 * i + 1]) >= edge || fabsf(pts[3 * i + 2]) >= edge) out[i] = (float)c->outside;
     return TS_OK;
 }
 
@@ -83,7 +87,7 @@ typedef struct {
 static int extract_one(const stage_ctx *S, const planeset *ps, decoder *views, const float *planes, double iso, mesh *m, shape_report *r, char *why,
                        size_t wcap, ts_err *err) {
     double t0 = ts_now();
-    field_ctx fc = {.views = views, .threads = S->threads > 0 ? S->threads : 1, .planes = planes};
+    field_ctx fc = {.views = views, .threads = S->threads > 0 ? S->threads : 1, .planes = planes, .bound = ps->bound, .outside = iso - 1};
     hg_config hc = {.res = (int)stage_int(S, "resolution"), .res0 = (int)stage_int(S, "res0"), .lo = -ps->bound, .hi = ps->bound, .iso = iso,
                     .dense = !strcmp(stage_str(S, "mode"), "dense"), .batch = (size_t)stage_int(S, "batch_points"), .field = field, .ctx = &fc};
     hg_grid g;
