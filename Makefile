@@ -131,7 +131,7 @@ test: deps
 
 demo: deps
 	@$(MAKE) --no-print-directory build
-	$(BIN)/trishift run pipelines/demo.yaml
+	$(BIN)/trishift run pipelines/demo.yaml --threads $$(nproc)
 	@echo "demo: outputs are listed above; 'bin/trishift status pipelines/demo.yaml' shows each step"
 
 # Peers for make bench: Debian's Python with the libraries it compares against.

@@ -14,6 +14,7 @@
 
 #include "core/fsutil.h"
 #include "core/rng.h"
+#include "core/sha256.h"
 #include "core/stage.h"
 #include "diffusion/guidance.h"
 #include "diffusion/sample.h"
@@ -214,6 +215,16 @@ static int setup(tr_job *J, const stage_ctx *S, ts_err *err) {
         J->has_cls = !rc;
     }
     if (!rc && J->automatic && !stage_in(S, "judge")) rc = ts_fail(err, TS_EINPUT, "input judge: N auto needs a judge classifier");
+    if (!rc && stage_in(S, "judge") && stage_in(S, "classifier")) {
+        /* guidance can fool the classifier it follows: the judge must be another one */
+        char g[65], j[65];
+        snprintf(p, sizeof p, "%s/classifier.h5", stage_in(S, "classifier"));
+        rc = sha256_file(p, g, err);
+        snprintf(p, sizeof p, "%s/classifier.h5", stage_in(S, "judge"));
+        if (!rc) rc = sha256_file(p, j, err);
+        if (!rc && !strcmp(g, j))
+            rc = ts_fail(err, TS_EINPUT, "input judge: %s is the guiding classifier; the judge must be a separate one (e.g. classify with another seed)", p);
+    }
     if (!rc && stage_in(S, "judge")) {
         rc = load_classifier(stage_in(S, "judge"), "classifier.h5", &J->judge, &J->jcfg, J, fp, &J->judge_label, err);
         J->has_judge = !rc;

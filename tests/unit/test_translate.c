@@ -284,6 +284,69 @@ static void test_translate(void) {
     free(log);
 }
 
+/* the smallest N of the grid whose result a separate judge accepts; DDIM, same_noise and the trajectory */
+static void test_variants(void) {
+    int rc = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/judge " TINY " --param diffusion_steps=1000 --param steps=300 "
+                "--param batch_size=8 --param lr=0.002 --param ema_rate=0.9 --param eval_draws=1 --param seed=7 --threads 2 --progress none "
+                ">/dev/null 2>&1", BIN, D, D);
+    const char *base = "--param S=20 --param eta_str=0.5 --param filter_factor=2 --param batch_size=4 --threads 2 --progress none";
+    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in judge=%s/judge --out triplanes=%s/ta %s "
+             "--param N=auto --param auto_grid=10,30,60 --param auto_confidence=0.9 --param auto_s_fraction=0.3 >%s/ta.log 2>&1",
+             BIN, D, D, D, D, D, base, D);
+    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in judge=%s/judge --out triplanes=%s/t10 %s "
+             "--param N=10 --param S=3 >/dev/null 2>&1", BIN, D, D, D, D, D, base);
+    CHECK("translate N auto with a judge: runs", rc == 0, "rc %d (see %s/ta.log)", rc, D);
+    char a[300], b[300];
+    snprintf(a, sizeof a, "%s/ta/per_shape.tsv", D);
+    snprintf(b, sizeof b, "%s/t10/per_shape.tsv", D);
+    tsv_table ta, t10;
+    ts_err e = {0};
+    int ok = !tsv_read(&ta, a, &e) && !tsv_read(&t10, b, &e) && ta.nrows == 4 && t10.nrows == 4, consistent = ok;
+    for (size_t i = 0; ok && i < ta.nrows; i++) {
+        int N = atoi(ta.rows[i][tsv_col(&ta, "N")]);
+        double pj = atof(ta.rows[i][tsv_col(&ta, "p_judge")]), p10 = atof(t10.rows[i][tsv_col(&t10, "p_judge")]);
+        printf("  auto: %s took N %d (judge %.3f; at N 10: %.3f)\n", ta.rows[i][0], N, pj, p10);
+        /* N 10 chosen exactly when the judge accepts N 10 (same noise streams); a later N is accepted or the last */
+        consistent &= (N == 10) == (p10 >= 0.9) && (N == 60 || pj >= 0.9) && (N == 10 || N == 30 || N == 60);
+    }
+    CHECK("translate N auto: each shape gets the smallest grid N the judge accepts (checked against a fixed N = 10 run)", ok && consistent, "%s",
+          e.msg);
+    if (ok) tsv_free(&ta), tsv_free(&t10);
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in judge=%s/cls --out triplanes=%s/tj %s --param N=auto "
+            ">%s/tj.log 2>&1", BIN, D, D, D, D, D, base, D);
+    snprintf(a, sizeof a, "%s/tj.log", D);
+    char *log = slurp(a);
+    CHECK("translate: the guiding classifier as the judge is refused (exit 2)", rc == 2 && log && strstr(log, "judge"), "rc %d: %s", rc, log ? log : "");
+    free(log);
+    /* DDIM on 10 steps, one noise draw for the reference, and the trajectory */
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tv %s --param N=60 --param sampler=ddim "
+            "--param steps=10 --param reference=same_noise --param guidance_form=variance --param trajectory=100,40,1 >%s/tv.log 2>&1",
+            BIN, D, D, D, D, base, D);
+    snprintf(a, sizeof a, "%s/tv/trajectory.h5", D);
+    h5file f;
+    int rank = 0;
+    size_t dims[H5T_MAX_RANK] = {0};
+    int *tl = NULL;
+    size_t nt = 0;
+    float *traj = NULL, *in = NULL;
+    size_t ntraj = 0, nin = 0;
+    ok = rc == 0 && !h5_open_read(&f, a, &e) && !h5_shape(&f, "planes", &rank, dims, &e) && !h5_read_i32(&f, "t", &tl, &nt, &e) &&
+         !h5_read_f32(&f, "planes", &traj, &ntraj, NULL, NULL, &e);
+    if (rc == 0) h5_close(&f);
+    snprintf(b, sizeof b, "%s/p/planes.h5", D);
+    if (ok && !h5_open_read(&f, b, &e)) {
+        h5_read_f32(&f, "planes", &in, &nin, NULL, NULL, &e);
+        h5_close(&f);
+    }
+    size_t per = 3 * C * R * R;
+    double worst = in ? 0 : INFINITY;
+    /* t 100 > N: the source itself (s004 first), denormalized */
+    for (size_t i = 0; in && ok && i < per; i++) worst = th_fmax(worst, fabs(traj[i] - (-2.0 + 2.0 * (in[4 * per + i] + 1.0))));
+    CHECK("translate (DDIM 10 steps, same_noise, variance form): trajectory.h5 holds [shapes, 3 t, 3, C, R, R], t above N is the source",
+          ok && rank == 6 && dims[0] == 4 && dims[1] == 3 && nt == 3 && tl[1] == 40 && worst < 1e-5, "rc %d rank %d %s err %.3g", rc, rank, e.msg, worst);
+    free(tl), free(traj), free(in);
+}
+
 int main(void) {
     TEST_BEGIN();
     if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
@@ -296,6 +359,7 @@ int main(void) {
     test_hook();
     test_classify();
     test_translate();
+    test_variants();
     char cmd[128];
     snprintf(cmd, sizeof cmd, "rm -rf %s", D);
     if (th_failed == 0 && system(cmd)) return 1;

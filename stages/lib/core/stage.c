@@ -207,6 +207,9 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
     sigemptyset(&sa.sa_mask);
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGTERM, &sa, NULL);
+    /* a dead runner's pipe must not kill a stage before it checkpoints: a
+     * progress write then fails with EPIPE and the stage goes on */
+    signal(SIGPIPE, SIG_IGN);
     return TS_OK;
 }
 
