@@ -43,7 +43,7 @@ steps:
   diffusion_armless:
     stage: train
     in: {planes: planes_chairs.planes}
-    params: {domain: armless_chair, plane_mode: crossplane, batch_size: 4, lr: 0.001, steps: 200, checkpoint_every: 50, samples: 2, seed: "${seed}"}
+    params: {domain: armless_chair, plane_mode: crossplane, batch_size: 4, lr: 0.001, steps: 1500, checkpoint_every: 100, samples: 2, seed: "${seed}"}
   # the time-dependent domain classifier that guides the translation
   classifier_chairs:
     stage: classify

@@ -1,5 +1,5 @@
-# The demo's chairs (the same steps, so the store shares them) with a longer
-# trained diffusion model, translated armchair -> armless chair for
+# The demo's chairs and models (the same steps, so the store shares them),
+# translated armchair -> armless chair for
 # N in {200, 300, 500} (S = N / 2, as the paper's N sweep) by the full
 # method, without the classifier guidance, without the structure guidance
 # and without both (SDEdit): the table in the README's translate section.
@@ -14,7 +14,6 @@ vars:
   N: 300             # forward steps of the translation; paper: 500
   S: 150             # the structure guidance acts while t > S; paper: 250
   mesh_res: 128      # marching-cubes grid; paper: 256
-  train_steps: 1500
 steps:
   armchairs:
     stage: synth
@@ -47,60 +46,56 @@ steps:
   diffusion_armless:
     stage: train
     in: {planes: planes_chairs.planes}
-    params: {domain: armless_chair, plane_mode: crossplane, batch_size: 4, lr: 0.001, steps: 200, checkpoint_every: 50, samples: 2, seed: "${seed}"}
-  diffusion_armless_long:
-    stage: train
-    in: {planes: planes_chairs.planes}
-    params: {domain: armless_chair, plane_mode: crossplane, batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100, seed: "${seed}"}
+    params: {domain: armless_chair, plane_mode: crossplane, batch_size: 4, lr: 0.001, steps: 1500, checkpoint_every: 100, samples: 2, seed: "${seed}"}
   classifier_chairs:
     stage: classify
     in: {planes: planes_chairs.planes}
     params: {domains: "armchair,armless_chair", t_max: 499, steps: 600, batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
   t200_full:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "200", S: 100, eta_str: 0.5, eta_cls: 1, batch_size: 5, seed: "${seed}"}
   t200_no_cls:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "200", S: 100, eta_str: 0.5, eta_cls: 1, no_cls: true, batch_size: 5, seed: "${seed}"}
   t200_no_spg:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "200", S: 100, eta_str: 0.5, eta_cls: 1, no_spg: true, batch_size: 5, seed: "${seed}"}
   t200_sdedit:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "200", S: 100, no_cls: true, no_spg: true, batch_size: 5, seed: "${seed}"}
   t300_full:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "300", S: 150, eta_str: 0.5, eta_cls: 1, batch_size: 5, seed: "${seed}"}
   t300_no_cls:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "300", S: 150, eta_str: 0.5, eta_cls: 1, no_cls: true, batch_size: 5, seed: "${seed}"}
   t300_no_spg:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "300", S: 150, eta_str: 0.5, eta_cls: 1, no_spg: true, batch_size: 5, seed: "${seed}"}
   t300_sdedit:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "300", S: 150, no_cls: true, no_spg: true, batch_size: 5, seed: "${seed}"}
   t500_full:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "500", S: 250, eta_str: 0.5, eta_cls: 1, batch_size: 5, seed: "${seed}"}
   t500_no_cls:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "500", S: 250, eta_str: 0.5, eta_cls: 1, no_cls: true, batch_size: 5, seed: "${seed}"}
   t500_no_spg:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "500", S: 250, eta_str: 0.5, eta_cls: 1, no_spg: true, batch_size: 5, seed: "${seed}"}
   t500_sdedit:
     stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless_long.model, classifier: classifier_chairs.classifier}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, N: "500", S: 250, no_cls: true, no_spg: true, batch_size: 5, seed: "${seed}"}
