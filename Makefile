@@ -126,11 +126,12 @@ $(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB)
 	$(CC) $(LDFLAGS) -o $@ $< $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
 
 test: deps
-	@$(MAKE) --no-print-directory build
+	@$(MAKE) --no-print-directory -j$$(nproc) build
 	@BIN=$(BIN) BUILD=$(BUILD) bash tests/run.sh
 
+# the demo builds only the runner and the stages, in parallel
 demo: deps
-	@$(MAKE) --no-print-directory build
+	@$(MAKE) --no-print-directory -j$$(nproc) $(BIN)/trishift $(STAGE_BINS)
 	$(BIN)/trishift run pipelines/demo.yaml --threads $$(nproc)
 	@echo "demo: outputs are listed above; 'bin/trishift status pipelines/demo.yaml' shows each step"
 

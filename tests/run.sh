@@ -24,6 +24,12 @@ run_one() {
         echo "FAIL $name: exited $rc without reporting a failure"
         f=1
     fi
+    # a C test program ends with its "# N passed, M failed" line (TEST_END):
+    # one that returned early reports fewer passes and must not look green
+    if [ "${name#test_}" != "$name" ] && [ -x "$BUILD/tests/$name" ] && ! grep -q '^# [0-9]* passed, [0-9]* failed$' <<<"$out"; then
+        echo "FAIL $name: ended without its summary line (it stopped early)"
+        f=$((f + 1))
+    fi
     printf '%-28s %4d passed, %d failed (%ds)\n' "$name" "$p" "$f" $((SECONDS - start))
     passed=$((passed + p))
     failed=$((failed + f))

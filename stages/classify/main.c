@@ -142,12 +142,7 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
     snprintf(p, sizeof p, "%s/classifier.h5", part);
     int rc = arena_save(L->arena, p, 1, cfg, err);
     fs_atomic fa;
-    snprintf(p, sizeof p, "%s/loss.tsv", part);
-    if (!rc && !(rc = fs_atomic_open(&fa, p, err))) {
-        fprintf(fa.f, "step\tloss\n");
-        for (long i = 0; i < L->steps; i++) fprintf(fa.f, "%ld\t%.6g\n", i + 1, L->history[i]);
-        rc = fs_atomic_commit(&fa, err);
-    }
+    if (!rc) rc = trainloop_write_losses(L, part, err);
     snprintf(p, sizeof p, "%s/loss.png", part);
     if (!rc) rc = plot_curve_png(p, L->history, (size_t)L->steps, 640, 360, err);
     snprintf(p, sizeof p, "%s/accuracy.tsv", part);
@@ -215,8 +210,7 @@ static int run(stage_ctx *S, ts_err *err) {
     int resumed = 0;
     modelcfg_yaml(&mc, cfg, sizeof cfg);
     dd_schedule dd = {0};
-    rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err);
-    snprintf(ckpt, sizeof ckpt, "%s/.checkpoint.h5", part);
+    rc = trainloop_output_begin(out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
     int B = (int)stage_int(S, "batch_size");
     size_t per = 3 * (size_t)ps.C * ps.R * ps.R;

@@ -145,22 +145,8 @@ static int parse_params(tr_job *J, const stage_ctx *S, ts_err *err) {
     J->samples = (int)stage_int(S, "samples_per_input");
     J->seed = (uint64_t)stage_int(S, "seed");
     J->confidence = stage_float(S, "auto_confidence"), J->s_fraction = stage_float(S, "auto_s_fraction");
-    const char *g = stage_str(S, "auto_grid");
-    for (J->ngrid = 0; *g && J->ngrid < MAX_GRID;) {
-        char *end;
-        long v = strtol(g, &end, 10);
-        if (end == g) break;
-        J->grid[J->ngrid++] = (int)v;
-        g = *end == ',' ? end + 1 : end;
-    }
-    const char *t = stage_str(S, "trajectory");
-    for (J->ntraj = 0; *t && J->ntraj < MAX_TRAJ;) {
-        char *end;
-        long v = strtol(t, &end, 10);
-        if (end == t) break;
-        J->traj[J->ntraj++] = (int)v;
-        t = *end == ',' ? end + 1 : end;
-    }
+    J->ngrid = stage_ints(S, "auto_grid", J->grid, MAX_GRID);
+    J->ntraj = stage_ints(S, "trajectory", J->traj, MAX_TRAJ);
     if (J->automatic && !J->ngrid) return ts_fail(err, TS_EINPUT, "param auto_grid: N auto needs at least one N");
     return TS_OK;
 }

@@ -205,7 +205,7 @@ static void test_stage_args(void) {
     }
     /* --params file, overridden by --param; errors name file:line:col */
     char dir[] = "/tmp/ts-core-XXXXXX";
-    if (!mkdtemp(dir)) return;
+    if (!mkdtemp(dir)) { CHECK("a temporary folder", 0, "mkdtemp failed for %s", dir); return; }
     char pf[256];
     snprintf(pf, sizeof pf, "%s/p.yaml", dir);
     ts_err fe = {0};
@@ -227,7 +227,7 @@ static void test_stage_args(void) {
 
 static void test_files(void) {
     char dir[] = "/tmp/ts-core-XXXXXX";
-    if (!mkdtemp(dir)) return;
+    if (!mkdtemp(dir)) { CHECK("a temporary folder", 0, "mkdtemp failed for %s", dir); return; }
     ts_err e = {0};
     char p[256];
     snprintf(p, sizeof p, "%s/m.yaml", dir);

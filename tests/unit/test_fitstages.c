@@ -374,7 +374,7 @@ static void test_extract(void) {
 
 int main(void) {
     TEST_BEGIN();
-    if (!mkdtemp(D)) return 1;
+    if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
     if (getenv("BIN")) BIN = getenv("BIN");
     test_analytic();
     test_extract();

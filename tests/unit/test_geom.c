@@ -83,7 +83,7 @@ static void test_primitives(void) {
 
 static void test_io(void) {
     char dir[] = "/tmp/ts-geom-XXXXXX";
-    if (!mkdtemp(dir)) return;
+    if (!mkdtemp(dir)) { CHECK("a temporary folder", 0, "mkdtemp failed for %s", dir); return; }
     ts_err e = {0};
     mesh m, r;
     mesh_init(&m);

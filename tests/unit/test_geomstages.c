@@ -306,7 +306,7 @@ static void test_sample(void) {
 int main(void) {
     TEST_BEGIN();
     if (getenv("BIN")) BIN = getenv("BIN");
-    if (!mkdtemp(D)) return 1;
+    if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
     test_import();
     test_watertight();
     test_sample();

@@ -105,7 +105,7 @@ static void test_obj_roundtrip(void) {
     double a[3] = {0.1234567, -0.7654321, 0.3333333}, b[3] = {0.4, 0.5, 0.6};
     mesh_cylinder(&m, a, b, 0.123456789, 17);
     char dir[] = "/tmp/ts-meshio-XXXXXX";
-    if (!mkdtemp(dir)) return;
+    if (!mkdtemp(dir)) { CHECK("a temporary folder", 0, "mkdtemp failed for %s", dir); return; }
     char p[256];
     snprintf(p, sizeof p, "%s/c.obj", dir);
     ts_err e = {0};

@@ -190,7 +190,7 @@ static int interrupt_run(const char *out, int count, int after, int sig) {
 int main(void) {
     TEST_BEGIN();
     if (getenv("BIN")) g_bin = getenv("BIN");
-    if (!mkdtemp(g_dir)) return 1;
+    if (!mkdtemp(g_dir)) { printf("FAIL mkdtemp: cannot make %s\n", g_dir); return 1; }
     char h1[65], h2[65], h3[65];
 
     /* determinism */

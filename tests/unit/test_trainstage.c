@@ -210,7 +210,7 @@ static void test_bad(void) {
 
 int main(void) {
     TEST_BEGIN();
-    if (!mkdtemp(D)) return 1;
+    if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
     if (getenv("BIN")) BIN = getenv("BIN");
     test_loss_falls();
     test_memorise("crossplane", 2000);

@@ -26,6 +26,7 @@
 static char D[64] = "/tmp/ts-translate-XXXXXX";
 static const char *BIN = "bin";
 enum { C = 2, R = 8 };
+static long g_nan_at = -1; /* make_planes puts a NaN there when >= 0 */
 
 /* n triplanes of smooth waves; domain "wide" has a broad bump in the middle
  * of every plane, "thin" none; splits alternate train/test by pairs.
@@ -48,6 +49,7 @@ static void make_planes(const char *dir, int n, uint64_t seed, float lo_value) {
                     x[(size_t)s * per + ((size_t)q * R + i) * R + j] = (float)(a * sin(fu * (i + j) * 6.28 / R + ph) + bump - 0.2);
                 }
         }
+    if (g_nan_at >= 0 && (size_t)g_nan_at < (size_t)n * per) x[g_nan_at] = NAN;
     h5file f;
     h5_create(&f, p, &e);
     planeset_create_planes(&f, (size_t)n, C, R, &e);
@@ -137,6 +139,19 @@ static void test_classify(void) {
     snprintf(b, sizeof b, "%s/c2/classifier.h5", D);
     CHECK("classify: SIGKILL at step 25, resumed: classifier.h5 equals the uninterrupted run's, bit for bit", rc == 0 && k == 137 && r2 == 0 && same_file(a, b),
           "rc %d, kill %d, resume %d", rc, k, r2);
+    /* one NaN in the planes: refused naming the shape, nothing published */
+    char nanp[300];
+    snprintf(nanp, sizeof nanp, "%s/nan", D);
+    g_nan_at = 3 * 3 * C * R * R + 17; /* a value of shape s003 */
+    make_planes(nanp, 6, 1, -2);
+    g_nan_at = -1;
+    rc = sh("%s/trishift-classify --in planes=%s/nan --out classifier=%s/cnan %s --progress none >%s/cnan.log 2>&1", BIN, D, D, args, D);
+    snprintf(p, sizeof p, "%s/cnan.log", D);
+    char *nlog = slurp(p);
+    snprintf(p, sizeof p, "%s/cnan", D);
+    CHECK("classify: a NaN in the planes is refused (exit 2) naming the file and the shape, nothing published",
+          rc == 2 && nlog && strstr(nlog, "non-finite") && strstr(nlog, "s003") && !fs_exists(p), "rc %d: %s", rc, nlog ? nlog : "");
+    free(nlog);
     rc = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/c3 %s --param domains=wide --progress none >%s/c3.log 2>&1", BIN, D, D, args, D);
     snprintf(p, sizeof p, "%s/c3.log", D);
     char *log = slurp(p);

@@ -255,6 +255,18 @@ double stage_float(const stage_ctx *s, const char *name) { return strtod(pval(s,
 int stage_bool(const stage_ctx *s, const char *name) { return !strcmp(pval(s, name), "true"); }
 const char *stage_str(const stage_ctx *s, const char *name) { return pval(s, name); }
 
+int ts_parse_ints(const char *s, int *out, int cap) {
+    int n = 0;
+    while (*s && n < cap) {
+        char *end;
+        long v = strtol(s, &end, 10);
+        if (end == s) break;
+        out[n++] = (int)v;
+        s = *end == ',' ? end + 1 : end;
+    }
+    return n;
+}
+
 int stage_out_dir_begin(const char *out, int resume, char *partial, size_t cap, int *resumed, ts_err *err) {
     if (snprintf(partial, cap, "%s.partial", out) >= (int)cap) return ts_fail(err, TS_EINPUT, "%s: path too long", out);
     *resumed = 0;

@@ -41,6 +41,10 @@ long long stage_int(const stage_ctx *s, const char *name);
 double stage_float(const stage_ctx *s, const char *name);
 int stage_bool(const stage_ctx *s, const char *name);
 const char *stage_str(const stage_ctx *s, const char *name);
+/* The integers of a comma-separated list ("1,2,4"; an int_list param) into
+ * out[cap]; returns how many (parsing stops at the first non-number). */
+int ts_parse_ints(const char *s, int *out, int cap);
+static inline int stage_ints(const stage_ctx *s, const char *name, int *out, int cap) { return ts_parse_ints(stage_str(s, name), out, cap); }
 
 /* Signals: SIGINT/SIGTERM set a flag that long loops poll; the stage then
  * checkpoints and returns TS_EINTR (exit 75). */

@@ -9,18 +9,6 @@
 #include "nn/h5.h"
 #include "nn/planeset.h"
 
-static int parse_ints(const char *s, int *out, int cap) {
-    int n = 0;
-    while (*s && n < cap) {
-        char *end;
-        long v = strtol(s, &end, 10);
-        if (end == s) break;
-        out[n++] = (int)v;
-        s = *end == ',' ? end + 1 : end;
-    }
-    return n;
-}
-
 /* attention at the given resolutions as downsampling factors; the level count against R */
 static int finish(modelcfg *m, ts_err *err) {
     unet_config *u = &m->u;
@@ -41,8 +29,8 @@ int modelcfg_from_stage(modelcfg *m, const stage_ctx *S, int C, int R, int class
     m->C = C, m->R = R, m->T = (int)stage_int(S, "diffusion_steps");
     m->cross = !strcmp(stage_str(S, "plane_mode"), "crossplane");
     u->model_channels = (int)stage_int(S, "model_channels");
-    u->levels = parse_ints(stage_str(S, "channel_mult"), u->channel_mult, UNET_MAX_LEVELS);
-    m->n_attention_res = parse_ints(stage_str(S, "attention_resolutions"), m->attention_res, UNET_MAX_LEVELS);
+    u->levels = stage_ints(S, "channel_mult", u->channel_mult, UNET_MAX_LEVELS);
+    m->n_attention_res = stage_ints(S, "attention_resolutions", m->attention_res, UNET_MAX_LEVELS);
     u->num_res_blocks = (int)stage_int(S, "num_res_blocks");
     u->num_head_channels = (int)stage_int(S, "num_head_channels");
     u->dropout = (float)stage_float(S, "dropout");
@@ -83,7 +71,7 @@ static int need(const ytnode *root, const char *key, const char *path, const ytn
 
 static int ints_of(const ytnode *n, int *v, int cap) {
     int k = 0;
-    if (n->kind == YT_SCALAR) return parse_ints(n->str, v, cap);
+    if (n->kind == YT_SCALAR) return ts_parse_ints(n->str, v, cap);
     for (size_t i = 0; n->kind == YT_SEQ && i < n->n && k < cap; i++) v[k++] = atoi(n->items[i]->str);
     return k;
 }

@@ -7,7 +7,7 @@
 #include <omp.h>
 #include <string.h>
 
-double nn_forward_flops;
+_Atomic double nn_forward_flops;
 
 
 /* ---------------------------------------------------------------- linear */

@@ -12,8 +12,9 @@
 #include <stddef.h>
 
 /* Multiply-add FLOPs (x2) of the forward kernels since start, for
- * benchmarks; counted by the calling thread's kernels, not atomically. */
-extern double nn_forward_flops;
+ * benchmarks; atomic, since fit stage B and the threaded convs add to it
+ * from several threads at once. */
+extern _Atomic double nn_forward_flops;
 
 /* ---- linear: out[N][O] = in[N][In] . w[O][In]^T + b[O] ------------------- */
 void linear_forward(float *out, const float *in, const float *w, const float *b, int N, int In, int O);

@@ -1,5 +1,6 @@
 #include "nn/planeset.h"
 
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -35,6 +36,14 @@ int planeset_read(const char *path, planeset *p, ts_err *err) {
     if (!rc) rc = h5_get_attr(&f, "loss", &p->loss, err);
     if (!rc) rc = h5_get_attr(&f, "plane_order", &p->order, err);
     h5_close(&f);
+    /* a NaN or Inf would flow through every later stage into a published result */
+    size_t per = rc ? 0 : 3 * (size_t)p->C * p->R * p->R;
+    for (size_t s = 0; !rc && s < p->N; s++)
+        for (size_t i = 0; i < per; i++)
+            if (!isfinite(p->planes[s * per + i])) {
+                rc = ts_fail(err, TS_EINPUT, "%s: shape %s (row %zu) has a non-finite value (%g) in /planes", path, p->ids[s], s, p->planes[s * per + i]);
+                break;
+            }
     return rc;
 }
 

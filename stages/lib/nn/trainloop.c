@@ -1,5 +1,6 @@
 #include "nn/trainloop.h"
 
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -76,6 +77,10 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
         arena_zero_grad(L->arena);
         double loss = 0;
         if ((rc = fn(ctx, items, L->batch, &r, &loss, err))) break;
+        if (!isfinite(loss)) {
+            rc = ts_fail(err, TS_EINTERNAL, "step %lld: the loss is %g: training diverged (lower lr or check the input)", step + 1, loss);
+            break;
+        }
         if (L->grad_clip > 0) clip_grad_norm(L->arena->grads, L->arena->total, L->grad_clip);
         step++;
         adam_step(L->arena->params, L->arena->grads, L->arena->m, L->arena->v, L->arena->total, &L->adam, (long)step);
@@ -93,6 +98,23 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
     if (!rc) progress_end(&pr, NULL);
     free(state), free(items);
     return rc;
+}
+
+int trainloop_output_begin(const char *out, int resume, char *part, size_t cap, char *ckpt, size_t ckpt_cap, int *resumed, ts_err *err) {
+    int rc = stage_out_dir_begin(out, resume, part, cap, resumed, err);
+    if (!rc && snprintf(ckpt, ckpt_cap, "%s/.checkpoint.h5", part) >= (int)ckpt_cap) rc = ts_fail(err, TS_EINPUT, "%s: path too long", part);
+    return rc;
+}
+
+int trainloop_write_losses(const trainloop *L, const char *dir, ts_err *err) {
+    char p[4096 + 16];
+    snprintf(p, sizeof p, "%s/loss.tsv", dir);
+    fs_atomic fa;
+    int rc = fs_atomic_open(&fa, p, err);
+    if (rc) return rc;
+    fprintf(fa.f, "step\tloss\n");
+    for (long i = 0; i < L->steps; i++) fprintf(fa.f, "%ld\t%.6g\n", i + 1, L->history[i]);
+    return fs_atomic_commit(&fa, err);
 }
 
 double trainloop_final_loss(const trainloop *L) {

@@ -41,6 +41,12 @@ typedef struct {
     double seconds;         /* time in this process's steps */
 } trainloop;
 
+/* The partial output folder of a training stage (core/stage.h) and its
+ * checkpoint's path, <partial>/.checkpoint.h5; *resumed as stage_out_dir_begin. */
+int trainloop_output_begin(const char *out, int resume, char *part, size_t cap, char *ckpt, size_t ckpt_cap, int *resumed, ts_err *err);
+/* <dir>/loss.tsv (every step's loss, atomically) and <dir>/loss.png is the caller's */
+int trainloop_write_losses(const trainloop *L, const char *dir, ts_err *err);
+
 /* Runs to `steps`; TS_EINTR after an interrupt (checkpoint saved). Frees nothing of the caller's. */
 int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err);
 /* The mean of the last min(50, steps) losses. */
