@@ -138,12 +138,15 @@ int main(int argc, char **argv) {
         }
         double dense = mesh_once(&fc, 1, &dfaces, &devals);
         char cmd[512];
-        snprintf(cmd, sizeof cmd, "OPENBLAS_NUM_THREADS=1 /usr/bin/python3 tests/bench/peer_extract.py %s %d %d", path, RES, threads);
+        snprintf(cmd, sizeof cmd,
+                 "MALLOC_MMAP_THRESHOLD_=33554432 MALLOC_TRIM_THRESHOLD_=17179869184 MALLOC_TOP_PAD_=268435456 OPENBLAS_NUM_THREADS=1 "
+                 "/usr/bin/python3 tests/bench/peer_extract.py %s %d %d",
+                 path, RES, threads);
         FILE *p = popen(cmd, "r");
         double pd = 0, pm = 0, pf = 0;
         int ok = p && fscanf(p, "%lf %lf %lf", &pd, &pm, &pf) == 3;
         if (p) pclose(p);
-        printf("bench extract_%d_t%d ours=%.0fms peer=torch-dense+skimage.marching_cubes peer_value=%.0fms speedup=%.2f faces=%zu peer_faces=%.0f "
+        printf("bench extract_%d_t%d ours=%.0fms peer=torch-tuned-malloc-dense+skimage.marching_cubes peer_value=%.0fms speedup=%.2f faces=%zu peer_faces=%.0f "
                "evaluations=%zu dense_evaluations=%zu ours_dense=%.0fms peer_decode=%.0fms peer_mc=%.0fms\n",
                RES, threads, best * 1e3, ok ? (pd + pm) * 1e3 : 0, ok ? (pd + pm) / best : 0, faces, pf, evals, devals, dense * 1e3, pd * 1e3,
                pm * 1e3);

@@ -47,7 +47,8 @@ with torch.no_grad():
     xs, ys = lin.repeat(n1), lin.repeat_interleave(n1)  # x fastest
     for i in range(n1):  # one z-slab at a time
         pts = torch.stack([xs, ys, torch.full((n1 * n1,), float(lin[i]))], dim=1)
-        vol[i] = decode(pts).view(n1, n1).numpy()
+        # in chunks whose activations stay under the malloc mmap threshold (no page-fault storm)
+        vol[i] = torch.cat([decode(c) for c in pts.split(16384)]).view(n1, n1).numpy()
 t1 = time.perf_counter()
 verts, faces, _, _ = marching_cubes(vol, 0.5)
 t2 = time.perf_counter()
