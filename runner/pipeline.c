@@ -64,7 +64,7 @@ int registry_init(registry *r, ts_err *err) {
 void registry_free(registry *r) {
     for (size_t i = 0; i < r->ndirs; i++) free(r->dirs[i]);
     free(r->dirs);
-    for (size_t i = 0; i < r->nstages; i++) { free(r->stages[i].name); schema_free(&r->stages[i].schema); }
+    for (size_t i = 0; i < r->nstages; i++) { free(r->stages[i]->name); schema_free(&r->stages[i]->schema); free(r->stages[i]); }
     free(r->stages);
     memset(r, 0, sizeof *r);
 }
@@ -109,7 +109,7 @@ static void known_stages(const registry *r, char *out, size_t cap) {
 
 const stage_entry *registry_get(registry *r, const char *stage, ts_err *err) {
     for (size_t i = 0; i < r->nstages; i++)
-        if (!strcmp(r->stages[i].name, stage)) return &r->stages[i];
+        if (!strcmp(r->stages[i]->name, stage)) return r->stages[i];
     char rel[PATH_MAX], path[PATH_MAX];
     if (!valid_name(stage)) return ts_fail(err, TS_EINPUT, "'%s' is not a stage name", stage), NULL;
     snprintf(rel, sizeof rel, "stages/%s.yaml", stage);
@@ -119,26 +119,26 @@ const stage_entry *registry_get(registry *r, const char *stage, ts_err *err) {
         ts_fail(err, TS_EINPUT, "unknown stage '%s' (known: %s)", stage, list);
         return NULL;
     }
-    stage_entry *ns = realloc(r->stages, (r->nstages + 1) * sizeof *ns);
-    if (!ns) return ts_fail(err, TS_EINTERNAL, "out of memory"), NULL;
-    r->stages = ns;
-    stage_entry *e = &r->stages[r->nstages];
-    memset(e, 0, sizeof *e);
-    if (schema_load_file(&e->schema, path, err)) return NULL;
+    stage_entry **ns = realloc(r->stages, (r->nstages + 1) * sizeof *ns), *e = calloc(1, sizeof *e);
+    if (ns) r->stages = ns;
+    if (!ns || !e) { free(e); return ts_fail(err, TS_EINTERNAL, "out of memory"), NULL; }
+    if (schema_load_file(&e->schema, path, err)) { free(e); return NULL; }
     if (strcmp(e->schema.stage, stage)) {
         ts_fail(err, TS_EINPUT, "%s: declares stage '%s', expected '%s'", path, e->schema.stage, stage);
         schema_free(&e->schema);
+        free(e);
         return NULL;
     }
     snprintf(rel, sizeof rel, "trishift-%s", stage);
     if (find_file(r, r->bindir, rel, e->exe, sizeof e->exe) || access(e->exe, X_OK) != 0) {
         ts_fail(err, TS_EINPUT, "stage '%s' has a schema but no executable %s (run make)", stage, rel);
         schema_free(&e->schema);
+        free(e);
         return NULL;
     }
-    if (sha256_file(e->exe, e->exe_sha, err)) { schema_free(&e->schema); return NULL; }
+    if (sha256_file(e->exe, e->exe_sha, err)) { schema_free(&e->schema); free(e); return NULL; }
     e->name = ts_strdup(stage);
-    r->nstages++;
+    r->stages[r->nstages++] = e;
     return e;
 }
 
@@ -538,13 +538,6 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
         for (size_t k = 0; k < se->schema.nparams; k++)
             if (se->schema.params[k].def) st->params[k] = ts_strdup(se->schema.params[k].def);
         if ((rc = load_params(p, st, yt_get(def, "params"), err))) return rc;
-    }
-    /* registry_get may move the stage table: re-point every step at it */
-    for (size_t i = 0; i < p->nsteps; i++) {
-        const stage_entry *se = registry_get(reg, p->steps[i].stage, err);
-        p->steps[i].schema = &se->schema;
-        p->steps[i].exe = se->exe;
-        p->steps[i].exe_sha = se->exe_sha;
     }
     if ((rc = apply_sets(p, sets, nsets, 0, err))) return rc;
     for (size_t i = 0; i < p->nsteps; i++) {

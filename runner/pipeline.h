@@ -48,7 +48,7 @@ typedef struct {
     size_t ndirs;
     char schemas[PATH_MAX];
     char bindir[PATH_MAX];
-    stage_entry *stages;
+    stage_entry **stages; /* each entry allocated once: steps keep pointers into it */
     size_t nstages;
 } registry;
 
