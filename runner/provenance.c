@@ -29,7 +29,9 @@ int prov_open(prov *p, const char *db_path, const char *schema_sql_path, ts_err 
         p->db = NULL;
         return TS_EINTERNAL;
     }
-    sqlite3_busy_timeout(p->db, 30000);
+    /* how long a write waits for another runner's lock (TRISHIFT_DB_BUSY_MS: the tests' short wait) */
+    const char *bm = getenv("TRISHIFT_DB_BUSY_MS");
+    sqlite3_busy_timeout(p->db, bm && *bm ? atoi(bm) : 30000);
     char *sql, *msg = NULL;
     int rc = fs_read_all(schema_sql_path, 1 << 20, &sql, NULL, err);
     if (rc) { prov_close(p); return rc; }
@@ -106,7 +108,7 @@ long long prov_run_begin(prov *p, const pipeline *pl, int argc, char **argv, ts_
     sqlite3_bind_text(q, 8, now, -1, SQLITE_TRANSIENT);
     int rc = sqlite3_step(q);
     sqlite3_finalize(q);
-    if (rc != SQLITE_DONE) return ts_fail(err, TS_EINTERNAL, "provenance: %s", sqlite3_errmsg(p->db)), -1;
+    if (rc != SQLITE_DONE) return ts_fail(err, TS_EFAIL, "provenance: cannot record the run: %s", sqlite3_errmsg(p->db)), -1;
     return sqlite3_last_insert_rowid(p->db);
 }
 
@@ -122,16 +124,13 @@ void prov_run_end(prov *p, long long run, const char *status) {
     sqlite3_finalize(q);
 }
 
-long long prov_step_begin(prov *p, long long run, const pipeline *pl, const step_def *st, const char *status, const char *store_root, ts_err *err) {
-    char now[32];
-    prov_now(now);
-    sqlite3_exec(p->db, "BEGIN IMMEDIATE", NULL, NULL, NULL);
+/* every statement's result is checked: a step row is only ever the one this call inserted */
+static int step_rows(prov *p, long long *id, long long run, const pipeline *pl, const step_def *st, const char *status, const char *store_root,
+                     const char *now) {
     sqlite3_stmt *q;
     if (sqlite3_prepare_v2(p->db, "INSERT INTO steps(run_id, name, stage, key, schema_version, exe_sha256, status, started_at) VALUES(?,?,?,?,?,?,?,?)",
-                           -1, &q, NULL) != SQLITE_OK) {
-        sqlite3_exec(p->db, "ROLLBACK", NULL, NULL, NULL);
-        return ts_fail(err, TS_EINTERNAL, "provenance: %s", sqlite3_errmsg(p->db)), -1;
-    }
+                           -1, &q, NULL) != SQLITE_OK)
+        return -1;
     sqlite3_bind_int64(q, 1, run);
     sqlite3_bind_text(q, 2, st->name, -1, SQLITE_TRANSIENT);
     sqlite3_bind_text(q, 3, st->stage, -1, SQLITE_TRANSIENT);
@@ -140,41 +139,54 @@ long long prov_step_begin(prov *p, long long run, const pipeline *pl, const step
     sqlite3_bind_text(q, 6, st->exe_sha, -1, SQLITE_TRANSIENT);
     sqlite3_bind_text(q, 7, status, -1, SQLITE_TRANSIENT);
     sqlite3_bind_text(q, 8, now, -1, SQLITE_TRANSIENT);
-    sqlite3_step(q);
+    int rc = sqlite3_step(q);
     sqlite3_finalize(q);
-    long long id = sqlite3_last_insert_rowid(p->db);
-    if (sqlite3_prepare_v2(p->db, "INSERT INTO step_params(step_id, name, value) VALUES(?,?,?)", -1, &q, NULL) == SQLITE_OK) {
-        for (size_t k = 0; k < st->schema->nparams; k++) {
-            sqlite3_reset(q);
-            sqlite3_bind_int64(q, 1, id);
-            sqlite3_bind_text(q, 2, st->schema->params[k].name, -1, SQLITE_TRANSIENT);
-            sqlite3_bind_text(q, 3, st->params[k], -1, SQLITE_TRANSIENT);
-            sqlite3_step(q);
-        }
-        sqlite3_finalize(q);
+    if (rc != SQLITE_DONE) return -1;
+    *id = sqlite3_last_insert_rowid(p->db);
+    if (sqlite3_prepare_v2(p->db, "INSERT INTO step_params(step_id, name, value) VALUES(?,?,?)", -1, &q, NULL) != SQLITE_OK) return -1;
+    for (size_t k = 0; k < st->schema->nparams && rc == SQLITE_DONE; k++) {
+        sqlite3_reset(q);
+        sqlite3_bind_int64(q, 1, *id);
+        sqlite3_bind_text(q, 2, st->schema->params[k].name, -1, SQLITE_TRANSIENT);
+        sqlite3_bind_text(q, 3, st->params[k], -1, SQLITE_TRANSIENT);
+        rc = sqlite3_step(q);
     }
-    if (sqlite3_prepare_v2(p->db, "INSERT INTO step_inputs(step_id, name, ref, key, path) VALUES(?,?,?,?,?)", -1, &q, NULL) == SQLITE_OK) {
-        for (size_t k = 0; k < st->nin; k++) {
-            const input_ref *r = &st->inputs[k];
-            char key[200], path[PATH_MAX + 128];
-            if (r->source >= 0) {
-                snprintf(key, sizeof key, "source:%s", pl->sources[r->source].digest);
-                snprintf(path, sizeof path, "%s", pl->sources[r->source].path);
-            } else {
-                snprintf(key, sizeof key, "%s/%s", pl->steps[r->step].key, r->output);
-                snprintf(path, sizeof path, "%s/store/%s/%s", store_root, pl->steps[r->step].key, r->output);
-            }
-            sqlite3_reset(q);
-            sqlite3_bind_int64(q, 1, id);
-            sqlite3_bind_text(q, 2, r->name, -1, SQLITE_TRANSIENT);
-            sqlite3_bind_text(q, 3, r->ref, -1, SQLITE_TRANSIENT);
-            sqlite3_bind_text(q, 4, key, -1, SQLITE_TRANSIENT);
-            sqlite3_bind_text(q, 5, path, -1, SQLITE_TRANSIENT);
-            sqlite3_step(q);
+    sqlite3_finalize(q);
+    if (rc != SQLITE_DONE) return -1;
+    if (sqlite3_prepare_v2(p->db, "INSERT INTO step_inputs(step_id, name, ref, key, path) VALUES(?,?,?,?,?)", -1, &q, NULL) != SQLITE_OK) return -1;
+    for (size_t k = 0; k < st->nin && rc == SQLITE_DONE; k++) {
+        const input_ref *r = &st->inputs[k];
+        char key[200], path[PATH_MAX + 128];
+        if (r->source >= 0) {
+            snprintf(key, sizeof key, "source:%s", pl->sources[r->source].digest);
+            snprintf(path, sizeof path, "%s", pl->sources[r->source].path);
+        } else {
+            snprintf(key, sizeof key, "%s/%s", pl->steps[r->step].key, r->output);
+            snprintf(path, sizeof path, "%s/store/%s/%s", store_root, pl->steps[r->step].key, r->output);
         }
-        sqlite3_finalize(q);
+        sqlite3_reset(q);
+        sqlite3_bind_int64(q, 1, *id);
+        sqlite3_bind_text(q, 2, r->name, -1, SQLITE_TRANSIENT);
+        sqlite3_bind_text(q, 3, r->ref, -1, SQLITE_TRANSIENT);
+        sqlite3_bind_text(q, 4, key, -1, SQLITE_TRANSIENT);
+        sqlite3_bind_text(q, 5, path, -1, SQLITE_TRANSIENT);
+        rc = sqlite3_step(q);
     }
-    sqlite3_exec(p->db, "COMMIT", NULL, NULL, NULL);
+    sqlite3_finalize(q);
+    return rc == SQLITE_DONE ? 0 : -1;
+}
+
+long long prov_step_begin(prov *p, long long run, const pipeline *pl, const step_def *st, const char *status, const char *store_root, ts_err *err) {
+    char now[32];
+    prov_now(now);
+    long long id = -1;
+    if (sqlite3_exec(p->db, "BEGIN IMMEDIATE", NULL, NULL, NULL) != SQLITE_OK)
+        return ts_fail(err, TS_EFAIL, "provenance: cannot record step %s: %s", st->name, sqlite3_errmsg(p->db)), -1;
+    if (step_rows(p, &id, run, pl, st, status, store_root, now) || sqlite3_exec(p->db, "COMMIT", NULL, NULL, NULL) != SQLITE_OK) {
+        ts_fail(err, TS_EFAIL, "provenance: cannot record step %s: %s", st->name, sqlite3_errmsg(p->db));
+        sqlite3_exec(p->db, "ROLLBACK", NULL, NULL, NULL);
+        return -1;
+    }
     return id;
 }
 

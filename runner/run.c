@@ -109,6 +109,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
     int exists = fs_is_dir(dir);
     if (!forced && exists && store_verify(dir, why, sizeof why) == TS_OK) {
         r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "cached", S->st->root, err);
+        if (r->prov_id < 0) { close(fd); r->lock_fd = -1; return -1; } /* the record failed: the run fails with its message */
         step_outcome o = {.status = "cached", .exit_code = -1, .store_path = dir};
         prov_step_end(S->pv, r->prov_id, &o);
         close(fd);
@@ -186,6 +187,13 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
         fclose(lf);
     }
     r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "running", S->st->root, err);
+    if (r->prov_id < 0) {
+        for (size_t k = 0; k < a; k++) free(argv[k]);
+        free(argv);
+        close(fd);
+        r->lock_fd = -1;
+        return -1;
+    }
     job_spec job = {.argv = argv, .log_path = log, .inherit_fd = fd, .id = (int)i};
     int rc = ex->start(ex, &job, err);
     for (size_t k = 0; k < a; k++) free(argv[k]);
@@ -314,7 +322,7 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
     if (!ex) { free(S.sr); return TS_EINPUT; }
     prov_reap(pv);
     long long run = prov_run_begin(pv, pl, o->argc, o->argv, err);
-    if (run < 0) { ex->destroy(ex); free(S.sr); return TS_EINTERNAL; }
+    if (run < 0) { ex->destroy(ex); free(S.sr); return err->code ? err->code : TS_EFAIL; }
     S.run = run;
 
     struct sigaction sa = {0}, old_int, old_term;

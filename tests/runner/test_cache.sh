@@ -155,3 +155,19 @@ check "gc keeps the pipeline's current keys" test -d "$TRISHIFT_STORE/store/$k1"
 check "gc removes the rest" test "$(ls "$TRISHIFT_STORE/store" | wc -l)" = 3
 "$TS" run "$P" >/dev/null 2>&1
 check "after gc the pipeline is still all cached" test "$(status_of "$(last_run)" count)" = cached
+
+# --- a provenance write that fails fails the run and rewrites no history -------
+# another process holds the database's write lock for longer than the runner's
+# busy wait (a barrier line says when it has it: no race with a timer)
+db=$TRISHIFT_STORE/provenance.db
+before=$(sqlite3 "$db" "SELECT group_concat(id || ':' || run_id || ':' || name || ':' || status, ',') FROM steps")
+( echo "BEGIN IMMEDIATE;"; echo "INSERT INTO runs(pipeline, status) VALUES('lock-holder', 'x');"; echo ".print locked"; sleep 4; echo "ROLLBACK;" ) \
+    | sqlite3 "$db" >"$T/lock.out" 2>&1 &
+holder=$!
+for _ in $(seq 1 200); do grep -q locked "$T/lock.out" 2>/dev/null && break; sleep 0.05; done
+TRISHIFT_DB_BUSY_MS=100 "$TS" run "$P" >"$T/locked.out" 2>&1
+rc=$?
+wait $holder
+check "the database locked past the busy wait: the run exits 1 naming provenance" eval '[ $rc = 1 ] && contains "$T/locked.out" "provenance"'
+after=$(sqlite3 "$db" "SELECT group_concat(id || ':' || run_id || ':' || name || ':' || status, ',') FROM steps")
+check "... and every earlier step row is as it was" test "$before" = "$after"
