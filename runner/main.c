@@ -77,6 +77,7 @@ static int parse_cli(cli *c, int argc, char **argv, int first, ts_err *err) {
         } else if (!strcmp(a, "--threads") && has) {
             if (parse_int_arg("--threads", argv[++i], 1, 1024, &c->ro.threads, err)) return TS_EINPUT;
         } else if (!strcmp(a, "--executor") && has) c->ro.executor = argv[++i];
+        else if (!strcmp(a, "--store") && has) c->store_dir = argv[++i]; /* before or after the command */
         else if (!strcmp(a, "--dry-run")) c->dry_run = 1;
         else if (a[0] == '-') return ts_fail(err, TS_EINPUT, "unknown or incomplete option '%s' (see trishift --help)", a);
         else {
@@ -169,11 +170,11 @@ static int cmd_log(prov *pv, const char *arg, ts_err *err) {
         return TS_OK;
     }
     long long run = resolve_run(pv, arg);
-    if (run < 0) return ts_fail(err, TS_EINPUT, "log: no run '%s'", arg);
+    if (run < 0) return ts_fail(err, TS_EINPUT, "no run '%s'", arg);
     if (sqlite3_prepare_v2(pv->db, "SELECT pipeline, pipeline_name, argv, host, git_commit, started_at, ended_at, status FROM runs WHERE id=?", -1, &q, NULL) != SQLITE_OK)
         return ts_fail(err, TS_EINTERNAL, "%s", sqlite3_errmsg(pv->db));
     sqlite3_bind_int64(q, 1, run);
-    if (sqlite3_step(q) != SQLITE_ROW) { sqlite3_finalize(q); return ts_fail(err, TS_EINPUT, "log: no run %lld", run); }
+    if (sqlite3_step(q) != SQLITE_ROW) { sqlite3_finalize(q); return ts_fail(err, TS_EINPUT, "no run %lld", run); }
     printf("run %lld: %s (%s) %s\n  argv:   %s\n  host:   %s  commit %s\n  time:   %s .. %s\n", run, col(q, 1), col(q, 0), col(q, 7), col(q, 2),
            col(q, 3), col(q, 4), col(q, 5), col(q, 6));
     sqlite3_finalize(q);
@@ -192,12 +193,12 @@ static int cmd_log(prov *pv, const char *arg, ts_err *err) {
 
 static int cmd_report(prov *pv, const char *arg, ts_err *err) {
     long long run = resolve_run(pv, arg);
-    if (run < 0) return ts_fail(err, TS_EINPUT, "report: no run '%s'", arg ? arg : "last");
+    if (run < 0) return ts_fail(err, TS_EINPUT, "no run '%s'", arg ? arg : "last");
     sqlite3_stmt *q, *m;
     if (sqlite3_prepare_v2(pv->db, "SELECT pipeline_name, started_at, status FROM runs WHERE id=?", -1, &q, NULL) != SQLITE_OK)
         return ts_fail(err, TS_EINTERNAL, "%s", sqlite3_errmsg(pv->db));
     sqlite3_bind_int64(q, 1, run);
-    if (sqlite3_step(q) != SQLITE_ROW) { sqlite3_finalize(q); return ts_fail(err, TS_EINPUT, "report: no run %lld", run); }
+    if (sqlite3_step(q) != SQLITE_ROW) { sqlite3_finalize(q); return ts_fail(err, TS_EINPUT, "no run %lld", run); }
     printf("# Run %lld: %s\n\nstarted %s, status **%s**\n\n", run, col(q, 0), col(q, 1), col(q, 2));
     sqlite3_finalize(q);
     printf("| step | stage | status | wall s | metrics |\n|---|---|---|---:|---|\n");

@@ -171,3 +171,12 @@ wait $holder
 check "the database locked past the busy wait: the run exits 1 naming provenance" eval '[ $rc = 1 ] && contains "$T/locked.out" "provenance"'
 after=$(sqlite3 "$db" "SELECT group_concat(id || ':' || run_id || ':' || name || ':' || status, ',') FROM steps")
 check "... and every earlier step row is as it was" test "$before" = "$after"
+
+# --- small command-line fixes -------------------------------------------------
+"$TS" log 999 2>"$T/log999"
+rc=$?
+check "log of a missing run: exit 2, said once ('trishift log: no run 999')" eval '[ $rc = 2 ] && contains "$T/log999" "trishift log: no run 999" && lacks "$T/log999" "log: log:"'
+st2=$TRISHIFT_STORE
+( unset TRISHIFT_STORE; cd "$T" && "$TS" log --store "$st2" >"$T/logafter" 2>&1 )
+rc=$?
+check "--store after the command is accepted" eval '[ $rc = 0 ] && contains "$T/logafter" "small"'

@@ -367,6 +367,20 @@ static void test_extract(void) {
     snprintf(b, sizeof b, "%s/xs/meshes/cube.ply", D);
     CHECK("extract: SIGKILL after the first shape, resumed: the meshes equal an uninterrupted run's", rc == 137 && rc2 == 0 && same_file(a, b),
           "rc %d / %d", rc, rc2);
+    /* a stage replaces only what a stage made */
+    rc = sh("mkdir -p %s/userdir && echo keep > %s/userdir/notes.txt && %s/trishift-extract --in triplanes=%s/fa --out meshes=%s/userdir "
+            "--param resolution=16 --param res0=16 --progress none >%s/ud.log 2>&1", D, D, BIN, D, D, D);
+    snprintf(a, sizeof a, "%s/userdir/notes.txt", D);
+    CHECK("an existing folder that no stage made as --out: exit 2, its files untouched", rc == 2 && fs_exists(a), "rc %d", rc);
+    char absbin[4096] = "";
+    if (!realpath(BIN, absbin)) snprintf(absbin, sizeof absbin, "%s", BIN);
+    rc = sh("cd %s/userdir && %s/trishift-extract --in triplanes=%s/fa --out meshes=. --param resolution=16 --param res0=16 --progress none "
+            ">/dev/null 2>&1", D, absbin, D);
+    CHECK("--out meshes=. (the current folder): exit 2, nothing deleted", rc == 2 && fs_exists(a), "rc %d", rc);
+    rc = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xs --param resolution=32 --progress none >/dev/null 2>&1", BIN, D, D);
+    CHECK("a stage's own earlier output is replaced", rc == 0, "rc %d", rc);
+    rc = sh("%s/trishift-synth --out meshes=%s/same --out counterparts=%s/same --param count=1 --progress none >/dev/null 2>&1", BIN, D, D);
+    CHECK("two outputs on one path: exit 2", rc == 2, "rc %d", rc);
     rc = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xbad --param resolution=100 --progress none >%s/xbad.log 2>&1", BIN, D, D, D);
     snprintf(a, sizeof a, "%s/xbad", D);
     CHECK("extract: a resolution that is not res0 times a power of two: exit 2, no output", rc == 2 && !fs_exists(a), "rc %d", rc);

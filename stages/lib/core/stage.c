@@ -1,6 +1,7 @@
 #include "core/stage.h"
 
 #include <errno.h>
+#include <dirent.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -17,6 +18,35 @@ static void on_signal(int sig) {
 }
 
 int stage_interrupted(void) { return g_interrupted != 0; }
+
+/* A stage replaces only what a stage made: an existing --out that holds
+ * anything else (a user's folder, ".") is refused, and so are two outputs
+ * on one path. Published outputs carry OUT_MARK. */
+#define OUT_MARK ".trishift-output"
+static int check_outputs(const stage_ctx *s, ts_err *err) {
+    for (size_t i = 0; i < s->schema.nout; i++) {
+        const char *o = s->out[i];
+        for (size_t j = 0; j < i; j++)
+            if (!strcmp(o, s->out[j]))
+                return ts_fail(err, TS_EINPUT, "--out %s and --out %s name the same path %s", s->schema.outputs[j].name, s->schema.outputs[i].name, o);
+        if (!fs_exists(o)) continue;
+        char mark[8192];
+        snprintf(mark, sizeof mark, "%s/" OUT_MARK, o);
+        int empty = 0;
+        if (fs_is_dir(o)) {
+            DIR *d = opendir(o);
+            struct dirent *e;
+            empty = 1;
+            while (d && (e = readdir(d)))
+                if (strcmp(e->d_name, ".") && strcmp(e->d_name, "..")) empty = 0;
+            if (d) closedir(d);
+        }
+        if (!empty && !fs_exists(mark))
+            return ts_fail(err, TS_EINPUT, "--out %s=%s: exists and is not an output of a trishift stage; refusing to replace it (remove it or choose another path)",
+                           s->schema.outputs[i].name, o);
+    }
+    return TS_OK;
+}
 
 static void print_help(const stage_ctx *s) {
     const stage_schema *sc = &s->schema;
@@ -199,6 +229,7 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
             return ts_fail(err, TS_EINPUT, "input %s (%s) is required: --in %s=PATH", s->schema.inputs[i].name, s->schema.inputs[i].kind, s->schema.inputs[i].name);
     for (size_t i = 0; i < s->schema.nout; i++)
         if (!s->out[i]) return ts_fail(err, TS_EINPUT, "output %s is required: --out %s=PATH", s->schema.outputs[i].name, s->schema.outputs[i].name);
+    if ((rc = check_outputs(s, err))) return rc;
     if (s->work && (rc = fs_mkdir_p(s->work, err))) return rc;
 
     struct sigaction sa;
@@ -291,6 +322,9 @@ int stage_out_dir_begin(const char *out, int resume, char *partial, size_t cap, 
 
 int stage_out_dir_commit(const char *out, const char *partial, ts_err *err) {
     int rc;
+    char mark[8192];
+    snprintf(mark, sizeof mark, "%s/" OUT_MARK, partial);
+    if ((rc = fs_write_atomic(mark, "", 0, err))) return rc;
     if (fs_exists(out) && (rc = fs_rm_rf(out, err))) return rc;
     return fs_rename_durable(partial, out, err);
 }
