@@ -61,8 +61,9 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
 }
 
 static int eps_of_model(void *vc, const float *x, int B, int t, float *eps, ts_err *err) {
-    (void)err;
     train_ctx *c = vc;
+    if (stage_interrupted()) return ts_fail(err, TS_EINTR, "interrupted while sampling; the trained model is checkpointed, --resume samples again");
+    ts_kill_point("train.sample"); /* the resume test: killed while sampling */
     float tt[B];
     for (int b = 0; b < B; b++) tt[b] = (float)t;
     t4 in = {(float *)x, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
@@ -237,7 +238,8 @@ static int run(stage_ctx *S, ts_err *err) {
     trainloop L = {.arena = &u.arena, .nitems = nd, .batch = B, .steps = stage_int(S, "steps"), .checkpoint_every = stage_int(S, "checkpoint_every"),
                    .adam = adam_defaults((float)stage_float(S, "lr")), .ema_rate = (float)stage_float(S, "ema_rate"),
                    .grad_clip = (float)stage_float(S, "grad_clip"), .seed = (uint64_t)stage_int(S, "seed"), .stream = 0x747261696eull,
-                   .checkpoint = ckpt, .config = cfg, .stage = "train", .progress = S->progress, .resume = resumed};
+                   .checkpoint = ckpt, .config = cfg, .stage = "train", .progress = S->progress, .resume = resumed,
+                   .checkpoint_at_end = stage_int(S, "samples") > 0};
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     if (!rc) rc = write_outputs(S, part, &L, cfg, err);
     int ns = (int)stage_int(S, "samples");

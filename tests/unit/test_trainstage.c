@@ -185,6 +185,29 @@ static void test_resume(void) {
     CHECK("... and so does the loss history", same_file(a, b), "differ");
 }
 
+/* killed while sampling (after training): the resume does not train again and ends with the same bytes */
+static void test_sampling_resume(void) {
+    const char *args = TINY " --param diffusion_steps=50 --param steps=20 --param batch_size=4 --param samples=1 --param checkpoint_every=100";
+    int rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/s1 %s --progress none >/dev/null 2>&1", BIN, D, D, args);
+    int k = sh("TS_KILL_AT=train.sample:10 %s/trishift-train --in planes=%s/syn --out model=%s/s2 %s --progress none >/dev/null 2>&1", BIN, D, D, args);
+    int r2 = sh("%s/trishift-train --in planes=%s/syn --out model=%s/s2 %s --resume --progress none >%s/s2.log 2>&1", BIN, D, D, args, D);
+    char a[300], b[300], l[300];
+    snprintf(l, sizeof l, "%s/s2.log", D);
+    char *log = NULL;
+    size_t n = 0;
+    ts_err e = {0};
+    fs_read_all(l, 1 << 20, &log, &n, &e);
+    snprintf(a, sizeof a, "%s/s1/samples.h5", D);
+    snprintf(b, sizeof b, "%s/s2/samples.h5", D);
+    int same = same_file(a, b);
+    snprintf(a, sizeof a, "%s/s1/model.h5", D);
+    snprintf(b, sizeof b, "%s/s2/model.h5", D);
+    CHECK("SIGKILL while sampling, resumed: no step trained again, model.h5 and samples.h5 equal the uninterrupted run's",
+          rc == 0 && k == 137 && r2 == 0 && same && same_file(a, b) && log && strstr(log, "resuming at step 20 of 20"), "rc %d kill %d resume %d: %s",
+          rc, k, r2, log ? log : "");
+    free(log);
+}
+
 static void test_bad(void) {
     char log[300], *txt = NULL;
     size_t n = 0;
@@ -215,6 +238,7 @@ int main(void) {
     test_loss_falls();
     test_memorise("crossplane", 2000);
     test_resume();
+    test_sampling_resume();
     test_bad();
     char cmd[128];
     snprintf(cmd, sizeof cmd, "rm -rf %s", D);

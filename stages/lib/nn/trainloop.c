@@ -91,7 +91,7 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
             snprintf(extra, sizeof extra, "loss=%.5f steps_per_s=%.2f", loss, (double)(step - L->first_step) / (ts_now() - t0));
             progress_update(&pr, (long)step, extra);
         }
-        if (step % L->checkpoint_every == 0 && step < L->steps) rc = save(L, step, &r, state, err);
+        if ((step % L->checkpoint_every == 0 && step < L->steps) || (step == L->steps && L->checkpoint_at_end)) rc = save(L, step, &r, state, err);
         ts_kill_point(kill_name); /* the resume tests: killed right after a step (and its checkpoint, if due) */
     }
     L->seconds = ts_now() - t0;

@@ -35,6 +35,7 @@ typedef struct {
     const char *stage;      /* "train": progress lines and the kill point "<stage>.step" */
     prog_mode progress;
     int resume;             /* load the checkpoint if it exists */
+    int checkpoint_at_end;  /* also after the last step: long work follows (train's samples), and an interrupt there keeps the training */
     /* out */
     float *history;         /* [steps], malloc'd by the loop */
     long first_step;        /* where this process started (0, or the resumed step) */
