@@ -2,6 +2,7 @@
 
 #include <errno.h>
 #include <dirent.h>
+#include <pthread.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -12,9 +13,24 @@
 
 static volatile sig_atomic_t g_interrupted = 0;
 
+/* SIGINT/SIGTERM are blocked in every thread and taken by this one with
+ * sigwait: a signal handler that interrupted a worker of oneDNN, OpenMP or
+ * TBB mid-step (EINTR in a wait, a handler on a thread inside the allocator)
+ * corrupted fit's heap in about half of the interrupts. Threads that a
+ * library started before main (OpenBLAS's pool) keep their mask; for them a
+ * handler that only sets the flag stays installed. */
 static void on_signal(int sig) {
     (void)sig;
     g_interrupted = 1;
+}
+
+static void *signal_waiter(void *arg) {
+    const sigset_t *set = arg;
+    for (;;) {
+        int sig = 0;
+        if (sigwait(set, &sig) == 0) g_interrupted = 1;
+    }
+    return NULL;
 }
 
 int stage_interrupted(void) { return g_interrupted != 0; }
@@ -235,9 +251,18 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = on_signal;
+    sa.sa_flags = SA_RESTART;
     sigemptyset(&sa.sa_mask);
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGTERM, &sa, NULL);
+    static sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGINT);
+    sigaddset(&set, SIGTERM);
+    /* before any worker thread exists, so every later thread inherits the mask */
+    pthread_sigmask(SIG_BLOCK, &set, NULL);
+    pthread_t waiter;
+    if (pthread_create(&waiter, NULL, signal_waiter, &set) == 0) pthread_detach(waiter);
     /* a dead runner's pipe must not kill a stage before it checkpoints: a
      * progress write then fails with EPIPE and the stage goes on */
     signal(SIGPIPE, SIG_IGN);
