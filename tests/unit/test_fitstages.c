@@ -268,6 +268,55 @@ static void test_normalize(void) {
     double m1 = 0;
     for (size_t i = 0; ok && i < n; i++) m1 = fmax(m1, fabs(y[i]));
     CHECK("with smoothing every value lies in [-threshold, threshold]", ok && m1 <= 1.0, "max %.4f (unsmoothed max %.4f)", m1, ymax);
+    /* the replaced values themselves, computed here from the unsmoothed scaling (n0):
+     * the median of the 3x3 neighbourhood (centre included, clipped at the border;
+     * an even count takes the mean of the middle two), or the mean of the eight
+     * neighbours weighted exp(-(di^2 + dj^2) / 2); clamped to +-1; others unchanged */
+    rc = sh("%s/trishift-normalize --in triplanes=%s/fc --out planes=%s/n4 --param split=all --param smooth=gaussian --progress none >/dev/null 2>&1",
+            BIN, D, D);
+    float *y0 = NULL, *yg = NULL;
+    size_t n0c = 0, ngc = 0;
+    snprintf(p, sizeof p, "%s/n0/planes.h5", D);
+    int ok0 = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &y0, &n0c, NULL, NULL, &e);
+    h5_close(&f);
+    snprintf(p, sizeof p, "%s/n4/planes.h5", D);
+    ok0 = ok0 && rc == 0 && !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &yg, &ngc, NULL, NULL, &e);
+    h5_close(&f);
+    double wmed = 0, wgau = 0;
+    long replaced = 0;
+    for (size_t pl = 0; ok && ok0 && n0c == n && ngc == n && pl < n / RR; pl++) {
+        const float *a = y0 + pl * RR;
+        for (int i = 0; i < 32; i++)
+            for (int j = 0; j < 32; j++) {
+                double want_m = a[i * 32 + j], want_g = want_m;
+                if (fabs(a[i * 32 + j]) > 1.0) {
+                    double v[9], ws = 0, sg = 0;
+                    int k = 0;
+                    for (int di = -1; di <= 1; di++)
+                        for (int dj = -1; dj <= 1; dj++) {
+                            int u = i + di, w = j + dj;
+                            if (u < 0 || w < 0 || u >= 32 || w >= 32) continue;
+                            v[k++] = a[u * 32 + w];
+                            if (di || dj) ws += exp(-0.5 * (di * di + dj * dj)), sg += exp(-0.5 * (di * di + dj * dj)) * a[u * 32 + w];
+                        }
+                    for (int x = 1; x < k; x++)
+                        for (int z = x; z > 0 && v[z - 1] > v[z]; z--) { double t = v[z]; v[z] = v[z - 1]; v[z - 1] = t; }
+                    want_m = k % 2 ? v[k / 2] : 0.5 * (v[k / 2 - 1] + v[k / 2]);
+                    want_g = sg / ws;
+                    want_m = want_m > 1 ? 1 : want_m < -1 ? -1 : want_m;
+                    want_g = want_g > 1 ? 1 : want_g < -1 ? -1 : want_g;
+                    replaced++;
+                }
+                wmed = th_fmax(wmed, fabs(y[pl * RR + i * 32 + j] - want_m));
+                wgau = th_fmax(wgau, fabs(yg[pl * RR + i * 32 + j] - want_g));
+            }
+    }
+    printf("  smoothing: %ld values replaced; median off by %.3g, gaussian by %.3g at most\n", replaced, wmed, wgau);
+    CHECK("median smoothing replaces exactly the extreme values by their clamped 3x3 median (computed here)", ok0 && replaced > 0 && wmed < 1e-6,
+          "%ld replaced, error %.3g", replaced, wmed);
+    CHECK("gaussian smoothing: the clamped weighted mean of the eight neighbours (computed here)", ok0 && replaced > 0 && wgau < 1e-6, "error %.3g",
+          wgau);
+    free(y0), free(yg);
     snprintf(p, sizeof p, "%s/n2/planes.h5", D);
     ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "stats/lo", &lo2, &nc, NULL, NULL, &e);
     h5_close(&f);
