@@ -19,7 +19,7 @@ LIBS := -lyaml -lm
 
 # Debian packages the build, the tests and the later stages need.
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libdnnl-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
-            libpng-dev sqlite3
+            libpng-dev sqlite3 procps
 
 STAGES := synth import watertight sample fit normalize train classify translate extract
 CXX ?= g++

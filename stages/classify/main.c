@@ -212,28 +212,23 @@ static int run(stage_ctx *S, ts_err *err) {
     dd_schedule dd = {0};
     rc = trainloop_output_begin(out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
-    int B = (int)stage_int(S, "batch_size");
+    trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x636c617373ull, .checkpoint = ckpt, .config = cfg, .stage = "classify",
+                   .resume = resumed};
+    trainloop_from_stage(&L, S);
+    L.adam.decoupled = 1, L.adam.weight_decay = (float)stage_float(S, "weight_decay"); /* AdamW */
+    int B = L.batch;
     size_t per = 3 * (size_t)ps.C * ps.R * ps.R;
     cls_ctx c = {.ps = &ps, .data = data, .label = label, .u = &u, .dd = &dd, .t_max = t_max, .classes = mc.ndomains,
                  .planes_per = mc.cross ? 3 : 1, .per = per};
     c.xt = malloc((size_t)B * per * sizeof(float)), c.eps = malloc((size_t)B * per * sizeof(float));
     c.dl = malloc((size_t)B * mc.ndomains * sizeof(float)), c.tt = malloc((size_t)B * sizeof(float)), c.lab = malloc((size_t)B * sizeof(int));
     if (!rc && (!c.xt || !c.eps || !c.dl || !c.tt || !c.lab)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-    adam_config ac = adam_defaults((float)stage_float(S, "lr"));
-    ac.decoupled = 1, ac.weight_decay = (float)stage_float(S, "weight_decay");
-    trainloop L = {.arena = &u.arena, .nitems = nd, .batch = B, .steps = stage_int(S, "steps"), .checkpoint_every = stage_int(S, "checkpoint_every"),
-                   .adam = ac, .ema_rate = (float)stage_float(S, "ema_rate"), .grad_clip = (float)stage_float(S, "grad_clip"),
-                   .seed = (uint64_t)stage_int(S, "seed"), .stream = 0x636c617373ull, .checkpoint = ckpt, .config = cfg, .stage = "classify",
-                   .progress = S->progress, .resume = resumed};
     if (!rc) rc = trainloop_run(&L, cls_step, &c, err);
     double acc[NBUCKETS];
     long cnt[NBUCKETS];
     if (!rc) rc = evaluate(&c, eval, ne, (int)stage_int(S, "eval_draws"), (uint64_t)stage_int(S, "seed"), acc, cnt, err);
     if (!rc) rc = write_outputs(part, &L, cfg, acc, cnt, ne, t_max, err);
-    if (!rc) {
-        remove(ckpt);
-        rc = stage_out_dir_commit(out, part, err);
-    }
+    if (!rc) rc = trainloop_output_commit(out, part, ckpt, err);
     if (!rc) {
         const char *names[NBUCKETS] = {"accuracy_t_lt_100", "accuracy_t_100_250", "accuracy_t_250_500", "accuracy_t_500_750", "accuracy_t_ge_750"};
         printf("classify: %d domains, %zu training shapes, %ld steps, loss %.4f -> %.4f; held-out accuracy (%s, %zu shapes):", mc.ndomains, nd,

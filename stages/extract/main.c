@@ -33,7 +33,6 @@ typedef struct {
     const float *planes;
     const float *pts;
     float *out;
-    size_t n;
 } field_ctx;
 
 static void field_range(void *vc, size_t b, size_t e, int thread) {
@@ -46,7 +45,7 @@ static void field_range(void *vc, size_t b, size_t e, int thread) {
 static int field(void *vc, const float *pts, size_t n, float *out, ts_err *err) {
     (void)err;
     field_ctx *c = vc;
-    c->pts = pts, c->out = out, c->n = n;
+    c->pts = pts, c->out = out;
     ts_parallel_for(n, c->threads, field_range, c);
     float edge = (float)c->bound * (1 - 1e-6f);
     for (size_t i = 0; i < n; i++)

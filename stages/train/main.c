@@ -179,7 +179,7 @@ static int select_data(const stage_ctx *S, const planeset *ps, const char *in_pa
     return TS_OK;
 }
 
-static int write_outputs(const stage_ctx *S, const char *part, const trainloop *L, const char *cfg, ts_err *err) {
+static int write_outputs(const char *part, const trainloop *L, const char *cfg, ts_err *err) {
     char p[PATH_MAX + 32];
     snprintf(p, sizeof p, "%s/model.h5", part);
     int rc = arena_save(L->arena, p, 1, cfg, err);
@@ -188,7 +188,6 @@ static int write_outputs(const stage_ctx *S, const char *part, const trainloop *
         snprintf(p, sizeof p, "%s/loss.png", part);
         rc = plot_curve_png(p, L->history, (size_t)L->steps, 640, 360, err);
     }
-    (void)S;
     return rc;
 }
 
@@ -229,29 +228,24 @@ static int run(stage_ctx *S, ts_err *err) {
     dd_schedule dd = {0};
     rc = trainloop_output_begin(out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
-    int B = (int)stage_int(S, "batch_size");
+    trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x747261696eull, .checkpoint = ckpt, .config = cfg, .stage = "train",
+                   .resume = resumed, .checkpoint_at_end = stage_int(S, "samples") > 0};
+    trainloop_from_stage(&L, S);
+    int B = L.batch;
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;
     train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1};
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
     c.tt = malloc((size_t)B * sizeof(float));
     if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-    trainloop L = {.arena = &u.arena, .nitems = nd, .batch = B, .steps = stage_int(S, "steps"), .checkpoint_every = stage_int(S, "checkpoint_every"),
-                   .adam = adam_defaults((float)stage_float(S, "lr")), .ema_rate = (float)stage_float(S, "ema_rate"),
-                   .grad_clip = (float)stage_float(S, "grad_clip"), .seed = (uint64_t)stage_int(S, "seed"), .stream = 0x747261696eull,
-                   .checkpoint = ckpt, .config = cfg, .stage = "train", .progress = S->progress, .resume = resumed,
-                   .checkpoint_at_end = stage_int(S, "samples") > 0};
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
-    if (!rc) rc = write_outputs(S, part, &L, cfg, err);
+    if (!rc) rc = write_outputs(part, &L, cfg, err);
     int ns = (int)stage_int(S, "samples");
     if (!rc && ns > 0) {
         char p[PATH_MAX + 32];
         snprintf(p, sizeof p, "%s/samples.h5", part);
         rc = write_samples(p, in_path, &c, domain, ns, B, (uint64_t)stage_int(S, "seed"), S->progress, err);
     }
-    if (!rc) {
-        remove(ckpt);
-        rc = stage_out_dir_commit(out, part, err);
-    }
+    if (!rc) rc = trainloop_output_commit(out, part, ckpt, err);
     if (!rc) {
         size_t np = 0;
         for (size_t i = 0; i < u.arena.np; i++) np += u.arena.p[i].n;

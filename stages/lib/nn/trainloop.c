@@ -100,6 +100,22 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
     return rc;
 }
 
+void trainloop_from_stage(trainloop *L, const stage_ctx *S) {
+    L->batch = (int)stage_int(S, "batch_size");
+    L->steps = stage_int(S, "steps");
+    L->checkpoint_every = stage_int(S, "checkpoint_every");
+    L->adam = adam_defaults((float)stage_float(S, "lr"));
+    L->ema_rate = (float)stage_float(S, "ema_rate");
+    L->grad_clip = (float)stage_float(S, "grad_clip");
+    L->seed = (uint64_t)stage_int(S, "seed");
+    L->progress = S->progress;
+}
+
+int trainloop_output_commit(const char *out, const char *part, const char *ckpt, ts_err *err) {
+    remove(ckpt);
+    return stage_out_dir_commit(out, part, err);
+}
+
 int trainloop_output_begin(const char *out, int resume, char *part, size_t cap, char *ckpt, size_t ckpt_cap, int *resumed, ts_err *err) {
     int rc = stage_out_dir_begin(out, resume, part, cap, resumed, err);
     if (!rc && snprintf(ckpt, ckpt_cap, "%s/.checkpoint.h5", part) >= (int)ckpt_cap) rc = ts_fail(err, TS_EINPUT, "%s: path too long", part);

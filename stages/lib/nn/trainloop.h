@@ -14,6 +14,7 @@
 #include "core/err.h"
 #include "core/progress.h"
 #include "core/rng.h"
+#include "core/stage.h"
 #include "nn/arena.h"
 #include "nn/optim.h"
 
@@ -42,11 +43,18 @@ typedef struct {
     double seconds;         /* time in this process's steps */
 } trainloop;
 
+/* The settings every training stage reads alike from its params:
+ * batch_size, steps, checkpoint_every, lr (Adam), ema_rate, grad_clip, seed.
+ * The caller adds the arena, items, RNG stream, paths, config and stage. */
+void trainloop_from_stage(trainloop *L, const stage_ctx *S);
+
 /* The partial output folder of a training stage (core/stage.h) and its
  * checkpoint's path, <partial>/.checkpoint.h5; *resumed as stage_out_dir_begin. */
 int trainloop_output_begin(const char *out, int resume, char *part, size_t cap, char *ckpt, size_t ckpt_cap, int *resumed, ts_err *err);
 /* <dir>/loss.tsv (every step's loss, atomically) and <dir>/loss.png is the caller's */
 int trainloop_write_losses(const trainloop *L, const char *dir, ts_err *err);
+/* Drops the checkpoint and publishes the partial output folder. */
+int trainloop_output_commit(const char *out, const char *part, const char *ckpt, ts_err *err);
 
 /* Runs to `steps`; TS_EINTR after an interrupt (checkpoint saved). Frees nothing of the caller's. */
 int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err);
