@@ -34,7 +34,7 @@ steps:
   # one decoder for both chair domains: stage A draws its subset from both
   triplanes_chairs:
     stage: fit
-    in: {samples: samples_armchairs.samples, samples2: samples_armless.samples}
+    in: {samples: [samples_armchairs.samples, samples_armless.samples]}
     params: {subset: 12, steps_a: 1500, steps_b: 600, tv: 1, seed: "${seed}"}
   planes_chairs:
     stage: normalize

@@ -168,6 +168,9 @@ int registry_kind_check(const registry *r, const char *kind, const char *path, t
 /* ---------------------------------------------------------------- substitution */
 
 static const char *var_get(const pipeline *p, const char *name) {
+    if (!strncmp(name, "matrix.", 7) && p->scope)
+        for (size_t i = 0; i < p->scope->nm; i++)
+            if (!strcmp(p->scope->mkeys[i], name + 7)) return p->scope->mvals[i];
     for (size_t i = 0; i < p->nvars; i++)
         if (!strcmp(p->var_names[i], name)) return p->var_values[i];
     return NULL;
@@ -192,6 +195,11 @@ static int subst(const pipeline *p, const ytnode *at, const char *in, char *out,
                 if (!val) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": environment variable %s is not set (used as ${%s})", YT_POS(at), name + 4, name);
             } else {
                 val = var_get(p, name);
+                if (!val && !strncmp(name, "matrix.", 7)) {
+                    char list[512] = "no matrix";
+                    if (p->scope && p->scope->nm) schema_names(list, sizeof list, (const char *const *)p->scope->mkeys, p->scope->nm);
+                    return ts_fail(err, TS_EINPUT, YT_POS_FMT ": undefined variable ${%s} (the step's matrix keys: %s)", YT_POS(at), name, list);
+                }
                 if (!val) {
                     char list[512];
                     schema_names(list, sizeof list, (const char *const *)p->var_names, p->nvars);
@@ -301,11 +309,113 @@ static int kind_accepts(const char *want, const char *have) {
     return 0;
 }
 
+static int no_step_error(const pipeline *p, const step_def *st, const char *input, const ytnode *v, const char *ref, ts_err *err) {
+    const char *names[256];
+    size_t n = 0;
+    for (size_t j = 0; j < p->nsteps && n < 256; j++) names[n++] = p->steps[j].name;
+    char list[2048];
+    schema_names(list, sizeof list, names, n);
+    return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: no step named '%s' (steps: %s)", YT_POS(v), st->name, input, ref, list);
+}
+
+static input_ref *add_ref(step_def *st, size_t *cap, const char *name, const char *ref, int index, ts_err *err) {
+    if (st->nin == *cap) {
+        size_t nc = *cap ? 2 * *cap : 8;
+        input_ref *g = realloc(st->inputs, nc * sizeof *g);
+        if (!g) return ts_fail(err, TS_EINTERNAL, "out of memory"), NULL;
+        st->inputs = g;
+        *cap = nc;
+    }
+    input_ref *r = &st->inputs[st->nin++];
+    memset(r, 0, sizeof *r);
+    r->name = ts_strdup(name);
+    r->ref = ts_strdup(ref);
+    r->step = r->source = -1;
+    r->index = index;
+    char slot[300];
+    if (index >= 0) snprintf(slot, sizeof slot, "%s[%d]", name, index);
+    else snprintf(slot, sizeof slot, "%s", name);
+    r->slot = ts_strdup(slot);
+    return r;
+}
+
+/* One "STEP.OUTPUT" or "sources.NAME" into st's inputs; "STEP@*.OUTPUT" (in a
+ * list) stands for that output of every instance of the matrix step STEP. */
+static int resolve_ref(pipeline *p, step_def *st, size_t *cap, const port_spec *port, const ytnode *v, int *index, ts_err *err) {
+    const char *input = port->name;
+    if (v->kind != YT_SCALAR)
+        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: list items must be STEP.OUTPUT references", YT_POS(v), st->name, input);
+    char ref[512];
+    if (subst(p, v, v->str, ref, sizeof ref, err)) return TS_EINPUT;
+    /* output and source names hold no '.', step names may (a matrix value like 0.5) */
+    char *dot = strrchr(ref, '.');
+    if (!dot || dot == ref || !dot[1])
+        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: '%s' is not STEP.OUTPUT or sources.NAME", YT_POS(v), st->name, input, ref);
+    *dot = 0;
+    const char *what = dot + 1;
+    size_t L = strlen(ref);
+    int all = L > 2 && !strcmp(ref + L - 2, "@*");
+    if (all && *index < 0)
+        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s takes one %s; '%s.%s' names every instance of a matrix (use a list input)",
+                       YT_POS(v), st->name, input, port->kind, ref, what);
+    size_t ups[4096], nup = 0;
+    int source = -1;
+    if (!strcmp(ref, "sources")) {
+        for (size_t j = 0; j < p->nsources; j++)
+            if (!strcmp(p->sources[j].name, what)) source = (int)j;
+        if (source < 0) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: no source named '%s'", YT_POS(v), st->name, input, what);
+    } else if (all) {
+        ref[L - 2] = 0;
+        nup = pipeline_match(p, ref, ups, 4096);
+        int is_matrix = nup > 0 && p->steps[ups[0]].base;
+        ref[L - 2] = '@';
+        if (!is_matrix) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: '%s' is not a matrix step", YT_POS(v), st->name, input, ref);
+        if (nup > 4096) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: more than 4096 instances", YT_POS(v), st->name, input);
+    } else {
+        int up = pipeline_step(p, ref);
+        if (up < 0) return no_step_error(p, st, input, v, ref, err);
+        ups[nup++] = (size_t)up;
+    }
+    for (size_t u = 0; u < (source >= 0 ? 1 : nup); u++) {
+        char full[700];
+        const char *kind;
+        if (source >= 0) {
+            snprintf(full, sizeof full, "sources.%s", what);
+            kind = p->sources[source].kind;
+        } else {
+            const step_def *us = &p->steps[ups[u]];
+            const port_spec *out = schema_output(us->schema, what);
+            if (!out) {
+                const char *names[64];
+                size_t n = 0;
+                for (size_t j = 0; j < us->schema->nout && n < 64; j++) names[n++] = us->schema->outputs[j].name;
+                char list[512];
+                schema_names(list, sizeof list, names, n);
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: step %s (%s) has no output '%s' (outputs: %s)", YT_POS(v),
+                               st->name, input, us->name, us->stage, what, list);
+            }
+            snprintf(full, sizeof full, "%s.%s", us->name, what);
+            kind = out->kind;
+        }
+        if (!kind_accepts(port->kind, kind))
+            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s expects a %s, but %s is a %s", YT_POS(v), st->name, input, port->kind,
+                           full, kind);
+        input_ref *r = add_ref(st, cap, input, full, *index, err);
+        if (!r) return TS_EINTERNAL;
+        if (*index >= 0) (*index)++;
+        r->source = source;
+        if (source < 0) {
+            r->step = (int)ups[u];
+            r->output = ts_strdup(what);
+        }
+    }
+    return TS_OK;
+}
+
 static int resolve_inputs(pipeline *p, size_t si, const ytnode *in, ts_err *err) {
     step_def *st = &p->steps[si];
     const stage_schema *sc = st->schema;
-    st->inputs = ts_calloc(sc->nin + 1, sizeof *st->inputs, err);
-    if (!st->inputs) return TS_EINTERNAL;
+    size_t cap = 0;
     for (size_t i = 0; in && i < in->n; i++) {
         const ytnode *k = in->keys[i], *v = in->items[i];
         const port_spec *port = schema_input(sc, k->str);
@@ -317,53 +427,18 @@ static int resolve_inputs(pipeline *p, size_t si, const ytnode *in, ts_err *err)
             schema_names(list, sizeof list, names, n);
             return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: stage %s has no input '%s' (inputs: %s)", YT_POS(k), st->name, st->stage, k->str, list);
         }
-        char ref[512];
-        if (subst(p, v, v->str, ref, sizeof ref, err)) return TS_EINPUT;
-        char *dot = strchr(ref, '.');
-        if (!dot || dot == ref || !dot[1] || strchr(dot + 1, '.'))
-            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: '%s' is not STEP.OUTPUT or sources.NAME", YT_POS(v), st->name, k->str, ref);
-        *dot = 0;
-        input_ref *r = &st->inputs[st->nin++];
-        r->name = ts_strdup(k->str);
-        r->step = r->source = -1;
-        *dot = '.';
-        r->ref = ts_strdup(ref);
-        *dot = 0;
-        const char *have_kind = NULL;
-        if (!strcmp(ref, "sources")) {
-            for (size_t j = 0; j < p->nsources; j++)
-                if (!strcmp(p->sources[j].name, dot + 1)) r->source = (int)j;
-            if (r->source < 0)
-                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: no source named '%s'", YT_POS(v), st->name, k->str, dot + 1);
-            have_kind = p->sources[r->source].kind;
+        int index = port->list ? 0 : -1, rc;
+        if (v->kind == YT_SEQ) {
+            if (!port->list)
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s takes one %s, not a list", YT_POS(v), st->name, k->str, port->kind);
+            if (v->n == 0) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: empty list", YT_POS(v), st->name, k->str);
+            for (size_t j = 0; j < v->n; j++)
+                if ((rc = resolve_ref(p, st, &cap, port, v->items[j], &index, err))) return rc;
+        } else if (v->kind == YT_SCALAR) {
+            if ((rc = resolve_ref(p, st, &cap, port, v, &index, err))) return rc;
         } else {
-            int up = pipeline_step(p, ref);
-            if (up < 0) {
-                const char *names[256];
-                size_t n = 0;
-                for (size_t j = 0; j < p->nsteps && n < 256; j++) names[n++] = p->steps[j].name;
-                char list[1024];
-                schema_names(list, sizeof list, names, n);
-                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: no step named '%s' (steps: %s)", YT_POS(v), st->name, k->str, ref, list);
-            }
-            const port_spec *out = schema_output(p->steps[up].schema, dot + 1);
-            if (!out) {
-                const stage_schema *us = p->steps[up].schema;
-                const char *names[64];
-                size_t n = 0;
-                for (size_t j = 0; j < us->nout && n < 64; j++) names[n++] = us->outputs[j].name;
-                char list[512];
-                schema_names(list, sizeof list, names, n);
-                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s: step %s (%s) has no output '%s' (outputs: %s)", YT_POS(v),
-                               st->name, k->str, ref, p->steps[up].stage, dot + 1, list);
-            }
-            r->step = up;
-            r->output = ts_strdup(dot + 1);
-            have_kind = out->kind;
+            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s must be STEP.OUTPUT or a list of them", YT_POS(v), st->name, k->str);
         }
-        if (!kind_accepts(port->kind, have_kind))
-            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: input %s expects a %s, but %s.%s is a %s", YT_POS(v), st->name, k->str,
-                           port->kind, ref, dot + 1, have_kind);
     }
     for (size_t j = 0; j < sc->nin; j++) {
         if (sc->inputs[j].optional) continue;
@@ -400,7 +475,11 @@ static int topo_visit(pipeline *p, size_t i, int *mark, size_t *stack, size_t de
     return TS_OK;
 }
 
-static int cmp_in(const void *a, const void *b) { return strcmp(((const input_ref *)a)->name, ((const input_ref *)b)->name); }
+static int cmp_in(const void *a, const void *b) {
+    const input_ref *x = a, *y = b;
+    int c = strcmp(x->name, y->name);
+    return c ? c : (x->index > y->index) - (x->index < y->index);
+}
 
 static void compute_key(pipeline *p, step_def *st) {
     sha256_ctx c;
@@ -430,7 +509,7 @@ static void compute_key(pipeline *p, step_def *st) {
         if (r->source >= 0) snprintf(v, sizeof v, "source:%s", p->sources[r->source].digest);
         else snprintf(v, sizeof v, "%s/%s", p->steps[r->step].key, r->output);
         sha256_field(&c, "input");
-        sha256_field(&c, r->name);
+        sha256_field(&c, r->slot);
         sha256_field(&c, v);
     }
     uint8_t d[32];
@@ -462,16 +541,115 @@ static int apply_sets(pipeline *p, char **sets, size_t nsets, int vars_only, ts_
             continue;
         }
         if (vars_only) continue;
+        dot = strrchr(lhs, '.'); /* a matrix instance's name may hold a '.' */
         *dot = 0;
-        int si = pipeline_step(p, lhs);
-        if (si < 0) return ts_fail(err, TS_EINPUT, "--set %s: the pipeline has no step '%s'", sets[i], lhs);
-        step_def *st = &p->steps[si];
-        const param_spec *ps = schema_param(st->schema, dot + 1);
-        char where[300];
-        snprintf(where, sizeof where, "--set %s", sets[i]);
-        if (!ps) return unknown_param(st, dot + 1, where, err);
-        int rc = set_param(st, ps, eq + 1, where, err);
-        if (rc) return rc;
+        size_t idx[4096], n = pipeline_match(p, lhs, idx, 4096);
+        if (n == 0) return ts_fail(err, TS_EINPUT, "--set %s: the pipeline has no step '%s'", sets[i], lhs);
+        for (size_t m = 0; m < n && m < 4096; m++) {
+            step_def *st = &p->steps[idx[m]];
+            const param_spec *ps = schema_param(st->schema, dot + 1);
+            char where[300];
+            snprintf(where, sizeof where, "--set %s", sets[i]);
+            if (!ps) return unknown_param(st, dot + 1, where, err);
+            int rc = set_param(st, ps, eq + 1, where, err);
+            if (rc) return rc;
+        }
+    }
+    return TS_OK;
+}
+
+/* ---------------------------------------------------------------- matrices */
+
+/* How many steps a definition expands to: the product of its matrix lists' lengths, or 1. */
+static int matrix_size(const ytnode *def, const char *name, size_t *n, ts_err *err) {
+    const ytnode *m = yt_get(def, "matrix");
+    *n = 1;
+    if (!m) return TS_OK;
+    if (m->n == 0) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix needs at least one key", YT_POS(m), name);
+    for (size_t k = 0; k < m->n; k++) {
+        const ytnode *l = m->items[k];
+        if (l->kind != YT_SEQ || l->n == 0)
+            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix %s must be a non-empty list of values", YT_POS(l), name, m->keys[k]->str);
+        for (size_t j = 0; j < l->n; j++)
+            if (l->items[j]->kind != YT_SCALAR)
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix %s: items must be values", YT_POS(l->items[j]), name, m->keys[k]->str);
+        if (*n > 4096 / l->n) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix expands to more than 4096 steps", YT_POS(m), name);
+        *n *= l->n;
+    }
+    return TS_OK;
+}
+
+/* A matrix value goes into a step name: letters, digits, '_', '-' and '.'. */
+static int valid_matrix_value(const char *v) {
+    if (!*v || strlen(v) > 64) return 0;
+    for (; *v; v++)
+        if (!((*v >= 'a' && *v <= 'z') || (*v >= 'A' && *v <= 'Z') || (*v >= '0' && *v <= '9') || *v == '_' || *v == '-' || *v == '.'))
+            return 0;
+    return 1;
+}
+
+static int init_step(pipeline *p, registry *reg, step_def *st, const ytnode *key, const ytnode *def, ts_err *err) {
+    const ytnode *sn = yt_get(def, "stage");
+    st->def = def;
+    st->line = key->line;
+    st->col = key->col;
+    st->stage = ts_strdup(sn->str);
+    const stage_entry *se = registry_get(reg, sn->str, err);
+    if (!se) return ts_wrap(err, YT_POS_FMT ": step %s", YT_POS(sn), st->name), TS_EINPUT;
+    st->schema = &se->schema;
+    st->exe = se->exe;
+    st->exe_sha = se->exe_sha;
+    st->params = ts_calloc(se->schema.nparams + 1, sizeof *st->params, err);
+    if (!st->params) return TS_EINTERNAL;
+    for (size_t k = 0; k < se->schema.nparams; k++)
+        if (se->schema.params[k].def) st->params[k] = ts_strdup(se->schema.params[k].def);
+    p->scope = st;
+    int rc = load_params(p, st, yt_get(def, "params"), err);
+    p->scope = NULL;
+    return rc;
+}
+
+/* One step, or one per combination of a matrix's values (first key
+ * outermost), named STEP@v1-v2...; each instance sees ${matrix.KEY}. */
+static int expand_step(pipeline *p, registry *reg, const ytnode *key, const ytnode *def, ts_err *err) {
+    const ytnode *m = yt_get(def, "matrix");
+    size_t count;
+    int rc = matrix_size(def, key->str, &count, err);
+    if (rc) return rc;
+    for (size_t c = 0; c < count; c++) {
+        step_def *st = &p->steps[p->nsteps++];
+        if (!m) {
+            st->name = ts_strdup(key->str);
+            if ((rc = init_step(p, reg, st, key, def, err))) return rc;
+            continue;
+        }
+        st->nm = m->n;
+        st->mkeys = ts_calloc(m->n + 1, sizeof *st->mkeys, err);
+        st->mvals = ts_calloc(m->n + 1, sizeof *st->mvals, err);
+        if (!st->mkeys || !st->mvals) return TS_EINTERNAL;
+        char name[1024];
+        size_t used = (size_t)snprintf(name, sizeof name, "%s@", key->str), rest = c, stride = count;
+        for (size_t k = 0; k < m->n; k++) {
+            const ytnode *l = m->items[k];
+            stride /= l->n;
+            const ytnode *item = l->items[rest / stride];
+            rest %= stride;
+            char val[256];
+            if ((rc = subst(p, item, item->str, val, sizeof val, err))) return rc;
+            if (!valid_matrix_value(val))
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix %s: '%s' cannot be part of a step name (letters, digits, '_', '-', '.')",
+                               YT_POS(item), key->str, m->keys[k]->str, val);
+            st->mkeys[k] = ts_strdup(m->keys[k]->str);
+            st->mvals[k] = ts_strdup(val);
+            used += (size_t)snprintf(name + used, sizeof name - (used < sizeof name ? used : sizeof name), "%s%s", k ? "-" : "", val);
+        }
+        if (used >= sizeof name) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix instance name too long", YT_POS(m), key->str);
+        for (size_t j = 0; j + 1 < p->nsteps; j++)
+            if (!strcmp(p->steps[j].name, name))
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix gives the step name %s twice", YT_POS(m), key->str, name);
+        st->name = ts_strdup(name);
+        st->base = ts_strdup(key->str);
+        if ((rc = init_step(p, reg, st, key, def, err))) return rc;
     }
     return TS_OK;
 }
@@ -516,28 +694,19 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
     if ((rc = load_sources(p, yt_get(root, "sources"), err))) return rc;
 
     const ytnode *steps = yt_get(root, "steps");
-    p->steps = ts_calloc(steps->n + 1, sizeof *p->steps, err);
-    p->order = ts_calloc(steps->n + 1, sizeof *p->order, err);
+    size_t total = 0;
+    for (size_t i = 0; i < steps->n; i++) {
+        size_t k;
+        if ((rc = matrix_size(steps->items[i], steps->keys[i]->str, &k, err))) return rc;
+        total += k;
+    }
+    p->steps = ts_calloc(total + 1, sizeof *p->steps, err);
+    p->order = ts_calloc(total + 1, sizeof *p->order, err);
     if (!p->steps || !p->order) return TS_EINTERNAL;
     for (size_t i = 0; i < steps->n; i++) {
-        step_def *st = &p->steps[p->nsteps++];
-        const ytnode *def = steps->items[i], *sn = yt_get(def, "stage");
-        st->name = ts_strdup(steps->keys[i]->str);
-        st->line = steps->keys[i]->line;
-        st->col = steps->keys[i]->col;
-        if (!strcmp(st->name, "sources"))
+        if (!strcmp(steps->keys[i]->str, "sources"))
             return ts_fail(err, TS_EINPUT, YT_POS_FMT ": 'sources' is reserved and cannot name a step", YT_POS(steps->keys[i]));
-        st->stage = ts_strdup(sn->str);
-        const stage_entry *se = registry_get(reg, sn->str, err);
-        if (!se) return ts_wrap(err, YT_POS_FMT ": step %s", YT_POS(sn), st->name), TS_EINPUT;
-        st->schema = &se->schema;
-        st->exe = se->exe;
-        st->exe_sha = se->exe_sha;
-        st->params = ts_calloc(se->schema.nparams + 1, sizeof *st->params, err);
-        if (!st->params) return TS_EINTERNAL;
-        for (size_t k = 0; k < se->schema.nparams; k++)
-            if (se->schema.params[k].def) st->params[k] = ts_strdup(se->schema.params[k].def);
-        if ((rc = load_params(p, st, yt_get(def, "params"), err))) return rc;
+        if ((rc = expand_step(p, reg, steps->keys[i], steps->items[i], err))) return rc;
     }
     if ((rc = apply_sets(p, sets, nsets, 0, err))) return rc;
     for (size_t i = 0; i < p->nsteps; i++) {
@@ -545,7 +714,10 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
         for (size_t k = 0; k < st->schema->nparams; k++)
             if (!st->params[k])
                 return ts_fail(err, TS_EINPUT, "%s:%d:%d: step %s: param %s is required", file, st->line, st->col, st->name, st->schema->params[k].name);
-        if ((rc = resolve_inputs(p, i, yt_get(steps->items[i], "in"), err))) return rc;
+        p->scope = st;
+        rc = resolve_inputs(p, i, yt_get(st->def, "in"), err);
+        p->scope = NULL;
+        if (rc) return rc;
     }
     int *mark = ts_calloc(p->nsteps + 1, sizeof *mark, err);
     size_t *stack = ts_calloc(p->nsteps + 2, sizeof *stack, err);
@@ -570,8 +742,17 @@ void pipeline_free(pipeline *p) {
         if (st->params && st->schema)
             for (size_t k = 0; k < st->schema->nparams; k++) free(st->params[k]);
         free(st->params);
-        for (size_t k = 0; k < st->nin; k++) { free(st->inputs[k].name); free(st->inputs[k].ref); free(st->inputs[k].output); }
+        for (size_t k = 0; k < st->nin; k++) {
+            free(st->inputs[k].name);
+            free(st->inputs[k].ref);
+            free(st->inputs[k].output);
+            free(st->inputs[k].slot);
+        }
         free(st->inputs);
+        for (size_t k = 0; k < st->nm; k++) { if (st->mkeys) free(st->mkeys[k]); if (st->mvals) free(st->mvals[k]); }
+        free(st->mkeys);
+        free(st->mvals);
+        free(st->base);
         free(st->name);
         free(st->stage);
     }
@@ -588,12 +769,37 @@ int pipeline_step(const pipeline *p, const char *name) {
     return -1;
 }
 
+size_t pipeline_match(const pipeline *p, const char *name, size_t *idx, size_t cap) {
+    int one = pipeline_step(p, name);
+    if (one >= 0) {
+        if (cap) idx[0] = (size_t)one;
+        return 1;
+    }
+    size_t n = 0;
+    for (size_t i = 0; i < p->nsteps; i++)
+        if (p->steps[i].base && !strcmp(p->steps[i].base, name)) {
+            if (n < cap) idx[n] = i;
+            n++;
+        }
+    return n;
+}
+
 void pipeline_print(const pipeline *p, const registry *reg) {
     (void)reg;
     printf("pipeline %s (%s, sha256 %.12s)\n", p->name, p->file, p->sha256);
     for (size_t i = 0; i < p->nsources; i++)
         printf("  source %-14s %s (%s, %s %.12s)\n", p->sources[i].name, p->sources[i].path, p->sources[i].kind,
                p->sources[i].by_stat ? "stat" : "content", p->sources[i].digest);
+    for (size_t i = 0; i < p->nsteps; i++) {
+        const step_def *st = &p->steps[i];
+        if (!st->base || (i && p->steps[i - 1].base && !strcmp(p->steps[i - 1].base, st->base))) continue;
+        size_t n = pipeline_match(p, st->base, NULL, 0);
+        printf("  matrix %s over", st->base);
+        for (size_t k = 0; k < st->nm; k++) printf(" %s%s", k ? "x " : "", st->mkeys[k]);
+        printf(": %zu steps", n);
+        for (size_t j = i; j < i + n; j++) printf("%s %s", j > i ? "," : "", p->steps[j].name);
+        printf("\n");
+    }
     for (size_t o = 0; o < p->nsteps; o++) {
         const step_def *st = &p->steps[p->order[o]];
         printf("  step %-16s stage %-12s key %s\n", st->name, st->stage, st->key);

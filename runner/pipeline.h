@@ -23,6 +23,8 @@ typedef struct {
     int step;            /* producing step index, or -1 for a source */
     char *output;        /* producing output name */
     int source;          /* source index, or -1 */
+    int index;           /* position in a list input, or -1 for a single one */
+    char *slot;          /* the name the key and provenance use: "samples[1]" in a list, else name */
 } input_ref;
 
 typedef struct {
@@ -34,6 +36,10 @@ typedef struct {
     size_t nin;
     char key[65];
     int line, col;
+    const ytnode *def;   /* the step's definition (shared by a matrix's instances) */
+    char *base;          /* a matrix instance's step name before '@'; NULL otherwise */
+    char **mkeys, **mvals; /* the instance's matrix values, ${matrix.KEY} */
+    size_t nm;
 } step_def;
 
 typedef struct {
@@ -71,12 +77,16 @@ typedef struct {
     step_def *steps;
     size_t nsteps;
     size_t *order;       /* topological order of step indices */
+    const step_def *scope; /* while loading: the step whose ${matrix.KEY} substitution sees */
 } pipeline;
 
 /* sets: "step.param=value" overrides (or "var=value"). */
 int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, size_t nsets, ts_err *err);
 void pipeline_free(pipeline *p);
 int pipeline_step(const pipeline *p, const char *name);  /* index or -1 */
+/* The step named so, or every instance of the matrix step so named; writes
+ * up to cap indices and returns how many there are. */
+size_t pipeline_match(const pipeline *p, const char *name, size_t *idx, size_t cap);
 /* The canonical text the key is the sha256 of, for display and diffs. */
 void pipeline_print(const pipeline *p, const registry *reg);
 

@@ -166,7 +166,7 @@ static int step_rows(prov *p, long long *id, long long run, const pipeline *pl, 
         }
         sqlite3_reset(q);
         sqlite3_bind_int64(q, 1, *id);
-        sqlite3_bind_text(q, 2, r->name, -1, SQLITE_TRANSIENT);
+        sqlite3_bind_text(q, 2, r->slot, -1, SQLITE_TRANSIENT);
         sqlite3_bind_text(q, 3, r->ref, -1, SQLITE_TRANSIENT);
         sqlite3_bind_text(q, 4, key, -1, SQLITE_TRANSIENT);
         sqlite3_bind_text(q, 5, path, -1, SQLITE_TRANSIENT);

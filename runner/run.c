@@ -40,8 +40,10 @@ typedef struct {
 static volatile sig_atomic_t g_stop = 0;
 static void on_stop(int sig) { (void)sig; g_stop = 1; }
 
-static int is_forced(const run_opts *o, const char *name) {
-    for (size_t i = 0; i < o->nforce; i++) if (!strcmp(o->force[i], name)) return 1;
+/* --force NAME names a step or every instance of a matrix step. */
+static int is_forced(const run_opts *o, const step_def *st) {
+    for (size_t i = 0; i < o->nforce; i++)
+        if (!strcmp(o->force[i], st->name) || (st->base && !strcmp(o->force[i], st->base))) return 1;
     return 0;
 }
 
@@ -105,7 +107,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
     char dir[PATH_MAX], work[PATH_MAX], why[512];
     store_path(S->st, st->key, dir, sizeof dir);
     store_work(S->st, st->key, work, sizeof work);
-    int forced = is_forced(S->o, st->name);
+    int forced = is_forced(S->o, st);
     int exists = fs_is_dir(dir);
     if (!forced && exists && store_verify(dir, why, sizeof why) == TS_OK) {
         r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "cached", S->st->root, err);
@@ -308,11 +310,14 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
     int *need = ts_calloc(pl->nsteps + 1, sizeof *need, err);
     if (!S.sr || !need) { free(S.sr); free(need); return TS_EINTERNAL; }
     for (size_t i = 0; i < o->nforce; i++)
-        if (pipeline_step(pl, o->force[i]) < 0) { free(S.sr); free(need); return ts_fail(err, TS_EINPUT, "--force %s: no such step", o->force[i]); }
+        if (!pipeline_match(pl, o->force[i], NULL, 0)) { free(S.sr); free(need); return ts_fail(err, TS_EINPUT, "--force %s: no such step", o->force[i]); }
     if (o->only) {
-        int k = pipeline_step(pl, o->only);
-        if (k < 0) { free(S.sr); free(need); return ts_fail(err, TS_EINPUT, "--only %s: no such step", o->only); }
-        mark_needed(pl, (size_t)k, need);
+        size_t n = pipeline_match(pl, o->only, NULL, 0), *idx = ts_calloc(n + 1, sizeof *idx, err);
+        if (!idx) { free(S.sr); free(need); return TS_EINTERNAL; }
+        if (n == 0) { free(idx); free(S.sr); free(need); return ts_fail(err, TS_EINPUT, "--only %s: no such step", o->only); }
+        pipeline_match(pl, o->only, idx, n);
+        for (size_t k = 0; k < n; k++) mark_needed(pl, idx[k], need);
+        free(idx);
     } else {
         for (size_t i = 0; i < pl->nsteps; i++) need[i] = 1;
     }
@@ -428,7 +433,7 @@ void explain_stale(prov *pv, const pipeline *pl, const step_def *st, char *out, 
         while (sqlite3_step(q) == SQLITE_ROW) {
             const char *n = (const char *)sqlite3_column_text(q, 0), *k = (const char *)sqlite3_column_text(q, 1);
             for (size_t i = 0; i < st->nin; i++) {
-                if (strcmp(st->inputs[i].name, n)) continue;
+                if (strcmp(st->inputs[i].slot, n)) continue;
                 char now[200];
                 const input_ref *r = &st->inputs[i];
                 if (r->source >= 0) snprintf(now, sizeof now, "source:%s", pl->sources[r->source].digest);

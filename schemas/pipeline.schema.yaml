@@ -41,9 +41,14 @@ properties:
         in:
           type: map
           names: true
-          values: {type: string, doc: "STEP.OUTPUT or sources.NAME"}
+          values: {type: any, doc: "STEP.OUTPUT or sources.NAME; a list of them for a list input (STEP@*.OUTPUT: every instance of a matrix)"}
         params:
           type: map
           names: true
           values: {type: any}
+        matrix:
+          type: map
+          names: true
+          values: {type: list}
+          doc: "one step per combination of the lists' values, named STEP@v1-v2; ${matrix.KEY} is the instance's value"
         doc: {type: string}

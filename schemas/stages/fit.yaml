@@ -1,5 +1,5 @@
 stage: fit
-version: 1
+version: 2
 summary: >-
   Triplanes per shape from occupancy samples, with one occupancy decoder for
   every domain they serve. Stage A fits the decoder and the triplanes of a
@@ -10,10 +10,7 @@ summary: >-
   which the fit is scored (IoU).
 resumable: true
 inputs:
-  samples: {kind: samples, doc: occupancy samples of one or more domains}
-  samples2: {kind: samples, optional: true, doc: another domain's samples}
-  samples3: {kind: samples, optional: true}
-  samples4: {kind: samples, optional: true}
+  samples: {kind: samples, list: true, doc: "occupancy samples, one set per domain ([a.samples, b.samples])"}
   decoder: {kind: triplanes, optional: true, doc: "fit to this set's decoder (stage B only), e.g. test shapes or another domain"}
 outputs:
   triplanes: {kind: triplanes}

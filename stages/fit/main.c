@@ -466,9 +466,9 @@ static int run(stage_ctx *S, ts_err *err) {
 
     shape *sh = NULL;
     size_t n = 0, cap = 0, total_rows = 0;
-    const char *sets[] = {"samples", "samples2", "samples3", "samples4"};
-    for (int k = 0; k < 4 && !rc; k++)
-        if (stage_in(S, sets[k])) rc = load_set(stage_in(S, sets[k]), &sh, &n, &cap, &rej, err);
+    char *const *sets;
+    size_t nsets = stage_in_list(S, "samples", &sets);
+    for (size_t k = 0; k < nsets && !rc; k++) rc = load_set(sets[k], &sh, &n, &cap, &rej, err);
     total_rows = n + rej.n;
     double holdout = stage_float(S, "holdout");
     for (size_t k = 0; k < n; k++) sh[k].nh = (size_t)(holdout * (double)sh[k].nu);

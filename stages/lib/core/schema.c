@@ -182,6 +182,8 @@ static int parse_ports(const ytnode *map, port_spec **out, size_t *nout, const c
         p->doc = dup_or_null(yt_get(v, "doc"));
         const ytnode *o = yt_get(v, "optional");
         p->optional = o && o->kind == YT_SCALAR && !strcmp(o->str, "true");
+        const ytnode *l = yt_get(v, "list");
+        p->list = l && l->kind == YT_SCALAR && !strcmp(l->str, "true");
     }
     return TS_OK;
 }

@@ -32,6 +32,7 @@ typedef struct {
     char *kind;         /* artifact kind: meshset, samples, planes, folder, ... */
     char *doc;
     int optional;
+    int list;           /* an input that takes several artifacts (`list: true`) */
 } port_spec;
 
 typedef struct {

@@ -74,8 +74,8 @@ static void print_help(const stage_ctx *s) {
     printf("inputs:\n");
     if (!sc->nin) printf("  (none)\n");
     for (size_t i = 0; i < sc->nin; i++)
-        printf("  %-16s %-12s %s%s\n", sc->inputs[i].name, sc->inputs[i].kind, sc->inputs[i].optional ? "(optional) " : "",
-               sc->inputs[i].doc ? sc->inputs[i].doc : "");
+        printf("  %-16s %-12s %s%s%s\n", sc->inputs[i].name, sc->inputs[i].kind, sc->inputs[i].list ? "(list: repeat --in) " : "",
+               sc->inputs[i].optional ? "(optional) " : "", sc->inputs[i].doc ? sc->inputs[i].doc : "");
     printf("outputs:\n");
     for (size_t i = 0; i < sc->nout; i++)
         printf("  %-16s %-12s %s\n", sc->outputs[i].name, sc->outputs[i].kind, sc->outputs[i].doc ? sc->outputs[i].doc : "");
@@ -160,6 +160,20 @@ static int split_kv(const char *arg, const char *flag, char *key, size_t kcap, c
     return TS_OK;
 }
 
+/* A list input collects every --in of its name; any other input is given once. */
+static int add_input(stage_ctx *s, size_t idx, const char *path, ts_err *err) {
+    const port_spec *port = &s->schema.inputs[idx];
+    if (s->in_count[idx] && !port->list)
+        return ts_fail(err, TS_EINPUT, "--in %s given twice (it takes one %s; only list inputs repeat)", port->name, port->kind);
+    char **grown = realloc(s->in_list[idx], (s->in_count[idx] + 2) * sizeof *grown);
+    if (!grown) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    s->in_list[idx] = grown;
+    grown[s->in_count[idx]++] = ts_strdup(path);
+    grown[s->in_count[idx]] = NULL;
+    if (!s->in[idx]) s->in[idx] = ts_strdup(path);
+    return TS_OK;
+}
+
 int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const char *schema_text, ts_err *err) {
     memset(s, 0, sizeof *s);
     s->prog = prog;
@@ -170,6 +184,9 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
     int rc = schema_load_string(&s->schema, prog, schema_text, err);
     if (rc) return ts_wrap(err, "embedded schema"), TS_EINTERNAL;
     s->in = ts_calloc(s->schema.nin + 1, sizeof *s->in, err);
+    s->in_list = ts_calloc(s->schema.nin + 1, sizeof *s->in_list, err);
+    s->in_count = ts_calloc(s->schema.nin + 1, sizeof *s->in_count, err);
+    if (!s->in_list || !s->in_count) return TS_EINTERNAL;
     s->out = ts_calloc(s->schema.nout + 1, sizeof *s->out, err);
     s->param = ts_calloc(s->schema.nparams + 1, sizeof *s->param, err);
     if (!s->in || !s->out || !s->param) return TS_EINTERNAL;
@@ -209,7 +226,9 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
                                s->schema.stage, is_in ? "input" : "output", key, list);
             }
             if (!*val) return ts_fail(err, TS_EINPUT, "%s %s: empty path", a, argv[i]);
-            char **slot = is_in ? &s->in[idx] : &s->out[idx];
+            if (is_in && (rc = add_input(s, (size_t)idx, val, err))) return rc;
+            if (is_in) continue;
+            char **slot = &s->out[idx];
             free(*slot);
             *slot = ts_strdup(val);
         } else if (!strcmp(a, "--param")) {
@@ -276,6 +295,13 @@ int stage_finish(stage_ctx *s, int rc, ts_err *err) {
         fprintf(stderr, "%s: %s: %s\n", s->prog, rc == TS_EINTR ? "interrupted" : "error", err->msg[0] ? err->msg : "failed");
     }
     if (s->in) for (size_t i = 0; i < s->schema.nin; i++) free(s->in[i]);
+    if (s->in_list)
+        for (size_t i = 0; i < s->schema.nin; i++) {
+            for (size_t k = 0; k < s->in_count[i]; k++) free(s->in_list[i][k]);
+            free(s->in_list[i]);
+        }
+    free(s->in_list);
+    free(s->in_count);
     if (s->out) for (size_t i = 0; i < s->schema.nout; i++) free(s->out[i]);
     if (s->param) for (size_t i = 0; i < s->schema.nparams; i++) free(s->param[i]);
     free(s->in);
@@ -290,6 +316,14 @@ int stage_finish(stage_ctx *s, int rc, ts_err *err) {
 const char *stage_in(const stage_ctx *s, const char *name) {
     int i = find_port(s->schema.inputs, s->schema.nin, name);
     return i < 0 ? NULL : s->in[i];
+}
+
+size_t stage_in_list(const stage_ctx *s, const char *name, char *const **paths) {
+    int i = find_port(s->schema.inputs, s->schema.nin, name);
+    static char *const none[] = {NULL};
+    if (i < 0 || !s->in_count[i]) { *paths = none; return 0; }
+    *paths = s->in_list[i];
+    return s->in_count[i];
 }
 
 const char *stage_out(const stage_ctx *s, const char *name) {

@@ -18,7 +18,9 @@
 typedef struct {
     const char *prog;     /* "trishift-synth" */
     stage_schema schema;
-    char **in;            /* per schema input: path or NULL */
+    char **in;            /* per schema input: path or NULL (a list input: its first path) */
+    char ***in_list;      /* per schema input: every path given, NULL-terminated */
+    size_t *in_count;
     char **out;           /* per schema output: path or NULL */
     char **param;         /* per schema param: canonical value */
     const char *work;     /* scratch folder or NULL */
@@ -36,6 +38,8 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
 int stage_finish(stage_ctx *s, int rc, ts_err *err);
 
 const char *stage_in(const stage_ctx *s, const char *name);   /* NULL if not given */
+/* Every path of a list input, in the order given (--in NAME=A --in NAME=B); returns how many. */
+size_t stage_in_list(const stage_ctx *s, const char *name, char *const **paths);
 const char *stage_out(const stage_ctx *s, const char *name);
 long long stage_int(const stage_ctx *s, const char *name);
 double stage_float(const stage_ctx *s, const char *name);

@@ -1,9 +1,10 @@
-# Parses the stage contract's arguments into IN, OUT, P, WORK, METRICS, RESUME.
-declare -A IN OUT P
+# Parses the stage contract's arguments into IN, OUT, P, WORK, METRICS, RESUME;
+# INS[name] holds every path of a repeated --in, one per line.
+declare -A IN OUT P INS
 WORK="" METRICS="" RESUME=0
 while [ $# -gt 0 ]; do
     case $1 in
-        --in) IN[${2%%=*}]=${2#*=}; shift 2 ;;
+        --in) IN[${2%%=*}]=${2#*=}; INS[${2%%=*}]+="${2#*=}"$'\n'; shift 2 ;;
         --out) OUT[${2%%=*}]=${2#*=}; shift 2 ;;
         --param) P[${2%%=*}]=${2#*=}; shift 2 ;;
         --work) WORK=$2; shift 2 ;;
