@@ -112,7 +112,7 @@ static int extract_one(const stage_ctx *S, const planeset *ps, decoder *views, c
         return TS_OK;
     }
     double minc = stage_float(S, "min_component");
-    if (minc > 0) r->dropped = drop_small(m, minc, err);
+    if (minc > 0 && (r->dropped = drop_small(m, minc, err))) mesh_drop_unused(m);
     mesh_topology t;
     mesh_topology_of(m, &t);
     r->faces = m->nf, r->comps = t.components, r->closed = t.closed && t.manifold, r->volume = t.volume;

@@ -394,6 +394,8 @@ static void test_extract(void) {
     printf("  extracted sphere: %zu faces, %zu components, volume %.5f (the sphere's %.5f)\n", mh.nf, t.components, t.volume, tr.volume);
     CHECK("extract: the fitted sphere is one closed, manifold mesh (floating blobs under 1% of the volume dropped)", ok && t.components == 1 && t.closed && t.manifold && t.oriented, "%zu comps, closed %d",
           t.components, t.closed);
+    CHECK("extract: every vertex of the kept mesh is used by a face (dropped blobs take their vertices along)", ok && t.vertices == mh.nv,
+          "%zu of %zu used", t.vertices, mh.nv);
     CHECK("extract: ... whose volume is the sphere's within 3%", ok && fabs(t.volume / tr.volume - 1) < 0.03, "%.5f vs %.5f", t.volume, tr.volume);
     double iou = ok ? mesh_iou(&mh, &md, 200000) : -1;
     double eh = report_num(dh, "sphere", "evaluations"), ed = report_num(dd, "sphere", "evaluations");

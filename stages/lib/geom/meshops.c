@@ -42,6 +42,16 @@ static void compact(mesh *m, int32_t *remap) {
     free(used);
 }
 
+size_t mesh_drop_unused(mesh *m) {
+    int32_t *remap = malloc((m->nv + 1) * sizeof *remap);
+    if (!remap) { m->oom = 1; return 0; }
+    for (size_t i = 0; i < m->nv; i++) remap[i] = (int32_t)i;
+    size_t before = m->nv;
+    compact(m, remap);
+    free(remap);
+    return before - m->nv;
+}
+
 size_t mesh_weld(mesh *m, double tol) {
     size_t n = m->nv;
     if (!n) return 0;
