@@ -19,7 +19,7 @@ LIBS := -lyaml -lm
 
 # Debian packages the build, the tests and the later stages need.
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libdnnl-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
-            libpng-dev sqlite3 procps
+            libpng-dev sqlite3 procps liblapacke-dev libcairo2-dev libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
 
 STAGES := synth import watertight sample fit normalize train classify translate extract
 CXX ?= g++
@@ -41,6 +41,7 @@ IO_SRC := $(wildcard stages/lib/io/*.cpp)
 IO_CSRC := $(wildcard stages/lib/io/*.c)
 NN_SRC := $(wildcard stages/lib/nn/*.c)
 DIFF_SRC := $(wildcard stages/lib/diffusion/*.c)
+EVAL_SRC := $(wildcard stages/lib/eval/*.c)
 RUNNER_SRC := $(wildcard runner/*.c)
 UNIT_SRC := $(wildcard tests/unit/test_*.c)
 BENCH_SRC := $(wildcard tests/bench/bench_*.c)
@@ -51,6 +52,9 @@ GEOM_LIB := $(BUILD)/libts_geom.a
 IO_LIB := $(BUILD)/libts_io.a
 NN_LIB := $(BUILD)/libts_nn.a
 DIFF_LIB := $(BUILD)/libts_diffusion.a
+# Evaluation metrics: set metrics, bootstrap, the Fréchet distance (LAPACK's dsyevd through LAPACKE).
+EVAL_LIB := $(BUILD)/libts_eval.a
+EVAL_LIBS := $(EVAL_LIB) -llapacke
 # The NN core links oneDNN and OpenBLAS (GEMM, see nn/gemm.h) and HDF5 (weights, checkpoints, planes).
 NN_LIBS := $(DIFF_LIB) $(NN_LIB) -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -ldnnl -lgomp -lopenblas
 UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
@@ -98,6 +102,9 @@ $(NN_LIB): $(call obj,$(NN_SRC))
 $(DIFF_LIB): $(call obj,$(DIFF_SRC))
 	@mkdir -p $(dir $@)
 	ar rcs $@ $^
+$(EVAL_LIB): $(call obj,$(EVAL_SRC))
+	@mkdir -p $(dir $@)
+	ar rcs $@ $^
 
 # Each stage embeds its interface schema, so --help and parsing match the
 # file the runner validates pipelines against.
@@ -117,9 +124,9 @@ $(BIN)/trishift: $(call obj,$(RUNNER_SRC)) $(CORE_LIB)
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $^ -lsqlite3 $(LIBS) -lpthread
 
-$(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
+$(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(EVAL_LIB) $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)
-	$(CC) $(LDFLAGS) -o $@ $< $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
+	$(CC) $(LDFLAGS) -o $@ $< $(EVAL_LIBS) $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
 
 $(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)
