@@ -21,7 +21,7 @@ LIBS := -lyaml -lm
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libdnnl-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3 procps liblapacke-dev libcairo2-dev libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
 
-STAGES := synth import watertight sample fit normalize train classify translate extract
+STAGES := synth import watertight sample fit normalize train classify translate extract pointnet evaluate
 CXX ?= g++
 CXXFLAGS := -std=c++17 -g $(OPT) -Wall -Wextra -Istages/lib -MMD -MP
 # Stages that use the OpenVDB shim link it and OpenVDB's own dependencies.
@@ -34,6 +34,8 @@ LIBS_train = $(NN_LIBS) $(VDB_LIBS)
 LIBS_classify = $(NN_LIBS) $(VDB_LIBS)
 LIBS_translate = $(NN_LIBS) $(VDB_LIBS)
 LIBS_extract = $(NN_LIBS) $(VDB_LIBS)
+LIBS_pointnet = $(NN_LIBS) $(VDB_LIBS)
+LIBS_evaluate = $(EVAL_LIBS) $(NN_LIBS) $(VDB_LIBS)
 
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
@@ -116,7 +118,7 @@ $(BUILD)/gen/schema_%.o: $(BUILD)/gen/schema_%.S schemas/stages/%.yaml
 
 .SECONDARY:
 .SECONDEXPANSION:
-$(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB) $$(if $$(LIBS_$$*),$(IO_LIB) $(NN_LIB) $(DIFF_LIB))
+$(BIN)/trishift-%: $$(call obj,$$(wildcard stages/$$*/*.c)) $(BUILD)/gen/schema_%.o $(GEOM_LIB) $(CORE_LIB) $$(if $$(LIBS_$$*),$(IO_LIB) $(NN_LIB) $(DIFF_LIB) $(EVAL_LIB))
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $(filter %.o,$^) $(LIBS_$*) $(GEOM_LIB) $(CORE_LIB) $(LIBS) -lpthread
 

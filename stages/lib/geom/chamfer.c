@@ -157,6 +157,11 @@ static double one_sided_limited(const float *a, size_t n, const kdtree *t, doubl
 
 int mmd_chamfer(const float *const *queries, size_t nq, const float *const *refs, size_t nr, size_t npts, double *mmd,
                 size_t *match, ts_err *err) {
+    return mmd_chamfer_each(queries, nq, refs, nr, npts, mmd, NULL, match, err);
+}
+
+int mmd_chamfer_each(const float *const *queries, size_t nq, const float *const *refs, size_t nr, size_t npts, double *mmd, double *per,
+                     size_t *match, ts_err *err) {
     if (!nr || !nq || !npts) return ts_fail(err, TS_EINPUT, "MMD needs non-empty query and reference sets");
     box3 *qb = ts_malloc(nq * sizeof *qb, err), *rb = ts_malloc(nr * sizeof *rb, err);
     kdtree *qt = ts_calloc(nq, sizeof *qt, err), *rt = ts_calloc(nr, sizeof *rt, err);
@@ -182,6 +187,7 @@ int mmd_chamfer(const float *const *queries, size_t nq, const float *const *refs
             if (d < best) { best = d; bj = j; }
         }
         total += best;
+        if (per) per[i] = best;
         if (match) match[i] = bj;
     }
     if (!rc) *mmd = total / (double)nq;

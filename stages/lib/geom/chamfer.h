@@ -26,4 +26,8 @@ double chamfer(const float *a, size_t na, const float *b, size_t nb, ts_err *err
 int mmd_chamfer(const float *const *queries, size_t nq, const float *const *refs, size_t nr, size_t npts, double *mmd,
                 size_t *match, ts_err *err);
 
+/* The same, also giving each query's distance to its nearest reference in per[nq] (if not NULL). */
+int mmd_chamfer_each(const float *const *queries, size_t nq, const float *const *refs, size_t nr, size_t npts, double *mmd, double *per,
+                     size_t *match, ts_err *err);
+
 #endif

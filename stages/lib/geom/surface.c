@@ -33,3 +33,9 @@ int surface_sample(const mesh *m, size_t n, ts_rng *r, float *out, float *nrm, t
     free(cum);
     return TS_OK;
 }
+
+int surface_cloud(const mesh *m, const char *id, uint64_t seed, size_t n, float *out, ts_err *err) {
+    ts_rng r;
+    rng_stream(&r, seed, hash64_str(id));
+    return surface_sample(m, n, &r, out, NULL, err);
+}

@@ -13,4 +13,9 @@
  * same rng state gives the same points. */
 int surface_sample(const mesh *m, size_t n, ts_rng *r, float *out, float *nrm, ts_err *err);
 
+/* The evaluation cloud of a mesh: n area-weighted points from the stream
+ * (seed, hash of id), so a mesh gets the same points in every stage that
+ * scores it (pointnet's held-out accuracy, evaluate's metrics). */
+int surface_cloud(const mesh *m, const char *id, uint64_t seed, size_t n, float *out, ts_err *err);
+
 #endif

@@ -1,0 +1,34 @@
+stage: evaluate
+version: 1
+summary: >-
+  Scores one translation method (or a baseline) the way the paper's tables
+  do, every shape in the canonical frame as `points` area-weighted surface
+  points (each mesh's seeded evaluation cloud). Per source shape: one-sided
+  CD input -> output (Table 1), two-sided CD, MMD-CD to the nearest target
+  training shape (Table 2's direction), paired CD to the source's synthetic
+  counterpart, the judge's p(target). Over the set: MMD, COV and 1-NNA
+  against the target test shapes (PointFlow), FPD of the judge's global
+  features against the target training shapes (supplement Table 1), the
+  success rate. Every mean with a bootstrap interval and the number of
+  shapes it rests on. Baselines: identity (output = input) and retrieval
+  (the nearest target training shape); reconstruction and SDEdit are
+  other inputs scored the same way.
+resumable: false
+inputs:
+  sources: {kind: meshset, doc: "the source shapes (those of source_split and source_domain are scored)"}
+  outputs: {kind: meshset, optional: true, doc: "the translated meshes; each row's source column (or id) names its source shape"}
+  target: {kind: meshset, doc: "the target domain's shapes: the train split for MMD-CD, FPD and retrieval, the test split for MMD/COV/1-NNA"}
+  counterparts: {kind: meshset, optional: true, doc: "the ideal translations synth knows, by the id in the sources' counterpart column"}
+  judge: {kind: judge, optional: true, doc: "the PointNet judge (trishift-pointnet): FPD and success rate"}
+outputs:
+  evaluation: {kind: evaluation}
+params:
+  method: {type: string, default: "", doc: "the row label in reports (default: the baseline's name, or 'outputs')"}
+  baseline: {type: string, default: none, choices: [none, identity, retrieval], doc: "score a baseline instead of the outputs input"}
+  source_split: {type: string, default: test, doc: "which source shapes are translated and scored (all: every one)"}
+  source_domain: {type: string, default: "", doc: "only sources of this domain (empty: every one)"}
+  target_domain: {type: string, default: "", doc: "the target domain (empty: the target meshset's first row's)"}
+  points: {type: int, default: 2048, min: 16, max: 1000000, doc: "surface points per mesh (paper: 2048)"}
+  bootstrap: {type: int, default: 1000, min: 0, max: 1000000, doc: "bootstrap resamples per interval (0: none)"}
+  level: {type: float, default: 0.95, min: 0.5, max: 0.999, doc: "the intervals' confidence level"}
+  seed: {type: int, default: 0, min: 0, doc: "the evaluation clouds' seed (the same for every method, so they compare on the same points)"}

@@ -1,0 +1,31 @@
+stage: pointnet
+version: 1
+summary: >-
+  The judge of translations (paper §6.2: a PointNet trained on the shapes of
+  every domain, one class per domain): PointNet on area-weighted surface
+  points of each mesh, cross-entropy, Adam, EMA, checkpoints every
+  checkpoint_every steps and on SIGINT/SIGTERM in the loop train uses, so
+  a resumed run ends with the uninterrupted run's bytes. Each training shape
+  has `draws` clouds of `points` points (seeded); held-out accuracy and the
+  confusion matrix (EMA weights) on the eval_split's evaluation clouds (the
+  ones evaluate scores) go to accuracy.tsv, confusion.tsv and the metrics.
+resumable: true
+inputs:
+  meshes: {kind: meshset, list: true, doc: "meshsets of every domain to tell apart ([a.meshes, b.meshes])"}
+outputs:
+  judge: {kind: judge}
+params:
+  domains: {type: string, default: "", doc: "comma-separated domains in label order (empty: every domain of the meshsets, in order of first appearance)"}
+  split: {type: string, default: train, doc: "the split to train on (all: every shape)"}
+  eval_split: {type: string, default: test, doc: "the split of the held-out accuracy (the training split when it has no shape)"}
+  points: {type: int, default: 2048, min: 16, max: 1000000, doc: "surface points per cloud (paper: 2048)"}
+  draws: {type: int, default: 4, min: 1, max: 1000, doc: "clouds per training shape, drawn from in turn"}
+  mlp: {type: int_list, default: "64,128,1024", doc: "widths of the shared per-point MLP (the last is the global feature of FPD)"}
+  fc: {type: int_list, default: "512,256", doc: "widths of the classifier head"}
+  lr: {type: float, default: 0.001, min: 0, max: 1, doc: Adam learning rate}
+  batch_size: {type: int, default: 8, min: 1, max: 65536}
+  ema_rate: {type: float, default: 0.99, min: 0, max: 1}
+  grad_clip: {type: float, default: 0, min: 0, doc: "clip the gradient norm to this (0: off)"}
+  steps: {type: int, default: 400, min: 1, max: 100000000}
+  checkpoint_every: {type: int, default: 100, min: 1}
+  seed: {type: int, default: 0, min: 0}
