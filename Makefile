@@ -12,7 +12,7 @@ SANFLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-r
 OPT := $(if $(SAN),-O1 $(SANFLAGS),-O2)
 # snprintf into bounded buffers truncates on purpose (paths are checked where it matters).
 # HDF5 and OpenBLAS headers live in per-variant folders on Debian.
-DEPS_CFLAGS := -I/usr/include/hdf5/serial -I/usr/include/x86_64-linux-gnu/openblas-pthread
+DEPS_CFLAGS := -I/usr/include/cairo -I/usr/include/hdf5/serial -I/usr/include/x86_64-linux-gnu/openblas-pthread
 CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -Wall -Wextra -Wno-missing-field-initializers -Wno-format-truncation -Istages/lib -Itests $(DEPS_CFLAGS) -MMD -MP $(EXTRA_CFLAGS)
 LDFLAGS := $(if $(SAN),$(SANFLAGS))
 LIBS := -lyaml -lm
@@ -21,7 +21,7 @@ LIBS := -lyaml -lm
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libdnnl-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3 procps liblapacke-dev libcairo2-dev libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
 
-STAGES := synth import watertight sample fit normalize train classify translate extract pointnet evaluate
+STAGES := synth import watertight sample fit normalize train classify translate extract pointnet evaluate render
 CXX ?= g++
 CXXFLAGS := -std=c++17 -g $(OPT) -Wall -Wextra -Istages/lib -MMD -MP
 # Stages that use the OpenVDB shim link it and OpenVDB's own dependencies.
@@ -36,6 +36,9 @@ LIBS_translate = $(NN_LIBS) $(VDB_LIBS)
 LIBS_extract = $(NN_LIBS) $(VDB_LIBS)
 LIBS_pointnet = $(NN_LIBS) $(VDB_LIBS)
 LIBS_evaluate = $(EVAL_LIBS) $(NN_LIBS) $(VDB_LIBS)
+# OpenGL through EGL off screen for the pictures, cairo to lay them out and write PNG.
+RENDER_LIBS := -lEGL -lGL -lcairo
+LIBS_render = $(VDB_LIBS) $(RENDER_LIBS)
 
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
