@@ -21,7 +21,7 @@ LIBS := -lyaml -lm
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libdnnl-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3 procps liblapacke-dev libcairo2-dev libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
 
-STAGES := synth import watertight sample fit normalize train classify translate extract pointnet evaluate render
+STAGES := synth import watertight sample fit normalize train classify translate extract pointnet evaluate render report
 CXX ?= g++
 CXXFLAGS := -std=c++17 -g $(OPT) -Wall -Wextra -Istages/lib -MMD -MP
 # Stages that use the OpenVDB shim link it and OpenVDB's own dependencies.
@@ -39,6 +39,7 @@ LIBS_evaluate = $(EVAL_LIBS) $(NN_LIBS) $(VDB_LIBS)
 # OpenGL through EGL off screen for the pictures, cairo to lay them out and write PNG.
 RENDER_LIBS := -lEGL -lGL -lcairo
 LIBS_render = $(VDB_LIBS) $(RENDER_LIBS)
+LIBS_report = $(VDB_LIBS) -lsqlite3
 
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
