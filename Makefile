@@ -25,7 +25,7 @@ STAGES := synth import watertight sample fit normalize train classify translate 
 CXX ?= g++
 CXXFLAGS := -std=c++17 -g $(OPT) -Wall -Wextra -Istages/lib -MMD -MP
 # Stages that use the OpenVDB shim link it and OpenVDB's own dependencies.
-VDB_LIBS := $(BUILD)/libts_io.a -lopenvdb -ltbb -lImath-3_1 -lstdc++ -lpng
+VDB_LIBS := $(BUILD)/libts_io.a -lopenvdb -ltbb -lImath-3_1 -lstdc++ -lcairo
 LIBS_watertight := $(VDB_LIBS)
 LIBS_sample := $(VDB_LIBS)
 LIBS_fit = $(NN_LIBS) $(VDB_LIBS)
@@ -132,7 +132,7 @@ $(BIN)/trishift: $(call obj,$(RUNNER_SRC)) $(CORE_LIB)
 
 $(BUILD)/tests/%: $(BUILD)/obj/tests/unit/%.o $(EVAL_LIB) $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)
-	$(CC) $(LDFLAGS) -o $@ $< $(EVAL_LIBS) $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
+	$(CC) $(LDFLAGS) -o $@ $< $(EVAL_LIBS) $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(RENDER_LIBS) $(LIBS) -lpthread
 
 $(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB) $(CORE_LIB) $(IO_LIB)
 	@mkdir -p $(dir $@)

@@ -1,28 +1,30 @@
-# The demo pipeline: armchair -> armless chair on procedural furniture.
-# synth -> watertight -> sample -> fit -> normalize -> train (armless chairs)
-# and classify (both) -> translate (full method and SDEdit) -> extract.
+# The demo pipeline: armchair -> armless chair on procedural furniture, end
+# to end: synth -> watertight -> sample -> fit -> normalize -> train (armless
+# chairs) and classify (both) -> translate (the full method and its
+# ablations) -> extract -> pointnet (the judge) -> evaluate (with the
+# identity, reconstruction and retrieval baselines) -> render -> report.
 pipeline: demo
 description: procedural furniture for the armchair -> armless chair translation
 vars:
-  count: 24
+  count: 32          # shapes per chair domain
+  test: 0.5          # half of them are test shapes: 16 sources and 16 target test shapes
   seed: 1
   voxel: 0.0078125   # 1/128 of the frame; the paper's scale is 1/256
   points: 100000     # per kind (uniform, near surface); paper: 250000
-  N: 300             # forward steps of the translation; paper: 500
-  S: 150             # the structure guidance acts while t > S; paper: 250
+  N: 250             # forward steps of the translation; paper: 500
+  S: 125             # the structure guidance acts while t > S; paper: 250
   mesh_res: 128      # marching-cubes grid; paper: 256
 steps:
   armchairs:
     stage: synth
-    params: {kind: armchair, count: "${count}", seed: "${seed}", counterparts: true}
+    params: {kind: armchair, count: "${count}", test_fraction: "${test}", seed: "${seed}", counterparts: true}
   armless:
     stage: synth
-    params: {kind: armless_chair, count: "${count}", seed: "${seed}"}
-  tables:
-    stage: synth
-    params: {kind: table, count: 12, seed: "${seed}", counterparts: true}
+    params: {kind: armless_chair, count: "${count}", test_fraction: "${test}", seed: "${seed}"}
   tight_armchairs: {stage: watertight, in: {meshes: armchairs.meshes}, params: {voxel: "${voxel}"}}
   tight_armless:   {stage: watertight, in: {meshes: armless.meshes}, params: {voxel: "${voxel}"}}
+  # the ideal translations synth knows (each armchair without its arms), closed like the rest
+  tight_counterparts: {stage: watertight, in: {meshes: armchairs.counterparts}, params: {voxel: "${voxel}"}}
   samples_armchairs:
     stage: sample
     in: {meshes: tight_armchairs.meshes}
@@ -49,19 +51,49 @@ steps:
     stage: classify
     in: {planes: planes_chairs.planes}
     params: {domains: "armchair,armless_chair", t_max: 499, steps: 600, batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
-  # armchair -> armless chair on the test split: the full method and SDEdit (both guidances off)
-  translate_full:
+  # armchair -> armless chair on the test split: the full method and its ablations (sdedit: both guidances off)
+  translate:
     stage: translate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
     in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
-    params: {source_domain: armchair, N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: 1, batch_size: 5, seed: "${seed}"}
-  translate_sdedit:
-    stage: translate
-    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
-    params: {source_domain: armchair, N: "${N}", S: "${S}", no_cls: true, no_spg: true, batch_size: 5, seed: "${seed}"}
-  # meshes of the translations and of the source shapes' own triplanes (the reconstruction ceiling)
-  meshes_full:   {stage: extract, in: {triplanes: translate_full.triplanes}, params: {resolution: "${mesh_res}", min_component: 0.01}}
-  meshes_sdedit: {stage: extract, in: {triplanes: translate_sdedit.triplanes}, params: {resolution: "${mesh_res}", min_component: 0.01}}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: 1, batch_size: 8, seed: "${seed}"}
+  meshes:
+    stage: extract
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {triplanes: "translate@${matrix.method}.triplanes"}
+    params: {resolution: "${mesh_res}", min_component: 0.01}
+  # the source shapes' own triplanes decoded: the ceiling of what the representation keeps
   meshes_reconstruction:
     stage: extract
     in: {triplanes: triplanes_chairs.triplanes}
     params: {resolution: "${mesh_res}", split: test, min_component: 0.01}
+  # the judge: PointNet on both chair domains
+  judge:
+    stage: pointnet
+    in: {meshes: [tight_armchairs.meshes, tight_armless.meshes]}
+    params: {steps: 300, points: 1024, seed: "${seed}"}
+  evaluate:
+    stage: evaluate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {sources: tight_armchairs.meshes, outputs: "meshes@${matrix.method}.meshes", target: tight_armless.meshes,
+         counterparts: tight_counterparts.meshes, judge: judge.judge}
+    params: {method: "${matrix.method}", source_domain: armchair, seed: "${seed}"}
+  evaluate_reconstruction:
+    stage: evaluate
+    in: {sources: tight_armchairs.meshes, outputs: meshes_reconstruction.meshes, target: tight_armless.meshes,
+         counterparts: tight_counterparts.meshes, judge: judge.judge}
+    params: {method: reconstruction, source_domain: armchair, seed: "${seed}"}
+  baseline:
+    stage: evaluate
+    matrix: {baseline: [identity, retrieval]}
+    in: {sources: tight_armchairs.meshes, target: tight_armless.meshes, counterparts: tight_counterparts.meshes, judge: judge.judge}
+    params: {baseline: "${matrix.baseline}", source_domain: armchair, seed: "${seed}"}
+  pictures:
+    stage: render
+    in: {meshes: [tight_armchairs.meshes, meshes@full.meshes, meshes@sdedit.meshes, meshes_reconstruction.meshes, tight_counterparts.meshes]}
+    params: {columns: "input,translation,SDEdit,reconstruction,counterpart", split: test, domain: armchair, max_rows: 8}
+  report:
+    stage: report
+    in: {evaluations: [baseline@identity.evaluation, evaluate_reconstruction.evaluation, evaluate@*.evaluation, baseline@retrieval.evaluation],
+         images: [pictures.images]}
+    params: {title: "trishift demo: armchair -> armless chair"}

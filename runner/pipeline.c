@@ -169,7 +169,7 @@ int registry_kind_check(const registry *r, const char *kind, const char *path, t
 
 static const char *var_get(const pipeline *p, const char *name) {
     if (!strncmp(name, "matrix.", 7) && p->scope)
-        for (size_t i = 0; i < p->scope->nm; i++)
+        for (size_t i = 0; i < p->scope->nmv; i++)
             if (!strcmp(p->scope->mkeys[i], name + 7)) return p->scope->mvals[i];
     for (size_t i = 0; i < p->nvars; i++)
         if (!strcmp(p->var_names[i], name)) return p->var_values[i];
@@ -197,7 +197,7 @@ static int subst(const pipeline *p, const ytnode *at, const char *in, char *out,
                 val = var_get(p, name);
                 if (!val && !strncmp(name, "matrix.", 7)) {
                     char list[512] = "no matrix";
-                    if (p->scope && p->scope->nm) schema_names(list, sizeof list, (const char *const *)p->scope->mkeys, p->scope->nm);
+                    if (p->scope && p->scope->nmv) schema_names(list, sizeof list, (const char *const *)p->scope->mkeys, p->scope->nmv);
                     return ts_fail(err, TS_EINPUT, YT_POS_FMT ": undefined variable ${%s} (the step's matrix keys: %s)", YT_POS(at), name, list);
                 }
                 if (!val) {
@@ -561,18 +561,34 @@ static int apply_sets(pipeline *p, char **sets, size_t nsets, int vars_only, ts_
 /* ---------------------------------------------------------------- matrices */
 
 /* How many steps a definition expands to: the product of its matrix lists' lengths, or 1. */
-static int matrix_size(const ytnode *def, const char *name, size_t *n, ts_err *err) {
+/* A matrix key's values: its list, or the top-level `lists:` entry its name names. */
+static const ytnode *matrix_values(const pipeline *p, const ytnode *l) {
+    if (l->kind != YT_SCALAR) return l;
+    const ytnode *named = yt_get(yt_get(p->doc.root, "lists"), l->str);
+    return named ? named : l;
+}
+
+static int matrix_size(const pipeline *p, const ytnode *def, const char *name, size_t *n, ts_err *err) {
     const ytnode *m = yt_get(def, "matrix");
     *n = 1;
     if (!m) return TS_OK;
     if (m->n == 0) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix needs at least one key", YT_POS(m), name);
     for (size_t k = 0; k < m->n; k++) {
-        const ytnode *l = m->items[k];
+        const ytnode *l = matrix_values(p, m->items[k]);
+        if (l->kind == YT_SCALAR)
+            return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix %s: no list named '%s' under lists:", YT_POS(l), name, m->keys[k]->str, l->str);
         if (l->kind != YT_SEQ || l->n == 0)
             return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix %s must be a non-empty list of values", YT_POS(l), name, m->keys[k]->str);
-        for (size_t j = 0; j < l->n; j++)
-            if (l->items[j]->kind != YT_SCALAR)
-                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix %s: items must be values", YT_POS(l->items[j]), name, m->keys[k]->str);
+        for (size_t j = 0; j < l->n; j++) {
+            const ytnode *it = l->items[j];
+            if (it->kind == YT_SEQ || (it->kind == YT_MAP && it->n == 0))
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix %s: items must be values or mappings of values", YT_POS(it), name,
+                               m->keys[k]->str);
+            for (size_t f = 0; it->kind == YT_MAP && f < it->n; f++)
+                if (it->items[f]->kind != YT_SCALAR)
+                    return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix %s: field %s must be a value", YT_POS(it->items[f]), name, m->keys[k]->str,
+                                   it->keys[f]->str);
+        }
         if (*n > 4096 / l->n) return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix expands to more than 4096 steps", YT_POS(m), name);
         *n *= l->n;
     }
@@ -609,12 +625,32 @@ static int init_step(pipeline *p, registry *reg, step_def *st, const ytnode *key
     return rc;
 }
 
+/* A matrix item's value (a scalar, or a mapping's `name` field or its
+ * fields joined by '-'); a mapping's fields also become ${matrix.KEY.FIELD}. */
+static int matrix_item(pipeline *p, step_def *st, const char *key, const ytnode *item, char *val, size_t cap, ts_err *err) {
+    if (item->kind == YT_SCALAR) return subst(p, item, item->str, val, cap, err);
+    const ytnode *nm = yt_get(item, "name");
+    size_t used = 0;
+    val[0] = 0;
+    for (size_t f = 0; f < item->n; f++) {
+        char fv[256], fk[300];
+        int rc = subst(p, item->items[f], item->items[f]->str, fv, sizeof fv, err);
+        if (rc) return rc;
+        snprintf(fk, sizeof fk, "%s.%s", key, item->keys[f]->str);
+        st->mkeys[st->nmv] = ts_strdup(fk);
+        st->mvals[st->nmv++] = ts_strdup(fv);
+        if (!nm && used < cap) used += (size_t)snprintf(val + used, cap - used, "%s%s", f ? "-" : "", fv);
+    }
+    if (nm) return subst(p, nm, nm->str, val, cap, err);
+    return TS_OK;
+}
+
 /* One step, or one per combination of a matrix's values (first key
  * outermost), named STEP@v1-v2...; each instance sees ${matrix.KEY}. */
 static int expand_step(pipeline *p, registry *reg, const ytnode *key, const ytnode *def, ts_err *err) {
     const ytnode *m = yt_get(def, "matrix");
     size_t count;
-    int rc = matrix_size(def, key->str, &count, err);
+    int rc = matrix_size(p, def, key->str, &count, err);
     if (rc) return rc;
     for (size_t c = 0; c < count; c++) {
         step_def *st = &p->steps[p->nsteps++];
@@ -623,19 +659,28 @@ static int expand_step(pipeline *p, registry *reg, const ytnode *key, const ytno
             if ((rc = init_step(p, reg, st, key, def, err))) return rc;
             continue;
         }
+        size_t cap = m->n;
+        for (size_t k = 0; k < m->n; k++) {
+            const ytnode *l = matrix_values(p, m->items[k]);
+            size_t most = 0;
+            for (size_t j = 0; j < l->n; j++)
+                if (l->items[j]->kind == YT_MAP && l->items[j]->n > most) most = l->items[j]->n;
+            cap += most;
+        }
         st->nm = m->n;
-        st->mkeys = ts_calloc(m->n + 1, sizeof *st->mkeys, err);
-        st->mvals = ts_calloc(m->n + 1, sizeof *st->mvals, err);
+        st->mkeys = ts_calloc(cap + 1, sizeof *st->mkeys, err);
+        st->mvals = ts_calloc(cap + 1, sizeof *st->mvals, err);
         if (!st->mkeys || !st->mvals) return TS_EINTERNAL;
+        st->nmv = m->n;
         char name[1024];
         size_t used = (size_t)snprintf(name, sizeof name, "%s@", key->str), rest = c, stride = count;
         for (size_t k = 0; k < m->n; k++) {
-            const ytnode *l = m->items[k];
+            const ytnode *l = matrix_values(p, m->items[k]);
             stride /= l->n;
             const ytnode *item = l->items[rest / stride];
             rest %= stride;
             char val[256];
-            if ((rc = subst(p, item, item->str, val, sizeof val, err))) return rc;
+            if ((rc = matrix_item(p, st, m->keys[k]->str, item, val, sizeof val, err))) return ts_wrap(err, "step %s", key->str);
             if (!valid_matrix_value(val))
                 return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: matrix %s: '%s' cannot be part of a step name (letters, digits, '_', '-', '.')",
                                YT_POS(item), key->str, m->keys[k]->str, val);
@@ -697,7 +742,7 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
     size_t total = 0;
     for (size_t i = 0; i < steps->n; i++) {
         size_t k;
-        if ((rc = matrix_size(steps->items[i], steps->keys[i]->str, &k, err))) return rc;
+        if ((rc = matrix_size(p, steps->items[i], steps->keys[i]->str, &k, err))) return rc;
         total += k;
     }
     p->steps = ts_calloc(total + 1, sizeof *p->steps, err);
@@ -749,7 +794,7 @@ void pipeline_free(pipeline *p) {
             free(st->inputs[k].slot);
         }
         free(st->inputs);
-        for (size_t k = 0; k < st->nm; k++) { if (st->mkeys) free(st->mkeys[k]); if (st->mvals) free(st->mvals[k]); }
+        for (size_t k = 0; k < st->nmv; k++) { if (st->mkeys) free(st->mkeys[k]); if (st->mvals) free(st->mvals[k]); }
         free(st->mkeys);
         free(st->mvals);
         free(st->base);

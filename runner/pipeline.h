@@ -38,8 +38,8 @@ typedef struct {
     int line, col;
     const ytnode *def;   /* the step's definition (shared by a matrix's instances) */
     char *base;          /* a matrix instance's step name before '@'; NULL otherwise */
-    char **mkeys, **mvals; /* the instance's matrix values, ${matrix.KEY} */
-    size_t nm;
+    char **mkeys, **mvals; /* the instance's matrix values: ${matrix.KEY} (the first nm), then ${matrix.KEY.FIELD} */
+    size_t nm, nmv;
 } step_def;
 
 typedef struct {

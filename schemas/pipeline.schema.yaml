@@ -17,6 +17,11 @@ properties:
     names: true
     values: {type: scalar}
     doc: values that ${name} refers to in params, inputs and source paths
+  lists:
+    type: map
+    names: true
+    values: {type: list}
+    doc: "named value lists that several matrices share (matrix: {dir: NAME})"
   sources:
     type: map
     names: true
@@ -49,6 +54,6 @@ properties:
         matrix:
           type: map
           names: true
-          values: {type: list}
-          doc: "one step per combination of the lists' values, named STEP@v1-v2; ${matrix.KEY} is the instance's value"
+          values: {type: any}
+          doc: "one step per combination of the lists' values, named STEP@v1-v2; ${matrix.KEY} is the instance's value; an item may be a mapping (its fields are ${matrix.KEY.FIELD}, its name field or joined fields name the instance)"
         doc: {type: string}

@@ -1,5 +1,5 @@
 stage: translate
-version: 1
+version: 2
 summary: >-
   Unpaired translation by guided diffusion (paper §4.2-§4.3): each source
   shape's normalized planes f_0 are noised for N forward steps (one Markov
@@ -39,6 +39,7 @@ params:
   variance: {type: string, default: small, choices: [small, large], doc: "DDPM: posterior variance (small) or beta (large)"}
   samples_per_input: {type: int, default: 1, min: 1, max: 1000}
   batch_size: {type: int, default: 4, min: 1, max: 4096, doc: "shapes per UNet forward"}
+  method: {type: string, default: full, choices: [full, no_cls, no_spg, sdedit], doc: "the ablation as one name (a step matrix can range over it): no_cls or no_spg switches that guidance off, sdedit both; full leaves no_cls and no_spg to decide"}
   no_cls: {type: bool, default: false, doc: "switch the classifier guidance off"}
   no_spg: {type: bool, default: false, doc: "switch the structure guidance off"}
   trajectory: {type: string, default: "", doc: "comma-separated paper timesteps t whose y_t are also written (trajectory.h5; empty: none)"}

@@ -144,7 +144,7 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
     fs_atomic fa;
     if (!rc) rc = trainloop_write_losses(L, part, err);
     snprintf(p, sizeof p, "%s/loss.png", part);
-    if (!rc) rc = plot_curve_png(p, L->history, (size_t)L->steps, 640, 360, err);
+    if (!rc) rc = plot_loss_png(p, L->history, (size_t)L->steps, "classifier training loss", err);
     snprintf(p, sizeof p, "%s/accuracy.tsv", part);
     double xs[NBUCKETS], ys[NBUCKETS];
     size_t np = 0;
@@ -159,7 +159,10 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
         rc = fs_atomic_commit(&fa, err);
     }
     snprintf(p, sizeof p, "%s/accuracy.png", part);
-    if (!rc) rc = plot_xy_png(p, xs, ys, np, t_max + 1, 0, 1, 640, 360, err);
+    plot_series ser = {.x = xs, .y = ys, .n = np, .label = "EMA weights", .rgb = {0.1f, 0.3f, 0.7f}, .width = 2, .markers = 1};
+    plot_spec sp = plot_spec_default("classifier: held-out accuracy per timestep bucket", "diffusion timestep t (bucket centre)", "held-out accuracy");
+    sp.xmin = 0, sp.xmax = t_max + 1, sp.ymin = 0, sp.ymax = 1;
+    if (!rc) rc = plot_png(p, &sp, &ser, 1, err);
     return rc;
 }
 

@@ -107,9 +107,10 @@ static int pair_outputs(stage_ctx *S, eval_set *e, ts_err *err) {
         const char *oid = NULL;
         if (!strcmp(e->baseline, "identity")) cloud = cloudset_cloud(&e->src, i, 0), oid = id;
         else if (nearest) cloud = cloudset_cloud(&e->train, nearest[i], 0), oid = e->train.id[nearest[i]];
-        else
-            for (size_t k = 0; k < e->out.n && !cloud; k++)
-                if (!strcmp(e->out.source[k], id) || !strcmp(e->out.id[k], id)) cloud = cloudset_cloud(&e->out, k, 0), oid = e->out.id[k];
+        else /* the row naming this source first, then one with its id */
+            for (int by_id = 0; by_id < 2 && !cloud; by_id++)
+                for (size_t k = 0; k < e->out.n && !cloud; k++)
+                    if (!strcmp(by_id ? e->out.id[k] : e->out.source[k], id)) cloud = cloudset_cloud(&e->out, k, 0), oid = e->out.id[k];
         if (!cloud) { e->missing++; continue; }
         size_t d = e->n++;
         e->src_of[d] = i;
@@ -323,6 +324,10 @@ static int score(stage_ctx *S, eval_set *e, const char *part, ts_err *err) {
         fprintf(fa.f, "metric\tvalue\tlo\thi\tn\tnote\n");
         metrics_str(&S->metrics, "method", e->method);
         metrics_str(&S->metrics, "baseline", e->baseline);
+        if (stage_str(S, "sweep")[0]) {
+            metrics_str(&S->metrics, "sweep", stage_str(S, "sweep"));
+            metrics_num(&S->metrics, "sweep_value", stage_float(S, "sweep_value"));
+        }
         metrics_str(&S->metrics, "source_domain", e->source_domain[0] ? e->source_domain : e->src.domain[0]);
         metrics_str(&S->metrics, "target_domain", e->target_domain);
         metrics_int(&S->metrics, "shapes", (long long)n);
@@ -384,8 +389,11 @@ static int run(stage_ctx *S, ts_err *err) {
     char part[PATH_MAX];
     int resumed = 0;
     if (!rc) rc = stage_out_dir_begin(out, 0, part, sizeof part, &resumed, err);
-    if (!rc) rc = score(S, &e, part, err);
-    if (!rc) rc = stage_out_dir_commit(out, part, err);
+    if (!rc) {
+        rc = score(S, &e, part, err);
+        if (!rc) rc = stage_out_dir_commit(out, part, err);
+        else fs_rm_rf(part, NULL); /* not resumable: nothing of a failed run stays */
+    }
     cloudset_free(&e.src), cloudset_free(&e.out), cloudset_free(&e.train), cloudset_free(&e.test), cloudset_free(&e.cp);
     free(e.src_of), free(e.oc), free(e.out_id), free(e.cp_of);
     return rc;

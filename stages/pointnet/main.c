@@ -101,7 +101,7 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
     int rc = arena_save(L->arena, p, 1, cfg, err);
     if (!rc) rc = trainloop_write_losses(L, part, err);
     snprintf(p, sizeof p, "%s/loss.png", part);
-    if (!rc) rc = plot_curve_png(p, L->history, (size_t)L->steps, 640, 360, err);
+    if (!rc) rc = plot_loss_png(p, L->history, (size_t)L->steps, "judge training loss", err);
     int K = jc->classes;
     long right = 0, total = 0;
     fs_atomic fa;

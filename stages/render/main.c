@@ -186,7 +186,7 @@ static int run(stage_ctx *S, ts_err *err) {
     memset(&g, 0, sizeof g);
     int rc = build_grid(S, &g, err);
     const char *out = stage_out(S, "images");
-    char part[PATH_MAX], p[PATH_MAX + 32];
+    char part[PATH_MAX] = "", p[PATH_MAX + 32];
     int resumed = 0, size = (int)stage_int(S, "size"), pages = 0;
     if (!rc) rc = stage_out_dir_begin(out, 0, part, sizeof part, &resumed, err);
     fs_atomic fa;
@@ -199,6 +199,7 @@ static int run(stage_ctx *S, ts_err *err) {
     }
     if (!rc) rc = compose_grids(&g, part, size, (int)stage_int(S, "max_rows"), &pages, err);
     if (!rc) rc = stage_out_dir_commit(out, part, err);
+    else if (part[0]) fs_rm_rf(part, NULL); /* not resumable: nothing of a failed run stays */
     if (!rc) {
         metrics_int(&S->metrics, "rows", (long long)g.nrows);
         metrics_int(&S->metrics, "columns", (long long)g.ncols);

@@ -10,11 +10,13 @@
 #include "core/fsutil.h"
 #include "core/stage.h"
 #include "core/ytree.h"
+#include "io/plot.h"
 
 enum { MAX_EVALS = 512, MAX_METRICS = 64 };
 
 typedef struct {
-    char method[64], direction[160], key[65], step[160];
+    char method[96], base_method[64], direction[160], key[65], step[160], sweep[32];
+    double sweep_value;
     char names[MAX_METRICS][48];
     double value[MAX_METRICS], lo[MAX_METRICS], hi[MAX_METRICS];
     long n[MAX_METRICS];
@@ -76,7 +78,16 @@ static int load_eval(const char *dir, eval_row *r, ts_err *err) {
     if (!root || root->kind != YT_MAP) { yt_free(&d); return ts_fail(err, TS_EINPUT, "%s: not a metrics map", p); }
     memset(r, 0, sizeof *r);
     const char *m = (n = yt_get(root, "method")) ? n->str : "?";
-    snprintf(r->method, sizeof r->method, "%s", m);
+    const ytnode *sw = yt_get(root, "sweep"), *sv = yt_get(root, "sweep_value");
+    if (sw && sv) {
+        snprintf(r->sweep, sizeof r->sweep, "%s", sw->str);
+        r->sweep_value = atof(sv->str);
+        snprintf(r->method, sizeof r->method, "%s (%s=%g)", m, r->sweep, r->sweep_value);
+        snprintf(r->base_method, sizeof r->base_method, "%s", m);
+    } else {
+        snprintf(r->method, sizeof r->method, "%s", m);
+        snprintf(r->base_method, sizeof r->base_method, "%s", m);
+    }
     const ytnode *sd = yt_get(root, "source_domain"), *td = yt_get(root, "target_domain");
     snprintf(r->direction, sizeof r->direction, "%s -> %s", sd ? sd->str : "?", td ? td->str : "?");
     for (size_t k = 0; k < sizeof FULL / sizeof *FULL; k++) {
@@ -184,6 +195,69 @@ static void direction_table(sinks *s, const eval_row *rows, size_t n, const char
     fprintf(s->html, "</table>\n");
 }
 
+static const struct { const char *metric, *axis; } SWEPT[] = {
+    {"cd_input", "one-sided CD input -> output"}, {"mmd_cd", "MMD-CD to the target"}, {"paired_cd", "paired CD"}, {"success_rate", "success rate"}};
+
+/* Fig. 10: each metric against the swept setting, one line per method, per direction */
+static int sweep_plots(sinks *s, const eval_row *rows, size_t n, const char *part, int *figure, ts_err *err) {
+    static const float colors[6][3] = {{0.1f, 0.3f, 0.7f}, {0.85f, 0.4f, 0.1f}, {0.2f, 0.6f, 0.2f}, {0.6f, 0.2f, 0.6f}, {0.4f, 0.4f, 0.4f}, {0.8f, 0.1f, 0.2f}};
+    for (size_t i = 0; i < n; i++) {
+        if (!rows[i].sweep[0]) continue;
+        int first = 1;
+        for (size_t k = 0; k < i; k++)
+            first &= !(!strcmp(rows[k].sweep, rows[i].sweep) && !strcmp(rows[k].direction, rows[i].direction));
+        if (!first) continue;
+        const char *methods[8];
+        size_t nmeth = 0;
+        for (size_t k = i; k < n; k++) {
+            if (strcmp(rows[k].sweep, rows[i].sweep) || strcmp(rows[k].direction, rows[i].direction)) continue;
+            int seen = 0;
+            for (size_t q = 0; q < nmeth; q++) seen |= !strcmp(methods[q], rows[k].base_method);
+            if (!seen && nmeth < 8) methods[nmeth++] = rows[k].base_method;
+        }
+        fprintf(s->md, "\n## Sweep over %s: %s\n\n", rows[i].sweep, rows[i].direction);
+        fprintf(s->html, "<h2>Sweep over %s: %s</h2>\n<p>", rows[i].sweep, rows[i].direction);
+        for (size_t q = 0; q < sizeof SWEPT / sizeof *SWEPT; q++) {
+            double xs[8][MAX_EVALS], ys[8][MAX_EVALS];
+            plot_series ser[8];
+            size_t have = 0;
+            for (size_t mth = 0; mth < nmeth; mth++) {
+                size_t c = 0;
+                for (size_t k = i; k < n; k++) {
+                    if (strcmp(rows[k].sweep, rows[i].sweep) || strcmp(rows[k].direction, rows[i].direction) || strcmp(rows[k].base_method, methods[mth]))
+                        continue;
+                    int mi = metric_index(&rows[k], SWEPT[q].metric);
+                    if (mi < 0) continue;
+                    xs[mth][c] = rows[k].sweep_value, ys[mth][c++] = rows[k].value[mi];
+                }
+                for (size_t a = 1; a < c; a++) /* by the swept value */
+                    for (size_t b = a; b > 0 && xs[mth][b - 1] > xs[mth][b]; b--) {
+                        double t = xs[mth][b]; xs[mth][b] = xs[mth][b - 1]; xs[mth][b - 1] = t;
+                        t = ys[mth][b]; ys[mth][b] = ys[mth][b - 1]; ys[mth][b - 1] = t;
+                    }
+                ser[mth] = (plot_series){.x = xs[mth], .y = ys[mth], .n = c, .label = methods[mth], .width = 2, .markers = 1};
+                memcpy(ser[mth].rgb, colors[mth % 6], sizeof ser[mth].rgb);
+                have += c;
+            }
+            if (!have) continue;
+            char title[256], file[96], path[PATH_MAX + 128], d[PATH_MAX + 16];
+            snprintf(title, sizeof title, "%s against %s (%s)", SWEPT[q].axis, rows[i].sweep, rows[i].direction);
+            snprintf(d, sizeof d, "%s/images", part);
+            int rc = fs_mkdir_p(d, err);
+            snprintf(file, sizeof file, "sweep-%d.png", ++*figure);
+            snprintf(path, sizeof path, "%s/images/%s", part, file);
+            plot_spec sp = plot_spec_default(title, rows[i].sweep, SWEPT[q].axis);
+            sp.width = 560, sp.height = 340;
+            if (!rc) rc = plot_png(path, &sp, ser, nmeth, err);
+            if (rc) return rc;
+            fprintf(s->md, "![%s](images/%s)\n\n", title, file);
+            fprintf(s->html, "<img src=\"images/%s\" alt=\"%s\"> ", file, title);
+        }
+        fprintf(s->html, "</p>\n");
+    }
+    return TS_OK;
+}
+
 static int copy_grids(stage_ctx *S, const char *part, FILE *md, FILE *html, ts_err *err) {
     char *const *dirs;
     size_t n = stage_in_list(S, "images", &dirs);
@@ -238,7 +312,9 @@ static int write_report(stage_ctx *S, const eval_row *rows, size_t n, const char
         for (size_t k = 0; k < i; k++) seen |= !strcmp(rows[k].direction, rows[i].direction);
         if (!seen) direction_table(&s, rows, n, rows[i].direction);
     }
-    rc = copy_grids(S, part, s.md, s.html, err);
+    int figure = 0;
+    rc = sweep_plots(&s, rows, n, part, &figure, err);
+    if (!rc) rc = copy_grids(S, part, s.md, s.html, err);
     fprintf(s.html, "</body></html>\n");
     if (rc) { fs_atomic_abort(&fm), fs_atomic_abort(&fc), fs_atomic_abort(&fh); return rc; }
     rc = fs_atomic_commit(&fm, err);
@@ -258,11 +334,12 @@ static int run(stage_ctx *S, ts_err *err) {
     int rc = TS_OK;
     for (size_t i = 0; i < n && !rc; i++) rc = load_eval(dirs[i], &rows[i], err);
     const char *out = stage_out(S, "report");
-    char part[PATH_MAX];
+    char part[PATH_MAX] = "";
     int resumed = 0;
     if (!rc) rc = stage_out_dir_begin(out, 0, part, sizeof part, &resumed, err);
     if (!rc) rc = write_report(S, rows, n, part, err);
     if (!rc) rc = stage_out_dir_commit(out, part, err);
+    else if (part[0]) fs_rm_rf(part, NULL); /* not resumable: nothing of a failed run stays */
     if (!rc) {
         char md[PATH_MAX + 16];
         snprintf(md, sizeof md, "%s/report.md", out);

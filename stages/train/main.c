@@ -186,7 +186,7 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
     if (!rc) rc = trainloop_write_losses(L, part, err);
     if (!rc) {
         snprintf(p, sizeof p, "%s/loss.png", part);
-        rc = plot_curve_png(p, L->history, (size_t)L->steps, 640, 360, err);
+        rc = plot_loss_png(p, L->history, (size_t)L->steps, "diffusion training loss", err);
     }
     return rc;
 }

@@ -137,8 +137,11 @@ static int parse_params(tr_job *J, const stage_ctx *S, ts_err *err) {
     }
     J->S = (int)stage_int(S, "S");
     J->eta_str = stage_float(S, "eta_str"), J->eta_cls = stage_float(S, "eta_cls");
-    J->spg = !stage_bool(S, "no_spg") && J->eta_str > 0;
-    J->clsg = !stage_bool(S, "no_cls") && J->eta_cls > 0;
+    const char *method = stage_str(S, "method");
+    int no_spg = stage_bool(S, "no_spg") || !strcmp(method, "no_spg") || !strcmp(method, "sdedit");
+    int no_cls = stage_bool(S, "no_cls") || !strcmp(method, "no_cls") || !strcmp(method, "sdedit");
+    J->spg = !no_spg && J->eta_str > 0;
+    J->clsg = !no_cls && J->eta_cls > 0;
     J->reduction = !strcmp(stage_str(S, "reduction"), "mean") ? DD_REDUCE_MEAN : DD_REDUCE_SUM;
     J->form = !strcmp(stage_str(S, "guidance_form"), "variance") ? DD_GUIDE_VARIANCE : DD_GUIDE_PAPER;
     J->chain = !strcmp(stage_str(S, "reference"), "chain");

@@ -32,6 +32,11 @@ steps:
     stage: tmerge
     matrix: {m: [1, 3]}
     in: {parts: "count@${matrix.m}.summary"}
+  pairs:
+    stage: tcount
+    matrix: {dir: [{name: ab, m: 2, note: x}, {m: 3, note: y}]}
+    in: {meshes: chairs.meshes}
+    params: {mult: "${matrix.dir.m}", note: "${matrix.dir.note}"}
 YAML
 "$TS" check m.yaml >check.txt 2>err.txt
 check "check accepts a matrix pipeline" test $? = 0
@@ -39,6 +44,7 @@ check "check prints the expansion" contains check.txt "matrix count over mult: 3
 check "check prints a two-key expansion in order" contains check.txt "matrix pair over mult x note: 4 steps pair@1-a, pair@1-b.5, pair@2-a, pair@2-b.5"
 check "an instance has its own key" test "$(key count@1 m.yaml)" != "$(key count@2 m.yaml)"
 check "an instance's key is the plain step's with the same params" test "$(key count@2 m.yaml)" = "$(key plain2 m.yaml)"
+check "mapping items: named by their name field, else their fields joined" contains check.txt "matrix pairs over dir: 2 steps pairs@ab, pairs@3-y"
 check "a list input in the printed graph" contains check.txt "in  parts        <- count@1.summary"
 
 "$TS" run m.yaml >run.txt 2>&1
@@ -48,6 +54,7 @@ check "each instance ran with its value" test "$(out count@1)$(out count@2)$(out
 check "a list input arrives in the order written" test "$(out merged)" = "12 4 8 "
 check "STEP@* is every instance, in expansion order" test "$(out every)" = "4 8 12 "
 check "a matrix step refers to another's instance" test "$(out follow@3)" = "12 "
+check "\${matrix.KEY.FIELD} reads a mapping item's field" test "$(out pairs@ab)$(out pairs@3-y)" = "8 12 "
 n=$(sqlite3 "$TRISHIFT_STORE/provenance.db" "SELECT count(*) FROM steps WHERE run_id=$(last_run) AND status='ran' AND name IN ('count@2','plain2')")
 check "count@2 and plain2 share one cache entry (one ran)" test "$n" = 1
 slots=$(sqlite3 "$TRISHIFT_STORE/provenance.db" "SELECT group_concat(name || '=' || ref, ' ') FROM (SELECT i.name, i.ref FROM step_inputs i JOIN steps s ON s.id=i.step_id WHERE s.name='merged' ORDER BY i.name)")

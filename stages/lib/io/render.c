@@ -185,18 +185,28 @@ void renderer_close(renderer *r) {
 
 const char *renderer_name(const renderer *r) { return r->name; }
 
-/* per face corner: position and normal (the vertex's area-weighted normal
- * where it is within 40 degrees of the face's, the face's otherwise) */
+/* per face corner: position and normal (the vertex's normal, the face
+ * normals weighted by the angle each face makes at the vertex, where it is
+ * within 40 degrees of the face's; the face's otherwise, so boxes stay flat
+ * and curved surfaces smooth whatever the triangulation) */
 static float *corner_buffer(const mesh *m, ts_err *err) {
     float *vn = calloc(3 * m->nv + 1, sizeof *vn), *buf = malloc((18 * m->nf + 1) * sizeof *buf);
     if (!vn || !buf) { free(vn), free(buf); return ts_fail(err, TS_EINTERNAL, "out of memory"), NULL; }
     for (size_t f = 0; f < m->nf; f++) {
         const int32_t *t = m->f + 3 * f;
-        const float *a = m->v + 3 * t[0], *b = m->v + 3 * t[1], *c = m->v + 3 * t[2];
-        float u[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, w[3] = {c[0] - a[0], c[1] - a[1], c[2] - a[2]};
+        const float *p[3] = {m->v + 3 * t[0], m->v + 3 * t[1], m->v + 3 * t[2]};
+        float u[3] = {p[1][0] - p[0][0], p[1][1] - p[0][1], p[1][2] - p[0][2]}, w[3] = {p[2][0] - p[0][0], p[2][1] - p[0][1], p[2][2] - p[0][2]};
         float n[3] = {u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]};
-        for (int k = 0; k < 3; k++)
-            for (int j = 0; j < 3; j++) vn[3 * t[k] + j] += n[j];
+        float nl = sqrtf(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+        if (!(nl > 0)) continue;
+        for (int k = 0; k < 3; k++) {
+            const float *a = p[k], *b = p[(k + 1) % 3], *c = p[(k + 2) % 3];
+            float e1[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]}, e2[3] = {c[0] - a[0], c[1] - a[1], c[2] - a[2]};
+            float l1 = sqrtf(e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2]), l2 = sqrtf(e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2]);
+            float cs = l1 > 0 && l2 > 0 ? (e1[0] * e2[0] + e1[1] * e2[1] + e1[2] * e2[2]) / (l1 * l2) : 1;
+            float angle = acosf(cs < -1 ? -1 : cs > 1 ? 1 : cs);
+            for (int j = 0; j < 3; j++) vn[3 * t[k] + j] += angle * n[j] / nl;
+        }
     }
     const float crease = cosf(40.0f * (float)M_PI / 180);
     for (size_t f = 0; f < m->nf; f++) {
