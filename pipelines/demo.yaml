@@ -11,9 +11,18 @@ vars:
   seed: 1
   voxel: 0.0078125   # 1/128 of the frame; the paper's scale is 1/256
   points: 100000     # per kind (uniform, near surface); paper: 250000
-  N: 250             # forward steps of the translation; paper: 500
-  S: 125             # the structure guidance acts while t > S; paper: 250
+  N: 150             # forward steps of the translation; paper: 500
+  S: 75              # the structure guidance acts while t > S; paper: 250
   mesh_res: 128      # marching-cubes grid; paper: 256
+  subset: 12         # fit's stage A shapes (paper: 200)
+  fit_a: 1500        # fit steps: stage A (decoder + subset) and per shape in stage B
+  fit_b: 400
+  train_steps: 1500  # diffusion training steps (paper: 200K on four GPUs)
+  train_samples: 2   # unconditional samples drawn after training, to look at
+  cls_steps: 400     # classifier training steps
+  judge_steps: 300   # PointNet judge training steps
+  judge_points: 1024 # surface points per cloud the judge trains on
+  eval_points: 2048  # surface points per mesh in every metric (paper: 2048)
 steps:
   armchairs:
     stage: synth
@@ -37,7 +46,7 @@ steps:
   triplanes_chairs:
     stage: fit
     in: {samples: [samples_armchairs.samples, samples_armless.samples]}
-    params: {subset: 12, steps_a: 1500, steps_b: 600, tv: 1, seed: "${seed}"}
+    params: {subset: "${subset}", steps_a: "${fit_a}", steps_b: "${fit_b}", tv: 1, seed: "${seed}"}
   planes_chairs:
     stage: normalize
     in: {triplanes: triplanes_chairs.triplanes}
@@ -45,12 +54,12 @@ steps:
   diffusion_armless:
     stage: train
     in: {planes: planes_chairs.planes}
-    params: {domain: armless_chair, plane_mode: crossplane, batch_size: 4, lr: 0.001, steps: 1500, checkpoint_every: 100, samples: 2, seed: "${seed}"}
+    params: {domain: armless_chair, plane_mode: crossplane, batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100, samples: "${train_samples}", seed: "${seed}"}
   # the time-dependent domain classifier that guides the translation
   classifier_chairs:
     stage: classify
     in: {planes: planes_chairs.planes}
-    params: {domains: "armchair,armless_chair", t_max: 499, steps: 600, batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
+    params: {domains: "armchair,armless_chair", t_max: 499, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
   # armchair -> armless chair on the test split: the full method and its ablations (sdedit: both guidances off)
   translate:
     stage: translate
@@ -71,23 +80,23 @@ steps:
   judge:
     stage: pointnet
     in: {meshes: [tight_armchairs.meshes, tight_armless.meshes]}
-    params: {steps: 300, points: 1024, seed: "${seed}"}
+    params: {steps: "${judge_steps}", points: "${judge_points}", seed: "${seed}"}
   evaluate:
     stage: evaluate
     matrix: {method: [full, no_cls, no_spg, sdedit]}
     in: {sources: tight_armchairs.meshes, outputs: "meshes@${matrix.method}.meshes", target: tight_armless.meshes,
          counterparts: tight_counterparts.meshes, judge: judge.judge}
-    params: {method: "${matrix.method}", source_domain: armchair, seed: "${seed}"}
+    params: {method: "${matrix.method}", source_domain: armchair, points: "${eval_points}", seed: "${seed}"}
   evaluate_reconstruction:
     stage: evaluate
     in: {sources: tight_armchairs.meshes, outputs: meshes_reconstruction.meshes, target: tight_armless.meshes,
          counterparts: tight_counterparts.meshes, judge: judge.judge}
-    params: {method: reconstruction, source_domain: armchair, seed: "${seed}"}
+    params: {method: reconstruction, source_domain: armchair, points: "${eval_points}", seed: "${seed}"}
   baseline:
     stage: evaluate
     matrix: {baseline: [identity, retrieval]}
     in: {sources: tight_armchairs.meshes, target: tight_armless.meshes, counterparts: tight_counterparts.meshes, judge: judge.judge}
-    params: {baseline: "${matrix.baseline}", source_domain: armchair, seed: "${seed}"}
+    params: {baseline: "${matrix.baseline}", source_domain: armchair, points: "${eval_points}", seed: "${seed}"}
   pictures:
     stage: render
     in: {meshes: [tight_armchairs.meshes, meshes@full.meshes, meshes@sdedit.meshes, meshes_reconstruction.meshes, tight_counterparts.meshes]}

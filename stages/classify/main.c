@@ -113,6 +113,12 @@ static int evaluate(cls_ctx *c, const size_t *eval, size_t ne, int draws, uint64
         int hi = BUCKET_HI[b] - 1 < c->t_max ? BUCKET_HI[b] - 1 : c->t_max;
         if (BUCKET_LO[b] > hi) { acc[b] = NAN; continue; }
         for (size_t s = 0; s < ne; s++) {
+            ts_kill_point("classify.eval"); /* the resume test: killed while measuring */
+            if (stage_interrupted()) { /* the trained weights are in the checkpoint; a rerun evaluates again */
+                memcpy(a->params, keep, a->total * sizeof(float));
+                free(keep), free(x), free(eps);
+                return ts_fail(err, TS_EINTR, "interrupted while measuring the held-out accuracy; run again with --resume");
+            }
             ts_rng r;
             rng_stream(&r, seed, 0x6576616cull * 131 + eval[s] * 8 + (uint64_t)b);
             for (int d = 0; d < draws; d++) {
@@ -215,8 +221,9 @@ static int run(stage_ctx *S, ts_err *err) {
     dd_schedule dd = {0};
     rc = trainloop_output_begin(out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
+    /* checkpointed after the last step too: an interrupt while measuring keeps the training */
     trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x636c617373ull, .checkpoint = ckpt, .config = cfg, .stage = "classify",
-                   .resume = resumed};
+                   .resume = resumed, .checkpoint_at_end = 1};
     trainloop_from_stage(&L, S);
     L.adam.decoupled = 1, L.adam.weight_decay = (float)stage_float(S, "weight_decay"); /* AdamW */
     int B = L.batch;

@@ -139,6 +139,21 @@ static void test_classify(void) {
     snprintf(b, sizeof b, "%s/c2/classifier.h5", D);
     CHECK("classify: SIGKILL at step 25, resumed: classifier.h5 equals the uninterrupted run's, bit for bit", rc == 0 && k == 137 && r2 == 0 && same_file(a, b),
           "rc %d, kill %d, resume %d", rc, k, r2);
+    /* killed while measuring the held-out accuracy: the resume trains nothing more and ends with the same bytes */
+    const char *args45 = TINY " --param diffusion_steps=1000 --param steps=45 --param batch_size=4 --param checkpoint_every=10 --param eval_draws=1";
+    rc = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/c4 %s --progress none >/dev/null 2>&1", BIN, D, D, args45);
+    k = sh("TS_KILL_AT=classify.eval:2 %s/trishift-classify --in planes=%s/p --out classifier=%s/c3 %s --progress none >/dev/null 2>&1", BIN, D, D, args45);
+    r2 = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/c3 %s --resume --metrics %s/c3.yaml --progress none >/dev/null 2>&1", BIN, D, D,
+            args45, D);
+    snprintf(a, sizeof a, "%s/c4/classifier.h5", D);
+    snprintf(b, sizeof b, "%s/c3/classifier.h5", D);
+    char mp[300];
+    snprintf(mp, sizeof mp, "%s/c3.yaml", D);
+    char *met = slurp(mp);
+    CHECK("classify: SIGKILL while measuring, resumed: no step trained again, the same bytes",
+          rc == 0 && k == 137 && r2 == 0 && same_file(a, b) && met && strstr(met, "steps_per_s: 0\n"), "kill %d, resume %d, %s", k, r2,
+          met ? met : "no metrics");
+    free(met);
     /* one NaN in the planes: refused naming the shape, nothing published */
     char nanp[300];
     snprintf(nanp, sizeof nanp, "%s/nan", D);

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# The demo pipeline end to end at a tiny size: every stage from synth to the
+# report runs under the runner, the report's tables have numbers and name the
+# steps and keys that made them, and a second run is all cached.
+. "$(dirname "$0")/lib.sh"
+cd "$ROOT"
+TINY=(--set count=4 --set test=0.5 --set points=3000 --set voxel=0.03125 --set subset=4 --set fit_a=60 --set fit_b=30
+      --set train_steps=12 --set train_samples=0 --set cls_steps=12 --set judge_steps=30 --set judge_points=128 --set N=12 --set S=6
+      --set mesh_res=32 --set eval_points=256)
+"$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run1.txt" 2>&1
+rc=$?
+check "the tiny demo runs end to end (exit 0)" test $rc = 0
+[ $rc = 0 ] || tail -30 "$T/run1.txt"
+R=$(awk -F'\t' '$1 == "report.report" { print $2 }' "$T/run1.txt")
+check "the runner prints where the report is" test -n "$R" -a -f "$R/report.html"
+check "the report has Table 1 and Table 2" eval 'contains "$R/report.md" "Table 1: one-sided Chamfer distance" && contains "$R/report.md" "Table 2: MMD-CD"'
+check "the report has a row per method and baseline" eval 'for m in identity reconstruction full no_cls no_spg sdedit retrieval; do contains "$R/report.md" "| $m |" || exit 1; done'
+check "the report has the pictures" test -f "$R/images/1-grid-1.png"
+# the last two fields of a cell's line are its step and key (titles hold commas)
+line=$(grep -F ',"full",cd_input,' "$R/report.csv" | head -1)
+key=$(awk -F, '{ print $NF }' <<<"$line")
+step=$(awk -F, '{ print $(NF-1) }' <<<"$line")
+check "a report cell names the step that made it" test "$step" = '"evaluate@full"'
+check "... and its key, which is that step's store entry" test -n "$key" -a -d "$TRISHIFT_STORE/store/$key/evaluation"
+"$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run2.txt" 2>&1
+check "a second run of the demo is all cached" eval 'contains "$T/run2.txt" " 0 ran, 0 resumed, 30 cached, 0 failed"'
