@@ -19,7 +19,8 @@ LIBS := -lyaml -lm
 
 # Debian packages the build, the tests and the later stages need.
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libdnnl-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
-            libpng-dev sqlite3 procps liblapacke-dev libcairo2-dev libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri
+            libpng-dev sqlite3 procps liblapacke-dev libcairo2-dev libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri \
+            slurmctld slurmd slurm-client
 
 STAGES := synth import watertight sample fit normalize train classify translate extract pointnet evaluate render report
 CXX ?= g++
@@ -145,8 +146,9 @@ test: deps
 # the demo builds only the runner and the stages, in parallel
 demo: deps
 	@$(MAKE) --no-print-directory -j$$(nproc) $(BIN)/trishift $(STAGE_BINS)
-	$(BIN)/trishift run pipelines/demo.yaml --threads $$(nproc)
-	@echo "demo: outputs are listed above; 'bin/trishift status pipelines/demo.yaml' shows each step"
+	@set -o pipefail; $(BIN)/trishift run pipelines/demo.yaml --threads $$(nproc) | tee $(BUILD)/demo.out
+	@echo "demo: the report: $$(awk -F'\t' '$$1 == "report.report" { print $$2 }' $(BUILD)/demo.out)/report.html"
+	@echo "demo: 'bin/trishift status pipelines/demo.yaml' shows each step"
 
 # Peers for make bench: Debian's Python with the libraries it compares against.
 BENCH_PKGS := python3-numpy python3-scipy python3-skimage python3-h5py python3-torch

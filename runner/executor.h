@@ -11,6 +11,12 @@ typedef struct {
     const char *log_path; /* stdout and stderr are appended here */
     int inherit_fd;       /* an fd the job keeps open (its key lock), or -1 */
     int id;               /* the caller's handle, returned in results */
+    const char *name;     /* the step's name (a cluster job's label) */
+    const char *key;      /* the step's cache key: a cluster job is found again by it */
+    int cpus;             /* resources: cpus per task */
+    const char *mem;      /* "16G", or NULL */
+    const char *time;     /* "2:00:00", or NULL */
+    int gpus;
 } job_spec;
 
 typedef struct {
@@ -18,7 +24,9 @@ typedef struct {
     int exit_code;        /* -1 when killed by a signal */
     int signal;
     double wall_s, cpu_s;
-    long peak_rss_kb;
+    long peak_rss_kb;     /* -1: unknown */
+    char job[32];         /* the cluster's job id ("" for local processes) */
+    char node[64];        /* where it ran */
 } job_result;
 
 /* Called for every complete line a job prints. */
@@ -34,9 +42,22 @@ struct executor {
     int (*running)(const executor *ex);
     void (*signal_all)(executor *ex, int sig);
     void (*destroy)(executor *ex);
+    /* Optional: takes over a job an earlier runner left running (or finished)
+     * for job->key; returns 1 and fills job_id when there is one, 0 otherwise. */
+    int (*adopt)(executor *ex, const job_spec *job, char *job_id, size_t cap);
+    /* Optional: the cluster's id of a started job (for provenance). */
+    const char *(*job_id)(executor *ex, int id);
 };
 
+typedef struct {
+    const char *partition, *account;
+    char **opts;          /* --slurm-opt K=V: extra sbatch options */
+    size_t nopts;
+    double poll_s;        /* between squeue calls */
+} slurm_options;
+
 executor *executor_local_new(void);
-executor *executor_by_name(const char *name, ts_err *err);
+executor *executor_slurm_new(const slurm_options *o, ts_err *err);
+executor *executor_by_name(const char *name, const slurm_options *so, ts_err *err);
 
 #endif

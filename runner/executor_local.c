@@ -120,6 +120,7 @@ static int local_poll(executor *ex, double timeout_s, job_result *res, job_line_
             if (r != j->pid) continue;
             memset(res, 0, sizeof *res);
             res->id = j->id;
+            gethostname(res->node, sizeof res->node - 1);
             res->wall_s = ts_now() - j->t0;
             res->cpu_s = (double)ru.ru_utime.tv_sec + 1e-6 * (double)ru.ru_utime.tv_usec + (double)ru.ru_stime.tv_sec + 1e-6 * (double)ru.ru_stime.tv_usec;
             res->peak_rss_kb = ru.ru_maxrss;
@@ -169,13 +170,12 @@ executor *executor_local_new(void) {
     return &L->base;
 }
 
-executor *executor_by_name(const char *name, ts_err *err) {
+executor *executor_by_name(const char *name, const slurm_options *so, ts_err *err) {
     if (!strcmp(name, "local")) {
         executor *e = executor_local_new();
         if (!e) ts_fail(err, TS_EINTERNAL, "out of memory");
         return e;
     }
-    if (!strcmp(name, "slurm"))
-        return ts_fail(err, TS_EINPUT, "--executor slurm is not built yet; use --executor local"), NULL;
+    if (!strcmp(name, "slurm")) return executor_slurm_new(so, err);
     return ts_fail(err, TS_EINPUT, "--executor: unknown executor '%s' (local, slurm)", name), NULL;
 }

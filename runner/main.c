@@ -30,7 +30,8 @@ static void usage(FILE *f) {
             "usage: trishift [--store DIR] COMMAND ...\n"
             "  check PIPELINE.yaml [--set K=V]       validate, print the resolved graph, run nothing\n"
             "  run PIPELINE.yaml [--set step.param=value] [--only STEP] [--force STEP] [-j N]\n"
-            "                    [--threads N] [--executor local|slurm]\n"
+            "                    [--threads N] [--executor local|slurm] [--partition P] [--account A]\n"
+            "                    [--slurm-opt K=V ...]     (an sbatch option --K=V for every job)\n"
             "  status PIPELINE.yaml [--set K=V]      per step: cached | stale (why) | partial | missing\n"
             "  log [RUN|last]                        runs, or one run's steps\n"
             "  lineage PATH                          walk an artifact back to its sources\n"
@@ -46,6 +47,7 @@ typedef struct {
     size_t nsets;
     run_opts ro;
     char *force[64];
+    char *slurm_opts[32];
     int dry_run;
     char *files[64];
     size_t nfiles;
@@ -77,6 +79,15 @@ static int parse_cli(cli *c, int argc, char **argv, int first, ts_err *err) {
         } else if (!strcmp(a, "--threads") && has) {
             if (parse_int_arg("--threads", argv[++i], 1, 1024, &c->ro.threads, err)) return TS_EINPUT;
         } else if (!strcmp(a, "--executor") && has) c->ro.executor = argv[++i];
+        else if (!strcmp(a, "--partition") && has) c->ro.slurm.partition = argv[++i];
+        else if (!strcmp(a, "--account") && has) c->ro.slurm.account = argv[++i];
+        else if (!strcmp(a, "--slurm-opt") && has) {
+            if (c->ro.slurm.nopts >= 32) return ts_fail(err, TS_EINPUT, "too many --slurm-opt");
+            const char *v = argv[++i];
+            if (!strchr(v, '=') || v[0] == '=' || v[0] == '-')
+                return ts_fail(err, TS_EINPUT, "--slurm-opt %s: expected KEY=VALUE (an sbatch option without its dashes, e.g. qos=long)", v);
+            c->slurm_opts[c->ro.slurm.nopts++] = (char *)v;
+        }
         else if (!strcmp(a, "--store") && has) c->store_dir = argv[++i]; /* before or after the command */
         else if (!strcmp(a, "--dry-run")) c->dry_run = 1;
         else if (a[0] == '-') return ts_fail(err, TS_EINPUT, "unknown or incomplete option '%s' (see trishift --help)", a);
@@ -86,6 +97,8 @@ static int parse_cli(cli *c, int argc, char **argv, int first, ts_err *err) {
         }
     }
     c->ro.force = c->force;
+    c->ro.slurm.opts = c->slurm_opts;
+    if (getenv("TRISHIFT_SLURM_POLL_S")) c->ro.slurm.poll_s = atof(getenv("TRISHIFT_SLURM_POLL_S"));
     c->file = c->nfiles ? c->files[0] : NULL;
     return TS_OK;
 }

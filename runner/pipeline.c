@@ -604,6 +604,70 @@ static int valid_matrix_value(const char *v) {
     return 1;
 }
 
+/* "16G", "512M", "1024" (MB) */
+static int valid_mem(const char *s) {
+    if (!*s || strlen(s) > 16) return 0;
+    const char *c = s;
+    while (*c >= '0' && *c <= '9') c++;
+    if (c == s) return 0;
+    return !*c || (strchr("KMGT", *c) && !c[1]);
+}
+
+/* Slurm's time ("30", "MM:SS", "HH:MM:SS", "D-HH:MM:SS") or a shorthand "2h", "90m", "1d" written as Slurm's */
+static int parse_time(const char *s, char *out, size_t cap) {
+    size_t L = strlen(s);
+    if (!L || L > 20) return -1;
+    char u = s[L - 1];
+    if (u == 'h' || u == 'm' || u == 'd' || u == 's') {
+        char *end;
+        long v = strtol(s, &end, 10);
+        if (end != s + L - 1 || v < 1) return -1;
+        long secs = u == 'd' ? v * 86400 : u == 'h' ? v * 3600 : u == 'm' ? v * 60 : v;
+        snprintf(out, cap, "%ld-%02ld:%02ld:%02ld", secs / 86400, secs / 3600 % 24, secs / 60 % 60, secs % 60);
+        return 0;
+    }
+    for (const char *c = s; *c; c++)
+        if (!((*c >= '0' && *c <= '9') || *c == ':' || *c == '-')) return -1;
+    snprintf(out, cap, "%s", s);
+    return 0;
+}
+
+static int load_resources(step_def *st, const ytnode *res, ts_err *err) {
+    st->cpus = st->schema->res_cpus, st->gpus = st->schema->res_gpus;
+    if (st->schema->res_mem) st->mem = ts_strdup(st->schema->res_mem);
+    if (st->schema->res_time) {
+        char t[64];
+        if (!parse_time(st->schema->res_time, t, sizeof t)) st->time = ts_strdup(t);
+    }
+    for (size_t i = 0; res && i < res->n; i++) {
+        const char *k = res->keys[i]->str, *v = res->items[i]->str;
+        char *end;
+        if (!strcmp(k, "cpus") || !strcmp(k, "gpus")) {
+            long n = strtol(v, &end, 10);
+            int cpus = !strcmp(k, "cpus");
+            if (*end || n < (cpus ? 1 : 0) || n > 4096)
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: resources.%s: expected an integer %s, got '%s'", YT_POS(res->items[i]), st->name, k,
+                               cpus ? "from 1 to 4096" : "from 0 to 4096", v);
+            if (cpus) st->cpus = (int)n;
+            else st->gpus = (int)n;
+        } else if (!strcmp(k, "mem")) {
+            if (!valid_mem(v))
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: resources.mem: expected a size like 16G or 512M, got '%s'", YT_POS(res->items[i]),
+                               st->name, v);
+            free(st->mem);
+            st->mem = ts_strdup(v);
+        } else if (!strcmp(k, "time")) {
+            char t[64];
+            if (parse_time(v, t, sizeof t))
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: resources.time: expected 2h, 90m, 1d or Slurm's HH:MM:SS, got '%s'",
+                               YT_POS(res->items[i]), st->name, v);
+            free(st->time);
+            st->time = ts_strdup(t);
+        }
+    }
+    return TS_OK;
+}
+
 static int init_step(pipeline *p, registry *reg, step_def *st, const ytnode *key, const ytnode *def, ts_err *err) {
     const ytnode *sn = yt_get(def, "stage");
     st->def = def;
@@ -622,6 +686,7 @@ static int init_step(pipeline *p, registry *reg, step_def *st, const ytnode *key
     p->scope = st;
     int rc = load_params(p, st, yt_get(def, "params"), err);
     p->scope = NULL;
+    if (!rc) rc = load_resources(st, yt_get(def, "resources"), err);
     return rc;
 }
 
@@ -798,6 +863,8 @@ void pipeline_free(pipeline *p) {
         free(st->mkeys);
         free(st->mvals);
         free(st->base);
+        free(st->mem);
+        free(st->time);
         free(st->name);
         free(st->stage);
     }
@@ -852,5 +919,7 @@ void pipeline_print(const pipeline *p, const registry *reg) {
         for (size_t k = 0; k < st->schema->nout; k++)
             printf("      out %-12s (%s)\n", st->schema->outputs[k].name, st->schema->outputs[k].kind);
         for (size_t k = 0; k < st->schema->nparams; k++) printf("      param %s=%s\n", st->schema->params[k].name, st->params[k]);
+        if (st->cpus || st->gpus || st->mem || st->time)
+            printf("      resources cpus=%d mem=%s time=%s gpus=%d\n", st->cpus, st->mem ? st->mem : "-", st->time ? st->time : "-", st->gpus);
     }
 }

@@ -40,6 +40,9 @@ typedef struct {
     char *base;          /* a matrix instance's step name before '@'; NULL otherwise */
     char **mkeys, **mvals; /* the instance's matrix values: ${matrix.KEY} (the first nm), then ${matrix.KEY.FIELD} */
     size_t nm, nmv;
+    /* resources for a cluster executor: the step's `resources:`, else the stage schema's hints */
+    int cpus, gpus;      /* 0: not given (the runner's --threads, no GPU) */
+    char *mem, *time;    /* Slurm's spelling ("16G", "2:00:00"), or NULL */
 } step_def;
 
 typedef struct {

@@ -211,6 +211,27 @@ void prov_step_end(prov *p, long long step, const step_outcome *o) {
     sqlite3_finalize(q);
 }
 
+void prov_step_job(prov *p, long long step, const char *executor, const char *job_id) {
+    sqlite3_stmt *q;
+    if (sqlite3_prepare_v2(p->db, "INSERT INTO step_jobs(step_id, executor, job_id) VALUES(?,?,?)", -1, &q, NULL) != SQLITE_OK) return;
+    sqlite3_bind_int64(q, 1, step);
+    sqlite3_bind_text(q, 2, executor, -1, SQLITE_TRANSIENT);
+    if (job_id && *job_id) sqlite3_bind_text(q, 3, job_id, -1, SQLITE_TRANSIENT);
+    else sqlite3_bind_null(q, 3);
+    sqlite3_step(q);
+    sqlite3_finalize(q);
+}
+
+void prov_step_job_end(prov *p, long long step, const char *node) {
+    sqlite3_stmt *q;
+    if (sqlite3_prepare_v2(p->db, "UPDATE step_jobs SET node=? WHERE step_id=?", -1, &q, NULL) != SQLITE_OK) return;
+    if (node && *node) sqlite3_bind_text(q, 1, node, -1, SQLITE_TRANSIENT);
+    else sqlite3_bind_null(q, 1);
+    sqlite3_bind_int64(q, 2, step);
+    sqlite3_step(q);
+    sqlite3_finalize(q);
+}
+
 void prov_step_metrics(prov *p, long long step, const char *metrics_path) {
     char *text;
     ts_err err = {0};

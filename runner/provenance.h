@@ -29,6 +29,9 @@ typedef struct {
 
 long long prov_step_begin(prov *p, long long run, const pipeline *pl, const step_def *st, const char *status, const char *store_root, ts_err *err);
 void prov_step_end(prov *p, long long step, const step_outcome *o);
+/* The step's job: recorded when it starts (node NULL), completed with the node at the end. */
+void prov_step_job(prov *p, long long step, const char *executor, const char *job_id);
+void prov_step_job_end(prov *p, long long step, const char *node);
 /* Reads the flat `name: value` lines of a metrics.yaml into step_metrics. */
 void prov_step_metrics(prov *p, long long step, const char *metrics_path);
 /* UTC now as ISO-8601. */

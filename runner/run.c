@@ -121,6 +121,21 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
         say(S, "[%s] cached   %.12s", st->name, st->key);
         return 1;
     }
+    char log0[PATH_MAX + 16];
+    snprintf(log0, sizeof log0, "%s/log.txt", work);
+    job_spec probe = {.log_path = log0, .inherit_fd = -1, .id = (int)i, .name = st->name, .key = st->key};
+    char adopted[32];
+    if (!forced && ex->adopt && fs_is_dir(work) && ex->adopt(ex, &probe, adopted, sizeof adopted)) {
+        /* an earlier runner's job of this key is still running (or finished unpublished): wait for it instead of starting another */
+        snprintf(r->reason, sizeof r->reason, "adopted %s job %s an earlier runner left", ex->name, adopted);
+        r->resumed = 0;
+        r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "running", S->st->root, err);
+        if (r->prov_id < 0) { close(fd); r->lock_fd = -1; return -1; }
+        prov_step_job(S->pv, r->prov_id, ex->name, adopted);
+        say(S, "[%s] adopted  %.12s (%s)", st->name, st->key, r->reason);
+        r->state = S_RUNNING;
+        return 1;
+    }
     if (forced) snprintf(r->reason, sizeof r->reason, "forced (--force %s)", st->name);
     else if (exists) {
         snprintf(r->reason, sizeof r->reason, "rebuilding: stored output failed verification: %.400s", why);
@@ -196,8 +211,10 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
         r->lock_fd = -1;
         return -1;
     }
-    job_spec job = {.argv = argv, .log_path = log, .inherit_fd = fd, .id = (int)i};
+    job_spec job = {.argv = argv, .log_path = log, .inherit_fd = fd, .id = (int)i, .name = st->name, .key = st->key,
+                    .cpus = st->cpus > 0 ? st->cpus : S->o->threads, .mem = st->mem, .time = st->time, .gpus = st->gpus};
     int rc = ex->start(ex, &job, err);
+    if (!rc) prov_step_job(S->pv, r->prov_id, ex->name, ex->job_id ? ex->job_id(ex, (int)i) : NULL);
     for (size_t k = 0; k < a; k++) free(argv[k]);
     free(argv);
     if (rc) { close(fd); return -1; }
@@ -216,6 +233,7 @@ static void finish(scheduler *S, const job_result *res) {
     snprintf(out, sizeof out, "%s/out", work);
     snprintf(log, sizeof log, "%s/log.txt", work);
     step_outcome o = {.exit_code = res->exit_code, .wall_s = res->wall_s, .cpu_s = res->cpu_s, .peak_rss_kb = res->peak_rss_kb, .log_path = log};
+    prov_step_job_end(S->pv, r->prov_id, res->node);
     char reason[1024];
     ts_err err = {0};
     if (res->exit_code == 0) {
@@ -323,7 +341,7 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
     }
     for (size_t i = 0; i < pl->nsteps; i++) { S.sr[i].lock_fd = -1; S.sr[i].state = need[i] ? S_PENDING : S_SKIPPED; }
     free(need);
-    executor *ex = executor_by_name(o->executor, err);
+    executor *ex = executor_by_name(o->executor, &o->slurm, err);
     if (!ex) { free(S.sr); return TS_EINPUT; }
     prov_reap(pv);
     long long run = prov_run_begin(pv, pl, o->argc, o->argv, err);

@@ -4,6 +4,7 @@
 #ifndef TS_RUN_H
 #define TS_RUN_H
 
+#include "executor.h"
 #include "pipeline.h"
 #include "provenance.h"
 #include "store.h"
@@ -15,6 +16,7 @@ typedef struct {
     char **force;          /* --force STEP (repeatable) */
     size_t nforce;
     const char *executor;
+    slurm_options slurm;   /* --partition, --account, --slurm-opt */
     int argc;
     char **argv;
 } run_opts;

@@ -51,6 +51,14 @@ properties:
           type: map
           names: true
           values: {type: any}
+        resources:
+          type: map
+          doc: "what a cluster executor asks for this step (the stage schema's hints otherwise)"
+          properties:
+            cpus: {type: scalar, doc: "cpus per task (default: the runner's --threads)"}
+            mem: {type: scalar, doc: "memory, 16G or 512M"}
+            time: {type: scalar, doc: "time limit: 2h, 90m, 1d or Slurm's HH:MM:SS"}
+            gpus: {type: scalar}
         matrix:
           type: map
           names: true

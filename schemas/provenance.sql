@@ -58,3 +58,13 @@ CREATE TABLE IF NOT EXISTS step_metrics (
     value   TEXT NOT NULL
 );
 CREATE INDEX IF NOT EXISTS step_metrics_by_step ON step_metrics(step_id);
+
+-- Where each step's process ran: the executor, the cluster's job id (recorded
+-- when the job starts, so a runner started after a dead one finds it), the node.
+CREATE TABLE IF NOT EXISTS step_jobs (
+    step_id  INTEGER NOT NULL REFERENCES steps(id),
+    executor TEXT NOT NULL,             -- local | slurm
+    job_id   TEXT,                      -- Slurm's job id; NULL for a local process
+    node     TEXT                       -- the host or node; NULL until the job ended
+);
+CREATE INDEX IF NOT EXISTS step_jobs_by_step ON step_jobs(step_id);

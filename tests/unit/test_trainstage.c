@@ -231,6 +231,45 @@ static void test_bad(void) {
     CHECK("... and no output left", !fs_exists(log), "exists");
 }
 
+/* allocation failures swept over the first allocations of a training run:
+ * every one ends in exit 3 with a message and nothing published, or the run
+ * completes; building the model is among the points reached */
+static void test_alloc_failures(void) {
+    int bad = 0, failed = 0, model = 0, done = 0;
+    char log[300], out[300];
+    for (int n = 0; n <= 400; n += 8) {
+        int rc = sh("TS_FAIL_ALLOC_AFTER=%d %s/trishift-train --in planes=%s/syn --out model=%s/oom " TINY
+                    " --param diffusion_steps=50 --param steps=2 --param batch_size=2 --progress none >%s/oom.log 2>&1",
+                    n, BIN, D, D, D);
+        snprintf(log, sizeof log, "%s/oom.log", D);
+        snprintf(out, sizeof out, "%s/oom", D);
+        char *txt = NULL;
+        size_t len = 0;
+        ts_err e = {0};
+        fs_read_all(log, 1 << 20, &txt, &len, &e);
+        if (rc == 3) {
+            failed++;
+            if (!txt || !strstr(txt, "out of memory") || fs_exists(out)) {
+                bad++;
+                printf("  TS_FAIL_ALLOC_AFTER=%d: rc 3 without the message or with an output: %s\n", n, txt ? txt : "");
+            }
+            model += txt && strstr(txt, "building the model") != NULL;
+        } else if (rc == 0) {
+            done++;
+            char cmd[400];
+            snprintf(cmd, sizeof cmd, "rm -rf %s", out);
+            if (system(cmd)) bad++;
+        } else {
+            bad++;
+            printf("  TS_FAIL_ALLOC_AFTER=%d: exit %d: %s\n", n, rc, txt ? txt : "");
+        }
+        free(txt);
+    }
+    printf("  allocation failures: %d runs ended in exit 3 (%d while building the model), %d completed\n", failed, model, done);
+    CHECK("allocation failures in train: exit 3 with a message and no output each time, never a crash", bad == 0 && failed > 0, "%d bad", bad);
+    CHECK("... one of them while building the model (a library error, not an exit inside nn/)", model > 0, "none reached the model");
+}
+
 int main(void) {
     TEST_BEGIN();
     if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
@@ -240,6 +279,7 @@ int main(void) {
     test_resume();
     test_sampling_resume();
     test_bad();
+    test_alloc_failures();
     char cmd[128];
     snprintf(cmd, sizeof cmd, "rm -rf %s", D);
     if (th_failed == 0 && system(cmd)) return 1;

@@ -243,6 +243,13 @@ int schema_load_string(stage_schema *s, const char *name, const char *text, ts_e
     s->summary = dup_or_null(yt_get(r, "summary"));
     const ytnode *res = yt_get(r, "resumable");
     s->resumable = res && res->kind == YT_SCALAR && !strcmp(res->str, "true");
+    const ytnode *hints = yt_get(r, "resources"), *h;
+    if (hints && hints->kind == YT_MAP) {
+        if ((h = yt_get(hints, "cpus")) && h->kind == YT_SCALAR) s->res_cpus = atoi(h->str);
+        if ((h = yt_get(hints, "gpus")) && h->kind == YT_SCALAR) s->res_gpus = atoi(h->str);
+        s->res_mem = dup_or_null(yt_get(hints, "mem"));
+        s->res_time = dup_or_null(yt_get(hints, "time"));
+    }
     if ((rc = parse_ports(yt_get(r, "inputs"), &s->inputs, &s->nin, "input", err))) goto out;
     if ((rc = parse_ports(yt_get(r, "outputs"), &s->outputs, &s->nout, "output", err))) goto out;
     for (size_t i = 0; i < s->nout; i++) {
@@ -285,6 +292,7 @@ static void free_ports(port_spec *p, size_t n) {
 void schema_free(stage_schema *s) {
     free(s->stage);
     free(s->summary);
+    free(s->res_mem), free(s->res_time);
     free_ports(s->inputs, s->nin);
     free_ports(s->outputs, s->nout);
     for (size_t i = 0; i < s->nparams; i++) {

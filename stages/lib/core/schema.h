@@ -46,6 +46,9 @@ typedef struct {
     size_t nout;
     param_spec *params;
     size_t nparams;
+    /* resource hints for cluster executors (`resources:`): 0 / NULL when not given */
+    int res_cpus, res_gpus;
+    char *res_mem, *res_time;
 } stage_schema;
 
 int schema_load_file(stage_schema *s, const char *path, ts_err *err);

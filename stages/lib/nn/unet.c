@@ -14,9 +14,20 @@ static int has_attention(const unet_config *c, int ds) {
 
 static int heads_for(const unet_config *c, int ch) { return c->num_head_channels > 0 ? ch / c->num_head_channels : c->num_heads; }
 
+/* Layer structs are allocated one by one while the model is built. On an
+ * allocation failure the layer is initialised into a sink that no block
+ * keeps (so the builder's calls need no checks of their own) and
+ * unet_build reports it once the structure is complete. */
+static int g_build_oom;
+static _Alignas(64) unsigned char g_oom_sink[sizeof(nn_resblock) + sizeof(nn_attn) + sizeof(nn_conv) + sizeof(nn_resample)];
+
 static void *add_layer(unet_block *b, int kind, size_t size) {
-    void *l = calloc(1, size);
-    if (!l) { fprintf(stderr, "out of memory building the model\n"); exit(3); }
+    void *l = ts_calloc(1, size, NULL);
+    if (!l) {
+        g_build_oom = 1;
+        memset(g_oom_sink, 0, sizeof g_oom_sink);
+        return g_oom_sink;
+    }
     b->l[b->n].kind = kind;
     b->l[b->n++].l = l;
     return l;
@@ -43,6 +54,7 @@ int unet_build(unet *u, const unet_config *c, ts_err *err) {
     memset(u, 0, sizeof *u);
     int rc = check_config(c, err);
     if (rc) return rc;
+    g_build_oom = 0;
     u->cfg = *c;
     nn_arena *a = &u->arena;
     arena_init(a);
@@ -95,7 +107,7 @@ int unet_build(unet *u, const unet_config *c, ts_err *err) {
         gn_init(&u->out_norm, a, "out.0", ch);
         attnpool_init(&u->pool, a, "out.2", ch, c->image_size / ds, c->num_head_channels, c->out_channels, cross ? 3 : 1);
         u->dskip = calloc((size_t)u->nin, sizeof(nn_buf));
-        if (!u->dskip) return ts_fail(err, TS_EINTERNAL, "out of memory building the model");
+        if (!u->dskip || g_build_oom) return ts_fail(err, TS_EINTERNAL, "out of memory building the model");
         rc = arena_alloc(a, err);
         if (!rc) unet_reset(u, 0);
         return rc;
@@ -126,7 +138,7 @@ int unet_build(unet *u, const unet_config *c, ts_err *err) {
     conv_init(&u->out_conv, a, "out.2", input_ch, c->out_channels, 3, 1, cross, 0);
     u->cat = calloc((size_t)u->nout, sizeof(nn_buf));
     u->dskip = calloc((size_t)u->nin, sizeof(nn_buf));
-    if (!u->cat || !u->dskip) return ts_fail(err, TS_EINTERNAL, "out of memory building the model");
+    if (!u->cat || !u->dskip || g_build_oom) return ts_fail(err, TS_EINTERNAL, "out of memory building the model");
     rc = arena_alloc(a, err);
     if (!rc) unet_reset(u, 0);
     return rc;

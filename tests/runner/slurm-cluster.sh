@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# A one-node Slurm cluster for the tests, in a folder of its own:
+#   slurm-cluster.sh start DIR   writes DIR/slurm.conf, starts slurmctld and slurmd, waits until the node is idle
+#   slurm-cluster.sh stop DIR    scontrol shutdown, then waits for both daemons to go
+# Callers export SLURM_CONF=DIR/slurm.conf. No authentication (auth/none,
+# cred/none): for a throwaway cluster on this machine only.
+set -u
+cmd=$1 dir=$2
+export SLURM_CONF=$dir/slurm.conf
+case $cmd in
+start)
+    mkdir -p "$dir/state" "$dir/spool" "$dir/log"
+    cpus=$(nproc)
+    cat >"$SLURM_CONF" <<CONF
+ClusterName=trishift-test
+SlurmctldHost=localhost
+AuthType=auth/none
+CredType=cred/none
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_CPU
+SchedulerType=sched/builtin
+SchedulerParameters=batch_sched_delay=0
+MinJobAge=3600
+ReturnToService=2
+SlurmUser=root
+SlurmdUser=root
+StateSaveLocation=$dir/state
+SlurmdSpoolDir=$dir/spool
+SlurmctldPidFile=$dir/slurmctld.pid
+SlurmdPidFile=$dir/slurmd.pid
+SlurmctldLogFile=$dir/log/slurmctld.log
+SlurmdLogFile=$dir/log/slurmd.log
+SlurmctldPort=${TS_SLURM_PORT:-16817}
+SlurmdPort=$(( ${TS_SLURM_PORT:-16817} + 1 ))
+JobCompType=jobcomp/none
+AccountingStorageType=accounting_storage/none
+MpiDefault=none
+KillWait=10
+NodeName=localhost CPUs=$cpus RealMemory=2000 State=UNKNOWN
+PartitionName=debug Nodes=localhost Default=YES MaxTime=INFINITE State=UP
+CONF
+    slurmctld -c >"$dir/log/ctld.out" 2>&1 || { echo "slurmctld did not start" >&2; cat "$dir/log/ctld.out" >&2; exit 1; }
+    slurmd -N localhost >"$dir/log/d.out" 2>&1 || { echo "slurmd did not start" >&2; cat "$dir/log/d.out" >&2; exit 1; }
+    for _ in $(seq 1 60); do
+        state=$(timeout 5 sinfo -h -n localhost -o %t 2>/dev/null | head -1)
+        case $state in idle*|mix*|alloc*) exit 0 ;; esac
+        sleep 1
+    done
+    echo "the test cluster's node never became idle (state '$state'); see $dir/log" >&2
+    exit 1
+    ;;
+stop)
+    timeout 10 scontrol shutdown >/dev/null 2>&1
+    for _ in $(seq 1 20); do
+        pgrep -f "slurmctld -c" >/dev/null || pgrep -f "slurmd -N localhost" >/dev/null || exit 0
+        sleep 0.5
+    done
+    [ -f "$dir/slurmctld.pid" ] && kill "$(cat "$dir/slurmctld.pid")" 2>/dev/null
+    [ -f "$dir/slurmd.pid" ] && kill "$(cat "$dir/slurmd.pid")" 2>/dev/null
+    exit 0
+    ;;
+esac
