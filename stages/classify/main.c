@@ -64,13 +64,8 @@ static int pick_domains(const stage_ctx *S, const planeset *ps, const char *path
     const char *p = stage_str(S, "domains");
     mc->ndomains = 0;
     if (p[0]) {
-        char buf[1024];
-        snprintf(buf, sizeof buf, "%s", p);
-        for (char *sv = NULL, *tok = strtok_r(buf, ",", &sv); tok; tok = strtok_r(NULL, ",", &sv)) {
-            while (*tok == ' ') tok++;
-            if (mc->ndomains == MODELCFG_MAX_DOMAINS) return ts_fail(err, TS_EINPUT, "domains: more than %d", MODELCFG_MAX_DOMAINS);
-            snprintf(mc->domains[mc->ndomains++], 64, "%s", tok);
-        }
+        mc->ndomains = ts_split_names(p, mc->domains, MODELCFG_MAX_DOMAINS);
+        if (mc->ndomains < 0) return ts_fail(err, TS_EINPUT, "domains: more than %d", MODELCFG_MAX_DOMAINS);
     } else {
         for (size_t i = 0; i < ps->N; i++) {
             int seen = 0;

@@ -50,13 +50,8 @@ static int pick_domains(const stage_ctx *S, const cloudset *cs, judge_cfg *jc, t
     const char *p = stage_str(S, "domains");
     jc->classes = 0;
     if (p[0]) {
-        char buf[1024];
-        snprintf(buf, sizeof buf, "%s", p);
-        for (char *sv = NULL, *tok = strtok_r(buf, ",", &sv); tok; tok = strtok_r(NULL, ",", &sv)) {
-            while (*tok == ' ') tok++;
-            if (jc->classes == JUDGE_MAX_CLASSES) return ts_fail(err, TS_EINPUT, "domains: more than %d", JUDGE_MAX_CLASSES);
-            snprintf(jc->domains[jc->classes++], 64, "%s", tok);
-        }
+        jc->classes = ts_split_names(p, jc->domains, JUDGE_MAX_CLASSES);
+        if (jc->classes < 0) return ts_fail(err, TS_EINPUT, "domains: more than %d", JUDGE_MAX_CLASSES);
     } else {
         for (size_t i = 0; i < cs->n; i++)
             if (judge_class(jc, cs->domain[i]) < 0) {

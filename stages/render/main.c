@@ -10,6 +10,7 @@
 #include "core/progress.h"
 #include "core/stage.h"
 #include "geom/meshset.h"
+#include "io/png.h"
 #include "io/render.h"
 
 enum { MAX_COLS = 16, TITLE_H = 28, LABEL_W = 150 };
@@ -33,15 +34,8 @@ static int build_grid(stage_ctx *S, grid *g, ts_err *err) {
     char *const *dirs;
     g->ncols = stage_in_list(S, "meshes", &dirs);
     if (g->ncols > MAX_COLS) return ts_fail(err, TS_EINPUT, "render: %zu meshsets, at most %d columns", g->ncols, MAX_COLS);
-    const char *titles = stage_str(S, "columns");
-    char buf[1024];
-    snprintf(buf, sizeof buf, "%s", titles);
-    char *sv = NULL, *tok = strtok_r(buf, ",", &sv);
-    for (size_t c = 0; c < g->ncols; c++, tok = tok ? strtok_r(NULL, ",", &sv) : NULL) {
-        while (tok && *tok == ' ') tok++;
-        if (tok && *tok) snprintf(g->titles[c], sizeof g->titles[c], "%s", tok);
-        else snprintf(g->titles[c], sizeof g->titles[c], "column %zu", c + 1);
-    }
+    int named = ts_split_names(stage_str(S, "columns"), g->titles, MAX_COLS);
+    for (size_t c = named < 0 ? MAX_COLS : (size_t)named; c < g->ncols; c++) snprintf(g->titles[c], sizeof g->titles[c], "column %zu", c + 1);
     for (size_t c = 0; c < g->ncols; c++) {
         int rc = meshset_open(&g->sets[c], dirs[c], err);
         if (rc) {
@@ -169,14 +163,13 @@ static int compose_grids(grid *g, const char *part, int size, int max_rows, int 
         }
         cairo_stroke(cr);
         cairo_destroy(cr);
-        char path[PATH_MAX + 32], tmp[PATH_MAX + 40];
+        char path[PATH_MAX + 32];
         (*pages)++;
         if (*pages == 1) snprintf(path, sizeof path, "%s/grid.png", part);
         else snprintf(path, sizeof path, "%s/grid-%d.png", part, *pages);
-        snprintf(tmp, sizeof tmp, "%s.tmp", path);
-        cairo_status_t st = cairo_surface_write_to_png(s, tmp);
+        int rc = png_write_atomic(s, path, err);
         cairo_surface_destroy(s);
-        if (st != CAIRO_STATUS_SUCCESS || rename(tmp, path)) return ts_fail(err, TS_EINTERNAL, "%s: cannot write the grid image", path);
+        if (rc) return rc;
     }
     return TS_OK;
 }

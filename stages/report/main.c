@@ -348,7 +348,7 @@ static int run(stage_ctx *S, ts_err *err) {
         int lines = 0;
         while (f && fgets(line, sizeof line, f) && lines++ < 60) fputs(line, stdout);
         if (f) fclose(f);
-        printf("\nreport: %s/report.html\n", out);
+        printf("\nreport: report.html, report.md and report.csv of %zu evaluations (the runner prints where the output is stored)\n", n);
         metrics_int(&S->metrics, "evaluations", (long long)n);
     }
     free(rows);

@@ -234,38 +234,59 @@ static void test_bad(void) {
 /* allocation failures swept over the first allocations of a training run:
  * every one ends in exit 3 with a message and nothing published, or the run
  * completes; building the model is among the points reached */
-static void test_alloc_failures(void) {
-    int bad = 0, failed = 0, model = 0, done = 0;
+/* one training run with the N+1-th allocation failing: its exit status; *model when it failed building the model */
+static int train_with_failure(long n, int *model, int *clean) {
+    int rc = sh("TS_FAIL_ALLOC_AFTER=%ld %s/trishift-train --in planes=%s/syn --out model=%s/oom " TINY
+                " --param diffusion_steps=50 --param steps=2 --param batch_size=2 --progress none >%s/oom.log 2>&1",
+                n, BIN, D, D, D);
     char log[300], out[300];
-    for (int n = 0; n <= 400; n += 8) {
-        int rc = sh("TS_FAIL_ALLOC_AFTER=%d %s/trishift-train --in planes=%s/syn --out model=%s/oom " TINY
-                    " --param diffusion_steps=50 --param steps=2 --param batch_size=2 --progress none >%s/oom.log 2>&1",
-                    n, BIN, D, D, D);
-        snprintf(log, sizeof log, "%s/oom.log", D);
-        snprintf(out, sizeof out, "%s/oom", D);
-        char *txt = NULL;
-        size_t len = 0;
-        ts_err e = {0};
-        fs_read_all(log, 1 << 20, &txt, &len, &e);
-        if (rc == 3) {
-            failed++;
-            if (!txt || !strstr(txt, "out of memory") || fs_exists(out)) {
-                bad++;
-                printf("  TS_FAIL_ALLOC_AFTER=%d: rc 3 without the message or with an output: %s\n", n, txt ? txt : "");
-            }
-            model += txt && strstr(txt, "building the model") != NULL;
-        } else if (rc == 0) {
-            done++;
-            char cmd[400];
-            snprintf(cmd, sizeof cmd, "rm -rf %s", out);
-            if (system(cmd)) bad++;
-        } else {
-            bad++;
-            printf("  TS_FAIL_ALLOC_AFTER=%d: exit %d: %s\n", n, rc, txt ? txt : "");
-        }
-        free(txt);
+    snprintf(log, sizeof log, "%s/oom.log", D);
+    snprintf(out, sizeof out, "%s/oom", D);
+    char *txt = NULL;
+    size_t len = 0;
+    ts_err e = {0};
+    fs_read_all(log, 1 << 20, &txt, &len, &e);
+    *model = rc == 3 && txt && strstr(txt, "building the model");
+    *clean = rc == 0 || (rc == 3 && txt && strstr(txt, "out of memory") && !fs_exists(out));
+    if (!*clean) printf("  TS_FAIL_ALLOC_AFTER=%ld: exit %d: %s\n", n, rc, txt ? txt : "");
+    free(txt);
+    char cmd[400];
+    snprintf(cmd, sizeof cmd, "rm -rf %s %s.partial", out, out);
+    if (system(cmd)) *clean = 0;
+    return rc;
+}
+
+/* allocation failures swept over a training run: the first count that
+ * completes is found by doubling, then 48 points below it are tried; every
+ * one ends in exit 3 with a message and nothing published, and building the
+ * model is among the points reached */
+static void test_alloc_failures(void) {
+    int bad = 0, failed = 0, model = 0, m, clean;
+    long total = 1;
+    while (total < (1L << 24) && train_with_failure(total, &m, &clean) != 0) {
+        bad += !clean;
+        model += m;
+        total *= 2;
     }
-    printf("  allocation failures: %d runs ended in exit 3 (%d while building the model), %d completed\n", failed, model, done);
+    long lo = total / 2; /* fails at lo, completes at total: the exact count between them */
+    while (total - lo > 1) {
+        long mid = (lo + total) / 2;
+        int rc = train_with_failure(mid, &m, &clean);
+        bad += !clean;
+        model += m;
+        if (rc == 0) total = mid;
+        else lo = mid;
+    }
+    /* the run's own allocations (model, buffers, outputs) are the last ones: each of the
+     * last 80 fails in turn; the startup before them every 1/24th */
+    long step = total / 24 > 0 ? total / 24 : 1, last = total > 80 ? total - 80 : 0;
+    for (long n = 0; n < total; n = n < last ? (n + step < last ? n + step : last) : n + 1) {
+        int rc = train_with_failure(n, &m, &clean);
+        bad += !clean;
+        failed += rc == 3;
+        model += m;
+    }
+    printf("  allocation failures: the run makes %ld; %d runs with one failing ended in exit 3 (%d while building the model)\n", total, failed, model);
     CHECK("allocation failures in train: exit 3 with a message and no output each time, never a crash", bad == 0 && failed > 0, "%d bad", bad);
     CHECK("... one of them while building the model (a library error, not an exit inside nn/)", model > 0, "none reached the model");
 }

@@ -295,7 +295,7 @@ int stage_finish(stage_ctx *s, int rc, ts_err *err) {
         fprintf(stderr, "%s: %s: %s\n", s->prog, rc == TS_EINTR ? "interrupted" : "error", err->msg[0] ? err->msg : "failed");
     }
     if (s->in) for (size_t i = 0; i < s->schema.nin; i++) free(s->in[i]);
-    if (s->in_list)
+    if (s->in_list && s->in_count)
         for (size_t i = 0; i < s->schema.nin; i++) {
             for (size_t k = 0; k < s->in_count[i]; k++) free(s->in_list[i][k]);
             free(s->in_list[i]);
@@ -344,6 +344,22 @@ long long stage_int(const stage_ctx *s, const char *name) { return strtoll(pval(
 double stage_float(const stage_ctx *s, const char *name) { return strtod(pval(s, name), NULL); }
 int stage_bool(const stage_ctx *s, const char *name) { return !strcmp(pval(s, name), "true"); }
 const char *stage_str(const stage_ctx *s, const char *name) { return pval(s, name); }
+
+int ts_split_names(const char *s, char (*out)[64], int cap) {
+    int n = 0;
+    for (const char *p = s; *p;) {
+        while (*p == ' ' || *p == ',') p++;
+        if (!*p) break;
+        const char *e = p;
+        while (*e && *e != ',') e++;
+        const char *end = e;
+        while (end > p && end[-1] == ' ') end--;
+        if (n == cap) return -1;
+        snprintf(out[n++], 64, "%.*s", (int)(end - p), p);
+        p = e;
+    }
+    return n;
+}
 
 int ts_parse_ints(const char *s, int *out, int cap) {
     int n = 0;

@@ -48,6 +48,10 @@ const char *stage_str(const stage_ctx *s, const char *name);
 /* The integers of a comma-separated list ("1,2,4"; an int_list param) into
  * out[cap]; returns how many (parsing stops at the first non-number). */
 int ts_parse_ints(const char *s, int *out, int cap);
+/* The names of a comma-separated list ("armchair, armless_chair") into
+ * out[cap][64], spaces around each trimmed; returns how many, or -1 when
+ * there are more than cap. */
+int ts_split_names(const char *s, char (*out)[64], int cap);
 static inline int stage_ints(const stage_ctx *s, const char *name, int *out, int cap) { return ts_parse_ints(stage_str(s, name), out, cap); }
 
 /* Signals: SIGINT/SIGTERM set a flag that long loops poll; the stage then

@@ -1,4 +1,5 @@
 #include "io/plot.h"
+#include "io/png.h"
 
 #include <cairo.h>
 #include <math.h>
@@ -166,13 +167,9 @@ int plot_png(const char *path, const plot_spec *sp, const plot_series *s, size_t
     cairo_restore(cr);
     legend(cr, &f, s, ns);
     cairo_destroy(cr);
-    char tmp[4200];
-    snprintf(tmp, sizeof tmp, "%s.tmp", path);
-    cairo_status_t st = cairo_surface_write_to_png(surf, tmp);
+    int rc = png_write_atomic(surf, path, err);
     cairo_surface_destroy(surf);
-    if (st != CAIRO_STATUS_SUCCESS) { remove(tmp); return ts_fail(err, TS_EINTERNAL, "%s: cannot write the plot (%s)", path, cairo_status_to_string(st)); }
-    if (rename(tmp, path)) { remove(tmp); return ts_fail(err, TS_EINTERNAL, "%s: cannot rename the plot into place", path); }
-    return TS_OK;
+    return rc;
 }
 
 int plot_loss_png(const char *path, const float *y, size_t n, const char *title, ts_err *err) {

@@ -1,5 +1,6 @@
 #define GL_GLEXT_PROTOTYPES
 #include "io/render.h"
+#include "io/png.h"
 
 #include <EGL/egl.h>
 #include <EGL/eglext.h>
@@ -292,11 +293,7 @@ int render_write_png(const char *path, const unsigned char *rgba, int width, int
             memcpy(d + (size_t)y * stride + 4 * x, &px, 4);
         }
     cairo_surface_mark_dirty(s);
-    char tmp[4200];
-    snprintf(tmp, sizeof tmp, "%s.tmp", path);
-    cairo_status_t st = cairo_surface_write_to_png(s, tmp);
+    int rc = png_write_atomic(s, path, err);
     cairo_surface_destroy(s);
-    if (st != CAIRO_STATUS_SUCCESS) { remove(tmp); return ts_fail(err, TS_EINTERNAL, "%s: cannot write the PNG (%s)", path, cairo_status_to_string(st)); }
-    if (rename(tmp, path)) { remove(tmp); return ts_fail(err, TS_EINTERNAL, "%s: cannot rename into place", path); }
-    return TS_OK;
+    return rc;
 }

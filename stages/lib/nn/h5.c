@@ -300,3 +300,17 @@ int h5_get_attr(const h5file *f, const char *name, char **value, ts_err *err) {
     H5Aclose(a);
     return rc;
 }
+
+int h5_config_doc(const char *path, ytdoc *doc, ts_err *err) {
+    memset(doc, 0, sizeof *doc);
+    h5file f;
+    char *cfg = NULL;
+    int rc = h5_open_read(&f, path, err);
+    if (rc) return rc;
+    rc = h5_get_attr(&f, "config", &cfg, err);
+    h5_close(&f);
+    if (rc) return rc;
+    rc = yt_load_string(doc, path, cfg, strlen(cfg), err);
+    free(cfg);
+    return rc;
+}

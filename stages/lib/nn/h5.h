@@ -7,6 +7,7 @@
 #include <stddef.h>
 
 #include "core/err.h"
+#include "core/ytree.h"
 
 #define H5T_MAX_RANK 8
 
@@ -44,6 +45,8 @@ int h5_write_strings(const h5file *f, const char *name, const char *const *s, si
 int h5_read_strings(const h5file *f, const char *name, char ***out, size_t *n, ts_err *err);
 void h5_free_strings(char **s, size_t n);
 /* Shape of a dataset without reading it. */
+/* The file attribute "config" of a model file, parsed as YAML (models, classifiers, judges). */
+int h5_config_doc(const char *path, ytdoc *doc, ts_err *err);
 int h5_shape(const h5file *f, const char *name, int *rank, size_t dims[H5T_MAX_RANK], ts_err *err);
 
 #endif

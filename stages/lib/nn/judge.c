@@ -31,16 +31,8 @@ int judge_load(const char *path, pointnet *p, judge_cfg *c, ts_err *err) {
     else snprintf(file, sizeof file, "%s", path);
     memset(c, 0, sizeof *c);
     memset(p, 0, sizeof *p);
-    h5file f;
-    char *cfg = NULL;
-    int rc = h5_open_read(&f, file, err);
-    if (rc) return rc;
-    rc = h5_get_attr(&f, "config", &cfg, err);
-    h5_close(&f);
-    if (rc) return rc;
-    ytdoc d = {0};
-    rc = yt_load_string(&d, file, cfg, strlen(cfg), err);
-    free(cfg);
+    ytdoc d;
+    int rc = h5_config_doc(file, &d, err);
     if (rc) return rc;
     const ytnode *r = d.root, *n = NULL;
     if (!r || r->kind != YT_MAP || !(n = yt_get(r, "kind")) || strcmp(n->str, "judge"))

@@ -78,16 +78,8 @@ static int ints_of(const ytnode *n, int *v, int cap) {
 
 int modelcfg_load(modelcfg *m, const char *h5path, ts_err *err) {
     memset(m, 0, sizeof *m);
-    h5file f;
-    char *cfg = NULL;
-    int rc = h5_open_read(&f, h5path, err);
-    if (rc) return rc;
-    rc = h5_get_attr(&f, "config", &cfg, err);
-    h5_close(&f);
-    if (rc) return rc;
-    ytdoc d = {0};
-    rc = yt_load_string(&d, h5path, cfg, strlen(cfg), err);
-    free(cfg);
+    ytdoc d;
+    int rc = h5_config_doc(h5path, &d, err);
     if (rc) return rc;
     const ytnode *r = d.root, *n;
     unet_config *u = &m->u;
