@@ -2,7 +2,7 @@
 # (armchair <-> armless chair, chair <-> table, tall <-> short table) with the
 # ablations (full, w/o cls, w/o spg, w/o both = SDEdit), the baselines
 # (identity, reconstruction, retrieval), cross-plane vs concat diffusion
-# models (Table 3) and the N sweep of Fig. 10, into one report. Every size is
+# models (Table 3) and the N and S sweeps of Fig. 10, into one report. Every size is
 # a var, so `--set count=500 --set res=128 ...` scales the same file up.
 pipeline: tables
 description: every table of the paper on synth data
@@ -116,6 +116,12 @@ steps:
     in: {planes: planes@arms.planes, model: model@armless_chair-crossplane.model, classifier: classifier@arms.classifier}
     params: {source_domain: armchair, target_domain: armless_chair, method: "${matrix.method}", N: "${matrix.n.N}", S: "${matrix.n.S}", eta_str: 0.5, eta_cls: 1,
              batch_size: 8, seed: "${seed}"}
+  # Fig. 10: S at N = 500 (S >= N: no structure guidance)
+  translate_ssweep:
+    stage: translate
+    matrix: {s: [{name: "100", S: 100}, {name: "200", S: 200}, {name: "300", S: 300}, {name: "400", S: 400}, {name: "500", S: 500}]}
+    in: {planes: planes@arms.planes, model: model@armless_chair-crossplane.model, classifier: classifier@arms.classifier}
+    params: {source_domain: armchair, target_domain: armless_chair, N: 500, S: "${matrix.s.S}", eta_str: 0.5, eta_cls: 1, batch_size: 8, seed: "${seed}"}
   meshes:
     stage: extract
     matrix: {dir: dirs, method: [full, no_cls, no_spg, sdedit]}
@@ -130,6 +136,11 @@ steps:
     stage: extract
     matrix: {n: ["100", "200", "300", "400", "500"], method: [full, sdedit]}
     in: {triplanes: "translate_sweep@${matrix.n}-${matrix.method}.triplanes"}
+    params: {resolution: "${mesh_res}", min_component: 0.01}
+  meshes_ssweep:
+    stage: extract
+    matrix: {s: ["100", "200", "300", "400", "500"]}
+    in: {triplanes: "translate_ssweep@${matrix.s}.triplanes"}
     params: {resolution: "${mesh_res}", min_component: 0.01}
   # ---- scores
   evaluate:
@@ -165,6 +176,13 @@ steps:
          counterparts: tight_cp@armchair.meshes, judge: judge@arms.judge}
     params: {method: "${matrix.method}", sweep: N, sweep_value: "${matrix.n.N}", source_domain: armchair, target_domain: armless_chair,
              points: "${eval_points}", seed: "${seed}"}
+  evaluate_ssweep:
+    stage: evaluate
+    matrix: {s: [{name: "100", S: 100}, {name: "200", S: 200}, {name: "300", S: 300}, {name: "400", S: 400}, {name: "500", S: 500}]}
+    in: {sources: tight@armchair.meshes, outputs: "meshes_ssweep@${matrix.s}.meshes", target: tight@armless_chair.meshes,
+         counterparts: tight_cp@armchair.meshes, judge: judge@arms.judge}
+    params: {method: full, sweep: S, sweep_value: "${matrix.s.S}", source_domain: armchair, target_domain: armless_chair,
+             points: "${eval_points}", seed: "${seed}"}
   # ---- pictures and the report
   pictures:
     stage: render
@@ -175,6 +193,6 @@ steps:
   report:
     stage: report
     in: {evaluations: [baseline@*.evaluation, evaluate_reconstruction@*.evaluation, evaluate@*.evaluation, evaluate_concat@*.evaluation,
-                       evaluate_sweep@*.evaluation],
+                       evaluate_sweep@*.evaluation, evaluate_ssweep@*.evaluation],
          images: [pictures@*.images]}
     params: {title: "trishift: the paper's tables on procedural furniture"}

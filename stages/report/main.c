@@ -170,6 +170,53 @@ static void method_table(sinks *s, const eval_row *rows, size_t n, const char *m
     fprintf(s->html, "</table>\n");
 }
 
+/* Table 3: the full method with the cross-plane model against the concat one,
+ * one-sided CD and MMD-CD per direction (rows "full" and "full (concat)") */
+static void plane_mode_table(sinks *s, const eval_row *rows, size_t n) {
+    const char *dirs[MAX_EVALS];
+    size_t nd = 0;
+    int any = 0;
+    for (size_t i = 0; i < n; i++) any |= strstr(rows[i].method, "(concat)") != NULL;
+    if (!any) return;
+    for (size_t i = 0; i < n; i++) {
+        if (strcmp(rows[i].method, "full (concat)")) continue;
+        int seen = 0;
+        for (size_t k = 0; k < nd; k++) seen |= !strcmp(dirs[k], rows[i].direction);
+        if (!seen) dirs[nd++] = rows[i].direction;
+    }
+    const char *title = "Table 3: cross-plane against concat diffusion models (full method)";
+    fprintf(s->md, "\n## %s\n\n| model |", title);
+    fprintf(s->html, "<h2>%s</h2>\n<table>\n<tr><th>model</th>", title);
+    for (size_t k = 0; k < nd; k++) {
+        fprintf(s->md, " %s CD | %s MMD |", dirs[k], dirs[k]);
+        fprintf(s->html, "<th>%s CD</th><th>%s MMD</th>", dirs[k], dirs[k]);
+    }
+    fprintf(s->md, "\n|---|");
+    for (size_t k = 0; k < 2 * nd; k++) fprintf(s->md, "---|");
+    fprintf(s->md, "\n");
+    fprintf(s->html, "</tr>\n");
+    const char *which[2] = {"full", "full (concat)"}, *label[2] = {"cross-plane", "concat"};
+    for (int w = 0; w < 2; w++) {
+        fprintf(s->md, "| %s |", label[w]);
+        fprintf(s->html, "<tr><td>%s</td>", label[w]);
+        for (size_t k = 0; k < nd; k++)
+            for (int q = 0; q < 2; q++) {
+                const char *metric = q ? "mmd_cd" : "cd_input";
+                const eval_row *hit = NULL;
+                for (size_t i = 0; i < n && !hit; i++)
+                    if (!strcmp(rows[i].method, which[w]) && !strcmp(rows[i].direction, dirs[k])) hit = &rows[i];
+                char c[128] = "–";
+                if (hit) cell(c, sizeof c, hit, metric_index(hit, metric));
+                fprintf(s->md, " %s |", c);
+                fprintf(s->html, "<td>%s</td>", c);
+                if (hit) csv_cell(s->csv, title, hit, metric);
+            }
+        fprintf(s->md, "\n");
+        fprintf(s->html, "</tr>\n");
+    }
+    fprintf(s->html, "</table>\n");
+}
+
 /* every metric of every method of one direction, with the step that made each row */
 static void direction_table(sinks *s, const eval_row *rows, size_t n, const char *dir) {
     fprintf(s->md, "\n## All metrics: %s\n\n| method |", dir);
@@ -307,6 +354,7 @@ static int write_report(stage_ctx *S, const eval_row *rows, size_t n, const char
             "<p class=\"note\">%zu evaluations. Hover a cell for the step and cache key that made it.</p>\n",
             title, title, n);
     for (size_t t = 0; t < sizeof TABLES / sizeof *TABLES; t++) method_table(&s, rows, n, TABLES[t].metric, TABLES[t].title, TABLES[t].better);
+    plane_mode_table(&s, rows, n);
     for (size_t i = 0; i < n; i++) {
         int seen = 0;
         for (size_t k = 0; k < i; k++) seen |= !strcmp(rows[k].direction, rows[i].direction);

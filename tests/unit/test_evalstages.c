@@ -393,9 +393,16 @@ static void test_plot(void) {
 }
 
 static void test_report(void) {
-    int rc = sh("%s/trishift-report --in evaluations=%s/ev_id --in evaluations=%s/ev --in evaluations=%s/ev_rt --in images=%s/img "
-                "--out report=%s/rep --progress none >%s/report.log 2>&1",
-                BIN, D, D, D, D, D, D);
+    /* the same outputs labelled as the two plane modes, for Table 3 */
+    int rc = 0;
+    const char *labels[2] = {"full", "full (concat)"};
+    for (int k = 0; k < 2; k++)
+        rc |= sh("%s/trishift-evaluate --in sources=%s/shapes --in outputs=%s/outputs --in target=%s/shapes --param source_domain=box "
+                 "--param target_domain=ball --param points=256 --param 'method=%s' --out evaluation=%s/ev_mode%d --progress none >/dev/null 2>&1",
+                 BIN, D, D, D, labels[k], D, k);
+    rc |= sh("%s/trishift-report --in evaluations=%s/ev_id --in evaluations=%s/ev --in evaluations=%s/ev_rt --in evaluations=%s/ev_mode0 "
+             "--in evaluations=%s/ev_mode1 --in images=%s/img --out report=%s/rep --progress none >%s/report.log 2>&1",
+             BIN, D, D, D, D, D, D, D, D);
     char p[600], *html = NULL;
     size_t len = 0;
     ts_err e = {0};
@@ -424,8 +431,11 @@ static void test_report(void) {
         tables++;
         empty += digits == 0;
     }
-    CHECK("report: every table has numbers (Table 1, Table 2, paired, success, FPD, all metrics)", ok && tables >= 6 && empty == 0, "%d tables, %d empty",
-          tables, empty);
+    CHECK("report: every table has numbers (Table 1, Table 2, paired, success, FPD, Table 3, all metrics)", ok && tables >= 7 && empty == 0,
+          "%d tables, %d empty", tables, empty);
+    CHECK("report: Table 3 sets the cross-plane model against the concat one", ok && strstr(html, "Table 3: cross-plane against concat") &&
+                                                                                  strstr(html, "<td>cross-plane</td>") && strstr(html, "<td>concat</td>"),
+          "no Table 3");
     CHECK("report: rows are labelled by method", ok && strstr(html, "<td>identity</td>") && strstr(html, "<td>balls</td>") && strstr(html, "<td>retrieval</td>"),
           "labels missing");
     free(html);

@@ -36,6 +36,11 @@ static void ranges(const plot_spec *sp, const plot_series *s, size_t ns, frame *
     if (isfinite(sp->ymin)) y0 = sp->ymin;
     if (isfinite(sp->ymax)) y1 = sp->ymax;
     f->logy = sp->logy;
+    if (!f->logy && y1 > y0) { /* a margin so no point sits on the frame */
+        double pad = 0.06 * (y1 - y0);
+        if (!isfinite(sp->ymin)) y0 -= pad;
+        if (!isfinite(sp->ymax)) y1 += pad;
+    }
     if (f->logy) y0 = floor(log10(y0)), y1 = ceil(log10(y1));
     if (x1 <= x0) x1 = x0 + 1;
     if (y1 <= y0) {
