@@ -20,7 +20,7 @@ LIBS := -lyaml -lm
 # Debian packages the build, the tests and the later stages need.
 DEB_PKGS := gcc g++ make pkg-config libopenblas-dev libdnnl-dev libhdf5-dev libopenvdb-dev libboost-dev libyaml-dev libsqlite3-dev \
             libpng-dev sqlite3 procps liblapacke-dev libcairo2-dev libegl-dev libgl-dev libegl-mesa0 libgl1-mesa-dri \
-            slurmctld slurmd slurm-client
+            slurmctld slurmd slurm-client libopenmpi-dev openmpi-bin
 
 STAGES := synth import watertight sample fit normalize train classify translate extract pointnet evaluate render report
 CXX ?= g++
@@ -63,7 +63,11 @@ DIFF_LIB := $(BUILD)/libts_diffusion.a
 EVAL_LIB := $(BUILD)/libts_eval.a
 EVAL_LIBS := $(EVAL_LIB) -llapacke
 # The NN core links oneDNN and OpenBLAS (GEMM, see nn/gemm.h) and HDF5 (weights, checkpoints, planes).
-NN_LIBS := $(DIFF_LIB) $(NN_LIB) -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -ldnnl -lgomp -lopenblas
+# MPI=1 (the default) builds data-parallel training over OpenMPI (nn/dist.h); MPI=0 builds without it.
+MPI ?= 1
+MPI_CFLAGS := $(if $(filter 1,$(MPI)),-DTS_WITH_MPI -I/usr/lib/x86_64-linux-gnu/openmpi/include)
+MPI_LIBS := $(if $(filter 1,$(MPI)),-L/usr/lib/x86_64-linux-gnu/openmpi/lib -lmpi)
+NN_LIBS := $(DIFF_LIB) $(NN_LIB) -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -ldnnl -lgomp -lopenblas $(MPI_LIBS)
 UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
 BENCH_BINS := $(patsubst tests/bench/%.c,$(BUILD)/bench/%,$(BENCH_SRC))
 STAGE_BINS := $(patsubst %,$(BIN)/trishift-%,$(STAGES))
@@ -84,7 +88,7 @@ deps:
 # The NN kernels: vectorised at -O3 (each in ISA variants, core/isa.h) and
 # threaded with OpenMP, the runtime oneDNN's sgemm uses too. -fno-math-errno
 # and -fno-trapping-math let sqrtf and selects vectorise; they change no result.
-$(BUILD)/obj/stages/lib/nn/%.o: CFLAGS += -O3 -fopenmp -fno-math-errno -fno-trapping-math
+$(BUILD)/obj/stages/lib/nn/%.o: CFLAGS += -O3 -fopenmp -fno-math-errno -fno-trapping-math $(MPI_CFLAGS)
 $(BUILD)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -c $< -o $@

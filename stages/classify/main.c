@@ -42,14 +42,14 @@ static int cls_step(void *vc, const size_t *items, int B, ts_rng *r, double *los
     size_t per = c->per;
     for (int b = 0; b < B; b++) {
         size_t k = c->data[items[b]];
-        int t = rng_int(r, 0, c->t_max);
+        int t = rng_int(&r[b], 0, c->t_max);
         c->tt[b] = (float)t;
         c->lab[b] = c->label[k];
-        for (size_t i = 0; i < per; i++) c->eps[(size_t)b * per + i] = (float)rng_normal(r);
+        for (size_t i = 0; i < per; i++) c->eps[(size_t)b * per + i] = (float)rng_normal(&r[b]);
         dd_q_sample(c->dd, t, c->ps->planes + k * per, c->eps + (size_t)b * per, c->xt + (size_t)b * per, per);
     }
     t4 in = {c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
-    t4 lg = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? r : NULL);
+    t4 lg = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? &r[B] : NULL);
     *loss = cross_entropy_forward(lg.d, c->lab, B, c->classes);
     memset(c->dl, 0, (size_t)B * c->classes * sizeof *c->dl);
     cross_entropy_backward(c->dl, lg.d, c->lab, B, c->classes, 1.0f);

@@ -33,7 +33,7 @@ static int pn_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss
     size_t per = (size_t)c->cs->points * 3;
     for (int b = 0; b < B; b++) {
         size_t k = c->data[items[b]];
-        int draw = rng_int(r, 0, c->cs->draws - 1);
+        int draw = rng_int(&r[b], 0, c->cs->draws - 1);
         memcpy(c->x + (size_t)b * per, cloudset_cloud(c->cs, k, draw), per * sizeof(float));
         c->lab[b] = c->label[k];
     }

@@ -25,6 +25,7 @@
 #include "nn/modelcfg.h"
 #include "nn/ops.h"
 #include "nn/planeset.h"
+#include "nn/dist.h"
 #include "nn/trainloop.h"
 #include "nn/unet.h"
 
@@ -44,13 +45,13 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
     size_t per = c->per, bn = (size_t)B * per;
     for (int b = 0; b < B; b++) {
         memcpy(c->x0 + (size_t)b * per, c->ps->planes + c->data[items[b]] * per, per * sizeof(float));
-        int t = rng_int(r, 0, c->dd->T - 1);
+        int t = rng_int(&r[b], 0, c->dd->T - 1);
         c->tt[b] = (float)t;
-        for (size_t i = 0; i < per; i++) c->eps[(size_t)b * per + i] = (float)rng_normal(r);
+        for (size_t i = 0; i < per; i++) c->eps[(size_t)b * per + i] = (float)rng_normal(&r[b]);
         dd_q_sample(c->dd, t, c->x0 + (size_t)b * per, c->eps + (size_t)b * per, c->xt + (size_t)b * per, per);
     }
     t4 in = {c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
-    t4 y = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? r : NULL);
+    t4 y = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? &r[B] : NULL);
     *loss = mse_forward(y.d, c->eps, bn);
     memset(c->dy, 0, bn * sizeof *c->dy);
     mse_backward(c->dy, y.d, c->eps, bn, 1.0f);
@@ -191,7 +192,7 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
     return rc;
 }
 
-static int run(stage_ctx *S, ts_err *err) {
+static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     char in_path[PATH_MAX + 32];
     snprintf(in_path, sizeof in_path, "%s/planes.h5", stage_in(S, "planes"));
     planeset ps;
@@ -226,10 +227,12 @@ static int run(stage_ctx *S, ts_err *err) {
     int resumed = 0;
     modelcfg_yaml(&mc, cfg, sizeof cfg);
     dd_schedule dd = {0};
-    rc = trainloop_output_begin(out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
+    if (dist->size > 1 && mc.u.dropout > 0 && dist->rank == 0)
+        fprintf(stderr, "trishift-train: with dropout the masks depend on the rank count: %d ranks do not repeat a 1-process run\n", dist->size);
+    rc = trainloop_output_begin_ranks(dist, out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
     trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x747261696eull, .checkpoint = ckpt, .config = cfg, .stage = "train",
-                   .resume = resumed, .checkpoint_at_end = stage_int(S, "samples") > 0};
+                   .resume = resumed, .checkpoint_at_end = stage_int(S, "samples") > 0, .dist = dist};
     trainloop_from_stage(&L, S);
     int B = L.batch;
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;
@@ -238,15 +241,16 @@ static int run(stage_ctx *S, ts_err *err) {
     c.tt = malloc((size_t)B * sizeof(float));
     if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
-    if (!rc) rc = write_outputs(part, &L, cfg, err);
-    int ns = (int)stage_int(S, "samples");
+    int writer = dist->rank == 0; /* the others only train */
+    if (!rc && writer) rc = write_outputs(part, &L, cfg, err);
+    int ns = writer ? (int)stage_int(S, "samples") : 0;
     if (!rc && ns > 0) {
         char p[PATH_MAX + 32];
         snprintf(p, sizeof p, "%s/samples.h5", part);
         rc = write_samples(p, in_path, &c, domain, ns, B, (uint64_t)stage_int(S, "seed"), S->progress, err);
     }
-    if (!rc) rc = trainloop_output_commit(out, part, ckpt, err);
-    if (!rc) {
+    if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
+    if (!rc && writer) {
         size_t np = 0;
         for (size_t i = 0; i < u.arena.np; i++) np += u.arena.p[i].n;
         metrics_num(&S->metrics, "loss_final", trainloop_final_loss(&L));
@@ -256,12 +260,21 @@ static int run(stage_ctx *S, ts_err *err) {
         metrics_str(&S->metrics, "domain", domain);
         metrics_num(&S->metrics, "steps_per_s", L.seconds > 0 ? (double)(L.steps - L.first_step) / L.seconds : 0);
         printf("train: %s, %zu shapes, %ld steps, loss %.4f -> %.4f, model in %s\n", domain, nd, L.steps, L.history[0], trainloop_final_loss(&L), out);
+        if (dist->size > 1) metrics_int(&S->metrics, "ranks", dist->size);
     }
     trainloop_free(&L);
     free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(data);
     dd_schedule_free(&dd);
     unet_free(&u);
     planeset_free(&ps);
+    return rc;
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    ts_dist dist;
+    int rc = dist_start(S, &dist, err);
+    if (!rc) rc = train(S, &dist, err);
+    dist_finish(&dist, rc);
     return rc;
 }
 

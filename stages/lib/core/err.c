@@ -19,6 +19,9 @@ void ts_kill_point(const char *name) {
     const char *s = getenv("TS_KILL_AT");
     size_t n = strlen(name);
     if (!s || strncmp(s, name, n) || s[n] != ':') return;
+    /* TS_KILL_RANK=R: only that rank of a data-parallel stage dies */
+    const char *only = getenv("TS_KILL_RANK"), *mine = getenv("OMPI_COMM_WORLD_RANK");
+    if (only && (!mine || strcmp(only, mine))) return;
     if (atomic_fetch_add(&hits, 1) + 1 == strtol(s + n + 1, NULL, 10)) raise(SIGKILL);
 }
 

@@ -243,6 +243,8 @@ int schema_load_string(stage_schema *s, const char *name, const char *text, ts_e
     s->summary = dup_or_null(yt_get(r, "summary"));
     const ytnode *res = yt_get(r, "resumable");
     s->resumable = res && res->kind == YT_SCALAR && !strcmp(res->str, "true");
+    const ytnode *rk = yt_get(r, "ranks");
+    s->ranks = rk && rk->kind == YT_SCALAR && !strcmp(rk->str, "true");
     const ytnode *hints = yt_get(r, "resources"), *h;
     if (hints && hints->kind == YT_MAP) {
         if ((h = yt_get(hints, "cpus")) && h->kind == YT_SCALAR) s->res_cpus = atoi(h->str);

@@ -49,6 +49,7 @@ typedef struct {
     /* resource hints for cluster executors (`resources:`): 0 / NULL when not given */
     int res_cpus, res_gpus;
     char *res_mem, *res_time;
+    int ranks;          /* `ranks: true`: the stage can run as several MPI processes (--ranks N) */
 } stage_schema;
 
 int schema_load_file(stage_schema *s, const char *path, ts_err *err);

@@ -178,6 +178,9 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
     memset(s, 0, sizeof *s);
     s->prog = prog;
     s->threads = 1;
+    s->ranks = 1;
+    s->argc = argc;
+    s->argv = argv;
     s->progress = PROG_AUTO;
     metrics_init(&s->metrics);
     ts_alloc_fault_init();
@@ -204,7 +207,7 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
         char key[256];
         const char *val;
         int needs = !strcmp(a, "--in") || !strcmp(a, "--out") || !strcmp(a, "--param") || !strcmp(a, "--params") ||
-                    !strcmp(a, "--work") || !strcmp(a, "--threads") || !strcmp(a, "--metrics") || !strcmp(a, "--progress");
+                    !strcmp(a, "--work") || !strcmp(a, "--threads") || !strcmp(a, "--metrics") || !strcmp(a, "--progress") || !strcmp(a, "--ranks");
         if (needs && i + 1 >= argc) return ts_fail(err, TS_EINPUT, "%s needs a value (see %s --help)", a, prog);
         if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
             print_help(s);
@@ -248,6 +251,15 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
             long t = strtol(argv[++i], &end, 10);
             if (*end || errno || t < 1 || t > 1024) return ts_fail(err, TS_EINPUT, "--threads: expected 1..1024, got '%s'", argv[i]);
             s->threads = (int)t;
+        } else if (!strcmp(a, "--ranks")) {
+            char *end;
+            errno = 0;
+            long t = strtol(argv[++i], &end, 10);
+            if (*end || errno || t < 1 || t > 1024) return ts_fail(err, TS_EINPUT, "--ranks: expected 1..1024, got '%s'", argv[i]);
+            if (t > 1 && !s->schema.ranks)
+                return ts_fail(err, TS_EINPUT, "--ranks %ld: stage %s runs as one process (data-parallel stages: train, classify, pointnet)", t,
+                               s->schema.stage);
+            s->ranks = (int)t;
         } else if (!strcmp(a, "--metrics")) {
             s->metrics_path = argv[++i];
         } else if (!strcmp(a, "--progress")) {

@@ -2,7 +2,7 @@
  *
  *   trishift-<stage> --in NAME=PATH ... --out NAME=PATH ... [--param KEY=VALUE ...]
  *                    [--params FILE.yaml] [--work DIR] [--resume] [--threads N]
- *                    [--metrics FILE.yaml] [--progress auto|bar|lines|none]
+ *                    [--metrics FILE.yaml] [--progress auto|bar|lines|none] [--ranks N]
  *
  * Parsing and --help come from the stage's embedded interface schema, so a
  * stage cannot accept what the runner would reject or the other way round.
@@ -26,6 +26,9 @@ typedef struct {
     const char *work;     /* scratch folder or NULL */
     int resume;
     int threads;
+    int ranks;            /* --ranks N: processes of a data-parallel stage (1: this one) */
+    int argc;             /* the command line, to start the ranks with */
+    char **argv;
     const char *metrics_path;
     prog_mode progress;
     ts_metrics metrics;

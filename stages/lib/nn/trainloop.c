@@ -41,12 +41,14 @@ static int load(trainloop *L, long long *step, ts_rng *r, long long *state, ts_e
 
 int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
     size_t nd = L->nitems;
+    const ts_dist one = {.rank = 0, .size = 1}, *D = L->dist ? L->dist : &one;
     /* state: the epoch order (nd entries) and the cursor into it */
     long long step = 0, *state = malloc((nd + 1) * sizeof *state);
     size_t *items = malloc((size_t)L->batch * sizeof *items);
+    ts_rng *item_rng = malloc(((size_t)L->batch + 1) * sizeof *item_rng);
     L->history = calloc((size_t)L->steps + 1, sizeof *L->history);
-    if (!state || !items || !L->history) {
-        free(state), free(items);
+    if (!state || !items || !item_rng || !L->history) {
+        free(state), free(items), free(item_rng);
         return ts_fail(err, TS_EINTERNAL, "out of memory for the training state of %zu items", nd);
     }
     ts_rng r;
@@ -56,7 +58,7 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
     int rc = TS_OK;
     if (L->resume && fs_exists(L->checkpoint)) {
         rc = load(L, &step, &r, state, err);
-        if (!rc) fprintf(stderr, "trishift-%s: resuming at step %lld of %ld\n", L->stage, step, L->steps);
+        if (!rc && D->rank == 0) fprintf(stderr, "trishift-%s: resuming at step %lld of %ld\n", L->stage, step, L->steps);
     }
     char kill_name[96];
     snprintf(kill_name, sizeof kill_name, "%s.step", L->stage);
@@ -64,9 +66,12 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
     progress_begin(&pr, L->progress, L->stage, "step", L->steps);
     double t0 = ts_now();
     L->first_step = (long)step;
+    /* this rank's share of every global batch */
+    int lo = (int)((long)L->batch * D->rank / D->size), hi = (int)((long)L->batch * (D->rank + 1) / D->size), share = hi - lo;
+    float scale = (float)share / (float)L->batch;
     while (!rc && step < L->steps) {
-        if (stage_interrupted()) {
-            rc = save(L, step, &r, state, err);
+        if (dist_any(D, stage_interrupted())) { /* every rank stops at the same step */
+            if (D->rank == 0) rc = save(L, step, &r, state, err);
             if (!rc) rc = ts_fail(err, TS_EINTR, "interrupted at step %lld of %ld; checkpoint saved", step, L->steps);
             break;
         }
@@ -74,9 +79,17 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
             if (state[nd] >= (long long)nd) { shuffle(state, nd, &r); state[nd] = 0; }
             items[b] = (size_t)state[state[nd]++];
         }
+        uint64_t step_seed = rng_u64(&r);
+        for (int b = 0; b < share; b++) rng_stream(&item_rng[b], step_seed, (uint64_t)(lo + b));
+        rng_stream(&item_rng[share], step_seed, 0x7368617265ull << 16 | (uint64_t)D->rank);
         arena_zero_grad(L->arena);
         double loss = 0;
-        if ((rc = fn(ctx, items, L->batch, &r, &loss, err))) break;
+        if (share > 0 && (rc = fn(ctx, items + lo, share, item_rng, &loss, err))) break;
+        if (D->size > 1) { /* the global batch's mean: each share weighted by its size */
+            loss *= scale;
+            for (size_t k = 0; k < L->arena->total; k++) L->arena->grads[k] *= scale;
+            if ((rc = dist_sum(D, L->arena->grads, L->arena->total, err)) || (rc = dist_sum_double(D, &loss, err))) break;
+        }
         if (!isfinite(loss)) {
             rc = ts_fail(err, TS_EINTERNAL, "step %lld: the loss is %g: training diverged (lower lr or check the input)", step + 1, loss);
             break;
@@ -91,12 +104,13 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
             snprintf(extra, sizeof extra, "loss=%.5f steps_per_s=%.2f", loss, (double)(step - L->first_step) / (ts_now() - t0));
             progress_update(&pr, (long)step, extra);
         }
-        if ((step % L->checkpoint_every == 0 && step < L->steps) || (step == L->steps && L->checkpoint_at_end)) rc = save(L, step, &r, state, err);
+        if (D->rank == 0 && ((step % L->checkpoint_every == 0 && step < L->steps) || (step == L->steps && L->checkpoint_at_end)))
+            rc = save(L, step, &r, state, err);
         ts_kill_point(kill_name); /* the resume tests: killed right after a step (and its checkpoint, if due) */
     }
     L->seconds = ts_now() - t0;
     if (!rc) progress_end(&pr, NULL);
-    free(state), free(items);
+    free(state), free(items), free(item_rng);
     return rc;
 }
 
@@ -143,4 +157,18 @@ double trainloop_final_loss(const trainloop *L) {
 void trainloop_free(trainloop *L) {
     free(L->history);
     L->history = NULL;
+}
+
+int trainloop_output_begin_ranks(const ts_dist *d, const char *out, int resume, char *part, size_t cap, char *ckpt, size_t ckpt_cap, int *resumed,
+                                 ts_err *err) {
+    int rc = TS_OK;
+    if (d->rank == 0) rc = trainloop_output_begin(out, resume, part, cap, ckpt, ckpt_cap, resumed, err);
+    else {
+        snprintf(part, cap, "%s.partial", out);
+        snprintf(ckpt, ckpt_cap, "%s/.checkpoint.h5", part);
+        *resumed = resume;
+    }
+    /* the others read the checkpoint only once rank 0 has kept or wiped the folder */
+    if (dist_any(d, rc != TS_OK) && !rc) rc = ts_fail(err, TS_EINTERNAL, "rank 0 could not prepare the output folder %s", out);
+    return rc;
 }

@@ -16,11 +16,14 @@
 #include "core/rng.h"
 #include "core/stage.h"
 #include "nn/arena.h"
+#include "nn/dist.h"
 #include "nn/optim.h"
 
-/* One step's forward and backward over the training items items[0..B):
- * gradients into the arena (zeroed before the call), *loss the batch loss;
- * r is the loop's RNG (noise, timesteps, dropout). */
+/* One step's forward and backward over the training items items[0..B) (this
+ * rank's share of the global batch): gradients into the arena (zeroed
+ * before the call), *loss the mean loss over these items. r[b] is item b's
+ * own RNG (its noise and timestep: the same stream whichever rank takes the
+ * item), r[B] one for the whole share (dropout). */
 typedef int (*trainloop_step_fn)(void *ctx, const size_t *items, int B, ts_rng *r, double *loss, ts_err *err);
 
 typedef struct {
@@ -37,6 +40,8 @@ typedef struct {
     prog_mode progress;
     int resume;             /* load the checkpoint if it exists */
     int checkpoint_at_end;  /* also after the last step: long work follows (train's samples), and an interrupt there keeps the training */
+    const ts_dist *dist;    /* data-parallel ranks (NULL: one process): each takes a contiguous share
+                               of every global batch; gradients are summed in rank order; rank 0 writes */
     /* out */
     float *history;         /* [steps], malloc'd by the loop */
     long first_step;        /* where this process started (0, or the resumed step) */
@@ -51,6 +56,10 @@ void trainloop_from_stage(trainloop *L, const stage_ctx *S);
 /* The partial output folder of a training stage (core/stage.h) and its
  * checkpoint's path, <partial>/.checkpoint.h5; *resumed as stage_out_dir_begin. */
 int trainloop_output_begin(const char *out, int resume, char *part, size_t cap, char *ckpt, size_t ckpt_cap, int *resumed, ts_err *err);
+/* The same for every rank of a data-parallel stage: rank 0 prepares the
+ * folder, the others only learn its paths; all return after rank 0 has. */
+int trainloop_output_begin_ranks(const ts_dist *d, const char *out, int resume, char *part, size_t cap, char *ckpt, size_t ckpt_cap, int *resumed,
+                                 ts_err *err);
 /* <dir>/loss.tsv (every step's loss, atomically) and <dir>/loss.png is the caller's */
 int trainloop_write_losses(const trainloop *L, const char *dir, ts_err *err);
 /* Drops the checkpoint and publishes the partial output folder. */
