@@ -633,7 +633,7 @@ static int parse_time(const char *s, char *out, size_t cap) {
 }
 
 static int load_resources(step_def *st, const ytnode *res, ts_err *err) {
-    st->cpus = st->schema->res_cpus, st->gpus = st->schema->res_gpus;
+    st->cpus = st->schema->res_cpus, st->gpus = st->schema->res_gpus, st->ranks = 1;
     if (st->schema->res_mem) st->mem = ts_strdup(st->schema->res_mem);
     if (st->schema->res_time) {
         char t[64];
@@ -642,7 +642,16 @@ static int load_resources(step_def *st, const ytnode *res, ts_err *err) {
     for (size_t i = 0; res && i < res->n; i++) {
         const char *k = res->keys[i]->str, *v = res->items[i]->str;
         char *end;
-        if (!strcmp(k, "cpus") || !strcmp(k, "gpus")) {
+        if (!strcmp(k, "ranks")) {
+            long n = strtol(v, &end, 10);
+            if (*end || n < 1 || n > 1024)
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: resources.ranks: expected an integer from 1 to 1024, got '%s'", YT_POS(res->items[i]),
+                               st->name, v);
+            if (n > 1 && !st->schema->ranks)
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: resources.ranks: stage %s runs as one process (data-parallel: train, classify, pointnet)",
+                               YT_POS(res->items[i]), st->name, st->stage);
+            st->ranks = (int)n;
+        } else if (!strcmp(k, "cpus") || !strcmp(k, "gpus")) {
             long n = strtol(v, &end, 10);
             int cpus = !strcmp(k, "cpus");
             if (*end || n < (cpus ? 1 : 0) || n > 4096)
@@ -919,7 +928,8 @@ void pipeline_print(const pipeline *p, const registry *reg) {
         for (size_t k = 0; k < st->schema->nout; k++)
             printf("      out %-12s (%s)\n", st->schema->outputs[k].name, st->schema->outputs[k].kind);
         for (size_t k = 0; k < st->schema->nparams; k++) printf("      param %s=%s\n", st->schema->params[k].name, st->params[k]);
-        if (st->cpus || st->gpus || st->mem || st->time)
-            printf("      resources cpus=%d mem=%s time=%s gpus=%d\n", st->cpus, st->mem ? st->mem : "-", st->time ? st->time : "-", st->gpus);
+        if (st->cpus || st->gpus || st->mem || st->time || st->ranks > 1)
+            printf("      resources cpus=%d mem=%s time=%s gpus=%d ranks=%d\n", st->cpus, st->mem ? st->mem : "-", st->time ? st->time : "-", st->gpus,
+                   st->ranks);
     }
 }

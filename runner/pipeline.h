@@ -42,6 +42,7 @@ typedef struct {
     size_t nm, nmv;
     /* resources for a cluster executor: the step's `resources:`, else the stage schema's hints */
     int cpus, gpus;      /* 0: not given (the runner's --threads, no GPU) */
+    int ranks;           /* data-parallel processes (--ranks), 1 by default */
     char *mem, *time;    /* Slurm's spelling ("16G", "2:00:00"), or NULL */
 } step_def;
 

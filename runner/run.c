@@ -192,6 +192,12 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
     const char *tail[] = {"--work", scratch, "--metrics", metrics, "--progress", "lines", "--threads", threads};
     for (int k = 0; k < 8; k++) argv[a++] = ts_strdup(tail[k]);
     if (r->resumed) argv[a++] = ts_strdup("--resume");
+    if (st->ranks > 1) {
+        char rk[16];
+        snprintf(rk, sizeof rk, "%d", st->ranks);
+        argv[a++] = ts_strdup("--ranks");
+        argv[a++] = ts_strdup(rk);
+    }
     argv[a] = NULL;
 
     FILE *lf = fopen(log, "a");
@@ -212,7 +218,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
         return -1;
     }
     job_spec job = {.argv = argv, .log_path = log, .inherit_fd = fd, .id = (int)i, .name = st->name, .key = st->key,
-                    .cpus = st->cpus > 0 ? st->cpus : S->o->threads, .mem = st->mem, .time = st->time, .gpus = st->gpus};
+                    .cpus = (st->cpus > 0 ? st->cpus : S->o->threads) * st->ranks, .mem = st->mem, .time = st->time, .gpus = st->gpus};
     int rc = ex->start(ex, &job, err);
     if (!rc) prov_step_job(S->pv, r->prov_id, ex->name, ex->job_id ? ex->job_id(ex, (int)i) : NULL);
     for (size_t k = 0; k < a; k++) free(argv[k]);

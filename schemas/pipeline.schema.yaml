@@ -59,6 +59,7 @@ properties:
             mem: {type: scalar, doc: "memory, 16G or 512M"}
             time: {type: scalar, doc: "time limit: 2h, 90m, 1d or Slurm's HH:MM:SS"}
             gpus: {type: scalar}
+            ranks: {type: scalar, doc: "data-parallel processes of train, classify, pointnet (--ranks)"}
         matrix:
           type: map
           names: true

@@ -14,6 +14,7 @@
 #include "core/stage.h"
 #include "diffusion/schedule.h"
 #include "io/plot.h"
+#include "nn/dist.h"
 #include "nn/gemm.h"
 #include "nn/modelcfg.h"
 #include "nn/ops.h"
@@ -167,7 +168,7 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
     return rc;
 }
 
-static int run(stage_ctx *S, ts_err *err) {
+static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     char in_path[PATH_MAX + 32];
     snprintf(in_path, sizeof in_path, "%s/planes.h5", stage_in(S, "planes"));
     planeset ps;
@@ -214,11 +215,11 @@ static int run(stage_ctx *S, ts_err *err) {
     int resumed = 0;
     modelcfg_yaml(&mc, cfg, sizeof cfg);
     dd_schedule dd = {0};
-    rc = trainloop_output_begin(out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
+    rc = trainloop_output_begin_ranks(dist, out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
     /* checkpointed after the last step too: an interrupt while measuring keeps the training */
     trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x636c617373ull, .checkpoint = ckpt, .config = cfg, .stage = "classify",
-                   .resume = resumed, .checkpoint_at_end = 1};
+                   .resume = resumed, .checkpoint_at_end = 1, .dist = dist};
     trainloop_from_stage(&L, S);
     L.adam.decoupled = 1, L.adam.weight_decay = (float)stage_float(S, "weight_decay"); /* AdamW */
     int B = L.batch;
@@ -229,12 +230,13 @@ static int run(stage_ctx *S, ts_err *err) {
     c.dl = malloc((size_t)B * mc.ndomains * sizeof(float)), c.tt = malloc((size_t)B * sizeof(float)), c.lab = malloc((size_t)B * sizeof(int));
     if (!rc && (!c.xt || !c.eps || !c.dl || !c.tt || !c.lab)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = trainloop_run(&L, cls_step, &c, err);
+    int writer = dist->rank == 0; /* the others only train */
     double acc[NBUCKETS];
     long cnt[NBUCKETS];
-    if (!rc) rc = evaluate(&c, eval, ne, (int)stage_int(S, "eval_draws"), (uint64_t)stage_int(S, "seed"), acc, cnt, err);
-    if (!rc) rc = write_outputs(part, &L, cfg, acc, cnt, ne, t_max, err);
-    if (!rc) rc = trainloop_output_commit(out, part, ckpt, err);
-    if (!rc) {
+    if (!rc && writer) rc = evaluate(&c, eval, ne, (int)stage_int(S, "eval_draws"), (uint64_t)stage_int(S, "seed"), acc, cnt, err);
+    if (!rc && writer) rc = write_outputs(part, &L, cfg, acc, cnt, ne, t_max, err);
+    if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
+    if (!rc && writer) {
         const char *names[NBUCKETS] = {"accuracy_t_lt_100", "accuracy_t_100_250", "accuracy_t_250_500", "accuracy_t_500_750", "accuracy_t_ge_750"};
         printf("classify: %d domains, %zu training shapes, %ld steps, loss %.4f -> %.4f; held-out accuracy (%s, %zu shapes):", mc.ndomains, nd,
                L.steps, L.history[0], trainloop_final_loss(&L), eval_split, ne);
@@ -255,6 +257,14 @@ static int run(stage_ctx *S, ts_err *err) {
     dd_schedule_free(&dd);
     unet_free(&u);
     planeset_free(&ps);
+    return rc;
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    ts_dist dist;
+    int rc = dist_start(S, &dist, err);
+    if (!rc) rc = train_classifier(S, &dist, err);
+    dist_finish(&dist, rc);
     return rc;
 }
 

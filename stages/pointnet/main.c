@@ -12,6 +12,7 @@
 #include "core/stage.h"
 #include "geom/cloudset.h"
 #include "io/plot.h"
+#include "nn/dist.h"
 #include "nn/gemm.h"
 #include "nn/judge.h"
 #include "nn/ops.h"
@@ -148,7 +149,7 @@ static int load_clouds(stage_ctx *S, cloudset *cs, ts_err *err) {
     return rc;
 }
 
-static int run(stage_ctx *S, ts_err *err) {
+static int train_judge(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     cloudset cs = {0};
     judge_cfg jc = {0};
     int rc = load_clouds(S, &cs, err);
@@ -184,19 +185,21 @@ static int run(stage_ctx *S, ts_err *err) {
     char part[PATH_MAX], ckpt[PATH_MAX + 32], cfg[2048];
     int resumed = 0;
     judge_cfg_yaml(&jc, cfg, sizeof cfg);
-    if (!rc) rc = trainloop_output_begin(out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
-    trainloop L = {.arena = &p.arena, .nitems = nd, .stream = 0x706e6574ull, .checkpoint = ckpt, .config = cfg, .stage = "pointnet", .resume = resumed};
+    if (!rc) rc = trainloop_output_begin_ranks(dist, out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
+    trainloop L = {.arena = &p.arena, .nitems = nd, .stream = 0x706e6574ull, .checkpoint = ckpt, .config = cfg, .stage = "pointnet", .resume = resumed,
+                   .dist = dist};
     trainloop_from_stage(&L, S);
     int B = L.batch;
     pn_ctx c = {.cs = &cs, .data = data, .label = label, .p = &p, .classes = jc.classes};
     c.x = malloc((size_t)B * cs.points * 3 * sizeof(float)), c.dl = malloc((size_t)B * jc.classes * sizeof(float)), c.lab = malloc((size_t)B * sizeof(int));
     if (!rc && (!c.x || !c.dl || !c.lab)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = trainloop_run(&L, pn_step, &c, err);
+    int writer = dist->rank == 0; /* the others only train */
     long conf[JUDGE_MAX_CLASSES * JUDGE_MAX_CLASSES];
-    if (!rc) rc = judge_eval(&p, &jc, &cs, eval, ne, label, conf, err);
-    if (!rc) rc = write_outputs(part, &L, cfg, &jc, conf, S, eval_split, err);
-    if (!rc) rc = trainloop_output_commit(out, part, ckpt, err);
-    if (!rc) {
+    if (!rc && writer) rc = judge_eval(&p, &jc, &cs, eval, ne, label, conf, err);
+    if (!rc && writer) rc = write_outputs(part, &L, cfg, &jc, conf, S, eval_split, err);
+    if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
+    if (!rc && writer) {
         metrics_num(&S->metrics, "loss_final", trainloop_final_loss(&L));
         metrics_int(&S->metrics, "shapes", (long long)nd);
         metrics_num(&S->metrics, "steps_per_s", L.seconds > 0 ? (double)(L.steps - L.first_step) / L.seconds : 0);
@@ -205,6 +208,14 @@ static int run(stage_ctx *S, ts_err *err) {
     free(c.x), free(c.dl), free(c.lab), free(label), free(data), free(eval);
     pointnet_free(&p);
     cloudset_free(&cs);
+    return rc;
+}
+
+static int run(stage_ctx *S, ts_err *err) {
+    ts_dist dist;
+    int rc = dist_start(S, &dist, err);
+    if (!rc) rc = train_judge(S, &dist, err);
+    dist_finish(&dist, rc);
     return rc;
 }
 

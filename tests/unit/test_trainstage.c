@@ -15,6 +15,8 @@
 #include "core/rng.h"
 #include "core/tsv.h"
 #include "nn/h5.h"
+#include "nn/modelcfg.h"
+#include "nn/unet.h"
 #include "testhelp.h"
 #include "teststage.h"
 
@@ -291,6 +293,67 @@ static void test_alloc_failures(void) {
     CHECK("... one of them while building the model (a library error, not an exit inside nn/)", model > 0, "none reached the model");
 }
 
+/* the EMA weights of two model files: relative L2 distance */
+static double weights_rel_l2(const char *a, const char *b) {
+    modelcfg ma, mb;
+    unet ua, ub;
+    ts_err e = {0};
+    memset(&ua, 0, sizeof ua), memset(&ub, 0, sizeof ub);
+    if (modelcfg_load(&ma, a, &e) || modelcfg_build_ema(&ua, &ma, a, &e) || modelcfg_load(&mb, b, &e) || modelcfg_build_ema(&ub, &mb, b, &e) ||
+        ua.arena.total != ub.arena.total) {
+        printf("  weights_rel_l2: %s\n", e.msg);
+        unet_free(&ua), unet_free(&ub);
+        return INFINITY;
+    }
+    double num = 0, den = 0;
+    for (size_t i = 0; i < ua.arena.total; i++) {
+        double d = (double)ua.arena.params[i] - ub.arena.params[i];
+        num += d * d, den += (double)ua.arena.params[i] * ua.arena.params[i];
+        if (!isfinite(d)) num = INFINITY;
+    }
+    unet_free(&ua), unet_free(&ub);
+    return sqrt(num / (den > 0 ? den : 1));
+}
+
+/* data-parallel training: 2 ranks at global batch 4 follow the 1-process run
+ * at batch 4 to float rounding; SIGKILL of one rank, resumed at 2 ranks,
+ * ends with the uninterrupted 2-rank run's bytes */
+static void test_ranks(void) {
+    const char *args = TINY " --param diffusion_steps=50 --param steps=20 --param batch_size=4 --param lr=0.001 --param checkpoint_every=5";
+    int r1 = sh("%s/trishift-train --in planes=%s/syn --out model=%s/rk1 %s --threads 1 --progress none >%s/rk1.log 2>&1", BIN, D, D, args, D);
+    int r2 = sh("%s/trishift-train --in planes=%s/syn --out model=%s/rk2 %s --threads 1 --ranks 2 --progress none >%s/rk2.log 2>&1", BIN, D, D, args, D);
+    CHECK("train --ranks 2 runs as two MPI ranks", r1 == 0 && r2 == 0, "rc %d / %d (see %s/rk2.log)", r1, r2, D);
+    double f1, l1, f2, l2;
+    char a[300], b[300];
+    snprintf(a, sizeof a, "%s/rk1", D);
+    snprintf(b, sizeof b, "%s/rk2", D);
+    loss_ends(a, 1, &f1, &l1);
+    loss_ends(b, 1, &f2, &l2);
+    snprintf(a, sizeof a, "%s/rk1/model.h5", D);
+    snprintf(b, sizeof b, "%s/rk2/model.h5", D);
+    double w = weights_rel_l2(a, b);
+    printf("  2 ranks against 1 process after 20 steps: losses %.6f / %.6f, EMA weights differ by %.2g (relative L2)\n", l1, l2, w);
+    CHECK("2 ranks at global batch 4 equal 1 process at batch 4 to float rounding (loss to 1e-5, EMA weights to 1e-5 relative L2 after 20 Adam steps)",
+          fabs(l1 - l2) <= 1e-5 * fabs(l1) && fabs(f1 - f2) <= 1e-5 * fabs(f1) && w < 1e-5, "loss %.7g vs %.7g, weights %.3g", l2, l1, w);
+    int k = sh("TS_KILL_AT=train.step:12 TS_KILL_RANK=1 %s/trishift-train --in planes=%s/syn --out model=%s/rk3 %s --threads 1 --ranks 2 --progress none "
+               ">/dev/null 2>&1",
+               BIN, D, D, args);
+    int r3 = sh("%s/trishift-train --in planes=%s/syn --out model=%s/rk3 %s --threads 1 --ranks 2 --resume --progress none >/dev/null 2>&1", BIN, D, D, args);
+    snprintf(a, sizeof a, "%s/rk2/model.h5", D);
+    snprintf(b, sizeof b, "%s/rk3/model.h5", D);
+    CHECK("SIGKILL of rank 1 at step 12, resumed at 2 ranks: model.h5 equals the uninterrupted 2-rank run's, bit for bit", k != 0 && r3 == 0 && same_file(a, b),
+          "kill %d, resume %d", k, r3);
+    char log[300], *txt = NULL;
+    size_t n = 0;
+    ts_err e = {0};
+    int rc = sh("%s/trishift-normalize --in triplanes=%s/syn --out planes=%s/rkn --ranks 2 >%s/rkn.log 2>&1", BIN, D, D, D);
+    snprintf(log, sizeof log, "%s/rkn.log", D);
+    fs_read_all(log, 1 << 20, &txt, &n, &e);
+    CHECK("--ranks 2 on a stage that runs as one process: exit 2, said so", rc == 2 && txt && strstr(txt, "runs as one process"), "rc %d: %s", rc,
+          txt ? txt : "");
+    free(txt);
+}
+
 int main(void) {
     TEST_BEGIN();
     if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
@@ -301,6 +364,7 @@ int main(void) {
     test_sampling_resume();
     test_bad();
     test_alloc_failures();
+    test_ranks();
     char cmd[128];
     snprintf(cmd, sizeof cmd, "rm -rf %s", D);
     if (th_failed == 0 && system(cmd)) return 1;
