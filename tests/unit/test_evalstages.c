@@ -153,6 +153,19 @@ static void test_pointnet(void) {
     snprintf(b, sizeof b, "%s/jk/judge.h5", D);
     CHECK("pointnet: killed at step 120 and resumed, the judge equals the uninterrupted one's bytes", rc == 137 && rc2 == 0 && same_file(a, b),
           "rc %d / %d", rc, rc2);
+    /* two data-parallel ranks train the same judge (to float rounding) */
+    rc = sh("%s/trishift-pointnet --in meshes=%s/shapes --out judge=%s/jr " PN_SMALL " --param steps=300 --param checkpoint_every=50 --threads 1 --ranks 2 "
+            "--progress none >%s/jr.log 2>&1",
+            BIN, D, D, D);
+    snprintf(p, sizeof p, "%s/jr/accuracy.tsv", D);
+    ok = rc == 0 && !tsv_read(&t, p, &e);
+    acc = -1;
+    if (ok) {
+        char **row = tsv_find(&t, "all");
+        acc = row ? atof(row[tsv_col(&t, "accuracy")]) : -1;
+        tsv_free(&t);
+    }
+    CHECK("pointnet --ranks 2: the judge trained by two MPI ranks is as accurate (1.0)", ok && acc == 1.0, "rc %d, accuracy %g (see %s/jr.log)", rc, acc, D);
     rc = sh("%s/trishift-pointnet --in meshes=%s/shapes --out judge=%s/j1 --param domains=box " PN_SMALL " --progress none 2>%s/err.txt", BIN, D, D, D);
     snprintf(p, sizeof p, "%s/err.txt", D);
     txt = NULL;
