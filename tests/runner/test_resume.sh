@@ -110,17 +110,30 @@ steps:
   s2: {stage: tslow, in: {upstream: s1.out}, params: {steps: 3, label: two2}}
 YAML
 : >"$TSLOW_LOG"
-"$TS" run "$T/two.yaml" >"$T/a.out" 2>"$T/a.err" &
+# wait_for SECONDS COMMAND...: until the command succeeds, at most SECONDS
+wait_for() {
+    local n=$(($1 * 20))
+    shift
+    while [ $n -gt 0 ]; do "$@" && return 0; sleep 0.05; n=$((n - 1)); done
+    return 1
+}
+starts() { [ "$(grep -c '^start' "$TSLOW_LOG")" -ge "$1" ]; }
+# the first runner's step holds its key until the second runner says it waits for it
+rm -f "$T/release"
+TSLOW_HOLD=$T/release "$TS" run "$T/two.yaml" >"$T/a.out" 2>"$T/a.err" &
 a=$!
-"$TS" run "$T/two.yaml" >"$T/b.out" 2>"$T/b.err" &
+wait_for 30 starts 1
+TSLOW_HOLD=$T/release "$TS" run "$T/two.yaml" >"$T/b.out" 2>"$T/b.err" &
 b=$!
+wait_for 30 grep -q "waiting: another runner" "$T/b.err"
+touch "$T/release"
 wait $a
 ra=$?
 wait $b
 rb=$?
 check "two concurrent runners both succeed" test "$ra$rb" = 00
 check "each key was executed once" test "$(grep -c '^start' "$TSLOW_LOG")" = 2
-check "one of them waited for the other" eval 'grep -q "waiting: another runner" "$T/a.err" "$T/b.err"'
+check "the second runner waited for the first's key" grep -q "waiting: another runner" "$T/b.err"
 check "both print the same outputs" cmp -s "$T/a.out" "$T/b.out"
 check "the database is intact" test "$(sqlite3 "$TRISHIFT_STORE/provenance.db" 'PRAGMA integrity_check')" = ok
 check "the database is in WAL mode" test "$(sqlite3 "$TRISHIFT_STORE/provenance.db" 'PRAGMA journal_mode')" = wal
@@ -133,12 +146,24 @@ steps:
   p2: {stage: tslow, params: {steps: 12, label: p2}}
 YAML
 : >"$TSLOW_LOG"
-"$TS" run "$T/par.yaml" -j 2 >/dev/null 2>&1
+# with -j 2 both steps start while the first is held; the barrier opens only once both have
+rm -f "$T/release"
+TSLOW_HOLD=$T/release "$TS" run "$T/par.yaml" -j 2 >/dev/null 2>&1 &
+r=$!
+wait_for 30 starts 2
+both=$?
+touch "$T/release"
+wait $r
 check "-j 2 runs both steps" test "$(grep -c '^start' "$TSLOW_LOG")" = 2
+check "-j 2 runs independent steps at the same time (both started while the first was held)" test $both = 0
 # the second step starts before the first one ends
 overlap() { awk '/^start/ { s[++ns] = $2 } /^end/ { e[++ne] = $2 } END { exit !(s[2] < e[1]) }' "$TSLOW_LOG"; }
-check "-j 2 runs independent steps at the same time" overlap
 : >"$TSLOW_LOG"
-"$TS" run "$T/par.yaml" -j 1 --force p1 --force p2 >/dev/null 2>&1
-check "-j 1 runs them one after the other" eval '! overlap'
+rm -f "$T/release"
+TSLOW_HOLD=$T/release "$TS" run "$T/par.yaml" -j 1 --force p1 --force p2 >/dev/null 2>&1 &
+r=$!
+wait_for 30 starts 1
+touch "$T/release"
+wait $r
+check "-j 1 runs them one after the other (the second starts after the held first ends)" eval '! overlap'
 check "--force of two steps reruns both" test "$(grep -c '^start' "$TSLOW_LOG")" = 2
