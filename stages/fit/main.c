@@ -297,6 +297,7 @@ static int stage_a(stage_ctx *S, const fit_cfg *c, shape *sh, size_t *subset, si
             nn_train_state ts = {step, r, NULL, 0};
             rc = arena_save_state(a, ckpt, &ts, NULL, err);
         }
+        ts_kill_point("fit.stage_a.step"); /* the resume tests: an exact point to stop stage A at */
     }
     if (!rc) progress_end(&pr, "stage=A");
     for (size_t k = 0; k < nsub && !rc; k++) {

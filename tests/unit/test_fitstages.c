@@ -202,12 +202,16 @@ static void test_chair_and_resume(void) {
     free(log);
 
     /* SIGTERM in stage A -> 75 with a checkpoint; resume -> the uninterrupted bytes */
-    rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 --param steps_b=150 --threads 2 "
-            "--progress lines >%s/r1.log 2>&1 & pid=$!; "
-            "while kill -0 $pid 2>/dev/null; do s=$(grep -o 'step=[0-9]*' %s/r1.log 2>/dev/null | tail -1 | cut -d= -f2); "
-            "[ \"${s:-0}\" -ge 100 ] && break; sleep 0.02; done; kill -TERM $pid; wait $pid",
-            BIN, D, D, fit, D, D);
-    CHECK("SIGTERM in stage A: exit 75", rc == 75, "rc %d", rc);
+    rc = sh("TS_TERM_AT=fit.stage_a.step:100 %s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 "
+            "--param steps_b=150 --threads 2 --progress lines >%s/r1.log 2>&1",
+            BIN, D, D, fit, D);
+    char *alog = NULL;
+    size_t al = 0;
+    snprintf(p, sizeof p, "%s/r1.log", D);
+    fs_read_all(p, 1 << 20, &alog, &al, &e);
+    CHECK("SIGTERM in stage A after step 100 (TS_TERM_AT): exit 75, interrupted in stage A", rc == 75 && alog && strstr(alog, "interrupted"), "rc %d: %s", rc,
+          alog ? alog : "");
+    free(alog);
     /* killed right after stage B records its first shape, the other one in flight */
     rc = sh("TS_KILL_AT=fit.stage_b.shape:1 %s/trishift-fit --in samples=%s/cs --out triplanes=%s/r1 %s --param subset=2 --param steps_a=300 "
             "--param steps_b=150 --threads 2 --resume --progress none >%s/r1b.log 2>&1",

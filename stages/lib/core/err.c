@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 static long g_alloc_budget = -1; /* <0: unlimited */
 
@@ -15,9 +16,12 @@ void ts_alloc_fault_init(void) {
 }
 
 void ts_kill_point(const char *name) {
-    static atomic_long hits;
-    const char *s = getenv("TS_KILL_AT");
+    static atomic_long hits, term_hits;
     size_t n = strlen(name);
+    const char *t = getenv("TS_TERM_AT"); /* the same, but a SIGTERM: the stage checkpoints and exits 75 */
+    if (t && !strncmp(t, name, n) && t[n] == ':' && atomic_fetch_add(&term_hits, 1) + 1 == strtol(t + n + 1, NULL, 10))
+        kill(getpid(), SIGTERM); /* to the process: the thread that takes signals sees it */
+    const char *s = getenv("TS_KILL_AT");
     if (!s || strncmp(s, name, n) || s[n] != ':') return;
     /* TS_KILL_RANK=R: only that rank of a data-parallel stage dies */
     const char *only = getenv("TS_KILL_RANK"), *mine = getenv("OMPI_COMM_WORLD_RANK");

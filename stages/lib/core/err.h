@@ -42,7 +42,9 @@ void ts_alloc_fault_init(void);
 /* Fault injection: when TS_KILL_AT=NAME:N is set, the N-th call of
  * ts_kill_point(NAME) kills the process with SIGKILL, so a resume test can
  * stop a stage at an exact point instead of racing it with a timer;
- * TS_KILL_RANK=R limits it to rank R of a data-parallel stage. */
+ * TS_KILL_RANK=R limits it to rank R of a data-parallel stage.
+ * TS_TERM_AT=NAME:N sends SIGTERM there instead (an interrupt the stage must
+ * checkpoint and exit 75 on). */
 void ts_kill_point(const char *name);
 
 #endif
