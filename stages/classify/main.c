@@ -246,11 +246,10 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
                 printf(" t %d..: %.3f", BUCKET_LO[b], acc[b]);
             }
         printf("\n");
-        metrics_num(&S->metrics, "loss_final", trainloop_final_loss(&L));
+        trainloop_metrics(&L, &S->metrics);
         metrics_int(&S->metrics, "shapes", (long long)nd);
         metrics_int(&S->metrics, "eval_shapes", (long long)ne);
         metrics_str(&S->metrics, "eval_split", eval_split);
-        metrics_num(&S->metrics, "steps_per_s", L.seconds > 0 ? (double)(L.steps - L.first_step) / L.seconds : 0);
     }
     trainloop_free(&L);
     free(c.xt), free(c.eps), free(c.dl), free(c.tt), free(c.lab), free(label), free(data), free(eval);
@@ -260,12 +259,4 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     return rc;
 }
 
-static int run(stage_ctx *S, ts_err *err) {
-    ts_dist dist;
-    int rc = dist_start(S, &dist, err);
-    if (!rc) rc = train_classifier(S, &dist, err);
-    dist_finish(&dist, rc);
-    return rc;
-}
-
-STAGE_MAIN("trishift-classify", run)
+DIST_STAGE_MAIN("trishift-classify", train_classifier)

@@ -200,9 +200,8 @@ static int train_judge(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc && writer) rc = write_outputs(part, &L, cfg, &jc, conf, S, eval_split, err);
     if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
     if (!rc && writer) {
-        metrics_num(&S->metrics, "loss_final", trainloop_final_loss(&L));
+        trainloop_metrics(&L, &S->metrics);
         metrics_int(&S->metrics, "shapes", (long long)nd);
-        metrics_num(&S->metrics, "steps_per_s", L.seconds > 0 ? (double)(L.steps - L.first_step) / L.seconds : 0);
     }
     trainloop_free(&L);
     free(c.x), free(c.dl), free(c.lab), free(label), free(data), free(eval);
@@ -211,12 +210,4 @@ static int train_judge(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     return rc;
 }
 
-static int run(stage_ctx *S, ts_err *err) {
-    ts_dist dist;
-    int rc = dist_start(S, &dist, err);
-    if (!rc) rc = train_judge(S, &dist, err);
-    dist_finish(&dist, rc);
-    return rc;
-}
-
-STAGE_MAIN("trishift-pointnet", run)
+DIST_STAGE_MAIN("trishift-pointnet", train_judge)

@@ -253,14 +253,12 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc && writer) {
         size_t np = 0;
         for (size_t i = 0; i < u.arena.np; i++) np += u.arena.p[i].n;
-        metrics_num(&S->metrics, "loss_final", trainloop_final_loss(&L));
+        trainloop_metrics(&L, &S->metrics);
         metrics_num(&S->metrics, "loss_first", L.history[0]);
         metrics_int(&S->metrics, "parameters", (long long)np);
         metrics_int(&S->metrics, "shapes", (long long)nd);
         metrics_str(&S->metrics, "domain", domain);
-        metrics_num(&S->metrics, "steps_per_s", L.seconds > 0 ? (double)(L.steps - L.first_step) / L.seconds : 0);
         printf("train: %s, %zu shapes, %ld steps, loss %.4f -> %.4f, model in %s\n", domain, nd, L.steps, L.history[0], trainloop_final_loss(&L), out);
-        if (dist->size > 1) metrics_int(&S->metrics, "ranks", dist->size);
     }
     trainloop_free(&L);
     free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(data);
@@ -270,12 +268,4 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     return rc;
 }
 
-static int run(stage_ctx *S, ts_err *err) {
-    ts_dist dist;
-    int rc = dist_start(S, &dist, err);
-    if (!rc) rc = train(S, &dist, err);
-    dist_finish(&dist, rc);
-    return rc;
-}
-
-STAGE_MAIN("trishift-train", run)
+DIST_STAGE_MAIN("trishift-train", train)

@@ -27,6 +27,17 @@ int dist_init(ts_dist *d, ts_err *err);
  * other than 0 print no progress and write no metrics. Without MPI in the
  * build, --ranks > 1 is refused with a message. */
 int dist_start(stage_ctx *S, ts_dist *d, ts_err *err);
+/* main() of a data-parallel stage: body(S, dist, err) between dist_start and dist_finish. */
+#define DIST_STAGE_MAIN(prog, body)                                   \
+    static int dist_stage_run_(stage_ctx *S, ts_err *err) {           \
+        ts_dist d_;                                                   \
+        int rc_ = dist_start(S, &d_, err);                            \
+        if (!rc_) rc_ = body(S, &d_, err);                            \
+        dist_finish(&d_, rc_);                                        \
+        return rc_;                                                   \
+    }                                                                 \
+    STAGE_MAIN(prog, dist_stage_run_)
+
 /* MPI_Finalize, or MPI_Abort when rc is not 0 (so the other ranks stop too) */
 void dist_finish(ts_dist *d, int rc);
 /* buf[n] <- the sum over ranks, added in rank order, the same on every rank */

@@ -172,3 +172,9 @@ int trainloop_output_begin_ranks(const ts_dist *d, const char *out, int resume, 
     if (dist_any(d, rc != TS_OK) && !rc) rc = ts_fail(err, TS_EINTERNAL, "rank 0 could not prepare the output folder %s", out);
     return rc;
 }
+
+void trainloop_metrics(const trainloop *L, ts_metrics *m) {
+    metrics_num(m, "loss_final", trainloop_final_loss(L));
+    metrics_num(m, "steps_per_s", L->seconds > 0 ? (double)(L->steps - L->first_step) / L->seconds : 0);
+    if (L->dist && L->dist->size > 1) metrics_int(m, "ranks", L->dist->size);
+}

@@ -12,6 +12,7 @@
 #include <stddef.h>
 
 #include "core/err.h"
+#include "core/metrics.h"
 #include "core/progress.h"
 #include "core/rng.h"
 #include "core/stage.h"
@@ -67,6 +68,8 @@ int trainloop_output_commit(const char *out, const char *part, const char *ckpt,
 
 /* Runs to `steps`; TS_EINTR after an interrupt (checkpoint saved). Frees nothing of the caller's. */
 int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err);
+/* The loop's own metrics: loss_final (the mean of the last losses), steps_per_s (this process's), ranks. */
+void trainloop_metrics(const trainloop *L, ts_metrics *m);
 /* The mean of the last min(50, steps) losses. */
 double trainloop_final_loss(const trainloop *L);
 void trainloop_free(trainloop *L);
