@@ -134,6 +134,9 @@ static int cmd_status(pipeline *pl, store *st, prov *pv) {
             char v[512];
             snprintf(v, sizeof v, "%s", why);
             snprintf(why, sizeof why, "stored output failed verification: %s", v);
+        } else if (fs_is_dir(work) && store_is_locked(st, s->key)) {
+            state = "running";
+            snprintf(why, sizeof why, "a runner is building it now (%s/log.txt)", work);
         } else if (fs_is_dir(work) && s->schema->resumable && !fs_exists(marker)) {
             state = "partial";
             snprintf(why, sizeof why, "interrupted; the next run resumes it (%s)", work);
@@ -402,7 +405,12 @@ int main(int argc, char **argv) {
         pipeline_print(&pl, &reg);
         printf("ok: %s is valid (%zu steps)\n", c.file, pl.nsteps);
     } else if (!rc) {
-        rc = store_open(&st, c.store_dir, &err);
+        /* only run makes a store: the others read one, and a mistyped --store must not create an empty one */
+        const char *root = c.store_dir;
+        if (strcmp(cmd, "run") && !fs_is_dir(root))
+            rc = ts_fail(&err, TS_EINPUT, "no store at %s: nothing has run with it yet (`trishift run` makes it; --store DIR or TRISHIFT_STORE choose another)",
+                         root);
+        if (!rc) rc = store_open(&st, c.store_dir, &err);
         if (!rc) rc = open_prov(&st, &reg, &pv, &err);
         if (!rc) {
             if (!strcmp(cmd, "run")) rc = run_pipeline(&pl, &reg, &st, &pv, &c.ro, &err);

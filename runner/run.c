@@ -151,6 +151,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
     if (fs_is_dir(work)) {
         if (st->schema->resumable && !fs_exists(failed_marker)) {
             r->resumed = 1;
+            if (!forced) snprintf(r->reason, sizeof r->reason, "resumed: interrupted earlier (%.400s)", work);
         } else if (fs_rm_rf(work, err)) {
             close(fd);
             return -1;

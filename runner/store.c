@@ -94,3 +94,13 @@ int store_lock(const store *s, const char *key, ts_err *err) {
     }
     return fd;
 }
+
+int store_is_locked(const store *s, const char *key) {
+    char path[PATH_MAX + 96];
+    snprintf(path, sizeof path, "%s/locks/%s.lock", s->root, key);
+    int fd = open(path, O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return 0;
+    int held = flock(fd, LOCK_SH | LOCK_NB) != 0 && errno == EWOULDBLOCK;
+    close(fd);
+    return held;
+}

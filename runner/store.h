@@ -30,6 +30,8 @@ int store_verify(const char *dir, char *why, size_t cap);
 
 /* Per-key lock: returns an fd (close to release), -1 if another process holds
  * it (non-blocking), or -2 on error. */
+/* 1 when another process holds the key's lock (a runner is building it) */
+int store_is_locked(const store *s, const char *key);
 int store_lock(const store *s, const char *key, ts_err *err);
 
 #endif

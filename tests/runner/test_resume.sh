@@ -40,6 +40,8 @@ check "the next run succeeds" test $? = 0
 r=$(last_run)
 check "provenance marks the killed run" test "$(sqlite3 "$TRISHIFT_STORE/provenance.db" "SELECT status FROM runs WHERE id=$((r - 1))")" = killed
 check "the step was resumed, not restarted" test "$(status_of "$r" slow)" = resumed
+reason=$(sqlite3 "$TRISHIFT_STORE/provenance.db" "SELECT reason FROM steps WHERE run_id=$r AND name='slow' ORDER BY id DESC LIMIT 1")
+check "provenance says why it ran: resumed, not new" eval 'grep -q "^resumed: interrupted earlier" <<<"$reason"'
 from=$(sed -n 's/^resume from //p' "$TSLOW_LOG" | head -1)
 check "the stage continued from its checkpoint" test -n "$from" -a "${from:-0}" -ge 5
 check "resumed output is right" test "$(cat "$TRISHIFT_STORE/store/$ks/out")" = "label=a steps=40"
@@ -126,6 +128,8 @@ wait_for 30 starts 1
 TSLOW_HOLD=$T/release "$TS" run "$T/two.yaml" >"$T/b.out" 2>"$T/b.err" &
 b=$!
 wait_for 30 grep -q "waiting: another runner" "$T/b.err"
+"$TS" status "$T/two.yaml" >"$T/st.out" 2>&1
+check "status shows the held step as running (it looks at the key lock)" eval 'grep -q "^  s1  *running " "$T/st.out"'
 touch "$T/release"
 wait $a
 ra=$?
@@ -167,3 +171,12 @@ touch "$T/release"
 wait $r
 check "-j 1 runs them one after the other (the second starts after the held first ends)" eval '! overlap'
 check "--force of two steps reruns both" test "$(grep -c '^start' "$TSLOW_LOG")" = 2
+
+# --- a store that is not there is not made by the commands that only read one ---------------
+"$TS" --store "$T/no-such-store" status "$T/two.yaml" >"$T/ns.out" 2>&1
+rc=$?
+check "status on a mistyped --store: exit 2, says so" eval 'test $rc = 2 && grep -q "no store at $T/no-such-store" "$T/ns.out"'
+check "... and creates nothing" test ! -e "$T/no-such-store"
+"$TS" --store "$T/no-such-store" log >/dev/null 2>&1
+rc=$?
+check "log on a mistyped --store: exit 2, creates nothing" eval 'test $rc = 2 && test ! -e "$T/no-such-store"'

@@ -203,13 +203,6 @@ ytnode *yt_get(const ytnode *map, const char *key) {
     return NULL;
 }
 
-ytnode *yt_key(const ytnode *map, const char *key) {
-    if (!map || map->kind != YT_MAP) return NULL;
-    for (size_t i = 0; i < map->n; i++)
-        if (!strcmp(map->keys[i]->str, key)) return map->keys[i];
-    return NULL;
-}
-
 const char *yt_kind_name(yt_kind k) {
     return k == YT_SCALAR ? "value" : k == YT_MAP ? "mapping" : "list";
 }

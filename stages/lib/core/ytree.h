@@ -33,7 +33,6 @@ int yt_load_string(ytdoc *doc, const char *name, const char *text, size_t len, t
 void yt_free(ytdoc *doc);
 
 ytnode *yt_get(const ytnode *map, const char *key);   /* NULL if absent or not a map */
-ytnode *yt_key(const ytnode *map, const char *key);   /* the key node, for positions */
 const char *yt_kind_name(yt_kind k);
 
 /* "file:line:col" prefix for messages. */

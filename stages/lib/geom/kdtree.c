@@ -111,8 +111,3 @@ float kd_nearest(const kdtree *t, const float q[3], int32_t *idx) {
     return Q.best;
 }
 
-float kd_nearest_bounded(const kdtree *t, const float q[3], float bound) {
-    query Q = {t, {q[0], q[1], q[2]}, bound, 0};
-    if (t->n) search(&Q, 0, 0, t->n);
-    return Q.best;
-}

@@ -23,7 +23,5 @@ int kd_build(kdtree *t, const float *pts, size_t n, ts_err *err);
 void kd_free(kdtree *t);
 /* Nearest point to q: squared distance, and its original index in *idx if not NULL. */
 float kd_nearest(const kdtree *t, const float q[3], int32_t *idx);
-/* Same, but gives up early once the answer is known to exceed `bound` (returns >= bound). */
-float kd_nearest_bounded(const kdtree *t, const float q[3], float bound);
 
 #endif

@@ -151,14 +151,6 @@ size_t mesh_drop_degenerate(mesh *m) {
     return dropped;
 }
 
-void mesh_flip(mesh *m) {
-    for (size_t t = 0; t < m->nf; t++) {
-        int32_t x = m->f[3 * t + 1];
-        m->f[3 * t + 1] = m->f[3 * t + 2];
-        m->f[3 * t + 2] = x;
-    }
-}
-
 size_t mesh_components(const mesh *m, int32_t *face_label) {
     int32_t *p = malloc((m->nv + 1) * sizeof *p), *lab = malloc((m->nv + 1) * sizeof *lab);
     if (!p || !lab) { free(p); free(lab); return 0; }

@@ -17,8 +17,6 @@ size_t mesh_weld(mesh *m, double tol);
 size_t mesh_drop_degenerate(mesh *m);
 /* Drops the vertices no face uses (keeping the others' order); returns how many. */
 size_t mesh_drop_unused(mesh *m);
-/* Reverses every face. */
-void mesh_flip(mesh *m);
 /* Labels faces by connected component (faces sharing a vertex); returns the count. */
 size_t mesh_components(const mesh *m, int32_t *face_label);
 

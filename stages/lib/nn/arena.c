@@ -47,12 +47,6 @@ int arena_alloc(nn_arena *a, ts_err *err) {
     return TS_OK;
 }
 
-const nn_param *arena_find(const nn_arena *a, const char *name) {
-    for (size_t i = 0; i < a->np; i++)
-        if (!strcmp(a->p[i].name, name)) return &a->p[i];
-    return NULL;
-}
-
 void arena_zero_grad(nn_arena *a) { memset(a->grads, 0, a->total * sizeof(float)); }
 
 void arena_init_uniform(nn_arena *a, size_t off, size_t n, double bound, ts_rng *r) {

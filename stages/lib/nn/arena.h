@@ -36,7 +36,6 @@ size_t arena_add(nn_arena *a, const char *name, int rank, const size_t *dims);
 int arena_alloc(nn_arena *a, ts_err *err); /* everything zero */
 static inline float *arena_p(const nn_arena *a, size_t off) { return a->params + off; }
 static inline float *arena_g(const nn_arena *a, size_t off) { return a->grads + off; }
-const nn_param *arena_find(const nn_arena *a, const char *name);
 void arena_zero_grad(nn_arena *a);
 
 /* Initialisers as PyTorch's defaults: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for

@@ -11,8 +11,6 @@ static gemm_backend backend = GEMM_DNNL;
 
 void gemm_use(gemm_backend b) { backend = b; }
 gemm_backend gemm_current(void) { return backend; }
-const char *gemm_name(gemm_backend b) { return b == GEMM_DNNL ? "onednn" : "openblas"; }
-
 void gemm(int trans_a, int trans_b, int M, int N, int K, float alpha, const float *A, int lda, const float *B, int ldb, float beta, float *C,
           int ldc) {
     if (M <= 0 || N <= 0) return;
@@ -32,4 +30,3 @@ void nn_set_threads(int n) {
     openblas_set_num_threads(n);
 }
 
-int nn_threads(void) { return omp_get_max_threads(); }

@@ -20,11 +20,9 @@ void gemm(int trans_a, int trans_b, int M, int N, int K, float alpha, const floa
 
 void gemm_use(gemm_backend b);
 gemm_backend gemm_current(void);
-const char *gemm_name(gemm_backend b);
 
 /* Threads of every GEMM the calling thread makes (both backends); a worker
  * thread that runs its own GEMMs sets 1 for itself. */
 void nn_set_threads(int n);
-int nn_threads(void);
 
 #endif

@@ -159,10 +159,6 @@ int h5_write_rows(const h5file *f, const char *name, size_t first, size_t count,
     return slab(f, name, first, count, (float *)data, 1, err);
 }
 
-int h5_read_rows(const h5file *f, const char *name, size_t first, size_t count, float *data, ts_err *err) {
-    return slab(f, name, first, count, data, 0, err);
-}
-
 int h5_write_strings(const h5file *f, const char *name, const char *const *s, size_t n, ts_err *err) {
     size_t w = 1;
     for (size_t i = 0; i < n; i++) w = strlen(s[i]) + 1 > w ? strlen(s[i]) + 1 : w;

@@ -39,7 +39,6 @@ int h5_get_attr_f64(const h5file *f, const char *name, double *value, ts_err *er
  * NULL for contiguous), then rows along the first dimension. */
 int h5_create_f32(const h5file *f, const char *name, int rank, const size_t *dims, const size_t *chunk, ts_err *err);
 int h5_write_rows(const h5file *f, const char *name, size_t first, size_t count, const float *data, ts_err *err);
-int h5_read_rows(const h5file *f, const char *name, size_t first, size_t count, float *data, ts_err *err);
 /* Lists of fixed-length strings (ids, domains); *out malloc'd, freed by h5_free_strings. */
 int h5_write_strings(const h5file *f, const char *name, const char *const *s, size_t n, ts_err *err);
 int h5_read_strings(const h5file *f, const char *name, char ***out, size_t *n, ts_err *err);
