@@ -27,20 +27,22 @@ CXX ?= g++
 CXXFLAGS := -std=c++17 -g $(OPT) -Wall -Wextra -Istages/lib -MMD -MP
 # Stages that use the OpenVDB shim link it and OpenVDB's own dependencies.
 VDB_LIBS := $(BUILD)/libts_io.a -lopenvdb -ltbb -lImath-3_1 -lstdc++ -lcairo
+# Stages that draw plots or pictures link the io library's cairo side only.
+PLOT_LIBS := $(BUILD)/libts_io.a -lcairo
 LIBS_watertight := $(VDB_LIBS)
 LIBS_sample := $(VDB_LIBS)
 LIBS_fit = $(NN_LIBS) $(VDB_LIBS)
 LIBS_normalize = $(NN_LIBS)
-LIBS_train = $(NN_LIBS) $(VDB_LIBS)
-LIBS_classify = $(NN_LIBS) $(VDB_LIBS)
-LIBS_translate = $(NN_LIBS) $(VDB_LIBS)
-LIBS_extract = $(NN_LIBS) $(VDB_LIBS)
-LIBS_pointnet = $(NN_LIBS) $(VDB_LIBS)
-LIBS_evaluate = $(EVAL_LIBS) $(NN_LIBS) $(VDB_LIBS)
+LIBS_train = $(NN_LIBS) $(PLOT_LIBS)
+LIBS_classify = $(NN_LIBS) $(PLOT_LIBS)
+LIBS_translate = $(NN_LIBS) $(PLOT_LIBS)
+LIBS_extract = $(NN_LIBS) $(PLOT_LIBS)
+LIBS_pointnet = $(NN_LIBS) $(PLOT_LIBS)
+LIBS_evaluate = $(EVAL_LIBS) $(NN_LIBS) $(PLOT_LIBS)
 # OpenGL through EGL off screen for the pictures, cairo to lay them out and write PNG.
 RENDER_LIBS := -lEGL -lGL -lcairo
-LIBS_render = $(VDB_LIBS) $(RENDER_LIBS)
-LIBS_report = $(VDB_LIBS) -lsqlite3
+LIBS_render = $(PLOT_LIBS) $(RENDER_LIBS)
+LIBS_report = $(PLOT_LIBS) -lsqlite3
 
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)
