@@ -260,9 +260,18 @@ static int stage_a(stage_ctx *S, const fit_cfg *c, shape *sh, size_t *subset, si
     snprintf(ckpt, sizeof ckpt, "%s/.stage_a.h5", part);
     if (S->resume && fs_exists(ckpt)) {
         long long st = 0;
-        if ((rc = arena_load_state(a, ckpt, &st, &r, NULL, NULL, err))) { free(off); return rc; }
+        rc = arena_load_state(a, ckpt, &st, &r, NULL, NULL, err);
+        if (rc && strstr(err->msg, ARENA_DAMAGED)) { /* nothing of it was taken: stage A starts again */
+            fprintf(stderr, "trishift-fit: %s; stage A starts again from step 0\n", err->msg);
+            ts_err_clear(err);
+            rc = TS_OK, st = 0;
+        } else if (rc) {
+            free(off);
+            return rc;
+        } else {
+            fprintf(stderr, "trishift-fit: resuming stage A at step %lld of %ld\n", st, c->steps_a);
+        }
         step = (long)st;
-        fprintf(stderr, "trishift-fit: resuming stage A at step %ld of %ld\n", step, c->steps_a);
     }
     adam_config ad = adam_defaults((float)c->lr), ap = adam_defaults((float)c->lr_planes);
     batch_buf b = {0};

@@ -3,6 +3,7 @@
  * from pure noise; the model file's names, shapes and config; SIGKILL at
  * several points, each resumed, ends with the uninterrupted run's bytes;
  * inputs that do not fit are refused naming both shapes. */
+#include <hdf5.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -185,6 +186,35 @@ static void test_resume(void) {
     snprintf(a, sizeof a, "%s/straight/loss.tsv", D);
     snprintf(b, sizeof b, "%s/killed/loss.tsv", D);
     CHECK("... and so does the loss history", same_file(a, b), "differ");
+
+    /* a damaged checkpoint (one Adam moment changed in place) is reported and not resumed from: the run starts again and ends the same */
+    int krc = sh("TS_KILL_AT=train.step:10 %s/trishift-train --in planes=%s/syn --out model=%s/damaged %s --progress none >/dev/null 2>&1", BIN, D, D, args);
+    char ck[300];
+    snprintf(ck, sizeof ck, "%s/damaged.partial/.checkpoint.h5", D);
+    int changed = 0;
+    hid_t f = krc == 137 ? H5Fopen(ck, H5F_ACC_RDWR, H5P_DEFAULT) : -1;
+    if (f >= 0) {
+        hid_t d = H5Dopen2(f, "adam/v/input_blocks.0.0.weight", H5P_DEFAULT);
+        float v[32 * 6 * 9];
+        if (d >= 0 && H5Dread(d, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, v) >= 0) {
+            v[5] *= 1.5f;
+            changed = H5Dwrite(d, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, v) >= 0;
+        }
+        if (d >= 0) H5Dclose(d);
+        H5Fclose(f);
+    }
+    rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/damaged %s --resume --progress none >%s/damaged.log 2>&1", BIN, D, D, args, D);
+    char lp[300], *log = NULL;
+    size_t ln = 0;
+    ts_err e = {0};
+    snprintf(lp, sizeof lp, "%s/damaged.log", D);
+    fs_read_all(lp, 1 << 20, &log, &ln, &e);
+    snprintf(a, sizeof a, "%s/straight/model.h5", D);
+    snprintf(b, sizeof b, "%s/damaged/model.h5", D);
+    CHECK("a damaged checkpoint is reported, not resumed from: training starts again and ends with the uninterrupted bytes",
+          changed && rc == 0 && log && strstr(log, "checkpoint damaged") && strstr(log, "starting again from step 0") && same_file(a, b),
+          "changed %d, rc %d: %s", changed, rc, log ? log : "");
+    free(log);
 }
 
 /* killed while sampling (after training): the resume does not train again and ends with the same bytes */

@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include "core/fsutil.h"
+#include "core/sha256.h"
 #include "nn/h5.h"
 
 void arena_init(nn_arena *a) { memset(a, 0, sizeof *a); }
@@ -104,6 +105,22 @@ int arena_save(const nn_arena *a, const char *path, int with_ema, const char *co
     return save_atomic(path, fill_weights, &c, err);
 }
 
+/* The checksum a checkpoint carries: sha256 over the four blocks, step, RNG
+ * state, data cursor and loss history, as they are in memory. */
+static void state_digest(const nn_arena *a, float *const blocks[4], long long step, const long long rng[4], const long long *extra, size_t nextra,
+                         const float *history, size_t nhistory, char out[65]) {
+    sha256_ctx c;
+    sha256_init(&c);
+    for (int g = 0; g < 4; g++) sha256_update(&c, blocks[g], a->total * sizeof(float));
+    sha256_update(&c, &step, sizeof step);
+    sha256_update(&c, rng, 4 * sizeof *rng);
+    if (nextra) sha256_update(&c, extra, nextra * sizeof *extra);
+    if (nhistory) sha256_update(&c, history, nhistory * sizeof *history);
+    uint8_t d[32];
+    sha256_final(&c, d);
+    sha256_to_hex(d, out);
+}
+
 static int fill_state(h5file *f, const void *vctx, ts_err *err) {
     const save_ctx *c = vctx;
     int rc = fill_weights(f, vctx, err);
@@ -117,6 +134,10 @@ static int fill_state(h5file *f, const void *vctx, ts_err *err) {
     size_t nh[1] = {c->s->nhistory};
     float none = 0;
     if (!rc) rc = h5_write_f32(f, "loss_history", c->s->history ? c->s->history : &none, 1, nh, err);
+    char sum[65];
+    float *const blocks[4] = {c->a->params, c->a->ema, c->a->m, c->a->v};
+    state_digest(c->a, blocks, step, st, c->s->extra, c->s->extra ? c->s->nextra : 0, c->s->history, c->s->history ? c->s->nhistory : 0, sum);
+    if (!rc) rc = h5_set_attr(f, "state_sha256", sum, err);
     return rc;
 }
 
@@ -176,24 +197,36 @@ int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng
     int rc = h5_open_read(&f, path, err);
     if (rc) return rc;
     const char *groups[] = {"weights", "ema", "adam/m", "adam/v"};
-    float *blocks[] = {a->params, a->ema, a->m, a->v};
+    float *blocks[] = {a->params, a->ema, a->m, a->v}, *tmp[4] = {0};
     for (int g = 0; g < 4 && !rc; g++) rc = check_group(a, &f, groups[g], err);
     long long *st = NULL, *ex = NULL, *sp = NULL;
-    size_t n = 0, ne = 0, ns = 0;
+    float *hist = NULL;
+    size_t n = 0, ne = 0, ns = 0, nh = 0;
+    char *want = NULL;
     if (!rc) rc = h5_read_i64(&f, "step", &sp, &ns, err);
     if (!rc) rc = h5_read_i64(&f, "rng", &st, &n, err);
     if (!rc && (n != 4 || ns != 1)) rc = ts_fail(err, TS_EINPUT, "%s: step or rng state has the wrong size", path);
     if (!rc) rc = h5_read_i64(&f, "data_cursor", &ex, &ne, err);
-    for (int g = 0; g < 4 && !rc; g++) rc = read_group(a, &f, groups[g], blocks[g], err);
+    /* read into scratch first: a damaged checkpoint leaves the arena as it was */
+    for (int g = 0; g < 4 && !rc; g++) {
+        tmp[g] = ts_malloc(a->total * sizeof(float) + 1, err);
+        rc = tmp[g] ? read_group(a, &f, groups[g], tmp[g], err) : TS_EINTERNAL;
+    }
+    if (!rc && h5_exists(&f, "loss_history")) rc = h5_read_f32(&f, "loss_history", &hist, &nh, NULL, NULL, err);
+    if (!rc && h5_get_attr(&f, "state_sha256", &want, NULL) == TS_OK && want) {
+        char got[65];
+        state_digest(a, tmp, sp[0], st, ex, ne, hist, nh, got);
+        if (strcmp(got, want)) rc = ts_fail(err, TS_EINPUT, "%s: " ARENA_DAMAGED ": its checksum does not match its contents", path);
+    }
     h5_close(&f);
     if (!rc) {
+        for (int g = 0; g < 4; g++) memcpy(blocks[g], tmp[g], a->total * sizeof(float));
         *step = sp[0];
         for (int i = 0; i < 4; i++) memcpy(&rng->s[i], &st[i], sizeof(long long));
         if (extra) { *extra = ne ? ex : NULL; *nextra = ne; ex = ne ? NULL : ex; }
     }
-    free(st);
-    free(sp);
-    free(ex);
+    for (int g = 0; g < 4; g++) free(tmp[g]);
+    free(st), free(sp), free(ex), free(hist), free(want);
     return rc;
 }
 

@@ -63,7 +63,11 @@ typedef struct {
     size_t nhistory;
 } nn_train_state;
 int arena_save_state(const nn_arena *a, const char *path, const nn_train_state *s, const char *config, ts_err *err);
-/* *extra is malloc'd (NULL when none). */
+/* The checkpoint also carries a sha256 of its contents (attribute
+ * state_sha256); a file whose contents do not match is refused with a
+ * message containing ARENA_DAMAGED and the arena left as it was.
+ * *extra is malloc'd (NULL when none). */
+#define ARENA_DAMAGED "checkpoint damaged"
 int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng, long long **extra, size_t *nextra, ts_err *err);
 /* The history a checkpoint holds (*h malloc'd; empty when it has none). */
 int arena_load_history(const char *path, float **h, size_t *n, ts_err *err);

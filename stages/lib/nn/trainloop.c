@@ -58,7 +58,16 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
     int rc = TS_OK;
     if (L->resume && fs_exists(L->checkpoint)) {
         rc = load(L, &step, &r, state, err);
-        if (!rc && D->rank == 0) fprintf(stderr, "trishift-%s: resuming at step %lld of %ld\n", L->stage, step, L->steps);
+        if (rc && strstr(err->msg, ARENA_DAMAGED)) {
+            /* nothing of it was taken: start again from the first step, saying so */
+            if (D->rank == 0) fprintf(stderr, "trishift-%s: %s; starting again from step 0\n", L->stage, err->msg);
+            ts_err_clear(err);
+            rc = TS_OK;
+            step = 0;
+            rng_stream(&r, L->seed, L->stream);
+            shuffle(state, nd, &r);
+            state[nd] = 0;
+        } else if (!rc && D->rank == 0) fprintf(stderr, "trishift-%s: resuming at step %lld of %ld\n", L->stage, step, L->steps);
     }
     char kill_name[96];
     snprintf(kill_name, sizeof kill_name, "%s.step", L->stage);
