@@ -111,7 +111,8 @@ static void state_digest(const nn_arena *a, float *const blocks[4], long long st
                          const float *history, size_t nhistory, char out[65]) {
     sha256_ctx c;
     sha256_init(&c);
-    for (int g = 0; g < 4; g++) sha256_update(&c, blocks[g], a->total * sizeof(float));
+    for (int g = 0; g < 4; g++) /* each tensor's values: the arena's alignment padding is no content */
+        for (size_t i = 0; i < a->np; i++) sha256_update(&c, blocks[g] + a->p[i].off, a->p[i].n * sizeof(float));
     sha256_update(&c, &step, sizeof step);
     sha256_update(&c, rng, 4 * sizeof *rng);
     if (nextra) sha256_update(&c, extra, nextra * sizeof *extra);
@@ -209,7 +210,7 @@ int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng
     if (!rc) rc = h5_read_i64(&f, "data_cursor", &ex, &ne, err);
     /* read into scratch first: a damaged checkpoint leaves the arena as it was */
     for (int g = 0; g < 4 && !rc; g++) {
-        tmp[g] = ts_malloc(a->total * sizeof(float) + 1, err);
+        tmp[g] = ts_calloc(a->total + 1, sizeof(float), err);
         rc = tmp[g] ? read_group(a, &f, groups[g], tmp[g], err) : TS_EINTERNAL;
     }
     if (!rc && h5_exists(&f, "loss_history")) rc = h5_read_f32(&f, "loss_history", &hist, &nh, NULL, NULL, err);
@@ -220,7 +221,8 @@ int arena_load_state(nn_arena *a, const char *path, long long *step, ts_rng *rng
     }
     h5_close(&f);
     if (!rc) {
-        for (int g = 0; g < 4; g++) memcpy(blocks[g], tmp[g], a->total * sizeof(float));
+        for (int g = 0; g < 4; g++)
+            for (size_t i = 0; i < a->np; i++) memcpy(blocks[g] + a->p[i].off, tmp[g] + a->p[i].off, a->p[i].n * sizeof(float));
         *step = sp[0];
         for (int i = 0; i < 4; i++) memcpy(&rng->s[i], &st[i], sizeof(long long));
         if (extra) { *extra = ne ? ex : NULL; *nextra = ne; ex = ne ? NULL : ex; }
