@@ -16,6 +16,7 @@
 #include "eval/setmetrics.h"
 #include "geom/chamfer.h"
 #include "geom/cloudset.h"
+#include "geom/meshset.h"
 #include "nn/gemm.h"
 #include "nn/judge.h"
 #include "nn/ops.h"
@@ -50,18 +51,16 @@ static int load_clouds(stage_ctx *S, eval_set *e, ts_err *err) {
                      os.domain ? os.domain : "");
     cloudset_opts ot = o;
     ot.split = "train";
-    if (!rc) rc = cloudset_add(&e->train, stage_in(S, "target"), &ot, err);
-    if (!rc && !e->target_domain[0] && e->train.n) {
-        snprintf(e->target_buf, sizeof e->target_buf, "%s", e->train.domain[0]);
+    if (!rc && !e->target_domain[0]) { /* the domain of the target's first training row, from its index alone */
+        meshset ms;
+        rc = meshset_open(&ms, stage_in(S, "target"), err);
+        for (size_t i = 0; !rc && i < meshset_count(&ms) && !e->target_buf[0]; i++)
+            if (!strcmp(meshset_split(&ms, i), "train")) snprintf(e->target_buf, sizeof e->target_buf, "%s", meshset_domain(&ms, i));
+        if (!rc) meshset_close(&ms);
         e->target_domain = e->target_buf;
     }
     ot.domain = e->target_domain;
-    if (!rc && e->train.n) { /* keep only the target domain's rows */
-        cloudset all = e->train;
-        memset(&e->train, 0, sizeof e->train);
-        rc = cloudset_add(&e->train, stage_in(S, "target"), &ot, err);
-        cloudset_free(&all);
-    }
+    if (!rc) rc = cloudset_add(&e->train, stage_in(S, "target"), &ot, err);
     if (!rc && e->train.n < 1)
         rc = ts_fail(err, TS_EINPUT, "%s: no training shape of the target domain '%s'", stage_in(S, "target"), e->target_domain[0] ? e->target_domain : "?");
     ot.split = "test";
