@@ -9,6 +9,7 @@ summary: >-
   from its samples, leaving out a held-out part of the uniform points, on
   which the fit is scored (IoU).
 resumable: true
+shards: head
 inputs:
   samples: {kind: samples, list: true, doc: "occupancy samples, one set per domain ([a.samples, b.samples])"}
   decoder: {kind: triplanes, optional: true, doc: "fit to this set's decoder (stage B only), e.g. test shapes or another domain"}

@@ -55,7 +55,9 @@ typedef struct {
 
 /* ------------------------------------------------------------ samples in */
 
-static int load_set(const char *dir, shape **shapes, size_t *n, size_t *cap, rejects *rej, ts_err *err) {
+/* Loads the shapes of one sample set; with `only`, just the ids it lists
+ * (a share of a sharded fit), the others skipped. */
+static int load_set(const char *dir, const tsv_table *only, shape **shapes, size_t *n, size_t *cap, rejects *rej, ts_err *err) {
     char path[PATH_MAX + 16];
     snprintf(path, sizeof path, "%s/index.tsv", dir);
     tsv_table t;
@@ -72,6 +74,7 @@ static int load_set(const char *dir, shape **shapes, size_t *n, size_t *cap, rej
             }
         if (rc) break;
         if (rejects_earlier(rej, t.rows[r][ci])) continue;
+        if (only && !tsv_find(only, t.rows[r][ci])) continue;
         if (*n == *cap) {
             *cap = *cap ? 2 * *cap : 64;
             shape *s = realloc(*shapes, *cap * sizeof *s);
@@ -456,14 +459,325 @@ static int cmp_subset(const void *x, const void *y) {
     return a[0] < b[0] ? -1 : a[0] > b[0];
 }
 
+static void fit_cfg_from(const stage_ctx *S, fit_cfg *c) {
+    memset(c, 0, sizeof *c);
+    c->R = (int)stage_int(S, "resolution"), c->C = (int)stage_int(S, "channels"), c->M = (int)stage_int(S, "fourier_features");
+    c->H = (int)stage_int(S, "hidden"), c->P = (int)stage_int(S, "points_per_step"), c->bce = !strcmp(stage_str(S, "loss"), "bce");
+    c->tv = stage_float(S, "tv"), c->l2 = stage_float(S, "l2_planes"), c->lr = stage_float(S, "lr"), c->lr_planes = stage_float(S, "lr_planes");
+    c->steps_a = stage_int(S, "steps_a"), c->steps_b = stage_int(S, "steps_b"), c->seed = (uint64_t)stage_int(S, "seed");
+    c->checkpoint_every = stage_int(S, "checkpoint_every");
+    c->plane_len = 3 * (size_t)c->C * c->R * c->R;
+}
+
+/* Stage A's subset: round-robin over the domains (in order of first
+ * appearance), each domain's shapes in a seeded order; pass p takes the
+ * p-th shape of every domain. */
+static int choose_subset(shape *sh, size_t n, const fit_cfg *c, size_t want, size_t *subset, size_t *nsub, ts_err *err) {
+    uint64_t (*order)[2] = malloc((n + 1) * sizeof *order);
+    if (!order) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (size_t k = 0; k < n; k++) order[k][0] = hash64_str(sh[k].id) ^ (c->seed * 0x9E3779B97F4A7C15ull), order[k][1] = k;
+    qsort(order, n, sizeof *order, cmp_subset);
+    *nsub = 0;
+    for (size_t pass = 0; *nsub < want && *nsub < n; pass++) {
+        int added = 0;
+        for (size_t k = 0; k < n && *nsub < want; k++) {
+            int first = 1;
+            for (size_t j = 0; j < k && first; j++) first = strcmp(sh[j].domain, sh[k].domain) != 0;
+            if (!first) continue;
+            size_t seen = 0;
+            for (size_t q = 0; q < n; q++) {
+                shape *t = &sh[order[q][1]];
+                if (strcmp(t->domain, sh[k].domain)) continue;
+                if (seen++ == pass) { t->in_subset = 1, subset[(*nsub)++] = order[q][1], added = 1; break; }
+            }
+        }
+        if (!added) break;
+    }
+    free(order);
+    return TS_OK;
+}
+
+/* The decoder: an input's, or stage A's (run now, or taken from the
+ * checkpoint of an interrupted run that finished it). */
+static int decoder_phase(stage_ctx *S, const fit_cfg *c, shape *sh, size_t n, int resumed, const char *part, decoder *dec, nn_arena *arena,
+                         size_t *dec_total, ts_err *err) {
+    fit_cfg cc = *c;
+    if (stage_in(S, "decoder")) {
+        int rc = load_decoder(stage_in(S, "decoder"), &cc, dec, arena, err);
+        *dec_total = arena->total;
+        return rc;
+    }
+    size_t *subset = malloc((n + 1) * sizeof *subset), nsub = 0;
+    if (!subset) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    int rc = choose_subset(sh, n, c, (size_t)stage_int(S, "subset"), subset, &nsub, err);
+    char marker[PATH_MAX + 32], ck[PATH_MAX + 32];
+    snprintf(marker, sizeof marker, "%s/.stage_a_done", part);
+    snprintf(ck, sizeof ck, "%s/.stage_a.h5", part);
+    if (!rc && resumed && fs_exists(marker)) {
+        /* stage A finished before the interruption: its decoder is in the checkpoint */
+        decoder_register(dec, arena, c->C, c->R, c->M, c->H);
+        *dec_total = arena->total;
+        for (size_t k = 0; k < nsub; k++) {
+            char name[160];
+            snprintf(name, sizeof name, "planes/%s", sh[subset[k]].id);
+            size_t dims[4] = {3, (size_t)c->C, (size_t)c->R, (size_t)c->R};
+            arena_add(arena, name, 4, dims);
+        }
+        long long st;
+        ts_rng rr;
+        rc = arena_alloc(arena, err);
+        if (!rc) rc = arena_load_state(arena, ck, &st, &rr, NULL, NULL, err);
+    } else if (!rc) {
+        rc = stage_a(S, c, sh, subset, nsub, dec, arena, part, dec_total, err);
+        if (!rc) {
+            nn_train_state ts = {c->steps_a, {{0}}, NULL, 0};
+            rc = arena_save_state(arena, ck, &ts, NULL, err);
+            if (!rc) rc = fs_write_atomic(marker, "done\n", 5, err);
+        }
+    }
+    free(subset);
+    return rc;
+}
+
+/* Stage B over every shape `done` does not hold yet. */
+static int stage_b_phase(stage_ctx *S, const fit_cfg *c, shape *sh, size_t n, const tsv_table *done, decoder *dec, const char *part, ts_err *err) {
+    dec->frozen = 1;
+    size_t *todo = malloc((n + 1) * sizeof *todo), ntodo = 0;
+    for (size_t k = 0; k < n && todo; k++)
+        if (!tsv_find(done, sh[k].id)) todo[ntodo++] = k;
+    int threads = S->threads < 1 ? 1 : S->threads, rc = TS_OK;
+    decoder *views = calloc((size_t)threads, sizeof *views);
+    if (!todo || !views) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    if (!rc && ntodo) {
+        for (int t = 0; t < threads; t++) decoder_view(&views[t], dec);
+        ts_progress pr;
+        progress_begin(&pr, S->progress, "fit", "shape", (long)ntodo);
+        stage_b_job J = {c, sh, todo, views, part, PTHREAD_MUTEX_INITIALIZER, &pr, 0, 0, {0}};
+        ts_parallel_for(ntodo, threads, stage_b_range, &J);
+        if (J.rc) rc = J.rc, *err = J.err;
+        else if (stage_interrupted()) rc = ts_fail(err, TS_EINTR, "interrupted in stage B after %ld of %zu shapes", J.done, ntodo);
+        else progress_end(&pr, "stage=B");
+        for (int t = 0; t < threads; t++) decoder_free(&views[t]);
+    }
+    free(views);
+    free(todo);
+    return rc;
+}
+
+/* fits.tsv in the shapes' order, and the summary */
+static int write_fits(stage_ctx *S, const fit_cfg *c, const char *part, const char *out, const shape *sh, size_t n, const tsv_table *done,
+                      size_t rejected, ts_err *err) {
+    char fp[PATH_MAX + 16];
+    snprintf(fp, sizeof fp, "%s/fits.tsv", part);
+    fs_atomic fa;
+    double sum = 0, worst = 2;
+    const char *worst_id = "";
+    size_t cnt = 0;
+    const char *cols[] = {"id", "iou"};
+    metrics_table(&S->metrics, "worst_fits", cols, 2);
+    int rc = fs_atomic_open(&fa, fp, err);
+    if (rc) return rc;
+    fprintf(fa.f, "%s\n", FITS_HEADER);
+    for (size_t k = 0; k < n; k++) {
+        char **row = tsv_find(done, sh[k].id);
+        if (!row) continue;
+        fprintf(fa.f, "%s\t%s\t%s\t%s\t%s\t%s\n", row[0], row[1], row[2], row[3], row[4], row[5]);
+        double iou = atof(row[5]);
+        sum += iou, cnt++;
+        if (iou < worst) worst = iou, worst_id = sh[k].id;
+    }
+    if ((rc = fs_atomic_commit(&fa, err))) return rc;
+    /* the five worst, for the report */
+    unsigned char *taken = calloc(n + 1, 1);
+    for (int w = 0; w < 5 && taken; w++) {
+        double best = 2;
+        size_t bk = n;
+        for (size_t k = 0; k < n; k++) {
+            char **row = tsv_find(done, sh[k].id);
+            if (!row || taken[k]) continue;
+            double iou = atof(row[5]);
+            if (iou < best) best = iou, bk = k;
+        }
+        if (bk == n) break;
+        char v[32];
+        snprintf(v, sizeof v, "%.4f", best);
+        const char *cells[] = {sh[bk].id, v};
+        metrics_row(&S->metrics, cells, 2);
+        taken[bk] = 1;
+    }
+    free(taken);
+    metrics_int(&S->metrics, "shapes", (long long)cnt);
+    metrics_int(&S->metrics, "rejected", (long long)rejected);
+    metrics_num(&S->metrics, "iou_mean", cnt ? sum / (double)cnt : 0);
+    metrics_num(&S->metrics, "iou_min", cnt ? worst : 0);
+    metrics_str(&S->metrics, "iou_worst_id", worst_id);
+    metrics_str(&S->metrics, "loss", c->bce ? "bce" : "l2");
+    if (cnt) printf("fit: %zu shapes, mean IoU %.4f (worst %.4f, %s) in %s\n", cnt, sum / (double)cnt, worst, worst_id, out);
+    else printf("fit: no shapes in this share, %s\n", out);
+    return TS_OK;
+}
+
+/* triplanes.h5 and fits.tsv from the per-shape records, the partial
+ * output's scratch removed, and the output published */
+static int publish(stage_ctx *S, const fit_cfg *c, const char *part, const char *out, const shape *sh, size_t n, const decoder *dec,
+                   size_t dec_total, size_t rejected, ts_err *err) {
+    char donep[PATH_MAX + 32], p[PATH_MAX + 32];
+    snprintf(donep, sizeof donep, "%s/.done.tsv", part);
+    tsv_table done = {0};
+    int rc = fs_exists(donep) ? tsv_log_load(donep, &done, err) : TS_OK;
+    for (size_t k = 0; k < n && !rc; k++)
+        if (!tsv_find(&done, sh[k].id)) rc = ts_fail(err, TS_EINTERNAL, "shape %s has no fit record", sh[k].id);
+    if (!rc) rc = write_triplanes(part, (shape *)sh, n, dec, dec_total, c, err);
+    if (!rc) rc = write_fits(S, c, part, out, sh, n, &done, rejected, err);
+    tsv_free(&done);
+    if (rc) return rc;
+    snprintf(p, sizeof p, "%s/.planes", part);
+    if ((rc = fs_rm_rf(p, err))) return rc;
+    const char *scratch[] = {".done.tsv", ".stage_a.h5", ".stage_a_done"};
+    for (int i = 0; i < 3; i++) {
+        snprintf(p, sizeof p, "%s/%s", part, scratch[i]);
+        remove(p);
+    }
+    return stage_out_dir_commit(out, part, err);
+}
+
+/* ------------------------------------------------------------ shards
+ *
+ * A sharded fit (--shard): the head job loads every shape, draws the subset,
+ * runs stage A and writes the decoder with the subset's planes, plus
+ * shapes.tsv, the order of every shape kept; share I of N fits the shapes
+ * at positions k = I mod N of that order that stage A did not fit; the
+ * merge writes the planes and records of the head and the shares in the
+ * unsharded run's order, through the same code, so its triplanes.h5 and
+ * fits.tsv equal the unsharded run's byte for byte. */
+
+#define SHAPES_HEADER "id\tdomain\tsplit"
+
+static int write_shape_order(const char *part, const shape *sh, size_t n, ts_err *err) {
+    char p[PATH_MAX + 16];
+    snprintf(p, sizeof p, "%s/shapes.tsv", part);
+    fs_atomic fa;
+    int rc = fs_atomic_open(&fa, p, err);
+    if (rc) return rc;
+    fprintf(fa.f, "%s\n", SHAPES_HEADER);
+    for (size_t k = 0; k < n; k++) fprintf(fa.f, "%s\t%s\t%s\n", sh[k].id, sh[k].domain, sh[k].split);
+    return fs_atomic_commit(&fa, err);
+}
+
+/* the head's shape order and its stage-A records */
+static int read_head(const char *head, tsv_table *order, tsv_table *fits, ts_err *err) {
+    char p[PATH_MAX + 16];
+    memset(order, 0, sizeof *order), memset(fits, 0, sizeof *fits);
+    snprintf(p, sizeof p, "%s/shapes.tsv", head);
+    int rc = tsv_read(order, p, err);
+    const char *need[] = {"id", "domain", "split"};
+    if (!rc) rc = tsv_require(order, p, need, 3, err);
+    snprintf(p, sizeof p, "%s/fits.tsv", head);
+    if (!rc) rc = tsv_read(fits, p, err);
+    return rc;
+}
+
+/* this share's ids: positions I mod N of the head's order, less stage A's */
+static int share_ids(const stage_ctx *S, const tsv_table *order, const tsv_table *fits, tsv_table *mine, ts_err *err) {
+    memset(mine, 0, sizeof *mine);
+    size_t cap = 0;
+    for (size_t k = 0; k < order->nrows; k++) {
+        if (!stage_shard_takes(S, k) || tsv_find(fits, order->rows[k][0])) continue;
+        if (mine->nrows == cap) {
+            cap = cap ? 2 * cap : 64;
+            char ***rows = realloc(mine->rows, cap * sizeof *rows);
+            if (!rows) return ts_fail(err, TS_EINTERNAL, "out of memory");
+            mine->rows = rows;
+        }
+        mine->rows[mine->nrows++] = order->rows[k];
+    }
+    mine->ncols = order->ncols;
+    return TS_OK;
+}
+
+/* the merge: every record and plane of the head and the shares into the partial output */
+static int gather_shares(const stage_ctx *S, const char *part, const fit_cfg *c, ts_err *err) {
+    char *const *parts;
+    size_t np = stage_shard_parts(S, "triplanes", &parts);
+    char donep[PATH_MAX + 32];
+    snprintf(donep, sizeof donep, "%s/.done.tsv", part);
+    remove(donep);
+    int rc = TS_OK;
+    for (size_t k = 0; k <= np && !rc; k++) {
+        const char *dir = k == 0 ? stage_shard_head(S, "triplanes") : parts[k - 1];
+        char p[PATH_MAX + 32];
+        snprintf(p, sizeof p, "%s/triplanes.h5", dir);
+        planeset ps;
+        if ((rc = planeset_read(p, &ps, err))) break;
+        if (ps.C != c->C || ps.R != c->R) rc = ts_fail(err, TS_EINPUT, "%s: R=%d C=%d planes, this fit writes R=%d C=%d", p, ps.R, ps.C, c->R, c->C);
+        tsv_table fits = {0};
+        snprintf(p, sizeof p, "%s/fits.tsv", dir);
+        if (!rc) rc = tsv_read(&fits, p, err);
+        for (size_t r = 0; r < ps.N && !rc; r++) {
+            char **row = tsv_find(&fits, ps.ids[r]);
+            if (!row) { rc = ts_fail(err, TS_EINPUT, "%s: no record of shape %s", p, ps.ids[r]); break; }
+            char pp[PATH_MAX + 300], line[1024];
+            planes_path(pp, sizeof pp, part, ps.ids[r]);
+            rc = fs_write_atomic(pp, ps.planes + r * c->plane_len, c->plane_len * sizeof(float), err);
+            snprintf(line, sizeof line, "%s\t%s\t%s\t%s\t%s\t%s", row[0], row[1], row[2], row[3], row[4], row[5]);
+            if (!rc) rc = tsv_log_append(donep, FITS_HEADER, line, err);
+        }
+        tsv_free(&fits);
+        planeset_free(&ps);
+    }
+    return rc;
+}
+
+static int copy_file(const char *from, const char *to, ts_err *err) {
+    char *data;
+    size_t len;
+    int rc = fs_read_all(from, (size_t)1 << 30, &data, &len, err);
+    if (rc) return rc;
+    rc = fs_write_atomic(to, data, len, err);
+    free(data);
+    return rc;
+}
+
+/* --shard merge/N: no samples are read; the shapes come from the head's order */
+static int run_merge(stage_ctx *S, const fit_cfg *c0, const char *out, const char *part, ts_err *err) {
+    fit_cfg c = *c0;
+    const char *head = stage_shard_head(S, "triplanes");
+    tsv_table order, afits;
+    int rc = read_head(head, &order, &afits, err);
+    shape *sh = rc ? NULL : calloc(order.nrows + 1, sizeof *sh);
+    if (!rc && !sh) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (size_t k = 0; !rc && k < order.nrows; k++) {
+        snprintf(sh[k].id, sizeof sh[k].id, "%s", order.rows[k][0]);
+        snprintf(sh[k].domain, sizeof sh[k].domain, "%s", order.rows[k][1]);
+        snprintf(sh[k].split, sizeof sh[k].split, "%s", order.rows[k][2]);
+    }
+    char from[PATH_MAX + 16], to[PATH_MAX + 16];
+    snprintf(from, sizeof from, "%s/rejects.tsv", head);
+    snprintf(to, sizeof to, "%s/rejects.tsv", part);
+    tsv_table rj = {0};
+    if (!rc) rc = tsv_read(&rj, from, err);
+    if (!rc) rc = copy_file(from, to, err);
+    nn_arena arena;
+    arena_init(&arena);
+    decoder dec;
+    memset(&dec, 0, sizeof dec);
+    if (!rc) rc = load_decoder(head, &c, &dec, &arena, err);
+    if (!rc) rc = gather_shares(S, part, &c, err);
+    if (!rc) rc = publish(S, &c, part, out, sh, order.nrows, &dec, arena.total, rj.nrows, err);
+    decoder_free(&dec);
+    arena_free(&arena);
+    free(sh);
+    tsv_free(&rj);
+    tsv_free(&order);
+    tsv_free(&afits);
+    return rc;
+}
+
+/* ------------------------------------------------------------ run */
+
 static int run(stage_ctx *S, ts_err *err) {
-    fit_cfg c = {0};
-    c.R = (int)stage_int(S, "resolution"), c.C = (int)stage_int(S, "channels"), c.M = (int)stage_int(S, "fourier_features");
-    c.H = (int)stage_int(S, "hidden"), c.P = (int)stage_int(S, "points_per_step"), c.bce = !strcmp(stage_str(S, "loss"), "bce");
-    c.tv = stage_float(S, "tv"), c.l2 = stage_float(S, "l2_planes"), c.lr = stage_float(S, "lr"), c.lr_planes = stage_float(S, "lr_planes");
-    c.steps_a = stage_int(S, "steps_a"), c.steps_b = stage_int(S, "steps_b"), c.seed = (uint64_t)stage_int(S, "seed");
-    c.checkpoint_every = stage_int(S, "checkpoint_every");
-    c.plane_len = 3 * (size_t)c.C * c.R * c.R;
+    fit_cfg c;
+    fit_cfg_from(S, &c);
     const char *out = stage_out(S, "triplanes");
     char part[PATH_MAX];
     int resumed = 0, rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err);
@@ -471,17 +785,24 @@ static int run(stage_ctx *S, ts_err *err) {
     char dirp[PATH_MAX + 16];
     snprintf(dirp, sizeof dirp, "%s/.planes", part);
     if ((rc = fs_mkdir_p(dirp, err))) return rc;
+    if (S->shard_role == SHARD_MERGE) return run_merge(S, &c, out, part, err);
     rejects rej;
     if ((rc = rejects_begin(&rej, "trishift-fit", part, resumed, stage_int(S, "max_rejects"), err))) return rc;
+
+    /* a share loads only its shapes, and takes the decoder and the order from the head */
+    tsv_table order = {0}, afits = {0}, mine = {0};
+    const char *head = S->shard_role == SHARD_PART ? stage_shard_head(S, "triplanes") : NULL;
+    if (head && !(rc = read_head(head, &order, &afits, err))) rc = share_ids(S, &order, &afits, &mine, err);
 
     shape *sh = NULL;
     size_t n = 0, cap = 0, total_rows = 0;
     char *const *sets;
     size_t nsets = stage_in_list(S, "samples", &sets);
-    for (size_t k = 0; k < nsets && !rc; k++) rc = load_set(sets[k], &sh, &n, &cap, &rej, err);
+    for (size_t k = 0; k < nsets && !rc; k++) rc = load_set(sets[k], head ? &mine : NULL, &sh, &n, &cap, &rej, err);
     total_rows = n + rej.n;
     double holdout = stage_float(S, "holdout");
     for (size_t k = 0; k < n; k++) sh[k].nh = (size_t)(holdout * (double)sh[k].nu);
+    if (head && !rc && n != mine.nrows) rc = ts_fail(err, TS_EINPUT, "share %d/%d: %zu of its %zu shapes are in the samples", S->shard_i, S->shard_n, n, mine.nrows);
 
     char donep[PATH_MAX + 32];
     snprintf(donep, sizeof donep, "%s/.done.tsv", part);
@@ -493,167 +814,37 @@ static int run(stage_ctx *S, ts_err *err) {
     decoder dec;
     memset(&dec, 0, sizeof dec);
     size_t dec_total = 0;
-    int dec_ready = 0;
-    if (!rc && n == 0) rc = rejects_finish(&rej, 0, total_rows, err);
-    if (!rc && stage_in(S, "decoder")) {
-        rc = load_decoder(stage_in(S, "decoder"), &c, &dec, &arena, err);
+    if (!rc && !head) rc = rejects_finish(&rej, n, total_rows, err);
+    if (!rc && head) {
+        rc = load_decoder(head, &c, &dec, &arena, err);
         dec_total = arena.total;
-        dec_ready = !rc;
     } else if (!rc) {
-        /* the subset: round-robin over the domains, each domain's shapes in a seeded order */
-        uint64_t (*order)[2] = malloc((n + 1) * sizeof *order);
-        size_t *subset = malloc((n + 1) * sizeof *subset), nsub = 0, want = (size_t)stage_int(S, "subset");
-        if (!order || !subset) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-        for (size_t k = 0; k < n && !rc; k++) order[k][0] = hash64_str(sh[k].id) ^ (c.seed * 0x9E3779B97F4A7C15ull), order[k][1] = k;
-        if (!rc) qsort(order, n, sizeof *order, cmp_subset);
-        /* pass p takes the p-th shape (in the seeded order) of every domain, domains in order of first appearance */
-        for (size_t pass = 0; !rc && nsub < want && nsub < n; pass++) {
-            int added = 0;
-            for (size_t k = 0; k < n && nsub < want; k++) {
-                int first = 1;
-                for (size_t j = 0; j < k && first; j++) first = strcmp(sh[j].domain, sh[k].domain) != 0;
-                if (!first) continue;
-                size_t seen = 0;
-                for (size_t q = 0; q < n; q++) {
-                    shape *t = &sh[order[q][1]];
-                    if (strcmp(t->domain, sh[k].domain)) continue;
-                    if (seen++ == pass) { t->in_subset = 1, subset[nsub++] = order[q][1], added = 1; break; }
-                }
-            }
-            if (!added) break;
-        }
-        char marker[PATH_MAX + 32];
-        snprintf(marker, sizeof marker, "%s/.stage_a_done", part);
-        if (!rc && resumed && fs_exists(marker)) {
-            /* stage A finished before the interruption: its decoder is in the checkpoint */
-            decoder_register(&dec, &arena, c.C, c.R, c.M, c.H);
-            dec_total = arena.total;
-            for (size_t k = 0; k < nsub; k++) {
-                char name[160];
-                snprintf(name, sizeof name, "planes/%s", sh[subset[k]].id);
-                size_t dims[4] = {3, (size_t)c.C, (size_t)c.R, (size_t)c.R};
-                arena_add(&arena, name, 4, dims);
-            }
-            char ck[PATH_MAX + 32];
-            snprintf(ck, sizeof ck, "%s/.stage_a.h5", part);
-            long long st;
-            ts_rng rr;
-            rc = arena_alloc(&arena, err);
-            if (!rc) rc = arena_load_state(&arena, ck, &st, &rr, NULL, NULL, err);
-        } else if (!rc) {
-            rc = stage_a(S, &c, sh, subset, nsub, &dec, &arena, part, &dec_total, err);
-            if (!rc) {
-                char ck[PATH_MAX + 32];
-                snprintf(ck, sizeof ck, "%s/.stage_a.h5", part);
-                nn_train_state ts = {c.steps_a, {{0}}, NULL, 0};
-                rc = arena_save_state(&arena, ck, &ts, NULL, err);
-                if (!rc) rc = fs_write_atomic(marker, "done\n", 5, err);
-            }
-        }
-        dec_ready = !rc;
-        free(order);
-        free(subset);
+        rc = decoder_phase(S, &c, sh, n, resumed, part, &dec, &arena, &dec_total, err);
     }
     if (!rc) { /* stage A's shapes are recorded now */
         tsv_free(&done);
-        rc = tsv_log_load(donep, &done, err);
+        rc = fs_exists(donep) ? tsv_log_load(donep, &done, err) : TS_OK;
     }
-
-    /* stage B over everything not yet recorded */
-    if (dec_ready) {
-        dec.frozen = 1;
-        size_t *todo = malloc((n + 1) * sizeof *todo), ntodo = 0;
-        for (size_t k = 0; k < n && todo; k++)
-            if (!tsv_find(&done, sh[k].id)) todo[ntodo++] = k;
-        int threads = S->threads < 1 ? 1 : S->threads;
-        decoder *views = calloc((size_t)threads, sizeof *views);
-        if (!todo || !views) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-        if (!rc && ntodo) {
-            for (int t = 0; t < threads; t++) decoder_view(&views[t], &dec);
-            ts_progress pr;
-            progress_begin(&pr, S->progress, "fit", "shape", (long)ntodo);
-            stage_b_job J = {&c, sh, todo, views, part, PTHREAD_MUTEX_INITIALIZER, &pr, 0, 0, {0}};
-            ts_parallel_for(ntodo, threads, stage_b_range, &J);
-            if (J.rc) rc = J.rc, *err = J.err;
-            else if (stage_interrupted()) rc = ts_fail(err, TS_EINTR, "interrupted in stage B after %ld of %zu shapes", J.done, ntodo);
-            else progress_end(&pr, "stage=B");
-            for (int t = 0; t < threads; t++) decoder_free(&views[t]);
-        }
-        free(views);
-        free(todo);
+    size_t keep = n;
+    if (!rc && S->shard_role == SHARD_HEAD) {
+        /* the head publishes the order, the decoder and stage A's shapes */
+        rc = write_shape_order(part, sh, n, err);
+        keep = 0;
+        for (size_t k = 0; k < n; k++)
+            if (tsv_find(&done, sh[k].id)) { shape t = sh[keep]; sh[keep++] = sh[k]; sh[k] = t; }
+    } else if (!rc) {
+        rc = stage_b_phase(S, &c, sh, n, &done, &dec, part, err);
     }
-    if (!rc) {
-        tsv_free(&done);
-        rc = tsv_log_load(donep, &done, err);
-    }
-    if (!rc) rc = rejects_finish(&rej, n, total_rows, err);
-    if (!rc) rc = write_triplanes(part, sh, n, &dec, dec_total, &c, err);
-    /* fits.tsv in the shapes' order, and the summary */
-    if (!rc) {
-        char fp[PATH_MAX + 16];
-        snprintf(fp, sizeof fp, "%s/fits.tsv", part);
-        fs_atomic fa;
-        double sum = 0, worst = 2;
-        const char *worst_id = "";
-        size_t cnt = 0;
-        const char *cols[] = {"id", "iou"};
-        metrics_table(&S->metrics, "worst_fits", cols, 2);
-        if (!(rc = fs_atomic_open(&fa, fp, err))) {
-            fprintf(fa.f, "%s\n", FITS_HEADER);
-            for (size_t k = 0; k < n; k++) {
-                char **row = tsv_find(&done, sh[k].id);
-                if (!row) continue;
-                fprintf(fa.f, "%s\t%s\t%s\t%s\t%s\t%s\n", row[0], row[1], row[2], row[3], row[4], row[5]);
-                double iou = atof(row[5]);
-                sum += iou, cnt++;
-                if (iou < worst) worst = iou, worst_id = sh[k].id;
-            }
-            rc = fs_atomic_commit(&fa, err);
-        }
-        /* the five worst, for the report */
-        unsigned char *taken = calloc(n + 1, 1);
-        for (int w = 0; w < 5 && !rc && taken; w++) {
-            double best = 2;
-            size_t bk = n;
-            for (size_t k = 0; k < n; k++) {
-                char **row = tsv_find(&done, sh[k].id);
-                if (!row || taken[k]) continue;
-                double iou = atof(row[5]);
-                if (iou < best) best = iou, bk = k;
-            }
-            if (bk == n) break;
-            char v[32];
-            snprintf(v, sizeof v, "%.4f", best);
-            const char *cells[] = {sh[bk].id, v};
-            metrics_row(&S->metrics, cells, 2);
-            taken[bk] = 1;
-        }
-        free(taken);
-        metrics_int(&S->metrics, "shapes", (long long)cnt);
-        metrics_int(&S->metrics, "rejected", (long long)rej.n);
-        metrics_num(&S->metrics, "iou_mean", cnt ? sum / (double)cnt : 0);
-        metrics_num(&S->metrics, "iou_min", cnt ? worst : 0);
-        metrics_str(&S->metrics, "iou_worst_id", worst_id);
-        metrics_str(&S->metrics, "loss", c.bce ? "bce" : "l2");
-        if (!rc) printf("fit: %zu shapes, mean IoU %.4f (worst %.4f, %s) in %s\n", cnt, cnt ? sum / (double)cnt : 0, worst, worst_id, out);
-    }
-    if (!rc) {
-        /* scratch of the partial output: not part of the result */
-        char p[PATH_MAX + 32];
-        snprintf(p, sizeof p, "%s/.planes", part);
-        rc = fs_rm_rf(p, err);
-        const char *scratch[] = {".done.tsv", ".stage_a.h5", ".stage_a_done"};
-        for (int i = 0; i < 3 && !rc; i++) {
-            snprintf(p, sizeof p, "%s/%s", part, scratch[i]);
-            remove(p);
-        }
-    }
-    if (!rc) rc = stage_out_dir_commit(out, part, err);
+    if (!rc && head && !fs_exists(rej.path)) rc = fs_write_atomic(rej.path, REJECTS_HEADER "\n", strlen(REJECTS_HEADER) + 1, err);
+    if (!rc) rc = publish(S, &c, part, out, sh, keep, &dec, dec_total, rej.n, err);
     decoder_free(&dec);
     arena_free(&arena);
     for (size_t k = 0; k < n; k++) free(sh[k].pts), free(sh[k].occ);
     free(sh);
     tsv_free(&done);
+    free(mine.rows);
+    tsv_free(&order);
+    tsv_free(&afits);
     rejects_free(&rej);
     return rc;
 }

@@ -233,6 +233,43 @@ static void test_chair_and_resume(void) {
     snprintf(a1, sizeof a1, "%s/r1/fits.tsv", D);
     snprintf(a2, sizeof a2, "%s/fc/fits.tsv", D);
     CHECK("... and fits.tsv too", same_file(a1, a2), "differ");
+
+    /* sharded: a head (stage A), three shares of stage B (one of them empty), a merge */
+    const char *tail = "--param subset=2 --param steps_a=300 --param steps_b=150 --progress none";
+    rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/sh %s %s --shard head/3 --threads 2 >/dev/null 2>&1", BIN, D, D, fit, tail);
+    for (int i = 0; i < 3 && !rc; i++)
+        rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/s%d %s %s --shard %d/3 --shard-head triplanes=%s/sh --threads 1 >/dev/null 2>&1", BIN,
+                D, D, i, fit, tail, i, D);
+    CHECK("fit sharded 3 ways: the head and the three shares run", rc == 0, "rc %d", rc);
+    rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/sm %s %s --shard merge/3 --shard-head triplanes=%s/sh --shard-part triplanes=%s/s0 "
+            "--shard-part triplanes=%s/s1 >%s/sm.log 2>&1",
+            BIN, D, D, fit, tail, D, D, D, D);
+    snprintf(p, sizeof p, "%s/sm.log", D);
+    char *mlog = NULL;
+    size_t mlen = 0;
+    fs_read_all(p, 1 << 20, &mlog, &mlen, &e);
+    CHECK("a merge given two of its three shares: exit 2, says how many it needs", rc == 2 && mlog && strstr(mlog, "needs 3 --shard-part"), "rc %d: %s", rc,
+          mlog ? mlog : "");
+    free(mlog);
+    rc = sh("%s/trishift-fit --in samples=%s/cs --out triplanes=%s/sm %s %s --shard merge/3 --shard-head triplanes=%s/sh --shard-part triplanes=%s/s0 "
+            "--shard-part triplanes=%s/s1 --shard-part triplanes=%s/s2 >/dev/null 2>&1",
+            BIN, D, D, fit, tail, D, D, D, D);
+    const char *files[] = {"triplanes.h5", "fits.tsv", "rejects.tsv"};
+    int same = rc == 0;
+    for (int k = 0; k < 3 && same; k++) {
+        snprintf(a1, sizeof a1, "%s/sm/%s", D, files[k]);
+        snprintf(a2, sizeof a2, "%s/fc/%s", D, files[k]);
+        same = same_file(a1, a2);
+    }
+    CHECK("the merge of the shares equals the unsharded fit byte for byte (triplanes.h5, fits.tsv, rejects.tsv)", same, "rc %d", rc);
+    snprintf(p, sizeof p, "%s/sm/shapes.tsv", D);
+    CHECK("... and holds nothing the unsharded output does not (no shapes.tsv)", !fs_exists(p), "%s exists", p);
+    rc = sh("%s/trishift-normalize --help >/dev/null 2>&1 && %s/trishift-normalize --in triplanes=%s/fc --out planes=%s/nx --shard 0/2 >%s/nx.log 2>&1", BIN,
+            BIN, D, D, D);
+    snprintf(p, sizeof p, "%s/nx.log", D);
+    fs_read_all(p, 1 << 20, &mlog, &mlen, &e);
+    CHECK("--shard on a stage that cannot be sharded: exit 2, says so", rc == 2 && mlog && strstr(mlog, "cannot be sharded"), "rc %d: %s", rc, mlog ? mlog : "");
+    free(mlog);
 }
 
 static void test_normalize(void) {

@@ -36,7 +36,8 @@ int rejects_add(rejects *r, const char *id, const char *file, const char *reason
 }
 
 int rejects_finish(rejects *r, size_t kept, size_t total, ts_err *err) {
-    if (!kept) return ts_fail(err, TS_EINPUT, "every one of the %zu shapes was rejected (see %s)", total, r->path);
+    if (!kept && !total) return ts_fail(err, TS_EINPUT, "the input holds no shapes");
+    if (!kept) return ts_fail(err, TS_EINPUT, "all %zu shapes were rejected (see %s)", total, r->path);
     if (fs_exists(r->path)) return TS_OK;
     return fs_write_atomic(r->path, REJECTS_HEADER "\n", strlen(REJECTS_HEADER) + 1, err);
 }

@@ -50,7 +50,13 @@ typedef struct {
     int res_cpus, res_gpus;
     char *res_mem, *res_time;
     int ranks;          /* `ranks: true`: the stage can run as several MPI processes (--ranks N) */
+    int shards;         /* `shards:` how the stage splits its work (--shard ROLE/N): SCHEMA_SHARDS_* */
 } stage_schema;
+
+/* `shards: items`: every share is independent and a merge joins them;
+ * `shards: head`: a head job first does what all shares need (fit's stage A),
+ * then the shares, then the merge. */
+enum { SCHEMA_SHARDS_NONE = 0, SCHEMA_SHARDS_ITEMS, SCHEMA_SHARDS_HEAD };
 
 int schema_load_file(stage_schema *s, const char *path, ts_err *err);
 int schema_load_string(stage_schema *s, const char *name, const char *text, ts_err *err);

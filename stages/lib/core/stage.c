@@ -68,9 +68,12 @@ static void print_help(const stage_ctx *s) {
     const stage_schema *sc = &s->schema;
     printf("usage: %s --in NAME=PATH ... --out NAME=PATH ... [--param KEY=VALUE ...]\n", s->prog);
     printf("       [--params FILE.yaml] [--work DIR] [--resume] [--threads N]\n");
-    printf("       [--metrics FILE.yaml] [--progress auto|bar|lines|none]\n\n");
+    printf("       [--metrics FILE.yaml] [--progress auto|bar|lines|none]%s%s\n\n", sc->ranks ? " [--ranks N]" : "",
+           sc->shards == SCHEMA_SHARDS_HEAD ? "\n       [--shard head/N | I/N | merge/N] [--shard-head NAME=PATH] [--shard-part NAME=PATH ...]"
+           : sc->shards ? "\n       [--shard I/N | merge/N] [--shard-part NAME=PATH ...]" : "");
     if (sc->summary) printf("%s\n\n", sc->summary);
-    printf("schema version %d%s\n\n", sc->version, sc->resumable ? ", resumable (--resume continues a killed run)" : "");
+    printf("schema version %d%s%s\n\n", sc->version, sc->resumable ? ", resumable (--resume continues a killed run)" : "",
+           sc->shards ? ", shardable (--shard splits its work into N jobs and a merge)" : "");
     printf("inputs:\n");
     if (!sc->nin) printf("  (none)\n");
     for (size_t i = 0; i < sc->nin; i++)
@@ -83,13 +86,10 @@ static void print_help(const stage_ctx *s) {
     for (size_t i = 0; i < sc->nparams; i++) {
         const param_spec *p = &sc->params[i];
         char range[128] = "";
-        if (p->has_min || p->has_max) {
-            char lo[32] = "", hi[32] = "";
-            if (p->has_min) snprintf(lo, sizeof lo, "%.17g", p->min);
-            if (p->has_max) snprintf(hi, sizeof hi, "%.17g", p->max);
-            snprintf(range, sizeof range, " in [%s, %s]", lo, hi);
-        }
-        printf("  %-16s %-10s default %s%s\n", p->name, param_type_name(p->type), p->def ? p->def : "(required)", range);
+        if (p->has_min && p->has_max) snprintf(range, sizeof range, " in [%.10g, %.10g]", p->min, p->max);
+        else if (p->has_min) snprintf(range, sizeof range, " at least %.10g", p->min);
+        else if (p->has_max) snprintf(range, sizeof range, " at most %.10g", p->max);
+        printf("  %-16s %-10s default %s%s\n", p->name, param_type_name(p->type), !p->def ? "(required)" : !p->def[0] ? "(empty)" : p->def, range);
         if (p->nchoices) {
             char names[512];
             schema_names(names, sizeof names, (const char *const *)p->choices, p->nchoices);
@@ -174,6 +174,63 @@ static int add_input(stage_ctx *s, size_t idx, const char *path, ts_err *err) {
     return TS_OK;
 }
 
+/* --shard head/N, I/N or merge/N */
+static int parse_shard(stage_ctx *s, const char *v, ts_err *err) {
+    if (!s->schema.shards) return ts_fail(err, TS_EINPUT, "--shard %s: stage %s cannot be sharded", v, s->schema.stage);
+    const char *slash = strchr(v, '/');
+    char *end;
+    errno = 0;
+    long n = slash ? strtol(slash + 1, &end, 10) : 0;
+    if (!slash || *end || errno || n < 1 || n > 4096) return ts_fail(err, TS_EINPUT, "--shard %s: expected head/N, I/N or merge/N with N from 1 to 4096", v);
+    s->shard_n = (int)n;
+    if (!strncmp(v, "head/", 5)) {
+        if (s->schema.shards != SCHEMA_SHARDS_HEAD) return ts_fail(err, TS_EINPUT, "--shard %s: stage %s has no head job (shards: items)", v, s->schema.stage);
+        s->shard_role = SHARD_HEAD;
+    } else if (!strncmp(v, "merge/", 6)) {
+        s->shard_role = SHARD_MERGE;
+    } else {
+        long i = strtol(v, &end, 10);
+        if (end != slash || i < 0 || i >= n) return ts_fail(err, TS_EINPUT, "--shard %s: the share I must be from 0 to N-1", v);
+        s->shard_role = SHARD_PART, s->shard_i = (int)i;
+    }
+    return TS_OK;
+}
+
+static int add_shard_path(stage_ctx *s, const char *flag, const char *name, const char *path, ts_err *err) {
+    int idx = find_port(s->schema.outputs, s->schema.nout, name);
+    if (idx < 0) return ts_fail(err, TS_EINPUT, "%s %s=%s: stage %s has no output named '%s'", flag, name, path, s->schema.stage, name);
+    if (!*path) return ts_fail(err, TS_EINPUT, "%s %s: empty path", flag, name);
+    if (!strcmp(flag, "--shard-head")) {
+        if (s->shard_head[idx]) return ts_fail(err, TS_EINPUT, "--shard-head %s given twice", name);
+        s->shard_head[idx] = ts_strdup(path);
+        return TS_OK;
+    }
+    char **grown = realloc(s->shard_parts[idx], (s->shard_nparts[idx] + 2) * sizeof *grown);
+    if (!grown) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    s->shard_parts[idx] = grown;
+    grown[s->shard_nparts[idx]++] = ts_strdup(path);
+    grown[s->shard_nparts[idx]] = NULL;
+    return TS_OK;
+}
+
+/* what each role needs: a share and the merge the head's outputs, the merge every share's */
+static int check_shards(const stage_ctx *s, ts_err *err) {
+    for (size_t i = 0; i < s->schema.nout; i++) {
+        const char *o = s->schema.outputs[i].name;
+        int role = s->shard_role;
+        if (!role && (s->shard_head[i] || s->shard_nparts[i])) return ts_fail(err, TS_EINPUT, "--shard-head/--shard-part %s without --shard", o);
+        int wants_head = s->schema.shards == SCHEMA_SHARDS_HEAD && (role == SHARD_PART || role == SHARD_MERGE);
+        if (wants_head && !s->shard_head[i]) return ts_fail(err, TS_EINPUT, "--shard %s/%d needs the head job's output: --shard-head %s=PATH",
+                                                            role == SHARD_MERGE ? "merge" : "I", s->shard_n, o);
+        if (!wants_head && s->shard_head[i]) return ts_fail(err, TS_EINPUT, "--shard-head %s: only a share or the merge of a stage with a head job takes it", o);
+        if (role == SHARD_MERGE && s->shard_nparts[i] != (size_t)s->shard_n)
+            return ts_fail(err, TS_EINPUT, "--shard merge/%d needs %d --shard-part %s=PATH (one per share, in order), got %zu", s->shard_n, s->shard_n, o,
+                           s->shard_nparts[i]);
+        if (role != SHARD_MERGE && s->shard_nparts[i]) return ts_fail(err, TS_EINPUT, "--shard-part %s: only the merge (--shard merge/N) takes it", o);
+    }
+    return TS_OK;
+}
+
 int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const char *schema_text, ts_err *err) {
     memset(s, 0, sizeof *s);
     s->prog = prog;
@@ -191,6 +248,10 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
     s->in_count = ts_calloc(s->schema.nin + 1, sizeof *s->in_count, err);
     if (!s->in_list || !s->in_count) return TS_EINTERNAL;
     s->out = ts_calloc(s->schema.nout + 1, sizeof *s->out, err);
+    s->shard_head = ts_calloc(s->schema.nout + 1, sizeof *s->shard_head, err);
+    s->shard_parts = ts_calloc(s->schema.nout + 1, sizeof *s->shard_parts, err);
+    s->shard_nparts = ts_calloc(s->schema.nout + 1, sizeof *s->shard_nparts, err);
+    if (!s->shard_head || !s->shard_parts || !s->shard_nparts) return TS_EINTERNAL;
     s->param = ts_calloc(s->schema.nparams + 1, sizeof *s->param, err);
     if (!s->in || !s->out || !s->param) return TS_EINTERNAL;
     for (size_t i = 0; i < s->schema.nparams; i++)
@@ -207,7 +268,8 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
         char key[256];
         const char *val;
         int needs = !strcmp(a, "--in") || !strcmp(a, "--out") || !strcmp(a, "--param") || !strcmp(a, "--params") ||
-                    !strcmp(a, "--work") || !strcmp(a, "--threads") || !strcmp(a, "--metrics") || !strcmp(a, "--progress") || !strcmp(a, "--ranks");
+                    !strcmp(a, "--work") || !strcmp(a, "--threads") || !strcmp(a, "--metrics") || !strcmp(a, "--progress") || !strcmp(a, "--ranks") ||
+                    !strcmp(a, "--shard") || !strcmp(a, "--shard-head") || !strcmp(a, "--shard-part");
         if (needs && i + 1 >= argc) return ts_fail(err, TS_EINPUT, "%s needs a value (see %s --help)", a, prog);
         if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
             print_help(s);
@@ -260,6 +322,11 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
                 return ts_fail(err, TS_EINPUT, "--ranks %ld: stage %s runs as one process (data-parallel stages: train, classify, pointnet)", t,
                                s->schema.stage);
             s->ranks = (int)t;
+        } else if (!strcmp(a, "--shard")) {
+            if ((rc = parse_shard(s, argv[++i], err))) return rc;
+        } else if (!strcmp(a, "--shard-head") || !strcmp(a, "--shard-part")) {
+            if ((rc = split_kv(argv[++i], a, key, sizeof key, &val, err))) return rc;
+            if ((rc = add_shard_path(s, a, key, val, err))) return rc;
         } else if (!strcmp(a, "--metrics")) {
             s->metrics_path = argv[++i];
         } else if (!strcmp(a, "--progress")) {
@@ -276,6 +343,7 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
             return ts_fail(err, TS_EINPUT, "input %s (%s) is required: --in %s=PATH", s->schema.inputs[i].name, s->schema.inputs[i].kind, s->schema.inputs[i].name);
     for (size_t i = 0; i < s->schema.nout; i++)
         if (!s->out[i]) return ts_fail(err, TS_EINPUT, "output %s is required: --out %s=PATH", s->schema.outputs[i].name, s->schema.outputs[i].name);
+    if ((rc = check_shards(s, err))) return rc;
     if ((rc = check_outputs(s, err))) return rc;
     if (s->work && (rc = fs_mkdir_p(s->work, err))) return rc;
 
@@ -315,6 +383,15 @@ int stage_finish(stage_ctx *s, int rc, ts_err *err) {
     free(s->in_list);
     free(s->in_count);
     if (s->out) for (size_t i = 0; i < s->schema.nout; i++) free(s->out[i]);
+    if (s->shard_head) for (size_t i = 0; i < s->schema.nout; i++) free(s->shard_head[i]);
+    if (s->shard_parts && s->shard_nparts)
+        for (size_t i = 0; i < s->schema.nout; i++) {
+            for (size_t k = 0; k < s->shard_nparts[i]; k++) free(s->shard_parts[i][k]);
+            free(s->shard_parts[i]);
+        }
+    free(s->shard_head);
+    free(s->shard_parts);
+    free(s->shard_nparts);
     if (s->param) for (size_t i = 0; i < s->schema.nparams; i++) free(s->param[i]);
     free(s->in);
     free(s->out);
@@ -341,6 +418,19 @@ size_t stage_in_list(const stage_ctx *s, const char *name, char *const **paths) 
 const char *stage_out(const stage_ctx *s, const char *name) {
     int i = find_port(s->schema.outputs, s->schema.nout, name);
     return i < 0 ? NULL : s->out[i];
+}
+
+const char *stage_shard_head(const stage_ctx *s, const char *name) {
+    int i = find_port(s->schema.outputs, s->schema.nout, name);
+    return i < 0 ? NULL : s->shard_head[i];
+}
+
+size_t stage_shard_parts(const stage_ctx *s, const char *name, char *const **paths) {
+    int i = find_port(s->schema.outputs, s->schema.nout, name);
+    static char *const none[] = {NULL};
+    if (i < 0 || !s->shard_nparts[i]) { *paths = none; return 0; }
+    *paths = s->shard_parts[i];
+    return s->shard_nparts[i];
 }
 
 static const char *pval(const stage_ctx *s, const char *name) {

@@ -3,6 +3,13 @@
  *   trishift-<stage> --in NAME=PATH ... --out NAME=PATH ... [--param KEY=VALUE ...]
  *                    [--params FILE.yaml] [--work DIR] [--resume] [--threads N]
  *                    [--metrics FILE.yaml] [--progress auto|bar|lines|none] [--ranks N]
+ *                    [--shard head/N | I/N | merge/N] [--shard-head NAME=PATH] [--shard-part NAME=PATH ...]
+ *
+ * A sharded stage (schema `shards:`) splits one run into N shares: `--shard I/N`
+ * does share I of the work (with `shards: head`, after a `--shard head/N` job
+ * did what every share needs; its outputs are passed as --shard-head), and
+ * `--shard merge/N` joins the N shares' outputs (--shard-part, in share order)
+ * into the output the unsharded run writes, byte for byte.
  *
  * Parsing and --help come from the stage's embedded interface schema, so a
  * stage cannot accept what the runner would reject or the other way round.
@@ -27,6 +34,11 @@ typedef struct {
     int resume;
     int threads;
     int ranks;            /* --ranks N: processes of a data-parallel stage (1: this one) */
+    int shard_role;       /* SHARD_* */
+    int shard_i, shard_n; /* --shard I/N (shard_n 0: not sharded) */
+    char **shard_head;    /* per schema output: the head job's output, or NULL */
+    char ***shard_parts;  /* per schema output: the N shares' outputs, NULL-terminated */
+    size_t *shard_nparts;
     int argc;             /* the command line, to start the ranks with */
     char **argv;
     const char *metrics_path;
@@ -34,6 +46,8 @@ typedef struct {
     ts_metrics metrics;
     int help_shown;
 } stage_ctx;
+
+enum { SHARD_NONE = 0, SHARD_HEAD, SHARD_PART, SHARD_MERGE };
 
 /* Returns TS_OK to go on; with --help, prints it, sets help_shown, returns TS_OK. */
 int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const char *schema_text, ts_err *err);
@@ -44,6 +58,15 @@ const char *stage_in(const stage_ctx *s, const char *name);   /* NULL if not giv
 /* Every path of a list input, in the order given (--in NAME=A --in NAME=B); returns how many. */
 size_t stage_in_list(const stage_ctx *s, const char *name, char *const **paths);
 const char *stage_out(const stage_ctx *s, const char *name);
+/* The head job's output NAME (--shard-head), or NULL. */
+const char *stage_shard_head(const stage_ctx *s, const char *name);
+/* The shares' outputs NAME (--shard-part), in share order; returns how many. */
+size_t stage_shard_parts(const stage_ctx *s, const char *name, char *const **paths);
+/* Share I of N takes the items k with k % N == I: 1 if item k is this run's
+ * (always, unsharded). */
+static inline int stage_shard_takes(const stage_ctx *s, size_t k) {
+    return s->shard_role != SHARD_PART || (int)(k % (size_t)s->shard_n) == s->shard_i;
+}
 long long stage_int(const stage_ctx *s, const char *name);
 double stage_float(const stage_ctx *s, const char *name);
 int stage_bool(const stage_ctx *s, const char *name);
