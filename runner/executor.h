@@ -17,6 +17,10 @@ typedef struct {
     const char *mem;      /* "16G", or NULL */
     const char *time;     /* "2:00:00", or NULL */
     int gpus;
+    /* a share of a sharded step: the shares of one step go to the cluster as
+     * one job array of this name, task `array_index` being this share */
+    const char *array_name;
+    int array_index;
 } job_spec;
 
 typedef struct {
@@ -45,6 +49,9 @@ struct executor {
     /* Optional: takes over a job an earlier runner left running (or finished)
      * for job->key; returns 1 and fills job_id when there is one, 0 otherwise. */
     int (*adopt)(executor *ex, const job_spec *job, char *job_id, size_t cap);
+    /* Optional: starts n jobs as one group (a Slurm job array, task
+     * jobs[k].array_index each); without it, each is started alone. */
+    int (*start_array)(executor *ex, const job_spec *jobs, int n, ts_err *err);
     /* Optional: the cluster's id of a started job (for provenance). */
     const char *(*job_id)(executor *ex, int id);
 };

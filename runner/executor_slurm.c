@@ -87,7 +87,10 @@ static void shell_quote(FILE *f, const char *s) {
     fputc('\'', f);
 }
 
-static void job_name(const job_spec *job, char *out, size_t cap) { snprintf(out, cap, "ts-%s", job->key ? job->key : "step"); }
+static void job_name(const job_spec *job, char *out, size_t cap) {
+    if (job->array_name) snprintf(out, cap, "%s", job->array_name);
+    else snprintf(out, cap, "ts-%s", job->key ? job->key : "step");
+}
 
 static slurm_job *free_slot(slurm_exec *X) {
     for (int i = 0; i < MAX_JOBS; i++)
@@ -107,35 +110,62 @@ static void track(slurm_exec *X, slurm_job *j, const job_spec *job, const char *
     X->n++;
 }
 
-/* The batch script: the stage's command line, its output appended to the step's log. */
-static int write_script(const job_spec *job, char *path, size_t cap, ts_err *err) {
-    snprintf(path, cap, "%s.sbatch", job->log_path);
-    FILE *f = fopen(path, "w");
-    if (!f) return ts_fail(err, TS_EINTERNAL, "%s: cannot write the batch script: %s", path, strerror(errno));
-    char name[128];
+static void script_header(FILE *f, const job_spec *job) {
+    char name[200];
     job_name(job, name, sizeof name);
-    fprintf(f, "#!/bin/sh\n# step %s, written by trishift\n", job->name ? job->name : "?");
     fprintf(f, "#SBATCH --job-name=%s\n#SBATCH --output=/dev/null\n#SBATCH --ntasks=1\n#SBATCH --cpus-per-task=%d\n", name, job->cpus > 0 ? job->cpus : 1);
     if (job->mem) fprintf(f, "#SBATCH --mem=%s\n", job->mem);
     if (job->time) fprintf(f, "#SBATCH --time=%s\n", job->time);
     if (job->gpus > 0) fprintf(f, "#SBATCH --gpus=%d\n", job->gpus);
+}
+
+/* the stage's command line, its output appended to the step's log */
+static void exec_line(FILE *f, const job_spec *job) {
     fputs("exec", f);
     for (int i = 0; job->argv[i]; i++) fputc(' ', f), shell_quote(f, job->argv[i]);
     fputs(" >>", f);
     shell_quote(f, job->log_path);
     fputs(" 2>&1 </dev/null\n", f);
+}
+
+static int close_script(FILE *f, const char *path, ts_err *err) {
     int bad = ferror(f);
     if (fclose(f) || bad) return ts_fail(err, TS_EINTERNAL, "%s: cannot write the batch script", path);
     return TS_OK;
 }
 
-static int slurm_start(executor *ex, const job_spec *job, ts_err *err) {
-    slurm_exec *X = (slurm_exec *)ex;
-    slurm_job *j = free_slot(X);
-    if (!j) return ts_fail(err, TS_EINTERNAL, "too many jobs at once");
-    char script[4200];
-    int rc = write_script(job, script, sizeof script, err);
-    if (rc) return rc;
+/* The batch script of one step. */
+static int write_script(const job_spec *job, char *path, size_t cap, ts_err *err) {
+    snprintf(path, cap, "%s.sbatch", job->log_path);
+    FILE *f = fopen(path, "w");
+    if (!f) return ts_fail(err, TS_EINTERNAL, "%s: cannot write the batch script: %s", path, strerror(errno));
+    fprintf(f, "#!/bin/sh\n# step %s, written by trishift\n", job->name ? job->name : "?");
+    script_header(f, job);
+    exec_line(f, job);
+    return close_script(f, path, err);
+}
+
+/* The batch script of a job array: task I runs share I's command line. */
+static int write_array_script(const job_spec *jobs, int n, char *path, size_t cap, ts_err *err) {
+    snprintf(path, cap, "%s.array.sbatch", jobs[0].log_path);
+    FILE *f = fopen(path, "w");
+    if (!f) return ts_fail(err, TS_EINTERNAL, "%s: cannot write the batch script: %s", path, strerror(errno));
+    fprintf(f, "#!/bin/sh\n# %d shares of a sharded step, written by trishift\n", n);
+    script_header(f, &jobs[0]);
+    fputs("#SBATCH --array=", f);
+    for (int k = 0; k < n; k++) fprintf(f, "%s%d", k ? "," : "", jobs[k].array_index);
+    fputs("\ncase \"$SLURM_ARRAY_TASK_ID\" in\n", f);
+    for (int k = 0; k < n; k++) {
+        fprintf(f, "%d) ", jobs[k].array_index);
+        exec_line(f, &jobs[k]);
+        fputs(";;\n", f);
+    }
+    fputs("esac\necho \"no share $SLURM_ARRAY_TASK_ID in this array\" >&2\nexit 3\n", f);
+    return close_script(f, path, err);
+}
+
+/* sbatch SCRIPT; the job's id into id */
+static int submit(slurm_exec *X, const char *script, const char *what, char *id, size_t idcap, ts_err *err) {
     char *argv[80], part[300], acct[300];
     int k = 0;
     argv[k++] = "sbatch";
@@ -147,7 +177,7 @@ static int slurm_start(executor *ex, const job_spec *job, ts_err *err) {
         snprintf(opt[i], sizeof opt[i], "--%s", X->o.opts[i]);
         argv[k++] = opt[i];
     }
-    argv[k++] = script;
+    argv[k++] = (char *)script;
     argv[k] = NULL;
     char out[512];
     int st = run_capture(argv, out, sizeof out);
@@ -156,10 +186,40 @@ static int slurm_start(executor *ex, const job_spec *job, ts_err *err) {
     char *nl = strchr(out, '\n');
     if (nl) *nl = 0;
     if (st != 0 || !out[0])
-        return ts_fail(err, TS_EINTERNAL, "sbatch failed for step %s (exit %d%s): is Slurm reachable (sinfo), and the store on a filesystem every node sees?",
-                       job->name ? job->name : "?", st, st == 124 ? ", timed out" : "");
-    track(X, j, job, out);
+        return ts_fail(err, TS_EINTERNAL, "sbatch failed for %s (exit %d%s): is Slurm reachable (sinfo), and the store on a filesystem every node sees?",
+                       what, st, st == 124 ? ", timed out" : "");
+    snprintf(id, idcap, "%s", out);
     return TS_OK;
+}
+
+static int slurm_start(executor *ex, const job_spec *job, ts_err *err) {
+    slurm_exec *X = (slurm_exec *)ex;
+    slurm_job *j = free_slot(X);
+    if (!j) return ts_fail(err, TS_EINTERNAL, "too many jobs at once");
+    char script[4200], id[64], what[300];
+    int rc = write_script(job, script, sizeof script, err);
+    snprintf(what, sizeof what, "step %s", job->name ? job->name : "?");
+    if (!rc) rc = submit(X, script, what, id, sizeof id, err);
+    if (!rc) track(X, j, job, id);
+    return rc;
+}
+
+/* one job array; its tasks are tracked as ARRAYID_I, the shares' own ids */
+static int slurm_start_array(executor *ex, const job_spec *jobs, int n, ts_err *err) {
+    slurm_exec *X = (slurm_exec *)ex;
+    int free_slots = 0;
+    for (int i = 0; i < MAX_JOBS; i++) free_slots += !X->jobs[i].used;
+    if (free_slots < n) return ts_fail(err, TS_EINTERNAL, "too many jobs at once");
+    char script[4200], id[64], what[300];
+    int rc = write_array_script(jobs, n, script, sizeof script, err);
+    snprintf(what, sizeof what, "the %d shares of %s", n, jobs[0].name ? jobs[0].name : "?");
+    if (!rc) rc = submit(X, script, what, id, sizeof id, err);
+    for (int k = 0; k < n && !rc; k++) {
+        char task[80];
+        snprintf(task, sizeof task, "%s_%d", id, jobs[k].array_index);
+        track(X, free_slot(X), &jobs[k], task);
+    }
+    return rc;
 }
 
 /* state of each tracked job: squeue for live ones; a job squeue no longer lists (or lists as done) is finished */
@@ -288,12 +348,16 @@ static int slurm_adopt(executor *ex, const job_spec *job, char *job_id, size_t c
     char name[128], out[4096];
     job_name(job, name, sizeof name);
     /* jobs of this key the controller still knows, finished ones too */
-    char *argv[] = {"squeue", "-h", "--states=all", "-n", name, "-o", "%i %T", NULL};
+    /* -r: an array's tasks one per line, ARRAYID_I */
+    char *argv[] = {"squeue", "-h", "-r", "--states=all", "-n", name, "-o", "%i %T", NULL};
     if (run_capture(argv, out, sizeof out) != 0) return 0;
-    char best[32] = "";
+    char best[32] = "", suffix[32];
+    snprintf(suffix, sizeof suffix, "_%d", job->array_index);
     for (char *sv = NULL, *ln = strtok_r(out, "\n", &sv); ln; ln = strtok_r(NULL, "\n", &sv)) {
         char id[32], state[64];
         if (sscanf(ln, "%31s %63s", id, state) != 2) continue;
+        size_t L = strlen(id), ls = strlen(suffix);
+        if (job->array_name && (L <= ls || strcmp(id + L - ls, suffix))) continue; /* another share's task */
         /* a live job, or one that completed but was never published */
         if (!strcmp(state, "PENDING") || !strcmp(state, "RUNNING") || !strcmp(state, "CONFIGURING") || !strcmp(state, "COMPLETING") ||
             !strcmp(state, "COMPLETED"))
@@ -336,6 +400,7 @@ executor *executor_slurm_new(const slurm_options *o, ts_err *err) {
     X->base.signal_all = slurm_signal_all;
     X->base.destroy = slurm_destroy;
     X->base.adopt = slurm_adopt;
+    X->base.start_array = slurm_start_array;
     X->base.job_id = slurm_job_id;
     return &X->base;
 }

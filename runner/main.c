@@ -368,7 +368,7 @@ int main(int argc, char **argv) {
     ts_err err = {0};
     cli c;
     memset(&c, 0, sizeof c);
-    c.ro.jobs = 1;
+    c.ro.jobs = 0; /* not given: 1 here, or as many as Slurm takes */
     c.ro.threads = 1;
     c.ro.executor = "local";
     c.store_dir = getenv("TRISHIFT_STORE");
@@ -387,6 +387,7 @@ int main(int argc, char **argv) {
     for (size_t k = 0; k < sizeof cmds / sizeof *cmds; k++) known |= !strcmp(cmd, cmds[k]);
     if (!known) { fprintf(stderr, "trishift: unknown command '%s'\n", cmd); usage(stderr); return 2; }
     int rc = parse_cli(&c, argc, argv, i + 1, &err);
+    if (!c.ro.jobs) c.ro.jobs = !strcmp(c.ro.executor, "slurm") ? 256 : 1; /* the cluster's scheduler decides what runs at once */
     c.ro.argc = argc;
     c.ro.argv = argv;
     registry reg;

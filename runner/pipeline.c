@@ -477,7 +477,8 @@ static int topo_visit(pipeline *p, size_t i, int *mark, size_t *stack, size_t de
 
 static int cmp_in(const void *a, const void *b) {
     const input_ref *x = a, *y = b;
-    int c = strcmp(x->name, y->name);
+    int c = (x->shard > y->shard) - (x->shard < y->shard);
+    if (!c) c = strcmp(x->name, y->name);
     return c ? c : (x->index > y->index) - (x->index < y->index);
 }
 
@@ -502,9 +503,17 @@ static void compute_key(pipeline *p, step_def *st) {
         sha256_field(&c, st->schema->params[idx[i]].name);
         sha256_field(&c, st->params[idx[i]]);
     }
+    if (st->shard_role == STEP_SHARD_HEAD || st->shard_role == STEP_SHARD_PART) {
+        char sh[64];
+        if (st->shard_role == STEP_SHARD_HEAD) snprintf(sh, sizeof sh, "head/%d", st->shard_n);
+        else snprintf(sh, sizeof sh, "%d/%d", st->shard_i, st->shard_n);
+        sha256_field(&c, "shard");
+        sha256_field(&c, sh);
+    }
     qsort(st->inputs, st->nin, sizeof *st->inputs, cmp_in);
     for (size_t i = 0; i < st->nin; i++) {
         const input_ref *r = &st->inputs[i];
+        if (st->shard_role == STEP_SHARD_MERGE && r->shard) continue; /* the merge's key is the unsharded one */
         char v[200];
         if (r->source >= 0) snprintf(v, sizeof v, "source:%s", p->sources[r->source].digest);
         else snprintf(v, sizeof v, "%s/%s", p->steps[r->step].key, r->output);
@@ -773,6 +782,107 @@ static int expand_step(pipeline *p, registry *reg, const ytnode *key, const ytno
     return TS_OK;
 }
 
+/* ---------------------------------------------------------------- shards */
+
+static int step_shards(const step_def *st, int *n, ts_err *err) {
+    const ytnode *v = yt_get(st->def, "shards");
+    *n = 1;
+    if (!v) return TS_OK;
+    char *end;
+    long k = v->kind == YT_SCALAR ? strtol(v->str, &end, 10) : 0;
+    if (v->kind != YT_SCALAR || *end || k < 1 || k > 1024)
+        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: shards: expected an integer from 1 to 1024, got '%s'", YT_POS(v), st->name,
+                       v->kind == YT_SCALAR ? v->str : yt_kind_name(v->kind));
+    if (k > 1 && !st->schema->shards)
+        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: shards: stage %s cannot be sharded (stages that can say shards: in their schema: fit)",
+                       YT_POS(v), st->name, st->stage);
+    *n = (int)k;
+    return TS_OK;
+}
+
+static char **dup_strings(char **v, size_t n) {
+    if (!v) return NULL;
+    char **d = calloc(n + 1, sizeof *d);
+    for (size_t i = 0; d && i < n; i++) d[i] = v[i] ? ts_strdup(v[i]) : NULL;
+    return d;
+}
+
+/* A share or head of step m: the same stage, params, resources and
+ * definition (so the same inputs), under the name NAME#i or NAME#head. */
+static void add_shard_step(pipeline *p, size_t m, int role, int i, int n) {
+    step_def *src = &p->steps[m], *st = &p->steps[p->nsteps++];
+    *st = *src;
+    char name[1100];
+    if (role == STEP_SHARD_HEAD) snprintf(name, sizeof name, "%s#head", src->name);
+    else snprintf(name, sizeof name, "%s#%d", src->name, i);
+    st->name = ts_strdup(name);
+    st->stage = ts_strdup(src->stage);
+    st->params = dup_strings(src->params, src->schema->nparams);
+    st->mkeys = dup_strings(src->mkeys, src->nmv);
+    st->mvals = dup_strings(src->mvals, src->nmv);
+    st->base = NULL;
+    st->mem = src->mem ? ts_strdup(src->mem) : NULL;
+    st->time = src->time ? ts_strdup(src->time) : NULL;
+    st->inputs = NULL;
+    st->nin = 0;
+    st->shard_role = role, st->shard_i = i, st->shard_n = n;
+    st->merge = (int)m;
+}
+
+static int expand_shards(pipeline *p, ts_err *err) {
+    size_t whole = p->nsteps;
+    for (size_t m = 0; m < whole; m++) {
+        int n, rc = step_shards(&p->steps[m], &n, err);
+        if (rc) return rc;
+        if (n < 2) continue;
+        p->steps[m].shard_role = STEP_SHARD_MERGE;
+        p->steps[m].shard_n = n;
+        if (p->steps[m].schema->shards == SCHEMA_SHARDS_HEAD) add_shard_step(p, m, STEP_SHARD_HEAD, -1, n);
+        for (int i = 0; i < n; i++) add_shard_step(p, m, STEP_SHARD_PART, i, n);
+    }
+    return TS_OK;
+}
+
+static int add_shard_ref(step_def *st, size_t up, const step_def *ups, const char *output, int kind, int index, ts_err *err) {
+    input_ref *g = realloc(st->inputs, (st->nin + 1) * sizeof *g);
+    if (!g) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    st->inputs = g;
+    input_ref *r = &st->inputs[st->nin++];
+    memset(r, 0, sizeof *r);
+    char ref[1200], slot[300];
+    snprintf(ref, sizeof ref, "%s.%s", ups->name, output);
+    if (kind == INPUT_SHARD_HEAD) snprintf(slot, sizeof slot, "shard-head:%s", output);
+    else snprintf(slot, sizeof slot, "shard-part:%s[%d]", output, index);
+    r->name = ts_strdup(output);
+    r->ref = ts_strdup(ref);
+    r->step = (int)up;
+    r->source = -1;
+    r->output = ts_strdup(output);
+    r->index = index;
+    r->slot = ts_strdup(slot);
+    r->shard = kind;
+    return TS_OK;
+}
+
+/* the head's outputs into every share and the merge, every share's into the merge */
+static int wire_shards(pipeline *p, ts_err *err) {
+    int rc = TS_OK;
+    for (size_t s = 0; s < p->nsteps && !rc; s++) {
+        step_def *st = &p->steps[s];
+        if (st->merge < 0) continue;
+        step_def *m = &p->steps[st->merge];
+        for (size_t o = 0; o < st->schema->nout && !rc; o++) {
+            const char *out = st->schema->outputs[o].name;
+            if (st->shard_role == STEP_SHARD_PART) rc = add_shard_ref(m, s, st, out, INPUT_SHARD_PART, st->shard_i, err);
+            if (st->shard_role != STEP_SHARD_HEAD) continue;
+            for (size_t t = 0; t < p->nsteps && !rc; t++)
+                if ((p->steps[t].merge == st->merge && p->steps[t].shard_role == STEP_SHARD_PART) || t == (size_t)st->merge)
+                    rc = add_shard_ref(&p->steps[t], s, st, out, INPUT_SHARD_HEAD, -1, err);
+        }
+    }
+    return rc;
+}
+
 int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, size_t nsets, ts_err *err) {
     memset(p, 0, sizeof *p);
     snprintf(p->file, sizeof p->file, "%s", file);
@@ -817,7 +927,10 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
     for (size_t i = 0; i < steps->n; i++) {
         size_t k;
         if ((rc = matrix_size(p, steps->items[i], steps->keys[i]->str, &k, err))) return rc;
-        total += k;
+        /* a sharded step adds its head and shares */
+        const ytnode *sh = steps->items[i]->kind == YT_MAP ? yt_get(steps->items[i], "shards") : NULL;
+        long extra = sh && sh->kind == YT_SCALAR ? atol(sh->str) : 0;
+        total += k * (1 + (extra > 0 && extra <= 1024 ? (size_t)extra + 1 : 0));
     }
     p->steps = ts_calloc(total + 1, sizeof *p->steps, err);
     p->order = ts_calloc(total + 1, sizeof *p->order, err);
@@ -828,6 +941,8 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
         if ((rc = expand_step(p, reg, steps->keys[i], steps->items[i], err))) return rc;
     }
     if ((rc = apply_sets(p, sets, nsets, 0, err))) return rc;
+    for (size_t i = 0; i < p->nsteps; i++) p->steps[i].merge = -1;
+    if ((rc = expand_shards(p, err))) return rc;
     for (size_t i = 0; i < p->nsteps; i++) {
         step_def *st = &p->steps[i];
         for (size_t k = 0; k < st->schema->nparams; k++)
@@ -838,6 +953,7 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
         p->scope = NULL;
         if (rc) return rc;
     }
+    if ((rc = wire_shards(p, err))) return rc;
     int *mark = ts_calloc(p->nsteps + 1, sizeof *mark, err);
     size_t *stack = ts_calloc(p->nsteps + 2, sizeof *stack, err);
     if (!mark || !stack) { free(mark); free(stack); return TS_EINTERNAL; }
@@ -924,7 +1040,8 @@ void pipeline_print(const pipeline *p, const registry *reg) {
     for (size_t o = 0; o < p->nsteps; o++) {
         const step_def *st = &p->steps[p->order[o]];
         printf("  step %-16s stage %-12s key %s\n", st->name, st->stage, st->key);
-        for (size_t k = 0; k < st->nin; k++) printf("      in  %-12s <- %s\n", st->inputs[k].name, st->inputs[k].ref);
+        for (size_t k = 0; k < st->nin; k++) printf("      in  %-12s <- %s\n", st->inputs[k].shard ? st->inputs[k].slot : st->inputs[k].name, st->inputs[k].ref);
+        if (st->shard_role == STEP_SHARD_MERGE) printf("      shards %d, merged here (the unsharded key)\n", st->shard_n);
         for (size_t k = 0; k < st->schema->nout; k++)
             printf("      out %-12s (%s)\n", st->schema->outputs[k].name, st->schema->outputs[k].kind);
         for (size_t k = 0; k < st->schema->nparams; k++) printf("      param %s=%s\n", st->schema->params[k].name, st->params[k]);

@@ -25,7 +25,16 @@ typedef struct {
     int source;          /* source index, or -1 */
     int index;           /* position in a list input, or -1 for a single one */
     char *slot;          /* the name the key and provenance use: "samples[1]" in a list, else name */
+    int shard;           /* INPUT_PLAIN, or a sharded step's own: its head's output, a share's output */
 } input_ref;
+
+enum { INPUT_PLAIN = 0, INPUT_SHARD_HEAD, INPUT_SHARD_PART };
+
+/* A step with `shards: N` becomes N share steps STEP#0..STEP#N-1 (with
+ * `shards: head` stages, after a head step STEP#head) and the merge, which
+ * keeps the name STEP and the unsharded key: its output equals the
+ * unsharded run's, so sharding on or off shares the cache. */
+enum { STEP_WHOLE = 0, STEP_SHARD_HEAD, STEP_SHARD_PART, STEP_SHARD_MERGE };
 
 typedef struct {
     char *name, *stage;
@@ -44,6 +53,9 @@ typedef struct {
     int cpus, gpus;      /* 0: not given (the runner's --threads, no GPU) */
     int ranks;           /* data-parallel processes (--ranks), 1 by default */
     char *mem, *time;    /* Slurm's spelling ("16G", "2:00:00"), or NULL */
+    int shard_role;      /* STEP_* */
+    int shard_i, shard_n;
+    int merge;           /* a head's or share's merge step (its index), -1 otherwise */
 } step_def;
 
 typedef struct {

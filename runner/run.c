@@ -41,7 +41,8 @@ static volatile sig_atomic_t g_stop = 0;
 static void on_stop(int sig) { (void)sig; g_stop = 1; }
 
 /* --force NAME names a step or every instance of a matrix step. */
-static int is_forced(const run_opts *o, const step_def *st) {
+static int is_forced(const run_opts *o, const pipeline *pl, const step_def *st) {
+    if (st->merge >= 0) return is_forced(o, pl, &pl->steps[st->merge]); /* a head or share goes with its merge */
     for (size_t i = 0; i < o->nforce; i++)
         if (!strcmp(o->force[i], st->name) || (st->base && !strcmp(o->force[i], st->base))) return 1;
     return 0;
@@ -91,10 +92,62 @@ static void input_path(const scheduler *S, const input_ref *r, char *out, size_t
     else snprintf(out, cap, "%s/store/%s/%s", S->st->root, S->pl->steps[r->step].key, r->output);
 }
 
-/* Returns 1 if the step could start or finish now, 0 if it must wait. */
-static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
+/* Shares made ready in one pass, started together as one job array. */
+typedef struct {
+    job_spec *jobs;
+    int n, cap;
+} job_batch;
+
+static void array_name(const scheduler *S, const step_def *st, char *out, size_t cap) {
+    snprintf(out, cap, "ts-%s-x%d", S->pl->steps[st->merge].key, st->shard_n);
+}
+
+static void batch_free(job_batch *b) {
+    for (int k = 0; k < b->n; k++) {
+        for (size_t a = 0; b->jobs[k].argv[a]; a++) free(b->jobs[k].argv[a]);
+        free((void *)b->jobs[k].argv);
+        free((void *)b->jobs[k].log_path);
+        free((void *)b->jobs[k].array_name);
+    }
+    free(b->jobs);
+    memset(b, 0, sizeof *b);
+}
+
+/* Starts the batch's shares, one job array per sharded step. */
+static int batch_start(scheduler *S, executor *ex, job_batch *b, ts_err *err) {
+    int rc = TS_OK;
+    for (int k = 0; k < b->n && !rc;) {
+        int e = k;
+        while (e < b->n && !strcmp(b->jobs[e].array_name, b->jobs[k].array_name)) e++;
+        rc = ex->start_array(ex, b->jobs + k, e - k, err);
+        for (int q = k; q < e && !rc; q++) {
+            int id = b->jobs[q].id;
+            prov_step_job(S->pv, S->sr[id].prov_id, ex->name, ex->job_id ? ex->job_id(ex, id) : NULL);
+            say(S, "[%s] %s %.12s (%s; job array %s)", S->pl->steps[id].name, S->sr[id].resumed ? "resuming" : "running ", S->pl->steps[id].key,
+                S->sr[id].reason, b->jobs[q].array_name);
+        }
+        k = e;
+    }
+    batch_free(b);
+    return rc;
+}
+
+/* Returns 1 if the step could start or finish now, 0 if it must wait. A
+ * share goes into batch (when the executor takes job arrays) to be started
+ * with its siblings. */
+static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_err *err) {
     step_def *st = &S->pl->steps[i];
     step_run *r = &S->sr[i];
+    if (st->merge >= 0 && !is_forced(S->o, S->pl, st)) {
+        /* a head or share whose merged output is stored has nothing left to do */
+        char mdir[PATH_MAX], why[512];
+        store_path(S->st, S->pl->steps[st->merge].key, mdir, sizeof mdir);
+        if (fs_is_dir(mdir) && store_verify(mdir, why, sizeof why) == TS_OK) {
+            r->state = S_DONE;
+            say(S, "[%s] cached   (its merge %s is stored)", st->name, S->pl->steps[st->merge].name);
+            return 1;
+        }
+    }
     int fd = store_lock(S->st, st->key, err);
     if (fd == -2) return -1;
     if (fd == -1) {
@@ -107,7 +160,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
     char dir[PATH_MAX], work[PATH_MAX], why[512];
     store_path(S->st, st->key, dir, sizeof dir);
     store_work(S->st, st->key, work, sizeof work);
-    int forced = is_forced(S->o, st);
+    int forced = is_forced(S->o, S->pl, st);
     int exists = fs_is_dir(dir);
     if (!forced && exists && store_verify(dir, why, sizeof why) == TS_OK) {
         r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "cached", S->st->root, err);
@@ -124,6 +177,11 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
     char log0[PATH_MAX + 16];
     snprintf(log0, sizeof log0, "%s/log.txt", work);
     job_spec probe = {.log_path = log0, .inherit_fd = -1, .id = (int)i, .name = st->name, .key = st->key};
+    char arr[160];
+    if (st->shard_role == STEP_SHARD_PART && ex->start_array) {
+        array_name(S, st, arr, sizeof arr);
+        probe.array_name = arr, probe.array_index = st->shard_i;
+    }
     char adopted[32];
     if (!forced && ex->adopt && fs_is_dir(work) && ex->adopt(ex, &probe, adopted, sizeof adopted)) {
         /* an earlier runner's job of this key is still running (or finished unpublished): wait for it instead of starting another */
@@ -164,7 +222,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
     if (fs_mkdir_p(out, err) || fs_mkdir_p(scratch, err)) { close(fd); return -1; }
 
     /* argv: exe --in ... --out ... --param ... --work --metrics --progress lines */
-    size_t cap = 16 + 2 * (st->nin + st->schema->nout + st->schema->nparams);
+    size_t cap = 18 + 2 * (st->nin + st->schema->nout + st->schema->nparams);
     char **argv = calloc(cap, sizeof *argv);
     size_t a = 0;
     argv[a++] = ts_strdup(st->exe);
@@ -172,8 +230,17 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
         char p[PATH_MAX], arg[PATH_MAX + 128];
         input_path(S, &st->inputs[k], p, sizeof p);
         snprintf(arg, sizeof arg, "%s=%s", st->inputs[k].name, p);
-        argv[a++] = ts_strdup("--in");
+        int kind = st->inputs[k].shard;
+        argv[a++] = ts_strdup(kind == INPUT_SHARD_HEAD ? "--shard-head" : kind == INPUT_SHARD_PART ? "--shard-part" : "--in");
         argv[a++] = ts_strdup(arg);
+    }
+    if (st->shard_role != STEP_WHOLE) {
+        char sh[64];
+        if (st->shard_role == STEP_SHARD_HEAD) snprintf(sh, sizeof sh, "head/%d", st->shard_n);
+        else if (st->shard_role == STEP_SHARD_MERGE) snprintf(sh, sizeof sh, "merge/%d", st->shard_n);
+        else snprintf(sh, sizeof sh, "%d/%d", st->shard_i, st->shard_n);
+        argv[a++] = ts_strdup("--shard");
+        argv[a++] = ts_strdup(sh);
     }
     for (size_t k = 0; k < st->schema->nout; k++) {
         char arg[PATH_MAX + 128];
@@ -220,6 +287,17 @@ static int try_start(scheduler *S, executor *ex, size_t i, ts_err *err) {
     }
     job_spec job = {.argv = argv, .log_path = log, .inherit_fd = fd, .id = (int)i, .name = st->name, .key = st->key,
                     .cpus = (st->cpus > 0 ? st->cpus : S->o->threads) * st->ranks, .mem = st->mem, .time = st->time, .gpus = st->gpus};
+    if (batch && st->shard_role == STEP_SHARD_PART && ex->start_array) {
+        job_spec *g = batch->n == batch->cap ? realloc(batch->jobs, (size_t)(batch->cap = batch->cap ? 2 * batch->cap : 8) * sizeof *g) : batch->jobs;
+        if (!g) { close(fd); return ts_fail(err, TS_EINTERNAL, "out of memory"), -1; }
+        batch->jobs = g;
+        job.log_path = ts_strdup(log);
+        job.array_name = ts_strdup(arr);
+        job.array_index = st->shard_i;
+        batch->jobs[batch->n++] = job;
+        r->state = S_RUNNING;
+        return 1;
+    }
     int rc = ex->start(ex, &job, err);
     if (!rc) prov_step_job(S->pv, r->prov_id, ex->name, ex->job_id ? ex->job_id(ex, (int)i) : NULL);
     for (size_t k = 0; k < a; k++) free(argv[k]);
@@ -371,21 +449,24 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
         }
         int failed_any = S.failed > 0;
         int progressed = 0;
+        job_batch batch = {0};
         for (size_t oi = 0; oi < pl->nsteps && !stopping && !failed_any && rc == TS_OK; oi++) {
             size_t i = pl->order[oi];
             step_run *r = &S.sr[i];
             if (r->state != S_PENDING && r->state != S_WAITING) continue;
-            if (ex->running(ex) >= o->jobs) break;
+            if (ex->running(ex) + batch.n >= o->jobs) break;
             int ready = 1;
             for (size_t k = 0; k < pl->steps[i].nin; k++) {
                 int up = pl->steps[i].inputs[k].step;
                 if (up >= 0 && S.sr[up].state != S_DONE) ready = 0;
             }
             if (!ready) continue;
-            int t = try_start(&S, ex, i, err);
+            int t = try_start(&S, ex, i, &batch, err);
             if (t < 0) { rc = err->code ? err->code : TS_EINTERNAL; break; }
             progressed |= t;
         }
+        if (batch.n && rc == TS_OK && batch_start(&S, ex, &batch, err)) rc = err->code ? err->code : TS_EINTERNAL;
+        batch_free(&batch);
         int pending = 0;
         for (size_t i = 0; i < pl->nsteps; i++) pending += S.sr[i].state == S_PENDING || S.sr[i].state == S_WAITING;
         if (ex->running(ex) == 0 && (!pending || stopping || S.failed || rc)) break;

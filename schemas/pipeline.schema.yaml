@@ -60,6 +60,9 @@ properties:
             time: {type: scalar, doc: "time limit: 2h, 90m, 1d or Slurm's HH:MM:SS"}
             gpus: {type: scalar}
             ranks: {type: scalar, doc: "data-parallel processes of train, classify, pointnet (--ranks)"}
+        shards:
+          type: scalar
+          doc: "split the step into N jobs (STEP#0..STEP#N-1, after STEP#head where the stage has a head job) and a merge named STEP whose output and key equal the unsharded step's (stages whose schema says shards:)"
         matrix:
           type: map
           names: true

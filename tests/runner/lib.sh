@@ -57,3 +57,20 @@ steps:
     params: {mult: 2}
 YAML
 }
+
+# A small fit over five synth chairs; the second argument is a line of the
+# fit step ("shards: 3" or "").
+write_sharded_pipeline() {
+    cat >"$1" <<YAML
+pipeline: sharded
+steps:
+  chairs: {stage: synth, params: {kind: armchair, count: 5, test_fraction: 0}}
+  wt: {stage: watertight, in: {meshes: chairs.meshes}, params: {voxel: 0.0078125}}
+  samp: {stage: sample, in: {meshes: wt.meshes}, params: {uniform: 8000, near_surface: 8000}}
+  fit:
+    stage: fit
+    in: {samples: [samp.samples]}
+    params: {resolution: 16, channels: 4, fourier_features: 8, hidden: 32, points_per_step: 512, subset: 2, steps_a: 60, steps_b: 40}
+    $2
+YAML
+}

@@ -106,6 +106,20 @@ check "... and the step ran once" test "$(grep -c '^start' "$TSLOW_LOG")" = 1
 check "... the local one waited for the key" contains both2.txt "waiting: another runner is building key"
 unset TSLOW_LOG
 
+# a sharded step: its shares go to Slurm as one job array; the merge equals the local unsharded fit
+write_sharded_pipeline sh.yaml "shards: 3"
+write_sharded_pipeline un.yaml ""
+K=$(key fit sh.yaml)
+TRISHIFT_STORE=$T/local "$TS" run un.yaml >un.txt 2>&1
+timeout 300 "$TS" run sh.yaml --executor slurm >sh.txt 2>&1
+check "slurm: a sharded pipeline runs" test $? = 0
+check "slurm: ... its merge equals the local unsharded fit byte for byte" diff -r "$T/local/store/$K/triplanes" "$TRISHIFT_STORE/store/$K/triplanes"
+arrays=$(sqlite3 "$TRISHIFT_STORE/provenance.db" "SELECT group_concat(j.job_id, ' ') FROM step_jobs j JOIN steps s ON s.id=j.step_id WHERE s.run_id=$(last_run) AND s.name LIKE 'fit#_'")
+prefixes=$(tr ' ' '\n' <<<"$arrays" | grep -E '^[0-9]+_[0-2]$' | cut -d_ -f1 | sort -u | wc -l)
+tasks=$(tr ' ' '\n' <<<"$arrays" | cut -d_ -f2 | sort | tr '\n' ' ')
+check "slurm: ... the three shares were one job array (ids ARRAY_0, ARRAY_1, ARRAY_2: $arrays)" test "$prefixes-$tasks" = "1-0 1 2 "
+check "slurm: ... the runner said so" contains sh.txt "job array ts-$K-x3"
+
 # resources reach sbatch; bad ones are refused at check
 cat >r.yaml <<'YAML'
 pipeline: res
