@@ -794,7 +794,7 @@ static int step_shards(const step_def *st, int *n, ts_err *err) {
         return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: shards: expected an integer from 1 to 1024, got '%s'", YT_POS(v), st->name,
                        v->kind == YT_SCALAR ? v->str : yt_kind_name(v->kind));
     if (k > 1 && !st->schema->shards)
-        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: shards: stage %s cannot be sharded (stages that can say shards: in their schema: fit)",
+        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: shards: stage %s cannot be sharded (stages whose schema says shards: watertight, sample, fit, extract)",
                        YT_POS(v), st->name, st->stage);
     *n = (int)k;
     return TS_OK;

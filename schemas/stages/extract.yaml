@@ -11,6 +11,7 @@ summary: >-
   time, faces, components and closedness; min_component drops floating
   blobs below a fraction of the shape's volume. Resumable per shape.
 resumable: true
+shards: items
 inputs:
   triplanes: {kind: triplanes}
 outputs:

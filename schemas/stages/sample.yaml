@@ -8,6 +8,7 @@ summary: >-
   mesh by ray parity over a BVH; the level set only answers for points more
   than two voxels from the surface.
 resumable: true
+shards: items
 inputs:
   meshes: {kind: meshset, doc: watertight shapes}
 outputs:

@@ -8,6 +8,7 @@ summary: >-
   part lost) and reported with faces in/out, components, genus and the
   one-sided Chamfer distance from the input surface to the output.
 resumable: true
+shards: items
 inputs:
   meshes: {kind: meshset}
 outputs:

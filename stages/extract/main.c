@@ -11,6 +11,7 @@
 #include "core/fsutil.h"
 #include "core/parallel.h"
 #include "core/rejects.h"
+#include "core/shardmerge.h"
 #include "core/stage.h"
 #include "core/tsv.h"
 #include "geom/hiergrid.h"
@@ -134,12 +135,25 @@ static int load_source_ids(const char *path, const planeset *ps, char ***src, ts
     return rc;
 }
 
+/* --shard merge/N: the shares' meshes in the order of the planes (of the split) */
+static int merge(stage_ctx *S, planeset *ps, ts_err *err) {
+    const char *split = stage_str(S, "split"), **ids = calloc(ps->N + 1, sizeof *ids);
+    size_t n = 0;
+    for (size_t i = 0; ids && i < ps->N; i++)
+        if (!strcmp(split, "all") || !strcmp(ps->splits[i], split)) ids[n++] = ps->ids[i];
+    int rc = ids ? shard_merge_run(S, "meshes", ids, n, err) : ts_fail(err, TS_EINTERNAL, "out of memory");
+    free(ids);
+    planeset_free(ps);
+    return rc;
+}
+
 static int run(stage_ctx *S, ts_err *err) {
     char in_path[PATH_MAX + 32];
     snprintf(in_path, sizeof in_path, "%s/triplanes.h5", stage_in(S, "triplanes"));
     planeset ps;
     int rc = planeset_read(in_path, &ps, err);
     if (rc) { planeset_free(&ps); return rc; }
+    if (S->shard_role == SHARD_MERGE) return merge(S, &ps, err);
     int res = (int)stage_int(S, "resolution");
     if (res % BRICK) rc = ts_fail(err, TS_EINPUT, "param resolution: %d is not a multiple of %d", res, BRICK);
     double iso = stage_float(S, "iso");
@@ -166,6 +180,7 @@ static int run(stage_ctx *S, ts_err *err) {
     tsv_table done = {0};
     rejects rej = {0};
     if (!rc) rc = rejects_begin(&rej, "trishift-extract", part, resumed, stage_int(S, "max_rejects"), err);
+    rej.empty_ok = S->shard_role == SHARD_PART;
     if (!rc && resumed) rc = meshset_done_load(part, &done, err);
     meshset_row *rows = rc ? NULL : ts_calloc(ps.N + 1, sizeof *rows, err);
     if (!rc && !rows) rc = TS_EINTERNAL;
@@ -178,6 +193,7 @@ static int run(stage_ctx *S, ts_err *err) {
     for (size_t i = 0, k = 0; i < ps.N && !rc; i++) {
         if (strcmp(split, "all") && strcmp(ps.splits[i], split)) continue;
         const char *id = ps.ids[i];
+        if (!stage_shard_takes(S, i)) { k++; continue; }
         if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", k, total); break; }
         k++;
         if (rejects_earlier(&rej, id)) continue;

@@ -17,6 +17,7 @@
 #include "core/parallel.h"
 #include "core/rng.h"
 #include "core/sha256.h"
+#include "core/shardmerge.h"
 #include "core/stage.h"
 #include "core/tsv.h"
 #include "geom/bvh.h"
@@ -120,6 +121,13 @@ static int run(stage_ctx *S, ts_err *err) {
     if (rc) return rc;
     if (stage_int(S, "uniform") + stage_int(S, "near_surface") == 0) { meshset_close(&in); return ts_fail(err, TS_EINPUT, "uniform and near_surface are both 0"); }
     size_t n = meshset_count(&in);
+    if (S->shard_role == SHARD_MERGE) {
+        const char **ids = meshset_ids(&in);
+        rc = ids ? shard_merge_run(S, "samples", ids, n, err) : ts_fail(err, TS_EINTERNAL, "out of memory");
+        free(ids);
+        meshset_close(&in);
+        return rc;
+    }
     const char *out = stage_out(S, "samples");
     char part[PATH_MAX], done_path[PATH_MAX + 16];
     int resumed = 0;
@@ -129,6 +137,7 @@ static int run(stage_ctx *S, ts_err *err) {
     rejects rej;
     if ((rc = rejects_begin(&rej, "trishift-sample", part, resumed, stage_int(S, "max_rejects"), err)) ||
         (resumed && (rc = tsv_log_load(done_path, &done, err)))) { rejects_free(&rej); meshset_close(&in); return rc; }
+    rej.empty_ok = S->shard_role == SHARD_PART;
     if (resumed) fprintf(stderr, "trishift-sample: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
     fs_atomic idx;
     char idx_path[PATH_MAX + 16];
@@ -140,6 +149,7 @@ static int run(stage_ctx *S, ts_err *err) {
     progress_begin(&pr, S->progress, "sample", "shape", (long)n);
     for (size_t k = 0; k < n && !rc; k++) {
         const char *id = meshset_id(&in, k);
+        if (!stage_shard_takes(S, k)) continue;
         if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", k, n); break; }
         if (rejects_earlier(&rej, id)) continue;
         char row[2048], why[1024] = "";

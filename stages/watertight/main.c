@@ -14,6 +14,7 @@
 #include <string.h>
 
 #include "core/rejects.h"
+#include "core/shardmerge.h"
 #include "core/fsutil.h"
 #include "core/progress.h"
 #include "core/rng.h"
@@ -124,6 +125,13 @@ static int run(stage_ctx *S, ts_err *err) {
     int rc = meshset_open(&in, stage_in(S, "meshes"), err);
     if (rc) return rc;
     size_t n = meshset_count(&in);
+    if (S->shard_role == SHARD_MERGE) {
+        const char **ids = meshset_ids(&in);
+        rc = ids ? shard_merge_run(S, "meshes", ids, n, err) : ts_fail(err, TS_EINTERNAL, "out of memory");
+        free(ids);
+        meshset_close(&in);
+        return rc;
+    }
     const char *out = stage_out(S, "meshes");
     char part[PATH_MAX], rep_path[PATH_MAX + 16];
     int resumed = 0;
@@ -133,6 +141,7 @@ static int run(stage_ctx *S, ts_err *err) {
     rejects rej;
     if ((rc = rejects_begin(&rej, "trishift-watertight", part, resumed, stage_int(S, "max_rejects"), err)) ||
         (resumed && (rc = meshset_done_load(part, &done, err)))) { rejects_free(&rej); meshset_close(&in); return rc; }
+    rej.empty_ok = S->shard_role == SHARD_PART;
     if (resumed) fprintf(stderr, "trishift-watertight: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
     meshset_row *rows = ts_calloc(n + 1, sizeof *rows, err);
     if (!rows) rc = TS_EINTERNAL;
@@ -142,6 +151,7 @@ static int run(stage_ctx *S, ts_err *err) {
     progress_begin(&pr, S->progress, "watertight", "shape", (long)n);
     for (size_t i = 0; i < n && !rc; i++) {
         const char *id = meshset_id(&in, i);
+        if (!stage_shard_takes(S, i)) continue;
         if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", i, n); break; }
         if (rejects_earlier(&rej, id)) continue;
         meshset_row *row = &rows[nrows];

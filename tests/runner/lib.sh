@@ -58,19 +58,21 @@ steps:
 YAML
 }
 
-# A small fit over five synth chairs; the second argument is a line of the
-# fit step ("shards: 3" or "").
+# A small fit over five synth chairs, watertight, sample and fit each split
+# into N shares (write_sharded_pipeline FILE N; N empty: unsharded).
 write_sharded_pipeline() {
+    local sh=""
+    [ -n "$2" ] && sh=", shards: $2"
     cat >"$1" <<YAML
 pipeline: sharded
 steps:
   chairs: {stage: synth, params: {kind: armchair, count: 5, test_fraction: 0}}
-  wt: {stage: watertight, in: {meshes: chairs.meshes}, params: {voxel: 0.0078125}}
-  samp: {stage: sample, in: {meshes: wt.meshes}, params: {uniform: 8000, near_surface: 8000}}
+  wt: {stage: watertight, in: {meshes: chairs.meshes}, params: {voxel: 0.0078125}$sh}
+  samp: {stage: sample, in: {meshes: wt.meshes}, params: {uniform: 8000, near_surface: 8000}$sh}
   fit:
     stage: fit
     in: {samples: [samp.samples]}
     params: {resolution: 16, channels: 4, fourier_features: 8, hidden: 32, points_per_step: 512, subset: 2, steps_a: 60, steps_b: 40}
-    $2
+    ${sh#, }
 YAML
 }

@@ -4,7 +4,7 @@
 # leaves its shares nothing to do, a killed share resumed, refused misuse.
 . "$(dirname "$0")/lib.sh"
 cd "$T"
-write_sharded_pipeline s.yaml "shards: 3"
+write_sharded_pipeline s.yaml 3
 write_sharded_pipeline u.yaml ""
 "$TS" check s.yaml >check.txt 2>&1
 rc=$?
@@ -27,6 +27,16 @@ TRISHIFT_STORE=$T/plain "$TS" run u.yaml >plain.txt 2>&1
 rc=$?
 check "the unsharded pipeline runs (another store)" test $rc = 0
 check "the merged triplanes equal the unsharded fit's byte for byte" diff -r "$TRISHIFT_STORE/store/$K/triplanes" "$T/plain/store/$K/triplanes"
+for so in wt:meshes samp:samples; do
+    s=${so%:*} o=${so#*:}
+    k=$(key $s s.yaml)
+    A=$TRISHIFT_STORE/store/$k/$o B=$T/plain/store/$k/$o
+    check "the merged $s has the unsharded key" test "$k" = "$(key $s u.yaml)"
+    check "the merged $s equals the unsharded one ($(ls "$B" | wc -l) entries)" diff -r -x report.tsv "$A" "$B"
+    if [ -f "$B/report.tsv" ]; then
+        check "... and its report.tsv but for the seconds column" diff <(cut -f1-10 "$A/report.tsv") <(cut -f1-10 "$B/report.tsv")
+    fi
+done
 
 "$TS" run s.yaml >run2.txt 2>&1
 check "a second run is cached, the shares included" eval 'contains run2.txt "0 ran, 0 resumed" && contains run2.txt "[fit#1] cached   (its merge fit is stored)"'
@@ -53,7 +63,7 @@ YAML
 "$TS" check bad.yaml >bad.txt 2>&1
 rc=$?
 check "shards on a stage that cannot be sharded: exit 2, named" eval 'test $rc = 2 && contains bad.txt "bad.yaml:4:" && contains bad.txt "stage tcount cannot be sharded"'
-write_sharded_pipeline z.yaml "shards: 0"
+write_sharded_pipeline z.yaml 0
 "$TS" check z.yaml >z.txt 2>&1
 rc=$?
 check "shards: 0 is refused: exit 2" eval 'test $rc = 2 && contains z.txt "shards: expected an integer from 1 to 1024"'

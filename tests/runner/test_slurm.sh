@@ -107,7 +107,7 @@ check "... the local one waited for the key" contains both2.txt "waiting: anothe
 unset TSLOW_LOG
 
 # a sharded step: its shares go to Slurm as one job array; the merge equals the local unsharded fit
-write_sharded_pipeline sh.yaml "shards: 3"
+write_sharded_pipeline sh.yaml 3
 write_sharded_pipeline un.yaml ""
 K=$(key fit sh.yaml)
 TRISHIFT_STORE=$T/local "$TS" run un.yaml >un.txt 2>&1

@@ -443,6 +443,22 @@ static void test_extract(void) {
     printf("  hierarchical vs dense at 128^3: IoU %.4f, %.0f vs %.0f decoder evaluations (%.1fx fewer)\n", iou, eh, ed, ed / eh);
     CHECK("extract: hierarchical and dense occupancy give the same solid at 128^3 (IoU >= 0.99)", iou >= 0.99, "IoU %.4f", iou);
     CHECK("extract: ... with at least 5x fewer decoder evaluations", eh > 0 && ed >= 5 * eh, "%.0f vs %.0f", eh, ed);
+
+    /* in two shares and a merge: the meshes, index and rejects equal the unsharded run's */
+    const char *xo = "--param resolution=128 --param res0=16 --param min_component=0.01 --threads 2 --progress none";
+    int src = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xs0 %s --shard 0/2 >/dev/null 2>&1 && "
+                 "%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xs1 %s --shard 1/2 >/dev/null 2>&1 && "
+                 "%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xsm %s --shard merge/2 --shard-part meshes=%s/xs1 --shard-part meshes=%s/xs0 >/dev/null 2>&1",
+                 BIN, D, D, xo, BIN, D, D, xo, BIN, D, D, xo, D, D);
+    int xsame = src == 0 && sh("diff -r -x report.tsv %s/xsm %s/xh >/dev/null && cut -f1-9 %s/xsm/report.tsv >%s/xsm.cut && cut -f1-9 %s/xh/report.tsv >%s/xh.cut && "
+                                  "cmp -s %s/xsm.cut %s/xh.cut", D, D, D, D, D, D, D, D) == 0;
+    CHECK("extract in 2 shares, merged (given in the other order): the unsharded meshes, index and report but for its seconds", xsame, "rc %d", src);
+    src = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xsd %s --shard merge/2 --shard-part meshes=%s/xs0 --shard-part meshes=%s/xs0 >/dev/null 2>%s/xsd.log",
+             BIN, D, D, xo, D, D, D);
+    char xp[300];
+    snprintf(xp, sizeof xp, "%s/xsd", D);
+    CHECK("a merge given one share twice: exit 2 (a file written by two shares), nothing published", src == 2 && !fs_exists(xp) &&
+          sh("grep -q 'written by two shares' %s/xsd.log", D) == 0, "rc %d", src);
     double dropped = report_num(dh, "sphere", "dropped_components"), comps_dense = report_num(dd, "sphere", "components");
     printf("  floating blobs: %.0f dropped by min_component; dense extraction without it keeps %.0f parts\n", dropped, comps_dense);
     CHECK("extract: min_component dropped the floating blobs the short fit leaves (the report counts them)", dropped >= 1 && comps_dense > 1,

@@ -36,6 +36,7 @@ int rejects_add(rejects *r, const char *id, const char *file, const char *reason
 }
 
 int rejects_finish(rejects *r, size_t kept, size_t total, ts_err *err) {
+    if (!kept && r->empty_ok) kept = 1;
     if (!kept && !total) return ts_fail(err, TS_EINPUT, "the input holds no shapes");
     if (!kept) return ts_fail(err, TS_EINPUT, "all %zu shapes were rejected (see %s)", total, r->path);
     if (fs_exists(r->path)) return TS_OK;

@@ -19,6 +19,7 @@ typedef struct {
     long long max;       /* -1: no limit */
     size_t n;            /* rejected so far, earlier runs included */
     tsv_table earlier;   /* rejected before a resume */
+    int empty_ok;        /* a share of a sharded run may keep nothing */
 } rejects;
 
 int rejects_begin(rejects *r, const char *stage, const char *partial_dir, int resumed, long long max_rejects, ts_err *err);

@@ -76,6 +76,11 @@ int meshset_open(meshset *s, const char *dir, ts_err *err) {
 void meshset_close(meshset *s) { tsv_free(&s->t); }
 size_t meshset_count(const meshset *s) { return s->t.nrows; }
 const char *meshset_id(const meshset *s, size_t i) { return s->t.rows[i][s->c_id]; }
+const char **meshset_ids(const meshset *s) {
+    const char **ids = calloc(s->t.nrows + 1, sizeof *ids);
+    for (size_t i = 0; ids && i < s->t.nrows; i++) ids[i] = meshset_id(s, i);
+    return ids;
+}
 const char *meshset_domain(const meshset *s, size_t i) { return s->t.rows[i][s->c_domain]; }
 const char *meshset_split(const meshset *s, size_t i) { return s->c_split < 0 ? "-" : s->t.rows[i][s->c_split]; }
 

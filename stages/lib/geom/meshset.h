@@ -46,6 +46,8 @@ int meshset_open(meshset *s, const char *dir, ts_err *err);
 void meshset_close(meshset *s);
 size_t meshset_count(const meshset *s);
 const char *meshset_id(const meshset *s, size_t i);
+/* Every id in order (a merge's order), in an array the caller frees; NULL on OOM. */
+const char **meshset_ids(const meshset *s);
 const char *meshset_domain(const meshset *s, size_t i);
 const char *meshset_split(const meshset *s, size_t i);   /* "-" if the set has no split column */
 int meshset_load(const meshset *s, size_t i, mesh *m, ts_err *err);
