@@ -84,7 +84,8 @@ static int process(const meshset *in, size_t i, const stage_ctx *S, const char *
     mesh w;
     mesh_init(&w);
     w.v = vm.v; w.f = vm.f; w.nv = w.capv = vm.nv; w.nf = w.capf = vm.nf;
-    mesh_drop_degenerate(&w);
+    /* only collapsed faces: dropping a flat one of three distinct vertices would open the surface */
+    mesh_drop_collapsed(&w);
     mesh_topology t;
     mesh_topology_of(&w, &t);
     memset(rep, 0, sizeof *rep);

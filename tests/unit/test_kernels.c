@@ -299,6 +299,31 @@ static void test_sampling_and_topology(void) {
     CHECK("drop_degenerate removes the duplicate", mesh_drop_degenerate(&m) == 1 && m.nf == 12, "nf %zu", m.nf);
     mesh_free(&m);
 
+    /* a closed box held together by a flat triangle: edge (a,b) of the first
+     * face split at its midpoint m on one side; (a,b,m) has zero area and
+     * three distinct vertices, and closes the surface */
+    mesh_init(&m);
+    mesh_box(&m, 0, 0, 0, 1, 1, 1);
+    {
+        int32_t a = m.f[0], b = m.f[1], c = m.f[2], mid;
+        const float *pa = m.v + 3 * a, *pb = m.v + 3 * b;
+        mid = mesh_vertex(&m, 0.5 * (pa[0] + pb[0]), 0.5 * (pa[1] + pb[1]), 0.5 * (pa[2] + pb[2]));
+        m.f[0] = a, m.f[1] = mid, m.f[2] = c; /* (a,b,c) -> (a,m,c) + (m,b,c) + the flat (a,b,m) */
+        mesh_tri(&m, mid, b, c);
+        mesh_tri(&m, a, b, mid);
+        mesh_tri(&m, a, a, c); /* and one collapsed face */
+    }
+    mesh_topology_of(&m, &t);
+    size_t collapsed = mesh_drop_collapsed(&m);
+    mesh_topology_of(&m, &t);
+    CHECK("drop_collapsed: drops the collapsed face, keeps the flat one; the box stays closed and manifold", collapsed == 1 && m.nf == 14 && t.closed && t.manifold && t.oriented,
+          "dropped %zu, nf %zu, boundary %zu", collapsed, m.nf, t.boundary_edges);
+    mesh_drop_degenerate(&m);
+    mesh_topology_of(&m, &t);
+    CHECK("... where drop_degenerate drops the flat face too and opens it (3 boundary edges)", m.nf == 13 && !t.closed && t.boundary_edges == 3, "nf %zu, boundary %zu",
+          m.nf, t.boundary_edges);
+    mesh_free(&m);
+
     /* a box as six separate quads (24 vertices) welds back to 8 */
     mesh q;
     mesh_init(&q);

@@ -120,6 +120,19 @@ static int cmp_tri(const void *a, const void *b) {
     return 0;
 }
 
+size_t mesh_drop_collapsed(mesh *m) {
+    size_t n = 0;
+    for (size_t t = 0; t < m->nf; t++) {
+        const int32_t *f = m->f + 3 * t;
+        if (f[0] == f[1] || f[1] == f[2] || f[0] == f[2]) continue;
+        memmove(m->f + 3 * n, f, 3 * sizeof(int32_t));
+        n++;
+    }
+    size_t dropped = m->nf - n;
+    m->nf = n;
+    return dropped;
+}
+
 size_t mesh_drop_degenerate(mesh *m) {
     /* rows: sorted vertex triple + original index, to find repeats */
     int32_t (*rows)[4] = malloc((m->nf + 1) * sizeof *rows);

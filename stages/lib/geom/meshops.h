@@ -15,6 +15,10 @@ size_t mesh_weld(mesh *m, double tol);
 /* Drops faces with a repeated vertex, of zero area, or repeating another
  * face's vertex set (either orientation). Returns how many were dropped. */
 size_t mesh_drop_degenerate(mesh *m);
+/* Drops only the faces with a repeated vertex index, which never opens a
+ * closed surface (a zero-area face of three distinct vertices holds it
+ * together and stays). Returns how many were dropped. */
+size_t mesh_drop_collapsed(mesh *m);
 /* Drops the vertices no face uses (keeping the others' order); returns how many. */
 size_t mesh_drop_unused(mesh *m);
 /* Labels faces by connected component (faces sharing a vertex); returns the count. */
