@@ -193,12 +193,14 @@ static void make_up_y(mesh *m, const char *up) {
     }
 }
 
-static int import_one(const shape *s, const stage_ctx *S, const char *part, meshset_row *row, char *why, size_t whycap, ts_err *err) {
+static int import_one(const shape *s, const stage_ctx *S, const char *part, meshset_row *row, size_t *skipped, char *why, size_t whycap, ts_err *err) {
     mesh m;
     ts_err e = {0};
     int rc = mesh_read(&m, s->path, &e);
     if (rc == TS_EINTERNAL) return ts_fail(err, TS_EINTERNAL, "%s", e.msg);
     if (rc) { snprintf(why, whycap, "%s", e.msg); return TS_OK; }
+    *skipped = m.skipped_faces;
+    if (m.skipped_faces) fprintf(stderr, "trishift-import: %s: skipped %zu two-vertex faces\n", s->path, m.skipped_faces);
     mesh_weld(&m, stage_float(S, "weld"));
     mesh_drop_degenerate(&m);
     if (m.oom) { mesh_free(&m); return ts_fail(err, TS_EINTERNAL, "%s: out of memory", s->path); }
@@ -240,7 +242,9 @@ static int run(stage_ctx *S, ts_err *err) {
     if (resumed) fprintf(stderr, "trishift-import: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, l.n);
     meshset_row *rows = ts_calloc(l.n, sizeof *rows, err);
     if (!rows) { free(l.s); tsv_free(&done); rejects_free(&rej); return TS_EINTERNAL; }
-    size_t nrows = 0, faces = 0;
+    size_t nrows = 0, faces = 0, skipped_total = 0, skipped_shapes = 0;
+    const char *scols[] = {"id", "skipped_faces"};
+    metrics_table(&S->metrics, "skipped_faces", scols, 2);
     ts_progress pr;
     progress_begin(&pr, S->progress, "import", "shape", (long)l.n);
     for (size_t i = 0; i < l.n && !rc; i++) {
@@ -249,7 +253,15 @@ static int run(stage_ctx *S, ts_err *err) {
         meshset_row *row = &rows[nrows];
         if (!meshset_done_get(&done, l.s[i].id, row)) {
             char why[1024] = "";
-            if ((rc = import_one(&l.s[i], S, part, row, why, sizeof why, err))) break;
+            size_t skipped = 0;
+            if ((rc = import_one(&l.s[i], S, part, row, &skipped, why, sizeof why, err))) break;
+            if (skipped && !why[0]) {
+                char v[32];
+                snprintf(v, sizeof v, "%zu", skipped);
+                const char *cells[] = {l.s[i].id, v};
+                metrics_row(&S->metrics, cells, 2);
+                skipped_total += skipped, skipped_shapes++;
+            }
             if (why[0]) {
                 rc = rejects_add(&rej, l.s[i].id, l.s[i].path, why, err);
                 continue;
@@ -275,6 +287,8 @@ static int run(stage_ctx *S, ts_err *err) {
         metrics_int(&S->metrics, "imported", (long long)nrows);
         metrics_int(&S->metrics, "rejected", (long long)rej.n);
         metrics_num(&S->metrics, "faces_mean", nrows ? (double)faces / (double)nrows : 0);
+        metrics_int(&S->metrics, "faces_skipped", (long long)skipped_total);
+        metrics_int(&S->metrics, "shapes_with_skipped_faces", (long long)skipped_shapes);
         printf("import: %zu shapes (%zu rejected) from %s (%s) into %s\n", nrows, rej.n, in, layout, out);
     }
     free(rows);

@@ -230,6 +230,12 @@ static void test_watertight(void) {
     meshset ms;
     ts_err e = {0};
     int orc = meshset_open(&ms, p, &e);
+    /* a stray two-vertex face and a polyline, as many exporters write them: skipped and counted, the mesh kept */
+    rc = sh("mkdir -p %s/edgy && printf 'v 0 0 0\\nv 1 0 0\\nv 0 1 0\\nv 0 0 1\\nf 1 3 2\\nf 1 2 4\\nf 2 3 4\\nf 3 1 4\\nf 1 2\\nl 2 3 4\\n' > %s/edgy/tet.obj && "
+            "%s/trishift-import --in meshes=%s/edgy --out meshes=%s/edgy_in --metrics %s/edgy.yaml --progress none >%s/edgy.log 2>&1", D, D, BIN, D, D, D, D);
+    CHECK("import keeps a mesh with a two-vertex face and an l line, counting the face in its metrics", rc == 0 &&
+          sh("grep -q '^faces_skipped: 1$' %s/edgy.yaml && grep -q '^imported: 1$' %s/edgy.yaml && grep -q 'skipped 1 two-vertex faces' %s/edgy.log", D, D, D) == 0,
+          "rc %d", rc);
     CHECK("real furniture domains from the split lists", orc == 0 && meshset_count(&ms) == 6 && !strcmp(meshset_domain(&ms, 2), "armless_chair"), "%s", e.msg);
     if (!orc) meshset_close(&ms);
 }

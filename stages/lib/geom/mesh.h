@@ -15,6 +15,7 @@ typedef struct {
     int32_t *f;    /* [nf][3], counter-clockwise seen from outside */
     size_t nv, nf, capv, capf;
     int oom;       /* an append failed; checked once by the caller */
+    size_t skipped_faces; /* read but left out: OBJ faces of two vertices (edges, not surface) */
 } mesh;
 
 void mesh_init(mesh *m);

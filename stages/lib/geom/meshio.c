@@ -117,10 +117,11 @@ static int read_obj(mesh *m, const char *name, const char *data, size_t len, ts_
                 poly[n++] = (int32_t)abs_i;
             }
             if (rc) break;
+            if (n == 2) { m->skipped_faces++; continue; } /* an edge many exporters write as a face: no surface */
             if (n < 3) { rc = ts_fail(err, TS_EINPUT, "%s: line %ld: a face needs at least 3 vertices, it has %zu", name, c.line, n); break; }
             rc = add_polygon(m, poly, n, name, err);
         }
-        /* vt, vn, vp, g, o, s, l, p, usemtl, mtllib, comments: ignored */
+        /* vt, vn, vp, g, o, s, l (polylines), p, usemtl, mtllib, comments: ignored */
     }
     free(poly);
     return rc;
