@@ -411,8 +411,15 @@ int main(int argc, char **argv) {
         if (strcmp(cmd, "run") && !fs_is_dir(root))
             rc = ts_fail(&err, TS_EINPUT, "no store at %s: nothing has run with it yet (`trishift run` makes it; --store DIR or TRISHIFT_STORE choose another)",
                          root);
-        if (!rc) rc = store_open(&st, c.store_dir, &err);
-        if (!rc) rc = open_prov(&st, &reg, &pv, &err);
+        int reads_only = strcmp(cmd, "run") && (strcmp(cmd, "gc") || c.dry_run);
+        if (!rc) rc = reads_only ? store_open_read(&st, c.store_dir, &err) : store_open(&st, c.store_dir, &err);
+        if (!rc && reads_only) {
+            char db[PATH_MAX + 32];
+            store_db(&st, db, sizeof db);
+            rc = prov_open_read(&pv, db, &err);
+        } else if (!rc) {
+            rc = open_prov(&st, &reg, &pv, &err);
+        }
         if (!rc) {
             if (!strcmp(cmd, "run")) rc = run_pipeline(&pl, &reg, &st, &pv, &c.ro, &err);
             else if (!strcmp(cmd, "status")) rc = cmd_status(&pl, &st, &pv);

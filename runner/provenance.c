@@ -47,6 +47,34 @@ int prov_open(prov *p, const char *db_path, const char *schema_sql_path, ts_err 
     return TS_OK;
 }
 
+int prov_open_read(prov *p, const char *db_path, ts_err *err) {
+    memset(p, 0, sizeof *p);
+    snprintf(p->path, sizeof p->path, "%s", db_path);
+    if (!fs_exists(db_path)) return ts_fail(err, TS_EINPUT, "%s: no provenance database (nothing has run with this store)", db_path);
+    char dir[PATH_MAX], uri[PATH_MAX * 3 + 64];
+    snprintf(dir, sizeof dir, "%s", db_path);
+    char *slash = strrchr(dir, '/');
+    if (slash) *slash = 0; else snprintf(dir, sizeof dir, ".");
+    int writable = access(dir, W_OK) == 0 && access(db_path, W_OK) == 0;
+    /* a URI: the path percent-encoded where it must be */
+    size_t u = (size_t)snprintf(uri, sizeof uri, "file:");
+    for (const char *c = db_path; *c && u + 4 < sizeof uri; c++) {
+        if (*c == '%' || *c == '?' || *c == '#') u += (size_t)snprintf(uri + u, sizeof uri - u, "%%%02X", (unsigned char)*c);
+        else uri[u++] = *c;
+    }
+    uri[u] = 0;
+    snprintf(uri + u, sizeof uri - u, "%s", writable ? "?mode=ro" : "?mode=ro&immutable=1");
+    if (sqlite3_open_v2(uri, &p->db, SQLITE_OPEN_READONLY | SQLITE_OPEN_URI | SQLITE_OPEN_FULLMUTEX, NULL) != SQLITE_OK) {
+        ts_fail(err, TS_EINTERNAL, "%s: cannot open for reading: %s", db_path, p->db ? sqlite3_errmsg(p->db) : "?");
+        sqlite3_close(p->db);
+        p->db = NULL;
+        return TS_EINTERNAL;
+    }
+    const char *bm = getenv("TRISHIFT_DB_BUSY_MS");
+    sqlite3_busy_timeout(p->db, bm && *bm ? atoi(bm) : 30000);
+    return TS_OK;
+}
+
 void prov_close(prov *p) {
     if (p->db) sqlite3_close(p->db);
     p->db = NULL;

@@ -14,6 +14,11 @@ typedef struct {
 } prov;
 
 int prov_open(prov *p, const char *db_path, const char *schema_sql_path, ts_err *err);
+/* For the commands that only read (status, log, report, lineage, gc
+ * --dry-run): no schema, no pragmas; on a store this process cannot write
+ * (a read-only mount, another user's store) the database is opened
+ * immutable, which needs no -wal or -shm file. */
+int prov_open_read(prov *p, const char *db_path, ts_err *err);
 void prov_close(prov *p);
 /* Marks runs whose runner process is gone as killed (and their running steps). */
 void prov_reap(prov *p);

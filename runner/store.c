@@ -24,6 +24,12 @@ int store_open(store *s, const char *root, ts_err *err) {
     return TS_OK;
 }
 
+int store_open_read(store *s, const char *root, ts_err *err) {
+    if (fs_abspath(root, s->root, sizeof s->root)) return ts_fail(err, TS_EINPUT, "%s: bad store path", root);
+    if (!fs_is_dir(s->root)) return ts_fail(err, TS_EINPUT, "%s: no store there", root);
+    return TS_OK;
+}
+
 void store_path(const store *s, const char *key, char *out, size_t cap) { snprintf(out, cap, "%s/store/%s", s->root, key); }
 void store_work(const store *s, const char *key, char *out, size_t cap) { snprintf(out, cap, "%s/work/%s", s->root, key); }
 void store_db(const store *s, char *out, size_t cap) { snprintf(out, cap, "%s/provenance.db", s->root); }

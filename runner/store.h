@@ -18,6 +18,8 @@ typedef struct {
 } store;
 
 int store_open(store *s, const char *root, ts_err *err);
+/* An existing store, for reading only: nothing is created. */
+int store_open_read(store *s, const char *root, ts_err *err);
 void store_path(const store *s, const char *key, char *out, size_t cap);      /* store/<key> */
 void store_work(const store *s, const char *key, char *out, size_t cap);      /* work/<key> */
 void store_db(const store *s, char *out, size_t cap);

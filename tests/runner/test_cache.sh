@@ -180,3 +180,29 @@ st2=$TRISHIFT_STORE
 ( unset TRISHIFT_STORE; cd "$T" && "$TS" log --store "$st2" >"$T/logafter" 2>&1 )
 rc=$?
 check "--store after the command is accepted" eval '[ $rc = 0 ] && contains "$T/logafter" "small"'
+
+# --- a store this process cannot write: every command that only reads works --
+as_nobody() { setpriv --reuid=65534 --regid=65534 --clear-groups env TRISHIFT_STORE="$TRISHIFT_STORE" TRISHIFT_PATH="$TRISHIFT_PATH" \
+    TRISHIFT_SCHEMAS="$TRISHIFT_SCHEMAS" "$TS" "$@"; }
+chmod 755 "$T" && chmod -R a+rX,a-w "$TRISHIFT_STORE"
+ls "$TRISHIFT_STORE" >"$T/ro.before"
+as_nobody status "$P" >"$T/ro.status" 2>&1
+rc=$?
+check "read-only store: status works (exit 0, the steps listed)" eval '[ $rc = 0 ] && contains "$T/ro.status" "cached"'
+as_nobody log >"$T/ro.log" 2>&1
+rc=$?
+check "read-only store: log works" eval '[ $rc = 0 ] && contains "$T/ro.log" "small"'
+as_nobody report >"$T/ro.report" 2>&1
+rc=$?
+check "read-only store: report works" eval '[ $rc = 0 ] && contains "$T/ro.report" "tcount"'
+as_nobody lineage "$TRISHIFT_STORE/store/$kc/summary" >"$T/ro.lineage" 2>&1
+rc=$?
+check "read-only store: lineage works" eval '[ $rc = 0 ] && contains "$T/ro.lineage" "step chairs (stage synth)"'
+as_nobody gc --dry-run "$P" >"$T/ro.gc" 2>&1
+rc=$?
+check "read-only store: gc --dry-run works" eval '[ $rc = 0 ] && contains "$T/ro.gc" "would remove"'
+as_nobody gc "$P" >"$T/ro.gc2" 2>&1
+rc=$?
+check "read-only store: gc with nothing to remove says so and exits 0" eval '[ $rc = 0 ] && contains "$T/ro.gc2" "removed 0 entries"'
+check "read-only store: nothing was created in it" test -z "$(find "$TRISHIFT_STORE" -newer "$T/ro.before" -not -path "$TRISHIFT_STORE")"
+chmod -R u+w "$TRISHIFT_STORE"
