@@ -323,14 +323,18 @@ static int cmd_gc(cli *c, registry *reg, store *st, prov *pv, ts_err *err) {
             pipeline_free(&pl);
         }
     } else {
-        /* keep what the latest run of every pipeline used */
+        /* keep, per pipeline, what its latest complete run used (ok, not --only)
+         * and everything any later run used: a partial, failed or interrupted run
+         * after it must not make the full result look unused */
         sqlite3_stmt *q;
-        sqlite3_prepare_v2(pv->db, "SELECT DISTINCT s.key FROM steps s WHERE s.run_id IN (SELECT max(id) FROM runs GROUP BY pipeline_name)", -1, &q, NULL);
+        const char *sql = "SELECT DISTINCT s.key FROM steps s JOIN runs r ON r.id = s.run_id WHERE r.id >= COALESCE("
+                          "(SELECT max(c.id) FROM runs c WHERE c.pipeline_name = r.pipeline_name AND c.status = 'ok' AND instr(c.argv, ' --only') = 0), 0)";
+        if (sqlite3_prepare_v2(pv->db, sql, -1, &q, NULL) != SQLITE_OK) { free(keep); return ts_fail(err, TS_EINTERNAL, "gc: %s", sqlite3_errmsg(pv->db)); }
         while (sqlite3_step(q) == SQLITE_ROW && n < cap) snprintf(keep[n++], 65, "%s", col(q, 0));
         sqlite3_finalize(q);
     }
     long long freed = 0;
-    int removed = 0;
+    int removed = 0, failed = 0;
     const char *areas[] = {"store", "work"};
     for (int a = 0; a < 2; a++) {
         char dir[PATH_MAX + 16];
@@ -348,9 +352,14 @@ static int cmd_gc(cli *c, registry *reg, store *st, prov *pv, ts_err *err) {
             snprintf(path, sizeof path, "%s/%s", dir, e->d_name);
             long long sz = du(path);
             printf("%s %s/%s (%.1f MB)\n", c->dry_run ? "would remove" : "removing", areas[a], e->d_name, (double)sz / 1e6);
-            if (!c->dry_run) { ts_err e2 = {0}; fs_rm_rf(path, &e2); }
-            freed += sz;
-            removed++;
+            ts_err e2 = {0};
+            if (!c->dry_run && fs_rm_rf(path, &e2)) {
+                fprintf(stderr, "trishift gc: %s\n", e2.msg);
+                failed++;
+            } else {
+                freed += sz;
+                removed++;
+            }
             if (fd >= 0) close(fd);
         }
         closedir(d);
@@ -359,6 +368,7 @@ static int cmd_gc(cli *c, registry *reg, store *st, prov *pv, ts_err *err) {
     printf("gc: %s %d entr%s, %.1f MB; kept %zu key%s\n", c->dry_run ? "would remove" : "removed", removed, removed == 1 ? "y" : "ies",
            (double)freed / 1e6, n, n == 1 ? "" : "s");
     free(keep);
+    if (failed) return ts_fail(err, TS_EINTERNAL, "%d entr%s could not be removed (see above)", failed, failed == 1 ? "y" : "ies");
     return TS_OK;
 }
 

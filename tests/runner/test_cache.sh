@@ -155,6 +155,12 @@ check "gc keeps the pipeline's current keys" test -d "$TRISHIFT_STORE/store/$k1"
 check "gc removes the rest" test "$(ls "$TRISHIFT_STORE/store" | wc -l)" = 3
 "$TS" run "$P" >/dev/null 2>&1
 check "after gc the pipeline is still all cached" test "$(status_of "$(last_run)" count)" = cached
+# a partial run after a complete one (--only, another param): gc without a
+# pipeline file keeps the complete run's outputs as well as the partial one's
+"$TS" run "$P" --only count --set count.mult=7 >/dev/null 2>&1
+"$TS" gc >"$T/gc2"
+check "gc after an --only run keeps what the last complete run used" test -d "$TRISHIFT_STORE/store/$k1" -a -d "$TRISHIFT_STORE/store/$kc" -a -d "$TRISHIFT_STORE/store/$kt"
+check "... and what the --only run made" test -d "$TRISHIFT_STORE/store/$(key count "$P" --set count.mult=7)"
 
 # --- a provenance write that fails fails the run and rewrites no history -------
 # another process holds the database's write lock for longer than the runner's
@@ -185,7 +191,7 @@ check "--store after the command is accepted" eval '[ $rc = 0 ] && contains "$T/
 as_nobody() { setpriv --reuid=65534 --regid=65534 --clear-groups env TRISHIFT_STORE="$TRISHIFT_STORE" TRISHIFT_PATH="$TRISHIFT_PATH" \
     TRISHIFT_SCHEMAS="$TRISHIFT_SCHEMAS" "$TS" "$@"; }
 chmod 755 "$T" && chmod -R a+rX,a-w "$TRISHIFT_STORE"
-ls "$TRISHIFT_STORE" >"$T/ro.before"
+ls -R "$TRISHIFT_STORE" >"$T/ro.before"
 as_nobody status "$P" >"$T/ro.status" 2>&1
 rc=$?
 check "read-only store: status works (exit 0, the steps listed)" eval '[ $rc = 0 ] && contains "$T/ro.status" "cached"'
@@ -203,6 +209,6 @@ rc=$?
 check "read-only store: gc --dry-run works" eval '[ $rc = 0 ] && contains "$T/ro.gc" "would remove"'
 as_nobody gc "$P" >"$T/ro.gc2" 2>&1
 rc=$?
-check "read-only store: gc with nothing to remove says so and exits 0" eval '[ $rc = 0 ] && contains "$T/ro.gc2" "removed 0 entries"'
+check "read-only store: gc fails naming what it could not remove (exit 3), and removes nothing" eval '[ $rc = 3 ] && contains "$T/ro.gc2" "could not be removed" && ls -R "$TRISHIFT_STORE" | cmp -s - "$T/ro.before"'
 check "read-only store: nothing was created in it" test -z "$(find "$TRISHIFT_STORE" -newer "$T/ro.before" -not -path "$TRISHIFT_STORE")"
 chmod -R u+w "$TRISHIFT_STORE"
