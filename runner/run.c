@@ -206,20 +206,39 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
     char failed_marker[PATH_MAX + 16];
     snprintf(failed_marker, sizeof failed_marker, "%s/FAILED", work);
     r->resumed = 0;
+    char attempt[PATH_MAX + 16], now_ran[64], then_ran[64] = "";
+    snprintf(attempt, sizeof attempt, "%s/ATTEMPT", work);
+    snprintf(now_ran, sizeof now_ran, "threads=%d ranks=%d\n", S->o->threads, st->ranks);
     if (fs_is_dir(work)) {
-        if (st->schema->resumable && !fs_exists(failed_marker)) {
+        char *text = NULL;
+        ts_err e2 = {0};
+        if (fs_read_all(attempt, sizeof then_ran - 1, &text, NULL, &e2) == TS_OK) snprintf(then_ran, sizeof then_ran, "%s", text);
+        free(text);
+        /* a stage whose bytes depend on the thread or rank count resumes only at the counts it started with */
+        int other_counts = st->schema->thread_dependent && then_ran[0] && strcmp(then_ran, now_ran);
+        if (st->schema->resumable && !fs_exists(failed_marker) && !other_counts) {
             r->resumed = 1;
             if (!forced) snprintf(r->reason, sizeof r->reason, "resumed: interrupted earlier (%.400s)", work);
-        } else if (fs_rm_rf(work, err)) {
-            close(fd);
-            return -1;
+        } else {
+            if (other_counts) {
+                then_ran[strcspn(then_ran, "\n")] = 0;
+                snprintf(r->reason, sizeof r->reason, "restarted: the interrupted attempt ran with %s, this run has threads=%d ranks=%d (stage %s's bytes depend on them)",
+                         then_ran, S->o->threads, st->ranks, st->stage);
+            }
+            if (fs_rm_rf(work, err)) {
+                close(fd);
+                return -1;
+            }
         }
     }
     char out[PATH_MAX + 8], scratch[PATH_MAX + 16], log[PATH_MAX + 16];
     snprintf(out, sizeof out, "%s/out", work);
     snprintf(scratch, sizeof scratch, "%s/scratch", work);
     snprintf(log, sizeof log, "%s/log.txt", work);
-    if (fs_mkdir_p(out, err) || fs_mkdir_p(scratch, err)) { close(fd); return -1; }
+    if (fs_mkdir_p(out, err) || fs_mkdir_p(scratch, err) || (!r->resumed && fs_write_atomic(attempt, now_ran, strlen(now_ran), err))) {
+        close(fd);
+        return -1;
+    }
 
     /* argv: exe --in ... --out ... --param ... --work --metrics --progress lines */
     size_t cap = 18 + 2 * (st->nin + st->schema->nout + st->schema->nparams);

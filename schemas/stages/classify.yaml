@@ -12,6 +12,7 @@ summary: >-
   (t < 100, 100-250, 250-500, 500-750, >= 750) goes to accuracy.tsv,
   accuracy.png and the metrics.
 resumable: true
+thread_dependent: true
 ranks: true
 inputs:
   planes: {kind: planes, doc: "normalized triplanes of every domain to tell apart"}

@@ -9,6 +9,7 @@ summary: >-
   from its samples, leaving out a held-out part of the uniform points, on
   which the fit is scored (IoU).
 resumable: true
+thread_dependent: true
 shards: head
 inputs:
   samples: {kind: samples, list: true, doc: "occupancy samples, one set per domain ([a.samples, b.samples])"}

@@ -10,6 +10,7 @@ summary: >-
   confusion matrix (EMA weights) on the eval_split's evaluation clouds (the
   ones evaluate scores) go to accuracy.tsv, confusion.tsv and the metrics.
 resumable: true
+thread_dependent: true
 ranks: true
 inputs:
   meshes: {kind: meshset, list: true, doc: "meshsets of every domain to tell apart ([a.meshes, b.meshes])"}

@@ -9,6 +9,7 @@ summary: >-
   checkpoint_every steps and on SIGINT/SIGTERM; a resumed run ends with the
   weights of an uninterrupted one, bit for bit, at the same thread count.
 resumable: true
+thread_dependent: true
 ranks: true
 inputs:
   planes: {kind: planes, doc: normalized triplanes}

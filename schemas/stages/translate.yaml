@@ -13,6 +13,7 @@ summary: >-
   Shapes run in batches; SIGTERM keeps the finished batches and --resume
   skips them.
 resumable: true
+thread_dependent: true
 inputs:
   planes: {kind: planes, doc: "the source shapes' normalized planes (same statistics and decoder as the model's training planes)"}
   model: {kind: model, doc: "the target domain's diffusion model (train)"}

@@ -65,6 +65,20 @@ check "the runner says it was killed" contains "$T/err" "killed by signal 9"
 check "after kill -9 of the stage the next run resumes" test "$(status_of "$(last_run)" slow)" = resumed
 check "... from where it was" grep -q '^resume from [1-9]' "$TSLOW_LOG"
 
+# --- a resume at another thread count: a stage whose bytes depend on it starts over ---
+"$TS" run "$T/slow.yaml" --set slow.label=t --threads 1 >"$T/out" 2>"$T/err" &
+runner=$!
+ks=$(key slow "$T/slow.yaml" --set slow.label=t)
+work=$TRISHIFT_STORE/work/$ks
+wait_for_steps 5
+pkill -9 -f "trishift-tslow.*$ks"
+wait $runner
+: >"$TSLOW_LOG"
+"$TS" run "$T/slow.yaml" --set slow.label=t --threads 2 >/dev/null 2>"$T/err"
+reason=$(sqlite3 "$TRISHIFT_STORE/provenance.db" "SELECT reason FROM steps WHERE run_id=$(last_run) AND name='slow' ORDER BY id DESC LIMIT 1")
+check "interrupted at --threads 1, run at --threads 2: started over, saying why" eval 'grep -q "^restarted: the interrupted attempt ran with threads=1 ranks=1, this run has threads=2" <<<"$reason" && grep -q "^start" "$TSLOW_LOG" && ! grep -q "^resume" "$TSLOW_LOG"'
+check "... and the same count resumes as before (the kill -9 case above)" test "$(status_of "$(last_run)" slow)" = ran
+
 # --- SIGINT to the runner: stages are asked to checkpoint, exit 75 ---------------------
 "$TS" run "$T/slow.yaml" --set slow.label=i >/dev/null 2>&1 &
 runner=$!

@@ -50,6 +50,7 @@ typedef struct {
     int res_cpus, res_gpus;
     char *res_mem, *res_time;
     int ranks;          /* `ranks: true`: the stage can run as several MPI processes (--ranks N) */
+    int thread_dependent; /* `thread_dependent: true`: the output's bytes depend on --threads and --ranks */
     int shards;         /* `shards:` how the stage splits its work (--shard ROLE/N): SCHEMA_SHARDS_* */
 } stage_schema;
 
