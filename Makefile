@@ -2,18 +2,22 @@
 # Both install the Debian packages they need first (target `deps`).
 #   make            build bin/trishift and bin/trishift-<stage>
 #   make SAN=1 test the same tests under AddressSanitizer + UBSan (build/san)
+#   make SAN=thread test-threads   the threaded tests under ThreadSanitizer (build/tsan)
 #   make bench      speed ratios against peers measured in the same run
 
 SHELL := /bin/bash
 CC ?= cc
-BUILD := build/$(if $(SAN),san,rel)
+BUILD := build/$(if $(SAN),$(if $(filter thread,$(SAN)),tsan,san),rel)
 BIN := $(if $(SAN),$(BUILD)/bin,bin)
-SANFLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
+SANFLAGS := $(if $(filter thread,$(SAN)),-fsanitize=thread,-fsanitize=address,undefined -fno-sanitize-recover=undefined) -fno-omit-frame-pointer
 OPT := $(if $(SAN),-O1 $(SANFLAGS),-O2)
+# Where Debian ships .pc files the flags come from pkg-config (HDF5 and OpenBLAS
+# headers live in per-variant folders); `make deps` installs pkg-config first.
+DEPS_PC := hdf5 openblas cairo yaml-0.1 sqlite3 libpng
+DEPS_CFLAGS := $(shell pkg-config --cflags $(DEPS_PC) 2>/dev/null)
+# WERROR=1 (make test sets it): any warning fails the build.
 # snprintf into bounded buffers truncates on purpose (paths are checked where it matters).
-# HDF5 and OpenBLAS headers live in per-variant folders on Debian.
-DEPS_CFLAGS := -I/usr/include/cairo -I/usr/include/hdf5/serial -I/usr/include/x86_64-linux-gnu/openblas-pthread
-CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -Wall -Wextra -Wno-missing-field-initializers -Wno-format-truncation -Istages/lib -Itests $(DEPS_CFLAGS) -MMD -MP $(EXTRA_CFLAGS)
+CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -Wall -Wextra -Wno-missing-field-initializers -Wno-format-truncation $(if $(WERROR),-Werror) -Istages/lib $(DEPS_CFLAGS) -MMD -MP $(EXTRA_CFLAGS)
 LDFLAGS := $(if $(SAN),$(SANFLAGS))
 LIBS := -lyaml -lm
 
@@ -67,14 +71,14 @@ EVAL_LIBS := $(EVAL_LIB) -llapacke
 # The NN core links oneDNN and OpenBLAS (GEMM, see nn/gemm.h) and HDF5 (weights, checkpoints, planes).
 # MPI=1 (the default) builds data-parallel training over OpenMPI (nn/dist.h); MPI=0 builds without it.
 MPI ?= 1
-MPI_CFLAGS := $(if $(filter 1,$(MPI)),-DTS_WITH_MPI -I/usr/lib/x86_64-linux-gnu/openmpi/include)
-MPI_LIBS := $(if $(filter 1,$(MPI)),-L/usr/lib/x86_64-linux-gnu/openmpi/lib -lmpi)
-NN_LIBS := $(DIFF_LIB) $(NN_LIB) -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5 -ldnnl -lgomp -lopenblas $(MPI_LIBS)
+MPI_CFLAGS := $(if $(filter 1,$(MPI)),-DTS_WITH_MPI $(shell pkg-config --cflags ompi-c 2>/dev/null))
+MPI_LIBS := $(if $(filter 1,$(MPI)),$(shell pkg-config --libs ompi-c 2>/dev/null))
+NN_LIBS := $(DIFF_LIB) $(NN_LIB) $(shell pkg-config --libs hdf5 2>/dev/null) -ldnnl -lgomp $(shell pkg-config --libs openblas 2>/dev/null) $(MPI_LIBS)
 UNIT_BINS := $(patsubst tests/unit/%.c,$(BUILD)/tests/%,$(UNIT_SRC))
 BENCH_BINS := $(patsubst tests/bench/%.c,$(BUILD)/bench/%,$(BENCH_SRC))
 STAGE_BINS := $(patsubst %,$(BIN)/trishift-%,$(STAGES))
 
-.PHONY: all build deps test demo bench fuzz clean
+.PHONY: all build deps test test-threads demo bench fuzz clean
 all: build
 build: $(BIN)/trishift $(STAGE_BINS) $(UNIT_BINS) $(BENCH_BINS)
 
@@ -90,7 +94,9 @@ deps:
 # The NN kernels: vectorised at -O3 (each in ISA variants, core/isa.h) and
 # threaded with OpenMP, the runtime oneDNN's sgemm uses too. -fno-math-errno
 # and -fno-trapping-math let sqrtf and selects vectorise; they change no result.
-$(BUILD)/obj/stages/lib/nn/%.o: CFLAGS += -O3 -fopenmp -fno-math-errno -fno-trapping-math $(MPI_CFLAGS)
+$(BUILD)/obj/stages/lib/nn/%.o: CFLAGS += $(if $(SAN),,-O3) -fopenmp -fno-math-errno -fno-trapping-math $(MPI_CFLAGS)
+# the test helpers' headers are for test programs only
+$(BUILD)/obj/tests/%.o: CFLAGS += -Itests
 $(BUILD)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -c $< -o $@
@@ -146,8 +152,14 @@ $(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB)
 	$(CC) $(LDFLAGS) -o $@ $< $(NN_LIBS) $(GEOM_LIB) $(CORE_LIB) $(VDB_LIBS) $(LIBS) -lpthread
 
 test: deps
-	@$(MAKE) --no-print-directory -j$$(nproc) build
+	@$(MAKE) --no-print-directory -j$$(nproc) WERROR=1 build
 	@BIN=$(BIN) BUILD=$(BUILD) bash tests/run.sh
+
+# ThreadSanitizer over the tests whose code runs threads (make SAN=thread test-threads)
+TSAN_TESTS := test_core test_kernels test_geom
+test-threads: deps
+	@$(MAKE) --no-print-directory -j$$(nproc) WERROR=1 $(patsubst %,$(BUILD)/tests/%,$(TSAN_TESTS))
+	@set -e; for t in $(TSAN_TESTS); do echo "== $$t under $(if $(SAN),$(SAN),no) sanitizer"; TSAN_OPTIONS=halt_on_error=1 $(BUILD)/tests/$$t | tail -1; done
 
 # the demo builds only the runner and the stages, in parallel
 demo: deps

@@ -1,4 +1,4 @@
-# expect: 5:5 unknown key 'parms' in steps.a (expected: stage, in, params, resources, matrix, doc)
+# expect: 5:5 unknown key 'parms' in steps.a (expected: stage, in, params, resources, shards, matrix, doc)
 pipeline: t
 steps:
   a:
