@@ -150,44 +150,7 @@ static double data_term(decoder *d, const float *planes, float *dplanes, batch_b
     return loss;
 }
 
-/* TV (mean squared neighbour difference along both axes) and L2 on the planes */
-static double plane_regs(const float *p, float *g, const fit_cfg *c, float scale) {
-    double loss = 0;
-    int R = c->R;
-    size_t planes = 3 * (size_t)c->C, edges = planes * 2 * (size_t)R * (R - 1);
-    if (c->tv > 0 && R > 1) {
-        double s = 0, k = c->tv / (double)edges;
-        for (size_t q = 0; q < planes; q++) {
-            const float *a = p + q * R * R;
-            float *ga = g + q * R * R;
-            for (int i = 0; i < R; i++)
-                for (int j = 0; j < R; j++) {
-                    if (i + 1 < R) {
-                        float dv = a[(i + 1) * R + j] - a[i * R + j];
-                        s += (double)dv * dv;
-                        float gg = (float)(2 * k * dv * scale);
-                        ga[(i + 1) * R + j] += gg, ga[i * R + j] -= gg;
-                    }
-                    if (j + 1 < R) {
-                        float dv = a[i * R + j + 1] - a[i * R + j];
-                        s += (double)dv * dv;
-                        float gg = (float)(2 * k * dv * scale);
-                        ga[i * R + j + 1] += gg, ga[i * R + j] -= gg;
-                    }
-                }
-        }
-        loss += k * s;
-    }
-    if (c->l2 > 0) {
-        double s = 0, k = c->l2 / (double)c->plane_len;
-        for (size_t i = 0; i < c->plane_len; i++) {
-            s += (double)p[i] * p[i];
-            g[i] += (float)(2 * k * p[i] * scale);
-        }
-        loss += k * s;
-    }
-    return loss;
-}
+static double plane_regs(const float *p, float *g, const fit_cfg *c, float scale) { return triplane_regs(p, g, c->C, c->R, c->tv, c->l2, scale); }
 
 static void init_planes(float *p, const shape *s, const fit_cfg *c) {
     ts_rng r;
@@ -557,6 +520,7 @@ static int stage_b_phase(stage_ctx *S, const fit_cfg *c, shape *sh, size_t n, co
         if (J.rc) rc = J.rc, *err = J.err;
         else if (stage_interrupted()) rc = ts_fail(err, TS_EINTR, "interrupted in stage B after %ld of %zu shapes", J.done, ntodo);
         else progress_end(&pr, "stage=B");
+        nn_set_threads(S->threads); /* share 0 ran on this thread, at one thread */
         for (int t = 0; t < threads; t++) decoder_free(&views[t]);
     }
     free(views);

@@ -421,8 +421,54 @@ static void kernel_cases(void) {
     crossconv_case(1, 32, 4, 16, 24); /* large enough for the threaded loops */
 }
 
+/* fit's plane regularisers: the hand-written gradient against central finite
+ * differences in double, over a grid of shapes, and the value against a
+ * closed form (a plane that is a ramp along one axis) */
+static void triplane_regs_cases(void) {
+    const int shapes[][2] = {{1, 2}, {3, 5}, {4, 7}};
+    for (size_t sc = 0; sc < sizeof shapes / sizeof *shapes; sc++) {
+        int C = shapes[sc][0], R = shapes[sc][1];
+        size_t n = 3 * (size_t)C * R * R;
+        float *p = malloc(n * sizeof *p), *g = calloc(n, sizeof *g), *dummy = calloc(n, sizeof *dummy);
+        ts_rng r;
+        rng_seed(&r, 7 + sc);
+        for (size_t i = 0; i < n; i++) p[i] = (float)rng_normal(&r);
+        const double tv = 1.3, l2 = 0.7;
+        triplane_regs(p, g, C, R, tv, l2, 2.0f); /* scale 2: the gradient is twice the loss's */
+        double worst = 0, gmax = 0;
+        for (size_t i = 0; i < n; i++) {
+            float keep = p[i];
+            double h = 1e-2;
+            p[i] = (float)(keep + h);
+            double lp = triplane_regs(p, dummy, C, R, tv, l2, 0.0f);
+            p[i] = (float)(keep - h);
+            double lm = triplane_regs(p, dummy, C, R, tv, l2, 0.0f);
+            p[i] = keep;
+            double fd = 2.0 * (lp - lm) / ((double)(float)(keep + h) - (double)(float)(keep - h));
+            worst = th_fmax(worst, fabs(fd - g[i]));
+            gmax = th_fmax(gmax, fabs(g[i]));
+        }
+        char what[160];
+        snprintf(what, sizeof what, "triplane_regs C=%d R=%d: TV + L2 gradient by finite differences (maxdiff %.2e)", C, R, worst / gmax);
+        CHECK(what, worst / gmax < 1e-4, "normalized error %.3g", worst / gmax);
+        free(p), free(g), free(dummy);
+    }
+    /* closed form: every plane a ramp p[i][j] = i, C=2, R=4: TV = 1 on the R(R-1) row pairs, 0 on the column pairs */
+    int C = 2, R = 4;
+    size_t n = 3 * (size_t)C * R * R;
+    float *p = malloc(n * sizeof *p), *g = calloc(n, sizeof *g);
+    for (size_t q = 0; q < 3 * (size_t)C; q++)
+        for (int i = 0; i < R; i++)
+            for (int j = 0; j < R; j++) p[q * R * R + i * R + j] = (float)i;
+    double got = triplane_regs(p, g, C, R, 1.0, 1.0, 1.0f);
+    /* mean over 2R(R-1) pairs of which R(R-1) differ by 1: 0.5; mean of i^2 over i = 0..3: 3.5 */
+    CHECK("triplane_regs of a ramp: TV 0.5 plus L2 3.5", fabs(got - 4.0) < 1e-12, "%.17g", got);
+    free(p), free(g);
+}
+
 int main(void) {
     TEST_BEGIN();
+    triplane_regs_cases();
     ts_err e = {0};
     if (h5_open_read(&F, FIX, &e)) { printf("FAIL fixtures: %s\n", e.msg); return 1; }
     /* each vector path and thread count (one thread takes a conv image by

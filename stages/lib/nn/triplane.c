@@ -245,3 +245,40 @@ void maxpool_points_forward(float *out, int *argmax, const float *in, int B, int
 void maxpool_points_backward(float *din, const float *dout, const int *argmax, int B, int C, int N) {
     for (size_t bc = 0; bc < (size_t)B * C; bc++) din[bc * N + argmax[bc]] += dout[bc];
 }
+
+double triplane_regs(const float *p, float *g, int C, int R, double tv, double l2, float scale) {
+    double loss = 0;
+    size_t planes = 3 * (size_t)C, len = planes * (size_t)R * R, edges = planes * 2 * (size_t)R * (R - 1);
+    if (tv > 0 && R > 1) {
+        double s = 0, k = tv / (double)edges;
+        for (size_t q = 0; q < planes; q++) {
+            const float *a = p + q * R * R;
+            float *ga = g + q * R * R;
+            for (int i = 0; i < R; i++)
+                for (int j = 0; j < R; j++) {
+                    if (i + 1 < R) {
+                        float dv = a[(i + 1) * R + j] - a[i * R + j];
+                        s += (double)dv * dv;
+                        float gg = (float)(2 * k * dv * scale);
+                        ga[(i + 1) * R + j] += gg, ga[i * R + j] -= gg;
+                    }
+                    if (j + 1 < R) {
+                        float dv = a[i * R + j + 1] - a[i * R + j];
+                        s += (double)dv * dv;
+                        float gg = (float)(2 * k * dv * scale);
+                        ga[i * R + j + 1] += gg, ga[i * R + j] -= gg;
+                    }
+                }
+        }
+        loss += k * s;
+    }
+    if (l2 > 0) {
+        double s = 0, k = l2 / (double)len;
+        for (size_t i = 0; i < len; i++) {
+            s += (double)p[i] * p[i];
+            g[i] += (float)(2 * k * p[i] * scale);
+        }
+        loss += k * s;
+    }
+    return loss;
+}

@@ -9,6 +9,12 @@
 
 #define TRIPLANE_HALF 0.55f
 
+/* The plane regularisers of fitting, on one triplane p[3][C][R][R]: tv times
+ * the mean squared difference of neighbours along both axes of every plane
+ * (over its 3·C·2·R·(R-1) pairs) plus l2 times the mean squared value. Adds
+ * scale times their gradient to g; returns the unscaled value. */
+double triplane_regs(const float *p, float *g, int C, int R, double tv, double l2, float scale);
+
 /* feat[N][C] = sum over the three planes of the bilinear sample at the
  * point's projection; p[N][3]. Matches grid_sample(align_corners=True,
  * padding_mode="zeros"): each of the four taps outside the grid is zero. */
