@@ -159,7 +159,11 @@ test: deps
 TSAN_TESTS := test_core test_kernels test_geom
 test-threads: deps
 	@$(MAKE) --no-print-directory -j$$(nproc) WERROR=1 $(patsubst %,$(BUILD)/tests/%,$(TSAN_TESTS))
-	@set -e; for t in $(TSAN_TESTS); do echo "== $$t under $(if $(SAN),$(SAN),no) sanitizer"; TSAN_OPTIONS=halt_on_error=1 $(BUILD)/tests/$$t | tail -1; done
+	@bad=0; for t in $(TSAN_TESTS); do \
+	  TSAN_OPTIONS=halt_on_error=1 $(BUILD)/tests/$$t >$(BUILD)/$$t.tsan.log 2>&1; rc=$$?; \
+	  printf '%-16s exit %d, %s\n' $$t $$rc "$$(grep -c '^WARNING: ThreadSanitizer' $(BUILD)/$$t.tsan.log) sanitizer reports, $$(tail -1 $(BUILD)/$$t.tsan.log)"; \
+	  if [ $$rc != 0 ] || grep -q '^WARNING: ThreadSanitizer' $(BUILD)/$$t.tsan.log; then bad=1; grep -A12 '^WARNING: ThreadSanitizer' $(BUILD)/$$t.tsan.log | head -40; fi; \
+	done; exit $$bad
 
 # the demo builds only the runner and the stages, in parallel
 demo: deps

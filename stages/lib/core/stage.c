@@ -33,6 +33,18 @@ static void *signal_waiter(void *arg) {
     return NULL;
 }
 
+static pthread_once_t g_waiter_once = PTHREAD_ONCE_INIT;
+static sigset_t g_stop_signals;
+
+static void start_signal_waiter(void) {
+    sigemptyset(&g_stop_signals);
+    sigaddset(&g_stop_signals, SIGINT);
+    sigaddset(&g_stop_signals, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &g_stop_signals, NULL);
+    pthread_t waiter;
+    if (pthread_create(&waiter, NULL, signal_waiter, &g_stop_signals) == 0) pthread_detach(waiter);
+}
+
 int stage_interrupted(void) { return g_interrupted != 0; }
 
 /* A stage replaces only what a stage made: an existing --out that holds
@@ -354,14 +366,9 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
     sigemptyset(&sa.sa_mask);
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGTERM, &sa, NULL);
-    static sigset_t set;
-    sigemptyset(&set);
-    sigaddset(&set, SIGINT);
-    sigaddset(&set, SIGTERM);
-    /* before any worker thread exists, so every later thread inherits the mask */
-    pthread_sigmask(SIG_BLOCK, &set, NULL);
-    pthread_t waiter;
-    if (pthread_create(&waiter, NULL, signal_waiter, &set) == 0) pthread_detach(waiter);
+    /* before any worker thread exists, so every later thread inherits the mask;
+     * one waiter per process, however often a test calls stage_begin */
+    pthread_once(&g_waiter_once, start_signal_waiter);
     /* a dead runner's pipe must not kill a stage before it checkpoints: a
      * progress write then fails with EPIPE and the stage goes on */
     signal(SIGPIPE, SIG_IGN);

@@ -1,0 +1,104 @@
+/* group normalisation, forward and backward (declared in nn/ops.h) */
+#include "nn/ops.h"
+
+#include "nn/gemm.h"
+#include "nn/vmath.h"
+
+#include <math.h>
+#include <omp.h>
+#include <string.h>
+
+/* ------------------------------------------------------------ group norm */
+
+/* one (image, group): statistics over its cg channels of S values, then the
+ * normalised, affine output */
+ISA_INLINE void gn_fwd_group_body(float *y, float *mean, float *rstd, const float *x, const float *gamma, const float *beta, int cg, int S,
+                                  float eps) {
+    size_t m = (size_t)cg * S;
+    double mu = vsum(x, m) / (double)m;
+    float muf = (float)mu, acc[VLANES] = {0};
+    size_t i = 0;
+    for (; i + VLANES <= m; i += VLANES)
+        for (int l = 0; l < VLANES; l++) {
+            float e = x[i + l] - muf;
+            acc[l] += e * e;
+        }
+    double s2 = 0;
+    for (; i < m; i++) s2 += (double)(x[i] - muf) * (x[i] - muf);
+    for (int l = 0; l < VLANES; l++) s2 += acc[l];
+    float r = (float)(1.0 / sqrt(s2 / (double)m + eps)); /* biased variance, as PyTorch */
+    *mean = muf, *rstd = r;
+    for (int c = 0; c < cg; c++) {
+        float sc = r * (gamma ? gamma[c] : 1.0f), sh = (beta ? beta[c] : 0.0f) - muf * sc;
+        const float *xc = x + (size_t)c * S;
+        float *yc = y + (size_t)c * S;
+        for (int k = 0; k < S; k++) yc[k] = xc[k] * sc + sh;
+    }
+}
+ISA_VARIANTS(gn_fwd_group,
+             (float *y, float *mean, float *rstd, const float *x, const float *gamma, const float *beta, int cg, int S, float eps),
+             (y, mean, rstd, x, gamma, beta, cg, S, eps))
+
+void groupnorm_forward(float *out, float *mean, float *rstd, const float *in, const float *gamma, const float *beta, int B, int C, int S, int G,
+                       float eps) {
+    int cg = C / G;
+#pragma omp parallel for schedule(static) if ((size_t)B * C * S > 2 * NN_GRAIN)
+    for (int bg = 0; bg < B * G; bg++) {
+        int b = bg / G, g = bg % G;
+        size_t base = ((size_t)b * C + (size_t)g * cg) * S;
+        gn_fwd_group_isa(out + base, mean + bg, rstd + bg, in + base, gamma ? gamma + g * cg : NULL, beta ? beta + g * cg : NULL, cg, S, eps);
+    }
+}
+
+/* one channel of one image: sums of dy and dy * xhat */
+ISA_INLINE void gn_bwd_sums_body(double *sg, double *sgx, const float *x, const float *dy, float mu, float r, int S) {
+    float a1[VLANES] = {0}, a2[VLANES] = {0};
+    int i = 0;
+    for (; i + VLANES <= S; i += VLANES)
+        for (int l = 0; l < VLANES; l++) {
+            float xh = (x[i + l] - mu) * r;
+            a1[l] += dy[i + l];
+            a2[l] += dy[i + l] * xh;
+        }
+    double s1 = 0, s2 = 0;
+    for (; i < S; i++) s1 += dy[i], s2 += (double)dy[i] * ((x[i] - mu) * r);
+    for (int l = 0; l < VLANES; l++) s1 += a1[l], s2 += a2[l];
+    *sg = s1, *sgx = s2;
+}
+ISA_VARIANTS(gn_bwd_sums, (double *sg, double *sgx, const float *x, const float *dy, float mu, float r, int S), (sg, sgx, x, dy, mu, r, S))
+
+ISA_INLINE void gn_bwd_din_body(float *din, const float *x, const float *dy, float mu, float r, float ga, float a, float bb, int S) {
+    float rg = r * ga, ra = r * a, rb = r * bb;
+    for (int i = 0; i < S; i++) din[i] += rg * dy[i] - ra - ((x[i] - mu) * r) * rb;
+}
+ISA_VARIANTS(gn_bwd_din, (float *din, const float *x, const float *dy, float mu, float r, float ga, float a, float bb, int S),
+             (din, x, dy, mu, r, ga, a, bb, S))
+
+void groupnorm_backward(float *din, float *dgamma, float *dbeta, const float *dout, const float *in, const float *mean, const float *rstd,
+                        const float *gamma, int B, int C, int S, int G) {
+    int cg = C / G;
+    size_t m = (size_t)cg * S;
+    /* over groups, images in order inside: a channel's dgamma/dbeta sum is one thread's */
+#pragma omp parallel for schedule(static) if ((size_t)B * C * S > 2 * NN_GRAIN)
+    for (int g = 0; g < G; g++)
+        for (int b = 0; b < B; b++) {
+            size_t base = ((size_t)b * C + (size_t)g * cg) * S;
+            const float *x = in + base, *dy = dout + base;
+            float mu = mean[b * G + g], r = rstd[b * G + g];
+            double sum_dxh = 0, sum_dxh_xh = 0;
+            for (int c = 0; c < cg; c++) {
+                int ch = g * cg + c;
+                double ga = gamma ? gamma[ch] : 1.0, sg, sgx;
+                gn_bwd_sums_isa(&sg, &sgx, x + (size_t)c * S, dy + (size_t)c * S, mu, r, S);
+                if (dbeta) dbeta[ch] += (float)sg;
+                if (dgamma) dgamma[ch] += (float)sgx;
+                sum_dxh += ga * sg;
+                sum_dxh_xh += ga * sgx;
+            }
+            if (!din) continue;
+            float a = (float)(sum_dxh / (double)m), bb = (float)(sum_dxh_xh / (double)m);
+            for (int c = 0; c < cg; c++)
+                gn_bwd_din_isa(din + base + (size_t)c * S, x + (size_t)c * S, dy + (size_t)c * S, mu, r, gamma ? gamma[g * cg + c] : 1.0f, a, bb,
+                               S);
+        }
+}
