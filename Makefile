@@ -154,8 +154,12 @@ $(BUILD)/bench/%: $(BUILD)/obj/tests/bench/%.o $(DIFF_LIB) $(NN_LIB) $(GEOM_LIB)
 test: deps
 	@$(MAKE) --no-print-directory -j$$(nproc) WERROR=1 build
 	@BIN=$(BIN) BUILD=$(BUILD) bash tests/run.sh
+	@$(if $(SAN),,$(MAKE) --no-print-directory SAN=thread test-threads)
 
-# ThreadSanitizer over the tests whose code runs threads (make SAN=thread test-threads)
+# ThreadSanitizer over the tests whose code runs threads (make SAN=thread
+# test-threads; make test runs it last): the parallel-for pool, the threaded
+# geometry kernels, the stage contract's signal thread. OpenMP code (nn) is
+# left out: Debian's libgomp is not instrumented, so TSan cannot see its barriers.
 TSAN_TESTS := test_core test_kernels test_geom
 test-threads: deps
 	@$(MAKE) --no-print-directory -j$$(nproc) WERROR=1 $(patsubst %,$(BUILD)/tests/%,$(TSAN_TESTS))

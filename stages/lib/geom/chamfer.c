@@ -35,7 +35,14 @@ __attribute__((target("avx512f"))) static void brute_rows_avx512(const v16f *vx,
     best[4] = (v16f)b4, best[5] = (v16f)b5, best[6] = (v16f)b6, best[7] = (v16f)b7;
 }
 
-__attribute__((target_clones("avx2", "default"))) static void brute_rows_generic(const v16f *vx, const v16f *vy, const v16f *vz, size_t nv,
+/* ThreadSanitizer cannot run an ifunc resolver (it runs before the
+ * sanitizer's runtime starts): one variant there */
+#if defined(__SANITIZE_THREAD__)
+#define CHAMFER_CLONES
+#else
+#define CHAMFER_CLONES __attribute__((target_clones("avx2", "default")))
+#endif
+CHAMFER_CLONES static void brute_rows_generic(const v16f *vx, const v16f *vy, const v16f *vz, size_t nv,
                                                                                  const v16f *qx, const v16f *qy, const v16f *qz, v16f *best) {
     for (size_t j = 0; j < nv; j++) {
         v16f x = vx[j], y = vy[j], z = vz[j];
