@@ -254,7 +254,7 @@ static int load_params(pipeline *p, step_def *st, const ytnode *params, ts_err *
             return ts_fail(err, TS_EINPUT, "%s: step %s: param %s must be a value, not a mapping", where, st->name, k->str);
         if (v->kind == YT_SEQ) {
             if (ps->type != PT_INT_LIST && ps->type != PT_FLOAT_LIST)
-                return ts_fail(err, TS_EINPUT, "%s: step %s: param %s is a %s, not a list", where, st->name, k->str, param_type_name(ps->type));
+                return ts_fail(err, TS_EINPUT, "%s: step %s: param %s takes one %s value, not a list", where, st->name, k->str, param_type_name(ps->type));
             size_t used = 0;
             for (size_t j = 0; j < v->n; j++) {
                 if (v->items[j]->kind != YT_SCALAR)

@@ -1,6 +1,7 @@
 #include "run.h"
 
 #include <errno.h>
+#include <math.h>
 #include <stdarg.h>
 #include <signal.h>
 #include <stdio.h>
@@ -16,6 +17,8 @@ typedef enum { S_PENDING, S_WAITING, S_RUNNING, S_DONE, S_FAILED, S_SKIPPED } st
 
 typedef struct {
     step_state state;
+    double estimate_s;     /* the step's last run time in this pipeline, or -1 */
+    double started;        /* when it started here (ts_now), 0 if it did not */
     int lock_fd;
     long long prov_id;
     int resumed;
@@ -35,7 +38,54 @@ typedef struct {
     int tty;
     long long run;
     int ran, cached, resumed, failed;
+    double t0;
 } scheduler;
+
+static void say(scheduler *S, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+
+static void fmt_dur(char *out, size_t cap, double s) {
+    if (s < 90) snprintf(out, cap, "%.0fs", s);
+    else if (s < 5400) snprintf(out, cap, "%.0fm%02.0fs", floor(s / 60), fmod(s, 60));
+    else snprintf(out, cap, "%.0fh%02.0fm", floor(s / 3600), fmod(s / 60, 60));
+}
+
+/* each step's last run time (ran or resumed) in this pipeline, for the run's ETA */
+static void load_estimates(scheduler *S) {
+    sqlite3_stmt *q;
+    const char *sql = "SELECT s.wall_s FROM steps s JOIN runs r ON r.id = s.run_id WHERE r.pipeline_name = ? AND s.name = ? "
+                      "AND s.status IN ('ran','resumed') AND s.wall_s IS NOT NULL ORDER BY s.id DESC LIMIT 1";
+    int ok = sqlite3_prepare_v2(S->pv->db, sql, -1, &q, NULL) == SQLITE_OK;
+    for (size_t i = 0; i < S->pl->nsteps; i++) {
+        S->sr[i].estimate_s = -1;
+        if (!ok) continue;
+        sqlite3_reset(q);
+        sqlite3_bind_text(q, 1, S->pl->name, -1, SQLITE_TRANSIENT);
+        sqlite3_bind_text(q, 2, S->pl->steps[i].name, -1, SQLITE_TRANSIENT);
+        if (sqlite3_step(q) == SQLITE_ROW) S->sr[i].estimate_s = sqlite3_column_double(q, 0);
+    }
+    if (ok) sqlite3_finalize(q);
+}
+
+/* "run: 5/12 steps, 1m20s elapsed, about 3m of step time left (earlier runs)" */
+static void say_progress(scheduler *S) {
+    size_t n = 0, done = 0, unknown = 0;
+    double left = 0, now = ts_now();
+    for (size_t i = 0; i < S->pl->nsteps; i++) {
+        step_run *r = &S->sr[i];
+        if (r->state == S_SKIPPED) continue;
+        n++;
+        if (r->state == S_DONE || r->state == S_FAILED) { done++; continue; }
+        if (r->estimate_s < 0) { unknown++; continue; }
+        double spent = r->state == S_RUNNING && r->started > 0 ? now - r->started : 0;
+        left += r->estimate_s > spent ? r->estimate_s - spent : 0;
+    }
+    char el[32], lf[32], eta[160] = "";
+    fmt_dur(el, sizeof el, now - S->t0);
+    fmt_dur(lf, sizeof lf, left);
+    if (done < n && !unknown) snprintf(eta, sizeof eta, ", about %s of step time left (from earlier runs)", lf);
+    else if (done < n) snprintf(eta, sizeof eta, ", %zu step%s never ran before (no ETA)", unknown, unknown == 1 ? "" : "s");
+    say(S, "run: %zu/%zu steps done, %s elapsed%s", done, n, el, eta);
+}
 
 static volatile sig_atomic_t g_stop = 0;
 static void on_stop(int sig) { (void)sig; g_stop = 1; }
@@ -82,6 +132,16 @@ static void on_line(void *ctx, int id, const char *line) {
             fprintf(stderr, "[%s] %s\n", st->name, r->last_progress);
             r->last_print = now;
         }
+        return;
+    }
+    /* a stage names its output where it writes it; the user finds it where it is published */
+    char work[PATH_MAX], out[PATH_MAX + 8], dir[PATH_MAX];
+    store_work(S->st, st->key, work, sizeof work);
+    snprintf(out, sizeof out, "%s/out", work);
+    const char *at = strstr(line, out);
+    if (at) {
+        store_path(S->st, st->key, dir, sizeof dir);
+        say(S, "[%s] %.*s%s%s", st->name, (int)(at - line), line, dir, at + strlen(out));
         return;
     }
     say(S, "[%s] %s", st->name, line);
@@ -315,6 +375,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
         job.array_index = st->shard_i;
         batch->jobs[batch->n++] = job;
         r->state = S_RUNNING;
+        r->started = ts_now();
         return 1;
     }
     int rc = ex->start(ex, &job, err);
@@ -324,6 +385,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
     if (rc) { close(fd); return -1; }
     say(S, "[%s] %s %.12s (%s)", st->name, r->resumed ? "resuming" : "running ", st->key, r->reason);
     r->state = S_RUNNING;
+    r->started = ts_now();
     return 1;
 }
 
@@ -459,6 +521,8 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
     sigaction(SIGTERM, &sa, &old_term);
     g_stop = 0;
     say(&S, "run %lld: pipeline %s, %zu steps, -j %d, store %s", run, pl->name, pl->nsteps, o->jobs, st->root);
+    S.t0 = ts_now();
+    load_estimates(&S);
     int rc = TS_OK, stopping = 0;
     for (;;) {
         if (g_stop && !stopping) {
@@ -491,7 +555,10 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
         if (ex->running(ex) == 0 && (!pending || stopping || S.failed || rc)) break;
         if (progressed && ex->running(ex) == 0) continue;
         job_result res;
-        if (ex->poll(ex, 0.2, &res, on_line, &S)) finish(&S, &res);
+        if (ex->poll(ex, 0.2, &res, on_line, &S)) {
+            finish(&S, &res);
+            say_progress(&S);
+        }
     }
     sigaction(SIGINT, &old_int, NULL);
     sigaction(SIGTERM, &old_term, NULL);

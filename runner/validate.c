@@ -33,7 +33,7 @@ int validate_node(const ytnode *schema, const ytnode *node, const char *path, ts
     const ytnode *type = yt_get(schema, "type");
     const char *want = type ? type->str : "any";
     if (!type_ok(want, node))
-        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": %s must be %s, not a %s", YT_POS(node), path, want_phrase(want), yt_kind_name(node->kind));
+        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": %s must be %s, not a %s", YT_POS(node), *path ? path : "the pipeline", want_phrase(want), yt_kind_name(node->kind));
     const ytnode *en = yt_get(schema, "enum");
     if (en && en->kind == YT_SEQ && node->kind == YT_SCALAR) {
         int found = 0;
@@ -60,7 +60,8 @@ int validate_node(const ytnode *schema, const ytnode *node, const char *path, ts
     if (req && req->kind == YT_SEQ)
         for (size_t i = 0; i < req->n; i++)
             if (!yt_get(node, req->items[i]->str))
-                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": %s is missing the required key '%s'", YT_POS(node), path, req->items[i]->str);
+                return ts_fail(err, TS_EINPUT, YT_POS_FMT ": %s is missing the required key '%s'", YT_POS(node), *path ? path : "the pipeline",
+                               req->items[i]->str);
     for (size_t i = 0; i < node->n; i++) {
         const ytnode *k = node->keys[i], *v = node->items[i];
         char sub[512];

@@ -212,3 +212,8 @@ rc=$?
 check "read-only store: gc fails naming what it could not remove (exit 3), and removes nothing" eval '[ $rc = 3 ] && contains "$T/ro.gc2" "could not be removed" && ls -R "$TRISHIFT_STORE" | cmp -s - "$T/ro.before"'
 check "read-only store: nothing was created in it" test -z "$(find "$TRISHIFT_STORE" -newer "$T/ro.before" -not -path "$TRISHIFT_STORE")"
 chmod -R u+w "$TRISHIFT_STORE"
+
+# --- the run's own progress: steps done of all, elapsed, an ETA from earlier runs --
+"$TS" run "$P" --force chairs --force count >"$T/prog.out" 2>&1
+check "the runner says how many steps are done, and the time elapsed" contains "$T/prog.out" "run: 3/3 steps done"
+check "... with the step time left, from the steps' earlier runs" eval 'grep -q "^run: [12]/3 steps done, .* elapsed, about .* of step time left (from earlier runs)" "$T/prog.out"'

@@ -21,6 +21,7 @@ check "--set reaches the shares too" test "$(key 'fit#0' s.yaml --set fit.steps_
 "$TS" run s.yaml >run1.txt 2>&1
 rc=$?
 check "the sharded pipeline runs" test $rc = 0
+check "stage summaries name the published store path, not the work folder" eval 'grep -q "^\[fit\] fit: .* in $TRISHIFT_STORE/store/" run1.txt && ! grep -q "/work/.*/out" run1.txt'
 check "... the shares ran" eval 'test "$(grep -c "^\[fit#[0-2]\] done in" run1.txt)" = 3'
 K=$(key fit s.yaml)
 TRISHIFT_STORE=$T/plain "$TS" run u.yaml >plain.txt 2>&1

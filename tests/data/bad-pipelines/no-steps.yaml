@@ -1,2 +1,2 @@
-# expect: 2:1 is missing the required key 'steps'
+# expect: 2:1 the pipeline is missing the required key 'steps'
 pipeline: t

@@ -1,3 +1,3 @@
-# expect: 2:1  must be a mapping, not a list
+# expect: 2:1 the pipeline must be a mapping, not a list
 - pipeline: t
 - steps: {}

@@ -1,4 +1,4 @@
-# expect: 6:21 param count is a int, not a list
+# expect: 6:21 param count takes one int value, not a list
 pipeline: t
 steps:
   a:
