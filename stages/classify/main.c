@@ -193,7 +193,11 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
         int have[MODELCFG_MAX_DOMAINS] = {0};
         for (size_t i = 0; i < nd; i++) have[label[data[i]]]++;
         for (int k = 0; k < mc.ndomains && !rc; k++)
-            if (!have[k]) rc = ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s'", in_path, mc.domains[k], stage_str(S, "split"));
+            if (!have[k]) {
+                char holds[1024];
+                planeset_describe(&ps, holds, sizeof holds);
+                rc = ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s' (it holds: %s)", in_path, mc.domains[k], stage_str(S, "split"), holds);
+            }
         if (!rc && !ne) {
             fprintf(stderr, "trishift-classify: no shape in split '%s': the accuracy is measured on the training split\n", eval_split);
             eval_split = stage_str(S, "split");

@@ -176,7 +176,11 @@ static int select_data(const stage_ctx *S, const planeset *ps, const char *in_pa
     if (!*data) return ts_fail(err, TS_EINTERNAL, "out of memory");
     for (size_t i = 0; i < ps->N; i++)
         if (!strcmp(ps->domains[i], *domain) && (!strcmp(split, "all") || !strcmp(ps->splits[i], split))) (*data)[(*nd)++] = i;
-    if (!*nd) return ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s'", in_path, *domain, split);
+    if (!*nd) {
+        char have[1024];
+        planeset_describe(ps, have, sizeof have);
+        return ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s' (it holds: %s)", in_path, *domain, split, have);
+    }
     return TS_OK;
 }
 

@@ -258,6 +258,12 @@ static void test_bad(void) {
     fs_read_all(log, 1 << 20, &txt, &n, &e);
     CHECK("two domains and no domain param: exit 2 naming both", rc == 2 && txt && strstr(txt, "chair") && strstr(txt, "table"), "rc %d: %s", rc,
           txt ? txt : "");
+    free(txt), txt = NULL;
+    rc = sh("%s/trishift-train --in planes=%s/two --out model=%s/bad3 " TINY " --param domain=sofa --progress none >%s/bad3.log 2>&1", BIN, D, D, D);
+    snprintf(log, sizeof log, "%s/bad3.log", D);
+    fs_read_all(log, 1 << 20, &txt, &n, &e);
+    CHECK("a domain the planes do not hold: exit 2 listing the domains and splits they do", rc == 2 && txt && strstr(txt, "'sofa'") && strstr(txt, "it holds: chair (") &&
+          strstr(txt, "table ("), "rc %d: %s", rc, txt ? txt : "");
     free(txt);
     snprintf(log, sizeof log, "%s/bad1", D);
     CHECK("... and no output left", !fs_exists(log), "exists");

@@ -88,3 +88,28 @@ int planeset_load_decoder(nn_arena *a, const char *path, const planeset *p, ts_e
     decoder_free(&d);
     return rc;
 }
+
+void planeset_describe(const planeset *p, char *out, size_t cap) {
+    size_t used = 0;
+    out[0] = 0;
+    for (size_t i = 0; i < p->N && used < cap; i++) {
+        int seen = 0;
+        for (size_t j = 0; j < i && !seen; j++) seen = !strcmp(p->domains[j], p->domains[i]);
+        if (seen) continue;
+        used += (size_t)snprintf(out + used, cap - used, "%s%s (", used ? ", " : "", p->domains[i]);
+        /* the domain's splits, in order of first appearance */
+        int first = 1;
+        for (size_t k = i; k < p->N && used < cap; k++) {
+            if (strcmp(p->domains[k], p->domains[i])) continue;
+            int dup = 0;
+            for (size_t j = i; j < k && !dup; j++) dup = !strcmp(p->domains[j], p->domains[i]) && !strcmp(p->splits[j], p->splits[k]);
+            if (dup) continue;
+            size_t c = 0;
+            for (size_t j = i; j < p->N; j++) c += !strcmp(p->domains[j], p->domains[i]) && !strcmp(p->splits[j], p->splits[k]);
+            used += (size_t)snprintf(out + used, cap - used, "%s%zu %s", first ? "" : ", ", c, p->splits[k]);
+            first = 0;
+        }
+        if (used < cap) used += (size_t)snprintf(out + used, cap - used, ")");
+    }
+    if (!p->N) snprintf(out, cap, "no shapes");
+}

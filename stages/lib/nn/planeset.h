@@ -22,6 +22,8 @@ typedef struct {
 
 /* Reads the whole file; a shape or count that does not fit is named. */
 int planeset_read(const char *path, planeset *p, ts_err *err);
+/* What the set holds, for messages: "armchair (12 train, 4 test), table (16 train)". */
+void planeset_describe(const planeset *p, char *out, size_t cap);
 void planeset_free(planeset *p);
 
 /* What every plane file carries besides /planes: /ids, /domains, /splits
