@@ -19,7 +19,7 @@ outputs:
 params:
   resolution: {type: int, default: 128, min: 8, max: 2048, doc: "cells per side of the finest grid (the paper: 256); res0 times a power of two"}
   res0: {type: int, default: 32, min: 2, max: 2048, doc: "cells per side of the first, fully decoded grid"}
-  mode: {type: string, default: hierarchical, choices: [hierarchical, dense]}
+  mode: {type: string, default: hierarchical, choices: [hierarchical, dense], doc: "hierarchical: decode coarse-to-fine near the surface; dense: decode every grid point (the reference)"}
   iso: {type: float, default: -1, min: -1, max: 1000, doc: "the occupancy level of the surface (-1: 0.5 for an l2 decoder, 0 for a bce logit)"}
   min_component: {type: float, default: 0, min: 0, max: 1, doc: "drop connected parts below this fraction of the shape's volume (0: keep all)"}
   split: {type: string, default: all, doc: "the split of the shapes to extract (all: every shape)"}

@@ -32,5 +32,5 @@ params:
   l2_planes: {type: float, default: 0, min: 0, max: 1000, doc: "weight of the L2 regulariser on the planes (0: off)"}
   holdout: {type: float, default: 0.1, min: 0, max: 0.9, doc: fraction of the uniform points kept out of fitting and used for IoU}
   checkpoint_every: {type: int, default: 100, min: 1, doc: stage A steps between checkpoints}
-  seed: {type: int, default: 0, min: 0}
-  max_rejects: {type: int, default: -1, min: -1}
+  seed: {type: int, default: 0, min: 0, doc: "seed of every random draw (same seed and inputs: same bytes)"}
+  max_rejects: {type: int, default: -1, min: -1, doc: "fail (exit 2) when more shapes than this are rejected; -1: no limit"}

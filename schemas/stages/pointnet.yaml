@@ -25,9 +25,9 @@ params:
   mlp: {type: int_list, default: "64,128,1024", doc: "widths of the shared per-point MLP (the last is the global feature of FPD)"}
   fc: {type: int_list, default: "512,256", doc: "widths of the classifier head"}
   lr: {type: float, default: 0.001, min: 0, max: 1, doc: Adam learning rate}
-  batch_size: {type: int, default: 8, min: 1, max: 65536}
-  ema_rate: {type: float, default: 0.99, min: 0, max: 1}
+  batch_size: {type: int, default: 8, min: 1, max: 65536, doc: "shapes per optimisation step (the global batch with --ranks)"}
+  ema_rate: {type: float, default: 0.99, min: 0, max: 1, doc: "rate of the exponential moving average of the weights that is saved"}
   grad_clip: {type: float, default: 0, min: 0, doc: "clip the gradient norm to this (0: off)"}
-  steps: {type: int, default: 400, min: 1, max: 100000000}
-  checkpoint_every: {type: int, default: 100, min: 1}
-  seed: {type: int, default: 0, min: 0}
+  steps: {type: int, default: 400, min: 1, max: 100000000, doc: "optimisation steps"}
+  checkpoint_every: {type: int, default: 100, min: 1, doc: "steps between checkpoints (one is also written on SIGINT/SIGTERM)"}
+  seed: {type: int, default: 0, min: 0, doc: "seed of every random draw (same seed and inputs: same bytes)"}

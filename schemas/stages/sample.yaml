@@ -19,5 +19,5 @@ params:
   sigma: {type: float, default: 0.01, min: 0, max: 0.5, doc: standard deviation of the near-surface noise}
   sigma2: {type: float, default: 0, min: 0, max: 0.5, doc: "a second, wider noise for half the near-surface points (0: off)"}
   voxel: {type: float, default: 0.0078125, min: 0.001, max: 0.1, doc: "voxel of the level set (default 1/128)"}
-  seed: {type: int, default: 0, min: 0}
-  max_rejects: {type: int, default: -1, min: -1}
+  seed: {type: int, default: 0, min: 0, doc: "seed of every random draw (same seed and inputs: same bytes)"}
+  max_rejects: {type: int, default: -1, min: -1, doc: "fail (exit 2) when more shapes than this are rejected; -1: no limit"}

@@ -19,22 +19,22 @@ params:
   domain: {type: string, default: "", doc: "the domain to learn (needed when the planes hold several)"}
   split: {type: string, default: train, doc: "the split to learn from (all: every shape)"}
   diffusion_steps: {type: int, default: 1000, min: 2, max: 100000, doc: T}
-  plane_mode: {type: string, default: crossplane, choices: [crossplane, concat]}
-  model_channels: {type: int, default: 32, min: 32, max: 4096}
-  channel_mult: {type: int_list, default: "1,2"}
-  num_res_blocks: {type: int, default: 1, min: 1, max: 16}
+  plane_mode: {type: string, default: crossplane, choices: [crossplane, concat], doc: "crossplane: the paper's cross-plane convolutions; concat: the three planes stacked as channels (Table 3 ablation)"}
+  model_channels: {type: int, default: 32, min: 32, max: 4096, doc: "UNet base width (guided-diffusion num_channels; paper: 128)"}
+  channel_mult: {type: int_list, default: "1,2", doc: "width multiplier per resolution level, comma-separated (guided-diffusion channel_mult)"}
+  num_res_blocks: {type: int, default: 1, min: 1, max: 16, doc: "residual blocks per level"}
   attention_resolutions: {type: int_list, default: "8", doc: "resolutions (R / downsampling) with attention, as guided-diffusion's flag"}
-  num_head_channels: {type: int, default: 32, min: 1}
-  dropout: {type: float, default: 0, min: 0, max: 0.9}
-  use_scale_shift_norm: {type: bool, default: true}
-  resblock_updown: {type: bool, default: false}
-  lr: {type: float, default: 0.0001, min: 0, max: 1}
-  batch_size: {type: int, default: 16, min: 1, max: 65536}
-  ema_rate: {type: float, default: 0.999, min: 0, max: 1}
+  num_head_channels: {type: int, default: 32, min: 1, doc: "channels per attention head"}
+  dropout: {type: float, default: 0, min: 0, max: 0.9, doc: "dropout in the residual blocks"}
+  use_scale_shift_norm: {type: bool, default: true, doc: "FiLM-style timestep conditioning (guided-diffusion use_scale_shift_norm)"}
+  resblock_updown: {type: bool, default: false, doc: "down- and upsample inside residual blocks instead of by separate layers"}
+  lr: {type: float, default: 0.0001, min: 0, max: 1, doc: "Adam learning rate"}
+  batch_size: {type: int, default: 16, min: 1, max: 65536, doc: "shapes per optimisation step (the global batch with --ranks)"}
+  ema_rate: {type: float, default: 0.999, min: 0, max: 1, doc: "rate of the exponential moving average of the weights that is saved"}
   grad_clip: {type: float, default: 1, min: 0, doc: "clip the gradient norm to this (0: off)"}
-  steps: {type: int, default: 2000, min: 1, max: 100000000}
-  checkpoint_every: {type: int, default: 200, min: 1}
+  steps: {type: int, default: 2000, min: 1, max: 100000000, doc: "optimisation steps"}
+  checkpoint_every: {type: int, default: 200, min: 1, doc: "steps between checkpoints (one is also written on SIGINT/SIGTERM)"}
   samples: {type: int, default: 0, min: 0, max: 100000, doc: "EMA samples generated from noise at the end (0: none)"}
   resolution: {type: int, default: 0, min: 0, doc: "expected R (0: take it from the planes)"}
   channels: {type: int, default: 0, min: 0, doc: "expected C (0: take it from the planes)"}
-  seed: {type: int, default: 0, min: 0}
+  seed: {type: int, default: 0, min: 0, doc: "seed of every random draw (same seed and inputs: same bytes)"}

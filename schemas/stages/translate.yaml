@@ -34,11 +34,11 @@ params:
   reduction: {type: string, default: sum, choices: [sum, mean], doc: "the structure loss summed over a triplane's values or their mean; the cross-entropy is per shape either way"}
   guidance_form: {type: string, default: paper, choices: [paper, variance], doc: "paper: y_t minus the weighted gradients; variance: guided-diffusion's condition_mean (the mean moved by variance * eta * grad log p)"}
   reference: {type: string, default: chain, choices: [chain, same_noise], doc: "f_t from one Markov chain (paper) or from one noise draw (EGSDE)"}
-  sampler: {type: string, default: ddpm, choices: [ddpm, ddim]}
+  sampler: {type: string, default: ddpm, choices: [ddpm, ddim], doc: "ddpm: ancestral steps over [0, N); ddim: `steps` deterministic steps (eta ddim_eta)"}
   steps: {type: int, default: 50, min: 1, max: 100000, doc: "DDIM: timesteps over [0, N)"}
-  ddim_eta: {type: float, default: 0, min: 0, max: 1}
+  ddim_eta: {type: float, default: 0, min: 0, max: 1, doc: "DDIM noise: 0 deterministic, 1 as DDPM"}
   variance: {type: string, default: small, choices: [small, large], doc: "DDPM: posterior variance (small) or beta (large)"}
-  samples_per_input: {type: int, default: 1, min: 1, max: 1000}
+  samples_per_input: {type: int, default: 1, min: 1, max: 1000, doc: "translations per source shape, each with its own noise"}
   batch_size: {type: int, default: 4, min: 1, max: 4096, doc: "shapes per UNet forward"}
   method: {type: string, default: full, choices: [full, no_cls, no_spg, sdedit], doc: "the ablation as one name (a step matrix can range over it): no_cls or no_spg switches that guidance off, sdedit both; full leaves no_cls and no_spg to decide"}
   no_cls: {type: bool, default: false, doc: "switch the classifier guidance off"}
@@ -47,4 +47,4 @@ params:
   auto_grid: {type: int_list, default: "150,200,300,400,500", doc: "N: auto tries these, smallest first"}
   auto_confidence: {type: float, default: 0.9, min: 0, max: 1, doc: "N: auto accepts the first N whose result the judge gives this target probability"}
   auto_s_fraction: {type: float, default: 0.5, min: 0, max: 1, doc: "N: auto uses S = this fraction of N (the paper's N sweep: 0.5)"}
-  seed: {type: int, default: 0, min: 0}
+  seed: {type: int, default: 0, min: 0, doc: "seed of every random draw (same seed and inputs: same bytes)"}

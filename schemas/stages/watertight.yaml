@@ -18,5 +18,5 @@ params:
   offset: {type: float, default: 1.0, min: 0.25, max: 8, doc: "distance of the output surface outside the input, in voxels"}
   adaptivity: {type: float, default: 0, min: 0, max: 1, doc: "OpenVDB adaptive meshing (0: uniform triangles; >0 simplifies)"}
   check_points: {type: int, default: 20000, min: 100, max: 10000000, doc: "input surface samples for the Chamfer and lost-part checks"}
-  seed: {type: int, default: 0, min: 0}
+  seed: {type: int, default: 0, min: 0, doc: "seed of every random draw (same seed and inputs: same bytes)"}
   max_rejects: {type: int, default: -1, min: -1, doc: "fail (exit 2) when more shapes than this are rejected; -1: no limit"}

@@ -34,3 +34,16 @@ check "shapenet: the paper's triplanes (R 128, C 32)" eval 'contains "$T/sn.txt"
 SHAPENET_SPLITS=$L "$TS" check pipelines/shapenet.yaml >/dev/null 2>"$T/err"
 check "shapenet without SHAPENET_DIR: exit 2" test $? = 2
 check "shapenet without SHAPENET_DIR: the message names it" contains "$T/err" "environment variable SHAPENET_DIR is not set"
+
+# --help of a stage reads as documentation: short numbers, visible empty defaults and open ranges, every param described
+"$BIN/trishift-fit" --help >"$T/help.txt" 2>&1
+check "--help prints ranges in short form ([0, 1], not 0.00050000000000000001)" eval 'grep -q "^  lr  *float  *default 0.001 in \[0, 1\]" "$T/help.txt" && ! grep -q "000000000" "$T/help.txt"'
+check "--help shows an open range and an empty default" eval 'grep -q "^  max_rejects .* at least -1" "$T/help.txt" && "$BIN/trishift-train" --help | grep -q "^  domain .*default (empty)"'
+undoc=0
+for s in synth import watertight sample fit normalize train classify translate extract pointnet evaluate render report; do
+    "$BIN/trishift-$s" --help | awk '/^params:/{p=1;next} /^exit codes/{p=0} p' >"$T/p.txt"
+    # a param line is followed by its description (or a choices line and then it)
+    n=$(awk '/^  [a-z_]+ +[a-z_]+ +default/{if(prev)c++; prev=1; next} {prev=0} END{print c+0}' "$T/p.txt")
+    undoc=$((undoc + n))
+done
+check "every param of every stage has a description in --help" test "$undoc" = 0
