@@ -188,9 +188,10 @@ rc=$?
 check "--store after the command is accepted" eval '[ $rc = 0 ] && contains "$T/logafter" "small"'
 
 # --- a store this process cannot write: every command that only reads works --
-as_nobody() { setpriv --reuid=65534 --regid=65534 --clear-groups env TRISHIFT_STORE="$TRISHIFT_STORE" TRISHIFT_PATH="$TRISHIFT_PATH" \
-    TRISHIFT_SCHEMAS="$TRISHIFT_SCHEMAS" "$TS" "$@"; }
-chmod 755 "$T" && chmod -R a+rX,a-w "$TRISHIFT_STORE"
+# as root without the capabilities that override file permissions, so the
+# read-only bits hold wherever the repository and the store are
+as_nobody() { setpriv --bounding-set=-dac_override,-dac_read_search,-fowner "$TS" "$@"; }
+chmod -R a+rX,a-w "$TRISHIFT_STORE"
 ls -R "$TRISHIFT_STORE" >"$T/ro.before"
 as_nobody status "$P" >"$T/ro.status" 2>&1
 rc=$?
