@@ -26,5 +26,10 @@ params:
     default: y
     choices: [y, z, x, -y, -z, -x]
     doc: the axis that points up in the data; it becomes +Y
+  front:
+    type: string
+    default: auto
+    choices: [auto, +z, -z, +x, -x]
+    doc: "the axis the data's front faces (after up is +Y); a turn about Y makes it +Z. auto: -z for shapenet_v2 (ShapeNetCore v2 faces -Z), +z (unchanged) otherwise"
   weld: {type: float, default: 0, min: 0, max: 0.01, doc: "merge vertices closer than this (0: identical positions only), before normalising"}
   max_rejects: {type: int, default: -1, min: -1, doc: "fail (exit 2) when more shapes than this are rejected; -1: no limit"}

@@ -193,7 +193,24 @@ static void make_up_y(mesh *m, const char *up) {
     }
 }
 
-static int import_one(const shape *s, const stage_ctx *S, const char *part, meshset_row *row, size_t *skipped, char *why, size_t whycap, ts_err *err) {
+/* Rotation about +Y taking the data's front (after make_up_y) to +Z. */
+static void make_front_z(mesh *m, const char *front) {
+    for (size_t i = 0; i < m->nv; i++) {
+        float *p = m->v + 3 * i, x = p[0], z = p[2];
+        if (!strcmp(front, "-z")) { p[0] = -x; p[2] = -z; }
+        else if (!strcmp(front, "+x")) { p[0] = -z; p[2] = x; }
+        else if (!strcmp(front, "-x")) { p[0] = z; p[2] = -x; }
+    }
+}
+
+/* `front: auto`: what each layout's convention says (ShapeNetCore v2 faces -Z) */
+static const char *front_of(const char *front, const char *layout) {
+    if (strcmp(front, "auto")) return front;
+    return !strcmp(layout, "shapenet_v2") ? "-z" : "+z";
+}
+
+static int import_one(const shape *s, const stage_ctx *S, const char *front, const char *part, meshset_row *row, size_t *skipped, char *why, size_t whycap,
+                      ts_err *err) {
     mesh m;
     ts_err e = {0};
     int rc = mesh_read(&m, s->path, &e);
@@ -212,6 +229,7 @@ static int import_one(const shape *s, const stage_ctx *S, const char *part, mesh
     else if (!(ext > 0)) snprintf(why, whycap, "%s: all vertices at one point", s->path);
     if (why[0]) { mesh_free(&m); return TS_OK; }
     make_up_y(&m, stage_str(S, "up"));
+    make_front_z(&m, front);
     mesh_normalize(&m, 1.0);
     memset(row, 0, sizeof *row);
     snprintf(row->id, sizeof row->id, "%s", s->id);
@@ -232,6 +250,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if (!rc && splits) rc = apply_splits(splits, &l, err);
     if (!rc && !l.n) rc = ts_fail(err, TS_EINPUT, "%s: no meshes found (layout %s%s%s)", in, layout, *stage_str(S, "synset") ? ", synset " : "", stage_str(S, "synset"));
     if (rc) { free(l.s); return rc; }
+    const char *front = front_of(stage_str(S, "front"), layout);
     char part[PATH_MAX];
     int resumed = 0;
     if ((rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err))) { free(l.s); return rc; }
@@ -254,7 +273,7 @@ static int run(stage_ctx *S, ts_err *err) {
         if (!meshset_done_get(&done, l.s[i].id, row)) {
             char why[1024] = "";
             size_t skipped = 0;
-            if ((rc = import_one(&l.s[i], S, part, row, &skipped, why, sizeof why, err))) break;
+            if ((rc = import_one(&l.s[i], S, front, part, row, &skipped, why, sizeof why, err))) break;
             if (skipped && !why[0]) {
                 char v[32];
                 snprintf(v, sizeof v, "%zu", skipped);
@@ -283,6 +302,7 @@ static int run(stage_ctx *S, ts_err *err) {
     }
     if (!rc) {
         metrics_str(&S->metrics, "layout", layout);
+        metrics_str(&S->metrics, "front", front);
         metrics_int(&S->metrics, "found", (long long)l.n);
         metrics_int(&S->metrics, "imported", (long long)nrows);
         metrics_int(&S->metrics, "rejected", (long long)rej.n);

@@ -236,6 +236,25 @@ static void test_watertight(void) {
     CHECK("import keeps a mesh with a two-vertex face and an l line, counting the face in its metrics", rc == 0 &&
           sh("grep -q '^faces_skipped: 1$' %s/edgy.yaml && grep -q '^imported: 1$' %s/edgy.yaml && grep -q 'skipped 1 two-vertex faces' %s/edgy.log", D, D, D) == 0,
           "rc %d", rc);
+    /* front: a wedge 1 long along +x, 0.5 along z; front=+x turns it so its length lies along z */
+    rc = sh("mkdir -p %s/wedge && printf 'v 0 0 0\\nv 1 0 0\\nv 0 0.2 0\\nv 0 0 0.5\\nf 1 3 2\\nf 1 2 4\\nf 2 3 4\\nf 3 1 4\\n' > %s/wedge/w.obj && "
+            "%s/trishift-import --in meshes=%s/wedge --out meshes=%s/wedge_x --param front=+x --progress none >/dev/null 2>&1 && "
+            "%s/trishift-import --in meshes=%s/wedge --out meshes=%s/wedge_a --progress none >/dev/null 2>&1", D, D, BIN, D, D, BIN, D, D);
+    mesh wx, wa;
+    char wp[512];
+    snprintf(wp, sizeof wp, "%s/wedge_x/meshes/w.ply", D);
+    int wok = rc == 0 && !mesh_read_ply(&wx, wp, &e);
+    snprintf(wp, sizeof wp, "%s/wedge_a/meshes/w.ply", D);
+    wok = wok && !mesh_read_ply(&wa, wp, &e);
+    float lo[3], hi[3], lo2[3], hi2[3];
+    if (wok) mesh_bbox(&wx, lo, hi), mesh_bbox(&wa, lo2, hi2);
+    /* the apex, first at +x: after front=+x it is the vertex of largest z */
+    int apex_front = 0;
+    for (size_t i = 0; wok && i < wx.nv; i++) apex_front |= wx.v[3 * i + 2] == hi[2] && fabsf(wx.v[3 * i]) < 0.3f;
+    CHECK("import front=+x turns the data's +x to +Z (a wedge's length from x to z, its apex in front); flat layout leaves it",
+          wok && fabsf(hi[2] - lo[2] - 1) < 1e-5f && fabsf(hi[0] - lo[0] - 0.5f) < 1e-5f && fabsf(hi2[0] - lo2[0] - 1) < 1e-5f && apex_front,
+          "rc %d: x %.3f z %.3f (unturned x %.3f)", rc, wok ? hi[0] - lo[0] : -1, wok ? hi[2] - lo[2] : -1, wok ? hi2[0] - lo2[0] : -1);
+    if (wok) mesh_free(&wx), mesh_free(&wa);
     CHECK("real furniture domains from the split lists", orc == 0 && meshset_count(&ms) == 6 && !strcmp(meshset_domain(&ms, 2), "armless_chair"), "%s", e.msg);
     if (!orc) meshset_close(&ms);
 }
