@@ -26,7 +26,11 @@
 #include "io/vdb.h"
 
 
-#define SAMPLES_HEADER "id\tdomain\tsplit\tfile\tpoints\tuniform\tinside_fraction\tcounterpart"
+#define SAMPLES_HEADER "id\tdomain\tsplit\tfile\tpoints\tuniform\tinside_fraction\tcounterpart\tvolume_fraction\toccupancy_z\tdecided_by"
+/* how many of the level set's far-from-surface decisions are checked against the mesh */
+#define SIGN_CHECKS 4096
+/* an inside fraction this many binomial standard deviations from the mesh's volume rejects the shape */
+#define OCCUPANCY_Z_MAX 6.0
 #define CUBE 0.55
 
 typedef struct {
@@ -77,8 +81,36 @@ static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const cha
     if ((rc = bvh_build(&b, &m, err))) { vdb_levelset_free(ls); goto out; }
     occ_job J = {p, occ, &b, ls, 2 * voxel, {0}};
     ts_parallel_for(n, S->threads, occ_range, &J);
+    /* The level set's sign is wrong inside nested or thin parts (an enclosed
+     * void reads as solid): check a spread of its far decisions against the
+     * mesh's parity test, and let the mesh decide every point if one differs. */
+    const char *decided = "levelset+mesh";
+    size_t far = 0, checked = 0, wrong = 0;
+    for (size_t i = 0; i < n; i++) far += fabsf(vdb_levelset_value(ls, p + 3 * i)) > J.near;
+    size_t stride = far > SIGN_CHECKS ? far / SIGN_CHECKS : 1;
+    for (size_t i = 0, f = 0; i < n && !wrong; i++) {
+        if (!(fabsf(vdb_levelset_value(ls, p + 3 * i)) > J.near) || f++ % stride) continue;
+        checked++;
+        wrong += (occ[i] > 0.5f) != bvh_inside(&b, p + 3 * i);
+    }
+    if (wrong) {
+        J.near = HUGE_VAL;
+        ts_parallel_for(n, S->threads, occ_range, &J);
+        decided = "mesh";
+        fprintf(stderr, "trishift-sample: %s: the level set's sign differs from the mesh's (1 of %zu checked points): every point decided by the mesh\n",
+                meshset_id(in, k), checked);
+    }
     size_t inside = 0;
     for (size_t i = 0; i < nu; i++) inside += occ[i] > 0.5f;
+    /* the uniform points' inside fraction against the mesh's volume share of the cube */
+    double cube = 8.0 * CUBE * CUBE * CUBE, vf = mesh_signed_volume(&m) / cube, frac = nu ? (double)inside / (double)nu : 0;
+    double sd = nu ? sqrt((vf > 0 && vf < 1 ? vf * (1 - vf) : 0.25) / (double)nu) : 1, z = fabs(frac - vf) / sd;
+    if (nu >= 1000 && z > OCCUPANCY_Z_MAX) {
+        snprintf(why, wcap, "inside fraction %.4f of the uniform points disagrees with the mesh's volume share %.4f (%.1f standard deviations)", frac, vf, z);
+        bvh_free(&b);
+        vdb_levelset_free(ls);
+        goto out;
+    }
     const char *id = meshset_id(in, k);
     char file[300], path[PATH_MAX], tmp[PATH_MAX + 32], su[32], sn[32], sg[32];
     snprintf(file, sizeof file, "%s.vdb", id);
@@ -105,8 +137,8 @@ static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const cha
     vdb_levelset_free(ls);
     if (!rc) {
         const char *cp = in->c_counterpart >= 0 ? in->t.rows[k][in->c_counterpart] : "-";
-        snprintf(row, rowcap, "%s\t%s\t%s\t%s\t%zu\t%zu\t%.6f\t%s", id, meshset_domain(in, k), meshset_split(in, k), file, n, nu,
-                 nu ? (double)inside / (double)nu : 0, cp);
+        snprintf(row, rowcap, "%s\t%s\t%s\t%s\t%zu\t%zu\t%.6f\t%s\t%.6f\t%.2f\t%s", id, meshset_domain(in, k), meshset_split(in, k), file, n, nu, frac, cp,
+                 vf, z, decided);
     }
 out:
     free(p);

@@ -326,6 +326,34 @@ static void test_sample(void) {
     (void)uniform;
     rc = sh("%s/trishift-sample --in meshes=%s/sph --out samples=%s/sp3 --param uniform=0 --param near_surface=0 --progress none >/dev/null 2>&1", BIN, D, D);
     CHECK("sample with no points: exit 2", rc == 2, "rc %d", rc);
+
+    /* a hollow ball (an inward inner sphere inside the outer one): the level
+     * set reads the enclosed void as solid; the mesh's parity says outside */
+    mesh shell, inner;
+    uv_sphere(&shell, 0.4, 96, 48);
+    uv_sphere(&inner, 0.25, 96, 48);
+    int32_t off = (int32_t)shell.nv;
+    for (size_t i = 0; i < inner.nv; i++) mesh_vertex(&shell, inner.v[3 * i], inner.v[3 * i + 1], inner.v[3 * i + 2]);
+    for (size_t f = 0; f < inner.nf; f++) mesh_tri(&shell, off + inner.f[3 * f], off + inner.f[3 * f + 2], off + inner.f[3 * f + 1]);
+    double svol = mesh_signed_volume(&shell);
+    mesh_free(&inner);
+    meshset_row srow = {"hollow", "ball", "", "test", "train", "-", 0, 0};
+    snprintf(dir, sizeof dir, "%s/hollow", D);
+    meshset_put_mesh(dir, &srow, &shell, &e);
+    meshset_write_index(dir, &srow, 1, &e);
+    mesh_free(&shell);
+    rc = sh("%s/trishift-sample --in meshes=%s/hollow --out samples=%s/hs --param uniform=100000 --param near_surface=1000 --threads 2 --progress none "
+            ">%s/hs.log 2>&1", BIN, D, D, D);
+    snprintf(p, sizeof p, "%s/hs/index.tsv", D);
+    int hok = rc == 0 && tsv_read(&t, p, &e) == 0;
+    double hfrac = hok ? atof(t.rows[0][tsv_col(&t, "inside_fraction")]) : -1, hz = hok ? atof(t.rows[0][tsv_col(&t, "occupancy_z")]) : -1;
+    int by_mesh = hok && !strcmp(t.rows[0][tsv_col(&t, "decided_by")], "mesh");
+    printf("  hollow ball: inside fraction %.4f, shell volume share %.4f (%.1f sd), decided by %s\n", hfrac, svol / (1.1 * 1.1 * 1.1), hz,
+           hok ? t.rows[0][tsv_col(&t, "decided_by")] : "?");
+    CHECK("a hollow ball: the level set's wrong sign is caught, the mesh decides every point", by_mesh, "rc %d", rc);
+    CHECK("... and the inside fraction is the shell's volume share (within 4 sd), not the full ball's", hok && hz < 4 &&
+          fabs(hfrac * 1.331 - svol) < 0.05 * svol, "fraction %.4f", hfrac);
+    if (hok) tsv_free(&t);
 }
 
 int main(void) {
