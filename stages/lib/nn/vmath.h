@@ -46,7 +46,7 @@ ISA_INLINE float vexpf(float x) {
     union {
         int i;
         float f;
-    } s = {.i = (k + 127) << 23};
+    } s = {.i = (int)((unsigned)(k + 127) << 23)}; /* unsigned: a shift of a negative int is undefined */
     return p * s.f;
 }
 
