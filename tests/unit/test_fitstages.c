@@ -97,7 +97,7 @@ static void test_analytic(void) {
 
     /* a shape whose samples are missing is rejected with the reason; the others are fitted */
     rc = sh("mkdir -p %s/sb && cp %s/s/index.tsv %s/sb/ && ln -s %s/s/sphere.vdb %s/s/cube.vdb %s/sb/ && "
-            "printf 'ghost\\tball\\ttrain\\tghost.vdb\\t10\\t5\\t0.5\\t-\\n' >> %s/sb/index.tsv && "
+            "printf 'ghost\\tball\\ttrain\\tghost.vdb\\t10\\t5\\t0.5\\t-\\t0.5\\t0\\tmesh\\n' >> %s/sb/index.tsv && "
             "%s/trishift-fit --in samples=%s/sb --out triplanes=%s/fr " FIT_SMALL " --param subset=2 --param steps_a=20 --param steps_b=0 "
             "--progress none >/dev/null 2>&1",
             D, D, D, D, D, D, D, BIN, D, D);
@@ -233,6 +233,41 @@ static void test_chair_and_resume(void) {
     snprintf(a1, sizeof a1, "%s/r1/fits.tsv", D);
     snprintf(a2, sizeof a2, "%s/fc/fits.tsv", D);
     CHECK("... and fits.tsv too", same_file(a1, a2), "differ");
+
+    /* damaged files: triplanes.h5 cut short, empty and overwritten; sample files likewise */
+    const char *damage[] = {"head -c 4000 %s/fc/triplanes.h5 > %s/bad_%d/triplanes.h5", ": > %s/bad_%d/triplanes.h5",
+                            "yes 'not an hdf5 file' | head -c 4000 > %s/bad_%d/triplanes.h5"};
+    for (int k = 0; k < 3; k++) {
+        char cmd[1024], lp[600];
+        if (k == 0) snprintf(cmd, sizeof cmd, damage[0], D, D, k);
+        else snprintf(cmd, sizeof cmd, damage[k], D, k);
+        int drc = sh("mkdir -p %s/bad_%d && cp %s/fc/fits.tsv %s/fc/rejects.tsv %s/bad_%d/ && %s && %s/trishift-normalize --in triplanes=%s/bad_%d --out planes=%s/badn_%d "
+                     "--progress none >%s/badn_%d.log 2>&1",
+                     D, k, D, D, D, k, cmd, BIN, D, k, D, k, D, k);
+        snprintf(lp, sizeof lp, "%s/badn_%d.log", D, k);
+        char *bl = NULL;
+        size_t bn = 0;
+        fs_read_all(lp, 1 << 20, &bl, &bn, &e);
+        snprintf(lp, sizeof lp, "%s/badn_%d", D, k);
+        char what[160];
+        snprintf(what, sizeof what, "a %s triplanes.h5: exit 2 naming the file as damaged, nothing published", k == 0 ? "cut-short" : k == 1 ? "empty" : "overwritten");
+        CHECK(what, drc == 2 && bl && strstr(bl, "triplanes.h5: not a readable HDF5 file (empty, truncated or damaged?)") && !fs_exists(lp), "rc %d: %s", drc,
+              bl ? bl : "");
+        free(bl);
+    }
+    int drc = sh("rm -rf %s/csbad && cp -r %s/cs %s/csbad && head -c 3000 %s/cs/armchair-0000.vdb > %s/csbad/armchair-0000.vdb && : > %s/csbad/armchair-0001.vdb && "
+                 "yes 'not a vdb file' | head -c 4000 > %s/csbad/armchair-0002.vdb && "
+                 "%s/trishift-fit --in samples=%s/csbad --out triplanes=%s/fbad %s --param subset=1 --param steps_a=20 --param steps_b=10 --progress none >/dev/null 2>&1",
+                 D, D, D, D, D, D, D, BIN, D, D, fit);
+    snprintf(p, sizeof p, "%s/fbad/rejects.tsv", D);
+    char *rj = NULL;
+    size_t rjn = 0;
+    fs_read_all(p, 1 << 20, &rj, &rjn, &e);
+    int nbad = 0;
+    for (char *q = rj; q && (q = strstr(q, "not a readable VDB samples file (empty, truncated or damaged?)")); q++) nbad++;
+    CHECK("three damaged sample files (cut short, empty, overwritten): each rejected by name, the fit goes on with the fourth", drc == 0 && nbad == 3 &&
+          strstr(rj, "armchair-0000") && strstr(rj, "armchair-0001") && strstr(rj, "armchair-0002"), "rc %d: %s", drc, rj ? rj : "");
+    free(rj);
 
     /* sharded: a head (stage A), three shares of stage B (one of them empty), a merge */
     const char *tail = "--param subset=2 --param steps_a=300 --param steps_b=150 --progress none";

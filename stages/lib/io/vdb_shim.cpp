@@ -257,6 +257,15 @@ extern "C" int vdb_read_samples(const char *path, float **pts_out, float **occ_o
                 k++;
             }
         }
+        if (k != n) { std::free(P); std::free(O); return fail(msg, cap, "the grid counts more points than its leaves hold (damaged)"); }
+        for (size_t i = 0; i < k; i++)
+            if (!std::isfinite(P[3 * i]) || !std::isfinite(P[3 * i + 1]) || !std::isfinite(P[3 * i + 2]) || !std::isfinite(O[i])) {
+                std::free(P);
+                std::free(O);
+                char what[96];
+                std::snprintf(what, sizeof what, "point %zu is not finite (NaN or Inf)", i);
+                return fail(msg, cap, what);
+            }
         *pts_out = P;
         *occ_out = O;
         *n_out = k;
@@ -266,7 +275,9 @@ extern "C" int vdb_read_samples(const char *path, float **pts_out, float **occ_o
         std::free(*occ_out);
         *pts_out = nullptr;
         *occ_out = nullptr;
-        return fail(msg, cap, e.what());
+        /* OpenVDB's own words for a cut-short file ("Grid type  is not registered") do not say so */
+        std::string why = std::string("not a readable VDB samples file (empty, truncated or damaged?): ") + e.what();
+        return fail(msg, cap, why.c_str());
     }
 }
 

@@ -11,7 +11,7 @@ int h5_open_read(h5file *f, const char *path, ts_err *err) {
     quiet();
     snprintf(f->path, sizeof f->path, "%s", path);
     hid_t h = H5Fopen(path, H5F_ACC_RDONLY, H5P_DEFAULT);
-    if (h < 0) return ts_fail(err, TS_EINPUT, "%s: not a readable HDF5 file", path);
+    if (h < 0) return ts_fail(err, TS_EINPUT, "%s: not a readable HDF5 file (empty, truncated or damaged?)", path);
     f->h = h;
     return TS_OK;
 }
