@@ -466,6 +466,98 @@ static void triplane_regs_cases(void) {
     free(p), free(g);
 }
 
+/* conv2d over a grid of shapes (channels 3, 16, 48: the copy and the
+ * tap-GEMM paths; odd sizes; strides; paddings), with and without a cap of
+ * two images per GEMM group, against a direct-loop reference */
+static void conv_ref_forward(double *out, const float *in, const float *w, const float *b, const conv_dims *d) {
+    for (int n = 0; n < d->B; n++)
+        for (int o = 0; o < d->O; o++)
+            for (int y = 0; y < d->Ho; y++)
+                for (int x = 0; x < d->Wo; x++) {
+                    double acc = b ? b[o] : 0;
+                    for (int c = 0; c < d->C; c++)
+                        for (int ky = 0; ky < d->k; ky++)
+                            for (int kx = 0; kx < d->k; kx++) {
+                                int iy = y * d->stride - d->pad + ky, ix = x * d->stride - d->pad + kx;
+                                if (iy < 0 || iy >= d->H || ix < 0 || ix >= d->W) continue;
+                                acc += (double)in[((size_t)(n * d->C + c) * d->H + iy) * d->W + ix] * w[((size_t)(o * d->C + c) * d->k + ky) * d->k + kx];
+                            }
+                    out[((size_t)(n * d->O + o) * d->Ho + y) * d->Wo + x] = acc;
+                }
+}
+
+static void conv_ref_backward(double *din, double *dw, double *db, const float *dout, const float *in, const float *w, const conv_dims *d) {
+    for (int n = 0; n < d->B; n++)
+        for (int o = 0; o < d->O; o++)
+            for (int y = 0; y < d->Ho; y++)
+                for (int x = 0; x < d->Wo; x++) {
+                    double g = dout[((size_t)(n * d->O + o) * d->Ho + y) * d->Wo + x];
+                    db[o] += g;
+                    for (int c = 0; c < d->C; c++)
+                        for (int ky = 0; ky < d->k; ky++)
+                            for (int kx = 0; kx < d->k; kx++) {
+                                int iy = y * d->stride - d->pad + ky, ix = x * d->stride - d->pad + kx;
+                                if (iy < 0 || iy >= d->H || ix < 0 || ix >= d->W) continue;
+                                size_t ii = ((size_t)(n * d->C + c) * d->H + iy) * d->W + ix, wi = ((size_t)(o * d->C + c) * d->k + ky) * d->k + kx;
+                                din[ii] += g * w[wi];
+                                dw[wi] += g * in[ii];
+                            }
+                }
+}
+
+static double nerr_d(const float *got, const double *ref, size_t n) {
+    float *r = malloc(n * sizeof *r);
+    for (size_t i = 0; i < n; i++) r[i] = (float)ref[i];
+    double e = th_normalized_error(got, r, n);
+    free(r);
+    return e;
+}
+
+static void conv_grid_cases(void) {
+    const int Cs[] = {3, 16, 48}, Os[] = {5, 16}, sizes[][2] = {{7, 7}, {9, 5}}, kinds[][3] = {{1, 1, 0}, {3, 1, 1}, {3, 2, 1}, {3, 1, 0}};
+    int cases = 0, worst_case = -1;
+    double worst = 0;
+    char worst_what[160] = "";
+    for (int cap = 0; cap <= 2; cap += 2)
+        for (size_t ci = 0; ci < 3; ci++)
+            for (size_t oi = 0; oi < 2; oi++)
+                for (size_t si = 0; si < 2; si++)
+                    for (size_t ki = 0; ki < 4; ki++) {
+                        nn_conv_group_cap = cap;
+                        conv_dims d = conv_dims_make(3, Cs[ci], sizes[si][0], sizes[si][1], Os[oi], kinds[ki][0], kinds[ki][1], kinds[ki][2]);
+                        size_t nin = (size_t)d.B * d.C * d.H * d.W, nw = (size_t)d.O * d.C * d.k * d.k, nout = (size_t)d.B * d.O * d.Ho * d.Wo;
+                        float *in = malloc(nin * sizeof *in), *w = malloc(nw * sizeof *w), *b = malloc(d.O * sizeof *b), *out = malloc(nout * sizeof *out);
+                        float *dout = malloc(nout * sizeof *dout), *din = calloc(nin, sizeof *din), *dw = calloc(nw, sizeof *dw), *db = calloc(d.O, sizeof *db);
+                        double *rout = calloc(nout, sizeof *rout), *rdin = calloc(nin, sizeof *rdin), *rdw = calloc(nw, sizeof *rdw), *rdb = calloc(d.O, sizeof *rdb);
+                        size_t ns = conv2d_scratch_size(&d);
+                        float *scratch = malloc((ns + 1) * sizeof *scratch);
+                        ts_rng r;
+                        rng_seed(&r, 1000 + (uint64_t)cases);
+                        for (size_t i = 0; i < nin; i++) in[i] = (float)rng_normal(&r);
+                        for (size_t i = 0; i < nw; i++) w[i] = (float)rng_normal(&r);
+                        for (int i = 0; i < d.O; i++) b[i] = (float)rng_normal(&r);
+                        for (size_t i = 0; i < nout; i++) dout[i] = (float)rng_normal(&r);
+                        conv2d_forward(out, in, w, b, &d, scratch);
+                        conv2d_backward(din, dw, db, dout, in, w, &d, scratch);
+                        conv_ref_forward(rout, in, w, b, &d);
+                        conv_ref_backward(rdin, rdw, rdb, dout, in, w, &d);
+                        double e4[4] = {nerr_d(out, rout, nout), nerr_d(din, rdin, nin), nerr_d(dw, rdw, nw), nerr_d(db, rdb, (size_t)d.O)};
+                        for (int q = 0; q < 4; q++)
+                            if (!(e4[q] <= worst)) {
+                                worst = e4[q], worst_case = cases;
+                                snprintf(worst_what, sizeof worst_what, "C=%d O=%d %dx%d k=%d s=%d p=%d cap=%d, %s", d.C, d.O, d.H, d.W, d.k, d.stride, d.pad, cap,
+                                         q == 0 ? "out" : q == 1 ? "din" : q == 2 ? "dw" : "db");
+                            }
+                        cases++;
+                        free(in), free(w), free(b), free(out), free(dout), free(din), free(dw), free(db), free(scratch);
+                        free(rout), free(rdin), free(rdw), free(rdb);
+                    }
+    nn_conv_group_cap = 0;
+    char what[300];
+    snprintf(what, sizeof what, "conv2d over %d shapes x paths (C 3/16/48, odd sizes, stride 2, no padding, 2-image groups): out, din, dw, db within 1e-5 of a direct loop", cases);
+    CHECK(what, worst < 1e-5 && worst_case >= 0, "worst %.3g at %s", worst, worst_what);
+}
+
 int main(void) {
     TEST_BEGIN();
     triplane_regs_cases();
@@ -485,6 +577,7 @@ int main(void) {
         nn_set_threads(runs[k].threads);
         printf("-- kernels: %s, %d thread%s\n", isa_name(isa_current()), runs[k].threads, runs[k].threads > 1 ? "s" : "");
         kernel_cases();
+        conv_grid_cases();
     }
     isa_force(best);
     h5_close(&F);

@@ -26,11 +26,17 @@ static int conv_is_same(const conv_dims *d) { return d->stride == 1 && d->Ho == 
  * floats, so small images make one wide GEMM (which threads well) and the
  * workspace stays bounded for large ones. */
 #define CONV_COLS_MAX ((size_t)1 << 22)
+int nn_conv_group_cap = 0;
+
+static int capped(size_t nb, int B) {
+    if (nn_conv_group_cap > 0 && nb > (size_t)nn_conv_group_cap) nb = (size_t)nn_conv_group_cap;
+    return nb < 1 ? 1 : nb > (size_t)B ? B : (int)nb;
+}
+
 static int conv_group(const conv_dims *d) {
     if (omp_get_max_threads() == 1) return 1; /* one thread runs small GEMMs as fast; the copies would cost */
     size_t kk = (size_t)d->k * d->k, per = (d->C > d->O ? d->C : d->O) * kk * (size_t)d->Ho * d->Wo;
-    size_t nb = per ? CONV_COLS_MAX / per : 1;
-    return nb < 1 ? 1 : nb > (size_t)d->B ? d->B : (int)nb;
+    return capped(per ? CONV_COLS_MAX / per : 1, d->B);
 }
 
 /* workspace layout of one group of nb images (NP = nb*P columns):
@@ -278,8 +284,8 @@ static int same_group(const conv_dims *d) {
     if (w.acc - w.ys > rows) rows = w.acc - w.ys;
     if (w.wk - w.acc > rows) rows = w.wk - w.acc;
     rows /= g1.ld;
-    size_t per = rows * g1.Sp, nb = CONV_COLS_MAX / (per ? per : 1);
-    return nb < 1 ? 1 : nb > (size_t)d->B ? d->B : (int)nb;
+    size_t per = rows * g1.Sp;
+    return capped(CONV_COLS_MAX / (per ? per : 1), d->B);
 }
 
 static size_t same_scratch_size(const conv_dims *d) {

@@ -27,6 +27,9 @@ typedef struct {
     int Ho, Wo;
 } conv_dims;
 conv_dims conv_dims_make(int B, int C, int H, int W, int O, int k, int stride, int pad);
+/* Test hook: when > 0, a conv batches at most this many images into one GEMM
+ * group, so a small test reaches the accumulation across groups. */
+extern int nn_conv_group_cap;
 /* floats of scratch the conv needs (one image's im2col matrix; 0 for 1x1 stride 1) */
 size_t conv2d_scratch_size(const conv_dims *d);
 void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch);
