@@ -11,160 +11,6 @@
 #include "core/sha256.h"
 #include "validate.h"
 
-/* ---------------------------------------------------------------- registry */
-
-static int add_dir(registry *r, const char *d) {
-    char **nd = realloc(r->dirs, (r->ndirs + 1) * sizeof *nd);
-    if (!nd) return -1;
-    r->dirs = nd;
-    r->dirs[r->ndirs++] = ts_strdup(d);
-    return 0;
-}
-
-static void add_path_list(registry *r, const char *list) {
-    if (!list) return;
-    char buf[8192];
-    snprintf(buf, sizeof buf, "%s", list);
-    char *save = NULL;
-    for (char *t = strtok_r(buf, ":", &save); t; t = strtok_r(NULL, ":", &save))
-        if (*t) add_dir(r, t);
-}
-
-int registry_init(registry *r, ts_err *err) {
-    memset(r, 0, sizeof *r);
-    char exe[PATH_MAX];
-    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
-    if (n <= 0) return ts_fail(err, TS_EINTERNAL, "cannot find the runner's own path");
-    exe[n] = 0;
-    char *slash = strrchr(exe, '/');
-    if (slash) *slash = 0;
-    snprintf(r->bindir, sizeof r->bindir, "%s", exe);
-    /* TRISHIFT_SCHEMAS and TRISHIFT_PATH add schema roots and stage folders
-     * ahead of the built-in ones (tests register their own stages so). */
-    add_path_list(r, getenv("TRISHIFT_SCHEMAS"));
-    add_path_list(r, getenv("TRISHIFT_PATH"));
-    const char *env = getenv("TRISHIFT_SCHEMA_DIR");
-    if (env && *env) snprintf(r->schemas, sizeof r->schemas, "%s", env);
-    else {
-        char dir[PATH_MAX];
-        snprintf(dir, sizeof dir, "%s", r->bindir);
-        for (int up = 0; up < 5; up++) {
-            char probe[PATH_MAX + 64];
-            snprintf(probe, sizeof probe, "%s/schemas/pipeline.schema.yaml", dir);
-            if (fs_exists(probe)) { snprintf(r->schemas, sizeof r->schemas, "%.*s/schemas", PATH_MAX - 16, dir); break; }
-            char *s = strrchr(dir, '/');
-            if (!s || s == dir) break;
-            *s = 0;
-        }
-    }
-    if (!r->schemas[0]) return ts_fail(err, TS_EINTERNAL, "cannot find the schemas folder near %s (set TRISHIFT_SCHEMA_DIR)", r->bindir);
-    return TS_OK;
-}
-
-void registry_free(registry *r) {
-    for (size_t i = 0; i < r->ndirs; i++) free(r->dirs[i]);
-    free(r->dirs);
-    for (size_t i = 0; i < r->nstages; i++) { free(r->stages[i]->name); schema_free(&r->stages[i]->schema); free(r->stages[i]); }
-    free(r->stages);
-    memset(r, 0, sizeof *r);
-}
-
-/* Looks for rel in every added root, then in base. */
-static int find_file(const registry *r, const char *base, const char *rel, char *out, size_t cap) {
-    for (size_t i = 0; i < r->ndirs; i++) {
-        snprintf(out, cap, "%s/%s", r->dirs[i], rel);
-        if (fs_exists(out)) return 0;
-    }
-    snprintf(out, cap, "%s/%s", base, rel);
-    return fs_exists(out) ? 0 : -1;
-}
-
-static void known_stages(const registry *r, char *out, size_t cap) {
-    const char *names[128];
-    char *own[128];
-    size_t n = 0;
-    for (size_t d = 0; d <= r->ndirs; d++) {
-        char dir[PATH_MAX];
-        snprintf(dir, sizeof dir, "%s/stages", d < r->ndirs ? r->dirs[d] : r->schemas);
-        DIR *dp = opendir(dir);
-        if (!dp) continue;
-        struct dirent *e;
-        while ((e = readdir(dp)) && n < 128) {
-            size_t L = strlen(e->d_name);
-            if (L < 6 || strcmp(e->d_name + L - 5, ".yaml")) continue;
-            own[n] = ts_strdup(e->d_name);
-            own[n][L - 5] = 0;
-            names[n] = own[n];
-            n++;
-        }
-        closedir(dp);
-    }
-    for (size_t i = 1; i < n; i++) /* sort for a stable message */
-        for (size_t j = i; j > 0 && strcmp(names[j - 1], names[j]) > 0; j--) {
-            const char *t = names[j]; names[j] = names[j - 1]; names[j - 1] = t;
-        }
-    schema_names(out, cap, names, n);
-    for (size_t i = 0; i < n; i++) free(own[i]);
-}
-
-const stage_entry *registry_get(registry *r, const char *stage, ts_err *err) {
-    for (size_t i = 0; i < r->nstages; i++)
-        if (!strcmp(r->stages[i]->name, stage)) return r->stages[i];
-    char rel[PATH_MAX], path[PATH_MAX];
-    if (!valid_name(stage)) return ts_fail(err, TS_EINPUT, "'%s' is not a stage name", stage), NULL;
-    snprintf(rel, sizeof rel, "stages/%s.yaml", stage);
-    if (find_file(r, r->schemas, rel, path, sizeof path)) {
-        char list[1024];
-        known_stages(r, list, sizeof list);
-        ts_fail(err, TS_EINPUT, "unknown stage '%s' (known: %s)", stage, list);
-        return NULL;
-    }
-    stage_entry **ns = realloc(r->stages, (r->nstages + 1) * sizeof *ns), *e = calloc(1, sizeof *e);
-    if (ns) r->stages = ns;
-    if (!ns || !e) { free(e); return ts_fail(err, TS_EINTERNAL, "out of memory"), NULL; }
-    if (schema_load_file(&e->schema, path, err)) { free(e); return NULL; }
-    if (strcmp(e->schema.stage, stage)) {
-        ts_fail(err, TS_EINPUT, "%s: declares stage '%s', expected '%s'", path, e->schema.stage, stage);
-        schema_free(&e->schema);
-        free(e);
-        return NULL;
-    }
-    snprintf(rel, sizeof rel, "trishift-%s", stage);
-    if (find_file(r, r->bindir, rel, e->exe, sizeof e->exe) || access(e->exe, X_OK) != 0) {
-        ts_fail(err, TS_EINPUT, "stage '%s' has a schema but no executable %s (run make)", stage, rel);
-        schema_free(&e->schema);
-        free(e);
-        return NULL;
-    }
-    if (sha256_file(e->exe, e->exe_sha, err)) { schema_free(&e->schema); free(e); return NULL; }
-    e->name = ts_strdup(stage);
-    r->stages[r->nstages++] = e;
-    return e;
-}
-
-int registry_kind_check(const registry *r, const char *kind, const char *path, ts_err *err) {
-    char rel[PATH_MAX], lay[PATH_MAX];
-    snprintf(rel, sizeof rel, "artifacts/%s.yaml", kind);
-    if (!fs_exists(path)) return ts_fail(err, TS_EINPUT, "%s: missing", path);
-    if (find_file(r, r->schemas, rel, lay, sizeof lay)) return TS_OK; /* no layout: existence is all we know */
-    ytdoc doc;
-    int rc = yt_load_file(&doc, lay, err);
-    if (rc) return rc;
-    const ytnode *form = yt_get(doc.root, "form"), *req = yt_get(doc.root, "required");
-    if (form && form->kind == YT_SCALAR) {
-        int dir = fs_is_dir(path);
-        if (!strcmp(form->str, "folder") && !dir) rc = ts_fail(err, TS_EINPUT, "%s: a %s must be a folder", path, kind);
-        if (!strcmp(form->str, "file") && dir) rc = ts_fail(err, TS_EINPUT, "%s: a %s must be a file", path, kind);
-    }
-    for (size_t i = 0; !rc && req && req->kind == YT_SEQ && i < req->n; i++) {
-        char f[PATH_MAX];
-        if (fs_join(f, sizeof f, path, req->items[i]->str) || !fs_exists(f))
-            rc = ts_fail(err, TS_EINPUT, "%s: a %s must contain %s", path, kind, req->items[i]->str);
-    }
-    yt_free(&doc);
-    return rc;
-}
-
 /* ---------------------------------------------------------------- substitution */
 
 static const char *var_get(const pipeline *p, const char *name) {
@@ -782,107 +628,6 @@ static int expand_step(pipeline *p, registry *reg, const ytnode *key, const ytno
     return TS_OK;
 }
 
-/* ---------------------------------------------------------------- shards */
-
-static int step_shards(const step_def *st, int *n, ts_err *err) {
-    const ytnode *v = yt_get(st->def, "shards");
-    *n = 1;
-    if (!v) return TS_OK;
-    char *end;
-    long k = v->kind == YT_SCALAR ? strtol(v->str, &end, 10) : 0;
-    if (v->kind != YT_SCALAR || *end || k < 1 || k > 1024)
-        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: shards: expected an integer from 1 to 1024, got '%s'", YT_POS(v), st->name,
-                       v->kind == YT_SCALAR ? v->str : yt_kind_name(v->kind));
-    if (k > 1 && !st->schema->shards)
-        return ts_fail(err, TS_EINPUT, YT_POS_FMT ": step %s: shards: stage %s cannot be sharded (stages whose schema says shards: watertight, sample, fit, extract)",
-                       YT_POS(v), st->name, st->stage);
-    *n = (int)k;
-    return TS_OK;
-}
-
-static char **dup_strings(char **v, size_t n) {
-    if (!v) return NULL;
-    char **d = calloc(n + 1, sizeof *d);
-    for (size_t i = 0; d && i < n; i++) d[i] = v[i] ? ts_strdup(v[i]) : NULL;
-    return d;
-}
-
-/* A share or head of step m: the same stage, params, resources and
- * definition (so the same inputs), under the name NAME#i or NAME#head. */
-static void add_shard_step(pipeline *p, size_t m, int role, int i, int n) {
-    step_def *src = &p->steps[m], *st = &p->steps[p->nsteps++];
-    *st = *src;
-    char name[1100];
-    if (role == STEP_SHARD_HEAD) snprintf(name, sizeof name, "%s#head", src->name);
-    else snprintf(name, sizeof name, "%s#%d", src->name, i);
-    st->name = ts_strdup(name);
-    st->stage = ts_strdup(src->stage);
-    st->params = dup_strings(src->params, src->schema->nparams);
-    st->mkeys = dup_strings(src->mkeys, src->nmv);
-    st->mvals = dup_strings(src->mvals, src->nmv);
-    st->base = NULL;
-    st->mem = src->mem ? ts_strdup(src->mem) : NULL;
-    st->time = src->time ? ts_strdup(src->time) : NULL;
-    st->inputs = NULL;
-    st->nin = 0;
-    st->shard_role = role, st->shard_i = i, st->shard_n = n;
-    st->merge = (int)m;
-}
-
-static int expand_shards(pipeline *p, ts_err *err) {
-    size_t whole = p->nsteps;
-    for (size_t m = 0; m < whole; m++) {
-        int n, rc = step_shards(&p->steps[m], &n, err);
-        if (rc) return rc;
-        if (n < 2) continue;
-        p->steps[m].shard_role = STEP_SHARD_MERGE;
-        p->steps[m].shard_n = n;
-        if (p->steps[m].schema->shards == SCHEMA_SHARDS_HEAD) add_shard_step(p, m, STEP_SHARD_HEAD, -1, n);
-        for (int i = 0; i < n; i++) add_shard_step(p, m, STEP_SHARD_PART, i, n);
-    }
-    return TS_OK;
-}
-
-static int add_shard_ref(step_def *st, size_t up, const step_def *ups, const char *output, int kind, int index, ts_err *err) {
-    input_ref *g = realloc(st->inputs, (st->nin + 1) * sizeof *g);
-    if (!g) return ts_fail(err, TS_EINTERNAL, "out of memory");
-    st->inputs = g;
-    input_ref *r = &st->inputs[st->nin++];
-    memset(r, 0, sizeof *r);
-    char ref[1200], slot[300];
-    snprintf(ref, sizeof ref, "%s.%s", ups->name, output);
-    if (kind == INPUT_SHARD_HEAD) snprintf(slot, sizeof slot, "shard-head:%s", output);
-    else snprintf(slot, sizeof slot, "shard-part:%s[%d]", output, index);
-    r->name = ts_strdup(output);
-    r->ref = ts_strdup(ref);
-    r->step = (int)up;
-    r->source = -1;
-    r->output = ts_strdup(output);
-    r->index = index;
-    r->slot = ts_strdup(slot);
-    r->shard = kind;
-    return TS_OK;
-}
-
-/* the head's outputs into every share and the merge, every share's into the merge */
-static int wire_shards(pipeline *p, ts_err *err) {
-    int rc = TS_OK;
-    for (size_t s = 0; s < p->nsteps && !rc; s++) {
-        step_def *st = &p->steps[s];
-        if (st->merge < 0) continue;
-        step_def *m = &p->steps[st->merge];
-        for (size_t o = 0; o < st->schema->nout && !rc; o++) {
-            const char *out = st->schema->outputs[o].name;
-            if (st->shard_role == STEP_SHARD_PART) rc = add_shard_ref(m, s, st, out, INPUT_SHARD_PART, st->shard_i, err);
-            if (st->shard_role != STEP_SHARD_HEAD) continue;
-            for (size_t t = 0; t < p->nsteps && !rc; t++)
-                if ((p->steps[t].merge == st->merge && p->steps[t].shard_role == STEP_SHARD_PART) || t == (size_t)st->merge)
-                    rc = add_shard_ref(&p->steps[t], s, st, out, INPUT_SHARD_HEAD, -1, err);
-        }
-    }
-    return rc;
-}
-
 int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, size_t nsets, ts_err *err) {
     memset(p, 0, sizeof *p);
     snprintf(p->file, sizeof p->file, "%s", file);
@@ -942,7 +687,7 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
     }
     if ((rc = apply_sets(p, sets, nsets, 0, err))) return rc;
     for (size_t i = 0; i < p->nsteps; i++) p->steps[i].merge = -1;
-    if ((rc = expand_shards(p, err))) return rc;
+    if ((rc = pipeline_expand_shards(p, err))) return rc;
     for (size_t i = 0; i < p->nsteps; i++) {
         step_def *st = &p->steps[i];
         for (size_t k = 0; k < st->schema->nparams; k++)
@@ -953,7 +698,7 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
         p->scope = NULL;
         if (rc) return rc;
     }
-    if ((rc = wire_shards(p, err))) return rc;
+    if ((rc = pipeline_wire_shards(p, err))) return rc;
     int *mark = ts_calloc(p->nsteps + 1, sizeof *mark, err);
     size_t *stack = ts_calloc(p->nsteps + 2, sizeof *stack, err);
     if (!mark || !stack) { free(mark); free(stack); return TS_EINTERNAL; }

@@ -103,6 +103,10 @@ int pipeline_step(const pipeline *p, const char *name);  /* index or -1 */
 /* The step named so, or every instance of the matrix step so named; writes
  * up to cap indices and returns how many there are. */
 size_t pipeline_match(const pipeline *p, const char *name, size_t *idx, size_t cap);
+/* For pipeline_load (shards.c): the heads and shares of every step with
+ * `shards: N` appended to p->steps (after --set), then their inputs wired. */
+int pipeline_expand_shards(pipeline *p, ts_err *err);
+int pipeline_wire_shards(pipeline *p, ts_err *err);
 /* The canonical text the key is the sha256 of, for display and diffs. */
 void pipeline_print(const pipeline *p, const registry *reg);
 
