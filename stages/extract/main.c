@@ -198,7 +198,8 @@ static int run(stage_ctx *S, ts_err *err) {
         k++;
         if (rejects_earlier(&rej, id)) continue;
         meshset_row *row = &rows[nrows];
-        if (!meshset_done_get(&done, id, row)) {
+        int earlier = meshset_done_get(&done, id, row);
+        if (!earlier) {
             mesh m;
             mesh_init(&m);
             shape_report r;
@@ -229,7 +230,8 @@ static int run(stage_ctx *S, ts_err *err) {
         nrows++;
         char extra[200];
         snprintf(extra, sizeof extra, "id=%s", id);
-        progress_update(&pr, (long)k, extra);
+        if (earlier) progress_skip(&pr, (long)k);
+        else progress_update(&pr, (long)k, extra);
     }
     if (!rc) progress_end(&pr, NULL);
     if (!rc) rc = rejects_finish(&rej, nrows, total, err);

@@ -270,7 +270,8 @@ static int run(stage_ctx *S, ts_err *err) {
         if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", i, l.n); break; }
         if (rejects_earlier(&rej, l.s[i].id)) continue;
         meshset_row *row = &rows[nrows];
-        if (!meshset_done_get(&done, l.s[i].id, row)) {
+        int earlier = meshset_done_get(&done, l.s[i].id, row);
+        if (!earlier) {
             char why[1024] = "";
             size_t skipped = 0;
             if ((rc = import_one(&l.s[i], S, front, part, row, &skipped, why, sizeof why, err))) break;
@@ -291,7 +292,8 @@ static int run(stage_ctx *S, ts_err *err) {
         nrows++;
         char extra[160];
         snprintf(extra, sizeof extra, "id=%s", l.s[i].id);
-        progress_update(&pr, (long)i + 1, extra);
+        if (earlier) progress_skip(&pr, (long)i + 1);
+        else progress_update(&pr, (long)i + 1, extra);
     }
     if (!rc) progress_end(&pr, NULL);
     if (!rc) rc = rejects_finish(&rej, nrows, l.n, err);

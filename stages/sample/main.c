@@ -200,7 +200,8 @@ static int run(stage_ctx *S, ts_err *err) {
         lines[nrows++] = ts_strdup(row);
         char extra[200];
         snprintf(extra, sizeof extra, "id=%s", id);
-        progress_update(&pr, (long)k + 1, extra);
+        if (d) progress_skip(&pr, (long)k + 1);
+        else progress_update(&pr, (long)k + 1, extra);
     }
     if (!rc) progress_end(&pr, NULL);
     if (!rc) rc = rejects_finish(&rej, nrows, n, err);

@@ -156,7 +156,8 @@ static int run(stage_ctx *S, ts_err *err) {
         if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", i, n); break; }
         if (rejects_earlier(&rej, id)) continue;
         meshset_row *row = &rows[nrows];
-        if (!meshset_done_get(&done, id, row)) {
+        int earlier = meshset_done_get(&done, id, row);
+        if (!earlier) {
             char why[1024] = "";
             report r;
             if ((rc = process(&in, i, S, part, row, &r, why, sizeof why, err))) break;
@@ -175,7 +176,8 @@ static int run(stage_ctx *S, ts_err *err) {
         nrows++;
         char extra[200];
         snprintf(extra, sizeof extra, "id=%s", id);
-        progress_update(&pr, (long)i + 1, extra);
+        if (earlier) progress_skip(&pr, (long)i + 1);
+        else progress_update(&pr, (long)i + 1, extra);
     }
     if (!rc) progress_end(&pr, NULL);
     if (!rc) rc = rejects_finish(&rej, nrows, n, err);

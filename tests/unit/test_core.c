@@ -8,6 +8,7 @@
 
 #include "core/fsutil.h"
 #include "core/metrics.h"
+#include "core/progress.h"
 #include "core/rng.h"
 #include "core/schema.h"
 #include "core/sha256.h"
@@ -284,8 +285,28 @@ static void test_files(void) {
     CHECK("rm -rf removes the tree", !fs_exists(dir), "still there");
 }
 
+/* a resumed run's rate is its own: items finished before the resume do not count */
+static void test_progress_rate(void) {
+    ts_progress p;
+    progress_begin(&p, PROG_NONE, "t", "item", 100);
+    progress_skip(&p, 50); /* an earlier run did 50 */
+    p.tbase = 10.0;        /* the skip at t = 10 s; then 10 items in 20 s */
+    p.done = 60;
+    double r = progress_rate(&p, 30.0);
+    CHECK("progress: after a resume at 50 of 100, 10 items in 20 s is 0.5/s (not 60 over the run's time)", fabs(r - 0.5) < 1e-12, "%.6g", r);
+    ts_progress q;
+    progress_begin(&q, PROG_NONE, "t", "step", 1000);
+    progress_update(&q, 700, NULL); /* a resumed training loop's first update: its base */
+    q.tbase = 5.0;
+    q.done = 710;
+    r = progress_rate(&q, 7.0);
+    CHECK("progress: the first update is the base (a loop resumed at step 700 runs 10 steps in 2 s: 5/s)", fabs(r - 5.0) < 1e-12, "%.6g", r);
+    CHECK("progress: no rate before there is one", progress_rate(&q, 5.0) == 0, "%.6g", progress_rate(&q, 5.0));
+}
+
 int main(void) {
     TEST_BEGIN();
+    test_progress_rate();
     test_sha256();
     test_rng();
     test_yaml();

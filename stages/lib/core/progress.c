@@ -29,9 +29,19 @@ void progress_begin(ts_progress *p, prog_mode mode, const char *stage, const cha
     p->last_emit = -1e9;
 }
 
+double progress_rate(const ts_progress *p, double now) {
+    return p->based && p->done > p->base && now > p->tbase ? (double)(p->done - p->base) / (now - p->tbase) : 0;
+}
+
+void progress_skip(ts_progress *p, long done) {
+    p->done = p->base = done;
+    p->tbase = ts_now();
+    p->based = 1;
+}
+
 static void emit(ts_progress *p, const char *extra, int final) {
-    double el = ts_now() - p->t0;
-    double rate = el > 0 ? (double)p->done / el : 0;
+    double now = ts_now(), el = now - p->t0;
+    double rate = progress_rate(p, now);
     double eta = (rate > 0 && p->total > p->done) ? (double)(p->total - p->done) / rate : 0;
     if (p->mode == PROG_LINES) {
         fprintf(stderr, "progress stage=%s %s=%ld/%ld rate=%.3g/s eta_s=%.0f%s%s\n", p->stage, p->unit, p->done,
@@ -53,6 +63,9 @@ static void emit(ts_progress *p, const char *extra, int final) {
 }
 
 void progress_update(ts_progress *p, long done, const char *extra) {
+    /* the first update is the rate's base: what came before it (a resumed
+     * run's earlier steps) is not this run's speed */
+    if (!p->based) p->based = 1, p->base = done, p->tbase = ts_now();
     p->done = done;
     if (p->mode == PROG_NONE) return;
     double now = ts_now();

@@ -12,6 +12,9 @@ typedef struct {
     long total, done;
     double t0, last_emit;
     int bar_drawn;
+    long base;     /* the rate counts from here: the first update, or the last skip */
+    double tbase;
+    int based;
 } ts_progress;
 
 int progress_parse_mode(const char *s, prog_mode *m);
@@ -19,6 +22,11 @@ void progress_begin(ts_progress *p, prog_mode mode, const char *stage, const cha
 /* extra: optional "key=value ..." text appended to the line (NULL for none). */
 void progress_update(ts_progress *p, long done, const char *extra);
 void progress_end(ts_progress *p, const char *extra);
+/* Items an earlier, interrupted run finished: counted as done but not in the
+ * rate, so a resumed run's rate and ETA are its own. */
+void progress_skip(ts_progress *p, long done);
+/* Items per second since the rate's base (0 until there is one). */
+double progress_rate(const ts_progress *p, double now);
 double ts_now(void); /* monotonic seconds */
 
 #endif
