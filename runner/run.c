@@ -278,7 +278,16 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
         int other_counts = st->schema->thread_dependent && then_ran[0] && strcmp(then_ran, now_ran);
         if (st->schema->resumable && !fs_exists(failed_marker) && !other_counts) {
             r->resumed = 1;
-            if (!forced) snprintf(r->reason, sizeof r->reason, "resumed: interrupted earlier (%.400s)", work);
+            char was[PATH_MAX + 24], *why_failed = NULL;
+            snprintf(was, sizeof was, "%s/FAILED_RESUMABLE", work);
+            ts_err e3 = {0};
+            if (fs_read_all(was, 4096, &why_failed, NULL, &e3) == TS_OK) {
+                if (!forced) snprintf(r->reason, sizeof r->reason, "resumed: failed earlier (%.300s) (%.150s)", why_failed, work);
+                remove(was);
+            } else if (!forced) {
+                snprintf(r->reason, sizeof r->reason, "resumed: interrupted earlier (%.400s)", work);
+            }
+            free(why_failed);
         } else {
             if (other_counts) {
                 then_ran[strcspn(then_ran, "\n")] = 0;
@@ -465,11 +474,21 @@ static void finish(scheduler *S, const job_result *res) {
     r->lock_fd = -1;
     return;
 failed: {
-        /* keep the work folder for inspection, marked so the next run starts clean */
+        /* keep the work folder for inspection, marked so the next run starts
+         * clean; but an internal error (exit 3: a full disk, no memory) of a
+         * resumable stage leaves its finished items valid, so that attempt is resumed */
         char marker[PATH_MAX + 16];
         snprintf(marker, sizeof marker, "%s/FAILED", work);
         ts_err e2 = {0};
-        fs_write_atomic(marker, reason, strlen(reason), &e2);
+        if (res->exit_code == 3 && st->schema->resumable) {
+            char was[PATH_MAX + 24];
+            snprintf(was, sizeof was, "%s/FAILED_RESUMABLE", work);
+            fs_write_atomic(was, reason, strlen(reason), &e2);
+            size_t L = strlen(reason);
+            snprintf(reason + L, sizeof reason - L, "; its finished work is kept and the next run resumes it");
+        } else {
+            fs_write_atomic(marker, reason, strlen(reason), &e2);
+        }
         o.status = "failed";
         o.reason = reason;
         prov_step_end(S->pv, r->prov_id, &o);

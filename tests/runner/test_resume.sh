@@ -65,6 +65,18 @@ check "the runner says it was killed" contains "$T/err" "killed by signal 9"
 check "after kill -9 of the stage the next run resumes" test "$(status_of "$(last_run)" slow)" = resumed
 check "... from where it was" grep -q '^resume from [1-9]' "$TSLOW_LOG"
 
+# --- exit 3 (an internal error: a full disk) of a resumable stage: its work is kept and resumed ---
+: >"$TSLOW_LOG"
+TSLOW_FAIL_AT=6 "$TS" run "$T/slow.yaml" --set slow.label=f >"$T/out" 2>"$T/err"
+rc=$?
+ks=$(key slow "$T/slow.yaml" --set slow.label=f)
+check "a stage's exit 3 fails the run, saying the work is kept" eval 'test $rc = 1 && contains "$T/err" "its finished work is kept and the next run resumes it"'
+check "... and leaves no FAILED marker" test ! -e "$TRISHIFT_STORE/work/$ks/FAILED"
+"$TS" run "$T/slow.yaml" --set slow.label=f >/dev/null 2>"$T/err"
+rc=$?
+reason=$(sqlite3 "$TRISHIFT_STORE/provenance.db" "SELECT reason FROM steps WHERE run_id=$(last_run) AND name='slow' ORDER BY id DESC LIMIT 1")
+check "the next run resumes it from step 6, saying it failed earlier" eval 'test $rc = 0 && grep -q "^resume from 6" "$TSLOW_LOG" && grep -q "^resumed: failed earlier (exit 3" <<<"$reason"'
+
 # --- a resume at another thread count: a stage whose bytes depend on it starts over ---
 "$TS" run "$T/slow.yaml" --set slow.label=t --threads 1 >"$T/out" 2>"$T/err" &
 runner=$!
