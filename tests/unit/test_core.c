@@ -4,6 +4,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include "core/fsutil.h"
@@ -304,9 +305,29 @@ static void test_progress_rate(void) {
     CHECK("progress: no rate before there is one", progress_rate(&q, 5.0) == 0, "%.6g", progress_rate(&q, 5.0));
 }
 
+/* a rename across filesystems (/dev/shm is tmpfs, /tmp is not, on the
+ * machines this runs on) says cross-device and what it needs */
+static void test_cross_device(void) {
+    struct stat a, b;
+    if (stat("/dev/shm", &a) || stat("/tmp", &b) || a.st_dev == b.st_dev) {
+        CHECK("cross-device rename: /dev/shm and /tmp are on different filesystems here", 0, "cannot test the cross-device message");
+        return;
+    }
+    char src[64] = "/dev/shm/ts-xdev-XXXXXX", dst[64];
+    int fd = mkstemp(src);
+    if (fd >= 0) close(fd);
+    snprintf(dst, sizeof dst, "/tmp/ts-xdev-%ld", (long)getpid());
+    ts_err e = {0};
+    int rc = fs_rename_durable(src, dst, &e);
+    CHECK("a rename across filesystems fails saying cross-device, and that work and store need one filesystem", rc != 0 && strstr(e.msg, "cross-device") &&
+          strstr(e.msg, "one filesystem"), "rc %d: %s", rc, e.msg);
+    unlink(src), unlink(dst);
+}
+
 int main(void) {
     TEST_BEGIN();
     test_progress_rate();
+    test_cross_device();
     test_sha256();
     test_rng();
     test_yaml();

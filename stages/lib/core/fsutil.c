@@ -84,8 +84,13 @@ int fs_fsync_parent(const char *path) {
 }
 
 int fs_rename_durable(const char *from, const char *to, ts_err *err) {
-    if (rename(from, to) != 0)
+    if (rename(from, to) != 0) {
+        if (errno == EXDEV)
+            return ts_fail(err, TS_EINTERNAL, "cannot rename %s to %s: they are on different filesystems (cross-device); an output is published by "
+                                              "rename, so the work and store folders (and a stage's --out and its .partial) must share one filesystem",
+                           from, to);
         return ts_fail(err, TS_EINTERNAL, "cannot rename %s to %s: %s", from, to, strerror(errno));
+    }
     fs_fsync_parent(to);
     return TS_OK;
 }
