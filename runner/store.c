@@ -58,6 +58,8 @@ int store_write_manifest(const char *dir, ts_err *err) {
     return fs_atomic_commit(&a, err);
 }
 
+static int cmp_str(const void *a, const void *b) { return strcmp(*(char *const *)a, *(char *const *)b); }
+
 int store_verify(const char *dir, char *why, size_t cap) {
     char path[PATH_MAX];
     snprintf(path, sizeof path, "%s/MANIFEST", dir);
@@ -66,7 +68,8 @@ int store_verify(const char *dir, char *why, size_t cap) {
     if (!fs_is_dir(dir)) { snprintf(why, cap, "not in the store"); return TS_EINPUT; }
     if (fs_read_all(path, 256 << 20, &text, NULL, &err)) { snprintf(why, cap, "no MANIFEST (incomplete entry)"); return TS_EINPUT; }
     int rc = TS_OK;
-    size_t listed = 0;
+    size_t listed = 0, cap_names = 0;
+    char **names = NULL;
     char *save = NULL;
     for (char *line = strtok_r(text, "\n", &save); line && rc == TS_OK; line = strtok_r(NULL, "\n", &save)) {
         if (line[0] == '#') continue;
@@ -79,10 +82,29 @@ int store_verify(const char *dir, char *why, size_t cap) {
         if (stat(full, &st) != 0) { snprintf(why, cap, "%s is missing", rel); rc = TS_EINPUT; break; }
         if (st.st_size != size) { snprintf(why, cap, "%s changed size (%lld, expected %lld)", rel, (long long)st.st_size, size); rc = TS_EINPUT; break; }
         if (sha256_file(full, h, &err) || strcmp(h, hash)) { snprintf(why, cap, "%s: sha256 mismatch (modified or corrupted)", rel); rc = TS_EINPUT; break; }
-        listed++;
+        if (listed == cap_names) {
+            cap_names = cap_names ? 2 * cap_names : 64;
+            char **g = realloc(names, cap_names * sizeof *g);
+            if (!g) { snprintf(why, cap, "out of memory"); rc = TS_EINPUT; break; }
+            names = g;
+        }
+        names[listed++] = ts_strdup(rel);
     }
     free(text);
     if (rc == TS_OK && listed == 0) { snprintf(why, cap, "MANIFEST lists no files"); rc = TS_EINPUT; }
+    /* and nothing else: a file added to an entry is not part of what was built */
+    fs_list l;
+    if (rc == TS_OK && fs_walk(dir, &l, &err) == TS_OK) {
+        qsort(names, listed, sizeof *names, cmp_str);
+        for (size_t i = 0; i < l.n && rc == TS_OK; i++) {
+            const char *p = l.paths[i];
+            if (!strcmp(p, "MANIFEST")) continue;
+            if (!bsearch(&p, names, listed, sizeof *names, cmp_str)) { snprintf(why, cap, "%s is not in its MANIFEST (an added file)", p); rc = TS_EINPUT; }
+        }
+        fs_list_free(&l);
+    }
+    for (size_t i = 0; i < listed; i++) free(names[i]);
+    free(names);
     return rc;
 }
 

@@ -112,6 +112,12 @@ check "deleted output: rebuilt" test "$(status_of "$(last_run)" count)" = ran -a
 rm "$TRISHIFT_STORE/store/$kt/MANIFEST"
 "$TS" run "$P" >/dev/null 2>&1
 check "entry without a manifest is not trusted" test "$(status_of "$(last_run)" tables)" = ran
+chmod u+w "$TRISHIFT_STORE/store/$kt/meshes"
+echo stray >"$TRISHIFT_STORE/store/$kt/meshes/extra.txt"
+"$TS" status "$P" >"$T/status"
+check "status sees a file added to a store entry" contains "$T/status" "meshes/extra.txt is not in its MANIFEST (an added file)"
+"$TS" run "$P" >/dev/null 2>&1
+check "... and the next run rebuilds the entry, without the stray file" eval 'test "$(status_of "$(last_run)" tables)" = ran && test ! -e "$TRISHIFT_STORE/store/$kt/meshes/extra.txt"'
 
 # --- --force and --only ---------------------------------------------------------
 "$TS" run "$P" --force tables >/dev/null 2>&1
