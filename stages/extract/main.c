@@ -11,6 +11,7 @@
 #include "core/fsutil.h"
 #include "core/parallel.h"
 #include "core/rejects.h"
+#include "core/setloop.h"
 #include "core/shardmerge.h"
 #include "core/stage.h"
 #include "core/tsv.h"
@@ -135,6 +136,66 @@ static int load_source_ids(const char *path, const planeset *ps, char ***src, ts
     return rc;
 }
 
+/* the loop's view of one run (set_loop callbacks) */
+typedef struct {
+    const stage_ctx *S;
+    const planeset *ps;
+    decoder *views;
+    double iso;
+    size_t per, n1;
+    const char *part, *rep_path, *in_path, *split;
+    char **src;
+    meshset_row *rows;
+    size_t nrows;
+    tsv_table *done;
+    size_t evals, dense_evals, closed;
+    double secs;
+} extract_run;
+
+static const char *ex_id(void *ctx, size_t i) { return ((extract_run *)ctx)->ps->ids[i]; }
+static const char *ex_source(void *ctx, size_t i) { (void)i; return ((extract_run *)ctx)->in_path; }
+static int ex_excluded(void *ctx, size_t i) {
+    extract_run *X = ctx;
+    return strcmp(X->split, "all") && strcmp(X->ps->splits[i], X->split);
+}
+static int ex_earlier(void *ctx, size_t i) {
+    extract_run *X = ctx;
+    if (!meshset_done_get(X->done, X->ps->ids[i], &X->rows[X->nrows])) return 0;
+    X->nrows++;
+    return 1;
+}
+static int ex_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
+    extract_run *X = ctx;
+    const planeset *ps = X->ps;
+    const char *id = ps->ids[i];
+    if (!meshset_valid_id(id)) { snprintf(why, cap, "id '%s' is not a safe file name", id); return TS_OK; }
+    mesh m;
+    mesh_init(&m);
+    shape_report r;
+    int rc = extract_one(X->S, ps, X->views, ps->planes + i * X->per, X->iso, &m, &r, why, cap, err);
+    if (rc || why[0]) { mesh_free(&m); return rc; }
+    meshset_row *row = &X->rows[X->nrows];
+    memset(row, 0, sizeof *row);
+    snprintf(row->id, sizeof row->id, "%s", id);
+    snprintf(row->domain, sizeof row->domain, "%s", ps->domains[i]);
+    snprintf(row->split, sizeof row->split, "%s", ps->splits[i]);
+    snprintf(row->counterpart, sizeof row->counterpart, "-");
+    snprintf(row->source, sizeof row->source, "%s", X->src ? X->src[i] : id);
+    rc = meshset_put_mesh(X->part, row, &m, err);
+    mesh_free(&m);
+    char line[1024];
+    size_t dense = X->n1 * X->n1 * X->n1;
+    snprintf(line, sizeof line, "%s\t%s\t%zu\t%zu\t%zu\t%zu\t%zu\t%d\t%.6g\t%.3f", id, row->source, r.evals, dense, r.faces, r.comps, r.dropped, r.closed,
+             r.volume, r.seconds);
+    if (!rc) rc = tsv_log_append(X->rep_path, REPORT_HEADER, line, err);
+    if (!rc) rc = meshset_done_append(X->part, row, err);
+    if (rc) return rc;
+    X->nrows++;
+    X->evals += r.evals, X->dense_evals += dense, X->closed += (size_t)r.closed, X->secs += r.seconds;
+    ts_kill_point("extract.shape");
+    return TS_OK;
+}
+
 /* --shard merge/N: the shares' meshes in the order of the planes (of the split) */
 static int merge(stage_ctx *S, planeset *ps, ts_err *err) {
     const char *split = stage_str(S, "split"), **ids = calloc(ps->N + 1, sizeof *ids);
@@ -180,61 +241,15 @@ static int run(stage_ctx *S, ts_err *err) {
     tsv_table done = {0};
     rejects rej = {0};
     if (!rc) rc = rejects_begin(&rej, "trishift-extract", part, resumed, stage_int(S, "max_rejects"), err);
-    rej.empty_ok = S->shard_role == SHARD_PART;
     if (!rc && resumed) rc = meshset_done_load(part, &done, err);
     meshset_row *rows = rc ? NULL : ts_calloc(ps.N + 1, sizeof *rows, err);
     if (!rc && !rows) rc = TS_EINTERNAL;
-    size_t nrows = 0, total = 0, evals = 0, dense_evals = 0, fresh = 0, closed = 0;
     size_t per = 3 * (size_t)ps.C * ps.R * ps.R, n1 = (size_t)res + 1;
-    for (size_t i = 0; i < ps.N; i++) total += !strcmp(split, "all") || !strcmp(ps.splits[i], split);
-    ts_progress pr;
-    progress_begin(&pr, S->progress, "extract", "shape", (long)total);
-    double secs = 0;
-    for (size_t i = 0, k = 0; i < ps.N && !rc; i++) {
-        if (strcmp(split, "all") && strcmp(ps.splits[i], split)) continue;
-        const char *id = ps.ids[i];
-        if (!stage_shard_takes(S, i)) { k++; continue; }
-        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", k, total); break; }
-        k++;
-        if (rejects_earlier(&rej, id)) continue;
-        meshset_row *row = &rows[nrows];
-        int earlier = meshset_done_get(&done, id, row);
-        if (!earlier) {
-            mesh m;
-            mesh_init(&m);
-            shape_report r;
-            char why[512] = "";
-            if (!meshset_valid_id(id)) snprintf(why, sizeof why, "id '%s' is not a safe file name", id);
-            if (!why[0] && (rc = extract_one(S, &ps, views, ps.planes + i * per, iso, &m, &r, why, sizeof why, err))) break;
-            if (why[0]) {
-                mesh_free(&m);
-                rc = rejects_add(&rej, id, in_path, why, err);
-                continue;
-            }
-            memset(row, 0, sizeof *row);
-            snprintf(row->id, sizeof row->id, "%s", id);
-            snprintf(row->domain, sizeof row->domain, "%s", ps.domains[i]);
-            snprintf(row->split, sizeof row->split, "%s", ps.splits[i]);
-            snprintf(row->counterpart, sizeof row->counterpart, "-");
-            snprintf(row->source, sizeof row->source, "%s", src ? src[i] : id);
-            rc = meshset_put_mesh(part, row, &m, err);
-            mesh_free(&m);
-            char line[1024];
-            snprintf(line, sizeof line, "%s\t%s\t%zu\t%zu\t%zu\t%zu\t%zu\t%d\t%.6g\t%.3f", id, row->source, r.evals, n1 * n1 * n1, r.faces, r.comps,
-                     r.dropped, r.closed, r.volume, r.seconds);
-            if (!rc) rc = tsv_log_append(rep_path, REPORT_HEADER, line, err);
-            if (!rc) rc = meshset_done_append(part, row, err);
-            evals += r.evals, dense_evals += n1 * n1 * n1, fresh++, closed += (size_t)r.closed, secs += r.seconds;
-            if (!rc) ts_kill_point("extract.shape");
-        }
-        nrows++;
-        char extra[200];
-        snprintf(extra, sizeof extra, "id=%s", id);
-        if (earlier) progress_skip(&pr, (long)k);
-        else progress_update(&pr, (long)k, extra);
-    }
-    if (!rc) progress_end(&pr, NULL);
-    if (!rc) rc = rejects_finish(&rej, nrows, total, err);
+    extract_run X = {S, &ps, views, iso, per, n1, part, rep_path, in_path, split, src, rows, 0, &done, 0, 0, 0, 0};
+    set_loop L = {S, "extract", "shape", ps.N, &rej, &X, ex_id, ex_source, ex_earlier, ex_process, ex_excluded, 0, 0};
+    if (!rc) rc = set_loop_run(&L, err);
+    size_t nrows = X.nrows, evals = X.evals, dense_evals = X.dense_evals, fresh = L.fresh, closed = X.closed;
+    double secs = X.secs;
     if (!rc && !fs_exists(rep_path)) rc = fs_write_atomic(rep_path, REPORT_HEADER "\n", strlen(REPORT_HEADER) + 1, err);
     if (!rc) rc = meshset_write_index(part, rows, nrows, err);
     if (!rc) {

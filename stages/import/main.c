@@ -13,6 +13,7 @@
 #include <strings.h>
 
 #include "core/rejects.h"
+#include "core/setloop.h"
 #include "core/fsutil.h"
 #include "core/stage.h"
 #include "core/tsv.h"
@@ -241,6 +242,45 @@ static int import_one(const shape *s, const stage_ctx *S, const char *front, con
     return rc;
 }
 
+/* the loop's view of one run (set_loop callbacks) */
+typedef struct {
+    stage_ctx *S;
+    const shape_list *l;
+    const char *front, *part;
+    meshset_row *rows;
+    size_t nrows;
+    tsv_table *done;
+    size_t faces, skipped_total, skipped_shapes;
+} import_run;
+
+static const char *im_id(void *ctx, size_t i) { return ((import_run *)ctx)->l->s[i].id; }
+static const char *im_source(void *ctx, size_t i) { return ((import_run *)ctx)->l->s[i].path; }
+static int im_earlier(void *ctx, size_t i) {
+    import_run *I = ctx;
+    if (!meshset_done_get(I->done, I->l->s[i].id, &I->rows[I->nrows])) return 0;
+    I->faces += I->rows[I->nrows++].faces;
+    return 1;
+}
+static int im_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
+    import_run *I = ctx;
+    const shape *sh = &I->l->s[i];
+    meshset_row *row = &I->rows[I->nrows];
+    size_t skipped = 0;
+    int rc = import_one(sh, I->S, I->front, I->part, row, &skipped, why, cap, err);
+    if (rc || why[0]) return rc;
+    if (skipped) {
+        char v[32];
+        snprintf(v, sizeof v, "%zu", skipped);
+        const char *cells[] = {sh->id, v};
+        metrics_row(&I->S->metrics, cells, 2);
+        I->skipped_total += skipped, I->skipped_shapes++;
+    }
+    if ((rc = meshset_done_append(I->part, row, err))) return rc;
+    I->faces += row->faces;
+    I->nrows++;
+    return TS_OK;
+}
+
 static int run(stage_ctx *S, ts_err *err) {
     const char *in = stage_in(S, "meshes"), *out = stage_out(S, "meshes"), *splits = stage_in(S, "splits");
     if (!fs_is_dir(in)) return ts_fail(err, TS_EINPUT, "input meshes: %s is not a folder", in);
@@ -261,42 +301,12 @@ static int run(stage_ctx *S, ts_err *err) {
     if (resumed) fprintf(stderr, "trishift-import: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, l.n);
     meshset_row *rows = ts_calloc(l.n, sizeof *rows, err);
     if (!rows) { free(l.s); tsv_free(&done); rejects_free(&rej); return TS_EINTERNAL; }
-    size_t nrows = 0, faces = 0, skipped_total = 0, skipped_shapes = 0;
     const char *scols[] = {"id", "skipped_faces"};
     metrics_table(&S->metrics, "skipped_faces", scols, 2);
-    ts_progress pr;
-    progress_begin(&pr, S->progress, "import", "shape", (long)l.n);
-    for (size_t i = 0; i < l.n && !rc; i++) {
-        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", i, l.n); break; }
-        if (rejects_earlier(&rej, l.s[i].id)) continue;
-        meshset_row *row = &rows[nrows];
-        int earlier = meshset_done_get(&done, l.s[i].id, row);
-        if (!earlier) {
-            char why[1024] = "";
-            size_t skipped = 0;
-            if ((rc = import_one(&l.s[i], S, front, part, row, &skipped, why, sizeof why, err))) break;
-            if (skipped && !why[0]) {
-                char v[32];
-                snprintf(v, sizeof v, "%zu", skipped);
-                const char *cells[] = {l.s[i].id, v};
-                metrics_row(&S->metrics, cells, 2);
-                skipped_total += skipped, skipped_shapes++;
-            }
-            if (why[0]) {
-                rc = rejects_add(&rej, l.s[i].id, l.s[i].path, why, err);
-                continue;
-            }
-            if ((rc = meshset_done_append(part, row, err))) break;
-        }
-        faces += row->faces;
-        nrows++;
-        char extra[160];
-        snprintf(extra, sizeof extra, "id=%s", l.s[i].id);
-        if (earlier) progress_skip(&pr, (long)i + 1);
-        else progress_update(&pr, (long)i + 1, extra);
-    }
-    if (!rc) progress_end(&pr, NULL);
-    if (!rc) rc = rejects_finish(&rej, nrows, l.n, err);
+    import_run I = {S, &l, front, part, rows, 0, &done, 0, 0, 0};
+    set_loop L = {S, "import", "shape", l.n, &rej, &I, im_id, im_source, im_earlier, im_process, NULL, 0, 0};
+    rc = set_loop_run(&L, err);
+    size_t nrows = I.nrows, faces = I.faces, skipped_total = I.skipped_total, skipped_shapes = I.skipped_shapes;
     if (!rc) rc = meshset_write_index(part, rows, nrows, err);
     if (!rc) {
         meshset_done_remove(part);

@@ -17,6 +17,7 @@
 #include "core/parallel.h"
 #include "core/rng.h"
 #include "core/sha256.h"
+#include "core/setloop.h"
 #include "core/shardmerge.h"
 #include "core/stage.h"
 #include "core/tsv.h"
@@ -147,6 +148,41 @@ out:
     return rc;
 }
 
+/* the loop's view of one run (set_loop callbacks): index rows in input order */
+typedef struct {
+    const meshset *in;
+    const stage_ctx *S;
+    const char *part, *done_path;
+    char **lines;
+    size_t nrows;
+    const tsv_table *done;
+} sample_run;
+
+static const char *sm_id(void *ctx, size_t i) { return meshset_id(((sample_run *)ctx)->in, i); }
+static const char *sm_source(void *ctx, size_t i) {
+    const meshset *in = ((sample_run *)ctx)->in;
+    return in->t.rows[i][in->c_file];
+}
+static int sm_earlier(void *ctx, size_t i) {
+    sample_run *R = ctx;
+    char **d = tsv_find(R->done, meshset_id(R->in, i));
+    if (!d) return 0;
+    char row[2048];
+    size_t used = 0;
+    for (size_t c = 0; c < R->done->ncols && used < sizeof row; c++) used += (size_t)snprintf(row + used, sizeof row - used, "%s%s", c ? "\t" : "", d[c]);
+    R->lines[R->nrows++] = ts_strdup(row);
+    return 1;
+}
+static int sm_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
+    sample_run *R = ctx;
+    char row[2048];
+    int rc = sample_one(R->in, i, R->S, R->part, row, sizeof row, why, cap, err);
+    if (rc || why[0]) return rc;
+    if ((rc = tsv_log_append(R->done_path, SAMPLES_HEADER, row, err))) return rc;
+    R->lines[R->nrows++] = ts_strdup(row);
+    return TS_OK;
+}
+
 static int run(stage_ctx *S, ts_err *err) {
     meshset in;
     int rc = meshset_open(&in, stage_in(S, "meshes"), err);
@@ -169,42 +205,16 @@ static int run(stage_ctx *S, ts_err *err) {
     rejects rej;
     if ((rc = rejects_begin(&rej, "trishift-sample", part, resumed, stage_int(S, "max_rejects"), err)) ||
         (resumed && (rc = tsv_log_load(done_path, &done, err)))) { rejects_free(&rej); meshset_close(&in); return rc; }
-    rej.empty_ok = S->shard_role == SHARD_PART;
     if (resumed) fprintf(stderr, "trishift-sample: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
     fs_atomic idx;
     char idx_path[PATH_MAX + 16];
     snprintf(idx_path, sizeof idx_path, "%s/index.tsv", part);
-    size_t nrows = 0;
     char **lines = ts_calloc(n + 1, sizeof *lines, err);
     if (!lines) rc = TS_EINTERNAL;
-    ts_progress pr;
-    progress_begin(&pr, S->progress, "sample", "shape", (long)n);
-    for (size_t k = 0; k < n && !rc; k++) {
-        const char *id = meshset_id(&in, k);
-        if (!stage_shard_takes(S, k)) continue;
-        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", k, n); break; }
-        if (rejects_earlier(&rej, id)) continue;
-        char row[2048], why[1024] = "";
-        char **d = tsv_find(&done, id);
-        if (d) {
-            size_t used = 0;
-            for (size_t c = 0; c < done.ncols; c++) used += (size_t)snprintf(row + used, sizeof row - used, "%s%s", c ? "\t" : "", d[c]);
-        } else {
-            if ((rc = sample_one(&in, k, S, part, row, sizeof row, why, sizeof why, err))) break;
-            if (why[0]) {
-                rc = rejects_add(&rej, id, in.t.rows[k][in.c_file], why, err);
-                continue;
-            }
-            if ((rc = tsv_log_append(done_path, SAMPLES_HEADER, row, err))) break;
-        }
-        lines[nrows++] = ts_strdup(row);
-        char extra[200];
-        snprintf(extra, sizeof extra, "id=%s", id);
-        if (d) progress_skip(&pr, (long)k + 1);
-        else progress_update(&pr, (long)k + 1, extra);
-    }
-    if (!rc) progress_end(&pr, NULL);
-    if (!rc) rc = rejects_finish(&rej, nrows, n, err);
+    sample_run R = {&in, S, part, done_path, lines, 0, &done};
+    set_loop L = {S, "sample", "shape", n, &rej, &R, sm_id, sm_source, sm_earlier, sm_process, NULL, 0, 0};
+    if (!rc) rc = set_loop_run(&L, err);
+    size_t nrows = R.nrows;
     if (!rc && !(rc = fs_atomic_open(&idx, idx_path, err))) {
         fprintf(idx.f, "%s\n", SAMPLES_HEADER);
         for (size_t i = 0; i < nrows; i++) fprintf(idx.f, "%s\n", lines[i]);

@@ -14,6 +14,7 @@
 #include <string.h>
 
 #include "core/rejects.h"
+#include "core/setloop.h"
 #include "core/shardmerge.h"
 #include "core/fsutil.h"
 #include "core/progress.h"
@@ -121,6 +122,45 @@ static int process(const meshset *in, size_t i, const stage_ctx *S, const char *
     return rc;
 }
 
+/* the loop's view of one run (set_loop callbacks) */
+typedef struct {
+    const meshset *in;
+    const stage_ctx *S;
+    const char *part, *rep_path;
+    meshset_row *rows;
+    size_t nrows;
+    tsv_table *done;
+    double cham_sum, sec_sum, cham_max;
+} wt_run;
+
+static const char *wt_id(void *ctx, size_t i) { return meshset_id(((wt_run *)ctx)->in, i); }
+static const char *wt_source(void *ctx, size_t i) {
+    const meshset *in = ((wt_run *)ctx)->in;
+    return in->t.rows[i][in->c_file];
+}
+static int wt_earlier(void *ctx, size_t i) {
+    wt_run *W = ctx;
+    if (!meshset_done_get(W->done, meshset_id(W->in, i), &W->rows[W->nrows])) return 0;
+    W->nrows++;
+    return 1;
+}
+static int wt_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
+    wt_run *W = ctx;
+    meshset_row *row = &W->rows[W->nrows];
+    report r;
+    int rc = process(W->in, i, W->S, W->part, row, &r, why, cap, err);
+    if (rc || why[0]) return rc;
+    char line[1024];
+    snprintf(line, sizeof line, "%s\t%zu\t%zu\t%zu\t%zu\t%ld\t%.6g\t%.6g\t%.6g\t%.6g\t%.3f", row->id, r.faces_in, r.faces_out, r.comp_in, r.comp_out, r.genus,
+             r.volume, r.chamfer, r.max_dist, r.lost, r.seconds);
+    if ((rc = tsv_log_append(W->rep_path, REPORT_HEADER, line, err)) || (rc = meshset_done_append(W->part, row, err))) return rc;
+    W->nrows++;
+    W->cham_sum += r.chamfer;
+    W->sec_sum += r.seconds;
+    if (r.chamfer > W->cham_max) W->cham_max = r.chamfer;
+    return TS_OK;
+}
+
 static int run(stage_ctx *S, ts_err *err) {
     meshset in;
     int rc = meshset_open(&in, stage_in(S, "meshes"), err);
@@ -142,45 +182,14 @@ static int run(stage_ctx *S, ts_err *err) {
     rejects rej;
     if ((rc = rejects_begin(&rej, "trishift-watertight", part, resumed, stage_int(S, "max_rejects"), err)) ||
         (resumed && (rc = meshset_done_load(part, &done, err)))) { rejects_free(&rej); meshset_close(&in); return rc; }
-    rej.empty_ok = S->shard_role == SHARD_PART;
     if (resumed) fprintf(stderr, "trishift-watertight: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
     meshset_row *rows = ts_calloc(n + 1, sizeof *rows, err);
     if (!rows) rc = TS_EINTERNAL;
-    size_t nrows = 0;
-    double cham_sum = 0, sec_sum = 0, cham_max = 0;
-    ts_progress pr;
-    progress_begin(&pr, S->progress, "watertight", "shape", (long)n);
-    for (size_t i = 0; i < n && !rc; i++) {
-        const char *id = meshset_id(&in, i);
-        if (!stage_shard_takes(S, i)) continue;
-        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes", i, n); break; }
-        if (rejects_earlier(&rej, id)) continue;
-        meshset_row *row = &rows[nrows];
-        int earlier = meshset_done_get(&done, id, row);
-        if (!earlier) {
-            char why[1024] = "";
-            report r;
-            if ((rc = process(&in, i, S, part, row, &r, why, sizeof why, err))) break;
-            if (why[0]) {
-                rc = rejects_add(&rej, id, in.t.rows[i][in.c_file], why, err);
-                continue;
-            }
-            char line[1024];
-            snprintf(line, sizeof line, "%s\t%zu\t%zu\t%zu\t%zu\t%ld\t%.6g\t%.6g\t%.6g\t%.6g\t%.3f", id, r.faces_in, r.faces_out, r.comp_in,
-                     r.comp_out, r.genus, r.volume, r.chamfer, r.max_dist, r.lost, r.seconds);
-            if ((rc = tsv_log_append(rep_path, REPORT_HEADER, line, err)) || (rc = meshset_done_append(part, row, err))) break;
-            cham_sum += r.chamfer;
-            sec_sum += r.seconds;
-            if (r.chamfer > cham_max) cham_max = r.chamfer;
-        }
-        nrows++;
-        char extra[200];
-        snprintf(extra, sizeof extra, "id=%s", id);
-        if (earlier) progress_skip(&pr, (long)i + 1);
-        else progress_update(&pr, (long)i + 1, extra);
-    }
-    if (!rc) progress_end(&pr, NULL);
-    if (!rc) rc = rejects_finish(&rej, nrows, n, err);
+    wt_run W = {&in, S, part, rep_path, rows, 0, &done, 0, 0, 0};
+    set_loop L = {S, "watertight", "shape", n, &rej, &W, wt_id, wt_source, wt_earlier, wt_process, NULL, 0, 0};
+    if (!rc) rc = set_loop_run(&L, err);
+    size_t nrows = W.nrows;
+    double cham_sum = W.cham_sum, sec_sum = W.sec_sum, cham_max = W.cham_max;
     if (!rc && !fs_exists(rep_path)) rc = fs_write_atomic(rep_path, REPORT_HEADER "\n", strlen(REPORT_HEADER) + 1, err);
     if (!rc) rc = meshset_write_index(part, rows, nrows, err);
     if (!rc) {
@@ -188,7 +197,7 @@ static int run(stage_ctx *S, ts_err *err) {
         rc = stage_out_dir_commit(out, part, err);
     }
     if (!rc) {
-        size_t fresh = nrows - done.nrows;
+        size_t fresh = L.fresh;
         metrics_int(&S->metrics, "shapes", (long long)nrows);
         metrics_int(&S->metrics, "rejected", (long long)rej.n);
         metrics_num(&S->metrics, "voxel", stage_float(S, "voxel"));

@@ -1,0 +1,40 @@
+/* setloop.h — the loop every set stage runs over its items (import,
+ * watertight, sample, extract): this run's share of them (--shard), an
+ * interrupt checked between items, items an earlier run rejected skipped,
+ * items it finished taken from its records, the rest processed and
+ * recorded or rejected, progress with a rate of this run's own, and at the
+ * end the rejects' verdict (max_rejects, all rejected).
+ *
+ * The stage keeps what it builds (index rows, report lines) in its own
+ * context, through the callbacks; the loop knows only positions and ids. */
+#ifndef TS_SETLOOP_H
+#define TS_SETLOOP_H
+
+#include <stddef.h>
+
+#include "core/err.h"
+#include "core/rejects.h"
+#include "core/stage.h"
+
+typedef struct {
+    const stage_ctx *S;
+    const char *name;  /* the progress label: "watertight" */
+    const char *unit;  /* "shape" */
+    size_t n;          /* items in the input */
+    rejects *rej;
+    void *ctx;
+    const char *(*id)(void *ctx, size_t i);
+    const char *(*source)(void *ctx, size_t i); /* what a reject names (the item's file) */
+    /* 1 when an earlier run finished item i; the stage takes its record in */
+    int (*earlier)(void *ctx, size_t i);
+    /* processes and records item i; TS_OK with why[0] set rejects it */
+    int (*process)(void *ctx, size_t i, char *why, size_t cap, ts_err *err);
+    /* optional: 1 for items this run leaves out altogether (another split) */
+    int (*excluded)(void *ctx, size_t i);
+    size_t kept, fresh; /* out: items kept (earlier ones included), processed now */
+} set_loop;
+
+/* Runs the loop; then rejects_finish(kept, items considered). */
+int set_loop_run(set_loop *L, ts_err *err);
+
+#endif
