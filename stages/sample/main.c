@@ -148,7 +148,7 @@ out:
     return rc;
 }
 
-/* the loop's view of one run (set_loop callbacks): index rows in input order */
+/* the loop's view of one run (set_loop callbacks): index rows in input order; the meshset first, for meshset_loop_id */
 typedef struct {
     const meshset *in;
     const stage_ctx *S;
@@ -158,11 +158,6 @@ typedef struct {
     const tsv_table *done;
 } sample_run;
 
-static const char *sm_id(void *ctx, size_t i) { return meshset_id(((sample_run *)ctx)->in, i); }
-static const char *sm_source(void *ctx, size_t i) {
-    const meshset *in = ((sample_run *)ctx)->in;
-    return in->t.rows[i][in->c_file];
-}
 static int sm_earlier(void *ctx, size_t i) {
     sample_run *R = ctx;
     char **d = tsv_find(R->done, meshset_id(R->in, i));
@@ -212,7 +207,7 @@ static int run(stage_ctx *S, ts_err *err) {
     char **lines = ts_calloc(n + 1, sizeof *lines, err);
     if (!lines) rc = TS_EINTERNAL;
     sample_run R = {&in, S, part, done_path, lines, 0, &done};
-    set_loop L = {S, "sample", "shape", n, &rej, &R, sm_id, sm_source, sm_earlier, sm_process, NULL, 0, 0};
+    set_loop L = {S, "sample", "shape", n, &rej, &R, meshset_loop_id, meshset_loop_file, sm_earlier, sm_process, NULL, 0, 0};
     if (!rc) rc = set_loop_run(&L, err);
     size_t nrows = R.nrows;
     if (!rc && !(rc = fs_atomic_open(&idx, idx_path, err))) {

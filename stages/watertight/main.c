@@ -122,7 +122,7 @@ static int process(const meshset *in, size_t i, const stage_ctx *S, const char *
     return rc;
 }
 
-/* the loop's view of one run (set_loop callbacks) */
+/* the loop's view of one run (set_loop callbacks); the meshset first, for meshset_loop_id */
 typedef struct {
     const meshset *in;
     const stage_ctx *S;
@@ -133,11 +133,6 @@ typedef struct {
     double cham_sum, sec_sum, cham_max;
 } wt_run;
 
-static const char *wt_id(void *ctx, size_t i) { return meshset_id(((wt_run *)ctx)->in, i); }
-static const char *wt_source(void *ctx, size_t i) {
-    const meshset *in = ((wt_run *)ctx)->in;
-    return in->t.rows[i][in->c_file];
-}
 static int wt_earlier(void *ctx, size_t i) {
     wt_run *W = ctx;
     if (!meshset_done_get(W->done, meshset_id(W->in, i), &W->rows[W->nrows])) return 0;
@@ -186,7 +181,7 @@ static int run(stage_ctx *S, ts_err *err) {
     meshset_row *rows = ts_calloc(n + 1, sizeof *rows, err);
     if (!rows) rc = TS_EINTERNAL;
     wt_run W = {&in, S, part, rep_path, rows, 0, &done, 0, 0, 0};
-    set_loop L = {S, "watertight", "shape", n, &rej, &W, wt_id, wt_source, wt_earlier, wt_process, NULL, 0, 0};
+    set_loop L = {S, "watertight", "shape", n, &rej, &W, meshset_loop_id, meshset_loop_file, wt_earlier, wt_process, NULL, 0, 0};
     if (!rc) rc = set_loop_run(&L, err);
     size_t nrows = W.nrows;
     double cham_sum = W.cham_sum, sec_sum = W.sec_sum, cham_max = W.cham_max;

@@ -81,6 +81,11 @@ const char **meshset_ids(const meshset *s) {
     for (size_t i = 0; ids && i < s->t.nrows; i++) ids[i] = meshset_id(s, i);
     return ids;
 }
+const char *meshset_loop_id(void *ctx, size_t i) { return meshset_id(*(const meshset **)ctx, i); }
+const char *meshset_loop_file(void *ctx, size_t i) {
+    const meshset *in = *(const meshset **)ctx;
+    return in->t.rows[i][in->c_file];
+}
 const char *meshset_domain(const meshset *s, size_t i) { return s->t.rows[i][s->c_domain]; }
 const char *meshset_split(const meshset *s, size_t i) { return s->c_split < 0 ? "-" : s->t.rows[i][s->c_split]; }
 

@@ -48,6 +48,10 @@ size_t meshset_count(const meshset *s);
 const char *meshset_id(const meshset *s, size_t i);
 /* Every id in order (a merge's order), in an array the caller frees; NULL on OOM. */
 const char **meshset_ids(const meshset *s);
+/* set_loop's id and source callbacks for a loop over a meshset's rows: ctx
+ * points at a struct whose first member is the `const meshset *`. */
+const char *meshset_loop_id(void *ctx, size_t i);
+const char *meshset_loop_file(void *ctx, size_t i);
 const char *meshset_domain(const meshset *s, size_t i);
 const char *meshset_split(const meshset *s, size_t i);   /* "-" if the set has no split column */
 int meshset_load(const meshset *s, size_t i, mesh *m, ts_err *err);
