@@ -16,8 +16,12 @@ OPT := $(if $(SAN),-O1 $(SANFLAGS),-O2)
 DEPS_PC := hdf5 openblas cairo yaml-0.1 sqlite3 libpng
 DEPS_CFLAGS := $(shell pkg-config --cflags $(DEPS_PC) 2>/dev/null)
 # WERROR=1 (make test sets it): any warning fails the build.
-# snprintf into bounded buffers truncates on purpose (paths are checked where it matters).
-CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -Wall -Wextra -Wno-missing-field-initializers -Wno-format-truncation $(if $(WERROR),-Werror) -Istages/lib $(DEPS_CFLAGS) -MMD -MP $(EXTRA_CFLAGS)
+# snprintf into bounded buffers truncates on purpose (paths are checked where it matters);
+# gcc warns of it, clang has no such warning.
+CC_IS_CLANG := $(shell $(CC) --version 2>/dev/null | grep -q clang && echo 1)
+# No fused multiply-adds the source does not write: gcc's default for -std=c11,
+# not clang's (-ffp-contract=on), and the ISA-variant tests compare bits.
+CFLAGS := -std=c11 -D_GNU_SOURCE -g $(OPT) -ffp-contract=off -Wall -Wextra -Wno-missing-field-initializers $(if $(CC_IS_CLANG),,-Wno-format-truncation) $(if $(WERROR),-Werror) -Istages/lib $(DEPS_CFLAGS) -MMD -MP $(EXTRA_CFLAGS)
 LDFLAGS := $(if $(SAN),$(SANFLAGS))
 LIBS := -lyaml -lm
 
@@ -94,7 +98,10 @@ deps:
 # The NN kernels: vectorised at -O3 (each in ISA variants, core/isa.h) and
 # threaded with OpenMP, the runtime oneDNN's sgemm uses too. -fno-math-errno
 # and -fno-trapping-math let sqrtf and selects vectorise; they change no result.
-$(BUILD)/obj/stages/lib/nn/%.o: CFLAGS += $(if $(SAN),,-O3) -fopenmp -fno-math-errno -fno-trapping-math $(MPI_CFLAGS)
+# Under clang the OpenMP loops stay serial (-fopenmp=libgomp parses the pragmas
+# without threading them): clang's OpenMP needs LLVM's libomp, and a second
+# OpenMP runtime beside the libgomp that Debian's oneDNN uses is not supported.
+$(BUILD)/obj/stages/lib/nn/%.o: CFLAGS += $(if $(SAN),,-O3) $(if $(CC_IS_CLANG),-fopenmp=libgomp,-fopenmp) -fno-math-errno -fno-trapping-math $(MPI_CFLAGS)
 # the test helpers' headers are for test programs only
 $(BUILD)/obj/tests/%.o: CFLAGS += -Itests
 $(BUILD)/obj/%.o: %.c

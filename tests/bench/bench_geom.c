@@ -194,6 +194,7 @@ static void bench_mmd(mesh *closed) {
     volatile double sink = 0;
     for (size_t k = 0; k < sample; k++) sink += chamfer_one_sided_brute(qp[k % nq], n, rp[k], n) + chamfer_one_sided_brute(rp[k], n, qp[k % nq], n);
     double brute_pair = (ts_now() - t0) / (double)sample;
+    (void)sink; /* only there so the loop is not optimised away */
     const char *fq = tmpfile_path("mq.f32"), *fr = tmpfile_path("mr.f32");
     write_raw(fq, q, nq * n * 3);
     write_raw(fr, rf, sample * n * 3);

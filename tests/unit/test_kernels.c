@@ -271,6 +271,7 @@ static void test_sampling_and_topology(void) {
     }
     double total = 2 * (0.5 * 0.25 + 0.5 * 0.125 + 0.25 * 0.125) * 4;
     CHECK_NEAR("samples on the x faces in proportion to area", (double)onx / n, 2 * 0.25 * 0.125 * 4 / total, 0.005);
+    CHECK_NEAR("samples on the y faces in proportion to area", (double)ony / n, 2 * 0.5 * 0.125 * 4 / total, 0.005);
     CHECK_NEAR("samples on the z faces in proportion to area", (double)onz / n, 2 * 0.5 * 0.25 * 4 / total, 0.005);
     float *p2 = malloc(n * 3 * sizeof *p2);
     rng_seed(&r, 11);
