@@ -256,7 +256,8 @@ static void crossconv_case(int stride, int R, int B, int C, int O) {
     float *m = malloc((size_t)n * 2 * C * R * sizeof *m), *bs = malloc(conv3_broadcast_scratch(n, C, R, O) * sizeof *bs);
     conv2d_forward_ld(y, x, w, ldw, b, &d1, sc);
     crossplane_means(m, x, B, C, R);
-    conv3_broadcast_forward(y, m, along, 3, w + C * 9, ldw, n, 2, C, R, O, stride, 1, d3.Ho, d3.Wo, bs);
+    bconv_dims bd = {n, 2, C, R, O, stride, 1, d3.Ho, d3.Wo, along, 3, ldw};
+    conv3_broadcast_forward(y, m, w + C * 9, &bd, bs);
     char what[160];
     snprintf(what, sizeof what, "cross-plane conv by 1-D convolutions, stride %d, R %d: forward equals aggregate + conv (maxdiff %.2e)", stride, R,
              nerr(y, yr, ny));
@@ -269,7 +270,7 @@ static void crossconv_case(int stride, int R, int B, int C, int O) {
     float *dx = calloc(nx, sizeof *dx), *dw = calloc(nw, sizeof *dw), *db = calloc((size_t)O, sizeof *db),
           *dm = calloc((size_t)n * 2 * C * R, sizeof *dm);
     conv2d_backward_ld(dx, dw, db, dy, x, w, ldw, &d1, sc);
-    conv3_broadcast_backward(dm, dw + C * 9, ldw, dy, m, along, 3, w + C * 9, n, 2, C, R, O, stride, 1, d3.Ho, d3.Wo, bs);
+    conv3_broadcast_backward(dm, dw + C * 9, dy, m, w + C * 9, &bd, bs);
     crossplane_means_backward(dx, dm, B, C, R);
     double ex = nerr(dx, dxr, nx), ew = nerr(dw, dwr, nw), eb = nerr(db, dbr, (size_t)O);
     snprintf(what, sizeof what, "cross-plane conv by 1-D convolutions, stride %d, R %d: dx, dw, db equal the reference (maxdiff %.2e %.2e %.2e)",

@@ -102,9 +102,9 @@ typedef struct {
 
 /* Slot s's images whose vectors run along axis a: their 1-D columns and the
  * summed kernels; returns how many there are. */
-static int group_prepare(bgroup *g, bscratch *b, int *img, int *set, const float *v, const unsigned char *along, int period, const float *w, int ldw,
-                         int n, int S, int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch, int s, int a) {
-    if (!group_make(g, img, set, along, period, n, S, s, a, R, stride, pad, Ho, Wo)) return 0;
+static int group_prepare(bgroup *g, bscratch *b, int *img, int *set, const float *v, const float *w, const bconv_dims *d, float *scratch, int s, int a) {
+    int n = d->n, S = d->S, C = d->C, R = d->R, O = d->O, stride = d->stride, pad = d->pad, ldw = d->ldw;
+    if (!group_make(g, img, set, d->along, d->period, n, S, s, a, R, stride, pad, d->Ho, d->Wo)) return 0;
     size_t cols = (size_t)3 * C * n * R, K = (size_t)3 * C;
     b->col = scratch, b->dcol = b->col + cols, b->wr = b->dcol + cols, b->zs = b->wr + (size_t)MAX_TAP_SETS * O * K;
     b->dwr = b->zs + (size_t)g->ns * O * g->ng * g->No;
@@ -113,15 +113,15 @@ static int group_prepare(bgroup *g, bscratch *b, int *img, int *set, const float
     return g->ng;
 }
 
-void conv3_broadcast_forward(float *y, const float *v, const unsigned char *along, int period, const float *w, int ldw, int n, int S, int C, int R,
-                             int O, int stride, int pad, int Ho, int Wo, float *scratch) {
+void conv3_broadcast_forward(float *y, const float *v, const float *w, const bconv_dims *d, float *scratch) {
+    int n = d->n, S = d->S, C = d->C, R = d->R, O = d->O, Ho = d->Ho, Wo = d->Wo;
     int img[n], set[R + 1];
     size_t P = (size_t)Ho * Wo;
     for (int s = 0; s < S; s++)
         for (int a = 0; a < 2; a++) {
             bgroup g;
             bscratch b;
-            if (!group_prepare(&g, &b, img, set, v, along, period, w, ldw, n, S, C, R, O, stride, pad, Ho, Wo, scratch, s, a)) continue;
+            if (!group_prepare(&g, &b, img, set, v, w, d, scratch, s, a)) continue;
             int K = 3 * C, NQ = g.ng * g.No;
             float *col = b.col, *wr = b.wr, *z = b.zs;
             nn_forward_flops += 2.0 * g.ns * O * K * NQ;
@@ -140,15 +140,15 @@ void conv3_broadcast_forward(float *y, const float *v, const unsigned char *alon
         }
 }
 
-void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, const unsigned char *along, int period, const float *w,
-                              int n, int S, int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch) {
+void conv3_broadcast_backward(float *dv, float *dw, const float *dy, const float *v, const float *w, const bconv_dims *d, float *scratch) {
+    int n = d->n, S = d->S, C = d->C, R = d->R, O = d->O, stride = d->stride, pad = d->pad, Ho = d->Ho, Wo = d->Wo, ldw = d->ldw;
     int img[n], set[R + 1];
     size_t P = (size_t)Ho * Wo;
     for (int s = 0; s < S; s++)
         for (int a = 0; a < 2; a++) {
             bgroup g;
             bscratch b;
-            if (!group_prepare(&g, &b, img, set, v, along, period, w, ldw, n, S, C, R, O, stride, pad, Ho, Wo, scratch, s, a)) continue;
+            if (!group_prepare(&g, &b, img, set, v, w, d, scratch, s, a)) continue;
             int K = 3 * C, NQ = g.ng * g.No;
             float *col = b.col, *dcol = b.dcol, *wr = b.wr, *gs = b.zs;
             size_t gset = (size_t)O * NQ;

@@ -94,8 +94,8 @@ t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x) {
     float *scratch = nn_workspace(ns > nb ? ns : nb), *m = buf_get(&c->means, (size_t)x.n * 2 * x.c * x.h);
     conv2d_forward_ld(y.d, x.d, w, ldw, arena_p(a, c->b), &d, scratch);
     crossplane_means(m, x.d, x.n / 3, x.c, x.h);
-    conv3_broadcast_forward(y.d, m, cross_along((unsigned char[6]){0}), 3, w + x.c * 9, ldw, x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho, d.Wo,
-                            scratch);
+    bconv_dims bd = {x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho, d.Wo, cross_along((unsigned char[6]){0}), 3, ldw};
+    conv3_broadcast_forward(y.d, m, w + x.c * 9, &bd, scratch);
     return y;
 }
 
@@ -115,8 +115,8 @@ t4 conv_bwd_into(nn_conv *c, nn_arena *a, t4 dy, nn_buf *into) {
     size_t ns = conv2d_scratch_size(&d), nb = conv3_broadcast_scratch(x.n, x.c, x.h, c->cout);
     float *scratch = nn_workspace(ns > nb ? ns : nb), *dm = buf_zero(&c->dmeans, (size_t)x.n * 2 * x.c * x.h);
     conv2d_backward_ld(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, ldw, &d, scratch);
-    conv3_broadcast_backward(dm, dw + x.c * 9, ldw, dy.d, c->means.d, cross_along((unsigned char[6]){0}), 3, w + x.c * 9, x.n, 2, x.c, x.h, c->cout,
-                             c->stride, c->pad, d.Ho, d.Wo, scratch);
+    bconv_dims bd = {x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho, d.Wo, cross_along((unsigned char[6]){0}), 3, ldw};
+    conv3_broadcast_backward(dm, dw + x.c * 9, dy.d, c->means.d, w + x.c * 9, &bd, scratch);
     crossplane_means_backward(dx.d, dm, x.n / 3, x.c, x.h);
     return dx;
 }

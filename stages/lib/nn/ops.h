@@ -48,11 +48,16 @@ void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, con
  * slots' share to y[n][O][Ho][Wo]; the backward adds to dv and dw. Cost
  * O C 9 R per slot and image instead of O C 9 R^2 (the cross-plane conv's
  * aggregated channels). */
+typedef struct {
+    int n, S, C, R;               /* images, slots per image, channels per slot, image side */
+    int O, stride, pad, Ho, Wo;   /* the conv's outputs */
+    const unsigned char *along;   /* [period][S]: 1 where a slot's vectors run along the rows */
+    int period;
+    int ldw;                      /* weight row stride */
+} bconv_dims;
 size_t conv3_broadcast_scratch(int n, int C, int R, int O);
-void conv3_broadcast_forward(float *y, const float *v, const unsigned char *along, int period, const float *w, int ldw, int n, int S, int C, int R,
-                             int O, int stride, int pad, int Ho, int Wo, float *scratch);
-void conv3_broadcast_backward(float *dv, float *dw, int ldw, const float *dy, const float *v, const unsigned char *along, int period, const float *w,
-                              int n, int S, int C, int R, int O, int stride, int pad, int Ho, int Wo, float *scratch);
+void conv3_broadcast_forward(float *y, const float *v, const float *w, const bconv_dims *d, float *scratch);
+void conv3_broadcast_backward(float *dv, float *dw, const float *dy, const float *v, const float *w, const bconv_dims *d, float *scratch);
 
 /* ---- group norm over in[B][C][S] (S = H*W), G groups, affine gamma/beta[C] */
 /* mean/rstd[B][G] are saved for the backward pass. */
