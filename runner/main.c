@@ -1,4 +1,4 @@
-/* trishift — the pipeline runner (DESIGN §6).
+/* trishift — the pipeline runner (the runner, README).
  *
  *   trishift check PIPELINE.yaml [--set K=V ...]
  *   trishift run PIPELINE.yaml [--set step.param=value] [--only STEP] [--force STEP] [-j N]

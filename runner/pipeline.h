@@ -1,5 +1,5 @@
 /* pipeline.h — a pipeline file resolved into a checked graph of steps with
- * their cache keys (DESIGN §6). Nothing runs here: `check` stops after
+ * their cache keys (the runner, README). Nothing runs here: `check` stops after
  * pipeline_load, `run` and `status` go on from the resolved graph. */
 #ifndef TS_PIPELINE_H
 #define TS_PIPELINE_H

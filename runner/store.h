@@ -1,4 +1,4 @@
-/* store.h — the content-addressed artifact store (DESIGN §6):
+/* store.h — the content-addressed artifact store (the runner, README):
  *   <root>/store/<key>/        published outputs + metrics.yaml, log.txt, MANIFEST
  *   <root>/work/<key>/         a step in flight or interrupted (out/, scratch/, log.txt)
  *   <root>/locks/<key>.lock    per-key flock, so two runners never build one key

@@ -1,4 +1,4 @@
-# classifier — a time-dependent domain classifier on noisy planes (DESIGN §4 model layout).
+# classifier — a time-dependent domain classifier on noisy planes (docs/conventions.md §2 model layout).
 kind: classifier
 form: folder
 required: [classifier.h5]

@@ -1,4 +1,4 @@
-# model — a trained diffusion model (DESIGN §4).
+# model — a trained diffusion model (docs/conventions.md §2).
 kind: model
 form: folder
 required: [model.h5]

@@ -1,4 +1,4 @@
-# planes — normalized triplanes, ready for diffusion training (DESIGN §4).
+# planes — normalized triplanes, ready for diffusion training (docs/conventions.md §2).
 kind: planes
 form: folder
 required: [planes.h5]

@@ -1,4 +1,4 @@
-# samples — occupancy samples per shape (DESIGN §4).
+# samples — occupancy samples per shape (docs/conventions.md §2).
 kind: samples
 form: folder
 required: [index.tsv]

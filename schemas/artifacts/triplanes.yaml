@@ -1,4 +1,4 @@
-# triplanes — fitted triplanes with the decoder that reads them (DESIGN §3–§4).
+# triplanes — fitted triplanes with the decoder that reads them (docs/conventions.md).
 kind: triplanes
 form: folder
 required: [triplanes.h5]

@@ -1,4 +1,4 @@
-/* stage.h — the stage contract (DESIGN §5) shared by every stage's main():
+/* stage.h — the stage contract (the stage contract, README) shared by every stage's main():
  *
  *   trishift-<stage> --in NAME=PATH ... --out NAME=PATH ... [--param KEY=VALUE ...]
  *                    [--params FILE.yaml] [--work DIR] [--resume] [--threads N]

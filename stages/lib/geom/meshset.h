@@ -2,7 +2,7 @@
  * a folder with index.tsv and meshes/<id>.ply (binary little-endian).
  *
  * index.tsv columns: id, domain, file, vertices, faces, source, split,
- * counterpart (the first six as DESIGN §4 fixes them; split and counterpart
+ * counterpart (the first six as docs/conventions.md §2 fixes them; split and counterpart
  * follow, "-" where not applicable). */
 #ifndef TS_MESHSET_H
 #define TS_MESHSET_H

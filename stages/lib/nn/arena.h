@@ -42,7 +42,7 @@ void arena_zero_grad(nn_arena *a);
  * conv and linear weights and biases (kaiming_uniform with a = sqrt(5)). */
 void arena_init_uniform(nn_arena *a, size_t off, size_t n, double bound, ts_rng *r);
 
-/* Weights to HDF5 (DESIGN §4): "/weights/<name>", "/ema/<name>" if with_ema,
+/* Weights to HDF5 (docs/conventions.md §2): "/weights/<name>", "/ema/<name>" if with_ema,
  * the file attribute "config" (YAML text) if not NULL; written to a temp
  * name, fsync'd and renamed. */
 int arena_save(const nn_arena *a, const char *path, int with_ema, const char *config, ts_err *err);

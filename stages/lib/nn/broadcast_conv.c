@@ -1,5 +1,5 @@
 /* The share of a 3x3 conv that comes from input channels constant along one
- * axis (the cross-plane conv's aggregated channels, DESIGN §3). Such a
+ * axis (the cross-plane conv's aggregated channels, docs/conventions.md §1). Such a
  * channel is a vector v[R]; at output (io, jo) the taps along the constant
  * axis only decide which kernel entries fall inside the image, so the conv
  * is a 1-D conv of v with the kernel summed over those taps. There are at

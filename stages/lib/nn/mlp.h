@@ -6,7 +6,7 @@
  * (default 512-256) with ReLU and a final FC to k classes. The pooled
  * global feature and the last hidden layer are kept for FID-style scores.
  *
- * Occupancy decoder (DESIGN §3): the triplane feature of a point (sum of
+ * Occupancy decoder (docs/conventions.md §1): the triplane feature of a point (sum of
  * the three bilinear samples), Fourier features [sin 2 pi f B, cos 2 pi f B]
  * with a fixed Gaussian B (scale 1; a parameter never given a gradient),
  * three FC layers of `hidden` with ReLU, and one output value (occupancy

@@ -1,5 +1,5 @@
 /* planeset.h — a set of triplanes as fit and normalize write them
- * (triplanes.h5 / planes.h5, DESIGN §4): the planes, ids, domains, splits
+ * (triplanes.h5 / planes.h5, docs/conventions.md §2): the planes, ids, domains, splits
  * and the decoder's size. */
 #ifndef TS_NN_PLANESET_H
 #define TS_NN_PLANESET_H

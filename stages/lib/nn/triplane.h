@@ -1,4 +1,4 @@
-/* triplane.h — the operations that know a triplane's layout (DESIGN §3):
+/* triplane.h — the operations that know a triplane's layout (docs/conventions.md §1):
  * planes [3][C][R][R] in the order xy, xz, yz, plane uv stored row = u,
  * column = v, covering [-TRIPLANE_HALF, TRIPLANE_HALF]^2 with grid corners
  * on the border (align-corners), zero outside. */
