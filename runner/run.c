@@ -44,9 +44,10 @@ typedef struct {
 static void say(scheduler *S, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
 
 static void fmt_dur(char *out, size_t cap, double s) {
-    if (s < 90) snprintf(out, cap, "%.0fs", s);
-    else if (s < 5400) snprintf(out, cap, "%.0fm%02.0fs", floor(s / 60), fmod(s, 60));
-    else snprintf(out, cap, "%.0fh%02.0fm", floor(s / 3600), fmod(s / 60, 60));
+    long t = s > 0 ? lround(s) : 0; /* whole seconds first, so 119.6 s reads 2m00s, not 1m60s */
+    if (t < 90) snprintf(out, cap, "%lds", t);
+    else if (t < 5400) snprintf(out, cap, "%ldm%02lds", t / 60, t % 60);
+    else snprintf(out, cap, "%ldh%02ldm", t / 3600, t / 60 % 60);
 }
 
 /* each step's last run time (ran or resumed) in this pipeline, for the run's ETA */
