@@ -40,7 +40,7 @@ typedef struct {
     const bvh *b;
     const vdb_levelset *ls;
     double near;       /* below this |sdf| the mesh decides */
-    size_t exact[64];  /* per thread */
+    _Atomic size_t exact; /* points the mesh decided */
 } occ_job;
 
 static void occ_range(void *ctx, size_t begin, size_t end, int thread) {
@@ -51,7 +51,8 @@ static void occ_range(void *ctx, size_t begin, size_t end, int thread) {
         if (fabsf(s) > J->near) J->occ[i] = s < 0 ? 1.0f : 0.0f;
         else { J->occ[i] = (float)bvh_inside(J->b, J->p + 3 * i); exact++; }
     }
-    if (thread < 64) J->exact[thread] += exact;
+    (void)thread;
+    J->exact += exact;
 }
 
 static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const char *part, char *row, size_t rowcap, char *why, size_t wcap,
@@ -80,14 +81,13 @@ static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const cha
     if (!ls) { snprintf(why, wcap, "OpenVDB level set: %s", msg); goto out; }
     bvh b;
     if ((rc = bvh_build(&b, &m, err))) { vdb_levelset_free(ls); goto out; }
-    occ_job J = {p, occ, &b, ls, 2 * voxel, {0}};
+    occ_job J = {p, occ, &b, ls, 2 * voxel, 0};
     ts_parallel_for(n, S->threads, occ_range, &J);
     /* The level set's sign is wrong inside nested or thin parts (an enclosed
      * void reads as solid): check a spread of its far decisions against the
      * mesh's parity test, and let the mesh decide every point if one differs. */
     const char *decided = "levelset+mesh";
-    size_t far = 0, checked = 0, wrong = 0;
-    for (size_t i = 0; i < n; i++) far += fabsf(vdb_levelset_value(ls, p + 3 * i)) > J.near;
+    size_t far = n - J.exact, checked = 0, wrong = 0;
     size_t stride = far > SIGN_CHECKS ? far / SIGN_CHECKS : 1;
     for (size_t i = 0, f = 0; i < n && !wrong; i++) {
         if (!(fabsf(vdb_levelset_value(ls, p + 3 * i)) > J.near) || f++ % stride) continue;
