@@ -692,16 +692,6 @@ static int gather_shares(const stage_ctx *S, const char *part, const fit_cfg *c,
     return rc;
 }
 
-static int copy_file(const char *from, const char *to, ts_err *err) {
-    char *data;
-    size_t len;
-    int rc = fs_read_all(from, (size_t)1 << 30, &data, &len, err);
-    if (rc) return rc;
-    rc = fs_write_atomic(to, data, len, err);
-    free(data);
-    return rc;
-}
-
 /* --shard merge/N: no samples are read; the shapes come from the head's order */
 static int run_merge(stage_ctx *S, const fit_cfg *c0, const char *out, const char *part, ts_err *err) {
     fit_cfg c = *c0;
@@ -720,7 +710,7 @@ static int run_merge(stage_ctx *S, const fit_cfg *c0, const char *out, const cha
     snprintf(to, sizeof to, "%s/rejects.tsv", part);
     tsv_table rj = {0};
     if (!rc) rc = tsv_read(&rj, from, err);
-    if (!rc) rc = copy_file(from, to, err);
+    if (!rc) rc = fs_copy_file(from, to, (size_t)1 << 30, err);
     nn_arena arena;
     arena_init(&arena);
     decoder dec;

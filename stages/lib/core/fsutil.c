@@ -95,6 +95,16 @@ int fs_rename_durable(const char *from, const char *to, ts_err *err) {
     return TS_OK;
 }
 
+int fs_copy_file(const char *from, const char *to, size_t max_bytes, ts_err *err) {
+    char *data;
+    size_t len;
+    int rc = fs_read_all(from, max_bytes, &data, &len, err);
+    if (rc) return rc;
+    rc = fs_write_atomic(to, data, len, err);
+    free(data);
+    return rc;
+}
+
 int fs_read_all(const char *path, size_t max_bytes, char **data, size_t *len, ts_err *err) {
     *data = NULL;
     if (len) *len = 0;

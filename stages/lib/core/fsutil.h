@@ -22,6 +22,8 @@ int fs_rename_durable(const char *from, const char *to, ts_err *err);
 int fs_read_all(const char *path, size_t max_bytes, char **data, size_t *len, ts_err *err);
 /* Writes to "<path>.tmp.<pid>", fsyncs, renames over path. */
 int fs_write_atomic(const char *path, const void *data, size_t len, ts_err *err);
+/* A copy of a whole file of at most max_bytes, written as fs_write_atomic writes. */
+int fs_copy_file(const char *from, const char *to, size_t max_bytes, ts_err *err);
 
 /* Atomic writes through stdio: fs_atomic_open gives a FILE on a temp name,
  * fs_atomic_commit flushes, fsyncs and renames it; fs_atomic_abort drops it. */

@@ -106,12 +106,7 @@ static int place_file(const char *from, const char *to, ts_err *err) {
     if (fs_exists(to)) return ts_fail(err, TS_EINPUT, "%s: written by two shares", to);
     if (link(from, to) == 0) return TS_OK;
     if (errno != EXDEV && errno != EPERM && errno != EMLINK) return ts_fail(err, TS_EINTERNAL, "%s: cannot link to %s: %s", to, from, strerror(errno));
-    char *data;
-    size_t len;
-    int rc = fs_read_all(from, (size_t)1 << 34, &data, &len, err);
-    if (!rc) rc = fs_write_atomic(to, data, len, err);
-    free(data);
-    return rc;
+    return fs_copy_file(from, to, (size_t)1 << 34, err);
 }
 
 static int is_table(const char *rel) { size_t L = strlen(rel); return !strchr(rel, '/') && L > 4 && !strcmp(rel + L - 4, ".tsv"); }
