@@ -628,16 +628,17 @@ static int write_shape_order(const char *part, const shape *sh, size_t n, ts_err
     return fs_atomic_commit(&fa, err);
 }
 
-/* the head's shape order and its stage-A records */
+/* the head's shape order and (fits not NULL) its stage-A records */
 static int read_head(const char *head, tsv_table *order, tsv_table *fits, ts_err *err) {
     char p[PATH_MAX + 16];
-    memset(order, 0, sizeof *order), memset(fits, 0, sizeof *fits);
+    memset(order, 0, sizeof *order);
+    if (fits) memset(fits, 0, sizeof *fits);
     snprintf(p, sizeof p, "%s/shapes.tsv", head);
     int rc = tsv_read(order, p, err);
     const char *need[] = {"id", "domain", "split"};
     if (!rc) rc = tsv_require(order, p, need, 3, err);
     snprintf(p, sizeof p, "%s/fits.tsv", head);
-    if (!rc) rc = tsv_read(fits, p, err);
+    if (!rc && fits) rc = tsv_read(fits, p, err);
     return rc;
 }
 
@@ -696,8 +697,8 @@ static int gather_shares(const stage_ctx *S, const char *part, const fit_cfg *c,
 static int run_merge(stage_ctx *S, const fit_cfg *c0, const char *out, const char *part, ts_err *err) {
     fit_cfg c = *c0;
     const char *head = stage_shard_head(S, "triplanes");
-    tsv_table order, afits;
-    int rc = read_head(head, &order, &afits, err);
+    tsv_table order;
+    int rc = read_head(head, &order, NULL, err); /* the records come with the planes, in gather_shares */
     shape *sh = rc ? NULL : calloc(order.nrows + 1, sizeof *sh);
     if (!rc && !sh) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     for (size_t k = 0; !rc && k < order.nrows; k++) {
@@ -723,7 +724,6 @@ static int run_merge(stage_ctx *S, const fit_cfg *c0, const char *out, const cha
     free(sh);
     tsv_free(&rj);
     tsv_free(&order);
-    tsv_free(&afits);
     return rc;
 }
 
@@ -742,6 +742,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if (S->shard_role == SHARD_MERGE) return run_merge(S, &c, out, part, err);
     rejects rej;
     if ((rc = rejects_begin(&rej, "trishift-fit", part, resumed, stage_int(S, "max_rejects"), err))) return rc;
+    rej.empty_ok = S->shard_role == SHARD_PART; /* a share may hold no shape */
 
     /* a share loads only its shapes, and takes the decoder and the order from the head */
     tsv_table order = {0}, afits = {0}, mine = {0};
@@ -768,7 +769,7 @@ static int run(stage_ctx *S, ts_err *err) {
     decoder dec;
     memset(&dec, 0, sizeof dec);
     size_t dec_total = 0;
-    if (!rc && !head) rc = rejects_finish(&rej, n, total_rows, err);
+    if (!rc) rc = rejects_finish(&rej, n, total_rows, err);
     if (!rc && head) {
         rc = load_decoder(head, &c, &dec, &arena, err);
         dec_total = arena.total;
@@ -789,7 +790,6 @@ static int run(stage_ctx *S, ts_err *err) {
     } else if (!rc) {
         rc = stage_b_phase(S, &c, sh, n, &done, &dec, part, err);
     }
-    if (!rc && head && !fs_exists(rej.path)) rc = fs_write_atomic(rej.path, REJECTS_HEADER "\n", strlen(REJECTS_HEADER) + 1, err);
     if (!rc) rc = publish(S, &c, part, out, sh, keep, &dec, dec_total, rej.n, err);
     decoder_free(&dec);
     arena_free(&arena);
