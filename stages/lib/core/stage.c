@@ -172,18 +172,32 @@ static int split_kv(const char *arg, const char *flag, char *key, size_t kcap, c
     return TS_OK;
 }
 
+/* path lists (a list input's --in, a merge's --shard-part): NULL-terminated, count beside */
+static int path_list_add(char ***list, size_t *count, const char *path, ts_err *err) {
+    char **grown = realloc(*list, (*count + 2) * sizeof *grown);
+    if (!grown) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    *list = grown;
+    grown[(*count)++] = ts_strdup(path);
+    grown[*count] = NULL;
+    return TS_OK;
+}
+
+static void path_lists_free(char ***lists, const size_t *counts, size_t n) {
+    if (!lists || !counts) return;
+    for (size_t i = 0; i < n; i++) {
+        for (size_t k = 0; k < counts[i]; k++) free(lists[i][k]);
+        free(lists[i]);
+    }
+}
+
 /* A list input collects every --in of its name; any other input is given once. */
 static int add_input(stage_ctx *s, size_t idx, const char *path, ts_err *err) {
     const port_spec *port = &s->schema.inputs[idx];
     if (s->in_count[idx] && !port->list)
         return ts_fail(err, TS_EINPUT, "--in %s given twice (it takes one %s; only list inputs repeat)", port->name, port->kind);
-    char **grown = realloc(s->in_list[idx], (s->in_count[idx] + 2) * sizeof *grown);
-    if (!grown) return ts_fail(err, TS_EINTERNAL, "out of memory");
-    s->in_list[idx] = grown;
-    grown[s->in_count[idx]++] = ts_strdup(path);
-    grown[s->in_count[idx]] = NULL;
-    if (!s->in[idx]) s->in[idx] = ts_strdup(path);
-    return TS_OK;
+    int rc = path_list_add(&s->in_list[idx], &s->in_count[idx], path, err);
+    if (!rc && !s->in[idx]) s->in[idx] = ts_strdup(path);
+    return rc;
 }
 
 /* --shard head/N, I/N or merge/N */
@@ -217,12 +231,7 @@ static int add_shard_path(stage_ctx *s, const char *flag, const char *name, cons
         s->shard_head[idx] = ts_strdup(path);
         return TS_OK;
     }
-    char **grown = realloc(s->shard_parts[idx], (s->shard_nparts[idx] + 2) * sizeof *grown);
-    if (!grown) return ts_fail(err, TS_EINTERNAL, "out of memory");
-    s->shard_parts[idx] = grown;
-    grown[s->shard_nparts[idx]++] = ts_strdup(path);
-    grown[s->shard_nparts[idx]] = NULL;
-    return TS_OK;
+    return path_list_add(&s->shard_parts[idx], &s->shard_nparts[idx], path, err);
 }
 
 /* what each role needs: a share and the merge the head's outputs, the merge every share's */
@@ -382,20 +391,12 @@ int stage_finish(stage_ctx *s, int rc, ts_err *err) {
         fprintf(stderr, "%s: %s: %s\n", s->prog, rc == TS_EINTR ? "interrupted" : "error", err->msg[0] ? err->msg : "failed");
     }
     if (s->in) for (size_t i = 0; i < s->schema.nin; i++) free(s->in[i]);
-    if (s->in_list && s->in_count)
-        for (size_t i = 0; i < s->schema.nin; i++) {
-            for (size_t k = 0; k < s->in_count[i]; k++) free(s->in_list[i][k]);
-            free(s->in_list[i]);
-        }
+    path_lists_free(s->in_list, s->in_count, s->schema.nin);
     free(s->in_list);
     free(s->in_count);
     if (s->out) for (size_t i = 0; i < s->schema.nout; i++) free(s->out[i]);
     if (s->shard_head) for (size_t i = 0; i < s->schema.nout; i++) free(s->shard_head[i]);
-    if (s->shard_parts && s->shard_nparts)
-        for (size_t i = 0; i < s->schema.nout; i++) {
-            for (size_t k = 0; k < s->shard_nparts[i]; k++) free(s->shard_parts[i][k]);
-            free(s->shard_parts[i]);
-        }
+    path_lists_free(s->shard_parts, s->shard_nparts, s->schema.nout);
     free(s->shard_head);
     free(s->shard_parts);
     free(s->shard_nparts);
