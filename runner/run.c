@@ -19,6 +19,7 @@ typedef struct {
     step_state state;
     double estimate_s;     /* the step's last run time in this pipeline, or -1 */
     double started;        /* when it started here (ts_now), 0 if it did not */
+    int merge_checked, merge_stored; /* a merge step: its stored entry verified, and found good */
     int lock_fd;
     long long prov_id;
     int resumed;
@@ -200,10 +201,16 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
     step_def *st = &S->pl->steps[i];
     step_run *r = &S->sr[i];
     if (st->merge >= 0 && !is_forced(S->o, S->pl, st)) {
-        /* a head or share whose merged output is stored has nothing left to do */
-        char mdir[PATH_MAX], why[512];
-        store_path(S->st, S->pl->steps[st->merge].key, mdir, sizeof mdir);
-        if (fs_is_dir(mdir) && store_verify(mdir, why, sizeof why) == TS_OK) {
+        /* a head or share whose merged output is stored has nothing left to do;
+         * the merge's entry is verified once for all its shares */
+        step_run *mr = &S->sr[st->merge];
+        if (!mr->merge_checked) {
+            char mdir[PATH_MAX], why[512];
+            store_path(S->st, S->pl->steps[st->merge].key, mdir, sizeof mdir);
+            mr->merge_checked = 1;
+            mr->merge_stored = fs_is_dir(mdir) && store_verify(mdir, why, sizeof why) == TS_OK;
+        }
+        if (mr->merge_stored) {
             r->state = S_DONE;
             say(S, "[%s] cached   (its merge %s is stored)", st->name, S->pl->steps[st->merge].name);
             return 1;
