@@ -38,7 +38,6 @@ typedef struct {
 } cls_ctx;
 
 static int cls_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss, ts_err *err) {
-    (void)err;
     cls_ctx *c = vc;
     size_t per = c->per;
     for (int b = 0; b < B; b++) {
@@ -51,12 +50,13 @@ static int cls_step(void *vc, const size_t *items, int B, ts_rng *r, double *los
     }
     t4 in = {c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 lg = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? &r[B] : NULL);
+    if (!lg.d) return nn_out_of_memory(err, "the classifier's forward");
     *loss = cross_entropy_forward(lg.d, c->lab, B, c->classes);
     memset(c->dl, 0, (size_t)B * c->classes * sizeof *c->dl);
     cross_entropy_backward(c->dl, lg.d, c->lab, B, c->classes, 1.0f);
     t4 dy = lg;
     dy.d = c->dl;
-    unet_backward(c->u, dy);
+    if (!unet_backward(c->u, dy).d) return nn_out_of_memory(err, "the classifier's backward");
     return TS_OK;
 }
 
@@ -124,6 +124,11 @@ static int evaluate(cls_ctx *c, const size_t *eval, size_t ne, int draws, uint64
                 float tt = (float)t;
                 t4 in = {x, c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
                 t4 lg = unet_forward(c->u, in, &tt, NULL);
+                if (!lg.d) {
+                    memcpy(a->params, keep, a->total * sizeof(float));
+                    free(keep), free(x), free(eps);
+                    return nn_out_of_memory(err, "the classifier's held-out evaluation");
+                }
                 int best = 0;
                 for (int k = 1; k < c->classes; k++)
                     if (lg.d[k] > lg.d[best]) best = k;
@@ -233,6 +238,7 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     c.xt = malloc((size_t)B * per * sizeof(float)), c.eps = malloc((size_t)B * per * sizeof(float));
     c.dl = malloc((size_t)B * mc.ndomains * sizeof(float)), c.tt = malloc((size_t)B * sizeof(float)), c.lab = malloc((size_t)B * sizeof(int));
     if (!rc && (!c.xt || !c.eps || !c.dl || !c.tt || !c.lab)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    if (!rc) rc = unet_reserve(&u, B, ps.R, 1, err); /* the held-out evaluation runs one shape at a time */
     if (!rc) rc = trainloop_run(&L, cls_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
     double acc[NBUCKETS];

@@ -4,6 +4,7 @@
  * reason; the others keep their source id and get their triplane's domain. */
 #include <limits.h>
 #include <math.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -35,20 +36,25 @@ typedef struct {
     const float *planes;
     const float *pts;
     float *out;
+    atomic_int out_of_memory; /* a thread whose decoder could not grow its buffers */
 } field_ctx;
 
 static void field_range(void *vc, size_t b, size_t e, int thread) {
     field_ctx *c = vc;
     if (b >= e) return;
     float *y = decoder_forward(&c->views[thread], c->planes, c->pts + 3 * b, e - b);
+    if (!y) {
+        atomic_store(&c->out_of_memory, 1);
+        return;
+    }
     memcpy(c->out + b, y, (e - b) * sizeof *y);
 }
 
 static int field(void *vc, const float *pts, size_t n, float *out, ts_err *err) {
-    (void)err;
     field_ctx *c = vc;
     c->pts = pts, c->out = out;
     ts_parallel_for(n, c->threads, field_range, c);
+    if (atomic_load(&c->out_of_memory)) return nn_out_of_memory(err, "the decoder");
     float edge = (float)c->bound * (1 - 1e-6f);
     for (size_t i = 0; i < n; i++)
         if (fabsf(pts[3 * i]) >= edge || fabsf(pts[3 * i + 1]) >= edge || fabsf(pts[3 * i + 2]) >= edge) out[i] = (float)c->outside;

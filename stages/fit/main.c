@@ -112,12 +112,14 @@ typedef struct {
     size_t cap;
 } batch_buf;
 
-static void batch_reserve(batch_buf *b, size_t n) {
-    if (n <= b->cap) return;
+static int batch_reserve(batch_buf *b, size_t n, ts_err *err) {
+    if (n <= b->cap) return TS_OK;
     free(b->bp), free(b->bo), free(b->dy);
-    b->bp = malloc(3 * n * sizeof(float)), b->bo = malloc(n * sizeof(float)), b->dy = malloc(n * sizeof(float));
-    if (!b->bp || !b->bo || !b->dy) { fprintf(stderr, "trishift-fit: out of memory\n"); exit(3); }
+    b->cap = 0;
+    b->bp = ts_malloc(3 * n * sizeof(float), err), b->bo = ts_malloc(n * sizeof(float), err), b->dy = ts_malloc(n * sizeof(float), err);
+    if (!b->bp || !b->bo || !b->dy) return ts_wrap(err, "a batch of %zu points", n);
     b->cap = n;
+    return TS_OK;
 }
 
 static void batch_free(batch_buf *b) { free(b->bp), free(b->bo), free(b->dy); }
@@ -133,21 +135,22 @@ static void draw_batch(const shape *s, size_t P, ts_rng *r, batch_buf *b) {
     }
 }
 
-/* data term of one shape's batch (mean), adding scale * its gradient to
- * the decoder (unless frozen) and to dplanes */
-static double data_term(decoder *d, const float *planes, float *dplanes, batch_buf *b, size_t P, const fit_cfg *c, float scale) {
+/* data term of one shape's batch (mean, into *loss), adding scale * its
+ * gradient to the decoder (unless frozen) and to dplanes */
+static int data_term(decoder *d, const float *planes, float *dplanes, batch_buf *b, size_t P, const fit_cfg *c, float scale, double *loss,
+                     ts_err *err) {
     float *y = decoder_forward(d, planes, b->bp, P);
+    if (!y) return nn_out_of_memory(err, "the decoder's forward");
     memset(b->dy, 0, P * sizeof(float));
-    double loss;
     if (c->bce) {
-        loss = bce_logits_forward(y, b->bo, P);
+        *loss = bce_logits_forward(y, b->bo, P);
         bce_logits_backward(b->dy, y, b->bo, P, scale);
     } else {
-        loss = mse_forward(y, b->bo, P);
+        *loss = mse_forward(y, b->bo, P);
         mse_backward(b->dy, y, b->bo, P, scale);
     }
-    decoder_backward(d, b->dy, dplanes);
-    return loss;
+    if (decoder_backward(d, b->dy, dplanes)) return nn_out_of_memory(err, "the decoder's backward");
+    return TS_OK;
 }
 
 static double plane_regs(const float *p, float *g, const fit_cfg *c, float scale) { return triplane_regs(p, g, c->C, c->R, c->tv, c->l2, scale); }
@@ -160,9 +163,10 @@ static void init_planes(float *p, const shape *s, const fit_cfg *c) {
 
 /* Final scores: the data loss over (up to EVAL_POINTS of) the fitting pool
  * and the IoU of the decoded occupancy on the held-out uniform points. */
-static void score(decoder *d, const float *planes, const shape *s, const fit_cfg *c, batch_buf *b, double *loss, double *iou) {
+static int score(decoder *d, const float *planes, const shape *s, const fit_cfg *c, batch_buf *b, double *loss, double *iou, ts_err *err) {
     size_t pool = s->n - s->nh, P = pool < EVAL_POINTS ? pool : EVAL_POINTS, cut = s->nu - s->nh;
-    batch_reserve(b, P > s->nh ? P : s->nh + 1);
+    int rc = batch_reserve(b, P > s->nh ? P : s->nh + 1, err);
+    if (rc) return rc;
     for (size_t i = 0; i < P; i++) {
         size_t k = i * pool / P;
         if (k >= cut) k += s->nh;
@@ -170,16 +174,19 @@ static void score(decoder *d, const float *planes, const shape *s, const fit_cfg
         b->bo[i] = s->occ[k];
     }
     float *y = decoder_forward(d, planes, b->bp, P);
+    if (!y) return nn_out_of_memory(err, "the decoder's final score");
     *loss = c->bce ? bce_logits_forward(y, b->bo, P) : mse_forward(y, b->bo, P);
     size_t inter = 0, uni = 0;
     if (s->nh) {
         y = decoder_forward(d, planes, s->pts + 3 * cut, s->nh);
+        if (!y) return nn_out_of_memory(err, "the decoder's held-out IoU");
         for (size_t i = 0; i < s->nh; i++) {
             int pred = c->bce ? y[i] > 0 : y[i] > 0.5f, gt = s->occ[cut + i] > 0.5f;
             inter += pred && gt, uni += pred || gt;
         }
     }
     *iou = uni ? (double)inter / (double)uni : 1.0;
+    return TS_OK;
 }
 
 /* ------------------------------------------------------------ per-shape record */
@@ -241,7 +248,7 @@ static int stage_a(stage_ctx *S, const fit_cfg *c, shape *sh, size_t *subset, si
     }
     adam_config ad = adam_defaults((float)c->lr), ap = adam_defaults((float)c->lr_planes);
     batch_buf b = {0};
-    batch_reserve(&b, (size_t)c->P);
+    rc = batch_reserve(&b, (size_t)c->P, err);
     ts_progress pr;
     progress_begin(&pr, S->progress, "fit", "step", c->steps_a);
     float scale = 1.0f / (float)nsub;
@@ -257,9 +264,13 @@ static int stage_a(stage_ctx *S, const fit_cfg *c, shape *sh, size_t *subset, si
         for (size_t k = 0; k < nsub; k++) {
             const shape *s = &sh[subset[k]];
             draw_batch(s, (size_t)c->P, &r, &b);
-            loss += scale * data_term(dec, a->params + off[k], a->grads + off[k], &b, (size_t)c->P, c, scale);
+            double data;
+            rc = data_term(dec, a->params + off[k], a->grads + off[k], &b, (size_t)c->P, c, scale, &data, err);
+            if (rc) break;
+            loss += scale * data;
             loss += scale * plane_regs(a->params + off[k], a->grads + off[k], c, scale);
         }
+        if (rc) break;
         step++;
         adam_step(a->params, a->grads, a->m, a->v, *dec_total, &ad, step);
         adam_step(a->params + *dec_total, a->grads + *dec_total, a->m + *dec_total, a->v + *dec_total, a->total - *dec_total, &ap, step);
@@ -277,8 +288,8 @@ static int stage_a(stage_ctx *S, const fit_cfg *c, shape *sh, size_t *subset, si
     if (!rc) progress_end(&pr, "stage=A");
     for (size_t k = 0; k < nsub && !rc; k++) {
         double loss, iou;
-        score(dec, a->params + off[k], &sh[subset[k]], c, &b, &loss, &iou);
-        rc = record_shape(part, &sh[subset[k]], a->params + off[k], c, "A", loss, iou, NULL, err);
+        rc = score(dec, a->params + off[k], &sh[subset[k]], c, &b, &loss, &iou, err);
+        if (!rc) rc = record_shape(part, &sh[subset[k]], a->params + off[k], c, "A", loss, iou, NULL, err);
     }
     batch_free(&b);
     free(off);
@@ -308,9 +319,10 @@ static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
     float *p = malloc(c->plane_len * sizeof *p), *g = malloc(c->plane_len * sizeof *g), *m = calloc(c->plane_len, sizeof *m),
           *v = calloc(c->plane_len, sizeof *v);
     batch_buf b = {0};
-    batch_reserve(&b, (size_t)c->P);
+    ts_err e = {0};
+    int rc = p && g && m && v ? batch_reserve(&b, (size_t)c->P, &e) : ts_fail(&e, TS_EINTERNAL, "out of memory (a shape's planes)");
     adam_config ap = adam_defaults((float)c->lr_planes);
-    for (size_t i = begin; i < end && p && g && m && v; i++) {
+    for (size_t i = begin; i < end && !rc; i++) {
         pthread_mutex_lock(&J->mu);
         int stop = J->rc != 0;
         pthread_mutex_unlock(&J->mu);
@@ -325,17 +337,17 @@ static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
             if (stage_interrupted()) { cut = 1; break; }
             memset(g, 0, c->plane_len * sizeof *g);
             draw_batch(s, (size_t)c->P, &r, &b);
-            data_term(d, p, g, &b, (size_t)c->P, c, 1.0f);
+            double data;
+            if ((rc = data_term(d, p, g, &b, (size_t)c->P, c, 1.0f, &data, &e))) break;
             plane_regs(p, g, c, 1.0f);
             adam_step(p, g, m, v, c->plane_len, &ap, step);
         }
-        if (cut) break;
+        if (cut || rc) break;
         double loss, iou;
-        score(d, p, s, c, &b, &loss, &iou);
-        ts_err e = {0};
-        int rc = record_shape(J->part, s, p, c, "B", loss, iou, &J->mu, &e);
+        rc = score(d, p, s, c, &b, &loss, &iou, &e);
+        if (!rc) rc = record_shape(J->part, s, p, c, "B", loss, iou, &J->mu, &e);
+        if (rc) break;
         pthread_mutex_lock(&J->mu);
-        if (rc && !J->rc) J->rc = rc, J->err = e;
         J->done++;
         char extra[200];
         snprintf(extra, sizeof extra, "stage=B id=%s iou=%.3f", s->id, iou);
@@ -343,9 +355,9 @@ static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
         ts_kill_point("fit.stage_b.shape"); /* the resume test: killed with a shape recorded, others in flight */
         pthread_mutex_unlock(&J->mu);
     }
-    if (!p || !g || !m || !v) {
+    if (rc) {
         pthread_mutex_lock(&J->mu);
-        if (!J->rc) J->rc = ts_fail(&J->err, TS_EINTERNAL, "out of memory");
+        if (!J->rc) J->rc = rc, J->err = e;
         pthread_mutex_unlock(&J->mu);
     }
     free(p), free(g), free(m), free(v);

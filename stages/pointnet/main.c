@@ -29,7 +29,6 @@ typedef struct {
 } pn_ctx;
 
 static int pn_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss, ts_err *err) {
-    (void)err;
     pn_ctx *c = vc;
     size_t per = (size_t)c->cs->points * 3;
     for (int b = 0; b < B; b++) {
@@ -39,10 +38,11 @@ static int pn_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss
         c->lab[b] = c->label[k];
     }
     const float *lg = pointnet_forward(c->p, c->x, B, c->cs->points);
+    if (!lg) return nn_out_of_memory(err, "PointNet's forward");
     *loss = cross_entropy_forward(lg, c->lab, B, c->classes);
     memset(c->dl, 0, (size_t)B * c->classes * sizeof *c->dl);
     cross_entropy_backward(c->dl, lg, c->lab, B, c->classes, 1.0f);
-    pointnet_backward(c->p, c->dl);
+    if (pointnet_backward(c->p, c->dl)) return nn_out_of_memory(err, "PointNet's backward");
     return TS_OK;
 }
 

@@ -40,7 +40,6 @@ typedef struct {
 } train_ctx;
 
 static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss, ts_err *err) {
-    (void)err;
     train_ctx *c = vc;
     size_t per = c->per, bn = (size_t)B * per;
     for (int b = 0; b < B; b++) {
@@ -52,12 +51,13 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
     }
     t4 in = {c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 y = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? &r[B] : NULL);
+    if (!y.d) return nn_out_of_memory(err, "the UNet's forward");
     *loss = mse_forward(y.d, c->eps, bn);
     memset(c->dy, 0, bn * sizeof *c->dy);
     mse_backward(c->dy, y.d, c->eps, bn, 1.0f);
     t4 dyt = y;
     dyt.d = c->dy;
-    unet_backward(c->u, dyt);
+    if (!unet_backward(c->u, dyt).d) return nn_out_of_memory(err, "the UNet's backward");
     return TS_OK;
 }
 
@@ -69,6 +69,7 @@ static int eps_of_model(void *vc, const float *x, int B, int t, float *eps, ts_e
     for (int b = 0; b < B; b++) tt[b] = (float)t;
     t4 in = {(float *)x, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 y = unet_forward(c->u, in, tt, NULL);
+    if (!y.d) return nn_out_of_memory(err, "the UNet's forward while sampling");
     memcpy(eps, y.d, (size_t)B * c->per * sizeof *eps);
     return TS_OK;
 }
@@ -244,6 +245,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
     c.tt = malloc((size_t)B * sizeof(float));
     if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    if (!rc) rc = unet_reserve(&u, B, R, 1, err); /* sampling runs batches of at most B too */
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
     if (!rc && writer) rc = write_outputs(part, &L, cfg, err);

@@ -223,6 +223,11 @@ static int setup(tr_job *J, const stage_ctx *S, ts_err *err) {
     if (!rc) rc = select_items(J, S, err);
     J->per = 3 * (size_t)J->ps.C * J->ps.R * J->ps.R;
     if (!rc) J->nlo = nlo_of(J);
+    /* every layer buffer now, for the largest batch: running out of memory shows before any shape is done */
+    int B = (int)stage_int(S, "batch_size");
+    if (!rc) rc = unet_reserve(&J->model, B, J->ps.R, 0, err);
+    if (!rc && J->has_cls) rc = unet_reserve(&J->cls, B, J->ps.R, J->clsg, err);
+    if (!rc && J->has_judge) rc = unet_reserve(&J->judge, B, J->ps.R, 0, err);
     return rc;
 }
 
@@ -261,7 +266,9 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
     double applied = J->form == DD_GUIDE_VARIANCE ? dd_model_variance(&J->dd, t, DD_VAR_SMALL) : 1.0, sb = sqrt(J->dd.beta[t]);
     if (cls) {
         t4 in = {(float *)x, images_of(B, J->ccfg.cross), J->ccfg.u.in_channels, J->ps.R, J->ps.R};
-        dd_classifier_grad(&J->cls, in, t, J->target_label, Bt->g1, NULL, NULL);
+        int rc = dd_classifier_grad(&J->cls, in, t, J->target_label, Bt->g1, NULL, NULL);
+        if (rc == -1) return nn_out_of_memory(err, "the classifier's guidance gradient");
+        if (rc) return ts_fail(err, TS_EINPUT, "the classifier has %d classes, more than guidance handles", J->ccfg.u.out_channels);
         for (int b = 0; b < B; b++) {
             float *gb = Bt->g1 + (size_t)b * per;
             Bt->sum_cls[b] += rms(gb, per, J->eta_cls * applied) / sb, Bt->n_cls[b]++;
@@ -292,8 +299,9 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
     for (int b = 0; b < B; b++) tt[b] = (float)t;
     t4 in = {(float *)x, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
     t4 y = unet_forward(&J->model, in, tt, NULL);
-    memcpy(eps, y.d, (size_t)B * J->per * sizeof *eps);
     free(tt);
+    if (!y.d) return nn_out_of_memory(err, "the diffusion model's forward");
+    memcpy(eps, y.d, (size_t)B * J->per * sizeof *eps);
     return TS_OK;
 }
 
@@ -364,11 +372,11 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, const
     if (!rc && (!pt || !pj)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc && J->has_cls) {
         t4 in = {y, images_of(B, J->ccfg.cross), J->ccfg.u.in_channels, J->ps.R, J->ps.R};
-        dd_classifier_prob(&J->cls, in, 0, J->target_label, pt);
+        if (dd_classifier_prob(&J->cls, in, 0, J->target_label, pt)) rc = nn_out_of_memory(err, "the classifier's final probability");
     }
     if (!rc && J->has_judge) {
         t4 in = {y, images_of(B, J->jcfg.cross), J->jcfg.u.in_channels, J->ps.R, J->ps.R};
-        dd_classifier_prob(&J->judge, in, 0, J->judge_label, pj);
+        if (dd_classifier_prob(&J->judge, in, 0, J->judge_label, pj)) rc = nn_out_of_memory(err, "the judge's final probability");
     }
     for (int b = 0; !rc && b < B; b++) {
         float *ref = Bt.work + 2 * J->nlo + per; /* down(f0) */

@@ -394,6 +394,96 @@ static void test_paths_agree(void) {
     free(a), free(b), free(g1), free(g2);
 }
 
+/* one forward and backward with dropout: the output and the gradients,
+ * copied; NULL where the model ran out of memory */
+static int fwd_bwd(unet *u, batch *b, uint64_t seed, float **out, float **grads) {
+    ts_rng r;
+    rng_seed(&r, seed);
+    t4 x = {b->x, 3 * b->B, b->C, b->R, b->R};
+    arena_zero_grad(&u->arena);
+    t4 y = unet_forward(u, x, b->t, &r);
+    if (!y.d) return -1;
+    size_t n = t4_len(y);
+    if (out) *out = malloc(n * sizeof(float)), memcpy(*out, y.d, n * sizeof(float));
+    memset(b->dy, 0, n * sizeof(float));
+    mse_backward(b->dy, y.d, b->target, n, 1.0f);
+    y.d = b->dy;
+    if (!unet_backward(u, y).d) return -2;
+    if (grads) *grads = malloc(u->arena.total * sizeof(float)), memcpy(*grads, u->arena.grads, u->arena.total * sizeof(float));
+    return 0;
+}
+
+static void set_alloc_budget(long n) {
+    char v[32];
+    snprintf(v, sizeof v, "%ld", n);
+    setenv("TS_FAIL_ALLOC_AFTER", v, 1);
+    ts_alloc_fault_init();
+}
+
+/* The reserve pass sizes every buffer: the calls after it allocate nothing
+ * and give the bits of a model without it. Running out of memory at any
+ * buffer of a forward or backward returns NULL with a message, and the same
+ * model runs correctly once memory is back. */
+static void test_reserve_and_out_of_memory(void) {
+    unet_config c = tiny_config(0.1f);
+    batch b = make_batch(3);
+    unet plain, reserved;
+    ts_err e = {0};
+    float *y0 = NULL, *g0 = NULL, *y1 = NULL, *g1 = NULL;
+    unet_build(&plain, &c, &e);
+    unet_reset(&plain, 7);
+    size_t before = nn_buf_growths;
+    int rc0 = fwd_bwd(&plain, &b, 11, &y0, &g0);
+    size_t growths = nn_buf_growths - before; /* every buffer a fresh model grows */
+    size_t ny = (size_t)b.B * 3 * b.C * b.R * b.R, np = plain.arena.total;
+    unet_free(&plain);
+    unet_build(&reserved, &c, &e);
+    unet_reset(&reserved, 7);
+    int rr = unet_reserve(&reserved, b.B + 1, b.R, 1, &e);
+    int grads_zero = 1;
+    for (size_t i = 0; i < np; i++) grads_zero &= reserved.arena.grads[i] == 0;
+    size_t grown = nn_buf_growths;
+    int rc1 = fwd_bwd(&reserved, &b, 11, &y1, &g1);
+    CHECK("unet_reserve: the gradients are left zero", rr == 0 && grads_zero, "rc %d %s", rr, e.msg);
+    CHECK("after unet_reserve(B + 1) a forward and backward at B grow no buffer", !rc1 && nn_buf_growths == grown, "rc %d, %zu growths",
+          rc1, nn_buf_growths - grown);
+    CHECK("... and give the bits of the model without a reserve (dropout's draws included)",
+          !rc0 && y0 && y1 && g0 && g1 && !memcmp(y0, y1, ny * sizeof *y0) && !memcmp(g0, g1, np * sizeof *g0), "differ");
+    unet_free(&reserved);
+
+    unet u;
+    unet_build(&u, &c, &e);
+    unet_reset(&u, 7);
+    int fails_fwd = 0, fails_bwd = 0, k;
+    for (k = 0; k < 4000; k++) {
+        set_alloc_budget(k > 0); /* then one buffer further each time: the one after it fails */
+        int rc = fwd_bwd(&u, &b, 11, NULL, NULL);
+        set_alloc_budget(-1);
+        if (!rc) break;
+        fails_fwd += rc == -1, fails_bwd += rc == -2;
+    }
+    ts_err m = {0};
+    nn_out_of_memory(&m, "the test's forward");
+    /* the model keeps what it grew, so each try fails at the next buffer */
+    CHECK("out of memory in the forward and in the backward return NULL, at every buffer in turn",
+          fails_fwd > 0 && fails_bwd > 0 && (size_t)(fails_fwd + fails_bwd) == growths, "%d forward, %d backward failures, %zu buffers", fails_fwd,
+          fails_bwd, growths);
+    CHECK("... with a message that names the call", m.code == TS_EINTERNAL && strstr(m.msg, "out of memory in the test's forward: "), "%s", m.msg);
+    float *y2 = NULL, *g2 = NULL;
+    unet_free(&u);
+    unet_build(&u, &c, &e);
+    unet_reset(&u, 7);
+    set_alloc_budget(20);
+    int first = fwd_bwd(&u, &b, 11, NULL, NULL);
+    set_alloc_budget(-1);
+    int rc2 = fwd_bwd(&u, &b, 11, &y2, &g2);
+    CHECK("a model that ran out of memory runs again once memory is back, with the same bits", first && !rc2 && y2 && g2 &&
+          !memcmp(y0, y2, ny * sizeof *y0) && !memcmp(g0, g2, np * sizeof *g0), "first %d, then %d", first, rc2);
+    unet_free(&u);
+    free(y0), free(g0), free(y1), free(g1), free(y2), free(g2);
+    free_batch(&b);
+}
+
 int main(void) {
     TEST_BEGIN();
     for (int threads = 2; threads >= 1; threads--) {
@@ -409,5 +499,6 @@ int main(void) {
     decoder_case();
     test_overfit();
     test_resume_bitwise();
+    test_reserve_and_out_of_memory();
     return TEST_END();
 }

@@ -79,6 +79,29 @@ static double loss_of(opcase *c) {
     return s;
 }
 
+/* central finite differences of L on up to 24 coordinates of tensor i
+ * against its gradient g[i] (n values): max |fd - g| / max |g| */
+static double fd_error(opcase *c, int i, size_t n) {
+    double worst = 0, gmax = 0;
+    for (size_t k = 0; k < n; k++) gmax = th_fmax(gmax, fabs(c->g[i][k]));
+    ts_rng r;
+    rng_seed(&r, 99);
+    size_t probes = n < 24 ? n : 24;
+    for (size_t p = 0; p < probes; p++) {
+        size_t k = n <= 24 ? p : (size_t)rng_int(&r, 0, (int)n - 1);
+        float keep = c->t[i][k];
+        double h = 1e-2 * fmax(1.0, fabs(keep));
+        c->t[i][k] = (float)(keep + h);
+        double lp = loss_of(c);
+        c->t[i][k] = (float)(keep - h);
+        double lm = loss_of(c);
+        c->t[i][k] = keep;
+        double fd = (lp - lm) / (2 * h);
+        worst = th_fmax(worst, fabs(fd - c->g[i][k]));
+    }
+    return worst / (gmax > 0 ? gmax : 1);
+}
+
 /* loads the case's tensors from its fixture group, runs forward and backward,
  * compares with PyTorch, then checks the gradients by finite differences */
 static void run_case(opcase *c, const char *grp, double fd_tol) {
@@ -103,25 +126,7 @@ static void run_case(opcase *c, const char *grp, double fd_tol) {
         for (size_t k = 0; k < n; k++) c->g[i][k] -= PREFILL;
         snprintf(what, sizeof what, "%s backward d%s", c->name, c->tname[i]);
         compare(what, c->g[i], ref, n, OP_TOL);
-        /* finite differences on up to 24 coordinates of this tensor */
-        double worst = 0, gmax = 0;
-        for (size_t k = 0; k < n; k++) gmax = fmax(gmax, fabs(c->g[i][k]));
-        ts_rng r;
-        rng_seed(&r, 99);
-        size_t probes = n < 24 ? n : 24;
-        for (size_t p = 0; p < probes; p++) {
-            size_t k = n <= 24 ? p : (size_t)rng_int(&r, 0, (int)n - 1);
-            float keep = c->t[i][k];
-            double h = 1e-2 * fmax(1.0, fabs(keep));
-            c->t[i][k] = (float)(keep + h);
-            double lp = loss_of(c);
-            c->t[i][k] = (float)(keep - h);
-            double lm = loss_of(c);
-            c->t[i][k] = keep;
-            double fd = (lp - lm) / (2 * h);
-            worst = th_fmax(worst, fabs(fd - c->g[i][k]));
-        }
-        double rel = worst / (gmax > 0 ? gmax : 1);
+        double rel = fd_error(c, i, n);
         snprintf(what, sizeof what, "%s d%s by finite differences (maxdiff %.2e)", c->name, c->tname[i], rel);
         CHECK(what, rel <= fd_tol, "normalized error %.3g > %.1g", rel, fd_tol);
         free(ref);
@@ -559,6 +564,217 @@ static void conv_grid_cases(void) {
     CHECK(what, worst < 1e-5 && worst_case >= 0, "worst %.3g at %s", worst, worst_what);
 }
 
+/* ---- the other kernels over grids of shapes: forward against a direct
+ * loop in double, every gradient by finite differences (as ggml's
+ * test-backend-ops): sizes around the vector widths, channel counts 3, 16
+ * and 48, one and several groups, heads and images. The bounds sit an order
+ * above the worst seen, so a gradient 1% off fails. */
+
+typedef void (*ref_fn)(const opcase *c, double *out);
+
+static void lin_ref(const opcase *c, double *out) {
+    const int *d = c->dims;
+    for (int n = 0; n < d[0]; n++)
+        for (int o = 0; o < d[2]; o++) {
+            double acc = c->t[2][o];
+            for (int i = 0; i < d[1]; i++) acc += (double)c->t[0][n * d[1] + i] * c->t[1][o * d[1] + i];
+            out[n * d[2] + o] = acc;
+        }
+}
+
+static void gn_ref(const opcase *c, double *out) {
+    const int *d = c->dims;
+    int B = d[0], C = d[1], S = d[2], G = d[3], per = C / G;
+    for (int b = 0; b < B; b++)
+        for (int g = 0; g < G; g++) {
+            const float *x = c->t[0] + ((size_t)b * C + (size_t)g * per) * S;
+            double m = 0, v = 0;
+            for (int i = 0; i < per * S; i++) m += x[i];
+            m /= per * S;
+            for (int i = 0; i < per * S; i++) v += (x[i] - m) * (x[i] - m);
+            double rstd = 1 / sqrt(v / (per * S) + 1e-5);
+            for (int k = 0; k < per; k++) {
+                int ch = g * per + k;
+                for (int i = 0; i < S; i++)
+                    out[((size_t)b * C + ch) * S + i] = (x[k * S + i] - m) * rstd * c->t[1][ch] + c->t[2][ch];
+            }
+        }
+}
+
+static void silu_ref(const opcase *c, double *out) {
+    for (size_t i = 0; i < c->nout; i++) out[i] = c->t[0][i] / (1 + exp(-(double)c->t[0][i]));
+}
+
+static void up_ref(const opcase *c, double *out) {
+    const int *d = c->dims;
+    for (int q = 0; q < d[0]; q++)
+        for (int y = 0; y < 2 * d[1]; y++)
+            for (int x = 0; x < 2 * d[2]; x++) out[((size_t)q * 2 * d[1] + y) * 2 * d[2] + x] = c->t[0][((size_t)q * d[1] + y / 2) * d[2] + x / 2];
+}
+
+static void pool_ref(const opcase *c, double *out) {
+    const int *d = c->dims;
+    int Ho = d[1] / 2, Wo = d[2] / 2;
+    for (int q = 0; q < d[0]; q++)
+        for (int y = 0; y < Ho; y++)
+            for (int x = 0; x < Wo; x++) {
+                const float *p = c->t[0] + ((size_t)q * d[1] + 2 * y) * d[2] + 2 * x;
+                out[((size_t)q * Ho + y) * Wo + x] = ((double)p[0] + p[1] + p[d[2]] + p[d[2] + 1]) / 4;
+            }
+}
+
+/* QKVAttentionLegacy: per image and head, channels q, k, v of ch each */
+static void att_ref(const opcase *c, double *out) {
+    const int *d = c->dims;
+    int B = d[0], H = d[1], ch = d[2], T = d[3];
+    double *w = malloc((size_t)T * sizeof *w);
+    for (int bh = 0; bh < B * H; bh++) {
+        const float *q = c->t[0] + (size_t)bh * 3 * ch * T, *k = q + (size_t)ch * T, *v = k + (size_t)ch * T;
+        for (int t = 0; t < T; t++) {
+            double mx = -INFINITY, sum = 0;
+            for (int s2 = 0; s2 < T; s2++) {
+                double a = 0;
+                for (int j = 0; j < ch; j++) a += (double)q[j * T + t] * k[j * T + s2];
+                w[s2] = a / sqrt((double)ch);
+                mx = fmax(mx, w[s2]);
+            }
+            for (int s2 = 0; s2 < T; s2++) sum += w[s2] = exp(w[s2] - mx);
+            for (int j = 0; j < ch; j++) {
+                double a = 0;
+                for (int s2 = 0; s2 < T; s2++) a += w[s2] / sum * v[j * T + s2];
+                out[((size_t)bh * ch + j) * T + t] = a;
+            }
+        }
+    }
+    free(w);
+}
+
+/* one grid point: random tensors of the sizes in tn, forward against the
+ * reference, backward (onto prefilled gradients) by finite differences;
+ * the errors into fwd_err and fd_err */
+static void grid_point(opcase *c, const size_t *tn, size_t nout, ref_fn ref, uint64_t seed, double *fwd_err, double *fd_err) {
+    ts_rng r;
+    rng_seed(&r, seed);
+    for (int i = 0; i < c->nt; i++) {
+        c->tn[i] = tn[i];
+        c->t[i] = malloc((tn[i] + 1) * sizeof(float)), c->g[i] = malloc((tn[i] + 1) * sizeof(float));
+        for (size_t k = 0; k < tn[i]; k++) c->t[i][k] = (float)rng_normal(&r), c->g[i][k] = PREFILL;
+    }
+    c->nout = nout;
+    c->out = calloc(nout + 1, sizeof(float)), c->dout = malloc((nout + 1) * sizeof(float));
+    for (size_t k = 0; k < nout; k++) c->dout[k] = (float)rng_normal(&r);
+    double *want = calloc(nout + 1, sizeof *want);
+    c->fwd(c);
+    ref(c, want);
+    *fwd_err = nerr_d(c->out, want, nout);
+    c->bwd(c);
+    *fd_err = 0;
+    for (int i = 0; i < c->nt; i++) {
+        for (size_t k = 0; k < tn[i]; k++) c->g[i][k] -= PREFILL;
+        *fd_err = th_fmax(*fd_err, fd_error(c, i, tn[i]));
+    }
+    for (int i = 0; i < c->nt; i++) free(c->t[i]), free(c->g[i]);
+    free(c->out), free(c->dout), free(want);
+}
+
+/* the worst errors over an op's grid, and where */
+typedef struct {
+    int points;
+    double fwd, fd;
+    char fwd_at[96], fd_at[96];
+} grid_worst;
+
+static void grid_note(grid_worst *w, double fe, double de, const opcase *c) {
+    char at[96];
+    snprintf(at, sizeof at, "dims %d %d %d %d", c->dims[0], c->dims[1], c->dims[2], c->dims[3]);
+    if (!(fe <= w->fwd)) w->fwd = fe, snprintf(w->fwd_at, sizeof w->fwd_at, "%s", at);
+    if (!(de <= w->fd)) w->fd = de, snprintf(w->fd_at, sizeof w->fd_at, "%s", at);
+    w->points++;
+}
+
+static void grid_report(const char *op, const char *shapes, const grid_worst *w, double fd_tol) {
+    char what[300];
+    snprintf(what, sizeof what, "%s over %d shapes (%s): forward within 1e-5 of a direct loop (worst %.2e)", op, w->points, shapes, w->fwd);
+    CHECK(what, w->fwd <= 1e-5 && w->points > 0, "worst %.3g at %s", w->fwd, w->fwd_at);
+    snprintf(what, sizeof what, "%s over %d shapes: every gradient by finite differences (worst %.2e)", op, w->points, w->fd);
+    CHECK(what, w->fd <= fd_tol && w->points > 0, "worst %.3g at %s", w->fd, w->fd_at);
+}
+
+static void op_grid_cases(void) {
+    grid_worst w = {0};
+    const int Ns[] = {1, 7, 33}, Ins[] = {3, 16, 48}, Os[] = {5, 16};
+    for (int a = 0; a < 3; a++)
+        for (int b = 0; b < 3; b++)
+            for (int o = 0; o < 2; o++) {
+                opcase c = {.nt = 3, .dims = {Ns[a], Ins[b], Os[o]}, .fwd = lin_f, .bwd = lin_b};
+                size_t tn[3] = {(size_t)Ns[a] * Ins[b], (size_t)Os[o] * Ins[b], (size_t)Os[o]};
+                double fe, de;
+                grid_point(&c, tn, (size_t)Ns[a] * Os[o], lin_ref, 11 + (uint64_t)w.points, &fe, &de);
+                grid_note(&w, fe, de, &c);
+            }
+    grid_report("linear", "N 1/7/33, in 3/16/48, out 5/16", &w, 1e-3);
+
+    memset(&w, 0, sizeof w);
+    const int CG[][2] = {{3, 1}, {16, 4}, {48, 16}, {64, 32}}, Ss[] = {1, 45, 49};
+    for (int B = 1; B <= 3; B += 2)
+        for (int k = 0; k < 4; k++)
+            for (int si = 0; si < 3; si++) {
+                int C = CG[k][0], G = CG[k][1], S = Ss[si];
+                opcase c = {.nt = 3, .dims = {B, C, S, G}, .fwd = gn_f, .bwd = gn_b};
+                c.save_a = malloc((size_t)B * G * sizeof(float)), c.save_b = malloc((size_t)B * G * sizeof(float));
+                size_t tn[3] = {(size_t)B * C * S, (size_t)C, (size_t)C};
+                double fe, de;
+                grid_point(&c, tn, tn[0], gn_ref, 23 + (uint64_t)w.points, &fe, &de);
+                grid_note(&w, fe, de, &c);
+                free(c.save_a), free(c.save_b);
+            }
+    grid_report("groupnorm", "B 1/3, C/groups 3/1 16/4 48/16 64/32, H*W 1/45/49", &w, 3e-3);
+
+    memset(&w, 0, sizeof w);
+    for (int B = 1; B <= 2; B++)
+        for (int H = 1; H <= 3; H += 2)
+            for (int ch = 3; ch <= 16; ch += 13)
+                for (int T = 1; T <= 45; T = T == 1 ? 7 : T == 7 ? 45 : 99) {
+                    opcase c = {.nt = 1, .dims = {B, H, ch, T}, .fwd = att_f, .bwd = att_b};
+                    c.save_a = malloc((size_t)B * H * T * T * sizeof(float)), c.scratch = malloc((attention_scratch_size(T) + 1) * sizeof(float));
+                    size_t tn[1] = {(size_t)B * H * 3 * ch * T};
+                    double fe, de;
+                    grid_point(&c, tn, (size_t)B * H * ch * T, att_ref, 37 + (uint64_t)w.points, &fe, &de);
+                    grid_note(&w, fe, de, &c);
+                    free(c.save_a), free(c.scratch);
+                }
+    grid_report("attention", "B 1/2, heads 1/3, channels 3/16, T 1/7/45", &w, 1e-3);
+
+    memset(&w, 0, sizeof w);
+    const size_t ns[] = {1, 7, 16, 33, 1000};
+    for (int k = 0; k < 5; k++) {
+        opcase c = {.nt = 1, .dims = {(int)ns[k]}, .fwd = silu_f, .bwd = silu_b};
+        double fe, de;
+        grid_point(&c, &ns[k], ns[k], silu_ref, 41 + (uint64_t)k, &fe, &de);
+        grid_note(&w, fe, de, &c);
+    }
+    grid_report("silu", "1/7/16/33/1000 values", &w, 1e-3);
+
+    memset(&w, 0, sizeof w);
+    grid_worst wp = {0};
+    const int HW[][2] = {{2, 2}, {4, 6}, {6, 10}, {3, 5}};
+    for (int BC = 1; BC <= 5; BC += 4)
+        for (int k = 0; k < 4; k++) {
+            int H = HW[k][0], W = HW[k][1];
+            opcase c = {.nt = 1, .dims = {BC, H, W}, .fwd = up_f, .bwd = up_b};
+            size_t tn = (size_t)BC * H * W;
+            double fe, de;
+            grid_point(&c, &tn, 4 * tn, up_ref, 53 + (uint64_t)w.points, &fe, &de);
+            grid_note(&w, fe, de, &c);
+            if (H % 2 || W % 2) continue;
+            opcase p = {.nt = 1, .dims = {BC, H, W}, .fwd = pool_f, .bwd = pool_b};
+            grid_point(&p, &tn, tn / 4, pool_ref, 59 + (uint64_t)wp.points, &fe, &de);
+            grid_note(&wp, fe, de, &p);
+        }
+    grid_report("upsample2x", "1/5 images of 2x2 4x6 6x10 3x5", &w, 1e-3);
+    grid_report("avgpool2x", "1/5 images of 2x2 4x6 6x10", &wp, 1e-3);
+}
+
 int main(void) {
     TEST_BEGIN();
     triplane_regs_cases();
@@ -579,6 +795,7 @@ int main(void) {
         printf("-- kernels: %s, %d thread%s\n", isa_name(isa_current()), runs[k].threads, runs[k].threads > 1 ? "s" : "");
         kernel_cases();
         conv_grid_cases();
+        op_grid_cases();
     }
     isa_force(best);
     h5_close(&F);

@@ -272,6 +272,8 @@ static void test_bad(void) {
 /* allocation failures swept over the first allocations of a training run:
  * every one ends in exit 3 with a message and nothing published, or the run
  * completes; building the model is among the points reached */
+static int reserve_failures; /* runs that failed sizing the layer buffers (unet_reserve) */
+
 /* one training run with the N+1-th allocation failing: its exit status; *model when it failed building the model */
 static int train_with_failure(long n, int *model, int *clean) {
     int rc = sh("TS_FAIL_ALLOC_AFTER=%ld %s/trishift-train --in planes=%s/syn --out model=%s/oom " TINY
@@ -285,6 +287,7 @@ static int train_with_failure(long n, int *model, int *clean) {
     ts_err e = {0};
     fs_read_all(log, 1 << 20, &txt, &len, &e);
     *model = rc == 3 && txt && strstr(txt, "building the model");
+    reserve_failures += rc == 3 && txt && strstr(txt, "out of memory in the model's reserve pass");
     *clean = rc == 0 || (rc == 3 && txt && strstr(txt, "out of memory") && !fs_exists(out));
     if (!*clean) printf("  TS_FAIL_ALLOC_AFTER=%ld: exit %d: %s\n", n, rc, txt ? txt : "");
     free(txt);
@@ -324,9 +327,11 @@ static void test_alloc_failures(void) {
         failed += rc == 3;
         model += m;
     }
-    printf("  allocation failures: the run makes %ld; %d runs with one failing ended in exit 3 (%d while building the model)\n", total, failed, model);
+    printf("  allocation failures: the run makes %ld; %d runs with one failing ended in exit 3 (%d while building the model, %d sizing its layer "
+           "buffers)\n", total, failed, model, reserve_failures);
     CHECK("allocation failures in train: exit 3 with a message and no output each time, never a crash", bad == 0 && failed > 0, "%d bad", bad);
     CHECK("... one of them while building the model (a library error, not an exit inside nn/)", model > 0, "none reached the model");
+    CHECK("... and one while sizing the layer buffers (a guarded model call returning the failure)", reserve_failures > 0, "none reached them");
 }
 
 /* the EMA weights of two model files: relative L2 distance */

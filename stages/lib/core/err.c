@@ -83,6 +83,13 @@ void *ts_realloc(void *old, size_t n, ts_err *err) {
     return p;
 }
 
+void *ts_aligned_alloc(size_t align, size_t n, ts_err *err) {
+    size_t rounded = (n ? n : 1) + align - 1;
+    void *p = alloc_allowed() ? aligned_alloc(align, rounded - rounded % align) : NULL;
+    if (!p) ts_fail(err, TS_EINTERNAL, "out of memory (%zu bytes)", n);
+    return p;
+}
+
 char *ts_strdup(const char *s) {
     size_t n = strlen(s) + 1;
     char *p = malloc(n);

@@ -33,6 +33,8 @@ void ts_err_clear(ts_err *err);
 void *ts_malloc(size_t n, ts_err *err);
 void *ts_calloc(size_t n, size_t size, ts_err *err);
 void *ts_realloc(void *p, size_t n, ts_err *err);
+/* align a power of two; the size is rounded up to a multiple of it */
+void *ts_aligned_alloc(size_t align, size_t n, ts_err *err);
 char *ts_strdup(const char *s);
 
 /* Fault injection: when TS_FAIL_ALLOC_AFTER=N is set, the N+1-th ts_malloc

@@ -134,7 +134,7 @@ static t4 logits_at(unet *cls, t4 x, int t, int *B) {
     return lg;
 }
 
-void dd_classifier_prob(unet *cls, t4 x, int t, int label, double *prob) {
+int dd_classifier_prob(unet *cls, t4 x, int t, int label, double *prob) {
     int B, K = cls->cfg.out_channels;
     t4 lg = logits_at(cls, x, t, &B);
     double p[CLS_MAX_CLASSES];
@@ -143,16 +143,17 @@ void dd_classifier_prob(unet *cls, t4 x, int t, int label, double *prob) {
         softmax_row(lg.d + (size_t)b * K, K, p);
         prob[b] = p[label];
     }
+    return lg.d ? 0 : -1;
 }
 
-void dd_classifier_grad(unet *cls, t4 x, int t, int label, float *grad, double *loss, double *prob) {
+int dd_classifier_grad(unet *cls, t4 x, int t, int label, float *grad, double *loss, double *prob) {
     int B, K = cls->cfg.out_channels;
     t4 lg = logits_at(cls, x, t, &B);
     float *dl = malloc(((size_t)B * K + 1) * sizeof *dl);
     if (!lg.d || !dl || K > CLS_MAX_CLASSES) {
-        for (size_t i = 0; i < t4_len(x); i++) grad[i] = NAN; /* reported by the caller's finiteness check */
+        for (size_t i = 0; i < t4_len(x); i++) grad[i] = NAN; /* never used as a gradient */
         free(dl);
-        return;
+        return K > CLS_MAX_CLASSES ? -2 : -1;
     }
     double p[CLS_MAX_CLASSES];
     /* d(-log p_label)/dz = softmax - onehot, for each triplane on its own */
@@ -165,6 +166,8 @@ void dd_classifier_grad(unet *cls, t4 x, int t, int label, float *grad, double *
     t4 dy = lg;
     dy.d = dl;
     t4 dx = unet_backward(cls, dy);
-    memcpy(grad, dx.d, t4_len(x) * sizeof *grad);
     free(dl);
+    if (!dx.d) return -1;
+    memcpy(grad, dx.d, t4_len(x) * sizeof *grad);
+    return 0;
 }

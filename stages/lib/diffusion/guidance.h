@@ -45,9 +45,10 @@ double dd_structure_loss(const dd_lowpass *f, const float *y, const float *ref_l
  * classifier's layout (images per triplane: 3 in cross-plane mode, 1 in
  * concat). grad[B][per] overwritten; loss[b] and the target probability
  * prob[b] written if not NULL. The classifier's own gradients accumulate in
- * its arena and are not used. */
-void dd_classifier_grad(unet *cls, t4 x, int t, int label, float *grad, double *loss, double *prob);
-/* The probability of `label` only (no backward pass). */
-void dd_classifier_prob(unet *cls, t4 x, int t, int label, double *prob);
+ * its arena and are not used. 0; -1 out of memory (nn_out_of_memory says
+ * so); -2 more classes than it handles. */
+int dd_classifier_grad(unet *cls, t4 x, int t, int label, float *grad, double *loss, double *prob);
+/* The probability of `label` only (no backward pass); 0 or -1 as above. */
+int dd_classifier_prob(unet *cls, t4 x, int t, int label, double *prob);
 
 #endif

@@ -56,11 +56,11 @@ int judge_class(const judge_cfg *c, const char *domain) {
 }
 
 int judge_run(pointnet *p, const judge_cfg *c, const float *clouds, size_t n, int batch, float *feats, float *probs, ts_err *err) {
-    (void)err;
     size_t per = (size_t)c->points * 3;
     for (size_t b0 = 0; b0 < n; b0 += (size_t)batch) {
         int B = (int)(n - b0 < (size_t)batch ? n - b0 : (size_t)batch);
         const float *lg = pointnet_forward(p, clouds + b0 * per, B, c->points);
+        if (!lg) return nn_out_of_memory(err, "the point-cloud judge");
         for (int b = 0; b < B; b++) {
             if (feats) memcpy(feats + (b0 + b) * c->mlp[2], p->pooled.d + (size_t)b * c->mlp[2], (size_t)c->mlp[2] * sizeof *feats);
             if (!probs) continue;

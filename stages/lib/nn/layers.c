@@ -13,15 +13,38 @@
 #define GN_GROUPS 32
 #define GN_EPS 1e-5f
 
+static _Thread_local nn_guard *innermost_guard;
+static _Thread_local size_t failed_floats;
+
+void nn_guard_push(nn_guard *g) {
+    g->outer = innermost_guard;
+    innermost_guard = g;
+}
+
+void nn_guard_pop(nn_guard *g) { innermost_guard = g->outer; }
+
+int nn_out_of_memory(ts_err *err, const char *what) {
+    return ts_fail(err, TS_EINTERNAL, "out of memory in %s: %.1f MiB more for a layer buffer", what, failed_floats * 4.0 / (1 << 20));
+}
+
+_Thread_local size_t nn_buf_growths;
+
 float *buf_get(nn_buf *b, size_t n) {
     if (n > b->cap) {
-        free(b->d);
-        b->d = aligned_alloc(64, (n + 15) / 16 * 16 * sizeof(float));
-        if (!b->d) {
-            fprintf(stderr, "out of memory: %zu floats for a layer buffer\n", n);
-            exit(3);
+        float *grown = ts_aligned_alloc(64, n * sizeof(float), NULL);
+        if (!grown) {
+            failed_floats = n;
+            nn_guard *g = innermost_guard;
+            if (g) { /* the model call that guards this one returns the failure */
+                innermost_guard = g->outer;
+                longjmp(g->jump, 1);
+            }
+            fprintf(stderr, "out of memory: %zu floats for a layer buffer outside any model call\n", n);
+            abort();
         }
-        b->cap = n;
+        free(b->d);
+        b->d = grown, b->cap = n;
+        nn_buf_growths++;
     }
     return b->d;
 }

@@ -10,7 +10,10 @@
 #ifndef TS_NN_LAYERS_H
 #define TS_NN_LAYERS_H
 
+#include <setjmp.h>
 #include <stddef.h>
+
+#include "core/err.h"
 
 #include "core/rng.h"
 #include "nn/arena.h"
@@ -21,12 +24,36 @@ typedef struct {
 } t4;
 static inline size_t t4_len(t4 t) { return (size_t)t.n * t.c * t.h * t.w; }
 
-/* A buffer that grows to the largest size asked of it. Running out of
- * memory mid-model ends the process with exit 3 and a message. */
+/* A buffer that grows to the largest size asked of it. A model sizes all
+ * of its buffers in one reserve pass at build (unet_reserve), so the calls
+ * after it allocate nothing. */
 typedef struct {
     float *d;
     size_t cap;
 } nn_buf;
+/* Running out of memory inside a model call: buf_get jumps back to the
+ * calling thread's innermost guard, whose model call then returns its
+ * failure value (a NULL output). Every public model entry point guards
+ * itself; the layers below it never see the failure. A buffer whose growth
+ * failed keeps what it had, so the model can be freed or run again. */
+typedef struct nn_guard {
+    jmp_buf jump;
+    struct nn_guard *outer;
+} nn_guard;
+void nn_guard_push(nn_guard *g);
+void nn_guard_pop(nn_guard *g);
+/* The first statement of a guarded entry point: returns `failed` from it
+ * when a buffer cannot grow (the guard is already popped then); every
+ * other return goes through NN_UNGUARD(). */
+#define NN_GUARD(failed)                                                                                                                       \
+    nn_guard guard_;                                                                                                                           \
+    if (setjmp(guard_.jump)) return failed;                                                                                                    \
+    nn_guard_push(&guard_)
+#define NN_UNGUARD() nn_guard_pop(&guard_)
+/* the message for the failure a guard caught, naming the call */
+int nn_out_of_memory(ts_err *err, const char *what);
+/* how many times a buffer of the calling thread grew: a test's proof that a reserve sized them all */
+extern _Thread_local size_t nn_buf_growths;
 float *buf_get(nn_buf *b, size_t n);
 float *buf_zero(nn_buf *b, size_t n);
 void buf_free(nn_buf *b);

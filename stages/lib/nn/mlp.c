@@ -37,7 +37,7 @@ void pointnet_free(pointnet *p) {
     arena_free(&p->arena);
 }
 
-float *pointnet_forward(pointnet *p, const float *pts, int B, int N) {
+static float *pointnet_forward_pass(pointnet *p, const float *pts, int B, int N) {
     p->B = B, p->N = N;
     const nn_arena *a = &p->arena;
     int rows = B * N;
@@ -71,7 +71,7 @@ float *pointnet_forward(pointnet *p, const float *pts, int B, int N) {
     return linear_fwd(&p->f[2], a, r3, B);
 }
 
-void pointnet_backward(pointnet *p, const float *dlogits) {
+static void pointnet_backward_pass(pointnet *p, const float *dlogits) {
     nn_arena *a = &p->arena;
     int B = p->B, N = p->N, rows = B * N, C = p->mlp[2];
     float *d = linear_bwd(&p->f[2], a, dlogits);
@@ -91,6 +91,20 @@ void pointnet_backward(pointnet *p, const float *dlogits) {
     t = buf_zero(&p->dh[0], (size_t)rows * p->mlp[0]);
     relu_backward(t, d, p->l[0].out.d, (size_t)rows * p->mlp[0]);
     linear_bwd(&p->l[0], a, t);
+}
+
+float *pointnet_forward(pointnet *p, const float *pts, int B, int N) {
+    NN_GUARD(NULL);
+    float *logits = pointnet_forward_pass(p, pts, B, N);
+    NN_UNGUARD();
+    return logits;
+}
+
+int pointnet_backward(pointnet *p, const float *dlogits) {
+    NN_GUARD(-1);
+    pointnet_backward_pass(p, dlogits);
+    NN_UNGUARD();
+    return 0;
 }
 
 /* ---------------------------------------------------------------- decoder */
@@ -144,7 +158,7 @@ void decoder_free(decoder *d) {
     if (d->a == &d->own) arena_free(&d->own);
 }
 
-float *decoder_forward(decoder *d, const float *planes, const float *pts, size_t N) {
+static float *decoder_forward_pass(decoder *d, const float *planes, const float *pts, size_t N) {
     const nn_arena *a = d->a;
     d->planes = planes, d->pts = pts, d->N = N;
     float *f = buf_get(&d->feat, N * d->C);
@@ -169,7 +183,7 @@ static float *lin_back(decoder *d, nn_linear *l, const float *dy) {
     return dx;
 }
 
-void decoder_backward(decoder *d, const float *dout, float *dplanes) {
+static void decoder_backward_pass(decoder *d, const float *dout, float *dplanes) {
     size_t N = d->N;
     float *g = lin_back(d, &d->l[3], dout);
     for (int i = 2; i >= 0; i--) {
@@ -181,4 +195,18 @@ void decoder_backward(decoder *d, const float *dout, float *dplanes) {
     float *df = buf_zero(&d->dfeat, N * d->C);
     fourier_backward(df, g, d->four.d, arena_p(d->a, d->basis), N, d->C, d->M);
     triplane_sample_backward(dplanes, df, d->C, d->R, d->pts, N);
+}
+
+float *decoder_forward(decoder *d, const float *planes, const float *pts, size_t N) {
+    NN_GUARD(NULL);
+    float *out = decoder_forward_pass(d, planes, pts, N);
+    NN_UNGUARD();
+    return out;
+}
+
+int decoder_backward(decoder *d, const float *dout, float *dplanes) {
+    NN_GUARD(-1);
+    decoder_backward_pass(d, dout, dplanes);
+    NN_UNGUARD();
+    return 0;
 }

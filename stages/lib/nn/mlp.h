@@ -27,9 +27,11 @@ typedef struct {
 } pointnet;
 int pointnet_build(pointnet *p, const int mlp[3], const int fc[2], int classes, uint64_t seed, ts_err *err);
 void pointnet_free(pointnet *p);
-/* pts[B][N][3] -> logits[B][classes]; p->pooled.d holds [B][mlp[2]] */
+/* pts[B][N][3] -> logits[B][classes]; p->pooled.d holds [B][mlp[2]].
+ * NULL when its buffers cannot grow (nn_out_of_memory says so). */
 float *pointnet_forward(pointnet *p, const float *pts, int B, int N);
-void pointnet_backward(pointnet *p, const float *dlogits);
+/* 0, or -1 out of memory */
+int pointnet_backward(pointnet *p, const float *dlogits);
 
 typedef struct {
     int C, R, M, hidden;
@@ -51,9 +53,10 @@ int decoder_build(decoder *d, int C, int R, int M, int hidden, uint64_t seed, ts
 /* A second decoder over the same weights with buffers of its own (one per thread). */
 void decoder_view(decoder *dst, const decoder *src);
 void decoder_free(decoder *d);
-/* planes[3][C][R][R], pts[N][3] -> out[N] */
+/* planes[3][C][R][R], pts[N][3] -> out[N]; NULL out of memory */
 float *decoder_forward(decoder *d, const float *planes, const float *pts, size_t N);
-/* weight gradients into the arena unless frozen; dplanes[3][C][R][R] += (if not NULL) */
-void decoder_backward(decoder *d, const float *dout, float *dplanes);
+/* weight gradients into the arena unless frozen; dplanes[3][C][R][R] += (if not NULL).
+ * 0, or -1 out of memory */
+int decoder_backward(decoder *d, const float *dout, float *dplanes);
 
 #endif

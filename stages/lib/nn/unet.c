@@ -224,7 +224,7 @@ static t4 block_bwd(unet *u, unet_block *b, t4 d, float *demb) {
     return d;
 }
 
-t4 unet_forward(unet *u, t4 x, const float *t, ts_rng *rng) {
+static t4 forward_pass(unet *u, t4 x, const float *t, ts_rng *rng) {
     nn_arena *a = &u->arena;
     int planes = u->cfg.cross ? 3 : 1, B = x.n / planes;
     u->B = B, u->x = x;
@@ -258,7 +258,7 @@ t4 unet_forward(unet *u, t4 x, const float *t, ts_rng *rng) {
     return conv_fwd(&u->out_conv, a, h);
 }
 
-t4 unet_backward(unet *u, t4 dy) {
+static t4 backward_pass(unet *u, t4 dy) {
     nn_arena *a = &u->arena;
     float *demb = buf_zero(&u->demb, (size_t)u->B * u->emb_dim);
     for (int i = 0; i < u->nin; i++) {
@@ -297,4 +297,45 @@ t4 unet_backward(unet *u, t4 dy) {
     de = silu_bwd(&u->te_act, de);
     linear_bwd(&u->te0, a, de);
     return d;
+}
+
+t4 unet_forward(unet *u, t4 x, const float *t, ts_rng *rng) {
+    t4 failed = {0};
+    NN_GUARD(failed);
+    t4 y = forward_pass(u, x, t, rng);
+    NN_UNGUARD();
+    return y;
+}
+
+t4 unet_backward(unet *u, t4 dy) {
+    t4 failed = {0};
+    NN_GUARD(failed);
+    t4 dx = backward_pass(u, dy);
+    NN_UNGUARD();
+    return dx;
+}
+
+int unet_reserve(unet *u, int B, int R, int backward, ts_err *err) {
+    int planes = u->cfg.cross ? 3 : 1, cin = u->cfg.in_channels;
+    size_t nx = (size_t)B * planes * cin * R * R;
+    float *zeros = ts_calloc(nx + 1, sizeof *zeros, err), *tt = ts_calloc((size_t)B + 1, sizeof *tt, err);
+    if (!zeros || !tt) {
+        free(zeros), free(tt);
+        return ts_wrap(err, "reserving the model's buffers for %d triplanes", B);
+    }
+    ts_rng scratch; /* dropout draws from it, so the caller's generator does not move */
+    rng_seed(&scratch, 0);
+    t4 x = {zeros, B * planes, cin, R, R};
+    t4 y = unet_forward(u, x, tt, u->cfg.dropout > 0 ? &scratch : NULL);
+    int ok = y.d != NULL;
+    if (ok && backward) {
+        float *dy = ts_calloc(t4_len(y) + 1, sizeof *dy, err);
+        ok = dy && unet_backward(u, (t4){dy, y.n, y.c, y.h, y.w}).d;
+        free(dy);
+        arena_zero_grad(&u->arena);
+    }
+    free(zeros), free(tt);
+    if (!ok) return err->code ? ts_wrap(err, "reserving the model's buffers for %d triplanes", B)
+                              : nn_out_of_memory(err, "the model's reserve pass");
+    return TS_OK;
 }

@@ -66,7 +66,13 @@ void unet_free(unet *u);
  * rng for dropout, NULL for none. Returns the output (owned by the model):
  * like x for the UNet, logits {B, out_channels, 1, 1} for the encoder. */
 t4 unet_forward(unet *u, t4 x, const float *t, ts_rng *rng);
-/* Accumulates parameter gradients into the arena; returns dL/dx. */
+/* Accumulates parameter gradients into the arena; returns dL/dx. Both
+ * return .d NULL when a buffer cannot grow (nn_out_of_memory says so). */
 t4 unet_backward(unet *u, t4 dy);
+/* Sizes every buffer for batches of up to B triplanes of R x R (with the
+ * backward's when `backward`) by one pass over zeros, so the calls after it
+ * allocate nothing and running out of memory shows at build. Leaves the
+ * gradients zero and draws nothing from any generator of the caller's. */
+int unet_reserve(unet *u, int B, int R, int backward, ts_err *err);
 
 #endif
