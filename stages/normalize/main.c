@@ -47,146 +47,175 @@ static float neighbourhood(const float *pl, int R, int i, int j, int gaussian) {
     return n % 2 ? v[n / 2] : 0.5f * (v[n / 2 - 1] + v[n / 2]);
 }
 
+/* per-channel statistics and the bounds they give */
+typedef struct {
+    float *lo, *hi, *mean, *sd; /* [C] */
+    size_t used;                /* shapes they were computed from */
+} channel_stats;
+
+static int stats_alloc(channel_stats *st, int C, ts_err *err) {
+    st->lo = ts_malloc((size_t)C * sizeof(float), err), st->hi = ts_malloc((size_t)C * sizeof(float), err);
+    st->mean = ts_malloc((size_t)C * sizeof(float), err), st->sd = ts_malloc((size_t)C * sizeof(float), err);
+    return st->lo && st->hi && st->mean && st->sd ? TS_OK : TS_EINTERNAL;
+}
+
+static void stats_free(channel_stats *st) { free(st->lo), free(st->hi), free(st->mean), free(st->sd); }
+
+/* another set's statistics and bounds, unchanged (the `stats` input) */
+static int reuse_stats(const char *stats_in, int C, channel_stats *st, ts_err *err) {
+    char sp[PATH_MAX + 32];
+    snprintf(sp, sizeof sp, "%s/planes.h5", stats_in);
+    h5file f;
+    float *v[4] = {NULL};
+    size_t nv[4] = {0};
+    static const char *names[4] = {"stats/lo", "stats/hi", "stats/mean", "stats/std"};
+    float *dst[4] = {st->lo, st->hi, st->mean, st->sd};
+    double shapes = 0;
+    int rc = h5_open_read(&f, sp, err);
+    if (rc) return rc;
+    for (int q = 0; q < 4 && !rc; q++) rc = h5_read_f32(&f, names[q], &v[q], &nv[q], NULL, NULL, err);
+    if (!rc) rc = h5_get_attr_f64(&f, "stats_shapes", &shapes, err);
+    h5_close(&f);
+    for (int q = 0; q < 4 && !rc; q++)
+        if (nv[q] != (size_t)C) rc = ts_fail(err, TS_EINPUT, "%s: statistics for %zu channels, the triplanes have %d", sp, nv[q], C);
+    for (int q = 0; q < 4 && !rc; q++) memcpy(dst[q], v[q], (size_t)C * sizeof(float));
+    st->used = (size_t)shapes;
+    for (int q = 0; q < 4; q++) free(v[q]);
+    return rc;
+}
+
+static int in_split(const planeset *ps, size_t n, const char *split) { return !strcmp(split, "all") || !strcmp(ps->splits[n], split); }
+
+/* mean and std per channel over every plane and position of the split's
+ * shapes (two passes, in double); bounds mean -+ k std */
+static int compute_stats(const planeset *ps, const char *in_path, const char *split, double k, channel_stats *st, ts_err *err) {
+    int C = ps->C;
+    size_t RR = (size_t)ps->R * ps->R, per = 3 * (size_t)C * RR;
+    double *mean = ts_calloc((size_t)C, sizeof *mean, err), *sd = ts_calloc((size_t)C, sizeof *sd, err), cnt = 0;
+    int rc = mean && sd ? TS_OK : TS_EINTERNAL;
+    st->used = 0;
+    for (size_t n = 0; !rc && n < ps->N; n++) {
+        if (!in_split(ps, n, split)) continue;
+        st->used++, cnt += 3.0 * (double)RR;
+        for (int p = 0; p < 3; p++)
+            for (int c = 0; c < C; c++) {
+                const float *x = ps->planes + n * per + ((size_t)p * C + c) * RR;
+                for (size_t i = 0; i < RR; i++) mean[c] += x[i];
+            }
+    }
+    if (!rc && !st->used) rc = ts_fail(err, TS_EINPUT, "%s: no shape of split '%s' to compute statistics from (split=all uses every shape)", in_path, split);
+    for (int c = 0; !rc && c < C; c++) mean[c] /= cnt;
+    for (size_t n = 0; !rc && n < ps->N; n++) {
+        if (!in_split(ps, n, split)) continue;
+        for (int p = 0; p < 3; p++)
+            for (int c = 0; c < C; c++) {
+                const float *x = ps->planes + n * per + ((size_t)p * C + c) * RR;
+                for (size_t i = 0; i < RR; i++) sd[c] += (x[i] - mean[c]) * (x[i] - mean[c]);
+            }
+    }
+    for (int c = 0; !rc && c < C; c++) {
+        sd[c] = sqrt(sd[c] / cnt);
+        if (!(sd[c] > 0)) sd[c] = 1e-12;
+        st->mean[c] = (float)mean[c], st->sd[c] = (float)sd[c];
+        st->lo[c] = (float)(mean[c] - k * sd[c]), st->hi[c] = (float)(mean[c] + k * sd[c]);
+    }
+    free(mean), free(sd);
+    return rc;
+}
+
+/* scales every plane in place to [-1, 1] by the bounds and replaces the
+ * values beyond the threshold (counted per shape in smoothed[]) */
+static int scale_and_smooth(planeset *ps, const channel_stats *st, const char *smooth, double thr, float *smoothed, size_t *total, ts_err *err) {
+    int C = ps->C, R = ps->R, gaussian = !strcmp(smooth, "gaussian");
+    size_t RR = (size_t)R * R, per = 3 * (size_t)C * RR;
+    float *tmp = ts_malloc(RR * sizeof *tmp, err);
+    if (!tmp) return TS_EINTERNAL;
+    *total = 0;
+    for (size_t n = 0; n < ps->N; n++)
+        for (int p = 0; p < 3; p++)
+            for (int c = 0; c < C; c++) {
+                float *x = ps->planes + n * per + ((size_t)p * C + c) * RR;
+                double span = (double)st->hi[c] - st->lo[c];
+                for (size_t i = 0; i < RR; i++) x[i] = (float)(2.0 * ((double)x[i] - st->lo[c]) / span - 1.0);
+                if (!strcmp(smooth, "none")) continue;
+                memcpy(tmp, x, RR * sizeof *tmp);
+                for (int i = 0; i < R; i++)
+                    for (int j = 0; j < R; j++) {
+                        if (fabs(tmp[i * R + j]) <= thr) continue;
+                        float r = neighbourhood(tmp, R, i, j, gaussian);
+                        x[i * R + j] = r > thr ? (float)thr : r < -thr ? (float)-thr : r;
+                        smoothed[n] += 1;
+                        (*total)++;
+                    }
+            }
+    free(tmp);
+    return TS_OK;
+}
+
+/* planes.h5: the scaled planes, their metadata, the statistics, the
+ * replaced counts, the decoder and the params, under a temporary name */
+static int write_planes(const char *part, const planeset *ps, const channel_stats *st, const float *smoothed, const nn_arena *da, const stage_ctx *S,
+                        ts_err *err) {
+    char path[PATH_MAX + 32], tmpp[PATH_MAX + 48];
+    snprintf(path, sizeof path, "%s/planes.h5", part);
+    snprintf(tmpp, sizeof tmpp, "%s.tmp.%ld", path, (long)getpid());
+    h5file f;
+    int rc = h5_create(&f, tmpp, err);
+    if (rc) return rc;
+    size_t dc[1] = {(size_t)ps->C}, dn[1] = {ps->N};
+    rc = planeset_create_planes(&f, ps->N, ps->C, ps->R, err);
+    if (!rc && ps->N) rc = h5_write_rows(&f, "planes", 0, ps->N, ps->planes, err);
+    if (!rc) rc = planeset_write_meta(&f, ps, err);
+    if (!rc) rc = h5_write_f32(&f, "stats/mean", st->mean, 1, dc, err);
+    if (!rc) rc = h5_write_f32(&f, "stats/std", st->sd, 1, dc, err);
+    if (!rc) rc = h5_write_f32(&f, "stats/lo", st->lo, 1, dc, err);
+    if (!rc) rc = h5_write_f32(&f, "stats/hi", st->hi, 1, dc, err);
+    if (!rc) rc = h5_write_f32(&f, "smoothed", smoothed, 1, dn, err);
+    if (!rc) rc = planeset_write_decoder(&f, da, da->total, err);
+    if (!rc) rc = h5_set_attr_f64(&f, "k", stage_float(S, "k"), err);
+    if (!rc) rc = h5_set_attr_f64(&f, "threshold", stage_float(S, "threshold"), err);
+    if (!rc) rc = h5_set_attr(&f, "smooth", stage_str(S, "smooth"), err);
+    if (!rc) rc = h5_set_attr_f64(&f, "stats_shapes", (double)st->used, err);
+    h5_close(&f);
+    if (!rc) rc = fs_rename_durable(tmpp, path, err);
+    if (rc) unlink(tmpp);
+    return rc;
+}
+
 static int run(stage_ctx *S, ts_err *err) {
     char in_path[PATH_MAX + 32];
     snprintf(in_path, sizeof in_path, "%s/triplanes.h5", stage_in(S, "triplanes"));
     planeset ps;
     int rc = planeset_read(in_path, &ps, err);
     if (rc) { planeset_free(&ps); return rc; }
-    int C = ps.C, R = ps.R;
-    size_t RR = (size_t)R * R, per = 3 * (size_t)C * RR;
-    double k = stage_float(S, "k"), thr = stage_float(S, "threshold");
-    const char *smooth = stage_str(S, "smooth"), *split = stage_str(S, "split");
-    double *mean = calloc((size_t)C, sizeof *mean), *sd = calloc((size_t)C, sizeof *sd);
-    float *lo = malloc((size_t)C * sizeof *lo), *hi = malloc((size_t)C * sizeof *hi), *fm = malloc((size_t)C * sizeof *fm),
-          *fs = malloc((size_t)C * sizeof *fs);
-    if (!mean || !sd || !lo || !hi || !fm || !fs) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-    size_t used = 0;
-    const char *stats_in = stage_in(S, "stats");
-    if (!rc && stats_in) {
-        /* reuse: the other set's bounds, unchanged */
-        char sp[PATH_MAX + 32];
-        snprintf(sp, sizeof sp, "%s/planes.h5", stats_in);
-        h5file f;
-        float *l = NULL, *h = NULL, *m = NULL, *s = NULL;
-        size_t nl = 0, nh = 0, nm = 0, nsd = 0;
-        double su = 0;
-        if (!(rc = h5_open_read(&f, sp, err))) {
-            rc = h5_read_f32(&f, "stats/lo", &l, &nl, NULL, NULL, err);
-            if (!rc) rc = h5_read_f32(&f, "stats/hi", &h, &nh, NULL, NULL, err);
-            if (!rc) rc = h5_read_f32(&f, "stats/mean", &m, &nm, NULL, NULL, err);
-            if (!rc) rc = h5_read_f32(&f, "stats/std", &s, &nsd, NULL, NULL, err);
-            if (!rc) rc = h5_get_attr_f64(&f, "stats_shapes", &su, err);
-            h5_close(&f);
-        }
-        if (!rc && (nl != (size_t)C || nh != (size_t)C))
-            rc = ts_fail(err, TS_EINPUT, "%s: statistics for %zu channels, the triplanes have %d", sp, nl, C);
-        if (!rc) {
-            memcpy(lo, l, (size_t)C * sizeof *lo), memcpy(hi, h, (size_t)C * sizeof *hi);
-            memcpy(fm, m, (size_t)C * sizeof *fm), memcpy(fs, s, (size_t)C * sizeof *fs);
-            used = (size_t)su;
-        }
-        free(l), free(h), free(m), free(s);
-    } else if (!rc) {
-        double *cnt = calloc((size_t)C, sizeof *cnt);
-        for (size_t n = 0; n < ps.N; n++) {
-            if (strcmp(split, "all") && strcmp(ps.splits[n], split)) continue;
-            used++;
-            for (int p = 0; p < 3; p++)
-                for (int c = 0; c < C; c++) {
-                    const float *x = ps.planes + n * per + ((size_t)p * C + c) * RR;
-                    for (size_t i = 0; i < RR; i++) mean[c] += x[i];
-                    cnt[c] += (double)RR;
-                }
-        }
-        if (!used) rc = ts_fail(err, TS_EINPUT, "%s: no shape of split '%s' to compute statistics from (split=all uses every shape)", in_path, split);
-        for (int c = 0; !rc && c < C; c++) mean[c] /= cnt[c];
-        for (size_t n = 0; !rc && n < ps.N; n++) {
-            if (strcmp(split, "all") && strcmp(ps.splits[n], split)) continue;
-            for (int p = 0; p < 3; p++)
-                for (int c = 0; c < C; c++) {
-                    const float *x = ps.planes + n * per + ((size_t)p * C + c) * RR;
-                    for (size_t i = 0; i < RR; i++) sd[c] += (x[i] - mean[c]) * (x[i] - mean[c]);
-                }
-        }
-        for (int c = 0; !rc && c < C; c++) {
-            sd[c] = sqrt(sd[c] / cnt[c]);
-            if (!(sd[c] > 0)) sd[c] = 1e-12;
-            fm[c] = (float)mean[c], fs[c] = (float)sd[c];
-            lo[c] = (float)(mean[c] - k * sd[c]), hi[c] = (float)(mean[c] + k * sd[c]);
-        }
-        free(cnt);
-    }
-    /* scale and smooth */
-    float *smoothed = calloc(ps.N + 1, sizeof *smoothed), *tmp = malloc(RR * sizeof *tmp);
+    const char *stats_in = stage_in(S, "stats"), *out = stage_out(S, "planes");
+    channel_stats st = {0};
+    float *smoothed = ts_calloc(ps.N + 1, sizeof *smoothed, err);
     size_t total_smoothed = 0;
-    if (!rc && (!smoothed || !tmp)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-    for (size_t n = 0; !rc && n < ps.N; n++)
-        for (int p = 0; p < 3; p++)
-            for (int c = 0; c < C; c++) {
-                float *x = ps.planes + n * per + ((size_t)p * C + c) * RR;
-                double span = (double)hi[c] - lo[c];
-                for (size_t i = 0; i < RR; i++) x[i] = (float)(2.0 * ((double)x[i] - lo[c]) / span - 1.0);
-                if (!strcmp(smooth, "none")) continue;
-                memcpy(tmp, x, RR * sizeof *tmp);
-                for (int i = 0; i < R; i++)
-                    for (int j = 0; j < R; j++) {
-                        float v = tmp[i * R + j];
-                        if (fabs(v) <= thr) continue;
-                        float r = neighbourhood(tmp, R, i, j, !strcmp(smooth, "gaussian"));
-                        if (r > thr) r = (float)thr;
-                        if (r < -thr) r = (float)-thr;
-                        x[i * R + j] = r;
-                        smoothed[n] += 1;
-                        total_smoothed++;
-                    }
-            }
-    free(tmp);
-    /* the decoder goes along, so translated planes can be decoded */
-    nn_arena da;
+    nn_arena da; /* the decoder goes along, so translated planes can be decoded */
     arena_init(&da);
+    rc = smoothed ? stats_alloc(&st, ps.C, err) : TS_EINTERNAL;
+    if (!rc) rc = stats_in ? reuse_stats(stats_in, ps.C, &st, err) : compute_stats(&ps, in_path, stage_str(S, "split"), stage_float(S, "k"), &st, err);
+    if (!rc) rc = scale_and_smooth(&ps, &st, stage_str(S, "smooth"), stage_float(S, "threshold"), smoothed, &total_smoothed, err);
     if (!rc) rc = planeset_load_decoder(&da, in_path, &ps, err);
-    const char *out = stage_out(S, "planes");
     char part[PATH_MAX];
     int resumed;
     if (!rc) rc = stage_out_dir_begin(out, 0, part, sizeof part, &resumed, err);
-    if (!rc) {
-        char path[PATH_MAX + 32], tmpp[PATH_MAX + 48];
-        snprintf(path, sizeof path, "%s/planes.h5", part);
-        snprintf(tmpp, sizeof tmpp, "%s.tmp.%ld", path, (long)getpid());
-        h5file f;
-        if (!(rc = h5_create(&f, tmpp, err))) {
-            size_t dc[1] = {(size_t)C}, dn[1] = {ps.N};
-            rc = planeset_create_planes(&f, ps.N, C, R, err);
-            if (!rc && ps.N) rc = h5_write_rows(&f, "planes", 0, ps.N, ps.planes, err);
-            if (!rc) rc = planeset_write_meta(&f, &ps, err);
-            if (!rc) rc = h5_write_f32(&f, "stats/mean", fm, 1, dc, err);
-            if (!rc) rc = h5_write_f32(&f, "stats/std", fs, 1, dc, err);
-            if (!rc) rc = h5_write_f32(&f, "stats/lo", lo, 1, dc, err);
-            if (!rc) rc = h5_write_f32(&f, "stats/hi", hi, 1, dc, err);
-            if (!rc) rc = h5_write_f32(&f, "smoothed", smoothed, 1, dn, err);
-            if (!rc) rc = planeset_write_decoder(&f, &da, da.total, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "k", k, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "threshold", thr, err);
-            if (!rc) rc = h5_set_attr(&f, "smooth", smooth, err);
-            if (!rc) rc = h5_set_attr_f64(&f, "stats_shapes", (double)used, err);
-            h5_close(&f);
-            if (!rc) rc = fs_rename_durable(tmpp, path, err);
-            if (rc) unlink(tmpp);
-        }
-    }
+    if (!rc) rc = write_planes(part, &ps, &st, smoothed, &da, S, err);
     if (!rc) rc = stage_out_dir_commit(out, part, err);
     if (!rc) {
+        size_t per = 3 * (size_t)ps.C * ps.R * ps.R;
         metrics_int(&S->metrics, "shapes", (long long)ps.N);
         metrics_str(&S->metrics, "stats", stats_in ? "reused" : "computed");
-        metrics_int(&S->metrics, "stats_shapes", (long long)used);
+        metrics_int(&S->metrics, "stats_shapes", (long long)st.used);
         metrics_int(&S->metrics, "smoothed_values", (long long)total_smoothed);
         metrics_num(&S->metrics, "smoothed_fraction", ps.N ? (double)total_smoothed / ((double)ps.N * per) : 0);
-        printf("normalize: %zu shapes, statistics %s from %zu shapes, %zu values smoothed, in %s\n", ps.N, stats_in ? "reused" : "computed", used,
+        printf("normalize: %zu shapes, statistics %s from %zu shapes, %zu values smoothed, in %s\n", ps.N, stats_in ? "reused" : "computed", st.used,
                total_smoothed, out);
     }
     arena_free(&da);
-    free(mean), free(sd), free(lo), free(hi), free(fm), free(fs), free(smoothed);
+    stats_free(&st);
+    free(smoothed);
     planeset_free(&ps);
     return rc;
 }

@@ -12,6 +12,7 @@
 
 #include "core/fsutil.h"
 #include "core/rng.h"
+#include "core/setloop.h"
 #include "core/stage.h"
 #include "core/tsv.h"
 #include "furniture.h"
@@ -150,10 +151,70 @@ static int write_params(const char *dir, const item *items, size_t n, int cp, in
     return fs_atomic_commit(&a, err);
 }
 
+/* ---- the run: every shape (and its counterpart) through the set loop */
+
+typedef struct {
+    const item *items;
+    int want_cp, seg;
+    const char *part, *cp_part;
+    char source[128];
+    tsv_table done, cp_done; /* an earlier run's records */
+    meshset_row *rows, *cp_rows;
+    size_t built;
+} synth_ctx;
+
+static const char *synth_id(void *vc, size_t i) { return ((synth_ctx *)vc)->items[i].id; }
+
+static const char *synth_source(void *vc, size_t i) {
+    (void)i;
+    return ((synth_ctx *)vc)->source;
+}
+
+/* a shape counts as done when it and (if wanted) its counterpart are recorded */
+static int synth_earlier(void *vc, size_t i) {
+    synth_ctx *c = vc;
+    const item *it = &c->items[i];
+    return meshset_done_get(&c->done, it->id, &c->rows[i]) && (!c->want_cp || meshset_done_get(&c->cp_done, it->cp_id, &c->cp_rows[i]));
+}
+
+static int synth_shape(void *vc, size_t i, char *why, size_t cap, ts_err *err) {
+    (void)why, (void)cap; /* a procedural shape is never rejected */
+    synth_ctx *c = vc;
+    const item *it = &c->items[i];
+    int rc = TS_OK;
+    if (c->want_cp) {
+        char cp_source[256];
+        snprintf(cp_source, sizeof cp_source, "counterpart-of:%s", it->id);
+        fill_row(&c->cp_rows[i], it->cp_id, it->cp_label, it->split, it->id, cp_source);
+        if ((rc = make_mesh(&it->cp, it->cp_dom, c->seg, c->cp_part, &c->cp_rows[i], err)) || (rc = meshset_done_append(c->cp_part, &c->cp_rows[i], err)))
+            return rc;
+    }
+    fill_row(&c->rows[i], it->id, it->label, it->split, it->cp_id, c->source);
+    if ((rc = make_mesh(&it->f, it->dom, c->seg, c->part, &c->rows[i], err)) || (rc = meshset_done_append(c->part, &c->rows[i], err))) return rc;
+    c->built++;
+    return TS_OK;
+}
+
+static void synth_metrics(stage_ctx *S, const synth_ctx *c, size_t n, size_t ncp) {
+    size_t faces = 0;
+    for (size_t i = 0; i < n; i++) faces += c->rows[i].faces;
+    metrics_int(&S->metrics, "shapes", (long long)n);
+    metrics_int(&S->metrics, "counterparts", (long long)ncp);
+    metrics_int(&S->metrics, "built_this_run", (long long)c->built);
+    metrics_num(&S->metrics, "faces_mean", n ? (double)faces / (double)n : 0);
+    static const char *cols[] = {"id", "domain", "split", "faces"};
+    metrics_table(&S->metrics, "shapes", cols, 4);
+    for (size_t i = 0; i < n; i++) {
+        char fc[32];
+        snprintf(fc, sizeof fc, "%zu", c->rows[i].faces);
+        const char *cells[] = {c->rows[i].id, c->rows[i].domain, c->rows[i].split, fc};
+        metrics_row(&S->metrics, cells, 4);
+    }
+}
+
 static int run(stage_ctx *S, ts_err *err) {
     const char *kind = stage_str(S, "kind");
-    int count = (int)stage_int(S, "count"), seg = (int)stage_int(S, "segments");
-    int want_cp = stage_bool(S, "counterparts");
+    int count = (int)stage_int(S, "count");
     uint64_t seed = (uint64_t)stage_int(S, "seed");
     const char *out = stage_out(S, "meshes"), *cp_out = stage_out(S, "counterparts");
     size_t n = 0;
@@ -167,73 +228,32 @@ static int run(stage_ctx *S, ts_err *err) {
         free(items);
         return rc;
     }
-    tsv_table done = {0}, cp_done = {0};
-    if (resumed && ((rc = meshset_done_load(part, &done, err)) || (rc = meshset_done_load(cp_part, &cp_done, err)))) {
-        free(items);
-        return ts_wrap(err, "resuming");
+    synth_ctx c = {.items = items, .want_cp = stage_bool(S, "counterparts"), .seg = (int)stage_int(S, "segments"), .part = part, .cp_part = cp_part};
+    snprintf(c.source, sizeof c.source, "synth:seed=%llu", (unsigned long long)seed);
+    size_t ncp = c.want_cp ? n : 0;
+    if (resumed && ((rc = meshset_done_load(part, &c.done, err)) || (rc = meshset_done_load(cp_part, &c.cp_done, err)))) {
+        rc = ts_wrap(err, "resuming");
+        goto out;
     }
-    if (resumed) fprintf(stderr, "trishift-synth: resuming: %zu of %zu shapes already done\n", done.nrows, n);
-
-    meshset_row *rows = ts_calloc(n, sizeof *rows, err), *cp_rows = ts_calloc(n, sizeof *cp_rows, err);
-    if (!rows || !cp_rows) { rc = TS_EINTERNAL; goto out; }
-    ts_progress pr;
-    progress_begin(&pr, S->progress, "synth", "shape", (long)n);
-    size_t ncp = 0, faces = 0, built = 0;
-    for (size_t i = 0; i < n; i++) {
-        const item *it = &items[i];
-        if (stage_interrupted()) { rc = ts_fail(err, TS_EINTR, "interrupted after %zu of %zu shapes; --resume continues", i, n); goto out; }
-        char source[128];
-        snprintf(source, sizeof source, "synth:seed=%llu", (unsigned long long)seed);
-        int have = meshset_done_get(&done, it->id, &rows[i]);
-        if (want_cp) {
-            meshset_row *cr = &cp_rows[ncp++];
-            if (!have || !meshset_done_get(&cp_done, it->cp_id, cr)) {
-                have = 0;
-                char cp_source[256];
-                snprintf(cp_source, sizeof cp_source, "counterpart-of:%s", it->id);
-                fill_row(cr, it->cp_id, it->cp_label, it->split, it->id, cp_source);
-                if ((rc = make_mesh(&it->cp, it->cp_dom, seg, cp_part, cr, err))) goto out;
-                if ((rc = meshset_done_append(cp_part, cr, err))) goto out;
-            }
-        }
-        if (!have) {
-            fill_row(&rows[i], it->id, it->label, it->split, it->cp_id, source);
-            if ((rc = make_mesh(&it->f, it->dom, seg, part, &rows[i], err))) goto out;
-            if ((rc = meshset_done_append(part, &rows[i], err))) goto out;
-            built++;
-        }
-        faces += rows[i].faces;
-        char extra[96];
-        snprintf(extra, sizeof extra, "id=%s", it->id);
-        progress_update(&pr, (long)i + 1, extra);
-    }
-    progress_end(&pr, NULL);
-    if ((rc = write_params(part, items, n, 0, seg, err)) || (want_cp && (rc = write_params(cp_part, items, n, 1, seg, err))) ||
-        (rc = meshset_write_index(part, rows, n, err)) ||
-        (rc = meshset_write_index(cp_part, cp_rows, ncp, err)))
+    if (resumed) fprintf(stderr, "trishift-synth: resuming: %zu of %zu shapes already done\n", c.done.nrows, n);
+    c.rows = ts_calloc(n, sizeof *c.rows, err), c.cp_rows = ts_calloc(n, sizeof *c.cp_rows, err);
+    if (!c.rows || !c.cp_rows) { rc = TS_EINTERNAL; goto out; }
+    set_loop L = {.S = S, .name = "synth", .unit = "shape", .n = n, .ctx = &c, .id = synth_id, .source = synth_source,
+                  .earlier = synth_earlier, .process = synth_shape};
+    if ((rc = set_loop_run(&L, err))) goto out;
+    if ((rc = write_params(part, items, n, 0, c.seg, err)) || (c.want_cp && (rc = write_params(cp_part, items, n, 1, c.seg, err))) ||
+        (rc = meshset_write_index(part, c.rows, n, err)) || (rc = meshset_write_index(cp_part, c.cp_rows, ncp, err)))
         goto out;
     meshset_done_remove(part);
     meshset_done_remove(cp_part);
     if ((rc = stage_out_dir_commit(out, part, err)) || (rc = stage_out_dir_commit(cp_out, cp_part, err))) goto out;
-
-    metrics_int(&S->metrics, "shapes", (long long)n);
-    metrics_int(&S->metrics, "counterparts", (long long)ncp);
-    metrics_int(&S->metrics, "built_this_run", (long long)built);
-    metrics_num(&S->metrics, "faces_mean", n ? (double)faces / (double)n : 0);
-    static const char *cols[] = {"id", "domain", "split", "faces"};
-    metrics_table(&S->metrics, "shapes", cols, 4);
-    for (size_t i = 0; i < n; i++) {
-        char fc[32];
-        snprintf(fc, sizeof fc, "%zu", rows[i].faces);
-        const char *cells[] = {rows[i].id, rows[i].domain, rows[i].split, fc};
-        metrics_row(&S->metrics, cells, 4);
-    }
+    synth_metrics(S, &c, n, ncp);
     printf("synth: %zu %s shapes (%zu counterparts) in %s\n", n, kind, ncp, out);
 out:
-    tsv_free(&done);
-    tsv_free(&cp_done);
-    free(rows);
-    free(cp_rows);
+    tsv_free(&c.done);
+    tsv_free(&c.cp_done);
+    free(c.rows);
+    free(c.cp_rows);
     free(items);
     return rc;
 }

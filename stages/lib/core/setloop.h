@@ -1,4 +1,4 @@
-/* setloop.h — the loop every set stage runs over its items (import,
+/* setloop.h — the loop every set stage runs over its items (synth, import,
  * watertight, sample, extract): this run's share of them (--shard), an
  * interrupt checked between items, items an earlier run rejected skipped,
  * items it finished taken from its records, the rest processed and
@@ -21,7 +21,7 @@ typedef struct {
     const char *name;  /* the progress label: "watertight" */
     const char *unit;  /* "shape" */
     size_t n;          /* items in the input */
-    rejects *rej;
+    rejects *rej;      /* NULL: the stage rejects nothing (synth) */
     void *ctx;
     const char *(*id)(void *ctx, size_t i);
     const char *(*source)(void *ctx, size_t i); /* what a reject names (the item's file) */
