@@ -3,7 +3,8 @@
 #   slurm-cluster.sh start DIR   writes DIR/slurm.conf, starts slurmctld and slurmd, waits until the node is idle
 #   slurm-cluster.sh stop DIR    scontrol shutdown, then waits for both daemons to go
 # Callers export SLURM_CONF=DIR/slurm.conf. No authentication (auth/none,
-# cred/none): for a throwaway cluster on this machine only.
+# cred/none): for a throwaway cluster on this machine only. Addresses are
+# given, so the cluster needs no name lookup (a bare root has no /etc/hosts).
 set -u
 cmd=$1 dir=$2
 export SLURM_CONF=$dir/slurm.conf
@@ -13,7 +14,7 @@ start)
     cpus=$(nproc)
     cat >"$SLURM_CONF" <<CONF
 ClusterName=trishift-test
-SlurmctldHost=localhost
+SlurmctldHost=localhost(127.0.0.1)
 AuthType=auth/none
 CredType=cred/none
 ProctrackType=proctrack/linuxproc
@@ -38,7 +39,7 @@ JobCompType=jobcomp/none
 AccountingStorageType=accounting_storage/none
 MpiDefault=none
 KillWait=10
-NodeName=localhost CPUs=$cpus RealMemory=2000 State=UNKNOWN
+NodeName=localhost NodeAddr=127.0.0.1 CPUs=$cpus RealMemory=2000 State=UNKNOWN
 PartitionName=debug Nodes=localhost Default=YES MaxTime=INFINITE State=UP
 CONF
     slurmctld -c >"$dir/log/ctld.out" 2>&1 || { echo "slurmctld did not start" >&2; cat "$dir/log/ctld.out" >&2; exit 1; }
