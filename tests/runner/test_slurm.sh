@@ -3,8 +3,9 @@
 # (slurm-cluster.sh): the same keys and bytes as the local executor, job ids
 # and nodes in provenance, a failing step's dependants never run, SIGTERM of
 # the runner checkpoints the job and the next run resumes it, a runner killed
-# with -9 leaves a job the next run adopts instead of running twice, a local
-# and a Slurm runner on one store do no double work, resources reach sbatch.
+# with -9 leaves a job (or a job array's tasks) the next run adopts instead
+# of running twice, a local and a Slurm runner on one store do no double
+# work, resources reach sbatch.
 # Every wait has a timeout.
 . "$(dirname "$0")/lib.sh"
 C=$T/cluster
@@ -119,6 +120,38 @@ prefixes=$(tr ' ' '\n' <<<"$arrays" | grep -E '^[0-9]+_[0-2]$' | cut -d_ -f1 | s
 tasks=$(tr ' ' '\n' <<<"$arrays" | cut -d_ -f2 | sort | tr '\n' ' ')
 check "slurm: ... the three shares were one job array (ids ARRAY_0, ARRAY_1, ARRAY_2: $arrays)" test "$prefixes-$tasks" = "1-0 1 2 "
 check "slurm: ... the runner said so" contains sh.txt "job array ts-$K-x3"
+
+# kill -9 of the runner while a sharded step's job array runs: the next run
+# adopts every task (running or still pending), none runs twice. The shares
+# hold at a barrier until the test has seen the adoptions.
+cat >a.yaml <<'YAML'
+pipeline: slowarray
+steps:
+  slow: {stage: tslow, params: {steps: 4, label: array}, shards: 3}
+YAML
+export TSLOW_LOG=$T/tslow-array.log TSLOW_HOLD=$T/array-go
+AK=$(key slow a.yaml)
+array_tasks() { [ "$(timeout 10 squeue -h -r -n "ts-$AK-x3" -o %i 2>/dev/null | grep -c _)" -ge 3 ]; }
+started() { [ -f "$TSLOW_LOG" ] && [ "$(grep -c '^start' "$TSLOW_LOG")" -ge "$1" ]; }
+adoptions() { [ "$(grep -c 'adopted slurm job' arr2.txt 2>/dev/null)" -ge 3 ]; }
+"$TS" run a.yaml --executor slurm >arr1.txt 2>&1 &
+runner=$!
+wait_for 60 array_tasks && wait_for 60 started 1
+check "slurm: a sharded step's three tasks are queued and one runs" eval 'array_tasks && started 1'
+kill -9 $runner
+wait $runner 2>/dev/null
+timeout 120 "$TS" run a.yaml --executor slurm >arr2.txt 2>&1 &
+runner=$!
+wait_for 60 adoptions
+adopted=$(grep -c 'adopted slurm job' arr2.txt)
+touch "$TSLOW_HOLD"
+wait $runner
+rc=$?
+check "slurm: after kill -9 of the runner mid-array the next run adopts all three tasks ($adopted) and exits 0" test "$rc-$adopted" = "0-3"
+check "slurm: ... each share ran once, never resumed or restarted" test "$(grep -c '^start' "$TSLOW_LOG")-$(grep -c '^resume' "$TSLOW_LOG")" = "3-0"
+check "slurm: ... and the merge holds the three shares in order" eval \
+    '[ "$(grep -o "share=[0-9]/3" "$TRISHIFT_STORE/store/$AK/out" | tr "\n" " ")" = "share=0/3 share=1/3 share=2/3 " ]'
+unset TSLOW_LOG TSLOW_HOLD
 
 # resources reach sbatch; bad ones are refused at check
 cat >r.yaml <<'YAML'

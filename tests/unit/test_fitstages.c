@@ -494,6 +494,16 @@ static void test_extract(void) {
     snprintf(xp, sizeof xp, "%s/xsd", D);
     CHECK("a merge given one share twice: exit 2 (a file written by two shares), nothing published", src == 2 && !fs_exists(xp) &&
           sh("grep -q 'written by two shares' %s/xsd.log", D) == 0, "rc %d", src);
+    /* a SIGTERM in the middle of the merge: exit 75, nothing published; the rerun merges to the same files */
+    src = sh("TS_TERM_AT=shardmerge.file:2 %s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xst %s --shard merge/2 --shard-part meshes=%s/xs0 "
+             "--shard-part meshes=%s/xs1 >/dev/null 2>%s/xst.log",
+             BIN, D, D, xo, D, D, D);
+    snprintf(xp, sizeof xp, "%s/xst", D);
+    int cut = src == 75 && !fs_exists(xp) && sh("grep -q 'interrupted merging share 1 of 2' %s/xst.log", D) == 0;
+    src = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xst %s --shard merge/2 --shard-part meshes=%s/xs0 --shard-part meshes=%s/xs1 "
+             ">/dev/null 2>&1 && diff -r %s/xst %s/xsm >/dev/null",
+             BIN, D, D, xo, D, D, D, D);
+    CHECK("SIGTERM in the middle of a merge: exit 75 and nothing published; the rerun gives the merged files", cut && src == 0, "cut %d, rerun %d", cut, src);
     double dropped = report_num(dh, "sphere", "dropped_components"), comps_dense = report_num(dd, "sphere", "components");
     printf("  floating blobs: %.0f dropped by min_component; dense extraction without it keeps %.0f parts\n", dropped, comps_dense);
     CHECK("extract: min_component dropped the floating blobs the short fit leaves (the report counts them)", dropped >= 1 && comps_dense > 1,

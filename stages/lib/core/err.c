@@ -15,12 +15,19 @@ void ts_alloc_fault_init(void) {
     if (s && *s) g_alloc_budget = strtol(s, NULL, 10);
 }
 
+static int (*g_term_seen)(void);
+
+void ts_kill_point_term_check(int (*seen)(void)) { g_term_seen = seen; }
+
 void ts_kill_point(const char *name) {
     static atomic_long hits, term_hits;
     size_t n = strlen(name);
     const char *t = getenv("TS_TERM_AT"); /* the same, but a SIGTERM: the stage checkpoints and exits 75 */
-    if (t && !strncmp(t, name, n) && t[n] == ':' && atomic_fetch_add(&term_hits, 1) + 1 == strtol(t + n + 1, NULL, 10))
+    if (t && !strncmp(t, name, n) && t[n] == ':' && atomic_fetch_add(&term_hits, 1) + 1 == strtol(t + n + 1, NULL, 10)) {
         kill(getpid(), SIGTERM); /* to the process: the thread that takes signals sees it */
+        /* back only once it has: the next check for an interrupt sees it, so the point is exact */
+        for (int i = 0; g_term_seen && !g_term_seen() && i < 5000; i++) usleep(1000);
+    }
     const char *s = getenv("TS_KILL_AT");
     if (!s || strncmp(s, name, n) || s[n] != ':') return;
     /* TS_KILL_RANK=R: only that rank of a data-parallel stage dies */

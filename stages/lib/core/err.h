@@ -46,7 +46,9 @@ void ts_alloc_fault_init(void);
  * stop a stage at an exact point instead of racing it with a timer;
  * TS_KILL_RANK=R limits it to rank R of a data-parallel stage.
  * TS_TERM_AT=NAME:N sends SIGTERM there instead (an interrupt the stage must
- * checkpoint and exit 75 on). */
+ * checkpoint and exit 75 on); it returns once the interrupt is seen by
+ * the check that ts_kill_point_term_check names (the stage contract's). */
 void ts_kill_point(const char *name);
+void ts_kill_point_term_check(int (*seen)(void));
 
 #endif

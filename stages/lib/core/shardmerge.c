@@ -134,6 +134,11 @@ int shard_merge_set(const stage_ctx *S, const char *name, const char *const *ord
             snprintf(from, sizeof from, "%s/%s", parts[s], rel);
             snprintf(to, sizeof to, "%s/%s", part, rel);
             if (rel[0] == '.') continue; /* the output marker: the merge writes its own */
+            ts_kill_point("shardmerge.file"); /* the interrupt test: a signal in the middle of the merge */
+            if (stage_interrupted()) {
+                rc = ts_fail(err, TS_EINTR, "interrupted merging share %zu of %zu; nothing is published, a rerun merges again", s + 1, np);
+                break;
+            }
             if (is_table(rel)) {
                 table *t = table_get(&ts, &nt, rel, err);
                 rc = t ? table_add(t, from, ix, n, err) : TS_EINTERNAL;

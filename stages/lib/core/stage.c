@@ -37,6 +37,7 @@ static pthread_once_t g_waiter_once = PTHREAD_ONCE_INIT;
 static sigset_t g_stop_signals;
 
 static void start_signal_waiter(void) {
+    ts_kill_point_term_check(stage_interrupted);
     sigemptyset(&g_stop_signals);
     sigaddset(&g_stop_signals, SIGINT);
     sigaddset(&g_stop_signals, SIGTERM);

@@ -1,7 +1,8 @@
 # Parses the stage contract's arguments into IN, OUT, P, WORK, METRICS, RESUME;
-# INS[name] holds every path of a repeated --in, one per line.
-declare -A IN OUT P INS
-WORK="" METRICS="" RESUME=0
+# INS[name] holds every path of a repeated --in, one per line; SHARD the
+# --shard role (I/N or merge/N), PARTS[name] a merge's share outputs, one per line.
+declare -A IN OUT P INS PARTS
+WORK="" METRICS="" RESUME=0 SHARD=""
 while [ $# -gt 0 ]; do
     case $1 in
         --in) IN[${2%%=*}]=${2#*=}; INS[${2%%=*}]+="${2#*=}"$'\n'; shift 2 ;;
@@ -10,6 +11,8 @@ while [ $# -gt 0 ]; do
         --work) WORK=$2; shift 2 ;;
         --metrics) METRICS=$2; shift 2 ;;
         --resume) RESUME=1; shift ;;
+        --shard) SHARD=$2; shift 2 ;;
+        --shard-part) PARTS[${2%%=*}]+="${2#*=}"$'\n'; shift 2 ;;
         --progress | --threads) shift 2 ;;
         *) echo "unknown argument $1" >&2; exit 2 ;;
     esac

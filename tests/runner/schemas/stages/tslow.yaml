@@ -3,6 +3,7 @@ stage: tslow
 version: 1
 summary: counts to `steps`, one step per 50 ms, resumable
 resumable: true
+shards: items
 thread_dependent: true
 inputs:
   upstream: {kind: text, optional: true}
