@@ -173,6 +173,48 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
     return rc;
 }
 
+/* the training shapes and their labels, and the held-out shapes (the
+ * training ones, said so, when the eval split has none); every class must
+ * have a training shape */
+static int select_data(const stage_ctx *S, const planeset *ps, const char *in_path, const modelcfg *mc, int *label, size_t *data, size_t *nd,
+                       size_t *eval, size_t *ne, const char **eval_split, ts_err *err) {
+    const char *split = stage_str(S, "split");
+    *nd = select_split(ps, mc, split, label, data);
+    *ne = select_split(ps, mc, *eval_split, label, eval);
+    int have[MODELCFG_MAX_DOMAINS] = {0};
+    for (size_t i = 0; i < *nd; i++) have[label[data[i]]]++;
+    for (int k = 0; k < mc->ndomains; k++)
+        if (!have[k]) {
+            char holds[1024];
+            planeset_describe(ps, holds, sizeof holds);
+            return ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s' (it holds: %s)", in_path, mc->domains[k], split, holds);
+        }
+    if (!*ne) {
+        fprintf(stderr, "trishift-classify: no shape in split '%s': the accuracy is measured on the training split\n", *eval_split);
+        *eval_split = split;
+        memcpy(eval, data, *nd * sizeof *eval), *ne = *nd;
+    }
+    return TS_OK;
+}
+
+/* the summary line and the metrics: losses and the accuracy per t bucket */
+static void report(stage_ctx *S, const trainloop *L, int classes, size_t nd, size_t ne, const char *eval_split, const double acc[NBUCKETS],
+                   const long cnt[NBUCKETS]) {
+    const char *names[NBUCKETS] = {"accuracy_t_lt_100", "accuracy_t_100_250", "accuracy_t_250_500", "accuracy_t_500_750", "accuracy_t_ge_750"};
+    printf("classify: %d domains, %zu training shapes, %ld steps, loss %.4f -> %.4f; held-out accuracy (%s, %zu shapes):", classes, nd, L->steps,
+           L->history[0], trainloop_final_loss(L), eval_split, ne);
+    for (int b = 0; b < NBUCKETS; b++)
+        if (cnt[b]) {
+            metrics_num(&S->metrics, names[b], acc[b]);
+            printf(" t %d..: %.3f", BUCKET_LO[b], acc[b]);
+        }
+    printf("\n");
+    trainloop_metrics(L, &S->metrics);
+    metrics_int(&S->metrics, "shapes", (long long)nd);
+    metrics_int(&S->metrics, "eval_shapes", (long long)ne);
+    metrics_str(&S->metrics, "eval_split", eval_split);
+}
+
 static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     char in_path[PATH_MAX + 32];
     snprintf(in_path, sizeof in_path, "%s/planes.h5", stage_in(S, "planes"));
@@ -192,23 +234,7 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     size_t *data = malloc((ps.N + 1) * sizeof *data), *eval = malloc((ps.N + 1) * sizeof *eval), nd = 0, ne = 0;
     if (!rc && (!label || !data || !eval)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     const char *eval_split = stage_str(S, "eval_split");
-    if (!rc) {
-        nd = select_split(&ps, &mc, stage_str(S, "split"), label, data);
-        ne = select_split(&ps, &mc, eval_split, label, eval);
-        int have[MODELCFG_MAX_DOMAINS] = {0};
-        for (size_t i = 0; i < nd; i++) have[label[data[i]]]++;
-        for (int k = 0; k < mc.ndomains && !rc; k++)
-            if (!have[k]) {
-                char holds[1024];
-                planeset_describe(&ps, holds, sizeof holds);
-                rc = ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s' (it holds: %s)", in_path, mc.domains[k], stage_str(S, "split"), holds);
-            }
-        if (!rc && !ne) {
-            fprintf(stderr, "trishift-classify: no shape in split '%s': the accuracy is measured on the training split\n", eval_split);
-            eval_split = stage_str(S, "split");
-            memcpy(eval, data, nd * sizeof *eval), ne = nd;
-        }
-    }
+    if (!rc) rc = select_data(S, &ps, in_path, &mc, label, data, &nd, eval, &ne, &eval_split, err);
     int t_max = (int)stage_int(S, "t_max");
     if (!rc && t_max < 0) t_max = mc.T - 1;
     if (!rc && t_max >= mc.T) rc = ts_fail(err, TS_EINPUT, "t_max %d: at most diffusion_steps - 1 = %d", t_max, mc.T - 1);
@@ -246,21 +272,7 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc && writer) rc = evaluate(&c, eval, ne, (int)stage_int(S, "eval_draws"), (uint64_t)stage_int(S, "seed"), acc, cnt, err);
     if (!rc && writer) rc = write_outputs(part, &L, cfg, acc, cnt, ne, t_max, err);
     if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
-    if (!rc && writer) {
-        const char *names[NBUCKETS] = {"accuracy_t_lt_100", "accuracy_t_100_250", "accuracy_t_250_500", "accuracy_t_500_750", "accuracy_t_ge_750"};
-        printf("classify: %d domains, %zu training shapes, %ld steps, loss %.4f -> %.4f; held-out accuracy (%s, %zu shapes):", mc.ndomains, nd,
-               L.steps, L.history[0], trainloop_final_loss(&L), eval_split, ne);
-        for (int b = 0; b < NBUCKETS; b++)
-            if (cnt[b]) {
-                metrics_num(&S->metrics, names[b], acc[b]);
-                printf(" t %d..: %.3f", BUCKET_LO[b], acc[b]);
-            }
-        printf("\n");
-        trainloop_metrics(&L, &S->metrics);
-        metrics_int(&S->metrics, "shapes", (long long)nd);
-        metrics_int(&S->metrics, "eval_shapes", (long long)ne);
-        metrics_str(&S->metrics, "eval_split", eval_split);
-    }
+    if (!rc && writer) report(S, &L, mc.ndomains, nd, ne, eval_split, acc, cnt);
     trainloop_free(&L);
     free(c.xt), free(c.eps), free(c.dl), free(c.tt), free(c.lab), free(label), free(data), free(eval);
     dd_schedule_free(&dd);
