@@ -289,6 +289,35 @@ static void print_summary(const char *part, const eval_set *e, size_t n) {
     fclose(f);
 }
 
+/* what was evaluated, into the metrics */
+static void describe_run(stage_ctx *S, const eval_set *e) {
+    metrics_str(&S->metrics, "method", e->method);
+    metrics_str(&S->metrics, "baseline", e->baseline);
+    if (stage_str(S, "sweep")[0]) {
+        metrics_str(&S->metrics, "sweep", stage_str(S, "sweep"));
+        metrics_num(&S->metrics, "sweep_value", stage_float(S, "sweep_value"));
+    }
+    metrics_str(&S->metrics, "source_domain", e->source_domain[0] ? e->source_domain : e->src.domain[0]);
+    metrics_str(&S->metrics, "target_domain", e->target_domain);
+    metrics_int(&S->metrics, "shapes", (long long)e->n);
+    metrics_int(&S->metrics, "missing_outputs", (long long)e->missing);
+}
+
+/* the set metrics against the target test shapes te[] (PointFlow's MMD, COV, 1-NNA) */
+static int set_scores(summary_out *so, const eval_set *e, const float **te, int threads, ts_err *err) {
+    size_t n = e->n, nr = e->test.n, np = (size_t)e->src.points;
+    double *Dsr = pair_matrix(e->oc, n, te, nr, np, 0, threads, err);
+    double *Dss = Dsr ? pair_matrix(e->oc, n, e->oc, n, np, 1, threads, err) : NULL;
+    double *Drr = Dss ? pair_matrix(te, nr, te, nr, np, 1, threads, err) : NULL;
+    double *w = malloc((n + nr + 1) * sizeof *w);
+    int rc = !Drr || !w ? (err->code ? err->code : ts_fail(err, TS_EINTERNAL, "out of memory")) : TS_OK;
+    if (!rc) set_mmd(Dsr, n, nr, w), rc = put_mean(so, "mmd_test", w, nr, "PointFlow MMD-CD: each target test shape's nearest output", err);
+    if (!rc) set_cov(Dsr, n, nr, w), rc = put_mean(so, "cov_test", w, nr, "PointFlow COV: test shapes that are some output's nearest", err);
+    if (!rc && n + nr >= 2) set_1nna(Dss, Dsr, Drr, n, nr, w), rc = put_mean(so, "nna_test", w, n + nr, "PointFlow 1-NNA (0.5 ideal)", err);
+    free(Dsr), free(Dss), free(Drr), free(w);
+    return rc;
+}
+
 static int score(stage_ctx *S, eval_set *e, const char *part, ts_err *err) {
     size_t n = e->n, np = (size_t)e->src.points;
     int threads = S->threads > 0 ? S->threads : 1;
@@ -321,16 +350,7 @@ static int score(stage_ctx *S, eval_set *e, const char *part, ts_err *err) {
                       .seed = (uint64_t)stage_int(S, "seed")};
     if (!rc) {
         fprintf(fa.f, "metric\tvalue\tlo\thi\tn\tnote\n");
-        metrics_str(&S->metrics, "method", e->method);
-        metrics_str(&S->metrics, "baseline", e->baseline);
-        if (stage_str(S, "sweep")[0]) {
-            metrics_str(&S->metrics, "sweep", stage_str(S, "sweep"));
-            metrics_num(&S->metrics, "sweep_value", stage_float(S, "sweep_value"));
-        }
-        metrics_str(&S->metrics, "source_domain", e->source_domain[0] ? e->source_domain : e->src.domain[0]);
-        metrics_str(&S->metrics, "target_domain", e->target_domain);
-        metrics_int(&S->metrics, "shapes", (long long)n);
-        metrics_int(&S->metrics, "missing_outputs", (long long)e->missing);
+        describe_run(S, e);
     }
 #define MEAN(name, field, note)                                       \
     if (!rc) {                                                        \
@@ -351,20 +371,7 @@ static int score(stage_ctx *S, eval_set *e, const char *part, ts_err *err) {
         rc = put_mean(&so, "p_target", v, n, "the judge's mean probability of the target domain", err);
         if (!rc && !isnan(fpd)) put_value(&so, "fpd", fpd, n, fpd_note[0] ? fpd_note : "Fréchet distance of judge features to the target training set");
     }
-    /* set metrics against the target test shapes (PointFlow) */
-    if (!rc && e->test.n) {
-        size_t nr = e->test.n;
-        double *Dsr = pair_matrix(e->oc, n, te, nr, np, 0, threads, err);
-        double *Dss = Dsr ? pair_matrix(e->oc, n, e->oc, n, np, 1, threads, err) : NULL;
-        double *Drr = Dss ? pair_matrix(te, nr, te, nr, np, 1, threads, err) : NULL;
-        double *w = malloc((n + nr + 1) * sizeof *w);
-        if (!Drr || !w) rc = err->code ? err->code : ts_fail(err, TS_EINTERNAL, "out of memory");
-        if (!rc) set_mmd(Dsr, n, nr, w), rc = put_mean(&so, "mmd_test", w, nr, "PointFlow MMD-CD: each target test shape's nearest output", err);
-        if (!rc) set_cov(Dsr, n, nr, w), rc = put_mean(&so, "cov_test", w, nr, "PointFlow COV: test shapes that are some output's nearest", err);
-        if (!rc && n + nr >= 2)
-            set_1nna(Dss, Dsr, Drr, n, nr, w), rc = put_mean(&so, "nna_test", w, n + nr, "PointFlow 1-NNA (0.5 ideal)", err);
-        free(Dsr), free(Dss), free(Drr), free(w);
-    }
+    if (!rc && e->test.n) rc = set_scores(&so, e, te, threads, err);
     if (!rc) rc = fs_atomic_commit(&fa, err);
     else if (so.f) fs_atomic_abort(&fa);
     snprintf(p, sizeof p, "%s/metrics.yaml", part);
