@@ -14,7 +14,6 @@
 #include <stddef.h>
 
 #include "core/err.h"
-
 #include "core/rng.h"
 #include "nn/arena.h"
 
