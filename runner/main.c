@@ -176,23 +176,27 @@ static int cmd_log(prov *pv, const char *arg, ts_err *err) {
         const char *sql = "SELECT r.id, r.pipeline_name, r.started_at, coalesce(r.ended_at,'-'), r.status, "
                           "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status IN ('ran','resumed')), "
                           "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status='cached'), "
-                          "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status IN ('failed','killed','interrupted')), r.pipeline "
-                          "FROM runs r ORDER BY r.id DESC LIMIT 50";
+                          "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status IN ('failed','killed','interrupted')), r.pipeline, "
+                          "r.host, r.pid FROM runs r ORDER BY r.id DESC LIMIT 50";
         if (sqlite3_prepare_v2(pv->db, sql, -1, &q, NULL) != SQLITE_OK) return ts_fail(err, TS_EINTERNAL, "%s", sqlite3_errmsg(pv->db));
         printf("%-5s %-20s %-24s %-12s %4s %6s %6s  %s\n", "run", "pipeline", "started (UTC)", "status", "ran", "cached", "failed", "file");
         while (sqlite3_step(q) == SQLITE_ROW)
-            printf("%-5s %-20s %-24s %-12s %4s %6s %6s  %s\n", col(q, 0), col(q, 1), col(q, 2), col(q, 4), col(q, 5), col(q, 6), col(q, 7), col(q, 8));
+            printf("%-5s %-20s %-24s %-12s %4s %6s %6s  %s\n", col(q, 0), col(q, 1), col(q, 2), prov_run_status(col(q, 4), col(q, 9), sqlite3_column_int64(q, 10)),
+                   col(q, 5), col(q, 6), col(q, 7), col(q, 8));
         sqlite3_finalize(q);
         return TS_OK;
     }
     long long run = resolve_run(pv, arg);
     if (run < 0) return ts_fail(err, TS_EINPUT, "no run '%s'", arg);
-    if (sqlite3_prepare_v2(pv->db, "SELECT pipeline, pipeline_name, argv, host, git_commit, started_at, ended_at, status FROM runs WHERE id=?", -1, &q, NULL) != SQLITE_OK)
+    if (sqlite3_prepare_v2(pv->db, "SELECT pipeline, pipeline_name, argv, host, git_commit, started_at, ended_at, status, pid FROM runs WHERE id=?", -1, &q,
+                           NULL) != SQLITE_OK)
         return ts_fail(err, TS_EINTERNAL, "%s", sqlite3_errmsg(pv->db));
     sqlite3_bind_int64(q, 1, run);
     if (sqlite3_step(q) != SQLITE_ROW) { sqlite3_finalize(q); return ts_fail(err, TS_EINPUT, "no run %lld", run); }
-    printf("run %lld: %s (%s) %s\n  argv:   %s\n  host:   %s  commit %s\n  time:   %s .. %s\n", run, col(q, 1), col(q, 0), col(q, 7), col(q, 2),
-           col(q, 3), col(q, 4), col(q, 5), col(q, 6));
+    const char *shown = prov_run_status(col(q, 7), col(q, 3), sqlite3_column_int64(q, 8));
+    int gone = strcmp(shown, col(q, 7)) != 0;
+    printf("run %lld: %s (%s) %s%s\n  argv:   %s\n  host:   %s  commit %s\n  time:   %s .. %s\n", run, col(q, 1), col(q, 0), shown,
+           gone ? " (its runner is gone; recorded as running)" : "", col(q, 2), col(q, 3), col(q, 4), col(q, 5), col(q, 6));
     sqlite3_finalize(q);
     const char *sql = "SELECT name, stage, status, substr(key,1,12), coalesce(exit_code,'-'), printf('%.2f', coalesce(wall_s,0)), "
                       "printf('%.2f', coalesce(cpu_s,0)), coalesce(peak_rss_kb,0), coalesce(reason,''), coalesce(log_path,'-') FROM steps WHERE run_id=? ORDER BY id";

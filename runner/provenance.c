@@ -85,6 +85,16 @@ static void hostname_of(char *out, size_t cap) {
     out[cap - 1] = 0;
 }
 
+int prov_runner_gone(const char *host, long long pid) {
+    char here[256];
+    hostname_of(here, sizeof here);
+    return host && !strcmp(host, here) && pid > 0 && kill((pid_t)pid, 0) != 0 && errno == ESRCH;
+}
+
+const char *prov_run_status(const char *status, const char *host, long long pid) {
+    return status && !strcmp(status, "running") && prov_runner_gone(host, pid) ? "killed" : status;
+}
+
 void prov_reap(prov *p) {
     if (!p->db) return;
     char host[256];
@@ -95,8 +105,7 @@ void prov_reap(prov *p) {
     long long dead[256];
     int n = 0;
     while (sqlite3_step(q) == SQLITE_ROW && n < 256) {
-        pid_t pid = (pid_t)sqlite3_column_int64(q, 1);
-        if (kill(pid, 0) != 0 && errno == ESRCH) dead[n++] = sqlite3_column_int64(q, 0);
+        if (prov_runner_gone(host, sqlite3_column_int64(q, 1))) dead[n++] = sqlite3_column_int64(q, 0);
     }
     sqlite3_finalize(q);
     for (int i = 0; i < n; i++) {

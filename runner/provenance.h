@@ -22,6 +22,12 @@ int prov_open_read(prov *p, const char *db_path, ts_err *err);
 void prov_close(prov *p);
 /* Marks runs whose runner process is gone as killed (and their running steps). */
 void prov_reap(prov *p);
+/* 1 when the runner of a run recorded on this host (host, pid) no longer
+ * exists; a run on another host is never judged from here */
+int prov_runner_gone(const char *host, long long pid);
+/* the status to show: "killed" for a run still marked running whose runner
+ * is gone (a reader does not reap; the next run does) */
+const char *prov_run_status(const char *status, const char *host, long long pid);
 long long prov_run_begin(prov *p, const pipeline *pl, int argc, char **argv, ts_err *err);
 void prov_run_end(prov *p, long long run, const char *status);
 

@@ -184,6 +184,31 @@ check "the database locked past the busy wait: the run exits 1 naming provenance
 after=$(sqlite3 "$db" "SELECT group_concat(id || ':' || run_id || ':' || name || ':' || status, ',') FROM steps")
 check "... and every earlier step row is as it was" test "$before" = "$after"
 
+# --- a runner killed with -9: log says killed without writing; the next run reaps it
+# (in a store of its own, so the later tests' "last run" stays theirs)
+(
+export TRISHIFT_STORE=$T/held
+hdb=$TRISHIFT_STORE/provenance.db
+cat >"$T/held.yaml" <<'YAML'
+pipeline: held
+steps:
+  slow: {stage: tslow, params: {steps: 5, label: held}}
+YAML
+TSLOW_HOLD=$T/never TSLOW_LOG=$T/held.log "$TS" run "$T/held.yaml" >/dev/null 2>&1 &
+runner=$!
+for _ in $(seq 1 200); do grep -q '^start' "$T/held.log" 2>/dev/null && break; sleep 0.05; done
+kill -9 $runner
+wait $runner 2>/dev/null
+hr=$(last_run)
+"$TS" log >"$T/logk"
+"$TS" log "$hr" >"$T/logk1"
+check "log lists a run whose runner is gone as killed" eval 'grep -qE "^$hr +held .* killed " "$T/logk"'
+check "... and log RUN says so" contains "$T/logk1" "killed (its runner is gone; recorded as running)"
+check "... without writing: the record still says running" test "$(sqlite3 "$hdb" "SELECT status FROM runs WHERE id=$hr")" = running
+TSLOW_LOG=$T/held.log "$TS" run "$T/held.yaml" >/dev/null 2>&1
+check "... until the next run reaps it (killed)" test "$(sqlite3 "$hdb" "SELECT status FROM runs WHERE id=$hr")" = killed
+)
+
 # --- small command-line fixes -------------------------------------------------
 "$TS" log 999 2>"$T/log999"
 rc=$?
