@@ -49,6 +49,46 @@ static double fits_iou(const char *dir, const char *id) {
 
 #define FIT_SMALL "--param resolution=16 --param channels=4 --param fourier_features=16 --param hidden=64 --param points_per_step=1024"
 
+/* one stage-B fit on 2 threads with the N+1-th allocation failing: its
+ * exit status; *clean when it completed, or ended in exit 3 with a message
+ * and nothing published */
+static int fit_b_with_failure(long n, const char *fit, int *clean) {
+    int rc = sh("TS_FAIL_ALLOC_AFTER=%ld %s/trishift-fit --in samples=%s/cs --in decoder=%s/fc --out triplanes=%s/oom %s --param steps_b=5 --threads 2 "
+                "--progress none >%s/oom.log 2>&1",
+                n, BIN, D, D, D, fit, D);
+    char p[300];
+    snprintf(p, sizeof p, "%s/oom", D);
+    int published = fs_exists(p);
+    *clean = rc == 0 || (rc == 3 && !published && sh("grep -q 'out of memory' %s/oom.log", D) == 0);
+    if (!*clean) printf("  TS_FAIL_ALLOC_AFTER=%ld: exit %d, published %d\n", n, rc, published);
+    sh("rm -rf %s/oom %s/oom.partial", D, D);
+    return rc;
+}
+
+/* allocation failures swept over a stage-B fit: the count that completes is
+ * found by doubling and bisection; then 16 points below it and each of the
+ * last 24 (the threads' decoder buffers, the batches, the outputs) */
+static void stage_b_alloc_failures(const char *fit) {
+    int clean, bad = 0, failed = 0;
+    long total = 1;
+    while (total < (1L << 22) && fit_b_with_failure(total, fit, &clean) != 0) bad += !clean, failed++, total *= 2;
+    for (long lo = total / 2; total - lo > 1;) {
+        long mid = (lo + total) / 2;
+        int rc = fit_b_with_failure(mid, fit, &clean);
+        bad += !clean, failed += rc == 3;
+        if (rc == 0) total = mid;
+        else lo = mid;
+    }
+    long last = total > 24 ? total - 24 : 0, step = last / 16 > 0 ? last / 16 : 1;
+    for (long n = 0; n < total; n = n < last ? (n + step < last ? n + step : last) : n + 1) {
+        int rc = fit_b_with_failure(n, fit, &clean);
+        bad += !clean, failed += rc == 3;
+    }
+    printf("  stage B allocation failures: the run makes %ld; %d runs with one failing ended in exit 3\n", total, failed);
+    CHECK("allocation failures in fit's stage B threads: exit 3 with a message and nothing published each time", bad == 0 && failed > 16, "%d bad, %d failed",
+          bad, failed);
+}
+
 /* sphere and cube: the analytic shapes of the fit */
 static void test_analytic(void) {
     char dir[512];
@@ -188,6 +228,7 @@ static void test_chair_and_resume(void) {
     snprintf(a1, sizeof a1, "%s/b1/triplanes.h5", D);
     snprintf(a2, sizeof a2, "%s/b2/triplanes.h5", D);
     CHECK("stage B against a decoder: 1 and 2 threads give the same bytes", rc == 0 && same_file(a1, a2), "rc %d", rc);
+    stage_b_alloc_failures(fit);
 
     /* a decoder of another size is refused, naming both */
     rc = sh("%s/trishift-fit --in samples=%s/cs --in decoder=%s/fc --out triplanes=%s/bad --param resolution=16 --progress none >%s/bad.log 2>&1", BIN,

@@ -8,7 +8,7 @@
 #include <string.h>
 #include <unistd.h>
 
-static long g_alloc_budget = -1; /* <0: unlimited */
+static atomic_long g_alloc_budget = -1; /* <0: unlimited; atomic: threads allocate too */
 
 void ts_alloc_fault_init(void) {
     const char *s = getenv("TS_FAIL_ALLOC_AFTER");
@@ -37,10 +37,10 @@ void ts_kill_point(const char *name) {
 }
 
 static int alloc_allowed(void) {
-    if (g_alloc_budget < 0) return 1;
-    if (g_alloc_budget == 0) return 0;
-    g_alloc_budget--;
-    return 1;
+    long b = atomic_load(&g_alloc_budget);
+    while (b > 0 && !atomic_compare_exchange_weak(&g_alloc_budget, &b, b - 1)) {
+    }
+    return b != 0; /* unlimited, or one of the budget taken */
 }
 
 int ts_fail(ts_err *err, int code, const char *fmt, ...) {
