@@ -18,7 +18,6 @@
 #include "core/rng.h"
 #include "core/sha256.h"
 #include "core/setloop.h"
-#include "core/shardmerge.h"
 #include "core/stage.h"
 #include "core/tsv.h"
 #include "geom/bvh.h"
@@ -185,9 +184,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if (stage_int(S, "uniform") + stage_int(S, "near_surface") == 0) { meshset_close(&in); return ts_fail(err, TS_EINPUT, "uniform and near_surface are both 0"); }
     size_t n = meshset_count(&in);
     if (S->shard_role == SHARD_MERGE) {
-        const char **ids = meshset_ids(&in);
-        rc = ids ? shard_merge_run(S, "samples", ids, n, err) : ts_fail(err, TS_EINTERNAL, "out of memory");
-        free(ids);
+        rc = meshset_shard_merge(S, "samples", &in, err);
         meshset_close(&in);
         return rc;
     }

@@ -15,7 +15,6 @@
 
 #include "core/rejects.h"
 #include "core/setloop.h"
-#include "core/shardmerge.h"
 #include "core/fsutil.h"
 #include "core/progress.h"
 #include "core/rng.h"
@@ -162,9 +161,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if (rc) return rc;
     size_t n = meshset_count(&in);
     if (S->shard_role == SHARD_MERGE) {
-        const char **ids = meshset_ids(&in);
-        rc = ids ? shard_merge_run(S, "meshes", ids, n, err) : ts_fail(err, TS_EINTERNAL, "out of memory");
-        free(ids);
+        rc = meshset_shard_merge(S, "meshes", &in, err);
         meshset_close(&in);
         return rc;
     }

@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include "core/fsutil.h"
+#include "core/shardmerge.h"
 
 int meshset_valid_id(const char *id) {
     if (!*id || *id == '.' || strlen(id) > 120) return 0;
@@ -76,10 +77,13 @@ int meshset_open(meshset *s, const char *dir, ts_err *err) {
 void meshset_close(meshset *s) { tsv_free(&s->t); }
 size_t meshset_count(const meshset *s) { return s->t.nrows; }
 const char *meshset_id(const meshset *s, size_t i) { return s->t.rows[i][s->c_id]; }
-const char **meshset_ids(const meshset *s) {
-    const char **ids = calloc(s->t.nrows + 1, sizeof *ids);
-    for (size_t i = 0; ids && i < s->t.nrows; i++) ids[i] = meshset_id(s, i);
-    return ids;
+int meshset_shard_merge(stage_ctx *S, const char *name, const meshset *s, ts_err *err) {
+    const char **ids = ts_malloc((s->t.nrows + 1) * sizeof *ids, err);
+    if (!ids) return TS_EINTERNAL;
+    for (size_t i = 0; i < s->t.nrows; i++) ids[i] = meshset_id(s, i);
+    int rc = shard_merge_run(S, name, ids, s->t.nrows, err);
+    free(ids);
+    return rc;
 }
 const char *meshset_loop_id(void *ctx, size_t i) { return meshset_id(*(const meshset **)ctx, i); }
 const char *meshset_loop_file(void *ctx, size_t i) {

@@ -10,6 +10,7 @@
 #include <stddef.h>
 
 #include "core/err.h"
+#include "core/stage.h"
 #include "core/tsv.h"
 #include "geom/mesh.h"
 
@@ -46,8 +47,9 @@ int meshset_open(meshset *s, const char *dir, ts_err *err);
 void meshset_close(meshset *s);
 size_t meshset_count(const meshset *s);
 const char *meshset_id(const meshset *s, size_t i);
-/* Every id in order (a merge's order), in an array the caller frees; NULL on OOM. */
-const char **meshset_ids(const meshset *s);
+/* --shard merge/N of a stage whose items are the set's shapes: the shares'
+ * output `name` merged with its rows in the set's order (shard_merge_run) */
+int meshset_shard_merge(stage_ctx *S, const char *name, const meshset *s, ts_err *err);
 /* set_loop's id and source callbacks for a loop over a meshset's rows: ctx
  * points at a struct whose first member is the `const meshset *`. */
 const char *meshset_loop_id(void *ctx, size_t i);
