@@ -220,7 +220,7 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     snprintf(in_path, sizeof in_path, "%s/planes.h5", stage_in(S, "planes"));
     planeset ps;
     int rc = planeset_read(in_path, &ps, err);
-    if (rc) { planeset_free(&ps); return rc; }
+    if (rc) return rc;
     modelcfg mc;
     memset(&mc, 0, sizeof mc);
     rc = pick_domains(S, &ps, in_path, &mc, err);

@@ -219,7 +219,7 @@ static int run(stage_ctx *S, ts_err *err) {
     snprintf(in_path, sizeof in_path, "%s/triplanes.h5", stage_in(S, "triplanes"));
     planeset ps;
     int rc = planeset_read(in_path, &ps, err);
-    if (rc) { planeset_free(&ps); return rc; }
+    if (rc) return rc;
     if (S->shard_role == SHARD_MERGE) return merge(S, &ps, err);
     int res = (int)stage_int(S, "resolution");
     if (res % BRICK) rc = ts_fail(err, TS_EINPUT, "param resolution: %d is not a multiple of %d", res, BRICK);

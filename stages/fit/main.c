@@ -366,36 +366,47 @@ static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
 
 /* ------------------------------------------------------------ output */
 
-static int write_triplanes(const char *part, shape *sh, size_t n, const decoder *dec, size_t dec_total, const fit_cfg *c, ts_err *err) {
-    char path[PATH_MAX + 32], tmp[PATH_MAX + 48];
-    snprintf(path, sizeof path, "%s/triplanes.h5", part);
-    snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
-    h5file f;
-    int rc = h5_create(&f, tmp, err);
-    if (rc) return rc;
-    rc = planeset_create_planes(&f, n, c->C, c->R, err);
+typedef struct {
+    const char *part;
+    const shape *sh;
+    size_t n, dec_total;
+    const decoder *dec;
+    const fit_cfg *c;
+} triplanes_file;
+
+/* triplanes.h5: every kept shape's planes (from its record), the metadata and the decoder */
+static int fill_triplanes(h5file *f, const void *vctx, ts_err *err) {
+    const triplanes_file *t = vctx;
+    const fit_cfg *c = t->c;
+    const shape *sh = t->sh;
+    size_t n = t->n;
+    int rc = planeset_create_planes(f, n, c->C, c->R, err);
     char **ids = calloc(n + 1, sizeof *ids), **doms = calloc(n + 1, sizeof *doms), **splits = calloc(n + 1, sizeof *splits);
     if (!ids || !doms || !splits) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     for (size_t k = 0; k < n && !rc; k++) {
         char pp[PATH_MAX + 300], *data = NULL;
         size_t len = 0;
-        planes_path(pp, sizeof pp, part, sh[k].id);
+        planes_path(pp, sizeof pp, t->part, sh[k].id);
         rc = fs_read_all(pp, c->plane_len * sizeof(float) + 1, &data, &len, err);
         if (!rc && len != c->plane_len * sizeof(float)) rc = ts_fail(err, TS_EINTERNAL, "%s: %zu bytes, expected %zu", pp, len, c->plane_len * sizeof(float));
-        if (!rc) rc = h5_write_rows(&f, "planes", k, 1, (const float *)data, err);
+        if (!rc) rc = h5_write_rows(f, "planes", k, 1, (const float *)data, err);
         free(data);
-        ids[k] = sh[k].id, doms[k] = sh[k].domain, splits[k] = sh[k].split;
+        ids[k] = (char *)sh[k].id, doms[k] = (char *)sh[k].domain, splits[k] = (char *)sh[k].split; /* only read */
     }
     planeset meta = {.N = n, .C = c->C, .R = c->R, .ids = ids, .domains = doms, .splits = splits, .M = c->M, .H = c->H, .bound = TRIPLANE_HALF,
                      .loss = c->bce ? "bce" : "l2"};
-    if (!rc) rc = planeset_write_meta(&f, &meta, err);
+    if (!rc) rc = planeset_write_meta(f, &meta, err);
     /* stage A's planes live in the same arena, after the decoder */
-    if (!rc) rc = planeset_write_decoder(&f, dec->a, dec_total, err);
-    h5_close(&f);
+    if (!rc) rc = planeset_write_decoder(f, t->dec->a, t->dec_total, err);
     free(ids), free(doms), free(splits);
-    if (!rc) rc = fs_rename_durable(tmp, path, err);
-    if (rc) unlink(tmp);
     return rc;
+}
+
+static int write_triplanes(const char *part, const shape *sh, size_t n, const decoder *dec, size_t dec_total, const fit_cfg *c, ts_err *err) {
+    char path[PATH_MAX + 32];
+    snprintf(path, sizeof path, "%s/triplanes.h5", part);
+    triplanes_file t = {.part = part, .sh = sh, .n = n, .dec_total = dec_total, .dec = dec, .c = c};
+    return h5_write_atomic(path, fill_triplanes, &t, err);
 }
 
 /* the decoder of an earlier fit: its size from the attributes, its weights by name */
@@ -603,7 +614,7 @@ static int publish(stage_ctx *S, const fit_cfg *c, const char *part, const char 
     int rc = fs_exists(donep) ? tsv_log_load(donep, &done, err) : TS_OK;
     for (size_t k = 0; k < n && !rc; k++)
         if (!tsv_find(&done, sh[k].id)) rc = ts_fail(err, TS_EINTERNAL, "shape %s has no fit record", sh[k].id);
-    if (!rc) rc = write_triplanes(part, (shape *)sh, n, dec, dec_total, c, err);
+    if (!rc) rc = write_triplanes(part, sh, n, dec, dec_total, c, err);
     if (!rc) rc = write_fits(S, c, part, out, sh, n, &done, rejected, err);
     tsv_free(&done);
     if (rc) return rc;

@@ -152,33 +152,35 @@ static int scale_and_smooth(planeset *ps, const channel_stats *st, const char *s
     return TS_OK;
 }
 
+typedef struct {
+    const planeset *ps;
+    const channel_stats *st;
+    const float *smoothed;
+    const nn_arena *da;
+    const stage_ctx *S;
+} planes_file;
+
 /* planes.h5: the scaled planes, their metadata, the statistics, the
- * replaced counts, the decoder and the params, under a temporary name */
-static int write_planes(const char *part, const planeset *ps, const channel_stats *st, const float *smoothed, const nn_arena *da, const stage_ctx *S,
-                        ts_err *err) {
-    char path[PATH_MAX + 32], tmpp[PATH_MAX + 48];
-    snprintf(path, sizeof path, "%s/planes.h5", part);
-    snprintf(tmpp, sizeof tmpp, "%s.tmp.%ld", path, (long)getpid());
-    h5file f;
-    int rc = h5_create(&f, tmpp, err);
-    if (rc) return rc;
+ * replaced counts, the decoder and the params */
+static int fill_planes(h5file *f, const void *vctx, ts_err *err) {
+    const planes_file *c = vctx;
+    const planeset *ps = c->ps;
+    const channel_stats *st = c->st;
+    const stage_ctx *S = c->S;
     size_t dc[1] = {(size_t)ps->C}, dn[1] = {ps->N};
-    rc = planeset_create_planes(&f, ps->N, ps->C, ps->R, err);
-    if (!rc && ps->N) rc = h5_write_rows(&f, "planes", 0, ps->N, ps->planes, err);
-    if (!rc) rc = planeset_write_meta(&f, ps, err);
-    if (!rc) rc = h5_write_f32(&f, "stats/mean", st->mean, 1, dc, err);
-    if (!rc) rc = h5_write_f32(&f, "stats/std", st->sd, 1, dc, err);
-    if (!rc) rc = h5_write_f32(&f, "stats/lo", st->lo, 1, dc, err);
-    if (!rc) rc = h5_write_f32(&f, "stats/hi", st->hi, 1, dc, err);
-    if (!rc) rc = h5_write_f32(&f, "smoothed", smoothed, 1, dn, err);
-    if (!rc) rc = planeset_write_decoder(&f, da, da->total, err);
-    if (!rc) rc = h5_set_attr_f64(&f, "k", stage_float(S, "k"), err);
-    if (!rc) rc = h5_set_attr_f64(&f, "threshold", stage_float(S, "threshold"), err);
-    if (!rc) rc = h5_set_attr(&f, "smooth", stage_str(S, "smooth"), err);
-    if (!rc) rc = h5_set_attr_f64(&f, "stats_shapes", (double)st->used, err);
-    h5_close(&f);
-    if (!rc) rc = fs_rename_durable(tmpp, path, err);
-    if (rc) unlink(tmpp);
+    int rc = planeset_create_planes(f, ps->N, ps->C, ps->R, err);
+    if (!rc && ps->N) rc = h5_write_rows(f, "planes", 0, ps->N, ps->planes, err);
+    if (!rc) rc = planeset_write_meta(f, ps, err);
+    if (!rc) rc = h5_write_f32(f, "stats/mean", st->mean, 1, dc, err);
+    if (!rc) rc = h5_write_f32(f, "stats/std", st->sd, 1, dc, err);
+    if (!rc) rc = h5_write_f32(f, "stats/lo", st->lo, 1, dc, err);
+    if (!rc) rc = h5_write_f32(f, "stats/hi", st->hi, 1, dc, err);
+    if (!rc) rc = h5_write_f32(f, "smoothed", c->smoothed, 1, dn, err);
+    if (!rc) rc = planeset_write_decoder(f, c->da, c->da->total, err);
+    if (!rc) rc = h5_set_attr_f64(f, "k", stage_float(S, "k"), err);
+    if (!rc) rc = h5_set_attr_f64(f, "threshold", stage_float(S, "threshold"), err);
+    if (!rc) rc = h5_set_attr(f, "smooth", stage_str(S, "smooth"), err);
+    if (!rc) rc = h5_set_attr_f64(f, "stats_shapes", (double)st->used, err);
     return rc;
 }
 
@@ -187,7 +189,7 @@ static int run(stage_ctx *S, ts_err *err) {
     snprintf(in_path, sizeof in_path, "%s/triplanes.h5", stage_in(S, "triplanes"));
     planeset ps;
     int rc = planeset_read(in_path, &ps, err);
-    if (rc) { planeset_free(&ps); return rc; }
+    if (rc) return rc;
     const char *stats_in = stage_in(S, "stats"), *out = stage_out(S, "planes");
     channel_stats st = {0};
     float *smoothed = ts_calloc(ps.N + 1, sizeof *smoothed, err);
@@ -201,7 +203,10 @@ static int run(stage_ctx *S, ts_err *err) {
     char part[PATH_MAX];
     int resumed;
     if (!rc) rc = stage_out_dir_begin(out, 0, part, sizeof part, &resumed, err);
-    if (!rc) rc = write_planes(part, &ps, &st, smoothed, &da, S, err);
+    char path[PATH_MAX + 32];
+    snprintf(path, sizeof path, "%s/planes.h5", part);
+    planes_file pf = {.ps = &ps, .st = &st, .smoothed = smoothed, .da = &da, .S = S};
+    if (!rc) rc = h5_write_atomic(path, fill_planes, &pf, err);
     if (!rc) rc = stage_out_dir_commit(out, part, err);
     if (!rc) {
         size_t per = 3 * (size_t)ps.C * ps.R * ps.R;

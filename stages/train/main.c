@@ -100,32 +100,33 @@ static int copy_stats_and_decoder(const h5file *f, const char *planes_path, cons
     return rc;
 }
 
-static int write_sample_file(const char *path, const char *planes_path, const planeset *ps, const char *domain, const float *all, int count,
-                             ts_err *err) {
-    char tmp[PATH_MAX + 48];
-    snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
-    h5file f;
-    int rc = h5_create(&f, tmp, err);
-    if (rc) return rc;
-    rc = planeset_create_planes(&f, (size_t)count, ps->C, ps->R, err);
-    if (!rc) rc = h5_write_rows(&f, "planes", 0, (size_t)count, all, err);
+typedef struct {
+    const char *planes_path, *domain;
+    const planeset *ps;
+    const float *all;
+    int count;
+} sample_file;
+
+static int fill_samples(h5file *f, const void *vctx, ts_err *err) {
+    const sample_file *c = vctx;
+    const planeset *ps = c->ps;
+    int count = c->count;
+    int rc = planeset_create_planes(f, (size_t)count, ps->C, ps->R, err);
+    if (!rc) rc = h5_write_rows(f, "planes", 0, (size_t)count, c->all, err);
     char **ids = calloc((size_t)count + 1, sizeof *ids), **doms = calloc((size_t)count + 1, sizeof *doms),
          **splits = calloc((size_t)count + 1, sizeof *splits);
     for (int i = 0; ids && doms && splits && i < count; i++) {
         ids[i] = malloc(32);
         if (ids[i]) snprintf(ids[i], 32, "sample-%04d", i);
-        doms[i] = (char *)domain, splits[i] = "sample";
+        doms[i] = (char *)c->domain, splits[i] = "sample";
     }
     planeset meta = *ps;
     meta.N = (size_t)count, meta.ids = ids, meta.domains = doms, meta.splits = splits;
     if (!ids || !doms || !splits) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-    if (!rc) rc = planeset_write_meta(&f, &meta, err);
+    if (!rc) rc = planeset_write_meta(f, &meta, err);
     if (ids) h5_free_strings(ids, (size_t)count);
     free(doms), free(splits);
-    if (!rc) rc = copy_stats_and_decoder(&f, planes_path, ps, err);
-    h5_close(&f);
-    if (!rc) rc = fs_rename_durable(tmp, path, err);
-    if (rc) unlink(tmp);
+    if (!rc) rc = copy_stats_and_decoder(f, c->planes_path, ps, err);
     return rc;
 }
 
@@ -156,7 +157,8 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
     }
     progress_end(&pr, "samples");
     memcpy(a->params, keep, a->total * sizeof(float));
-    if (!rc) rc = write_sample_file(path, planes_path, c->ps, domain, all, count, err);
+    sample_file sf = {.planes_path = planes_path, .domain = domain, .ps = c->ps, .all = all, .count = count};
+    if (!rc) rc = h5_write_atomic(path, fill_samples, &sf, err);
     free(keep), free(all), free(rngs);
     return rc;
 }
@@ -202,7 +204,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     snprintf(in_path, sizeof in_path, "%s/planes.h5", stage_in(S, "planes"));
     planeset ps;
     int rc = planeset_read(in_path, &ps, err);
-    if (rc) { planeset_free(&ps); return rc; }
+    if (rc) return rc;
     int C = ps.C, R = ps.R;
     long want_r = stage_int(S, "resolution"), want_c = stage_int(S, "channels");
     if ((want_r && want_r != R) || (want_c && want_c != C)) {

@@ -70,21 +70,6 @@ static int write_block(const nn_arena *a, h5file *f, const char *group, const fl
     return TS_OK;
 }
 
-/* writes through fill() into path's temp name, then fsync and rename */
-static int save_atomic(const char *path, int (*fill)(h5file *, const void *, ts_err *), const void *ctx, ts_err *err) {
-    char tmp[PATH_MAX + 32];
-    snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
-    h5file f;
-    int rc = h5_create(&f, tmp, err);
-    if (rc) return rc;
-    rc = fill(&f, ctx, err);
-    h5_close(&f);
-    if (!rc && fs_fsync_path(tmp)) rc = ts_fail(err, TS_EINTERNAL, "%s: fsync failed", tmp);
-    if (!rc) rc = fs_rename_durable(tmp, path, err);
-    if (rc) unlink(tmp);
-    return rc;
-}
-
 typedef struct {
     const nn_arena *a;
     int with_ema;
@@ -102,7 +87,7 @@ static int fill_weights(h5file *f, const void *vctx, ts_err *err) {
 
 int arena_save(const nn_arena *a, const char *path, int with_ema, const char *config, ts_err *err) {
     save_ctx c = {a, with_ema, NULL, config};
-    return save_atomic(path, fill_weights, &c, err);
+    return h5_write_atomic(path, fill_weights, &c, err);
 }
 
 /* The checksum a checkpoint carries: sha256 over the four blocks, step, RNG
@@ -144,7 +129,7 @@ static int fill_state(h5file *f, const void *vctx, ts_err *err) {
 
 int arena_save_state(const nn_arena *a, const char *path, const nn_train_state *s, const char *config, ts_err *err) {
     save_ctx c = {a, 1, s, config};
-    return save_atomic(path, fill_state, &c, err);
+    return h5_write_atomic(path, fill_state, &c, err);
 }
 
 /* checks every parameter's name and shape in group before anything is read */

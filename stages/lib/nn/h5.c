@@ -1,8 +1,13 @@
 #include "nn/h5.h"
 
 #include <hdf5.h>
+#include <limits.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
+
+#include "core/fsutil.h"
 
 /* HDF5 prints its own error stack by default; ours carry the message. */
 static void quiet(void) { H5Eset_auto2(H5E_DEFAULT, NULL, NULL); }
@@ -28,6 +33,20 @@ int h5_create(h5file *f, const char *path, ts_err *err) {
 void h5_close(h5file *f) {
     if (f->h > 0) H5Fclose((hid_t)f->h);
     f->h = 0;
+}
+
+int h5_write_atomic(const char *path, int (*fill)(h5file *f, const void *ctx, ts_err *err), const void *ctx, ts_err *err) {
+    char tmp[PATH_MAX + 32];
+    snprintf(tmp, sizeof tmp, "%s.tmp.%ld", path, (long)getpid());
+    h5file f;
+    int rc = h5_create(&f, tmp, err);
+    if (rc) return rc;
+    rc = fill(&f, ctx, err);
+    h5_close(&f);
+    if (!rc && fs_fsync_path(tmp)) rc = ts_fail(err, TS_EINTERNAL, "%s: fsync failed", tmp);
+    if (!rc) rc = fs_rename_durable(tmp, path, err);
+    if (rc) unlink(tmp);
+    return rc;
 }
 
 int h5_exists(const h5file *f, const char *name) {

@@ -19,6 +19,9 @@ typedef struct {
 int h5_open_read(h5file *f, const char *path, ts_err *err);
 int h5_create(h5file *f, const char *path, ts_err *err); /* truncates */
 void h5_close(h5file *f);
+/* A new file at path, written by fill() under a temporary name, then
+ * fsynced and renamed into place; on failure no file is left. */
+int h5_write_atomic(const char *path, int (*fill)(h5file *f, const void *ctx, ts_err *err), const void *ctx, ts_err *err);
 int h5_exists(const h5file *f, const char *name);
 /* Reads a float dataset (converted from whatever float type it holds);
  * *data is malloc'd; dims[rank] if not NULL. */

@@ -12,6 +12,7 @@ void planeset_free(planeset *p) {
     free(p->planes);
     h5_free_strings(p->ids, p->nids), h5_free_strings(p->domains, p->nids), h5_free_strings(p->splits, p->nids);
     free(p->loss), free(p->order);
+    memset(p, 0, sizeof *p); /* freeing twice is harmless */
 }
 
 int planeset_read(const char *path, planeset *p, ts_err *err) {
@@ -44,6 +45,7 @@ int planeset_read(const char *path, planeset *p, ts_err *err) {
                 rc = ts_fail(err, TS_EINPUT, "%s: shape %s (row %zu) has a non-finite value (%g) in /planes", path, p->ids[s], s, p->planes[s * per + i]);
                 break;
             }
+    if (rc) planeset_free(p);
     return rc;
 }
 

@@ -20,7 +20,8 @@ typedef struct {
     char *loss, *order;
 } planeset;
 
-/* Reads the whole file; a shape or count that does not fit is named. */
+/* Reads the whole file; a shape or count that does not fit is named. On
+ * failure nothing is left to free. */
 int planeset_read(const char *path, planeset *p, ts_err *err);
 /* What the set holds, for messages: "armchair (12 train, 4 test), table (16 train)". */
 void planeset_describe(const planeset *p, char *out, size_t cap);
