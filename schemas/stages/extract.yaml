@@ -6,14 +6,18 @@ summary: >-
   corners straddle the iso level, dilated by one cell, up to `resolution`;
   mode dense decodes every point to check it), then the sparse marching
   cubes of the geometry kernels over the straddling bricks. Works on any
-  triplanes artifact (translate's, fit's); each mesh keeps its source id and
+  triplanes artifact (translate's, fit's), on normalized planes and on a
+  diffusion model's unconditional samples (both through the inverse of
+  their statistics); each mesh keeps its source id and
   gets its triplane's domain. Reports per shape the decoder evaluations,
   time, faces, components and closedness; min_component drops floating
   blobs below a fraction of the shape's volume. Resumable per shape.
 resumable: true
 shards: items
 inputs:
-  triplanes: {kind: triplanes}
+  triplanes: {kind: triplanes, optional: true, doc: "raw triplanes (fit's, translate's); one of the three inputs"}
+  planes: {kind: planes, optional: true, doc: "normalized planes (normalize's): decoded through the inverse of their /stats"}
+  model: {kind: model, optional: true, doc: "a diffusion model: its unconditional samples (samples.h5), decoded through the inverse of their /stats"}
 outputs:
   meshes: {kind: meshset, doc: "meshes, report.tsv and rejects.tsv"}
 params:

@@ -27,6 +27,9 @@ params:
   lr: {type: float, default: 0.001, min: 0, max: 1, doc: Adam learning rate}
   batch_size: {type: int, default: 8, min: 1, max: 65536, doc: "shapes per optimisation step (the global batch with --ranks)"}
   ema_rate: {type: float, default: 0.99, min: 0, max: 1, doc: "rate of the exponential moving average of the weights that is saved"}
+  ema_warmup: {type: bool, default: false, doc: "EMA rate min(ema_rate, (1 + s) / (10 + s)) at step s, so the saved average forgets the initialisation"}
+  lr_warmup: {type: int, default: 0, min: 0, max: 100000000, doc: "steps of linear learning-rate warm-up from 0"}
+  lr_schedule: {type: string, default: constant, choices: [constant, cosine, linear], doc: "the learning rate after the warm-up: constant, a half cosine to 0 at the last step, or linear to 0"}
   grad_clip: {type: float, default: 0, min: 0, doc: "clip the gradient norm to this (0: off)"}
   steps: {type: int, default: 400, min: 1, max: 100000000, doc: "optimisation steps"}
   checkpoint_every: {type: int, default: 100, min: 1, doc: "steps between checkpoints (one is also written on SIGINT/SIGTERM)"}

@@ -28,9 +28,15 @@ params:
   dropout: {type: float, default: 0, min: 0, max: 0.9, doc: "dropout in the residual blocks"}
   use_scale_shift_norm: {type: bool, default: true, doc: "FiLM-style timestep conditioning (guided-diffusion use_scale_shift_norm)"}
   resblock_updown: {type: bool, default: false, doc: "down- and upsample inside residual blocks instead of by separate layers"}
+  prediction: {type: string, default: eps, choices: [eps, x0, v], doc: "what the network predicts: the noise, the clean planes x0, or v = sqrt(abar) eps - sqrt(1 - abar) x0"}
+  min_snr_gamma: {type: float, default: 0, min: 0, max: 1000, doc: "Min-SNR-gamma loss weighting (0: uniform weight on the prediction's MSE)"}
+  mirror: {type: bool, default: false, doc: "augment with the exact left-right mirror of each triplane (x -> -x), drawn with probability 1/2 per item"}
   lr: {type: float, default: 0.0001, min: 0, max: 1, doc: "Adam learning rate"}
   batch_size: {type: int, default: 16, min: 1, max: 65536, doc: "shapes per optimisation step (the global batch with --ranks)"}
   ema_rate: {type: float, default: 0.999, min: 0, max: 1, doc: "rate of the exponential moving average of the weights that is saved"}
+  ema_warmup: {type: bool, default: true, doc: "EMA rate min(ema_rate, (1 + s) / (10 + s)) at step s, so the saved average forgets the initialisation"}
+  lr_warmup: {type: int, default: 0, min: 0, max: 100000000, doc: "steps of linear learning-rate warm-up from 0"}
+  lr_schedule: {type: string, default: constant, choices: [constant, cosine, linear], doc: "the learning rate after the warm-up: constant, a half cosine to 0 at the last step, or linear to 0"}
   grad_clip: {type: float, default: 1, min: 0, doc: "clip the gradient norm to this (0: off)"}
   steps: {type: int, default: 2000, min: 1, max: 100000000, doc: "optimisation steps"}
   checkpoint_every: {type: int, default: 200, min: 1, doc: "steps between checkpoints (one is also written on SIGINT/SIGTERM)"}

@@ -30,14 +30,39 @@ typedef struct {
     char (*out_id)[128]; /* shape -> the output's id (or the retrieved shape's) */
     long *cp_of;         /* shape -> counterpart index or -1 */
     size_t missing;      /* sources without an output */
-    char target_buf[64];
+    double *out_vol, *out_whole, *src_vol; /* shape -> the output's volume and largest component's share, its source's volume */
+    size_t *out_comp;    /* shape -> the output's components */
+    int generation;      /* mode generation: the outputs are samples, scored against the target set alone */
+    double train_vol;    /* the target training shapes' mean volume */
+    char target_buf[64], source_buf[64];
 } eval_set;
 
 typedef struct {
-    double cd_input, cd_two, mmd_cd, paired, p_target;
+    double cd_input, cd_two, mmd_cd, paired, p_target, vol_ratio;
     size_t nearest;
-    int judged;
+    int judged, whole, valid;
 } shape_row;
+
+/* A valid translation: judged target, whole (its largest part holds this share of the volume) and of about its source's volume. */
+#define WHOLE_SHARE 0.9
+#define VOLUME_RATIO_MIN 0.5
+#define VOLUME_RATIO_MAX 2.0
+
+/* A translation goes somewhere else: the sources' domain (the param, or the one every scored source has) must not be the target's. */
+static int check_domains(const stage_ctx *S, eval_set *e, ts_err *err) {
+    const char *sd = e->source_domain;
+    if (!sd[0] && e->src.n) {
+        sd = e->src.domain[0];
+        for (size_t i = 1; i < e->src.n; i++)
+            if (strcmp(e->src.domain[i], sd)) { sd = ""; break; }
+        snprintf(e->source_buf, sizeof e->source_buf, "%s", sd);
+    }
+    if (sd[0] && !strcmp(sd, e->target_domain))
+        return ts_fail(err, TS_EINPUT, "param target_domain: '%s' is also the source domain%s: a translation scores against another domain", e->target_domain,
+                       e->source_domain[0] ? "" : " (every scored source has it)");
+    (void)S;
+    return TS_OK;
+}
 
 static int load_clouds(stage_ctx *S, eval_set *e, ts_err *err) {
     cloudset_opts o = {.points = (int)stage_int(S, "points"), .draws = 1, .threads = S->threads, .seed = (uint64_t)stage_int(S, "seed"),
@@ -45,8 +70,8 @@ static int load_clouds(stage_ctx *S, eval_set *e, ts_err *err) {
     cloudset_opts os = o;
     os.split = stage_str(S, "source_split");
     os.domain = e->source_domain[0] ? e->source_domain : NULL;
-    int rc = cloudset_add(&e->src, stage_in(S, "sources"), &os, err);
-    if (!rc && !e->src.n)
+    int rc = e->generation ? TS_OK : cloudset_add(&e->src, stage_in(S, "sources"), &os, err);
+    if (!rc && !e->generation && !e->src.n)
         rc = ts_fail(err, TS_EINPUT, "%s: no source shape in split '%s'%s%s", stage_in(S, "sources"), os.split, os.domain ? " of domain " : "",
                      os.domain ? os.domain : "");
     cloudset_opts ot = o;
@@ -59,6 +84,7 @@ static int load_clouds(stage_ctx *S, eval_set *e, ts_err *err) {
         if (!rc) meshset_close(&ms);
         e->target_domain = e->target_buf;
     }
+    if (!rc && !e->generation) rc = check_domains(S, e, err);
     ot.domain = e->target_domain;
     if (!rc) rc = cloudset_add(&e->train, stage_in(S, "target"), &ot, err);
     if (!rc && e->train.n < 1)
@@ -78,14 +104,41 @@ static int load_clouds(stage_ctx *S, eval_set *e, ts_err *err) {
     return rc;
 }
 
+/* mode generation: every output is a sample of its own, its volume against the training shapes' mean */
+static int take_samples(stage_ctx *S, eval_set *e, ts_err *err) {
+    size_t n = e->out.n;
+    if (!stage_in(S, "outputs") || !n) return ts_fail(err, TS_EINPUT, "mode generation: no samples to score (--in outputs=... with one mesh or more)");
+    e->src_of = calloc(n + 1, sizeof *e->src_of), e->oc = calloc(n + 1, sizeof *e->oc), e->out_id = calloc(n + 1, sizeof *e->out_id);
+    e->cp_of = calloc(n + 1, sizeof *e->cp_of), e->out_vol = calloc(n + 1, sizeof *e->out_vol), e->out_whole = calloc(n + 1, sizeof *e->out_whole);
+    e->src_vol = calloc(n + 1, sizeof *e->src_vol), e->out_comp = calloc(n + 1, sizeof *e->out_comp);
+    if (!e->src_of || !e->oc || !e->out_id || !e->cp_of || !e->out_vol || !e->out_whole || !e->src_vol || !e->out_comp)
+        return ts_fail(err, TS_EINTERNAL, "out of memory");
+    double tv = 0;
+    for (size_t j = 0; j < e->train.n; j++) tv += e->train.volume[j];
+    e->train_vol = tv / (double)e->train.n;
+    for (size_t k = 0; k < n; k++) {
+        e->oc[k] = cloudset_cloud(&e->out, k, 0);
+        snprintf(e->out_id[k], sizeof e->out_id[k], "%s", e->out.id[k]);
+        e->cp_of[k] = -1;
+        e->out_vol[k] = e->out.volume[k], e->out_whole[k] = e->out.largest_share[k], e->out_comp[k] = e->out.components[k];
+        e->src_vol[k] = e->train_vol;
+    }
+    e->n = n;
+    return TS_OK;
+}
+
 /* which output belongs to which source: the output row's source column, else its id */
 static int pair_outputs(stage_ctx *S, eval_set *e, ts_err *err) {
+    if (e->generation) return take_samples(S, e, err);
     size_t ns = e->src.n;
     e->src_of = calloc(ns + 1, sizeof *e->src_of);
     e->oc = calloc(ns + 1, sizeof *e->oc);
     e->out_id = calloc(ns + 1, sizeof *e->out_id);
     e->cp_of = calloc(ns + 1, sizeof *e->cp_of);
-    if (!e->src_of || !e->oc || !e->out_id || !e->cp_of) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    e->out_vol = calloc(ns + 1, sizeof *e->out_vol), e->out_whole = calloc(ns + 1, sizeof *e->out_whole);
+    e->src_vol = calloc(ns + 1, sizeof *e->src_vol), e->out_comp = calloc(ns + 1, sizeof *e->out_comp);
+    if (!e->src_of || !e->oc || !e->out_id || !e->cp_of || !e->out_vol || !e->out_whole || !e->src_vol || !e->out_comp)
+        return ts_fail(err, TS_EINTERNAL, "out of memory");
     size_t *nearest = NULL;
     if (!strcmp(e->baseline, "retrieval")) { /* each source's nearest target training shape */
         const float **q = malloc(ns * sizeof *q), **r = malloc(e->train.n * sizeof *r);
@@ -94,7 +147,7 @@ static int pair_outputs(stage_ctx *S, eval_set *e, ts_err *err) {
         int rc = (!q || !r || !nearest) ? ts_fail(err, TS_EINTERNAL, "out of memory") : TS_OK;
         for (size_t i = 0; !rc && i < ns; i++) q[i] = cloudset_cloud(&e->src, i, 0);
         for (size_t j = 0; !rc && j < e->train.n; j++) r[j] = cloudset_cloud(&e->train, j, 0);
-        if (!rc) rc = mmd_chamfer(q, ns, r, e->train.n, (size_t)e->src.points, &mmd, nearest, err);
+        if (!rc) rc = mmd_chamfer(q, ns, r, e->train.n, (size_t)e->train.points, &mmd, nearest, err);
         free(q), free(r);
         if (rc) { free(nearest); return rc; }
     } else if (strcmp(e->baseline, "identity") && !stage_in(S, "outputs")) {
@@ -104,14 +157,19 @@ static int pair_outputs(stage_ctx *S, eval_set *e, ts_err *err) {
         const char *id = e->src.id[i];
         const float *cloud = NULL;
         const char *oid = NULL;
-        if (!strcmp(e->baseline, "identity")) cloud = cloudset_cloud(&e->src, i, 0), oid = id;
-        else if (nearest) cloud = cloudset_cloud(&e->train, nearest[i], 0), oid = e->train.id[nearest[i]];
+        const cloudset *from = NULL; /* the output's set and row: its volume and parts */
+        size_t row = 0;
+        if (!strcmp(e->baseline, "identity")) from = &e->src, row = i;
+        else if (nearest) from = &e->train, row = nearest[i];
         else /* the row naming this source first, then one with its id */
-            for (int by_id = 0; by_id < 2 && !cloud; by_id++)
-                for (size_t k = 0; k < e->out.n && !cloud; k++)
-                    if (!strcmp(by_id ? e->out.id[k] : e->out.source[k], id)) cloud = cloudset_cloud(&e->out, k, 0), oid = e->out.id[k];
-        if (!cloud) { e->missing++; continue; }
+            for (int by_id = 0; by_id < 2 && !from; by_id++)
+                for (size_t k = 0; k < e->out.n && !from; k++)
+                    if (!strcmp(by_id ? e->out.id[k] : e->out.source[k], id)) from = &e->out, row = k;
+        if (!from) { e->missing++; continue; }
+        cloud = cloudset_cloud(from, row, 0), oid = from->id[row];
         size_t d = e->n++;
+        e->out_vol[d] = from->volume[row], e->out_whole[d] = from->largest_share[row], e->out_comp[d] = from->components[row];
+        e->src_vol[d] = e->src.volume[i];
         e->src_of[d] = i;
         e->oc[d] = cloud;
         snprintf(e->out_id[d], sizeof e->out_id[d], "%s", oid);
@@ -162,10 +220,14 @@ static void row_range(void *vc, size_t lo, size_t hi, int thread) {
     (void)thread;
     row_ctx *c = vc;
     eval_set *e = c->e;
-    size_t np = (size_t)e->src.points;
+    size_t np = (size_t)e->train.points;
     for (size_t s = lo; s < hi; s++) {
-        const float *in = cloudset_cloud(&e->src, e->src_of[s], 0), *out = e->oc[s];
         shape_row *r = &c->rows[s];
+        r->vol_ratio = e->src_vol[s] > 0 ? e->out_vol[s] / e->src_vol[s] : NAN;
+        r->whole = e->out_whole[s] >= WHOLE_SHARE;
+        r->paired = r->cd_input = r->cd_two = NAN;
+        if (e->generation) continue;
+        const float *in = cloudset_cloud(&e->src, e->src_of[s], 0), *out = e->oc[s];
         r->cd_input = chamfer_one_sided_brute(in, np, out, np);
         r->cd_two = r->cd_input + chamfer_one_sided_brute(out, np, in, np);
         r->paired = NAN;
@@ -214,9 +276,9 @@ static int judge_scores(const char *path, eval_set *e, shape_row *rows, double *
     int rc = judge_load(path, &p, &jc, err);
     int tc = rc ? -1 : judge_class(&jc, e->target_domain);
     if (!rc && tc < 0) rc = ts_fail(err, TS_EINPUT, "%s: the judge does not know the target domain '%s'", path, e->target_domain);
-    if (!rc && jc.points != e->src.points)
-        fprintf(stderr, "trishift-evaluate: the judge was trained on %d points per cloud; scoring with %d\n", jc.points, e->src.points);
-    size_t per = (size_t)e->src.points * 3, d = (size_t)jc.mlp[2];
+    if (!rc && jc.points != e->train.points)
+        fprintf(stderr, "trishift-evaluate: the judge was trained on %d points per cloud; scoring with %d\n", jc.points, e->train.points);
+    size_t per = (size_t)e->train.points * 3, d = (size_t)jc.mlp[2];
     float *clouds = malloc((e->n + e->train.n + 1) * per * sizeof *clouds), *feats = malloc((e->n + e->train.n + 1) * d * sizeof *feats);
     float *probs = malloc((e->n + e->train.n + 1) * (size_t)jc.classes * sizeof *probs);
     if (!rc && (!clouds || !feats || !probs)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
@@ -224,7 +286,7 @@ static int judge_scores(const char *path, eval_set *e, shape_row *rows, double *
         for (size_t s = 0; s < e->n; s++) memcpy(clouds + s * per, e->oc[s], per * sizeof *clouds);
         for (size_t t = 0; t < e->train.n; t++) memcpy(clouds + (e->n + t) * per, cloudset_cloud(&e->train, t, 0), per * sizeof *clouds);
         judge_cfg run = jc;
-        run.points = e->src.points;
+        run.points = e->train.points;
         rc = judge_run(&p, &run, clouds, e->n + e->train.n, 8, feats, probs, err);
     }
     for (size_t s = 0; !rc && s < e->n; s++) {
@@ -234,6 +296,7 @@ static int judge_scores(const char *path, eval_set *e, shape_row *rows, double *
         rows[s].p_target = pr[tc];
         rows[s].judged = best == tc;
         succ[s] = best == tc;
+        rows[s].valid = rows[s].judged && rows[s].whole && rows[s].vol_ratio >= VOLUME_RATIO_MIN && rows[s].vol_ratio <= VOLUME_RATIO_MAX;
     }
     *nsucc = rc ? 0 : e->n;
     *fpd = NAN;
@@ -256,17 +319,22 @@ static int write_per_shape(const char *part, const eval_set *e, const shape_row 
     fs_atomic fa;
     int rc = fs_atomic_open(&fa, p, err);
     if (rc) return rc;
-    fprintf(fa.f, "id\toutput\tcd_input\tcd_two_sided\tmmd_cd\tnearest_train\tpaired_cd\tp_target\tjudged\n");
+    fprintf(fa.f, "id\toutput\tcd_input\tcd_two_sided\tmmd_cd\tnearest_train\tpaired_cd\tp_target\tjudged\tcomponents\tlargest_share\tvolume_ratio\tvalid\n");
     for (size_t s = 0; s < e->n; s++) {
         const shape_row *r = &rows[s];
-        char paired[32] = "-", pt[32] = "-";
+        char paired[32] = "-", pt[32] = "-", ci[32] = "-", c2[32] = "-";
         if (!isnan(r->paired)) snprintf(paired, sizeof paired, "%.6g", r->paired);
+        if (!isnan(r->cd_input)) snprintf(ci, sizeof ci, "%.6g", r->cd_input), snprintf(c2, sizeof c2, "%.6g", r->cd_two);
         if (with_judge) snprintf(pt, sizeof pt, "%.4f", r->p_target);
-        fprintf(fa.f, "%s\t%s\t%.6g\t%.6g\t%.6g\t%s\t%s\t%s\t%s\n", e->src.id[e->src_of[s]], e->out_id[s], r->cd_input, r->cd_two, r->mmd_cd,
-                e->train.id[r->nearest], paired, pt, with_judge ? (r->judged ? "target" : "other") : "-");
+        fprintf(fa.f, "%s\t%s\t%s\t%s\t%.6g\t%s\t%s\t%s\t%s\t%zu\t%.4f\t%.4g\t%s\n", e->generation ? e->out_id[s] : e->src.id[e->src_of[s]], e->out_id[s], ci,
+                c2, r->mmd_cd, e->train.id[r->nearest], paired, pt, with_judge ? (r->judged ? "target" : "other") : "-", e->out_comp[s], e->out_whole[s],
+                r->vol_ratio, with_judge ? (r->valid ? "yes" : "no") : "-");
     }
     return fs_atomic_commit(&fa, err);
 }
+
+/* what the outputs came from, for the messages and metrics */
+static const char *source_label(const eval_set *e) { return e->generation ? "noise" : e->source_domain[0] ? e->source_domain : e->src.domain[0]; }
 
 /* the summary as a table on stdout: metric, value, interval, n */
 static void print_summary(const char *part, const eval_set *e, size_t n) {
@@ -274,7 +342,7 @@ static void print_summary(const char *part, const eval_set *e, size_t n) {
     snprintf(p, sizeof p, "%s/summary.tsv", part);
     FILE *f = fopen(p, "r");
     if (!f) return;
-    printf("evaluate %s: %zu shapes, %s -> %s%s\n", e->method, n, e->source_domain[0] ? e->source_domain : e->src.domain[0], e->target_domain,
+    printf("evaluate %s: %zu shapes, %s -> %s%s\n", e->method, n, source_label(e), e->target_domain,
            e->missing ? " (some sources have no output)" : "");
     int first = 1;
     while (fgets(line, sizeof line, f)) {
@@ -297,29 +365,34 @@ static void describe_run(stage_ctx *S, const eval_set *e) {
         metrics_str(&S->metrics, "sweep", stage_str(S, "sweep"));
         metrics_num(&S->metrics, "sweep_value", stage_float(S, "sweep_value"));
     }
-    metrics_str(&S->metrics, "source_domain", e->source_domain[0] ? e->source_domain : e->src.domain[0]);
+    metrics_str(&S->metrics, "source_domain", source_label(e));
+    metrics_str(&S->metrics, "mode", e->generation ? "generation" : "translation");
     metrics_str(&S->metrics, "target_domain", e->target_domain);
     metrics_int(&S->metrics, "shapes", (long long)e->n);
     metrics_int(&S->metrics, "missing_outputs", (long long)e->missing);
 }
 
 /* the set metrics against the target test shapes te[] (PointFlow's MMD, COV, 1-NNA) */
-static int set_scores(summary_out *so, const eval_set *e, const float **te, int threads, ts_err *err) {
-    size_t n = e->n, nr = e->test.n, np = (size_t)e->src.points;
+static int set_scores(summary_out *so, const eval_set *e, const float **te, size_t nr, const char *which, int threads, ts_err *err) {
+    size_t n = e->n, np = (size_t)e->train.points;
+    char mm[32], cv[32], nn_[32], nm[96], nc[96];
+    snprintf(mm, sizeof mm, "mmd_%s", which), snprintf(cv, sizeof cv, "cov_%s", which), snprintf(nn_, sizeof nn_, "nna_%s", which);
+    snprintf(nm, sizeof nm, "PointFlow MMD-CD: each target %s shape's nearest output", which);
+    snprintf(nc, sizeof nc, "PointFlow COV: %s shapes that are some output's nearest", which);
     double *Dsr = pair_matrix(e->oc, n, te, nr, np, 0, threads, err);
     double *Dss = Dsr ? pair_matrix(e->oc, n, e->oc, n, np, 1, threads, err) : NULL;
     double *Drr = Dss ? pair_matrix(te, nr, te, nr, np, 1, threads, err) : NULL;
     double *w = malloc((n + nr + 1) * sizeof *w);
     int rc = !Drr || !w ? (err->code ? err->code : ts_fail(err, TS_EINTERNAL, "out of memory")) : TS_OK;
-    if (!rc) set_mmd(Dsr, n, nr, w), rc = put_mean(so, "mmd_test", w, nr, "PointFlow MMD-CD: each target test shape's nearest output", err);
-    if (!rc) set_cov(Dsr, n, nr, w), rc = put_mean(so, "cov_test", w, nr, "PointFlow COV: test shapes that are some output's nearest", err);
-    if (!rc && n + nr >= 2) set_1nna(Dss, Dsr, Drr, n, nr, w), rc = put_mean(so, "nna_test", w, n + nr, "PointFlow 1-NNA (0.5 ideal)", err);
+    if (!rc) set_mmd(Dsr, n, nr, w), rc = put_mean(so, mm, w, nr, nm, err);
+    if (!rc) set_cov(Dsr, n, nr, w), rc = put_mean(so, cv, w, nr, nc, err);
+    if (!rc && n + nr >= 2) set_1nna(Dss, Dsr, Drr, n, nr, w), rc = put_mean(so, nn_, w, n + nr, "PointFlow 1-NNA (0.5 ideal)", err);
     free(Dsr), free(Dss), free(Drr), free(w);
     return rc;
 }
 
 static int score(stage_ctx *S, eval_set *e, const char *part, ts_err *err) {
-    size_t n = e->n, np = (size_t)e->src.points;
+    size_t n = e->n, np = (size_t)e->train.points;
     int threads = S->threads > 0 ? S->threads : 1;
     shape_row *rows = calloc(n + 1, sizeof *rows);
     double *v = malloc((n + e->test.n + n + 1) * sizeof *v), *per = malloc((n + 1) * sizeof *per);
@@ -357,21 +430,34 @@ static int score(stage_ctx *S, eval_set *e, const char *part, ts_err *err) {
         for (size_t s = 0; s < n; s++) v[s] = rows[s].field;          \
         rc = put_mean(&so, name, v, n, note, err);                    \
     }
-    MEAN("cd_input", cd_input, "one-sided CD input -> output (Table 1)");
-    MEAN("cd_two_sided", cd_two, "CD between input and output");
+    if (!e->generation) {
+        MEAN("cd_input", cd_input, "one-sided CD input -> output (Table 1)");
+        MEAN("cd_two_sided", cd_two, "CD between input and output");
+    }
     MEAN("mmd_cd", mmd_cd, "CD of each output to its nearest target training shape, averaged (Table 2)");
+    MEAN("whole", whole, "share of outputs whose largest component holds >= 90% of the volume");
+    MEAN("volume_ratio", vol_ratio, e->generation ? "output volume / the target training shapes' mean" : "output volume / the source's");
+    if (!rc) {
+        for (size_t s = 0; s < n; s++) v[s] = (double)e->out_comp[s];
+        rc = put_mean(&so, "components", v, n, "connected components per output mesh", err);
+    }
 #undef MEAN
     size_t np_ = 0;
     for (size_t s = 0; !rc && s < n; s++)
         if (!isnan(rows[s].paired)) v[np_++] = rows[s].paired;
     if (!rc && np_) rc = put_mean(&so, "paired_cd", v, np_, "CD to the source's synthetic counterpart", err);
     if (!rc && nsucc) rc = put_mean(&so, "success_rate", succ, nsucc, "share of outputs the judge puts in the target domain", err);
+    if (!rc && nsucc && !e->generation) {
+        for (size_t s = 0; s < n; s++) v[s] = rows[s].valid;
+        rc = put_mean(&so, "valid_success", v, n, "judged target, whole (largest part >= 90% of the volume) and 0.5-2x the source's volume", err);
+    }
     if (!rc && stage_in(S, "judge")) {
         for (size_t s = 0; s < n; s++) v[s] = rows[s].p_target;
         rc = put_mean(&so, "p_target", v, n, "the judge's mean probability of the target domain", err);
         if (!rc && !isnan(fpd)) put_value(&so, "fpd", fpd, n, fpd_note[0] ? fpd_note : "Fréchet distance of judge features to the target training set");
     }
-    if (!rc && e->test.n) rc = set_scores(&so, e, te, threads, err);
+    if (!rc && e->test.n) rc = set_scores(&so, e, te, e->test.n, "test", threads, err);
+    if (!rc && e->generation && e->train.n) rc = set_scores(&so, e, tr, e->train.n, "train", threads, err);
     if (!rc) rc = fs_atomic_commit(&fa, err);
     else if (so.f) fs_atomic_abort(&fa);
     snprintf(p, sizeof p, "%s/metrics.yaml", part);
@@ -388,6 +474,9 @@ static int run(stage_ctx *S, ts_err *err) {
     e.method = stage_str(S, "method")[0] ? stage_str(S, "method") : strcmp(e.baseline, "none") ? e.baseline : "outputs";
     e.target_domain = stage_str(S, "target_domain");
     e.source_domain = stage_str(S, "source_domain");
+    e.generation = !strcmp(stage_str(S, "mode"), "generation");
+    if (e.generation && strcmp(e.baseline, "none")) return ts_fail(err, TS_EINPUT, "param mode: generation scores samples, not the baseline '%s'", e.baseline);
+    if (!e.generation && !stage_in(S, "sources")) return ts_fail(err, TS_EINPUT, "no sources input: a translation is scored against its sources (--in sources=...)");
     nn_set_threads(S->threads);
     int rc = load_clouds(S, &e, err);
     if (!rc) rc = pair_outputs(S, &e, err);
@@ -401,7 +490,7 @@ static int run(stage_ctx *S, ts_err *err) {
         else fs_rm_rf(part, NULL); /* not resumable: nothing of a failed run stays */
     }
     cloudset_free(&e.src), cloudset_free(&e.out), cloudset_free(&e.train), cloudset_free(&e.test), cloudset_free(&e.cp);
-    free(e.src_of), free(e.oc), free(e.out_id), free(e.cp_of);
+    free(e.src_of), free(e.oc), free(e.out_id), free(e.cp_of), free(e.out_vol), free(e.out_whole), free(e.src_vol), free(e.out_comp);
     return rc;
 }
 

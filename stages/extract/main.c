@@ -65,15 +65,9 @@ static int field(void *vc, const float *pts, size_t n, float *out, ts_err *err) 
 static size_t drop_small(mesh *m, double min_frac, ts_err *err) {
     int32_t *lab = ts_malloc((m->nf + 1) * sizeof *lab, err);
     if (!lab) return 0;
-    size_t nc = mesh_components(m, lab);
-    double *vol = calloc(nc + 1, sizeof *vol), total = 0;
+    double *vol = NULL, total = 0;
+    size_t nc = mesh_component_volumes(m, lab, &vol);
     if (!vol) { free(lab); return 0; }
-    for (size_t f = 0; f < m->nf; f++) {
-        const float *a = m->v + 3 * m->f[3 * f], *b = m->v + 3 * m->f[3 * f + 1], *c = m->v + 3 * m->f[3 * f + 2];
-        double v = (a[0] * ((double)b[1] * c[2] - (double)b[2] * c[1]) - a[1] * ((double)b[0] * c[2] - (double)b[2] * c[0]) +
-                    a[2] * ((double)b[0] * c[1] - (double)b[1] * c[0])) / 6.0;
-        vol[lab[f]] += v;
-    }
     for (size_t k = 0; k < nc; k++) total += vol[k];
     size_t kept = 0, dropped = 0;
     for (size_t k = 0; k < nc; k++) dropped += vol[k] < min_frac * total;
@@ -214,12 +208,27 @@ static int merge(stage_ctx *S, planeset *ps, ts_err *err) {
     return rc;
 }
 
+/* the one plane file given: triplanes.h5, planes.h5 or a model's samples.h5 */
+static int input_file(const stage_ctx *S, char *path, size_t cap, ts_err *err) {
+    const char *tp = stage_in(S, "triplanes"), *pp = stage_in(S, "planes"), *mp = stage_in(S, "model");
+    if ((tp != NULL) + (pp != NULL) + (mp != NULL) != 1)
+        return ts_fail(err, TS_EINPUT, "give exactly one of the inputs triplanes, planes and model (%d given)", (tp != NULL) + (pp != NULL) + (mp != NULL));
+    snprintf(path, cap, "%s/%s", tp ? tp : pp ? pp : mp, tp ? "triplanes.h5" : pp ? "planes.h5" : "samples.h5");
+    if (mp && !fs_exists(path)) return ts_fail(err, TS_EINPUT, "%s: the model holds no samples.h5: train it with samples > 0", mp);
+    return TS_OK;
+}
+
 static int run(stage_ctx *S, ts_err *err) {
     char in_path[PATH_MAX + 32];
-    snprintf(in_path, sizeof in_path, "%s/triplanes.h5", stage_in(S, "triplanes"));
-    planeset ps;
-    int rc = planeset_read(in_path, &ps, err);
+    int rc = input_file(S, in_path, sizeof in_path, err);
     if (rc) return rc;
+    planeset ps;
+    rc = planeset_read(in_path, &ps, err);
+    if (rc) return rc;
+    int normalized = 0;
+    rc = planeset_denormalize_file(in_path, &ps, &normalized, err);
+    if (rc) { planeset_free(&ps); return rc; }
+    if (normalized) fprintf(stderr, "trishift-extract: %s holds normalized planes: decoded through the inverse of its /stats\n", in_path);
     if (S->shard_role == SHARD_MERGE) return merge(S, &ps, err);
     int res = (int)stage_int(S, "resolution");
     if (res % BRICK) rc = ts_fail(err, TS_EINPUT, "param resolution: %d is not a multiple of %d", res, BRICK);

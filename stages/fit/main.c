@@ -35,7 +35,6 @@
 
 
 #define FITS_HEADER "id\tdomain\tsplit\tstage\tloss\tiou"
-#define PLANE_INIT_STD 0.1
 #define EVAL_POINTS 20000
 
 typedef struct {
@@ -47,7 +46,7 @@ typedef struct {
 
 typedef struct {
     int C, R, M, H, P, bce;
-    double tv, l2, lr, lr_planes;
+    double tv, l2, lr, lr_planes, init_std, feature_noise;
     long steps_a, steps_b, checkpoint_every;
     uint64_t seed;
     size_t plane_len; /* 3 C R R */
@@ -110,6 +109,7 @@ static int load_set(const char *dir, const tsv_table *only, shape **shapes, size
 typedef struct {
     float *bp, *bo, *dy; /* batch points, occupancy, dloss/dout */
     size_t cap;
+    float *noisy;        /* the planes plus feature noise (feature_noise > 0) */
 } batch_buf;
 
 static int batch_reserve(batch_buf *b, size_t n, ts_err *err) {
@@ -122,7 +122,7 @@ static int batch_reserve(batch_buf *b, size_t n, ts_err *err) {
     return TS_OK;
 }
 
-static void batch_free(batch_buf *b) { free(b->bp), free(b->bo), free(b->dy); }
+static void batch_free(batch_buf *b) { free(b->bp), free(b->bo), free(b->dy), free(b->noisy); }
 
 /* P points drawn from the fitting pool: everything but the held-out uniform ones */
 static void draw_batch(const shape *s, size_t P, ts_rng *r, batch_buf *b) {
@@ -138,7 +138,12 @@ static void draw_batch(const shape *s, size_t P, ts_rng *r, batch_buf *b) {
 /* data term of one shape's batch (mean, into *loss), adding scale * its
  * gradient to the decoder (unless frozen) and to dplanes */
 static int data_term(decoder *d, const float *planes, float *dplanes, batch_buf *b, size_t P, const fit_cfg *c, float scale, double *loss,
-                     ts_err *err) {
+                     ts_rng *r, ts_err *err) {
+    if (c->feature_noise > 0) { /* decoded through noisy planes, so the decoder learns to tolerate the error a sampler leaves */
+        if (!b->noisy && !(b->noisy = ts_malloc(c->plane_len * sizeof *b->noisy, err))) return ts_wrap(err, "the noisy planes");
+        for (size_t i = 0; i < c->plane_len; i++) b->noisy[i] = planes[i] + (float)(c->feature_noise * rng_normal(r));
+        planes = b->noisy;
+    }
     float *y = decoder_forward(d, planes, b->bp, P);
     if (!y) return nn_out_of_memory(err, "the decoder's forward");
     memset(b->dy, 0, P * sizeof(float));
@@ -158,7 +163,7 @@ static double plane_regs(const float *p, float *g, const fit_cfg *c, float scale
 static void init_planes(float *p, const shape *s, const fit_cfg *c) {
     ts_rng r;
     rng_stream(&r, c->seed, hash64_str(s->id) ^ 0x706c616e6573ull);
-    for (size_t i = 0; i < c->plane_len; i++) p[i] = (float)(PLANE_INIT_STD * rng_normal(&r));
+    for (size_t i = 0; i < c->plane_len; i++) p[i] = (float)(c->init_std * rng_normal(&r));
 }
 
 /* Final scores: the data loss over (up to EVAL_POINTS of) the fitting pool
@@ -265,7 +270,7 @@ static int stage_a(stage_ctx *S, const fit_cfg *c, shape *sh, size_t *subset, si
             const shape *s = &sh[subset[k]];
             draw_batch(s, (size_t)c->P, &r, &b);
             double data;
-            rc = data_term(dec, a->params + off[k], a->grads + off[k], &b, (size_t)c->P, c, scale, &data, err);
+            rc = data_term(dec, a->params + off[k], a->grads + off[k], &b, (size_t)c->P, c, scale, &data, &r, err);
             if (rc) break;
             loss += scale * data;
             loss += scale * plane_regs(a->params + off[k], a->grads + off[k], c, scale);
@@ -338,7 +343,7 @@ static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
             memset(g, 0, c->plane_len * sizeof *g);
             draw_batch(s, (size_t)c->P, &r, &b);
             double data;
-            if ((rc = data_term(d, p, g, &b, (size_t)c->P, c, 1.0f, &data, &e))) break;
+            if ((rc = data_term(d, p, g, &b, (size_t)c->P, c, 1.0f, &data, &r, &e))) break;
             plane_regs(p, g, c, 1.0f);
             adam_step(p, g, m, v, c->plane_len, &ap, step);
         }
@@ -452,6 +457,7 @@ static void fit_cfg_from(const stage_ctx *S, fit_cfg *c) {
     c->tv = stage_float(S, "tv"), c->l2 = stage_float(S, "l2_planes"), c->lr = stage_float(S, "lr"), c->lr_planes = stage_float(S, "lr_planes");
     c->steps_a = stage_int(S, "steps_a"), c->steps_b = stage_int(S, "steps_b"), c->seed = (uint64_t)stage_int(S, "seed");
     c->checkpoint_every = stage_int(S, "checkpoint_every");
+    c->init_std = stage_float(S, "init_std"), c->feature_noise = stage_float(S, "feature_noise");
     c->plane_len = 3 * (size_t)c->C * c->R * c->R;
 }
 

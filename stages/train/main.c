@@ -27,6 +27,7 @@
 #include "nn/planeset.h"
 #include "nn/dist.h"
 #include "nn/trainloop.h"
+#include "nn/triplane.h"
 #include "nn/unet.h"
 
 typedef struct {
@@ -35,26 +36,45 @@ typedef struct {
     unet *u;
     const dd_schedule *dd;
     size_t per;
-    int planes_per;
-    float *x0, *eps, *xt, *dy, *tt; /* [B][per] each, tt [B] */
+    int planes_per, prediction, mirror;
+    double min_snr_gamma;
+    float *x0, *eps, *xt, *dy, *tt, *tgt; /* [B][per] each, tt [B] */
 } train_ctx;
+
+/* item b's clean planes, mirrored left-right with probability 1/2 when the augmentation is on */
+static void load_item(const train_ctx *c, size_t item, ts_rng *r, float *x0) {
+    const float *src = c->ps->planes + c->data[item] * c->per;
+    if (c->mirror && (rng_u64(r) & 1)) triplane_mirror_x(x0, src, c->ps->C, c->ps->R);
+    else memcpy(x0, src, c->per * sizeof *x0);
+}
 
 static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss, ts_err *err) {
     train_ctx *c = vc;
     size_t per = c->per, bn = (size_t)B * per;
     for (int b = 0; b < B; b++) {
-        memcpy(c->x0 + (size_t)b * per, c->ps->planes + c->data[items[b]] * per, per * sizeof(float));
         int t = rng_int(&r[b], 0, c->dd->T - 1);
         c->tt[b] = (float)t;
         for (size_t i = 0; i < per; i++) c->eps[(size_t)b * per + i] = (float)rng_normal(&r[b]);
+        load_item(c, items[b], &r[b], c->x0 + (size_t)b * per); /* its draw after the noise: without the mirror, the streams are as before */
         dd_q_sample(c->dd, t, c->x0 + (size_t)b * per, c->eps + (size_t)b * per, c->xt + (size_t)b * per, per);
+        dd_target(c->dd, c->prediction, t, c->x0 + (size_t)b * per, c->eps + (size_t)b * per, c->tgt + (size_t)b * per, per);
     }
     t4 in = {c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 y = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? &r[B] : NULL);
     if (!y.d) return nn_out_of_memory(err, "the UNet's forward");
-    *loss = mse_forward(y.d, c->eps, bn);
     memset(c->dy, 0, bn * sizeof *c->dy);
-    mse_backward(c->dy, y.d, c->eps, bn, 1.0f);
+    if (c->min_snr_gamma <= 0) { /* one mean over the batch */
+        *loss = mse_forward(y.d, c->tgt, bn);
+        mse_backward(c->dy, y.d, c->tgt, bn, 1.0f);
+    } else { /* each item's MSE weighted, the batch's mean of those */
+        *loss = 0;
+        for (int b = 0; b < B; b++) {
+            double w = dd_loss_weight(c->dd, c->prediction, (int)c->tt[b], c->min_snr_gamma);
+            size_t o = (size_t)b * per;
+            *loss += w * mse_forward(y.d + o, c->tgt + o, per) / B;
+            mse_backward(c->dy + o, y.d + o, c->tgt + o, per, (float)(w / B));
+        }
+    }
     t4 dyt = y;
     dyt.d = c->dy;
     if (!unet_backward(c->u, dyt).d) return nn_out_of_memory(err, "the UNet's backward");
@@ -70,7 +90,7 @@ static int eps_of_model(void *vc, const float *x, int B, int t, float *eps, ts_e
     t4 in = {(float *)x, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 y = unet_forward(c->u, in, tt, NULL);
     if (!y.d) return nn_out_of_memory(err, "the UNet's forward while sampling");
-    memcpy(eps, y.d, (size_t)B * c->per * sizeof *eps);
+    dd_eps_of_output(c->dd, c->prediction, t, x, y.d, eps, (size_t)B * c->per);
     return TS_OK;
 }
 
@@ -220,6 +240,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     memset(&u, 0, sizeof u);
     rc = select_data(S, &ps, in_path, &domain, &data, &nd, err);
     if (!rc) rc = modelcfg_from_stage(&mc, S, C, R, 0, err);
+    if (!rc) mc.prediction = dd_prediction_of(stage_str(S, "prediction"));
     if (!rc) {
         snprintf(mc.domains[0], sizeof mc.domains[0], "%s", domain);
         rc = planes_fingerprint(in_path, mc.fingerprint, err);
@@ -243,10 +264,11 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     trainloop_from_stage(&L, S);
     int B = L.batch;
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;
-    train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1};
+    train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .prediction = mc.prediction,
+                   .mirror = stage_bool(S, "mirror"), .min_snr_gamma = stage_float(S, "min_snr_gamma")};
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
-    c.tt = malloc((size_t)B * sizeof(float));
-    if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float));
+    if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = unet_reserve(&u, B, R, 1, err); /* sampling runs batches of at most B too */
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
@@ -269,7 +291,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
         printf("train: %s, %zu shapes, %ld steps, loss %.4f -> %.4f, model in %s\n", domain, nd, L.steps, L.history[0], trainloop_final_loss(&L), out);
     }
     trainloop_free(&L);
-    free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(data);
+    free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(c.tgt), free(data);
     dd_schedule_free(&dd);
     unet_free(&u);
     planeset_free(&ps);

@@ -301,7 +301,7 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
     t4 y = unet_forward(&J->model, in, tt, NULL);
     free(tt);
     if (!y.d) return nn_out_of_memory(err, "the diffusion model's forward");
-    memcpy(eps, y.d, (size_t)B * J->per * sizeof *eps);
+    dd_eps_of_output(&J->dd, J->mcfg.prediction, t, x, y.d, eps, (size_t)B * J->per);
     return TS_OK;
 }
 
@@ -430,15 +430,7 @@ static int load_item(const tr_job *J, const char *part, size_t i, float *y, floa
 
 /* ---- the outputs ---- */
 
-static void denormalize(const tr_job *J, float *x, size_t count) {
-    size_t RR = (size_t)J->ps.R * J->ps.R;
-    for (size_t s = 0; s < count; s++)
-        for (int q = 0; q < 3 * J->ps.C; q++) {
-            int c = q % J->ps.C;
-            float *p = x + s * J->per + (size_t)q * RR;
-            for (size_t i = 0; i < RR; i++) p[i] = J->lo[c] + (p[i] + 1) * 0.5f * (J->hi[c] - J->lo[c]);
-        }
-}
+static void denormalize(const tr_job *J, float *x, size_t count) { planes_denormalize(x, count, J->ps.C, J->ps.R, J->lo, J->hi); }
 
 static int write_triplanes(const tr_job *J, const char *part, float *y, ts_err *err) {
     char p[PATH_MAX + 32];

@@ -8,7 +8,11 @@ For each T: betas, alphas_cumprod, posterior_variance,
 posterior_log_variance_clipped, posterior_mean_coef1/2, the "large"
 variance; and for a fixed x0, x_t, eps: the predicted x0 (clipped), the
 posterior mean, p_mean (small) and the DDIM step output for eta 0 and the
-DDIM mean for eta 0.5 with its sigma, between t and t - 7.
+DDIM mean for eta 0.5 with its sigma, between t and t - 7. The
+parameterisations: the v target, the eps a sampler derives from an x0
+prediction (guided-diffusion's _predict_eps_from_xstart) and from a v
+prediction (diffusers' v_prediction: x0 = sqrt(abar) x_t - sqrt(1 - abar) v,
+then eps from that x0), and the Min-SNR-5 loss weights of eps, x0 and v.
 
     /usr/bin/python3 tests/reference/make_diffusion_fixture.py
 """
@@ -69,6 +73,14 @@ def main():
                     h[name] = px0 * np.sqrt(ac_prev) + np.sqrt(1 - ac_prev - sigma ** 2) * e
                     if eta > 0:
                         h["ddim_eta05_sigma"] = np.array([sigma])
+                # the parameterisations, with x0 / eps as the clean planes and the noise, xt as the network's input
+                h["v_target"] = np.sqrt(ac[t]) * eps - np.sqrt(1 - ac[t]) * x0
+                h["eps_from_x0"] = (np.sqrt(1.0 / ac[t]) * xt - x0) / np.sqrt(1.0 / ac[t] - 1)
+                v = eps  # any network output read as v
+                x0_of_v = np.sqrt(ac[t]) * xt - np.sqrt(1 - ac[t]) * v
+                h["eps_from_v"] = (np.sqrt(1.0 / ac[t]) * xt - x0_of_v) / np.sqrt(1.0 / ac[t] - 1)
+                snr = ac[t] / (1 - ac[t])
+                h["min_snr5"] = np.array([min(snr, 5) / snr, min(snr, 5), min(snr, 5) / (snr + 1)])
         lowpass(f)
 
 

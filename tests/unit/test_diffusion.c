@@ -36,6 +36,45 @@ static double rel_err_d(const double *got, const float *ref, size_t n) {
     return w;
 }
 
+/* x0 and v prediction: the training target, the eps a sampler takes from the output, the Min-SNR weights */
+static void parameterisation_cases(const h5file *f, const dd_schedule *s, int T, const float *x0, const float *xt, const float *eps, size_t nx,
+                                   const float *tl, size_t nt) {
+    char name[128], what[200];
+    float *out = malloc(nx * sizeof *out);
+    for (size_t k = 0; k < nt; k++) {
+        int t = (int)tl[k];
+        struct { const char *what, *ds; } cmp[] = {{"v target", "v_target"},
+                                                   {"eps from an x0 prediction (_predict_eps_from_xstart)", "eps_from_x0"},
+                                                   {"eps from a v prediction (diffusers' v_prediction)", "eps_from_v"}};
+        for (int c = 0; c < 3; c++) {
+            if (c == 0) dd_target(s, DD_PRED_V, t, x0, eps, out, nx);
+            else if (c == 1) dd_eps_of_output(s, DD_PRED_X0, t, xt, x0, out, nx);
+            else dd_eps_of_output(s, DD_PRED_V, t, xt, eps, out, nx);
+            snprintf(name, sizeof name, "T%d/at%d/%s", T, t, cmp[c].ds);
+            float *ref = fx(f, name, NULL);
+            /* at t = 0 an x0 output's eps divides by sqrt(1/abar - 1) = 0.01: float rounding of x_t is magnified 100x */
+            double er = th_normalized_error(out, ref, nx), tol = c == 1 ? 2e-5 : 2e-6;
+            snprintf(what, sizeof what, "T %d, t %d: %s (normalized error < %.0e)", T, t, cmp[c].what, tol);
+            CHECK(what, er < tol, "error %.3g", er);
+            free(ref);
+        }
+        dd_target(s, DD_PRED_X0, t, x0, eps, out, nx);
+        int same = !memcmp(out, x0, nx * sizeof *out);
+        dd_target(s, DD_PRED_EPS, t, x0, eps, out, nx);
+        same = same && !memcmp(out, eps, nx * sizeof *out);
+        snprintf(what, sizeof what, "T %d, t %d: the x0 and eps targets are the clean planes and the noise", T, t);
+        CHECK(what, same, "differ");
+        snprintf(name, sizeof name, "T%d/at%d/min_snr5", T, t);
+        float *w = fx(f, name, NULL);
+        double ew = 0;
+        for (int p = 0; p < 3; p++) ew = th_fmax(ew, fabs(dd_loss_weight(s, p, t, 5) - w[p]) / fmax(fabs(w[p]), 1e-30));
+        snprintf(what, sizeof what, "T %d, t %d: Min-SNR-5 weights of eps, x0 and v (relative error < 1e-5); gamma 0 weighs 1", T, t);
+        CHECK(what, ew < 1e-5 && dd_loss_weight(s, DD_PRED_X0, t, 0) == 1, "error %.3g", ew);
+        free(w);
+    }
+    free(out);
+}
+
 static void schedule_cases(const h5file *f, int T) {
     dd_schedule s;
     ts_err e = {0};
@@ -110,6 +149,7 @@ static void schedule_cases(const h5file *f, int T) {
             free(ref);
         }
     }
+    parameterisation_cases(f, &s, T, x0, xt, eps, nx, tl, nt);
     free(x0), free(xt), free(eps), free(out), free(tl);
     dd_schedule_free(&s);
 }

@@ -13,6 +13,8 @@
 #include "diffusion/schedule.h"
 #include "nn/gemm.h"
 #include "nn/h5.h"
+#include "nn/mlp.h"
+#include "nn/arena.h"
 #include "nn/ops.h"
 #include "nn/optim.h"
 #include "nn/triplane.h"
@@ -285,6 +287,65 @@ static void crossconv_case(int stride, int R, int B, int C, int O) {
     free(dx), free(dw), free(db), free(dm);
 }
 
+/* The EMA with warm-up against its closed form: with rate r_s = (1 + s) / (10 + s) (below ema_rate),
+ * e_s = r_s e_{s-1} + (1 - r_s) p_s, so for a parameter that is p_s = s at step s and 0 at the start,
+ * e_S = sum_s p_s (1 - r_s) prod_{u > s} r_u, and prod_{u=s+1}^{S} (1+u)/(10+u) telescopes to
+ * prod_{k=0}^{8} (s + 2 + k) / (S + 2 + k). */
+static void ema_warmup_cases(void) {
+    const int S = 40;
+    float e = 0.0f;
+    for (int s = 1; s <= S; s++) {
+        float p = (float)s;
+        ema_update(&e, &p, 1, ema_rate_at(0.999f, s, 1));
+    }
+    double want = 0;
+    for (int s = 1; s <= S; s++) {
+        double keep = 1;
+        for (int k = 0; k < 9; k++) keep *= (double)(s + 2 + k) / (double)(S + 2 + k);
+        want += s * (1 - (1.0 + s) / (10.0 + s)) * keep;
+    }
+    CHECK("EMA warm-up: 40 steps of p_s = s against the telescoped closed form (relative error < 1e-5)", fabs(e - want) < 1e-5 * want, "%.7g vs %.7g",
+          (double)e, want);
+    CHECK("EMA warm-up: the rate is (1+s)/(10+s) early, ema_rate later, ema_rate itself without warm-up",
+          fabsf(ema_rate_at(0.99f, 1, 1) - 2.0f / 11.0f) < 1e-7f && ema_rate_at(0.99f, 100000, 1) == 0.99f && ema_rate_at(0.99f, 1, 0) == 0.99f,
+          "%g %g", (double)ema_rate_at(0.99f, 1, 1), (double)ema_rate_at(0.99f, 100000, 1));
+}
+
+/* The left-right mirror of a triplane against the decoder itself: the mirrored planes decoded at p
+ * give the original's occupancy at (-x, y, z), at random points (bilinear sampling off the grid). */
+static void mirror_cases(void) {
+    const int C = 3, R = 9, M = 4, H = 16;
+    const size_t N = 257, len = 3 * (size_t)C * R * R;
+    nn_arena a;
+    arena_init(&a);
+    decoder d;
+    memset(&d, 0, sizeof d);
+    decoder_register(&d, &a, C, R, M, H);
+    ts_err e = {0};
+    if (arena_alloc(&a, &e)) { CHECK("decoder arena", 0, "%s", e.msg); return; }
+    decoder_reset(&d, 3);
+    float *pl = malloc(len * sizeof *pl), *mir = malloc(len * sizeof *mir), *back = malloc(len * sizeof *back);
+    float *pts = malloc(3 * N * sizeof *pts), *mpts = malloc(3 * N * sizeof *mpts), *y0 = malloc(N * sizeof *y0);
+    ts_rng r;
+    rng_seed(&r, 17);
+    for (size_t i = 0; i < len; i++) pl[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < 3 * N; i++) pts[i] = (float)(1.1 * rng_uniform(&r) - 0.55);
+    for (size_t i = 0; i < N; i++) mpts[3 * i] = -pts[3 * i], mpts[3 * i + 1] = pts[3 * i + 1], mpts[3 * i + 2] = pts[3 * i + 2];
+    triplane_mirror_x(mir, pl, C, R);
+    triplane_mirror_x(back, mir, C, R);
+    float *y = decoder_forward(&d, pl, mpts, N);
+    memcpy(y0, y, N * sizeof *y0);
+    y = decoder_forward(&d, mir, pts, N);
+    double worst = 0, scale = 0;
+    for (size_t i = 0; i < N; i++) worst = th_fmax(worst, fabs((double)y[i] - y0[i])), scale = th_fmax(scale, fabs(y0[i]));
+    CHECK("mirror x -> -x: the decoder on the mirrored planes at p equals it on the planes at the mirrored p (< 1e-5 of the largest value)",
+          scale > 0 && worst < 1e-5 * scale, "error %.3g of %.3g", worst, scale);
+    CHECK("mirror twice is the identity, bit for bit; once changes the planes", !memcmp(back, pl, len * sizeof *pl) && memcmp(mir, pl, len * sizeof *pl),
+          "differs");
+    free(pl), free(mir), free(back), free(pts), free(mpts), free(y0);
+    arena_free(&a);
+}
+
 static void optim_cases(void) {
     const char *names[] = {"adam", "adamw"};
     for (int k = 0; k < 2; k++) {
@@ -313,6 +374,12 @@ static void optim_cases(void) {
     float e[2] = {1.0f, 0.0f}, q[2] = {0.0f, 1.0f};
     ema_update(e, q, 2, 0.9f);
     CHECK("EMA moves by 1 - rate", fabsf(e[0] - 0.9f) < 1e-7f && fabsf(e[1] - 0.1f) < 1e-7f, "%g %g", e[0], e[1]);
+    ema_warmup_cases();
+    double c50 = lr_cosine_at(1.0f, 55, 10, 100), c_end = lr_cosine_at(1.0f, 99, 10, 100);
+    CHECK("lr warm-up then half cosine: 0.1 at 0, 1 after the warm-up, 0.5 halfway, cos(pi 89/90) at the end, 0 at total",
+          lr_cosine_at(1.0f, 0, 10, 100) == 0.1f && lr_cosine_at(1.0f, 10, 10, 100) == 1.0f && fabs(c50 - 0.5) < 1e-6 &&
+              fabs(c_end - 0.5 * (1 + cos(M_PI * 89.0 / 90.0))) < 1e-7 && lr_cosine_at(1.0f, 100, 10, 100) == 0.0f,
+          "%g %g %g", lr_cosine_at(1.0f, 0, 10, 100), c50, c_end);
 }
 
 static void timestep_cases(void) {
@@ -778,6 +845,7 @@ static void op_grid_cases(void) {
 int main(void) {
     TEST_BEGIN();
     triplane_regs_cases();
+    mirror_cases();
     ts_err e = {0};
     if (h5_open_read(&F, FIX, &e)) { printf("FAIL fixtures: %s\n", e.msg); return 1; }
     /* each vector path and thread count (one thread takes a conv image by

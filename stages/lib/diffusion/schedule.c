@@ -121,3 +121,39 @@ int dd_spaced_timesteps(int last, int count, int *out) {
     }
     return n;
 }
+
+int dd_prediction_of(const char *name) {
+    if (!strcmp(name, "eps")) return DD_PRED_EPS;
+    if (!strcmp(name, "x0")) return DD_PRED_X0;
+    if (!strcmp(name, "v")) return DD_PRED_V;
+    return -1;
+}
+
+const char *dd_prediction_name(int pred) { return pred == DD_PRED_X0 ? "x0" : pred == DD_PRED_V ? "v" : "eps"; }
+
+void dd_target(const dd_schedule *s, int pred, int t, const float *x0, const float *eps, float *target, size_t n) {
+    if (pred == DD_PRED_EPS) { memmove(target, eps, n * sizeof *target); return; }
+    if (pred == DD_PRED_X0) { memmove(target, x0, n * sizeof *target); return; }
+    double a = s->sqrt_abar[t], b = s->sqrt_1m_abar[t];
+    for (size_t i = 0; i < n; i++) target[i] = (float)(a * eps[i] - b * x0[i]);
+}
+
+void dd_eps_of_output(const dd_schedule *s, int pred, int t, const float *xt, const float *out, float *eps, size_t n) {
+    if (pred == DD_PRED_EPS) {
+        if (eps != out) memcpy(eps, out, n * sizeof *eps);
+        return;
+    }
+    if (pred == DD_PRED_X0) {
+        double ra = s->sqrt_recip_abar[t], rm = s->sqrt_recipm1_abar[t];
+        for (size_t i = 0; i < n; i++) eps[i] = (float)((ra * xt[i] - out[i]) / rm);
+        return;
+    }
+    double a = s->sqrt_abar[t], b = s->sqrt_1m_abar[t];
+    for (size_t i = 0; i < n; i++) eps[i] = (float)(a * out[i] + b * xt[i]);
+}
+
+double dd_loss_weight(const dd_schedule *s, int pred, int t, double gamma) {
+    if (gamma <= 0) return 1;
+    double snr = s->abar[t] / (1 - s->abar[t]), m = snr < gamma ? snr : gamma;
+    return pred == DD_PRED_EPS ? m / snr : pred == DD_PRED_X0 ? m : m / (snr + 1);
+}

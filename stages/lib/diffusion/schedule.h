@@ -16,6 +16,9 @@
 #include "core/rng.h"
 
 enum { DD_VAR_SMALL = 0, DD_VAR_LARGE = 1 };
+/* What the network predicts: the noise (DDPM), the clean planes (Sin3DM's
+ * choice for little data) or v = sqrt(abar) eps - sqrt(1 - abar) x0. */
+enum { DD_PRED_EPS = 0, DD_PRED_X0 = 1, DD_PRED_V = 2 };
 
 typedef struct {
     int T;
@@ -59,5 +62,20 @@ void dd_ddim_step(const dd_schedule *s, int t, int t_prev, const float *xt, cons
  * space_timesteps(T, "ddimN") does for last = T - 1 (always including 0),
  * written in decreasing order; returns how many (duplicates removed). */
 int dd_spaced_timesteps(int last, int count, int *out);
+
+/* "eps", "x0" or "v" -> DD_PRED_*; -1 for any other name. */
+int dd_prediction_of(const char *name);
+const char *dd_prediction_name(int pred);
+/* The regression target at t of a network that predicts `pred`, from the
+ * clean planes and the noise that made x_t. */
+void dd_target(const dd_schedule *s, int pred, int t, const float *x0, const float *eps, float *target, size_t n);
+/* The network's output at (x_t, t) as the eps prediction every sampler step
+ * takes (guided-diffusion's _predict_eps_from_xstart for x0; for v,
+ * eps = sqrt(abar) v + sqrt(1 - abar) x_t). out may equal eps. */
+void dd_eps_of_output(const dd_schedule *s, int pred, int t, const float *xt, const float *out, float *eps, size_t n);
+/* The Min-SNR-gamma weight of the loss on `pred`'s target at t (Hang et al.
+ * 2023): min(SNR, gamma) / SNR for eps, min(SNR, gamma) for x0,
+ * min(SNR, gamma) / (SNR + 1) for v, SNR = abar / (1 - abar); gamma <= 0: 1. */
+double dd_loss_weight(const dd_schedule *s, int pred, int t, double gamma);
 
 #endif

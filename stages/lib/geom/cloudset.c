@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "core/parallel.h"
+#include "geom/meshops.h"
 #include "geom/meshset.h"
 #include "geom/surface.h"
 
@@ -27,6 +28,8 @@ static void load_range(void *vc, size_t b, size_t e, int thread) {
         mesh_init(&m);
         size_t dst = c->first + i;
         int rc = meshset_load(c->ms, c->rows[i], &m, &c->errs[i]);
+        if (!rc && mesh_parts(&m, &c->cs->volume[dst], &c->cs->largest_share[dst], &c->cs->components[dst]))
+            rc = ts_fail(&c->errs[i], TS_EINTERNAL, "out of memory for the mesh's components");
         for (int k = 0; !rc && k < c->o->draws; k++)
             rc = surface_cloud(&m, c->cs->id[dst], c->o->seed + (uint64_t)k, (size_t)c->o->points, c->cs->pts + (dst * c->o->draws + k) * c->o->points * 3,
                                &c->errs[i]);
@@ -49,6 +52,9 @@ static int grow(cloudset *cs, size_t n, int points, int draws, ts_err *err) {
     GROW(split);
     GROW(counterpart);
     GROW(source);
+    GROW(volume);
+    GROW(largest_share);
+    GROW(components);
 #undef GROW
     return TS_OK;
 }
@@ -97,7 +103,7 @@ int cloudset_add(cloudset *cs, const char *dir, const cloudset_opts *o, ts_err *
 }
 
 void cloudset_free(cloudset *cs) {
-    free(cs->pts), free(cs->id), free(cs->domain), free(cs->split), free(cs->counterpart), free(cs->source);
+    free(cs->pts), free(cs->id), free(cs->domain), free(cs->split), free(cs->counterpart), free(cs->source), free(cs->volume), free(cs->largest_share), free(cs->components);
     memset(cs, 0, sizeof *cs);
 }
 

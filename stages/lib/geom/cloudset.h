@@ -17,6 +17,8 @@ typedef struct {
     int points, draws;
     float *pts;                 /* [n][draws][points][3] */
     char (*id)[128], (*domain)[64], (*split)[32], (*counterpart)[160], (*source)[512];
+    double *volume, *largest_share; /* [n]: the mesh's enclosed volume and the share of it in its largest component */
+    size_t *components;             /* [n] */
 } cloudset;
 
 typedef struct {

@@ -183,6 +183,32 @@ size_t mesh_components(const mesh *m, int32_t *face_label) {
     return n;
 }
 
+size_t mesh_component_volumes(const mesh *m, int32_t *face_label, double **vol) {
+    int32_t *lab = face_label ? face_label : malloc((m->nf + 1) * sizeof *lab);
+    *vol = NULL;
+    if (!lab) return 0;
+    size_t nc = mesh_components(m, lab);
+    *vol = calloc(nc + 1, sizeof **vol);
+    for (size_t f = 0; *vol && f < m->nf; f++) {
+        const float *a = m->v + 3 * m->f[3 * f], *b = m->v + 3 * m->f[3 * f + 1], *c = m->v + 3 * m->f[3 * f + 2];
+        (*vol)[lab[f]] += (a[0] * ((double)b[1] * c[2] - (double)b[2] * c[1]) - a[1] * ((double)b[0] * c[2] - (double)b[2] * c[0]) +
+                           a[2] * ((double)b[0] * c[1] - (double)b[1] * c[0])) / 6.0;
+    }
+    if (lab != face_label) free(lab);
+    return nc;
+}
+
+int mesh_parts(const mesh *m, double *volume, double *largest_share, size_t *components) {
+    double *vol = NULL;
+    size_t nc = mesh_component_volumes(m, NULL, &vol);
+    if (!vol) return -1;
+    double total = 0, big = 0;
+    for (size_t k = 0; k < nc; k++) total += vol[k], big = vol[k] > big ? vol[k] : big;
+    free(vol);
+    *volume = total, *largest_share = total > 0 ? big / total : 1, *components = nc;
+    return 0;
+}
+
 static int cmp_u64(const void *a, const void *b) {
     uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
     return x < y ? -1 : x > y;

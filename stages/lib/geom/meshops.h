@@ -23,6 +23,13 @@ size_t mesh_drop_collapsed(mesh *m);
 size_t mesh_drop_unused(mesh *m);
 /* Labels faces by connected component (faces sharing a vertex); returns the count. */
 size_t mesh_components(const mesh *m, int32_t *face_label);
+/* The enclosed volume of each component (labels as mesh_components gives
+ * them, into a malloc'd *vol of the returned count; face_label[nf] filled
+ * when not NULL). Returns the component count; *vol NULL on out of memory. */
+size_t mesh_component_volumes(const mesh *m, int32_t *face_label, double **vol);
+/* A mesh's wholeness: its total enclosed volume, the share of it in the
+ * largest component (1 for an empty mesh) and the component count. -1 on out of memory. */
+int mesh_parts(const mesh *m, double *volume, double *largest_share, size_t *components);
 
 typedef struct {
     size_t vertices, edges, faces;       /* vertices used by faces */

@@ -57,10 +57,11 @@ void modelcfg_yaml(const modelcfg *m, char *out, size_t cap) {
     snprintf(out, cap,
              "kind: %s\nplane_mode: %s\nchannels: %d\nresolution: %d\n%s: %s%s%s\ndiffusion_steps: %d\nbeta_schedule: linear\nmodel_channels: %d\n"
              "channel_mult: [%s]\nnum_res_blocks: %d\nattention_resolutions: [%s]\nnum_head_channels: %d\ndropout: %g\n"
-             "use_scale_shift_norm: %s\nresblock_updown: %s\nsteps: %lld\nplanes_fingerprint: \"%s\"\n",
+             "use_scale_shift_norm: %s\nresblock_updown: %s\nsteps: %lld\nplanes_fingerprint: \"%s\"\n%s",
              u->encoder ? "classifier" : "diffusion", m->cross ? "crossplane" : "concat", m->C, m->R, u->encoder ? "domains" : "domain",
              u->encoder ? "[" : "", doms, u->encoder ? "]" : "", m->T, u->model_channels, mult, u->num_res_blocks, att, u->num_head_channels,
-             (double)u->dropout, u->use_scale_shift_norm ? "true" : "false", u->resblock_updown ? "true" : "false", m->steps, m->fingerprint);
+             (double)u->dropout, u->use_scale_shift_norm ? "true" : "false", u->resblock_updown ? "true" : "false", m->steps, m->fingerprint,
+             u->encoder ? "" : m->prediction == 1 ? "prediction: x0\n" : m->prediction == 2 ? "prediction: v\n" : "prediction: eps\n");
 }
 
 static int need(const ytnode *root, const char *key, const char *path, const ytnode **out, ts_err *err) {
@@ -97,6 +98,10 @@ int modelcfg_load(modelcfg *m, const char *h5path, ts_err *err) {
     if (!rc && !(rc = need(r, "use_scale_shift_norm", h5path, &n, err))) u->use_scale_shift_norm = !strcmp(n->str, "true");
     if (!rc && !(rc = need(r, "resblock_updown", h5path, &n, err))) u->resblock_updown = !strcmp(n->str, "true");
     if (!rc && (n = yt_get(r, "steps"))) m->steps = atoll(n->str);
+    if (!rc && (n = yt_get(r, "prediction"))) { /* absent in models from before it: eps */
+        m->prediction = !strcmp(n->str, "eps") ? 0 : !strcmp(n->str, "x0") ? 1 : !strcmp(n->str, "v") ? 2 : -1;
+        if (m->prediction < 0) rc = ts_fail(err, TS_EINPUT, "%s: the config's prediction is '%s' (eps, x0 or v)", h5path, n->str);
+    }
     if (!rc && (n = yt_get(r, "planes_fingerprint"))) snprintf(m->fingerprint, sizeof m->fingerprint, "%s", n->str);
     if (!rc && (n = yt_get(r, "domains")) && n->kind == YT_SEQ) {
         u->encoder = 1;

@@ -18,6 +18,7 @@ typedef struct {
     unet_config u;
     int C, R, T;                  /* plane channels and resolution, diffusion steps */
     int cross;                    /* plane_mode crossplane */
+    int prediction;               /* a diffusion model's target: DD_PRED_EPS, _X0 or _V (diffusion/schedule.h) */
     int attention_res[UNET_MAX_LEVELS], n_attention_res; /* as given: resolutions, not factors */
     char domains[MODELCFG_MAX_DOMAINS][64];
     int ndomains;                 /* 1 for a diffusion model, the classes of a classifier */

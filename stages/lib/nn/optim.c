@@ -83,3 +83,16 @@ float lr_at(float base, long step, long warmup, long total) {
     }
     return base;
 }
+
+float lr_cosine_at(float base, long step, long warmup, long total) {
+    if (warmup > 0 && step < warmup) return base * (float)(step + 1) / (float)warmup;
+    if (total <= warmup) return base;
+    double frac = (double)(step - warmup) / (double)(total - warmup);
+    return frac >= 1 ? 0.0f : (float)(base * 0.5 * (1.0 + cos(M_PI * frac)));
+}
+
+float ema_rate_at(float rate, long step, int warmup) {
+    if (!warmup) return rate;
+    double w = (1.0 + (double)step) / (10.0 + (double)step);
+    return w < rate ? (float)w : rate;
+}

@@ -23,5 +23,11 @@ double clip_grad_norm(float *g, size_t n, double max_norm);
 /* Linear warm-up over `warmup` steps, then linear anneal to 0 at `total`
  * (total 0: constant after warm-up). */
 float lr_at(float base, long step, long warmup, long total);
+/* The same warm-up, then a half cosine from base to 0 at `total`. */
+float lr_cosine_at(float base, long step, long warmup, long total);
+/* The EMA rate after `step` optimisation steps (from 1) with warm-up:
+ * min(rate, (1 + step) / (10 + step)), so the average forgets the
+ * initialisation early (rate itself when warmup is 0). */
+float ema_rate_at(float rate, long step, int warmup);
 
 #endif

@@ -115,3 +115,34 @@ void planeset_describe(const planeset *p, char *out, size_t cap) {
     }
     if (!p->N) snprintf(out, cap, "no shapes");
 }
+
+void planes_denormalize(float *x, size_t count, int C, int R, const float *lo, const float *hi) {
+    size_t RR = (size_t)R * R, per = 3 * (size_t)C * RR;
+    for (size_t s = 0; s < count; s++)
+        for (int q = 0; q < 3 * C; q++) {
+            int c = q % C;
+            float *p = x + s * per + (size_t)q * RR;
+            for (size_t i = 0; i < RR; i++) p[i] = lo[c] + (p[i] + 1) * 0.5f * (hi[c] - lo[c]);
+        }
+}
+
+int planeset_denormalize_file(const char *path, planeset *p, int *had, ts_err *err) {
+    h5file f;
+    *had = 0;
+    int rc = h5_open_read(&f, path, err);
+    if (rc) return rc;
+    int has = h5_exists(&f, "stats/lo") && h5_exists(&f, "stats/hi");
+    float *lo = NULL, *hi = NULL;
+    size_t nl = 0, nh = 0;
+    if (has) rc = h5_read_f32(&f, "stats/lo", &lo, &nl, NULL, NULL, err);
+    if (has && !rc) rc = h5_read_f32(&f, "stats/hi", &hi, &nh, NULL, NULL, err);
+    h5_close(&f);
+    if (has && !rc && (nl != (size_t)p->C || nh != (size_t)p->C))
+        rc = ts_fail(err, TS_EINPUT, "%s: /stats/lo and /stats/hi have %zu and %zu values for C = %d", path, nl, nh, p->C);
+    if (has && !rc) {
+        planes_denormalize(p->planes, p->N, p->C, p->R, lo, hi);
+        *had = 1;
+    }
+    free(lo), free(hi);
+    return rc;
+}

@@ -26,6 +26,13 @@ int planeset_read(const char *path, planeset *p, ts_err *err);
 /* What the set holds, for messages: "armchair (12 train, 4 test), table (16 train)". */
 void planeset_describe(const planeset *p, char *out, size_t cap);
 void planeset_free(planeset *p);
+/* normalize's inverse, per channel: x = lo + (y + 1) / 2 (hi - lo) over
+ * count triplanes [3][C][R][R] in place. */
+void planes_denormalize(float *x, size_t count, int C, int R, const float *lo, const float *hi);
+/* When the file carries /stats/lo and /stats/hi (normalized planes:
+ * normalize's, train's samples), p's planes go back to raw features with
+ * them and *had = 1; else *had = 0 and nothing changes. */
+int planeset_denormalize_file(const char *path, planeset *p, int *had, ts_err *err);
 
 /* What every plane file carries besides /planes: /ids, /domains, /splits
  * (p->N of each) and the attributes R, C, fourier_features, hidden, bound,

@@ -104,9 +104,11 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
             break;
         }
         if (L->grad_clip > 0) clip_grad_norm(L->arena->grads, L->arena->total, L->grad_clip);
+        adam_config ad = L->adam;
+        ad.lr = trainloop_lr(L, (long)step);
         step++;
-        adam_step(L->arena->params, L->arena->grads, L->arena->m, L->arena->v, L->arena->total, &L->adam, (long)step);
-        ema_update(L->arena->ema, L->arena->params, L->arena->total, L->ema_rate);
+        adam_step(L->arena->params, L->arena->grads, L->arena->m, L->arena->v, L->arena->total, &ad, (long)step);
+        ema_update(L->arena->ema, L->arena->params, L->arena->total, ema_rate_at(L->ema_rate, (long)step, L->ema_warmup));
         L->history[step - 1] = (float)loss;
         if (step % 5 == 0 || step == L->steps) {
             char extra[96];
@@ -123,12 +125,21 @@ int trainloop_run(trainloop *L, trainloop_step_fn fn, void *ctx, ts_err *err) {
     return rc;
 }
 
+float trainloop_lr(const trainloop *L, long step) {
+    if (L->lr_schedule == TRAINLOOP_LR_COSINE) return lr_cosine_at(L->adam.lr, step, L->lr_warmup, L->steps);
+    return lr_at(L->adam.lr, step, L->lr_warmup, L->lr_schedule == TRAINLOOP_LR_LINEAR ? L->steps : 0);
+}
+
 void trainloop_from_stage(trainloop *L, const stage_ctx *S) {
     L->batch = (int)stage_int(S, "batch_size");
     L->steps = stage_int(S, "steps");
     L->checkpoint_every = stage_int(S, "checkpoint_every");
     L->adam = adam_defaults((float)stage_float(S, "lr"));
     L->ema_rate = (float)stage_float(S, "ema_rate");
+    L->ema_warmup = stage_bool(S, "ema_warmup");
+    L->lr_warmup = stage_int(S, "lr_warmup");
+    const char *sched = stage_str(S, "lr_schedule");
+    L->lr_schedule = !strcmp(sched, "cosine") ? TRAINLOOP_LR_COSINE : !strcmp(sched, "linear") ? TRAINLOOP_LR_LINEAR : TRAINLOOP_LR_CONSTANT;
     L->grad_clip = (float)stage_float(S, "grad_clip");
     L->seed = (uint64_t)stage_int(S, "seed");
     L->progress = S->progress;

@@ -25,6 +25,8 @@
  * before the call), *loss the mean loss over these items. r[b] is item b's
  * own RNG (its noise and timestep: the same stream whichever rank takes the
  * item), r[B] one for the whole share (dropout). */
+enum { TRAINLOOP_LR_CONSTANT = 0, TRAINLOOP_LR_COSINE = 1, TRAINLOOP_LR_LINEAR = 2 };
+
 typedef int (*trainloop_step_fn)(void *ctx, const size_t *items, int B, ts_rng *r, double *loss, ts_err *err);
 
 typedef struct {
@@ -32,8 +34,11 @@ typedef struct {
     size_t nitems;          /* the epoch order is a shuffle of 0..nitems-1 */
     int batch;
     long steps, checkpoint_every;
-    adam_config adam;
+    adam_config adam;       /* adam.lr is the base rate; the schedule sets each step's */
     float ema_rate, grad_clip;
+    int ema_warmup;         /* the EMA's rate is min(ema_rate, (1 + s) / (10 + s)) at step s */
+    long lr_warmup;         /* steps of linear learning-rate warm-up */
+    int lr_schedule;        /* TRAINLOOP_LR_*: after the warm-up */
     uint64_t seed, stream;  /* the loop's RNG: rng_stream(seed, stream) */
     const char *checkpoint; /* path */
     const char *config;     /* YAML stored with every checkpoint */
@@ -50,9 +55,13 @@ typedef struct {
 } trainloop;
 
 /* The settings every training stage reads alike from its params:
- * batch_size, steps, checkpoint_every, lr (Adam), ema_rate, grad_clip, seed.
+ * batch_size, steps, checkpoint_every, lr (Adam), ema_rate, ema_warmup,
+ * lr_warmup, lr_schedule, grad_clip, seed.
  * The caller adds the arena, items, RNG stream, paths, config and stage. */
 void trainloop_from_stage(trainloop *L, const stage_ctx *S);
+
+/* The learning rate of step `step` (from 0) under L's schedule. */
+float trainloop_lr(const trainloop *L, long step);
 
 /* The partial output folder of a training stage (core/stage.h) and its
  * checkpoint's path, <partial>/.checkpoint.h5; *resumed as stage_out_dir_begin. */

@@ -282,3 +282,14 @@ double triplane_regs(const float *p, float *g, int C, int R, double tv, double l
     }
     return loss;
 }
+
+void triplane_mirror_x(float *out, const float *in, int C, int R) {
+    size_t plane = (size_t)R * R, row = (size_t)R;
+    for (int p = 0; p < 3; p++)
+        for (int c = 0; c < C; c++) {
+            const float *a = in + ((size_t)p * C + c) * plane;
+            float *o = out + ((size_t)p * C + c) * plane;
+            if (p == 2) { memcpy(o, a, plane * sizeof *o); continue; } /* yz holds no x */
+            for (int i = 0; i < R; i++) memcpy(o + (size_t)(R - 1 - i) * row, a + (size_t)i * row, row * sizeof *o);
+        }
+}

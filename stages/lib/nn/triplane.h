@@ -18,6 +18,11 @@ double triplane_regs(const float *p, float *g, int C, int R, double tv, double l
 /* feat[N][C] = sum over the three planes of the bilinear sample at the
  * point's projection; p[N][3]. Matches grid_sample(align_corners=True,
  * padding_mode="zeros"): each of the four taps outside the grid is zero. */
+/* The triplane of the shape mirrored x -> -x (the chairs' left-right
+ * symmetry plane): rows of xy and xz reversed, yz kept. Exact: decoding the
+ * mirrored planes at p gives the original's value at the mirrored p. out
+ * must not overlap in. */
+void triplane_mirror_x(float *out, const float *in, int C, int R);
 void triplane_sample_forward(float *feat, const float *planes, int C, int R, const float *p, size_t N);
 /* dplanes[3][C][R][R] += the transpose of the sampling applied to dfeat */
 void triplane_sample_backward(float *dplanes, const float *dfeat, int C, int R, const float *p, size_t N);
