@@ -18,7 +18,7 @@ vars:
   fit_a: 1500        # fit steps: stage A (decoder + subset) and per shape in stage B
   fit_b: 400
   train_steps: 1500  # diffusion training steps (paper: 200K on four GPUs)
-  train_samples: 2   # unconditional samples drawn after training, to look at
+  train_samples: 8   # unconditional samples drawn after training: meshed and scored (the generation row)
   cls_steps: 400     # classifier training steps
   judge_steps: 300   # PointNet judge training steps
   judge_points: 1024 # surface points per cloud the judge trains on
@@ -60,6 +60,19 @@ steps:
     stage: classify
     in: {planes: planes_chairs.planes}
     params: {domains: "armchair,armless_chair", t_max: 499, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
+  # can the target model generate its own domain? its unconditional samples, meshed, scored and shown
+  generated:
+    stage: extract
+    in: {model: diffusion_armless.model}
+    params: {resolution: "${mesh_res}"}
+  evaluate_generation:
+    stage: evaluate
+    in: {outputs: generated.meshes, target: tight_armless.meshes, judge: judge.judge}
+    params: {mode: generation, method: "generation (samples)", points: "${eval_points}", seed: "${seed}"}
+  pictures_generated:
+    stage: render
+    in: {meshes: [generated.meshes]}
+    params: {columns: "unconditional sample", split: all, max_rows: 8}
   # armchair -> armless chair on the test split: the full method and its ablations (sdedit: both guidances off)
   translate:
     stage: translate
@@ -103,6 +116,7 @@ steps:
     params: {columns: "input,translation,SDEdit,reconstruction,counterpart", split: test, domain: armchair, max_rows: 8}
   report:
     stage: report
-    in: {evaluations: [baseline@identity.evaluation, evaluate_reconstruction.evaluation, evaluate@*.evaluation, baseline@retrieval.evaluation],
-         images: [pictures.images]}
+    in: {evaluations: [baseline@identity.evaluation, evaluate_reconstruction.evaluation, evaluate@*.evaluation, baseline@retrieval.evaluation,
+                       evaluate_generation.evaluation],
+         images: [pictures.images, pictures_generated.images]}
     params: {title: "trishift demo: armchair -> armless chair"}

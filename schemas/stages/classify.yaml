@@ -33,6 +33,7 @@ params:
   dropout: {type: float, default: 0, min: 0, max: 0.9, doc: "dropout in the residual blocks"}
   use_scale_shift_norm: {type: bool, default: true, doc: "FiLM-style timestep conditioning (guided-diffusion use_scale_shift_norm)"}
   resblock_updown: {type: bool, default: true, doc: "guided-diffusion's classifier default"}
+  mirror: {type: bool, default: false, doc: "augment with the exact left-right mirror of each triplane (x -> -x), drawn with probability 1/2 per item"}
   lr: {type: float, default: 0.0003, min: 0, max: 1, doc: "AdamW learning rate (guided-diffusion's classifier: 3e-4)"}
   weight_decay: {type: float, default: 0.05, min: 0, max: 10, doc: "AdamW decoupled weight decay"}
   batch_size: {type: int, default: 16, min: 1, max: 65536, doc: "shapes per optimisation step (the global batch with --ranks)"}

@@ -30,6 +30,7 @@ params:
   loss: {type: string, default: l2, choices: [l2, bce], doc: "l2 on occupancy (paper eq. 7) or BCE on logits (NFD)"}
   tv: {type: float, default: 1.0, min: 0, max: 1000, doc: "weight of the total-variation regulariser on the planes (0: off)"}
   l2_planes: {type: float, default: 0, min: 0, max: 1000, doc: "weight of the L2 regulariser on the planes (0: off)"}
+  lr_schedule: {type: string, default: constant, choices: [constant, cosine], doc: "constant rates, or each stage's rates along a half cosine to 0 at its last step (annealing the optimiser's noise out of the planes)"}
   init_std: {type: float, default: 0.1, min: 0, max: 10, doc: "standard deviation of the planes' random initialisation (0: zeros)"}
   feature_noise: {type: float, default: 0, min: 0, max: 10, doc: "Gaussian noise of this standard deviation added to the planes' features before every decoding in fitting (0: none)"}
   holdout: {type: float, default: 0.1, min: 0, max: 0.9, doc: fraction of the uniform points kept out of fitting and used for IoU}

@@ -32,7 +32,7 @@ params:
   filter_factor: {type: int, default: 4, min: 1, max: 1024, doc: "the low-pass filter averages k x k blocks (divides R)"}
   filter: {type: string, default: box, choices: [box, bilinear], doc: "how the block averages go back up: repeated (box) or bilinear"}
   reduction: {type: string, default: sum, choices: [sum, mean], doc: "the structure loss summed over a triplane's values or their mean; the cross-entropy is per shape either way"}
-  guidance_form: {type: string, default: paper, choices: [paper, variance], doc: "paper: y_t minus the weighted gradients; variance: guided-diffusion's condition_mean (the mean moved by variance * eta * grad log p)"}
+  guidance_form: {type: string, default: paper, choices: [paper, variance, ilvr], doc: "paper: y_t minus the weighted gradients; variance: guided-diffusion's condition_mean (the mean moved by variance * eta * grad log p); ilvr: the structure term as ILVR's projection (after each step while t >= S the low band of y_{t-1} is replaced by the source's noised to t-1; eta_str unused), the classifier's as paper"}
   reference: {type: string, default: chain, choices: [chain, same_noise], doc: "f_t from one Markov chain (paper) or from one noise draw (EGSDE)"}
   sampler: {type: string, default: ddpm, choices: [ddpm, ddim], doc: "ddpm: ancestral steps over [0, N); ddim: `steps` deterministic steps (eta ddim_eta)"}
   steps: {type: int, default: 50, min: 1, max: 100000, doc: "DDIM: timesteps over [0, N)"}

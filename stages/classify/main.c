@@ -20,6 +20,7 @@
 #include "nn/ops.h"
 #include "nn/planeset.h"
 #include "nn/trainloop.h"
+#include "nn/triplane.h"
 #include "nn/unet.h"
 
 enum { NBUCKETS = 5 };
@@ -31,9 +32,9 @@ typedef struct {
     const int *label;    /* per shape of ps: its class, -1 if not used */
     unet *u;
     const dd_schedule *dd;
-    int t_max, classes, planes_per;
+    int t_max, classes, planes_per, mirror;
     size_t per;
-    float *xt, *eps, *dl, *tt;
+    float *xt, *eps, *dl, *tt, *x0;
     int *lab;
 } cls_ctx;
 
@@ -46,7 +47,12 @@ static int cls_step(void *vc, const size_t *items, int B, ts_rng *r, double *los
         c->tt[b] = (float)t;
         c->lab[b] = c->label[k];
         for (size_t i = 0; i < per; i++) c->eps[(size_t)b * per + i] = (float)rng_normal(&r[b]);
-        dd_q_sample(c->dd, t, c->ps->planes + k * per, c->eps + (size_t)b * per, c->xt + (size_t)b * per, per);
+        const float *x0 = c->ps->planes + k * per;
+        if (c->mirror && (rng_u64(&r[b]) & 1)) { /* a left-right mirrored shape keeps its domain */
+            triplane_mirror_x(c->x0, x0, c->ps->C, c->ps->R);
+            x0 = c->x0;
+        }
+        dd_q_sample(c->dd, t, x0, c->eps + (size_t)b * per, c->xt + (size_t)b * per, per);
     }
     t4 in = {c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 lg = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? &r[B] : NULL);
@@ -260,10 +266,11 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     int B = L.batch;
     size_t per = 3 * (size_t)ps.C * ps.R * ps.R;
     cls_ctx c = {.ps = &ps, .data = data, .label = label, .u = &u, .dd = &dd, .t_max = t_max, .classes = mc.ndomains,
-                 .planes_per = mc.cross ? 3 : 1, .per = per};
+                 .planes_per = mc.cross ? 3 : 1, .per = per, .mirror = stage_bool(S, "mirror")};
+    c.x0 = malloc(per * sizeof(float));
     c.xt = malloc((size_t)B * per * sizeof(float)), c.eps = malloc((size_t)B * per * sizeof(float));
     c.dl = malloc((size_t)B * mc.ndomains * sizeof(float)), c.tt = malloc((size_t)B * sizeof(float)), c.lab = malloc((size_t)B * sizeof(int));
-    if (!rc && (!c.xt || !c.eps || !c.dl || !c.tt || !c.lab)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    if (!rc && (!c.xt || !c.eps || !c.dl || !c.tt || !c.lab || !c.x0)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = unet_reserve(&u, B, ps.R, 1, err); /* the held-out evaluation runs one shape at a time */
     if (!rc) rc = trainloop_run(&L, cls_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
@@ -274,7 +281,7 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
     if (!rc && writer) report(S, &L, mc.ndomains, nd, ne, eval_split, acc, cnt);
     trainloop_free(&L);
-    free(c.xt), free(c.eps), free(c.dl), free(c.tt), free(c.lab), free(label), free(data), free(eval);
+    free(c.xt), free(c.eps), free(c.dl), free(c.tt), free(c.lab), free(c.x0), free(label), free(data), free(eval);
     dd_schedule_free(&dd);
     unet_free(&u);
     planeset_free(&ps);

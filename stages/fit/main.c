@@ -47,6 +47,7 @@ typedef struct {
 typedef struct {
     int C, R, M, H, P, bce;
     double tv, l2, lr, lr_planes, init_std, feature_noise;
+    int cosine; /* both stages' rates fall along a half cosine to 0 at their last step */
     long steps_a, steps_b, checkpoint_every;
     uint64_t seed;
     size_t plane_len; /* 3 C R R */
@@ -159,6 +160,9 @@ static int data_term(decoder *d, const float *planes, float *dplanes, batch_buf 
 }
 
 static double plane_regs(const float *p, float *g, const fit_cfg *c, float scale) { return triplane_regs(p, g, c->C, c->R, c->tv, c->l2, scale); }
+
+/* the rate of step `step` (from 0) of a stage of `total` steps */
+static float scheduled_lr(const fit_cfg *c, float base, long step, long total) { return c->cosine ? lr_cosine_at(base, step, 0, total) : base; }
 
 static void init_planes(float *p, const shape *s, const fit_cfg *c) {
     ts_rng r;
@@ -277,8 +281,10 @@ static int stage_a(stage_ctx *S, const fit_cfg *c, shape *sh, size_t *subset, si
         }
         if (rc) break;
         step++;
-        adam_step(a->params, a->grads, a->m, a->v, *dec_total, &ad, step);
-        adam_step(a->params + *dec_total, a->grads + *dec_total, a->m + *dec_total, a->v + *dec_total, a->total - *dec_total, &ap, step);
+        adam_config sd = ad, sp = ap;
+        sd.lr = scheduled_lr(c, ad.lr, step - 1, c->steps_a), sp.lr = scheduled_lr(c, ap.lr, step - 1, c->steps_a);
+        adam_step(a->params, a->grads, a->m, a->v, *dec_total, &sd, step);
+        adam_step(a->params + *dec_total, a->grads + *dec_total, a->m + *dec_total, a->v + *dec_total, a->total - *dec_total, &sp, step);
         if (step % 10 == 0 || step == c->steps_a) {
             char extra[96];
             snprintf(extra, sizeof extra, "stage=A loss=%.5f", loss);
@@ -345,7 +351,9 @@ static void stage_b_range(void *ctx, size_t begin, size_t end, int thread) {
             double data;
             if ((rc = data_term(d, p, g, &b, (size_t)c->P, c, 1.0f, &data, &r, &e))) break;
             plane_regs(p, g, c, 1.0f);
-            adam_step(p, g, m, v, c->plane_len, &ap, step);
+            adam_config sp = ap;
+            sp.lr = scheduled_lr(c, ap.lr, step - 1, c->steps_b);
+            adam_step(p, g, m, v, c->plane_len, &sp, step);
         }
         if (cut || rc) break;
         double loss, iou;
@@ -458,6 +466,7 @@ static void fit_cfg_from(const stage_ctx *S, fit_cfg *c) {
     c->steps_a = stage_int(S, "steps_a"), c->steps_b = stage_int(S, "steps_b"), c->seed = (uint64_t)stage_int(S, "seed");
     c->checkpoint_every = stage_int(S, "checkpoint_every");
     c->init_std = stage_float(S, "init_std"), c->feature_noise = stage_float(S, "feature_noise");
+    c->cosine = !strcmp(stage_str(S, "lr_schedule"), "cosine");
     c->plane_len = 3 * (size_t)c->C * c->R * c->R;
 }
 
@@ -554,6 +563,63 @@ static int stage_b_phase(stage_ctx *S, const fit_cfg *c, shape *sh, size_t n, co
     }
     free(views);
     free(todo);
+    return rc;
+}
+
+/* ------------------------------------------------------------ noise probe
+ *
+ * How much sampler error the decoder tolerates: each shape's held-out IoU
+ * with Gaussian noise of sigma normalized units added to its planes, a
+ * normalized unit being 3 std of the channel over the train split's planes
+ * (what normalize's default k makes [-1, 1]). Metrics iou_noise_<sigma>. */
+
+static const double PROBE_SIGMA[] = {0.02, 0.05, 0.1};
+#define NPROBE (sizeof PROBE_SIGMA / sizeof *PROBE_SIGMA)
+
+static int noise_probe(stage_ctx *S, const fit_cfg *c, const shape *sh, size_t n, const char *part, decoder *dec, ts_err *err) {
+    size_t len = c->plane_len, RR = (size_t)c->R * c->R;
+    float *all = malloc((n + 1) * len * sizeof *all), *noisy = malloc(len * sizeof *noisy);
+    double *sum = calloc((size_t)c->C, sizeof *sum), *sq = calloc((size_t)c->C, sizeof *sq), *unit = calloc((size_t)c->C, sizeof *unit);
+    int rc = all && noisy && sum && sq && unit ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory for the noise probe");
+    size_t used = 0;
+    for (size_t k = 0; k < n && !rc; k++) {
+        char p[PATH_MAX + 300], *data = NULL;
+        size_t got = 0;
+        planes_path(p, sizeof p, part, sh[k].id);
+        if ((rc = fs_read_all(p, len * sizeof(float) + 1, &data, &got, err))) break;
+        if (got != len * sizeof(float)) rc = ts_fail(err, TS_EINTERNAL, "%s: %zu bytes, not %zu", p, got, len * sizeof(float));
+        if (!rc) memcpy(all + k * len, data, len * sizeof(float));
+        free(data);
+        if (rc || strcmp(sh[k].split, "train")) continue;
+        for (size_t q = 0; q < 3 * (size_t)c->C; q++)
+            for (size_t i = 0; i < RR; i++) {
+                double v = all[k * len + q * RR + i];
+                sum[q % c->C] += v, sq[q % c->C] += v * v;
+            }
+        used++;
+    }
+    double cnt = 3.0 * (double)RR * (double)(used ? used : 1);
+    for (int ch = 0; ch < c->C; ch++) unit[ch] = 3 * sqrt(fmax(0, sq[ch] / cnt - (sum[ch] / cnt) * (sum[ch] / cnt)));
+    batch_buf b = {0};
+    for (size_t j = 0; j < NPROBE && !rc && used; j++) {
+        double total = 0;
+        for (size_t k = 0; k < n && !rc; k++) {
+            ts_rng r;
+            rng_stream(&r, c->seed, hash64_str(sh[k].id) ^ (0x70726f6265ull + j));
+            for (size_t q = 0; q < 3 * (size_t)c->C; q++)
+                for (size_t i = 0; i < RR; i++)
+                    noisy[q * RR + i] = all[k * len + q * RR + i] + (float)(PROBE_SIGMA[j] * unit[q % c->C] * rng_normal(&r));
+            double loss, iou;
+            rc = score(dec, noisy, &sh[k], c, &b, &loss, &iou, err);
+            total += iou;
+        }
+        char name[48];
+        snprintf(name, sizeof name, "iou_noise_%g", PROBE_SIGMA[j]);
+        if (!rc) metrics_num(&S->metrics, name, total / (double)n);
+        if (!rc) printf("fit: planes with noise %g (normalized units): mean IoU %.4f\n", PROBE_SIGMA[j], total / (double)n);
+    }
+    batch_free(&b);
+    free(all), free(noisy), free(sum), free(sq), free(unit);
     return rc;
 }
 
@@ -818,6 +884,7 @@ static int run(stage_ctx *S, ts_err *err) {
             if (tsv_find(&done, sh[k].id)) { shape t = sh[keep]; sh[keep++] = sh[k]; sh[k] = t; }
     } else if (!rc) {
         rc = stage_b_phase(S, &c, sh, n, &done, &dec, part, err);
+        if (!rc && S->shard_role != SHARD_PART && n) rc = noise_probe(S, &c, sh, n, part, &dec, err); /* a share has too few shapes for the statistics */
     }
     if (!rc) rc = publish(S, &c, part, out, sh, keep, &dec, dec_total, rej.n, err);
     decoder_free(&dec);

@@ -24,6 +24,7 @@ typedef struct {
 } eval_row;
 
 static const struct { const char *metric, *title, *better; } TABLES[] = {
+    {"valid_success", "Valid success: judged target, whole (largest part >= 90% of the volume), 0.5-2x the source's volume", "higher is better (the headline)"},
     {"cd_input", "Table 1: one-sided Chamfer distance, input -> output", "lower keeps more of the input"},
     {"mmd_cd", "Table 2: MMD-CD to the target training shapes", "lower is closer to the target domain"},
     {"paired_cd", "Paired CD to the ideal translation (synthetic counterparts)", "lower is better"},
@@ -31,7 +32,8 @@ static const struct { const char *metric, *title, *better; } TABLES[] = {
     {"fpd", "FPD: Fréchet distance of the judge's features (supplement Table 1)", "lower is better"},
 };
 
-static const char *FULL[] = {"cd_input", "cd_two_sided", "mmd_cd", "paired_cd", "success_rate", "p_target", "fpd", "mmd_test", "cov_test", "nna_test"};
+static const char *FULL[] = {"valid_success", "cd_input", "cd_two_sided", "mmd_cd", "paired_cd", "success_rate", "p_target", "fpd", "mmd_test", "cov_test",
+                             "nna_test", "mmd_train", "cov_train", "nna_train", "whole", "components", "volume_ratio"};
 
 static int metric_index(const eval_row *r, const char *name) {
     for (int i = 0; i < r->nm; i++)

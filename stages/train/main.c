@@ -151,8 +151,8 @@ static int fill_samples(h5file *f, const void *vctx, ts_err *err) {
 }
 
 /* EMA samples from pure noise, in the planes layout with the training set's statistics and decoder */
-static int write_samples(const char *path, const char *planes_path, train_ctx *c, const char *domain, int count, int batch, uint64_t seed,
-                         prog_mode pm, ts_err *err) {
+static int write_samples(const char *path, const char *planes_path, train_ctx *c, const char *domain, int count, int batch, int ddim_steps,
+                         uint64_t seed, prog_mode pm, ts_err *err) {
     nn_arena *a = &c->u->arena;
     size_t per = c->per;
     float *keep = malloc(a->total * sizeof(float)), *all = malloc((size_t)count * per * sizeof(float));
@@ -162,9 +162,11 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
     memcpy(a->params, a->ema, a->total * sizeof(float));
     ts_progress pr;
     long done = 0;
-    progress_begin(&pr, pm, "train", "sampling_step", (long)((count + batch - 1) / batch) * c->dd->T);
-    dd_sampler s = {.sched = c->dd, .sampler = DD_SAMPLER_DDPM, .var_kind = DD_VAR_SMALL, .eps = eps_of_model, .ctx = c, .progress = &pr,
-                    .progress_done = &done, .progress_extra = "samples"};
+    dd_sampler s = {.sched = c->dd, .sampler = ddim_steps > 0 ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM, .var_kind = DD_VAR_SMALL, .ddim_steps = ddim_steps,
+                    .eps = eps_of_model, .ctx = c, .progress = &pr, .progress_done = &done, .progress_extra = "samples"};
+    int *ts = malloc(((size_t)c->dd->T + 1) * sizeof *ts), per_sample = ts ? dd_sampler_timesteps(&s, c->dd->T - 1, ts) : c->dd->T;
+    free(ts);
+    progress_begin(&pr, pm, "train", "sampling_step", (long)((count + batch - 1) / batch) * per_sample);
     int rc = TS_OK;
     for (int s0 = 0; s0 < count && !rc; s0 += batch) {
         int b = count - s0 < batch ? count - s0 : batch;
@@ -277,7 +279,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc && ns > 0) {
         char p[PATH_MAX + 32];
         snprintf(p, sizeof p, "%s/samples.h5", part);
-        rc = write_samples(p, in_path, &c, domain, ns, B, (uint64_t)stage_int(S, "seed"), S->progress, err);
+        rc = write_samples(p, in_path, &c, domain, ns, B, (int)stage_int(S, "sample_steps"), (uint64_t)stage_int(S, "seed"), S->progress, err);
     }
     if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
     if (!rc && writer) {

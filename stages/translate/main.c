@@ -49,7 +49,7 @@ typedef struct {
     dd_lowpass lp;
     /* params */
     const char *source, *target;
-    int N, S, automatic, grid[MAX_GRID], ngrid, reduction, form, chain, spg, clsg, samples;
+    int N, S, automatic, grid[MAX_GRID], ngrid, reduction, form, ilvr, chain, spg, clsg, samples;
     double eta_str, eta_cls, confidence, s_fraction;
     int traj[MAX_TRAJ], ntraj;
     uint64_t seed;
@@ -143,7 +143,9 @@ static int parse_params(tr_job *J, const stage_ctx *S, ts_err *err) {
     J->spg = !no_spg && J->eta_str > 0;
     J->clsg = !no_cls && J->eta_cls > 0;
     J->reduction = !strcmp(stage_str(S, "reduction"), "mean") ? DD_REDUCE_MEAN : DD_REDUCE_SUM;
-    J->form = !strcmp(stage_str(S, "guidance_form"), "variance") ? DD_GUIDE_VARIANCE : DD_GUIDE_PAPER;
+    const char *form = stage_str(S, "guidance_form");
+    J->ilvr = !strcmp(form, "ilvr"); /* the structure term as a projection after each step; the classifier's as the paper's */
+    J->form = !strcmp(form, "variance") ? DD_GUIDE_VARIANCE : DD_GUIDE_PAPER;
     J->chain = !strcmp(stage_str(S, "reference"), "chain");
     J->samples = (int)stage_int(S, "samples_per_input");
     J->seed = (uint64_t)stage_int(S, "seed");
@@ -257,7 +259,7 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
     tr_batch *Bt = vc;
     tr_job *J = Bt->J;
     if (stage_interrupted()) return ts_fail(err, TS_EINTR, "interrupted");
-    int str = J->spg && t >= Bt->S, cls = J->clsg;
+    int str = J->spg && !J->ilvr && t >= Bt->S, cls = J->clsg;
     *active = str || cls;
     if (!*active) return TS_OK;
     size_t per = J->per, n = (size_t)B * per;
@@ -313,6 +315,29 @@ static void keep_trajectory(void *vc, const float *x, int B, int t_next) {
             for (int b = 0; b < B; b++) memcpy(Bt->traj + ((size_t)b * J->ntraj + k) * J->per, x + (size_t)b * J->per, J->per * sizeof *x);
 }
 
+/* ILVR (Choi et al. 2021): y_{t-1} <- y_{t-1} - up(down(y_{t-1})) + up(down(f_{t-1})), the low band
+ * replaced by the source's noised to the same step, while the structure term acts */
+static void ilvr_project(tr_batch *Bt, float *x, int B, int t_next) {
+    tr_job *J = Bt->J;
+    size_t per = J->per, C3 = 3 * (size_t)J->ps.C;
+    float *lo = Bt->work, *scratch = Bt->work + 2 * J->nlo + per, *band = Bt->work + 2 * J->nlo;
+    for (int b = 0; b < B; b++) {
+        float *xb = x + (size_t)b * per;
+        const float *ref = reference_at(Bt, b, t_next, scratch);
+        dd_lowpass_down(&J->lp, xb, lo, C3);
+        for (size_t i = 0; i < J->nlo; i++) lo[i] = ref[i] - lo[i];
+        dd_lowpass_up(&J->lp, lo, band, C3);
+        for (size_t i = 0; i < per; i++) xb[i] += band[i];
+    }
+}
+
+static void after_step(void *vc, float *x, int B, int t_next) {
+    tr_batch *Bt = vc;
+    tr_job *J = Bt->J;
+    if (J->ilvr && J->spg && t_next >= Bt->S) ilvr_project(Bt, x, B, t_next);
+    if (Bt->traj) keep_trajectory(vc, x, B, t_next);
+}
+
 /* the forward process: y at index N - 1 into x, the references kept */
 static void forward(tr_batch *Bt, float *x, ts_rng *rngs) {
     tr_job *J = Bt->J;
@@ -363,7 +388,7 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, const
         dd_sampler s = {.sched = &J->dd, .sampler = !strcmp(stage_str(St, "sampler"), "ddim") ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM,
                         .var_kind = !strcmp(stage_str(St, "variance"), "large") ? DD_VAR_LARGE : DD_VAR_SMALL, .guidance_form = J->form,
                         .ddim_eta = stage_float(St, "ddim_eta"), .ddim_steps = (int)stage_int(St, "steps"), .eps = eps_of,
-                        .guide = J->spg || J->clsg ? guide : NULL, .after_step = traj ? keep_trajectory : NULL, .ctx = &Bt,
+                        .guide = (J->spg && !J->ilvr) || J->clsg ? guide : NULL, .after_step = traj || (J->ilvr && J->spg) ? after_step : NULL, .ctx = &Bt,
                         .progress = pr, .progress_done = done, .progress_extra = extra};
         if (N > 0) rc = dd_sample(&s, y, B, per, N - 1, rngs, err);
     }

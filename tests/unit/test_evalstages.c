@@ -74,6 +74,22 @@ static int make_shapes(void) {
         mesh_free(&m);
     }
     rc |= meshset_write_index(dir, rows, 3, &e);
+    /* the training balls alone, as a model's samples would be (mode generation) */
+    snprintf(dir, sizeof dir, "%s/balls", D);
+    for (int i = 0; i < 7; i++) {
+        mesh m;
+        uv_sphere(&m, 0.3 + 0.02 * i, 48, 24);
+        meshset_row *r = &rows[i];
+        memset(r, 0, sizeof *r);
+        snprintf(r->id, sizeof r->id, "ball-%02d", i); /* the training ball's id: the same evaluation cloud */
+        snprintf(r->domain, sizeof r->domain, "ball");
+        snprintf(r->source, sizeof r->source, "-");
+        snprintf(r->split, sizeof r->split, "sample");
+        snprintf(r->counterpart, sizeof r->counterpart, "-");
+        rc |= meshset_put_mesh(dir, r, &m, &e);
+        mesh_free(&m);
+    }
+    rc |= meshset_write_index(dir, rows, 7, &e);
     /* the counterpart of every test box: a ball (the ideal translation) */
     snprintf(dir, sizeof dir, "%s/counterparts", D);
     mesh m;
@@ -203,6 +219,95 @@ static double cube_shift_cd(double shift) {
     return sum / (6.0 * G * G);
 }
 
+/* valid_success against volumes computed here: each test box's output is a training ball, valid when the judge
+ * says ball, the mesh is whole and its volume is 0.5-2x the box's; then a ball with a detached box (not whole);
+ * then mode generation on the target's own training shapes. */
+static void valid_cases(void) {
+    char ev[600], p[600];
+    /* each test box's output a ball, two of them within 0.5-2x of the box's volume and one below */
+    const double radius[3] = {0.45, 0.38, 0.6};
+    int want = 0, rc = 0;
+    meshset_row rows[3];
+    ts_err e = {0};
+    snprintf(p, sizeof p, "%s/outputs3", D);
+    for (int i = 7; i < 10; i++) {
+        mesh box, ball;
+        mesh_init(&box);
+        mesh_box(&box, 0, 0, 0, 0.5, 0.25 + 0.025 * i, 0.5 - 0.02 * i);
+        uv_sphere(&ball, radius[i - 7], 48, 24);
+        double r = fabs(mesh_signed_volume(&ball)) / fabs(mesh_signed_volume(&box));
+        want += r >= 0.5 && r <= 2;
+        meshset_row *w = &rows[i - 7];
+        memset(w, 0, sizeof *w);
+        snprintf(w->id, sizeof w->id, "ball-%02d", i - 7), snprintf(w->domain, sizeof w->domain, "ball"), snprintf(w->source, sizeof w->source, "box-%02d", i);
+        snprintf(w->split, sizeof w->split, "test"), snprintf(w->counterpart, sizeof w->counterpart, "-");
+        rc |= meshset_put_mesh(p, w, &ball, &e);
+        mesh_free(&box), mesh_free(&ball);
+    }
+    rc |= meshset_write_index(p, rows, 3, &e);
+    rc = rc ? rc : sh("%s/trishift-evaluate --in sources=%s/shapes --in outputs=%s/outputs3 --in target=%s/shapes --in judge=%s/judge --param source_domain=box "
+                      "--param target_domain=ball --param points=256 --out evaluation=%s/ev_valid --progress none >/dev/null 2>&1",
+                      BIN, D, D, D, D, D);
+    snprintf(ev, sizeof ev, "%s/ev_valid", D);
+    /* each row: valid exactly when judged ball and 0.5-2x the volume computed here */
+    tsv_table t;
+    int rows_ok, agree = 0, judged_out_of_range = 0, nvalid = 0;
+    char tp[700];
+    snprintf(tp, sizeof tp, "%s/per_shape.tsv", ev);
+    rows_ok = !tsv_read(&t, tp, &e) && t.nrows == 3;
+    for (size_t k = 0; rows_ok && k < t.nrows; k++) {
+        int i = atoi(t.rows[k][tsv_col(&t, "id")] + 4) - 7; /* box-07.. */
+        mesh box, ball;
+        mesh_init(&box);
+        mesh_box(&box, 0, 0, 0, 0.5, 0.25 + 0.025 * (i + 7), 0.5 - 0.02 * (i + 7));
+        uv_sphere(&ball, radius[i], 48, 24);
+        double r = fabs(mesh_signed_volume(&ball)) / fabs(mesh_signed_volume(&box));
+        mesh_free(&box), mesh_free(&ball);
+        int judged = !strcmp(t.rows[k][tsv_col(&t, "judged")], "target"), in_range = r >= 0.5 && r <= 2, valid = !strcmp(t.rows[k][tsv_col(&t, "valid")], "yes");
+        agree += valid == (judged && in_range);
+        judged_out_of_range += judged && !in_range;
+        nvalid += valid;
+    }
+    if (rows_ok) tsv_free(&t);
+    double vs = summary_num(ev, "valid_success");
+    CHECK("evaluate: valid exactly where judged ball and 0.5-2x the box's volume (computed here), one judged ball too small; valid_success their mean",
+          rc == 0 && rows_ok && agree == 3 && judged_out_of_range >= 1 && want >= 1 && fabs(vs - nvalid / 3.0) < 1e-5 /* summary.tsv keeps 6 digits */, "rc %d: agree %d, judged but out of range %d, valid_success %g",
+          rc, agree, judged_out_of_range, vs);
+    CHECK("evaluate: one-piece outputs are whole, one component each", summary_num(ev, "whole") == 1 && summary_num(ev, "components") == 1, "%g %g",
+          summary_num(ev, "whole"), summary_num(ev, "components"));
+    /* box-07's output: its ball plus a detached box holding a third of the volume */
+    snprintf(p, sizeof p, "%s/outputs2", D);
+    meshset_row r;
+    memset(&r, 0, sizeof r);
+    snprintf(r.id, sizeof r.id, "ball-00"), snprintf(r.domain, sizeof r.domain, "ball"), snprintf(r.source, sizeof r.source, "box-07");
+    snprintf(r.split, sizeof r.split, "test"), snprintf(r.counterpart, sizeof r.counterpart, "-");
+    mesh m;
+    uv_sphere(&m, 0.55, 48, 24);
+    mesh_box(&m, 0, 1.2, 0, 0.3, 0.3, 0.3);
+    rc = meshset_put_mesh(p, &r, &m, &e) || meshset_write_index(p, &r, 1, &e);
+    mesh_free(&m);
+    rc = rc ? rc : sh("%s/trishift-evaluate --in sources=%s/shapes --in outputs=%s/outputs2 --in target=%s/shapes --in judge=%s/judge --param source_domain=box "
+                      "--param target_domain=ball --param points=256 --out evaluation=%s/ev_split --progress none >/dev/null 2>&1",
+                      BIN, D, D, D, D, D);
+    snprintf(ev, sizeof ev, "%s/ev_split", D);
+    CHECK("evaluate: a ball with a detached box is not whole (2 components) and not a valid success", rc == 0 && summary_num(ev, "whole") == 0 &&
+          summary_num(ev, "components") == 2 && summary_num(ev, "valid_success") == 0, "rc %d: whole %g, components %g, valid %g", rc,
+          summary_num(ev, "whole"), summary_num(ev, "components"), summary_num(ev, "valid_success"));
+    /* generation: the target's own training balls as samples */
+    rc = sh("%s/trishift-evaluate --in outputs=%s/balls --in target=%s/shapes --param mode=generation --param target_domain=ball --param points=256 "
+            "--out evaluation=%s/ev_gen --progress none >%s/ev_gen.log 2>&1",
+            BIN, D, D, D, D);
+    snprintf(ev, sizeof ev, "%s/ev_gen", D);
+    CHECK("evaluate generation: training shapes as samples: MMD-CD 0, COV 1 of the train shapes, whole, mean volume ratio 1",
+          rc == 0 && summary_num(ev, "mmd_cd") == 0 && summary_num(ev, "cov_train") == 1 && summary_num(ev, "whole") == 1 &&
+              fabs(summary_num(ev, "volume_ratio") - 1) < 1e-4 && isfinite(summary_num(ev, "nna_test")),
+          "rc %d: mmd %g cov %g whole %g volume %g", rc, summary_num(ev, "mmd_cd"), summary_num(ev, "cov_train"), summary_num(ev, "whole"),
+          summary_num(ev, "volume_ratio"));
+    rc = sh("%s/trishift-evaluate --in outputs=%s/balls --in target=%s/shapes --param mode=generation --param baseline=identity --param points=256 "
+            "--out evaluation=%s/ev_genbad --progress none >/dev/null 2>&1", BIN, D, D, D);
+    CHECK("evaluate generation: a baseline is refused (exit 2)", rc == 2, "rc %d", rc);
+}
+
 static void test_evaluate(void) {
     char ev[600], err_txt[600];
     snprintf(err_txt, sizeof err_txt, "%s/err.txt", D);
@@ -277,7 +382,24 @@ static void test_evaluate(void) {
             BIN, D, D, D, D, err_txt);
     fs_read_all(err_txt, 1 << 20, &txt, &len, &e);
     CHECK("evaluate: a target domain the target meshset lacks: exit 2, named", rc == 2 && txt && strstr(txt, "'chair'"), "rc %d: %s", rc, txt ? txt : "");
+    free(txt), txt = NULL;
+    rc = sh("%s/trishift-evaluate --in sources=%s/shapes --in outputs=%s/outputs --in target=%s/shapes --param source_domain=ball "
+            "--param target_domain=ball --param points=256 --out evaluation=%s/bad4 --progress none 2>%s",
+            BIN, D, D, D, D, err_txt);
+    fs_read_all(err_txt, 1 << 20, &txt, &len, &e);
+    snprintf(p, sizeof p, "%s/bad4", D);
+    CHECK("evaluate: target_domain equal to the source domain: exit 2, says so, nothing published",
+          rc == 2 && txt && strstr(txt, "target_domain") && strstr(txt, "source domain") && !fs_exists(p), "rc %d: %s", rc, txt ? txt : "");
+    free(txt), txt = NULL;
+    /* the default target is the first train row's domain: the target set's first train row is a box, as the sources' */
+    rc = sh("%s/trishift-evaluate --in sources=%s/shapes --in outputs=%s/outputs --in target=%s/shapes --param source_domain=box "
+            "--param points=256 --out evaluation=%s/bad5 --progress none 2>%s",
+            BIN, D, D, D, D, err_txt);
+    fs_read_all(err_txt, 1 << 20, &txt, &len, &e);
+    CHECK("evaluate: no target_domain, and the target set's first train row has the source's domain: exit 2", rc == 2 && txt && strstr(txt, "'box'"), "rc %d: %s",
+          rc, txt ? txt : "");
     free(txt);
+    valid_cases();
 }
 
 /* convex hull area of n 2-D points (monotone chain) */

@@ -164,6 +164,61 @@ static void test_memorise(const char *mode, int steps) {
     free(ref), free(got);
 }
 
+/* The check that tells a defect in the train/sample path from the data or the recipe: a model trained
+ * long enough on a few distinct triplanes gives each back from pure noise. Every sample must sit within
+ * a small RMS of one training triplane (a tenth of the distance between the closest two), and the
+ * samples must not all be one of them. */
+static void test_memorise_set(const char *pred, int steps) {
+    const int n = 4, S = 8;
+    char dir[256];
+    snprintf(dir, sizeof dir, "%s/four", D);
+    make_planes(dir, n, 2, 8, "box", "box", 11);
+    int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/mem4-%s " TINY " --param diffusion_steps=50 --param steps=%d --param batch_size=8 "
+                "--param lr=0.002 --param ema_rate=0.99 --param prediction=%s --param samples=%d --progress none >%s/mem4-%s.log 2>&1",
+                BIN, D, D, pred, steps, pred, S, D, pred);
+    char what[240], p[300];
+    snprintf(what, sizeof what, "%s prediction: four triplanes train and sample", pred);
+    CHECK(what, rc == 0, "rc %d", rc);
+    h5file f;
+    ts_err e = {0};
+    float *ref = NULL, *got = NULL;
+    size_t nr = 0, ng = 0;
+    snprintf(p, sizeof p, "%s/four/planes.h5", D);
+    h5_open_read(&f, p, &e);
+    h5_read_f32(&f, "planes", &ref, &nr, NULL, NULL, &e);
+    h5_close(&f);
+    snprintf(p, sizeof p, "%s/mem4-%s/samples.h5", D, pred);
+    int ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &got, &ng, NULL, NULL, &e);
+    h5_close(&f);
+    size_t per = nr / (size_t)n;
+    ok = ok && ng == (size_t)S * per;
+    double spacing = INFINITY, worst = 0;
+    for (int a = 0; ok && a < n; a++)
+        for (int b = a + 1; b < n; b++) {
+            double d = 0;
+            for (size_t i = 0; i < per; i++) d += ((double)ref[a * per + i] - ref[b * per + i]) * ((double)ref[a * per + i] - ref[b * per + i]);
+            spacing = fmin(spacing, sqrt(d / (double)per));
+        }
+    int hit[4] = {0}, distinct = 0;
+    for (int s = 0; ok && s < S; s++) {
+        double best = INFINITY;
+        int which = 0;
+        for (int a = 0; a < n; a++) {
+            double d = 0;
+            for (size_t i = 0; i < per; i++) d += ((double)got[s * per + i] - ref[a * per + i]) * ((double)got[s * per + i] - ref[a * per + i]);
+            d = sqrt(d / (double)per);
+            if (d < best) best = d, which = a;
+        }
+        worst = th_fmax(worst, best), hit[which] = 1;
+    }
+    for (int a = 0; a < n; a++) distinct += hit[a];
+    printf("  %s, %d steps: %d samples, the farthest %.4f RMS from its nearest training triplane (the training ones %.4f apart), %d of 4 hit\n", pred, steps,
+           S, worst, spacing, distinct);
+    snprintf(what, sizeof what, "%s prediction: each of %d samples from noise is a training triplane (RMS < a tenth of their spacing), two or more of them", pred, S);
+    CHECK(what, ok && worst < 0.1 * spacing && distinct >= 2, "farthest %.4f, spacing %.4f, %d distinct", worst, spacing, distinct);
+    free(ref), free(got);
+}
+
 static void test_resume(void) {
     const char *args = TINY " --param diffusion_steps=50 --param steps=60 --param batch_size=4 --param lr=0.001 --param dropout=0.1 "
                             "--param checkpoint_every=7";
@@ -401,6 +456,7 @@ int main(void) {
     if (getenv("BIN")) BIN = getenv("BIN");
     test_loss_falls();
     test_memorise("crossplane", 2000);
+    test_memorise_set("x0", 1500);
     test_resume();
     test_sampling_resume();
     test_bad();

@@ -28,8 +28,9 @@ enum { DD_GUIDE_PAPER = 0, DD_GUIDE_VARIANCE = 1 };
 typedef int (*dd_eps_fn)(void *ctx, const float *x, int B, int t, float *eps, ts_err *err);
 /* g[B][per] = the weighted guidance gradient at (x, t); *active = 0 when there is none at this t */
 typedef int (*dd_guide_fn)(void *ctx, const float *x, int B, int t, float *g, int *active, ts_err *err);
-/* called after each step with the new x at index t_next (-1: x0) */
-typedef void (*dd_step_cb)(void *ctx, const float *x, int B, int t_next);
+/* called after each step with the new x at index t_next (-1: x0); it may
+ * change x (a projection such as ILVR's) */
+typedef void (*dd_step_cb)(void *ctx, float *x, int B, int t_next);
 
 typedef struct {
     const dd_schedule *sched;
