@@ -46,7 +46,7 @@ steps:
   triplanes_chairs:
     stage: fit
     in: {samples: [samples_armchairs.samples, samples_armless.samples]}
-    params: {subset: "${subset}", steps_a: "${fit_a}", steps_b: "${fit_b}", tv: 1, seed: "${seed}"}
+    params: {subset: "${subset}", steps_a: "${fit_a}", steps_b: "${fit_b}", tv: 3, init_std: 0, feature_noise: 0.02, lr_schedule: cosine, seed: "${seed}"}
   planes_chairs:
     stage: normalize
     in: {triplanes: triplanes_chairs.triplanes}
@@ -54,12 +54,13 @@ steps:
   diffusion_armless:
     stage: train
     in: {planes: planes_chairs.planes}
-    params: {domain: armless_chair, plane_mode: crossplane, batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100, samples: "${train_samples}", seed: "${seed}"}
+    params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
+             samples: "${train_samples}", sample_steps: 100, seed: "${seed}"}
   # the time-dependent domain classifier that guides the translation
   classifier_chairs:
     stage: classify
     in: {planes: planes_chairs.planes}
-    params: {domains: "armchair,armless_chair", t_max: 499, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
+    params: {domains: "armchair,armless_chair", t_max: "${N}", mirror: true, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
   # can the target model generate its own domain? its unconditional samples, meshed, scored and shown
   generated:
     stage: extract
@@ -118,5 +119,5 @@ steps:
     stage: report
     in: {evaluations: [baseline@identity.evaluation, evaluate_reconstruction.evaluation, evaluate@*.evaluation, baseline@retrieval.evaluation,
                        evaluate_generation.evaluation],
-         images: [pictures.images, pictures_generated.images]}
+         images: [pictures.images, pictures_generated.images], models: [diffusion_armless.model]}
     params: {title: "trishift demo: armchair -> armless chair"}

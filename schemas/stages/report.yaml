@@ -13,6 +13,7 @@ resumable: false
 inputs:
   evaluations: {kind: evaluation, list: true, doc: "evaluate outputs, in the order their rows appear"}
   images: {kind: images, list: true, optional: true, doc: "render outputs whose grids go into the HTML page"}
+  models: {kind: model, list: true, optional: true, doc: "diffusion models whose denoising curve (denoise.png) and loss curve go into the page"}
 outputs:
   report: {kind: report}
 params:

@@ -335,6 +335,37 @@ static int copy_grids(stage_ctx *S, const char *part, FILE *md, FILE *html, ts_e
     return rc;
 }
 
+/* each diffusion model's plots (models input): the denoising curve and the training loss */
+static int copy_model_plots(stage_ctx *S, const char *part, FILE *md, FILE *html, ts_err *err) {
+    char *const *dirs;
+    size_t n = stage_in_list(S, "models", &dirs);
+    if (!n) return TS_OK;
+    char d[PATH_MAX + 16];
+    snprintf(d, sizeof d, "%s/images", part);
+    int rc = fs_mkdir_p(d, err);
+    fprintf(md, "\n## Diffusion models\n\nThe denoising curve: the RMS error of the model's x0 estimate from x_t, per t bucket, on its training "
+                "shapes and on held-out shapes of its domain (how far SDEdit from N brings a shape of the domain back); then the training loss.\n\n");
+    fprintf(html, "<h2>Diffusion models</h2>\n<p class=\"note\">The denoising curve: the RMS error of the model's x0 estimate from x_t per t bucket, "
+                  "on its training shapes and on held-out shapes of its domain; then the training loss.</p>\n");
+    const char *plots[2] = {"denoise.png", "loss.png"};
+    for (size_t i = 0; i < n && !rc; i++)
+        for (int k = 0; k < 2 && !rc; k++) {
+            char src[PATH_MAX + 32], dst[PATH_MAX + 64], name[64];
+            snprintf(src, sizeof src, "%s/%s", dirs[i], plots[k]);
+            if (!fs_exists(src)) continue;
+            snprintf(name, sizeof name, "model-%zu-%s", i + 1, plots[k]);
+            snprintf(dst, sizeof dst, "%s/images/%s", part, name);
+            char *data = NULL;
+            size_t len = 0;
+            rc = fs_read_all(src, (size_t)1 << 30, &data, &len, err);
+            if (!rc) rc = fs_write_atomic(dst, data, len, err);
+            free(data);
+            fprintf(md, "![model %zu: %s](images/%s)\n\n", i + 1, plots[k], name);
+            fprintf(html, "<img src=\"images/%s\" alt=\"model %zu: %s\"> ", name, i + 1, plots[k]);
+        }
+    return rc;
+}
+
 static int write_report(stage_ctx *S, const eval_row *rows, size_t n, const char *part, ts_err *err) {
     fs_atomic fm, fc, fh;
     char p[PATH_MAX + 32];
@@ -365,6 +396,7 @@ static int write_report(stage_ctx *S, const eval_row *rows, size_t n, const char
     int figure = 0;
     rc = sweep_plots(&s, rows, n, part, &figure, err);
     if (!rc) rc = copy_grids(S, part, s.md, s.html, err);
+    if (!rc) rc = copy_model_plots(S, part, s.md, s.html, err);
     fprintf(s.html, "</body></html>\n");
     if (rc) { fs_atomic_abort(&fm), fs_atomic_abort(&fc), fs_atomic_abort(&fh); return rc; }
     rc = fs_atomic_commit(&fm, err);

@@ -185,6 +185,91 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
     return rc;
 }
 
+/* ---- the denoising curve: how well the EMA model estimates x0 from x_t, per t bucket ----
+ * For the domain's training shapes and its held-out (test) ones: DENOISE_DRAWS noisy draws per shape
+ * and bucket, each shape's own stream; the error is the RMS of x0_hat - x0 (x0_hat as the sampler takes
+ * it: from the model's eps, clipped). It tells how far SDEdit from N brings back a shape of the domain. */
+enum { DENOISE_BUCKETS = 10, DENOISE_DRAWS = 2 };
+
+static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t seed, double err_out[DENOISE_BUCKETS], ts_err *err) {
+    size_t per = c->per;
+    int T = c->dd->T;
+    float *x0 = malloc(per * sizeof *x0), *xt = malloc(per * sizeof *xt), *eps = malloc(per * sizeof *eps), *hat = malloc(per * sizeof *hat);
+    int rc = x0 && xt && eps && hat ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (int k = 0; k < DENOISE_BUCKETS && !rc; k++) {
+        double sum = 0;
+        long cnt = 0;
+        for (size_t s = 0; s < n && !rc; s++) {
+            ts_rng r;
+            rng_stream(&r, seed, 0x64656e6f697365ull + shapes[s] * 64 + (uint64_t)k);
+            for (int d = 0; d < DENOISE_DRAWS && !rc; d++) {
+                int t = rng_int(&r, k * T / DENOISE_BUCKETS, (k + 1) * T / DENOISE_BUCKETS - 1);
+                memcpy(x0, c->ps->planes + shapes[s] * per, per * sizeof *x0);
+                for (size_t i = 0; i < per; i++) eps[i] = (float)rng_normal(&r);
+                dd_q_sample(c->dd, t, x0, eps, xt, per);
+                float tt = (float)t;
+                t4 in = {xt, c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
+                t4 y = unet_forward(c->u, in, &tt, NULL);
+                if (!y.d) { rc = nn_out_of_memory(err, "the UNet's forward (the denoising curve)"); break; }
+                dd_eps_of_output(c->dd, c->prediction, t, xt, y.d, hat, per);
+                dd_predict_x0(c->dd, t, xt, hat, hat, per, 1);
+                double e2 = 0;
+                for (size_t i = 0; i < per; i++) e2 += ((double)hat[i] - x0[i]) * ((double)hat[i] - x0[i]);
+                sum += sqrt(e2 / (double)per), cnt++;
+            }
+        }
+        err_out[k] = cnt ? sum / (double)cnt : NAN;
+    }
+    free(x0), free(xt), free(eps), free(hat);
+    return rc;
+}
+
+/* denoise.tsv and denoise.png: the x0 error per t bucket for the training and the held-out shapes */
+static int write_denoise_curve(const char *part, train_ctx *c, const char *domain, uint64_t seed, ts_metrics *m, ts_err *err) {
+    size_t *tr = malloc((c->ps->N + 1) * sizeof *tr), *te = malloc((c->ps->N + 1) * sizeof *te), ntr = 0, nte = 0;
+    if (!tr || !te) { free(tr), free(te); return ts_fail(err, TS_EINTERNAL, "out of memory"); }
+    for (size_t i = 0; i < c->ps->N; i++)
+        if (!strcmp(c->ps->domains[i], domain)) {
+            if (!strcmp(c->ps->splits[i], "train")) tr[ntr++] = i;
+            else if (!strcmp(c->ps->splits[i], "test")) te[nte++] = i;
+        }
+    nn_arena *a = &c->u->arena;
+    float *keep = malloc(a->total * sizeof(float));
+    double etr[DENOISE_BUCKETS], ete[DENOISE_BUCKETS];
+    int rc = keep ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory");
+    if (!rc) {
+        memcpy(keep, a->params, a->total * sizeof(float));
+        memcpy(a->params, a->ema, a->total * sizeof(float));
+        rc = denoise_error(c, tr, ntr, seed, etr, err);
+        if (!rc) rc = nte ? denoise_error(c, te, nte, seed, ete, err) : TS_OK;
+        memcpy(a->params, keep, a->total * sizeof(float));
+    }
+    for (int k = 0; !nte && k < DENOISE_BUCKETS; k++) ete[k] = NAN;
+    char p[PATH_MAX + 32];
+    snprintf(p, sizeof p, "%s/denoise.tsv", part);
+    fs_atomic fa;
+    if (!rc && !(rc = fs_atomic_open(&fa, p, err))) {
+        fprintf(fa.f, "t_lo\tt_hi\ttrain_x0_rms\theld_out_x0_rms\n");
+        int T = c->dd->T;
+        for (int k = 0; k < DENOISE_BUCKETS; k++) fprintf(fa.f, "%d\t%d\t%.5f\t%.5f\n", k * T / DENOISE_BUCKETS, (k + 1) * T / DENOISE_BUCKETS - 1, etr[k], ete[k]);
+        rc = fs_atomic_commit(&fa, err);
+    }
+    double xs[DENOISE_BUCKETS];
+    for (int k = 0; k < DENOISE_BUCKETS; k++) xs[k] = (k + 0.5) * c->dd->T / DENOISE_BUCKETS;
+    plot_series ser[2] = {{.x = xs, .y = etr, .n = DENOISE_BUCKETS, .label = "training shapes", .rgb = {0.1f, 0.3f, 0.7f}, .width = 2, .markers = 1},
+                          {.x = xs, .y = ete, .n = nte ? DENOISE_BUCKETS : 0, .label = "held-out shapes", .rgb = {0.85f, 0.4f, 0.1f}, .width = 2, .markers = 1}};
+    plot_spec sp = plot_spec_default("denoising: error of the EMA model's x0 estimate", "diffusion timestep t (bucket centre)", "RMS of x0 estimate - x0");
+    sp.xmin = 0, sp.xmax = c->dd->T, sp.ymin = 0;
+    snprintf(p, sizeof p, "%s/denoise.png", part);
+    if (!rc) rc = plot_png(p, &sp, ser, nte ? 2 : 1, err);
+    if (!rc) {
+        metrics_num(m, "x0_rms_train_t_lt_10pct", etr[0]);
+        if (nte) metrics_num(m, "x0_rms_held_out_t_lt_10pct", ete[0]), metrics_num(m, "x0_rms_held_out_t_10_20pct", ete[1]);
+    }
+    free(tr), free(te), free(keep);
+    return rc;
+}
+
 /* the training shapes: domain (the only one, unless named) and split */
 static int select_data(const stage_ctx *S, const planeset *ps, const char *in_path, const char **domain, size_t **data, size_t *nd, ts_err *err) {
     const char *split = stage_str(S, "split");
@@ -275,6 +360,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
     if (!rc && writer) rc = write_outputs(part, &L, cfg, err);
+    if (!rc && writer) rc = write_denoise_curve(part, &c, domain, (uint64_t)stage_int(S, "seed"), &S->metrics, err);
     int ns = writer ? (int)stage_int(S, "samples") : 0;
     if (!rc && ns > 0) {
         char p[PATH_MAX + 32];
