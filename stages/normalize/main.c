@@ -4,8 +4,10 @@
  * the chosen split) give bounds lo/hi = mean -+ k std; y = 2 (x - lo) /
  * (hi - lo) - 1. A value with |y| > threshold is replaced by the median (or
  * a Gaussian-weighted mean) of its 3x3 neighbourhood in its plane, and
- * clamped to +-threshold if still beyond, instead of clipping everything to
- * the bound. With a `stats` input the statistics come from that set. */
+ * clamped to +-threshold if still beyond, or (the default) clamped at once.
+ * The neighbourhood replacements delete thin parts: a chair's leg or spindle
+ * is a few extreme texels, and their median is the empty space around them.
+ * With a `stats` input the statistics come from that set. */
 #include <limits.h>
 #include <math.h>
 #include <stdio.h>
@@ -138,6 +140,15 @@ static int scale_and_smooth(planeset *ps, const channel_stats *st, const char *s
                 double span = (double)st->hi[c] - st->lo[c];
                 for (size_t i = 0; i < RR; i++) x[i] = (float)(2.0 * ((double)x[i] - st->lo[c]) / span - 1.0);
                 if (!strcmp(smooth, "none")) continue;
+                if (!strcmp(smooth, "clamp")) {
+                    for (size_t i = 0; i < RR; i++) {
+                        if (fabs(x[i]) <= thr) continue;
+                        x[i] = x[i] > 0 ? (float)thr : (float)-thr;
+                        smoothed[n] += 1;
+                        (*total)++;
+                    }
+                    continue;
+                }
                 memcpy(tmp, x, RR * sizeof *tmp);
                 for (int i = 0; i < R; i++)
                     for (int j = 0; j < R; j++) {

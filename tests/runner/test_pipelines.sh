@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The project's pipelines resolve: demo and tables as they are, shapenet on a
+# The project's pipelines resolve: demo, quality and tables as they are, shapenet on a
 # small fake ShapeNet tree with LOGAN-style split lists.
 . "$(dirname "$0")/lib.sh"
 cd "$ROOT"
@@ -7,6 +7,9 @@ cd "$ROOT"
 check "check pipelines/demo.yaml" test $? = 0
 check "demo: the ablation matrix expands" contains "$T/demo.txt" "matrix translate over method: 4 steps translate@full, translate@no_cls, translate@no_spg, translate@sdedit"
 check "demo: the report takes every evaluation" contains "$T/demo.txt" "in  evaluations  <- evaluate@sdedit.evaluation"
+"$TS" check pipelines/quality.yaml >"$T/quality.txt" 2>"$T/err"
+check "check pipelines/quality.yaml" test $? = 0
+check "quality: the generation row and the report" contains "$T/quality.txt" "in  evaluations  <- evaluate_generation.evaluation"
 "$TS" check pipelines/tables.yaml >"$T/tables.txt" 2>"$T/err"
 check "check pipelines/tables.yaml" test $? = 0
 check "tables: six directions x four methods" contains "$T/tables.txt" "matrix translate over dir x method: 24 steps"

@@ -349,7 +349,7 @@ static void test_chair_and_resume(void) {
 }
 
 static void test_normalize(void) {
-    int rc = sh("%s/trishift-normalize --in triplanes=%s/fc --out planes=%s/n1 --param split=all --progress none >/dev/null 2>&1 && "
+    int rc = sh("%s/trishift-normalize --in triplanes=%s/fc --out planes=%s/n1 --param split=all --param smooth=median --progress none >/dev/null 2>&1 && "
                 "%s/trishift-normalize --in triplanes=%s/fc --out planes=%s/n0 --param split=all --param smooth=none --progress none >/dev/null 2>&1 && "
                 "%s/trishift-normalize --in triplanes=%s/b1 --in stats=%s/n1 --out planes=%s/n2 --progress none --metrics %s/n2.yaml >/dev/null 2>&1",
                 BIN, D, D, BIN, D, D, BIN, D, D, D, D);
@@ -433,7 +433,23 @@ static void test_normalize(void) {
           "%ld replaced, error %.3g", replaced, wmed);
     CHECK("gaussian smoothing: the clamped weighted mean of the eight neighbours (computed here)", ok0 && replaced > 0 && wgau < 1e-6, "error %.3g",
           wgau);
-    free(y0), free(yg);
+    /* the default: each extreme value becomes +-threshold, every other one is kept */
+    rc = sh("%s/trishift-normalize --in triplanes=%s/fc --out planes=%s/n5 --param split=all --progress none >/dev/null 2>&1", BIN, D, D);
+    float *yc = NULL;
+    size_t ncc = 0;
+    snprintf(p, sizeof p, "%s/n5/planes.h5", D);
+    int okc = ok0 && rc == 0 && !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &yc, &ncc, NULL, NULL, &e) && ncc == n0c;
+    h5_close(&f);
+    double wcl = 0;
+    long clamped = 0;
+    for (size_t i = 0; okc && i < ncc; i++) {
+        double want = y0[i] > 1.0 ? 1.0 : y0[i] < -1.0 ? -1.0 : y0[i];
+        clamped += fabs(y0[i]) > 1.0;
+        wcl = th_fmax(wcl, fabs(yc[i] - want));
+    }
+    CHECK("clamp (the default) replaces exactly the extreme values by +-1 and keeps the rest", okc && clamped > 0 && wcl == 0, "%ld clamped, error %.3g",
+          clamped, wcl);
+    free(y0), free(yg), free(yc);
     snprintf(p, sizeof p, "%s/n2/planes.h5", D);
     ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "stats/lo", &lo2, &nc, NULL, NULL, &e);
     h5_close(&f);

@@ -1,0 +1,124 @@
+# The quality pipeline: the demo's graph (armchair -> armless chair on
+# procedural furniture, the full method, its ablations, the baselines, the
+# generation row and the report) at the sizes that show the method clearly:
+# three times the shapes, 5x the diffusion training and the classifier's.
+# Estimated from the demo's measured step times at about 40 minutes on two
+# cores; every size is a var (--set).
+pipeline: quality
+description: procedural furniture for the armchair -> armless chair translation, at the sizes that show the method
+vars:
+  count: 96          # shapes per chair domain
+  test: 0.5          # 48 sources and 48 target test shapes
+  seed: 1
+  voxel: 0.0078125   # 1/128 of the frame; the paper's scale is 1/256
+  points: 100000     # per kind (uniform, near surface); paper: 250000
+  N: 150             # forward steps of the translation; paper: 500
+  S: 75              # the structure guidance acts while t > S; paper: 250
+  mesh_res: 128      # marching-cubes grid; paper: 256
+  subset: 24         # fit's stage A shapes (paper: 200)
+  fit_a: 2000        # fit steps: stage A (decoder + subset) and per shape in stage B
+  fit_b: 400
+  train_steps: 8000  # diffusion training steps (paper: 200K on four GPUs)
+  train_samples: 16  # unconditional samples drawn after training: meshed and scored (the generation row)
+  cls_steps: 2000    # classifier training steps
+  judge_steps: 600   # PointNet judge training steps
+  judge_points: 1024 # surface points per cloud the judge trains on
+  eval_points: 2048  # surface points per mesh in every metric (paper: 2048)
+steps:
+  armchairs:
+    stage: synth
+    params: {kind: armchair, count: "${count}", test_fraction: "${test}", seed: "${seed}", counterparts: true}
+  armless:
+    stage: synth
+    params: {kind: armless_chair, count: "${count}", test_fraction: "${test}", seed: "${seed}"}
+  tight_armchairs: {stage: watertight, in: {meshes: armchairs.meshes}, params: {voxel: "${voxel}"}}
+  tight_armless:   {stage: watertight, in: {meshes: armless.meshes}, params: {voxel: "${voxel}"}}
+  # the ideal translations synth knows (each armchair without its arms), closed like the rest
+  tight_counterparts: {stage: watertight, in: {meshes: armchairs.counterparts}, params: {voxel: "${voxel}"}}
+  samples_armchairs:
+    stage: sample
+    in: {meshes: tight_armchairs.meshes}
+    params: {uniform: "${points}", near_surface: "${points}", voxel: "${voxel}", seed: "${seed}"}
+  samples_armless:
+    stage: sample
+    in: {meshes: tight_armless.meshes}
+    params: {uniform: "${points}", near_surface: "${points}", voxel: "${voxel}", seed: "${seed}"}
+  # one decoder for both chair domains: stage A draws its subset from both
+  triplanes_chairs:
+    stage: fit
+    in: {samples: [samples_armchairs.samples, samples_armless.samples]}
+    params: {subset: "${subset}", steps_a: "${fit_a}", steps_b: "${fit_b}", tv: 3, init_std: 0, feature_noise: 0.02, lr_schedule: cosine, seed: "${seed}"}
+  planes_chairs:
+    stage: normalize
+    in: {triplanes: triplanes_chairs.triplanes}
+  # the diffusion model of the target domain (armchair -> armless chair)
+  diffusion_armless:
+    stage: train
+    in: {planes: planes_chairs.planes}
+    params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
+             samples: "${train_samples}", sample_steps: 100, seed: "${seed}"}
+  # the time-dependent domain classifier that guides the translation
+  classifier_chairs:
+    stage: classify
+    in: {planes: planes_chairs.planes}
+    params: {domains: "armchair,armless_chair", t_max: "${N}", mirror: true, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
+  # can the target model generate its own domain? its unconditional samples, meshed, scored and shown
+  generated:
+    stage: extract
+    in: {model: diffusion_armless.model}
+    params: {resolution: "${mesh_res}"}
+  evaluate_generation:
+    stage: evaluate
+    in: {outputs: generated.meshes, target: tight_armless.meshes, judge: judge.judge}
+    params: {mode: generation, method: "generation (samples)", points: "${eval_points}", seed: "${seed}"}
+  pictures_generated:
+    stage: render
+    in: {meshes: [generated.meshes]}
+    params: {columns: "unconditional sample", split: all, max_rows: 16}
+  # armchair -> armless chair on the test split: the full method and its ablations (sdedit: both guidances off)
+  translate:
+    stage: translate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: 1, batch_size: 8, seed: "${seed}"}
+  meshes:
+    stage: extract
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {triplanes: "translate@${matrix.method}.triplanes"}
+    params: {resolution: "${mesh_res}", min_component: 0.01}
+  # the source shapes' own triplanes decoded: the ceiling of what the representation keeps
+  meshes_reconstruction:
+    stage: extract
+    in: {triplanes: triplanes_chairs.triplanes}
+    params: {resolution: "${mesh_res}", split: test, min_component: 0.01}
+  # the judge: PointNet on both chair domains
+  judge:
+    stage: pointnet
+    in: {meshes: [tight_armchairs.meshes, tight_armless.meshes]}
+    params: {steps: "${judge_steps}", points: "${judge_points}", seed: "${seed}"}
+  evaluate:
+    stage: evaluate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {sources: tight_armchairs.meshes, outputs: "meshes@${matrix.method}.meshes", target: tight_armless.meshes,
+         counterparts: tight_counterparts.meshes, judge: judge.judge}
+    params: {method: "${matrix.method}", source_domain: armchair, points: "${eval_points}", seed: "${seed}"}
+  evaluate_reconstruction:
+    stage: evaluate
+    in: {sources: tight_armchairs.meshes, outputs: meshes_reconstruction.meshes, target: tight_armless.meshes,
+         counterparts: tight_counterparts.meshes, judge: judge.judge}
+    params: {method: reconstruction, source_domain: armchair, points: "${eval_points}", seed: "${seed}"}
+  baseline:
+    stage: evaluate
+    matrix: {baseline: [identity, retrieval]}
+    in: {sources: tight_armchairs.meshes, target: tight_armless.meshes, counterparts: tight_counterparts.meshes, judge: judge.judge}
+    params: {baseline: "${matrix.baseline}", source_domain: armchair, points: "${eval_points}", seed: "${seed}"}
+  pictures:
+    stage: render
+    in: {meshes: [tight_armchairs.meshes, meshes@full.meshes, meshes@sdedit.meshes, meshes_reconstruction.meshes, tight_counterparts.meshes]}
+    params: {columns: "input,translation,SDEdit,reconstruction,counterpart", split: test, domain: armchair, max_rows: 16}
+  report:
+    stage: report
+    in: {evaluations: [baseline@identity.evaluation, evaluate_reconstruction.evaluation, evaluate@*.evaluation, baseline@retrieval.evaluation,
+                       evaluate_generation.evaluation],
+         images: [pictures.images, pictures_generated.images], models: [diffusion_armless.model]}
+    params: {title: "trishift quality: armchair -> armless chair"}
