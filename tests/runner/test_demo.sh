@@ -5,7 +5,7 @@
 . "$(dirname "$0")/lib.sh"
 cd "$ROOT"
 TINY=(--set count=4 --set test=0.5 --set points=3000 --set voxel=0.03125 --set subset=4 --set fit_a=60 --set fit_b=30
-      --set train_steps=12 --set train_samples=0 --set cls_steps=12 --set judge_steps=30 --set judge_points=128 --set N=12 --set S=6
+      --set train_steps=12 --set train_samples=2 --set cls_steps=12 --set judge_steps=30 --set judge_points=128 --set N=12 --set S=6
       --set mesh_res=32 --set eval_points=256)
 "$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run1.txt" 2>&1
 rc=$?
@@ -23,4 +23,5 @@ step=$(awk -F, '{ print $(NF-1) }' <<<"$line")
 check "a report cell names the step that made it" test "$step" = '"evaluate@full"'
 check "... and its key, which is that step's store entry" test -n "$key" -a -d "$TRISHIFT_STORE/store/$key/evaluation"
 "$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run2.txt" 2>&1
-check "a second run of the demo is all cached" eval 'contains "$T/run2.txt" " 0 ran, 0 resumed, 30 cached, 0 failed"'
+check "the report has the generation row (the target model's samples, meshed and scored)" eval 'contains "$R/report.md" "| generation (samples) |"'
+check "a second run of the demo is all cached" eval 'contains "$T/run2.txt" " 0 ran, 0 resumed, 33 cached, 0 failed"'
