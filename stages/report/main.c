@@ -307,6 +307,18 @@ static int sweep_plots(sinks *s, const eval_row *rows, size_t n, const char *par
     return TS_OK;
 }
 
+/* one picture into the report's images/ folder under name */
+static int copy_image(const char *src, const char *part, const char *name, ts_err *err) {
+    char dst[PATH_MAX + 80];
+    snprintf(dst, sizeof dst, "%s/images/%s", part, name);
+    char *data = NULL;
+    size_t len = 0;
+    int rc = fs_read_all(src, (size_t)1 << 30, &data, &len, err);
+    if (!rc) rc = fs_write_atomic(dst, data, len, err);
+    free(data);
+    return rc;
+}
+
 static int copy_grids(stage_ctx *S, const char *part, FILE *md, FILE *html, ts_err *err) {
     char *const *dirs;
     size_t n = stage_in_list(S, "images", &dirs);
@@ -318,17 +330,12 @@ static int copy_grids(stage_ctx *S, const char *part, FILE *md, FILE *html, ts_e
     fprintf(html, "<h2>Pictures</h2>\n");
     for (size_t i = 0; i < n && !rc; i++)
         for (int page = 1; page < 1000 && !rc; page++) {
-            char src[PATH_MAX + 32], dst[PATH_MAX + 64], name[64];
+            char src[PATH_MAX + 32], name[64];
             if (page == 1) snprintf(src, sizeof src, "%s/grid.png", dirs[i]);
             else snprintf(src, sizeof src, "%s/grid-%d.png", dirs[i], page);
             if (!fs_exists(src)) break;
             snprintf(name, sizeof name, "%zu-grid-%d.png", i + 1, page);
-            snprintf(dst, sizeof dst, "%s/images/%s", part, name);
-            char *data = NULL;
-            size_t len = 0;
-            rc = fs_read_all(src, (size_t)1 << 30, &data, &len, err);
-            if (!rc) rc = fs_write_atomic(dst, data, len, err);
-            free(data);
+            rc = copy_image(src, part, name, err);
             fprintf(md, "![grid %zu, page %d](images/%s)\n\n", i + 1, page, name);
             fprintf(html, "<p><img src=\"images/%s\" alt=\"grid %zu, page %d\"></p>\n", name, i + 1, page);
         }
@@ -350,16 +357,11 @@ static int copy_model_plots(stage_ctx *S, const char *part, FILE *md, FILE *html
     const char *plots[2] = {"denoise.png", "loss.png"};
     for (size_t i = 0; i < n && !rc; i++)
         for (int k = 0; k < 2 && !rc; k++) {
-            char src[PATH_MAX + 32], dst[PATH_MAX + 64], name[64];
+            char src[PATH_MAX + 32], name[64];
             snprintf(src, sizeof src, "%s/%s", dirs[i], plots[k]);
             if (!fs_exists(src)) continue;
             snprintf(name, sizeof name, "model-%zu-%s", i + 1, plots[k]);
-            snprintf(dst, sizeof dst, "%s/images/%s", part, name);
-            char *data = NULL;
-            size_t len = 0;
-            rc = fs_read_all(src, (size_t)1 << 30, &data, &len, err);
-            if (!rc) rc = fs_write_atomic(dst, data, len, err);
-            free(data);
+            rc = copy_image(src, part, name, err);
             fprintf(md, "![model %zu: %s](images/%s)\n\n", i + 1, plots[k], name);
             fprintf(html, "<img src=\"images/%s\" alt=\"model %zu: %s\"> ", name, i + 1, plots[k]);
         }
