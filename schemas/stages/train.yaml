@@ -30,6 +30,8 @@ params:
   resblock_updown: {type: bool, default: false, doc: "down- and upsample inside residual blocks instead of by separate layers"}
   prediction: {type: string, default: eps, choices: [eps, x0, v], doc: "what the network predicts: the noise, the clean planes x0, or v = sqrt(abar) eps - sqrt(1 - abar) x0"}
   min_snr_gamma: {type: float, default: 0, min: 0, max: 1000, doc: "Min-SNR-gamma loss weighting (0: uniform weight on the prediction's MSE)"}
+  focus_t: {type: int, default: 0, min: 0, max: 100000, doc: "with focus_fraction: t is drawn from [0, focus_t) with that probability, else from [0, T); set it to the translation's N so that the steps a translation runs get the training (0: t uniform in [0, T))"}
+  focus_fraction: {type: float, default: 0, min: 0, max: 1, doc: "the probability of a draw from [0, focus_t)"}
   mirror: {type: bool, default: false, doc: "augment with the exact left-right mirror of each triplane (x -> -x), drawn with probability 1/2 per item"}
   lr: {type: float, default: 0.0001, min: 0, max: 1, doc: "Adam learning rate"}
   batch_size: {type: int, default: 16, min: 1, max: 65536, doc: "shapes per optimisation step (the global batch with --ranks)"}

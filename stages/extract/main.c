@@ -26,7 +26,7 @@
 #include "nn/planeset.h"
 #include "nn/triplane.h"
 
-#define REPORT_HEADER "id\tsource\tevaluations\tdense_evaluations\tfaces\tcomponents\tdropped_components\tclosed\tvolume\tseconds"
+#define REPORT_HEADER "id\tsource\tevaluations\tdense_evaluations\tfaces\tcomponents\tdropped_components\tclosed\tvolume"
 #define BRICK 8
 
 typedef struct {
@@ -185,8 +185,8 @@ static int ex_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
     mesh_free(&m);
     char line[1024];
     size_t dense = X->n1 * X->n1 * X->n1;
-    snprintf(line, sizeof line, "%s\t%s\t%zu\t%zu\t%zu\t%zu\t%zu\t%d\t%.6g\t%.3f", id, row->source, r.evals, dense, r.faces, r.comps, r.dropped, r.closed,
-             r.volume, r.seconds);
+    snprintf(line, sizeof line, "%s\t%s\t%zu\t%zu\t%zu\t%zu\t%zu\t%d\t%.6g", id, row->source, r.evals, dense, r.faces, r.comps, r.dropped, r.closed,
+             r.volume);
     if (!rc) rc = tsv_log_append(X->rep_path, REPORT_HEADER, line, err);
     if (!rc) rc = meshset_done_append(X->part, row, err);
     if (rc) return rc;

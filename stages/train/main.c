@@ -1,6 +1,8 @@
 /* trishift-train — a DDPM on one domain's normalized triplanes.
  *
- * Each step: a batch in a seeded per-epoch order, t uniform in [0, T),
+ * Each step: a batch in a seeded per-epoch order, t uniform in [0, T)
+ * (or, with probability focus_fraction, in [0, focus_t): where translation
+ * runs),
  * x_t = sqrt(abar_t) x0 + sqrt(1 - abar_t) eps, the UNet predicts eps, MSE,
  * backward; the shared training loop (nn/trainloop.h) clips, steps Adam,
  * keeps the EMA and checkpoints, so a resumed run is the uninterrupted one,
@@ -37,6 +39,8 @@ typedef struct {
     const dd_schedule *dd;
     size_t per;
     int planes_per, prediction, mirror;
+    int focus_t;           /* t in [0, focus_t) is drawn with probability focus_fraction (0: t uniform in [0, T) only) */
+    double focus_fraction;
     double min_snr_gamma;
     float *x0, *eps, *xt, *dy, *tt, *tgt; /* [B][per] each, tt [B] */
 } train_ctx;
@@ -52,7 +56,7 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
     train_ctx *c = vc;
     size_t per = c->per, bn = (size_t)B * per;
     for (int b = 0; b < B; b++) {
-        int t = rng_int(&r[b], 0, c->dd->T - 1);
+        int t = dd_draw_t(c->dd, &r[b], c->focus_t, c->focus_fraction);
         c->tt[b] = (float)t;
         for (size_t i = 0; i < per; i++) c->eps[(size_t)b * per + i] = (float)rng_normal(&r[b]);
         load_item(c, items[b], &r[b], c->x0 + (size_t)b * per); /* its draw after the noise: without the mirror, the streams are as before */
@@ -328,6 +332,8 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     rc = select_data(S, &ps, in_path, &domain, &data, &nd, err);
     if (!rc) rc = modelcfg_from_stage(&mc, S, C, R, 0, err);
     if (!rc) mc.prediction = dd_prediction_of(stage_str(S, "prediction"));
+    if (!rc && stage_int(S, "focus_t") > mc.T)
+        rc = ts_fail(err, TS_EINPUT, "param focus_t = %lld is above diffusion_steps = %d: the focus must lie inside [0, T)", (long long)stage_int(S, "focus_t"), mc.T);
     if (!rc) {
         snprintf(mc.domains[0], sizeof mc.domains[0], "%s", domain);
         rc = planes_fingerprint(in_path, mc.fingerprint, err);
@@ -352,7 +358,8 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     int B = L.batch;
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;
     train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .prediction = mc.prediction,
-                   .mirror = stage_bool(S, "mirror"), .min_snr_gamma = stage_float(S, "min_snr_gamma")};
+                   .mirror = stage_bool(S, "mirror"), .min_snr_gamma = stage_float(S, "min_snr_gamma"),
+                   .focus_t = (int)stage_int(S, "focus_t"), .focus_fraction = stage_float(S, "focus_fraction")};
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
     c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float));
     if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");

@@ -30,7 +30,7 @@
 
 /* what one finished item records besides its planes */
 typedef struct {
-    double N, S, rms_cls, rms_str, p_target, p_judge, lowpass_rms, seconds;
+    double N, S, rms_cls, rms_str, p_target, p_judge, lowpass_rms;
 } item_stats;
 
 typedef struct {
@@ -377,7 +377,6 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, const
     int rc = TS_OK;
     if (!Bt.ref_lo || !Bt.g1 || !Bt.work || !Bt.sum_cls || !Bt.sum_str || !Bt.n_cls || !Bt.n_str || !rngs)
         rc = ts_fail(err, TS_EINTERNAL, "out of memory for a batch of %d shapes at N = %d", B, N);
-    double t0 = ts_now();
     if (!rc) {
         for (int b = 0; b < B; b++) rng_stream(&rngs[b], J->seed, item_stream(J, &it[b], N));
         forward(&Bt, y, rngs);
@@ -408,7 +407,7 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, const
         dd_lowpass_down(&J->lp, J->ps.planes + (size_t)it[b].shape * per, ref, 3 * (size_t)J->ps.C);
         double l = dd_structure_loss(&J->lp, y + (size_t)b * per, ref, 3 * (size_t)J->ps.C, DD_REDUCE_MEAN, Bt.g1, Bt.work);
         stats[b] = (item_stats){N, Bt.S, Bt.n_cls[b] ? Bt.sum_cls[b] / Bt.n_cls[b] : 0, Bt.n_str[b] ? Bt.sum_str[b] / Bt.n_str[b] : 0,
-                                J->has_cls ? pt[b] : NAN, J->has_judge ? pj[b] : NAN, sqrt(l), (ts_now() - t0) / B};
+                                J->has_cls ? pt[b] : NAN, J->has_judge ? pj[b] : NAN, sqrt(l)};
         for (size_t i = 0; i < per; i++)
             if (!isfinite(y[(size_t)b * per + i])) {
                 rc = ts_fail(err, TS_EINTERNAL, "shape %s: the translation is not finite", J->ps.ids[it[b].shape]);
@@ -515,14 +514,14 @@ static int write_table(const tr_job *J, const char *part, const item_stats *st, 
     fs_atomic fa;
     int rc = fs_atomic_open(&fa, p, err);
     if (rc) return rc;
-    fprintf(fa.f, "id\tsource_id\tsample\tdomain\tN\tS\tcls_rms_over_sqrt_beta\tstr_rms_over_sqrt_beta\tp_target\tp_judge\tlowpass_rms\tseconds\n");
+    fprintf(fa.f, "id\tsource_id\tsample\tdomain\tN\tS\tcls_rms_over_sqrt_beta\tstr_rms_over_sqrt_beta\tp_target\tp_judge\tlowpass_rms\n");
     for (size_t i = 0; i < J->nitems; i++) {
         const char *sid = J->ps.ids[J->items[i].shape];
         char id[160];
         if (J->samples > 1) snprintf(id, sizeof id, "%s~%d", sid, J->items[i].k);
         else snprintf(id, sizeof id, "%s", sid);
-        fprintf(fa.f, "%s\t%s\t%d\t%s\t%d\t%d\t%.6g\t%.6g\t%.6g\t%.6g\t%.6g\t%.3f\n", id, sid, J->items[i].k, J->target, (int)st[i].N, (int)st[i].S,
-                st[i].rms_cls, st[i].rms_str, st[i].p_target, st[i].p_judge, st[i].lowpass_rms, st[i].seconds);
+        fprintf(fa.f, "%s\t%s\t%d\t%s\t%d\t%d\t%.6g\t%.6g\t%.6g\t%.6g\t%.6g\n", id, sid, J->items[i].k, J->target, (int)st[i].N, (int)st[i].S,
+                st[i].rms_cls, st[i].rms_str, st[i].p_target, st[i].p_judge, st[i].lowpass_rms);
     }
     return fs_atomic_commit(&fa, err);
 }

@@ -27,7 +27,7 @@
 #include "io/vdb.h"
 
 
-#define REPORT_HEADER "id\tfaces_in\tfaces_out\tcomponents_in\tcomponents_out\tgenus\tvolume\tchamfer_in_out\tmax_distance\tlost_fraction\tseconds"
+#define REPORT_HEADER "id\tfaces_in\tfaces_out\tcomponents_in\tcomponents_out\tgenus\tvolume\tchamfer_in_out\tmax_distance\tlost_fraction"
 
 typedef struct {
     size_t faces_in, faces_out, comp_in, comp_out;
@@ -145,8 +145,8 @@ static int wt_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
     int rc = process(W->in, i, W->S, W->part, row, &r, why, cap, err);
     if (rc || why[0]) return rc;
     char line[1024];
-    snprintf(line, sizeof line, "%s\t%zu\t%zu\t%zu\t%zu\t%ld\t%.6g\t%.6g\t%.6g\t%.6g\t%.3f", row->id, r.faces_in, r.faces_out, r.comp_in, r.comp_out, r.genus,
-             r.volume, r.chamfer, r.max_dist, r.lost, r.seconds);
+    snprintf(line, sizeof line, "%s\t%zu\t%zu\t%zu\t%zu\t%ld\t%.6g\t%.6g\t%.6g\t%.6g", row->id, r.faces_in, r.faces_out, r.comp_in, r.comp_out, r.genus,
+             r.volume, r.chamfer, r.max_dist, r.lost);
     if ((rc = tsv_log_append(W->rep_path, REPORT_HEADER, line, err)) || (rc = meshset_done_append(W->part, row, err))) return rc;
     W->nrows++;
     W->cham_sum += r.chamfer;

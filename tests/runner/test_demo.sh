@@ -25,3 +25,19 @@ check "... and its key, which is that step's store entry" test -n "$key" -a -d "
 "$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run2.txt" 2>&1
 check "the report has the generation row (the target model's samples, meshed and scored)" eval 'contains "$R/report.md" "| generation (samples) |"'
 check "a second run of the demo is all cached" eval 'contains "$T/run2.txt" " 0 ran, 0 resumed, 33 cached, 0 failed"'
+# The store's promise: the same inputs at the same thread count publish the same bytes.
+# A second store, the same tiny demo: every step's output folder (not its log or metrics) byte for byte.
+TRISHIFT_STORE=$T/again "$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run3.txt" 2>&1
+check "the tiny demo runs again into a second store" eval 'contains "$T/run3.txt" " 33 ran, 0 resumed, 0 cached, 0 failed"'
+n=0 differ=""
+for e in "$TRISHIFT_STORE"/store/*/; do
+    k=$(basename "$e")
+    [ -f "$e/MANIFEST" ] || continue
+    for o in "$e"*/; do
+        o=$(basename "$o")
+        n=$((n + 1))
+        diff -rq "$e$o" "$T/again/store/$k/$o" >/dev/null 2>&1 || differ="$differ $k/$o:$(diff -rq "$e$o" "$T/again/store/$k/$o" 2>&1 | head -3 | tr '\n' ' ')"
+    done
+done
+check "every one of the 33 steps' outputs ($n folders) is byte-identical in both stores, tables and models included" eval 'test -z "$differ" -a $n -ge 33'
+[ -z "$differ" ] || echo "    differ:$differ"

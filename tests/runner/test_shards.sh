@@ -33,10 +33,7 @@ for so in wt:meshes samp:samples; do
     k=$(key $s s.yaml)
     A=$TRISHIFT_STORE/store/$k/$o B=$T/plain/store/$k/$o
     check "the merged $s has the unsharded key" test "$k" = "$(key $s u.yaml)"
-    check "the merged $s equals the unsharded one ($(ls "$B" | wc -l) entries)" diff -r -x report.tsv "$A" "$B"
-    if [ -f "$B/report.tsv" ]; then
-        check "... and its report.tsv but for the seconds column" diff <(cut -f1-10 "$A/report.tsv") <(cut -f1-10 "$B/report.tsv")
-    fi
+    check "the merged $s equals the unsharded one byte for byte, its tables included ($(ls "$B" | wc -l) entries)" diff -r "$A" "$B"
 done
 
 "$TS" run s.yaml >run2.txt 2>&1

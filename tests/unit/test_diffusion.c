@@ -339,8 +339,40 @@ static void nan_cases(void) {
     CHECK("th_fmax keeps NaN (so `err < tol` fails)", !(th_fmax(0, NAN) < 1) && !(th_fmax(NAN, 0) < 1), "dropped");
 }
 
+/* The focused timestep draw against its closed form: P(t < F) = f + (1 - f) F / T,
+ * and inside [0, F) and [F, T) uniform; no focus is rng_int's own stream. */
+static void draw_t_cases(void) {
+    dd_schedule s;
+    ts_err e = {0};
+    if (dd_schedule_init(&s, 1000, &e)) { CHECK("dd_schedule_init", 0, "%s", e.msg); return; }
+    const int n = 200000, F = 150;
+    const double fr[] = {0, 0.5, 0.8, 1};
+    for (int k = 0; k < 4; k++) {
+        ts_rng r;
+        rng_seed(&r, 7);
+        long below = 0, low_half = 0, out_of_range = 0;
+        for (int i = 0; i < n; i++) {
+            int t = dd_draw_t(&s, &r, F, fr[k]);
+            out_of_range += t < 0 || t >= s.T;
+            below += t < F, low_half += t < F / 2;
+        }
+        double p = fr[k] + (1 - fr[k]) * F / s.T, sd = sqrt(p * (1 - p) / n) + 1e-12, got = (double)below / n;
+        double in_half = below ? (double)low_half / below : 0; /* within [0, F): uniform, so half of it below F/2 */
+        char what[160];
+        snprintf(what, sizeof what, "dd_draw_t focus %d, fraction %.1f: P(t < %d) = %.4f within 5 sd, uniform within it, t in [0, T)", F, fr[k], F, p);
+        CHECK(what, fabs(got - p) < 5 * sd + 1e-9 && fabs(in_half - 0.5) < 0.01 && !out_of_range, "P %.4f, half %.4f, out %ld", got, in_half, out_of_range);
+    }
+    ts_rng a, b;
+    rng_seed(&a, 3), rng_seed(&b, 3);
+    int same = 1;
+    for (int i = 0; i < 1000; i++) same = same && dd_draw_t(&s, &a, 0, 0.9) == rng_int(&b, 0, s.T - 1);
+    CHECK("dd_draw_t without a focus is rng_int(0, T - 1)'s stream (old models retrain to the same bytes)", same, "differs");
+    dd_schedule_free(&s);
+}
+
 int main(void) {
     TEST_BEGIN();
+    draw_t_cases();
     h5file f;
     ts_err e = {0};
     if (h5_open_read(&f, FIX, &e)) { printf("FAIL fixture: %s\n", e.msg); return 1; }

@@ -542,9 +542,8 @@ static void test_extract(void) {
                  "%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xs1 %s --shard 1/2 >/dev/null 2>&1 && "
                  "%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xsm %s --shard merge/2 --shard-part meshes=%s/xs1 --shard-part meshes=%s/xs0 >/dev/null 2>&1",
                  BIN, D, D, xo, BIN, D, D, xo, BIN, D, D, xo, D, D);
-    int xsame = src == 0 && sh("diff -r -x report.tsv %s/xsm %s/xh >/dev/null && cut -f1-9 %s/xsm/report.tsv >%s/xsm.cut && cut -f1-9 %s/xh/report.tsv >%s/xh.cut && "
-                                  "cmp -s %s/xsm.cut %s/xh.cut", D, D, D, D, D, D, D, D) == 0;
-    CHECK("extract in 2 shares, merged (given in the other order): the unsharded meshes, index and report but for its seconds", xsame, "rc %d", src);
+    int xsame = src == 0 && sh("diff -r %s/xsm %s/xh >/dev/null", D, D) == 0;
+    CHECK("extract in 2 shares, merged (given in the other order): the unsharded meshes, index and report, byte for byte", xsame, "rc %d", src);
     src = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xsd %s --shard merge/2 --shard-part meshes=%s/xs0 --shard-part meshes=%s/xs0 >/dev/null 2>%s/xsd.log",
              BIN, D, D, xo, D, D, D);
     char xp[300];

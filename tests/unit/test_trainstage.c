@@ -319,6 +319,14 @@ static void test_bad(void) {
     fs_read_all(log, 1 << 20, &txt, &n, &e);
     CHECK("a domain the planes do not hold: exit 2 listing the domains and splits they do", rc == 2 && txt && strstr(txt, "'sofa'") && strstr(txt, "it holds: chair (") &&
           strstr(txt, "table ("), "rc %d: %s", rc, txt ? txt : "");
+    free(txt), txt = NULL;
+    rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/bad4 " TINY " --param diffusion_steps=50 --param focus_t=60 --param focus_fraction=0.5 --progress none >%s/bad4.log 2>&1",
+            BIN, D, D, D);
+    snprintf(log, sizeof log, "%s/bad4.log", D);
+    fs_read_all(log, 1 << 20, &txt, &n, &e);
+    snprintf(dir, sizeof dir, "%s/bad4", D);
+    CHECK("focus_t above diffusion_steps: exit 2 naming both, no output", rc == 2 && txt && strstr(txt, "focus_t = 60") && strstr(txt, "diffusion_steps = 50") && !fs_exists(dir),
+          "rc %d: %s", rc, txt ? txt : "");
     free(txt);
     snprintf(log, sizeof log, "%s/bad1", D);
     CHECK("... and no output left", !fs_exists(log), "exists");

@@ -157,3 +157,8 @@ double dd_loss_weight(const dd_schedule *s, int pred, int t, double gamma) {
     double snr = s->abar[t] / (1 - s->abar[t]), m = snr < gamma ? snr : gamma;
     return pred == DD_PRED_EPS ? m / snr : pred == DD_PRED_X0 ? m : m / (snr + 1);
 }
+
+int dd_draw_t(const dd_schedule *s, ts_rng *r, int focus_t, double focus_fraction) {
+    if (focus_t > 0 && rng_uniform(r) < focus_fraction) return rng_int(r, 0, (focus_t < s->T ? focus_t : s->T) - 1);
+    return rng_int(r, 0, s->T - 1);
+}

@@ -78,4 +78,10 @@ void dd_eps_of_output(const dd_schedule *s, int pred, int t, const float *xt, co
  * min(SNR, gamma) / (SNR + 1) for v, SNR = abar / (1 - abar); gamma <= 0: 1. */
 double dd_loss_weight(const dd_schedule *s, int pred, int t, double gamma);
 
+/* A training timestep: uniform in [0, T), or, with probability
+ * focus_fraction, uniform in [0, focus_t) (focus_t <= 0: no focus and no
+ * extra draw, so the stream is rng_int(r, 0, T - 1)'s). The draws a
+ * translation from N makes are t < N; a focus there buys them training. */
+int dd_draw_t(const dd_schedule *s, ts_rng *r, int focus_t, double focus_fraction);
+
 #endif
