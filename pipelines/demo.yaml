@@ -50,11 +50,13 @@ steps:
   planes_chairs:
     stage: normalize
     in: {triplanes: triplanes_chairs.triplanes}
-  # the diffusion model of the target domain (armchair -> armless chair)
+  # the diffusion model of the target domain (armchair -> armless chair); half of its
+  # training draws t < N, the steps the translations run (focus_t follows N)
   diffusion_armless:
     stage: train
     in: {planes: planes_chairs.planes}
-    params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
+    params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, focus_t: "${N}", focus_fraction: 0.5,
+             batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
              samples: "${train_samples}", sample_steps: 100, seed: "${seed}"}
   # the time-dependent domain classifier that guides the translation
   classifier_chairs:

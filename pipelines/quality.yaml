@@ -55,7 +55,8 @@ steps:
   diffusion_armless:
     stage: train
     in: {planes: planes_chairs.planes}
-    params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
+    params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, focus_t: "${N}", focus_fraction: 0.5,
+             batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
              samples: "${train_samples}", sample_steps: 100, seed: "${seed}"}
   # the time-dependent domain classifier that guides the translation
   classifier_chairs:

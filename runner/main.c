@@ -198,13 +198,19 @@ static int cmd_log(prov *pv, const char *arg, ts_err *err) {
     printf("run %lld: %s (%s) %s%s\n  argv:   %s\n  host:   %s  commit %s\n  time:   %s .. %s\n", run, col(q, 1), col(q, 0), shown,
            gone ? " (its runner is gone; recorded as running)" : "", col(q, 2), col(q, 3), col(q, 4), col(q, 5), col(q, 6));
     sqlite3_finalize(q);
+    /* the threads column: a record older than step_resources has none ('-') */
     const char *sql = "SELECT name, stage, status, substr(key,1,12), coalesce(exit_code,'-'), printf('%.2f', coalesce(wall_s,0)), "
-                      "printf('%.2f', coalesce(cpu_s,0)), coalesce(peak_rss_kb,0), coalesce(reason,''), coalesce(log_path,'-') FROM steps WHERE run_id=? ORDER BY id";
-    if (sqlite3_prepare_v2(pv->db, sql, -1, &q, NULL) != SQLITE_OK) return ts_fail(err, TS_EINTERNAL, "%s", sqlite3_errmsg(pv->db));
+                      "printf('%.2f', coalesce(cpu_s,0)), coalesce(peak_rss_kb,0), coalesce(reason,''), coalesce(log_path,'-'), "
+                      "coalesce((SELECT max(threads) FROM step_resources WHERE step_id = steps.id), '-') FROM steps WHERE run_id=? ORDER BY id";
+    const char *old_sql = "SELECT name, stage, status, substr(key,1,12), coalesce(exit_code,'-'), printf('%.2f', coalesce(wall_s,0)), "
+                          "printf('%.2f', coalesce(cpu_s,0)), coalesce(peak_rss_kb,0), coalesce(reason,''), coalesce(log_path,'-'), '-' FROM steps WHERE run_id=? ORDER BY id";
+    if (sqlite3_prepare_v2(pv->db, sql, -1, &q, NULL) != SQLITE_OK && sqlite3_prepare_v2(pv->db, old_sql, -1, &q, NULL) != SQLITE_OK)
+        return ts_fail(err, TS_EINTERNAL, "%s", sqlite3_errmsg(pv->db));
     sqlite3_bind_int64(q, 1, run);
-    printf("  %-18s %-10s %-11s %-12s %4s %8s %8s %9s  %s\n", "step", "stage", "status", "key", "exit", "wall_s", "cpu_s", "rss_kb", "reason / log");
+    printf("  %-18s %-10s %-11s %-12s %4s %8s %8s %9s %7s  %s\n", "step", "stage", "status", "key", "exit", "wall_s", "cpu_s", "rss_kb", "threads", "reason / log");
     while (sqlite3_step(q) == SQLITE_ROW) {
-        printf("  %-18s %-10s %-11s %-12s %4s %8s %8s %9s  %s\n", col(q, 0), col(q, 1), col(q, 2), col(q, 3), col(q, 4), col(q, 5), col(q, 6), col(q, 7), col(q, 8));
+        printf("  %-18s %-10s %-11s %-12s %4s %8s %8s %9s %7s  %s\n", col(q, 0), col(q, 1), col(q, 2), col(q, 3), col(q, 4), col(q, 5), col(q, 6), col(q, 7),
+               col(q, 10), col(q, 8));
         if (strcmp(col(q, 2), "cached")) printf("  %-18s log %s\n", "", col(q, 9));
     }
     sqlite3_finalize(q);
@@ -383,7 +389,7 @@ int main(int argc, char **argv) {
     cli c;
     memset(&c, 0, sizeof c);
     c.ro.jobs = 0; /* not given: 1 here, or as many as Slurm takes */
-    c.ro.threads = 1;
+    c.ro.threads = 0; /* not given: one thread per step, -j of them */
     c.ro.executor = "local";
     c.store_dir = getenv("TRISHIFT_STORE");
     if (!c.store_dir || !*c.store_dir) c.store_dir = "artifacts";
@@ -402,6 +408,7 @@ int main(int argc, char **argv) {
     if (!known) { fprintf(stderr, "trishift: unknown command '%s'\n", cmd); usage(stderr); return 2; }
     int rc = parse_cli(&c, argc, argv, i + 1, &err);
     if (!c.ro.jobs) c.ro.jobs = !strcmp(c.ro.executor, "slurm") ? 256 : 1; /* the cluster's scheduler decides what runs at once */
+    if (!c.ro.threads) c.ro.threads = !strcmp(c.ro.executor, "local") ? c.ro.jobs : 1; /* the budget: -j steps at one thread each */
     c.ro.argc = argc;
     c.ro.argv = argv;
     registry reg;

@@ -259,6 +259,15 @@ void prov_step_job(prov *p, long long step, const char *executor, const char *jo
     sqlite3_finalize(q);
 }
 
+void prov_step_threads(prov *p, long long step, int threads) {
+    sqlite3_stmt *q;
+    if (sqlite3_prepare_v2(p->db, "INSERT INTO step_resources(step_id, threads) VALUES(?,?)", -1, &q, NULL) != SQLITE_OK) return;
+    sqlite3_bind_int64(q, 1, step);
+    sqlite3_bind_int(q, 2, threads);
+    sqlite3_step(q);
+    sqlite3_finalize(q);
+}
+
 void prov_step_job_end(prov *p, long long step, const char *node) {
     sqlite3_stmt *q;
     if (sqlite3_prepare_v2(p->db, "UPDATE step_jobs SET node=? WHERE step_id=?", -1, &q, NULL) != SQLITE_OK) return;

@@ -42,6 +42,8 @@ long long prov_step_begin(prov *p, long long run, const pipeline *pl, const step
 void prov_step_end(prov *p, long long step, const step_outcome *o);
 /* The step's job: recorded when it starts (node NULL), completed with the node at the end. */
 void prov_step_job(prov *p, long long step, const char *executor, const char *job_id);
+/* the --threads the step's process got (its share of the run's budget) */
+void prov_step_threads(prov *p, long long step, int threads);
 void prov_step_job_end(prov *p, long long step, const char *node);
 /* Reads the flat `name: value` lines of a metrics.yaml into step_metrics. */
 void prov_step_metrics(prov *p, long long step, const char *metrics_path);

@@ -23,6 +23,7 @@ typedef struct {
     int lock_fd;
     long long prov_id;
     int resumed;
+    int threads;           /* the --threads it was given: its share of the run's budget */
     char reason[512];
     char last_progress[256];
     double last_print;
@@ -49,6 +50,36 @@ static void fmt_dur(char *out, size_t cap, double s) {
     if (t < 90) snprintf(out, cap, "%lds", t);
     else if (t < 5400) snprintf(out, cap, "%ldm%02lds", t / 60, t % 60);
     else snprintf(out, cap, "%ldh%02ldm", t / 3600, t / 60 % 60);
+}
+
+/* The threads a step gets. On this machine --threads is the budget of every
+ * step running at once: its own resources: {cpus} (at most the budget), else
+ * an even share of the budget over -j. The share depends on the command line
+ * only, never on what else happens to run, so a thread-dependent stage gives
+ * the same bytes in every run of the same command. A cluster job gets its own
+ * allocation: cpus where given, else --threads. */
+static int step_threads(const scheduler *S, const executor *ex, const step_def *st) {
+    int budget = S->o->threads > 0 ? S->o->threads : 1;
+    if (strcmp(ex->name, "local")) return st->cpus > 0 ? st->cpus : budget;
+    if (st->cpus > 0) return st->cpus < budget ? st->cpus : budget;
+    int share = budget / (S->o->jobs > 0 ? S->o->jobs : 1);
+    return share > 0 ? share : 1;
+}
+
+/* threads the running steps hold (each rank of a step its own) */
+static int threads_in_use(const scheduler *S) {
+    int used = 0;
+    for (size_t i = 0; i < S->pl->nsteps; i++)
+        if (S->sr[i].state == S_RUNNING) used += S->sr[i].threads * S->pl->steps[i].ranks;
+    return used;
+}
+
+/* " (1 of 2 threads)" when a step gets less than the budget, so a user sees the split */
+static const char *threads_note(const scheduler *S, const executor *ex, int threads) {
+    static char note[48];
+    note[0] = 0;
+    if (!strcmp(ex->name, "local") && threads < S->o->threads) snprintf(note, sizeof note, " (%d of %d threads)", threads, S->o->threads);
+    return note;
 }
 
 /* each step's last run time (ran or resumed) in this pipeline, for the run's ETA */
@@ -276,7 +307,8 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
     r->resumed = 0;
     char attempt[PATH_MAX + 16], now_ran[64], then_ran[64] = "";
     snprintf(attempt, sizeof attempt, "%s/ATTEMPT", work);
-    snprintf(now_ran, sizeof now_ran, "threads=%d ranks=%d\n", S->o->threads, st->ranks);
+    r->threads = step_threads(S, ex, st);
+    snprintf(now_ran, sizeof now_ran, "threads=%d ranks=%d\n", r->threads, st->ranks);
     if (fs_is_dir(work)) {
         char *text = NULL;
         ts_err e2 = {0};
@@ -300,7 +332,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
             if (other_counts) {
                 then_ran[strcspn(then_ran, "\n")] = 0;
                 snprintf(r->reason, sizeof r->reason, "restarted: the interrupted attempt ran with %s, this run has threads=%d ranks=%d (stage %s's bytes depend on them)",
-                         then_ran, S->o->threads, st->ranks, st->stage);
+                         then_ran, r->threads, st->ranks, st->stage);
             }
             if (fs_rm_rf(work, err)) {
                 close(fd);
@@ -352,7 +384,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
     }
     char metrics[PATH_MAX + 32], threads[16];
     snprintf(metrics, sizeof metrics, "%s/metrics.yaml", out);
-    snprintf(threads, sizeof threads, "%d", S->o->threads);
+    snprintf(threads, sizeof threads, "%d", r->threads);
     const char *tail[] = {"--work", scratch, "--metrics", metrics, "--progress", "lines", "--threads", threads};
     for (int k = 0; k < 8; k++) argv[a++] = ts_strdup(tail[k]);
     if (r->resumed) argv[a++] = ts_strdup("--resume");
@@ -381,8 +413,9 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
         r->lock_fd = -1;
         return -1;
     }
+    prov_step_threads(S->pv, r->prov_id, r->threads);
     job_spec job = {.argv = argv, .log_path = log, .inherit_fd = fd, .id = (int)i, .name = st->name, .key = st->key,
-                    .cpus = (st->cpus > 0 ? st->cpus : S->o->threads) * st->ranks, .mem = st->mem, .time = st->time, .gpus = st->gpus};
+                    .cpus = r->threads * st->ranks, .mem = st->mem, .time = st->time, .gpus = st->gpus};
     if (batch && st->shard_role == STEP_SHARD_PART && ex->start_array) {
         job_spec *g = batch->n == batch->cap ? realloc(batch->jobs, (size_t)(batch->cap = batch->cap ? 2 * batch->cap : 8) * sizeof *g) : batch->jobs;
         if (!g) { close(fd); return ts_fail(err, TS_EINTERNAL, "out of memory"), -1; }
@@ -400,7 +433,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
     for (size_t k = 0; k < a; k++) free(argv[k]);
     free(argv);
     if (rc) { close(fd); return -1; }
-    say(S, "[%s] %s %.12s (%s)", st->name, r->resumed ? "resuming" : "running ", st->key, r->reason);
+    say(S, "[%s] %s %.12s (%s)%s", st->name, r->resumed ? "resuming" : "running ", st->key, r->reason, threads_note(S, ex, r->threads));
     r->state = S_RUNNING;
     r->started = ts_now();
     return 1;
@@ -565,6 +598,9 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
             step_run *r = &S.sr[i];
             if (r->state != S_PENDING && r->state != S_WAITING) continue;
             if (ex->running(ex) + batch.n >= o->jobs) break;
+            /* the local budget: a step waits while the running ones hold the threads it would get */
+            int used = !strcmp(ex->name, "local") ? threads_in_use(&S) : 0;
+            if (used > 0 && used + step_threads(&S, ex, &pl->steps[i]) * pl->steps[i].ranks > o->threads) continue;
             int ready = 1;
             for (size_t k = 0; k < pl->steps[i].nin; k++) {
                 int up = pl->steps[i].inputs[k].step;

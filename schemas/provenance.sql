@@ -68,3 +68,11 @@ CREATE TABLE IF NOT EXISTS step_jobs (
     node     TEXT                       -- the host or node; NULL until the job ended
 );
 CREATE INDEX IF NOT EXISTS step_jobs_by_step ON step_jobs(step_id);
+
+-- The threads each step's process was given (--threads: its share of the
+-- run's budget, or its resources: {cpus}); one row per start.
+CREATE TABLE IF NOT EXISTS step_resources (
+    step_id INTEGER NOT NULL REFERENCES steps(id),
+    threads INTEGER NOT NULL
+);
+CREATE INDEX IF NOT EXISTS step_resources_by_step ON step_resources(step_id);

@@ -198,6 +198,39 @@ wait $r
 check "-j 1 runs them one after the other (the second starts after the held first ends)" eval '! overlap'
 check "--force of two steps reruns both" test "$(grep -c '^start' "$TSLOW_LOG")" = 2
 
+# --- --threads is the budget of the steps running at once ---------------------------------
+: >"$TSLOW_LOG"
+rm -f "$T/release"
+TSLOW_HOLD=$T/release "$TS" run "$T/par.yaml" -j 2 --threads 4 --force p1 --force p2 >"$T/share.out" 2>&1 &
+r=$!
+wait_for 30 starts 2
+both=$?
+touch "$T/release"
+wait $r
+check "-j 2 --threads 4: both steps run at once, each given 2 threads" eval 'test $both = 0 && test "$(grep -c "^start .* threads=2 " "$TSLOW_LOG")" = 2'
+check "... the runner says each got 2 of 4" eval 'test "$(grep -c "(2 of 4 threads)" "$T/share.out")" = 2'
+"$TS" log last >"$T/share.log" 2>&1
+check "... and log has a threads column with 2 for each" eval 'grep -q " threads  reason" "$T/share.log" && test "$(grep -cE "^  p[12] .* 2  [a-z]" "$T/share.log")" = 2'
+: >"$TSLOW_LOG"
+"$TS" run "$T/par.yaml" -j 2 --threads 3 --force p1 --force p2 >/dev/null 2>&1
+check "-j 2 --threads 3: each step gets 1 (the share is 3 / 2, whole threads)" test "$(grep -c "^start .* threads=1 " "$TSLOW_LOG")" = 2
+: >"$TSLOW_LOG"
+"$TS" run "$T/par.yaml" --force p1 --force p2 >/dev/null 2>&1
+check "no --threads: each step gets 1" test "$(grep -c "^start .* threads=1 " "$TSLOW_LOG")" = 2
+# a step that asks for the whole budget runs alone
+cat >"$T/par2.yaml" <<'YAML'
+pipeline: par2
+steps:
+  p1: {stage: tslow, params: {steps: 12, label: q1}, resources: {cpus: 2}}
+  p2: {stage: tslow, params: {steps: 12, label: q2}}
+YAML
+: >"$TSLOW_LOG"
+"$TS" run "$T/par2.yaml" -j 2 --threads 2 >/dev/null 2>&1
+check "-j 2 --threads 2 with a step of cpus 2: it gets 2, the other 1, and they never overlap" eval 'grep -q "threads=2 label=q1" "$TSLOW_LOG" && grep -q "threads=1 label=q2" "$TSLOW_LOG" && ! overlap'
+: >"$TSLOW_LOG"
+"$TS" run "$T/par2.yaml" -j 2 --threads 8 --force p1 --force p2 >/dev/null 2>&1
+check "... with a budget of 8 it gets its 2 (its cpus, not the share of 4)" grep -q "threads=2 label=q1" "$TSLOW_LOG"
+
 # --- a store that is not there is not made by the commands that only read one ---------------
 "$TS" --store "$T/no-such-store" status "$T/two.yaml" >"$T/ns.out" 2>&1
 rc=$?
