@@ -17,7 +17,7 @@ vars:
   subset: 12         # fit's stage A shapes (paper: 200)
   fit_a: 1500        # fit steps: stage A (decoder + subset) and per shape in stage B
   fit_b: 400
-  train_steps: 1500  # diffusion training steps (paper: 200K on four GPUs)
+  train_steps: 2500  # diffusion training steps (paper: 200K on four GPUs)
   train_samples: 8   # unconditional samples drawn after training: meshed and scored (the generation row)
   cls_steps: 400     # classifier training steps
   judge_steps: 300   # PointNet judge training steps

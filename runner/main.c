@@ -174,15 +174,19 @@ static int cmd_log(prov *pv, const char *arg, ts_err *err) {
     sqlite3_stmt *q;
     if (!arg) {
         const char *sql = "SELECT r.id, r.pipeline_name, r.started_at, coalesce(r.ended_at,'-'), r.status, "
-                          "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status IN ('ran','resumed')), "
+                          "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status='ran'), "
+                          "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status='resumed'), "
                           "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status='cached'), "
-                          "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status IN ('failed','killed','interrupted')), r.pipeline, "
-                          "r.host, r.pid FROM runs r ORDER BY r.id DESC LIMIT 50";
+                          "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status='failed'), r.pipeline, "
+                          "r.host, r.pid, "
+                          "(SELECT count(*) FROM steps s WHERE s.run_id=r.id AND s.status IN ('killed','interrupted')) FROM runs r ORDER BY r.id DESC LIMIT 50";
         if (sqlite3_prepare_v2(pv->db, sql, -1, &q, NULL) != SQLITE_OK) return ts_fail(err, TS_EINTERNAL, "%s", sqlite3_errmsg(pv->db));
-        printf("%-5s %-20s %-24s %-12s %4s %6s %6s  %s\n", "run", "pipeline", "started (UTC)", "status", "ran", "cached", "failed", "file");
+        /* the runner's own summary counts: ran, resumed, cached, failed, interrupted */
+        printf("%-5s %-20s %-24s %-12s %4s %7s %6s %6s %11s  %s\n", "run", "pipeline", "started (UTC)", "status", "ran", "resumed", "cached", "failed",
+               "interrupted", "file");
         while (sqlite3_step(q) == SQLITE_ROW)
-            printf("%-5s %-20s %-24s %-12s %4s %6s %6s  %s\n", col(q, 0), col(q, 1), col(q, 2), prov_run_status(col(q, 4), col(q, 9), sqlite3_column_int64(q, 10)),
-                   col(q, 5), col(q, 6), col(q, 7), col(q, 8));
+            printf("%-5s %-20s %-24s %-12s %4s %7s %6s %6s %11s  %s\n", col(q, 0), col(q, 1), col(q, 2),
+                   prov_run_status(col(q, 4), col(q, 10), sqlite3_column_int64(q, 11)), col(q, 5), col(q, 6), col(q, 7), col(q, 8), col(q, 12), col(q, 9));
         sqlite3_finalize(q);
         return TS_OK;
     }

@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include "core/contract.h"
 #include "core/fsutil.h"
 #include "core/sha256.h"
 #include "validate.h"
@@ -328,7 +329,7 @@ static int cmp_in(const void *a, const void *b) {
     return c ? c : (x->index > y->index) - (x->index < y->index);
 }
 
-static void compute_key(pipeline *p, step_def *st) {
+static int compute_key(pipeline *p, step_def *st, ts_err *err) {
     sha256_ctx c;
     sha256_init(&c);
     char ver[32];
@@ -338,8 +339,9 @@ static void compute_key(pipeline *p, step_def *st) {
     sha256_field(&c, ver);
     sha256_field(&c, st->exe_sha);
     /* schema order is fixed, but sort anyway so the key never depends on it */
-    size_t np = st->schema->nparams, idx[256];
-    for (size_t i = 0; i < np && i < 256; i++) idx[i] = i;
+    size_t np = st->schema->nparams, *idx = ts_calloc(np + 1, sizeof *idx, err);
+    if (!idx) return TS_EINTERNAL;
+    for (size_t i = 0; i < np; i++) idx[i] = i;
     for (size_t i = 1; i < np; i++)
         for (size_t j = i; j > 0 && strcmp(st->schema->params[idx[j - 1]].name, st->schema->params[idx[j]].name) > 0; j--) {
             size_t t = idx[j]; idx[j] = idx[j - 1]; idx[j - 1] = t;
@@ -349,10 +351,10 @@ static void compute_key(pipeline *p, step_def *st) {
         sha256_field(&c, st->schema->params[idx[i]].name);
         sha256_field(&c, st->params[idx[i]]);
     }
+    free(idx);
     if (st->shard_role == STEP_SHARD_HEAD || st->shard_role == STEP_SHARD_PART) {
         char sh[64];
-        if (st->shard_role == STEP_SHARD_HEAD) snprintf(sh, sizeof sh, "head/%d", st->shard_n);
-        else snprintf(sh, sizeof sh, "%d/%d", st->shard_i, st->shard_n);
+        step_shard_value(st, sh, sizeof sh);
         sha256_field(&c, "shard");
         sha256_field(&c, sh);
     }
@@ -361,8 +363,7 @@ static void compute_key(pipeline *p, step_def *st) {
         const input_ref *r = &st->inputs[i];
         if (st->shard_role == STEP_SHARD_MERGE && r->shard) continue; /* the merge's key is the unsharded one */
         char v[200];
-        if (r->source >= 0) snprintf(v, sizeof v, "source:%s", p->sources[r->source].digest);
-        else snprintf(v, sizeof v, "%s/%s", p->steps[r->step].key, r->output);
+        pipeline_input_key(p, r, v, sizeof v);
         sha256_field(&c, "input");
         sha256_field(&c, r->slot);
         sha256_field(&c, v);
@@ -370,6 +371,17 @@ static void compute_key(pipeline *p, step_def *st) {
     uint8_t d[32];
     sha256_final(&c, d);
     sha256_to_hex(d, st->key);
+    return TS_OK;
+}
+
+int step_shard_value(const step_def *st, char *out, size_t cap) {
+    contract_shard role = st->shard_role == STEP_SHARD_HEAD ? CONTRACT_SHARD_HEAD : st->shard_role == STEP_SHARD_MERGE ? CONTRACT_SHARD_MERGE : CONTRACT_SHARD_PART;
+    return contract_shard_value(out, cap, role, st->shard_i, st->shard_n);
+}
+
+int pipeline_input_key(const pipeline *p, const input_ref *r, char *out, size_t cap) {
+    if (r->source >= 0) return snprintf(out, cap, "source:%s", p->sources[r->source].digest);
+    return snprintf(out, cap, "%s/%s", p->steps[r->step].key, r->output);
 }
 
 static int apply_sets(pipeline *p, char **sets, size_t nsets, int vars_only, ts_err *err) {
@@ -707,8 +719,8 @@ int pipeline_load(pipeline *p, registry *reg, const char *file, char **sets, siz
     free(mark);
     free(stack);
     if (rc) return rc;
-    for (size_t i = 0; i < p->nsteps; i++) compute_key(p, &p->steps[p->order[i]]);
-    return TS_OK;
+    for (size_t i = 0; i < p->nsteps && !rc; i++) rc = compute_key(p, &p->steps[p->order[i]], err);
+    return rc;
 }
 
 void pipeline_free(pipeline *p) {

@@ -110,4 +110,13 @@ int pipeline_wire_shards(pipeline *p, ts_err *err);
 /* The canonical text the key is the sha256 of, for display and diffs. */
 void pipeline_print(const pipeline *p, const registry *reg);
 
+/* A share's, head's or merge's --shard value ("I/N", "head/N", "merge/N"),
+ * as its key and its command line both write it. */
+int step_shard_value(const step_def *st, char *out, size_t cap);
+
+/* What an input is, as the cache key, the provenance record and the
+ * staleness check all name it: "source:DIGEST" for a source, "KEY/OUTPUT"
+ * for a step's output. Returns the length snprintf would write. */
+int pipeline_input_key(const pipeline *p, const input_ref *r, char *out, size_t cap);
+
 #endif

@@ -194,13 +194,9 @@ static int step_rows(prov *p, long long *id, long long run, const pipeline *pl, 
     for (size_t k = 0; k < st->nin && rc == SQLITE_DONE; k++) {
         const input_ref *r = &st->inputs[k];
         char key[200], path[PATH_MAX + 128];
-        if (r->source >= 0) {
-            snprintf(key, sizeof key, "source:%s", pl->sources[r->source].digest);
-            snprintf(path, sizeof path, "%s", pl->sources[r->source].path);
-        } else {
-            snprintf(key, sizeof key, "%s/%s", pl->steps[r->step].key, r->output);
-            snprintf(path, sizeof path, "%s/store/%s/%s", store_root, pl->steps[r->step].key, r->output);
-        }
+        pipeline_input_key(pl, r, key, sizeof key);
+        if (r->source >= 0) snprintf(path, sizeof path, "%s", pl->sources[r->source].path);
+        else snprintf(path, sizeof path, "%s/store/%s/%s", store_root, pl->steps[r->step].key, r->output);
         sqlite3_reset(q);
         sqlite3_bind_int64(q, 1, *id);
         sqlite3_bind_text(q, 2, r->slot, -1, SQLITE_TRANSIENT);

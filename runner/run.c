@@ -9,6 +9,7 @@
 #include <string.h>
 #include <unistd.h>
 
+#include "core/contract.h"
 #include "core/fsutil.h"
 #include "core/progress.h"
 #include "executor.h"
@@ -39,7 +40,7 @@ typedef struct {
     step_run *sr;
     int tty;
     long long run;
-    int ran, cached, resumed, failed;
+    int ran, cached, resumed, failed, interrupted; /* interrupted: exit 75 or a signal, resumable; not a failure */
     double t0;
 } scheduler;
 
@@ -225,6 +226,38 @@ static int batch_start(scheduler *S, executor *ex, job_batch *b, ts_err *err) {
     return rc;
 }
 
+/* The stage's command line, every flag through the contract's builder:
+ * exe --in ... [--shard ...] --out ... --param ... --work --metrics
+ * --progress lines --threads [--resume] [--ranks]. */
+static void stage_argv(scheduler *S, const step_def *st, const step_run *r, const char *out, const char *scratch, strvec *argv) {
+    strvec_push(argv, st->exe);
+    for (size_t k = 0; k < st->nin; k++) {
+        char p[PATH_MAX];
+        input_path(S, &st->inputs[k], p, sizeof p);
+        int kind = st->inputs[k].shard;
+        contract_push_kv(argv, kind == INPUT_SHARD_HEAD ? CF_SHARD_HEAD : kind == INPUT_SHARD_PART ? CF_SHARD_PART : CF_IN, st->inputs[k].name, p);
+    }
+    if (st->shard_role != STEP_WHOLE) {
+        char sh[64];
+        step_shard_value(st, sh, sizeof sh);
+        contract_push(argv, CF_SHARD, sh);
+    }
+    for (size_t k = 0; k < st->schema->nout; k++) {
+        char p[PATH_MAX + 128];
+        snprintf(p, sizeof p, "%s/%s", out, st->schema->outputs[k].name);
+        contract_push_kv(argv, CF_OUT, st->schema->outputs[k].name, p);
+    }
+    for (size_t k = 0; k < st->schema->nparams; k++) contract_push_kv(argv, CF_PARAM, st->schema->params[k].name, st->params[k]);
+    char metrics[PATH_MAX + 32];
+    snprintf(metrics, sizeof metrics, "%s/metrics.yaml", out);
+    contract_push(argv, CF_WORK, scratch);
+    contract_push(argv, CF_METRICS, metrics);
+    contract_push(argv, CF_PROGRESS, "lines");
+    contract_push_int(argv, CF_THREADS, r->threads);
+    if (r->resumed) contract_push_flag(argv, CF_RESUME);
+    if (st->ranks > 1) contract_push_int(argv, CF_RANKS, st->ranks);
+}
+
 /* Returns 1 if the step could start or finish now, 0 if it must wait. A
  * share goes into batch (when the executor takes job arrays) to be started
  * with its siblings. */
@@ -349,72 +382,32 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
         return -1;
     }
 
-    /* argv: exe --in ... --out ... --param ... --work --metrics --progress lines */
-    size_t cap = 18 + 2 * (st->nin + st->schema->nout + st->schema->nparams);
-    char **argv = calloc(cap, sizeof *argv);
-    size_t a = 0;
-    argv[a++] = ts_strdup(st->exe);
-    for (size_t k = 0; k < st->nin; k++) {
-        char p[PATH_MAX], arg[PATH_MAX + 128];
-        input_path(S, &st->inputs[k], p, sizeof p);
-        snprintf(arg, sizeof arg, "%s=%s", st->inputs[k].name, p);
-        int kind = st->inputs[k].shard;
-        argv[a++] = ts_strdup(kind == INPUT_SHARD_HEAD ? "--shard-head" : kind == INPUT_SHARD_PART ? "--shard-part" : "--in");
-        argv[a++] = ts_strdup(arg);
+    strvec argv = {0};
+    stage_argv(S, st, r, out, scratch, &argv);
+    if (!strvec_ok(&argv)) {
+        strvec_clear(&argv);
+        close(fd);
+        return ts_fail(err, TS_EINTERNAL, "out of memory for step %s's command line", st->name), -1;
     }
-    if (st->shard_role != STEP_WHOLE) {
-        char sh[64];
-        if (st->shard_role == STEP_SHARD_HEAD) snprintf(sh, sizeof sh, "head/%d", st->shard_n);
-        else if (st->shard_role == STEP_SHARD_MERGE) snprintf(sh, sizeof sh, "merge/%d", st->shard_n);
-        else snprintf(sh, sizeof sh, "%d/%d", st->shard_i, st->shard_n);
-        argv[a++] = ts_strdup("--shard");
-        argv[a++] = ts_strdup(sh);
-    }
-    for (size_t k = 0; k < st->schema->nout; k++) {
-        char arg[PATH_MAX + 128];
-        snprintf(arg, sizeof arg, "%s=%s/%s", st->schema->outputs[k].name, out, st->schema->outputs[k].name);
-        argv[a++] = ts_strdup("--out");
-        argv[a++] = ts_strdup(arg);
-    }
-    for (size_t k = 0; k < st->schema->nparams; k++) {
-        char arg[8192];
-        snprintf(arg, sizeof arg, "%s=%s", st->schema->params[k].name, st->params[k]);
-        argv[a++] = ts_strdup("--param");
-        argv[a++] = ts_strdup(arg);
-    }
-    char metrics[PATH_MAX + 32], threads[16];
-    snprintf(metrics, sizeof metrics, "%s/metrics.yaml", out);
-    snprintf(threads, sizeof threads, "%d", r->threads);
-    const char *tail[] = {"--work", scratch, "--metrics", metrics, "--progress", "lines", "--threads", threads};
-    for (int k = 0; k < 8; k++) argv[a++] = ts_strdup(tail[k]);
-    if (r->resumed) argv[a++] = ts_strdup("--resume");
-    if (st->ranks > 1) {
-        char rk[16];
-        snprintf(rk, sizeof rk, "%d", st->ranks);
-        argv[a++] = ts_strdup("--ranks");
-        argv[a++] = ts_strdup(rk);
-    }
-    argv[a] = NULL;
-
+    size_t a = argv.n;
     FILE *lf = fopen(log, "a");
     if (lf) {
         char now[32];
         prov_now(now);
         fprintf(lf, "== %s %s step %s key %s\n", now, r->resumed ? "resume" : "start", st->name, st->key);
-        for (size_t k = 0; k < a; k++) fprintf(lf, "%s%s", k ? " " : "", argv[k]);
+        for (size_t k = 0; k < a; k++) fprintf(lf, "%s%s", k ? " " : "", argv.v[k]);
         fputc('\n', lf);
         fclose(lf);
     }
     r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "running", S->st->root, err);
     if (r->prov_id < 0) {
-        for (size_t k = 0; k < a; k++) free(argv[k]);
-        free(argv);
+        strvec_clear(&argv);
         close(fd);
         r->lock_fd = -1;
         return -1;
     }
     prov_step_threads(S->pv, r->prov_id, r->threads);
-    job_spec job = {.argv = argv, .log_path = log, .inherit_fd = fd, .id = (int)i, .name = st->name, .key = st->key,
+    job_spec job = {.argv = argv.v, .log_path = log, .inherit_fd = fd, .id = (int)i, .name = st->name, .key = st->key,
                     .cpus = r->threads * st->ranks, .mem = st->mem, .time = st->time, .gpus = st->gpus};
     if (batch && st->shard_role == STEP_SHARD_PART && ex->start_array) {
         job_spec *g = batch->n == batch->cap ? realloc(batch->jobs, (size_t)(batch->cap = batch->cap ? 2 * batch->cap : 8) * sizeof *g) : batch->jobs;
@@ -430,8 +423,7 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
     }
     int rc = ex->start(ex, &job, err);
     if (!rc) prov_step_job(S->pv, r->prov_id, ex->name, ex->job_id ? ex->job_id(ex, (int)i) : NULL);
-    for (size_t k = 0; k < a; k++) free(argv[k]);
-    free(argv);
+    strvec_clear(&argv);
     if (rc) { close(fd); return -1; }
     say(S, "[%s] %s %.12s (%s)%s", st->name, r->resumed ? "resuming" : "running ", st->key, r->reason, threads_note(S, ex, r->threads));
     r->state = S_RUNNING;
@@ -502,7 +494,7 @@ static void finish(scheduler *S, const job_result *res) {
             prov_step_end(S->pv, r->prov_id, &o);
             say(S, "[%s] %s; log %s", st->name, reason, log);
             r->state = S_FAILED;
-            S->failed++;
+            S->interrupted++;
             close(r->lock_fd);
             r->lock_fd = -1;
             return;
@@ -590,7 +582,7 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
             say(&S, "interrupted: asking running steps to checkpoint (SIGTERM)");
             ex->signal_all(ex, SIGTERM);
         }
-        int failed_any = S.failed > 0;
+        int failed_any = S.failed + S.interrupted > 0;
         int progressed = 0;
         job_batch batch = {0};
         for (size_t oi = 0; oi < pl->nsteps && !stopping && !failed_any && rc == TS_OK; oi++) {
@@ -615,7 +607,7 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
         batch_free(&batch);
         int pending = 0;
         for (size_t i = 0; i < pl->nsteps; i++) pending += S.sr[i].state == S_PENDING || S.sr[i].state == S_WAITING;
-        if (ex->running(ex) == 0 && (!pending || stopping || S.failed || rc)) break;
+        if (ex->running(ex) == 0 && (!pending || stopping || S.failed || S.interrupted || rc)) break;
         if (progressed && ex->running(ex) == 0) continue;
         job_result res;
         if (ex->poll(ex, 0.2, &res, on_line, &S)) {
@@ -625,10 +617,11 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
     }
     sigaction(SIGINT, &old_int, NULL);
     sigaction(SIGTERM, &old_term, NULL);
-    const char *status = rc ? "failed" : stopping ? "interrupted" : S.failed ? "failed" : "ok";
+    const char *status = rc || S.failed ? "failed" : stopping || S.interrupted ? "interrupted" : "ok";
     prov_run_end(pv, run, status);
     if (S.tty) fputs("\r\033[K", stderr);
-    fprintf(stderr, "run %lld %s: %d ran, %d resumed, %d cached, %d failed\n", run, status, S.ran, S.resumed, S.cached, S.failed);
+    fprintf(stderr, "run %lld %s: %d ran, %d resumed, %d cached, %d failed, %d interrupted\n", run, status, S.ran, S.resumed, S.cached, S.failed,
+            S.interrupted);
     if (!strcmp(status, "ok")) {
         for (size_t oi = 0; oi < pl->nsteps; oi++) {
             size_t i = pl->order[oi];
@@ -644,6 +637,7 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
     if (rc) return rc;
     if (stopping) return ts_fail(err, TS_EINTR, "interrupted; run again to resume");
     if (S.failed) return ts_fail(err, TS_EFAIL, "%d step%s failed", S.failed, S.failed > 1 ? "s" : "");
+    if (S.interrupted) return ts_fail(err, TS_EFAIL, "%d step%s interrupted; run again to resume", S.interrupted, S.interrupted > 1 ? "s" : "");
     return TS_OK;
 }
 
@@ -691,8 +685,7 @@ void explain_stale(prov *pv, const pipeline *pl, const step_def *st, char *out, 
                 if (strcmp(st->inputs[i].slot, n)) continue;
                 char now[200];
                 const input_ref *r = &st->inputs[i];
-                if (r->source >= 0) snprintf(now, sizeof now, "source:%s", pl->sources[r->source].digest);
-                else snprintf(now, sizeof now, "%s/%s", pl->steps[r->step].key, r->output);
+                pipeline_input_key(pl, r, now, sizeof now);
                 if (strcmp(now, k)) ADD("input %s changed (%s); ", n, r->ref);
             }
         }

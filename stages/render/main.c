@@ -13,7 +13,7 @@
 #include "io/png.h"
 #include "io/render.h"
 
-enum { MAX_COLS = 16, TITLE_H = 28, LABEL_W = 150 };
+enum { MAX_COLS = 16, TITLE_H = 28, LABEL_W = 150, LABEL_W_MAX = 640, LABEL_PT = 11 };
 
 typedef struct {
     size_t ncols, nrows;
@@ -121,25 +121,44 @@ static void text(cairo_t *cr, double x, double y, double size, const char *s, in
     cairo_show_text(cr, s);
 }
 
+/* the label column's width: the widest shape id of the grid, so a real file's long name is not cut */
+static int label_width(const grid *g) {
+    cairo_surface_t *s = cairo_image_surface_create(CAIRO_FORMAT_RGB24, 1, 1);
+    cairo_t *cr = cairo_create(s);
+    cairo_select_font_face(cr, "sans-serif", CAIRO_FONT_SLANT_NORMAL, CAIRO_FONT_WEIGHT_NORMAL);
+    cairo_set_font_size(cr, LABEL_PT);
+    double widest = 0;
+    for (size_t R = 0; R < g->nrows; R++) {
+        cairo_text_extents_t e;
+        cairo_text_extents(cr, meshset_id(&g->sets[0], g->rows[R]), &e);
+        if (e.x_advance > widest) widest = e.x_advance;
+    }
+    cairo_destroy(cr);
+    cairo_surface_destroy(s);
+    int w = (int)widest + 14;
+    return w < LABEL_W ? LABEL_W : w > LABEL_W_MAX ? LABEL_W_MAX : w;
+}
+
 /* grid images of max_rows rows: titles on top, shape ids on the left */
 static int compose_grids(grid *g, const char *part, int size, int max_rows, int *pages, ts_err *err) {
     *pages = 0;
+    const int LW = label_width(g);
     for (size_t r0 = 0; r0 < g->nrows; r0 += (size_t)max_rows) {
         size_t nr = g->nrows - r0 < (size_t)max_rows ? g->nrows - r0 : (size_t)max_rows;
-        int W = LABEL_W + (int)g->ncols * size, H = TITLE_H + (int)nr * size;
+        int W = LW + (int)g->ncols * size, H = TITLE_H + (int)nr * size;
         cairo_surface_t *s = cairo_image_surface_create(CAIRO_FORMAT_RGB24, W, H);
         cairo_t *cr = cairo_create(s);
         cairo_set_source_rgb(cr, 1, 1, 1);
         cairo_paint(cr);
         cairo_set_source_rgb(cr, 0.15, 0.15, 0.15);
-        for (size_t c = 0; c < g->ncols; c++) text(cr, LABEL_W + (c + 0.5) * size, TITLE_H - 9, 15, g->titles[c], 1);
+        for (size_t c = 0; c < g->ncols; c++) text(cr, LW + (c + 0.5) * size, TITLE_H - 9, 15, g->titles[c], 1);
         for (size_t row = 0; row < nr; row++) {
             size_t R = r0 + row;
             cairo_set_source_rgb(cr, 0.15, 0.15, 0.15);
-            text(cr, 6, TITLE_H + row * size + size / 2.0, 11, meshset_id(&g->sets[0], g->rows[R]), 0);
+            text(cr, 6, TITLE_H + row * size + size / 2.0, LABEL_PT, meshset_id(&g->sets[0], g->rows[R]), 0);
             for (size_t c = 0; c < g->ncols; c++) {
                 long k = g->cell[R * g->ncols + c];
-                double x = LABEL_W + (double)c * size, y = TITLE_H + (double)row * size;
+                double x = LW + (double)c * size, y = TITLE_H + (double)row * size;
                 if (k < 0) {
                     cairo_set_source_rgb(cr, 0.6, 0.6, 0.6);
                     text(cr, x + size / 2.0, y + size / 2.0, 13, "(none)", 1);
@@ -158,8 +177,8 @@ static int compose_grids(grid *g, const char *part, int size, int max_rows, int 
         cairo_set_source_rgb(cr, 0.85, 0.85, 0.85); /* thin separators between columns */
         cairo_set_line_width(cr, 1);
         for (size_t c = 1; c < g->ncols; c++) {
-            cairo_move_to(cr, LABEL_W + (double)c * size + 0.5, TITLE_H);
-            cairo_line_to(cr, LABEL_W + (double)c * size + 0.5, H);
+            cairo_move_to(cr, LW + (double)c * size + 0.5, TITLE_H);
+            cairo_line_to(cr, LW + (double)c * size + 0.5, H);
         }
         cairo_stroke(cr);
         cairo_destroy(cr);

@@ -97,8 +97,10 @@ static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const cha
         J.near = HUGE_VAL;
         ts_parallel_for(n, S->threads, occ_range, &J);
         decided = "mesh";
-        fprintf(stderr, "trishift-sample: %s: the level set's sign differs from the mesh's (1 of %zu checked points): every point decided by the mesh\n",
-                meshset_id(in, k), checked);
+        fprintf(stderr,
+                "trishift-sample: %s: the level set's sign differs from the mesh's at far point %zu of the up to %d checked (the check stops at the "
+                "first that differs): every point decided by the mesh\n",
+                meshset_id(in, k), checked, SIGN_CHECKS);
     }
     size_t inside = 0;
     for (size_t i = 0; i < nu; i++) inside += occ[i] > 0.5f;

@@ -42,15 +42,24 @@ KillWait=10
 NodeName=localhost NodeAddr=127.0.0.1 CPUs=$cpus RealMemory=2000 State=UNKNOWN
 PartitionName=debug Nodes=localhost Default=YES MaxTime=INFINITE State=UP
 CONF
-    slurmctld -c >"$dir/log/ctld.out" 2>&1 || { echo "slurmctld did not start" >&2; cat "$dir/log/ctld.out" >&2; exit 1; }
-    slurmd -N localhost >"$dir/log/d.out" 2>&1 || { echo "slurmd did not start" >&2; cat "$dir/log/d.out" >&2; exit 1; }
+    # a start that fails stops what it started and names the cause from the daemons' own logs
+    # (e.g. slurmd's hwloc aborting on a root without /sys)
+    give_up() {
+        echo "$1" >&2
+        local cause
+        cause=$(grep -hiE "error|fatal|abort" "$dir/log/slurmd.log" "$dir/log/d.out" "$dir/log/slurmctld.log" "$dir/log/ctld.out" 2>/dev/null | tail -3)
+        [ -n "$cause" ] && printf 'cause, from the daemons'"'"' logs:\n%s\n' "$cause" >&2
+        bash "$0" stop "$dir" >/dev/null 2>&1
+        exit 1
+    }
+    slurmctld -c >"$dir/log/ctld.out" 2>&1 || give_up "slurmctld did not start"
+    slurmd -N localhost >"$dir/log/d.out" 2>&1 || give_up "slurmd did not start"
     for _ in $(seq 1 60); do
         state=$(timeout 5 sinfo -h -n localhost -o %t 2>/dev/null | head -1)
         case $state in idle*|mix*|alloc*) exit 0 ;; esac
         sleep 1
     done
-    echo "the test cluster's node never became idle (state '$state'); see $dir/log" >&2
-    exit 1
+    give_up "the test cluster's node never became idle (state '$state'); see $dir/log"
     ;;
 stop)
     timeout 10 scontrol shutdown >/dev/null 2>&1
@@ -60,6 +69,10 @@ stop)
     done
     [ -f "$dir/slurmctld.pid" ] && kill "$(cat "$dir/slurmctld.pid")" 2>/dev/null
     [ -f "$dir/slurmd.pid" ] && kill "$(cat "$dir/slurmd.pid")" 2>/dev/null
+    # a daemon that died before writing its pid file, or one that ignores the first signal
+    sleep 0.5
+    pkill -f "slurmctld -c" 2>/dev/null
+    pkill -f "slurmd -N localhost" 2>/dev/null
     exit 0
     ;;
 esac

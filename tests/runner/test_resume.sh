@@ -92,7 +92,7 @@ check "interrupted at --threads 1, run at --threads 2: started over, saying why"
 check "... and the same count resumes as before (the kill -9 case above)" test "$(status_of "$(last_run)" slow)" = ran
 
 # --- SIGINT to the runner: stages are asked to checkpoint, exit 75 ---------------------
-"$TS" run "$T/slow.yaml" --set slow.label=i >/dev/null 2>&1 &
+"$TS" run "$T/slow.yaml" --set slow.label=i >/dev/null 2>"$T/int.err" &
 runner=$!
 ks=$(key slow "$T/slow.yaml" --set slow.label=i)
 work=$TRISHIFT_STORE/work/$ks
@@ -101,8 +101,13 @@ kill -INT $runner
 wait $runner
 check "SIGINT: the runner exits 75" test $? = 75
 check "SIGINT: the step is recorded as interrupted" test "$(status_of "$(last_run)" slow)" = interrupted
-"$TS" run "$T/slow.yaml" --set slow.label=i >/dev/null 2>&1
+check "... and the summary counts it as interrupted, not failed" contains "$T/int.err" ": 0 ran, 0 resumed, 0 cached, 0 failed, 1 interrupted"
+"$TS" log >"$T/int.log"
+check "... as log's run list does" eval 'grep -qE "^$(last_run) +slow .* interrupted +0 +0 +0 +0 +1 " "$T/int.log"'
+"$TS" run "$T/slow.yaml" --set slow.label=i >/dev/null 2>"$T/res.err"
 check "SIGINT: the next run resumes" test "$(status_of "$(last_run)" slow)" = resumed
+"$TS" log >"$T/res.log"
+check "... the summary and log's run list agree: 1 ran (the step after it), 1 resumed" eval 'contains "$T/res.err" ": 1 ran, 1 resumed, 0 cached, 0 failed, 0 interrupted" && grep -qE "^$(last_run) +slow .* ok +1 +1 +0 +0 +0 " "$T/res.log"'
 
 # --- a synth step killed mid-way resumes with identical output ---------------------------
 cat >"$T/synth.yaml" <<'YAML'

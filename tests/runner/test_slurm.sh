@@ -9,12 +9,22 @@
 # Every wait has a timeout.
 . "$(dirname "$0")/lib.sh"
 C=$T/cluster
+# a start that fails half-way (slurmd aborting, as hwloc does on a root without /sys)
+# stops the slurmctld it started and names the cause from slurmd's output
+mkdir -p "$T/fakebin"
+printf '#!/bin/sh\necho "slurmd: fatal: hwloc_topology_load() failed: no /sys" >&2\nexit 1\n' >"$T/fakebin/slurmd"
+chmod +x "$T/fakebin/slurmd"
+PATH=$T/fakebin:$PATH TS_SLURM_PORT=16917 bash "$ROOT/tests/runner/slurm-cluster.sh" start "$T/failing" >"$T/failing.log" 2>&1
+rc=$?
+check "slurm-cluster: a slurmd that aborts fails the start, naming the cause from its log" eval 'test $rc = 1 && grep -q "slurmd did not start" "$T/failing.log" && grep -q "hwloc_topology_load" "$T/failing.log"'
+check "... and stops the slurmctld it started" eval '! pgrep -f "slurmctld -c" >/dev/null'
+# the trap first: a start that fails half-way leaves nothing running either
+trap 'bash "$ROOT/tests/runner/slurm-cluster.sh" stop "$C" >/dev/null 2>&1; [ -n "${KEEP_T:-}" ] || rm -rf "$T"' EXIT
 if ! bash "$ROOT/tests/runner/slurm-cluster.sh" start "$C" >"$T/cluster.log" 2>&1; then
-    echo "FAIL slurm: the test cluster did not start: $(tail -3 "$T/cluster.log")"
+    echo "FAIL slurm: the test cluster did not start: $(tail -5 "$T/cluster.log" | tr '\n' ' ')"
     exit 1
 fi
 export SLURM_CONF=$C/slurm.conf TRISHIFT_SLURM_POLL_S=0.2
-trap 'bash "$ROOT/tests/runner/slurm-cluster.sh" stop "$C" >/dev/null 2>&1; [ -n "${KEEP_T:-}" ] || rm -rf "$T"' EXIT
 cd "$T"
 
 # wait_for SECONDS COMMAND...: until the command succeeds, at most SECONDS

@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include "core/contract.h"
 #include "core/fsutil.h"
 #include "core/metrics.h"
 #include "core/progress.h"
@@ -176,6 +177,65 @@ static int run_args(stage_ctx *s, ts_err *e, const char *const *args, int n) {
     return rc;
 }
 
+/* Every flag the runner builds (through the contract's builder) parses back,
+ * through the stages' parser, to the values it was built from. */
+static const char *SCHEMA_SHARDED =
+    "stage: shardy\nversion: 1\nresumable: true\nranks: true\nshards: head\n"
+    "inputs:\n  meshes: {kind: meshset}\n  extra: {kind: meshset, optional: true}\n"
+    "outputs:\n  planes: {kind: planes}\n"
+    "params:\n  count: {type: int, default: 4, min: 1}\n  name: {type: string}\n";
+
+static void test_contract_round_trip(void) {
+    char shard[3][32];
+    contract_shard_value(shard[0], sizeof shard[0], CONTRACT_SHARD_HEAD, 0, 4);
+    contract_shard_value(shard[1], sizeof shard[1], CONTRACT_SHARD_PART, 2, 4);
+    contract_shard_value(shard[2], sizeof shard[2], CONTRACT_SHARD_MERGE, 0, 4);
+    CHECK("contract: the --shard values of a head, share 2 and merge of 4", !strcmp(shard[0], "head/4") && !strcmp(shard[1], "2/4") && !strcmp(shard[2], "merge/4"),
+          "%s %s %s", shard[0], shard[1], shard[2]);
+    for (int role = 0; role < 3; role++) {
+        strvec av = {0};
+        strvec_push(&av, "trishift-shardy");
+        contract_push_kv(&av, CF_IN, "meshes", "/in/a");
+        contract_push_kv(&av, CF_IN, "extra", "/in/b");
+        if (role != 0) contract_push_kv(&av, CF_SHARD_HEAD, "planes", "/head/planes");
+        if (role == 2)
+            for (int k = 0; k < 4; k++) {
+                char p[32];
+                snprintf(p, sizeof p, "/share%d/planes", k);
+                contract_push_kv(&av, CF_SHARD_PART, "planes", p);
+            }
+        contract_push(&av, CF_SHARD, shard[role]);
+        contract_push_kv(&av, CF_OUT, "planes", "/out/planes");
+        contract_push_kv(&av, CF_PARAM, "count", "7");
+        contract_push_kv(&av, CF_PARAM, "name", "a=b c");
+        contract_push(&av, CF_WORK, "/tmp/ts-contract-work");
+        contract_push(&av, CF_METRICS, "/tmp/ts-contract-work/metrics.yaml");
+        contract_push(&av, CF_PROGRESS, "lines");
+        contract_push_int(&av, CF_THREADS, 3);
+        contract_push_flag(&av, CF_RESUME);
+        contract_push_int(&av, CF_RANKS, 2);
+        stage_ctx s;
+        ts_err e = {0};
+        int rc = strvec_ok(&av) ? stage_begin(&s, (int)av.n, av.v, "trishift-shardy", SCHEMA_SHARDED, &e) : -1;
+        int want_role = role == 0 ? SHARD_HEAD : role == 1 ? SHARD_PART : SHARD_MERGE;
+        int same = rc == 0 && !strcmp(stage_in(&s, "meshes"), "/in/a") && !strcmp(stage_in(&s, "extra"), "/in/b") && !strcmp(stage_out(&s, "planes"), "/out/planes") &&
+                   stage_int(&s, "count") == 7 && !strcmp(stage_str(&s, "name"), "a=b c") && s.work && !strcmp(s.work, "/tmp/ts-contract-work") &&
+                   s.metrics_path && !strcmp(s.metrics_path, "/tmp/ts-contract-work/metrics.yaml") && s.progress == PROG_LINES && s.threads == 3 && s.resume && s.ranks == 2 &&
+                   s.shard_role == want_role && s.shard_n == 4 && (role != 1 || s.shard_i == 2) &&
+                   (role == 0 || (s.shard_head[0] && !strcmp(s.shard_head[0], "/head/planes"))) && (role != 2 || s.shard_nparts[0] == 4);
+        char what[160];
+        snprintf(what, sizeof what, "contract: a %s's argv from the builder (%zu arguments, every flag) parses back to its values",
+                 role == 0 ? "head" : role == 1 ? "share" : "merge", av.n);
+        CHECK(what, same, "rc %d: %s", rc, e.msg);
+        if (rc == 0) stage_finish(&s, TS_OK, &e);
+        strvec_clear(&av);
+    }
+    int every = 1;
+    for (int f = 0; f < CF_COUNT; f++) every = every && contract_find(contract_name((contract_flag)f)) && (int)contract_find(contract_name((contract_flag)f))->flag == f;
+    CHECK("contract: every flag's name finds that flag (one table for the builder and the parser)", every && contract_find("-h")->flag == CF_HELP && !contract_find("--thread"),
+          "-");
+}
+
 static void test_stage_args(void) {
     stage_ctx s;
     ts_err e = {0};
@@ -333,6 +393,7 @@ int main(void) {
     test_yaml();
     test_schema();
     test_stage_args();
+    test_contract_round_trip();
     test_files();
     return TEST_END();
 }

@@ -491,6 +491,39 @@ static void test_render(void) {
     int ok = !tsv_read(&tt, p, &e);
     CHECK("render: index.tsv lists the 6 thumbnails", ok && tt.nrows == 6, "%zu rows", ok ? tt.nrows : 0);
     if (ok) tsv_free(&tt);
+
+    /* a real collection's long file names: the label column widens to the widest id instead of cutting it */
+    char lp[600];
+    snprintf(lp, sizeof lp, "%s/longnames", D);
+    mesh_free(&m);
+    mesh_init(&m);
+    mesh_box(&m, 0, 0, 0, 0.5, 0.3, 0.4);
+    meshset_row lr[2];
+    memset(lr, 0, sizeof lr);
+    const char *ids[2] = {"short", "an-uncommonly-long-real-file-name-of-a-chair-0042"};
+    for (int i = 0; i < 2; i++) {
+        snprintf(lr[i].id, sizeof lr[i].id, "%s", ids[i]);
+        snprintf(lr[i].domain, sizeof lr[i].domain, "box"), snprintf(lr[i].source, sizeof lr[i].source, "test");
+        snprintf(lr[i].split, sizeof lr[i].split, "test"), snprintf(lr[i].counterpart, sizeof lr[i].counterpart, "-");
+        meshset_put_mesh(lp, &lr[i], &m, &e);
+    }
+    meshset_write_index(lp, lr, 2, &e);
+    mesh_free(&m);
+    rc = sh("%s/trishift-render --in meshes=%s --param columns=input --param size=64 --out images=%s/img_long --progress none >%s/render_long.log 2>&1", BIN, lp, D, D);
+    snprintf(p, sizeof p, "%s/img_long/grid.png", D);
+    g = cairo_image_surface_create_from_png(p);
+    gw = cairo_image_surface_get_width(g);
+    cairo_surface_destroy(g);
+    cairo_surface_t *ms = cairo_image_surface_create(CAIRO_FORMAT_RGB24, 1, 1);
+    cairo_t *cr = cairo_create(ms);
+    cairo_select_font_face(cr, "sans-serif", CAIRO_FONT_SLANT_NORMAL, CAIRO_FONT_WEIGHT_NORMAL);
+    cairo_set_font_size(cr, 11);
+    cairo_text_extents_t te;
+    cairo_text_extents(cr, ids[1], &te);
+    cairo_destroy(cr);
+    cairo_surface_destroy(ms);
+    CHECK("render: a 50-character id widens the label column past its width in 11 pt (no cut label)", rc == 0 && gw - 64 >= te.x_advance + 6 && gw - 64 > 150,
+          "rc %d, label column %d px, the id needs %.0f", rc, gw - 64, te.x_advance);
 }
 
 static void test_plot(void) {

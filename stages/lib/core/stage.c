@@ -8,6 +8,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "core/contract.h"
 #include "core/fsutil.h"
 #include "core/ytree.h"
 
@@ -253,6 +254,69 @@ static int check_shards(const stage_ctx *s, ts_err *err) {
     return TS_OK;
 }
 
+/* one contract flag with its value (NULL for a bare flag) into the context */
+static int take_flag(stage_ctx *s, contract_flag f, const char *a, const char *v, ts_err *err) {
+    char key[256];
+    const char *val;
+    int rc;
+    switch (f) {
+    case CF_IN:
+    case CF_OUT: {
+        int is_in = f == CF_IN;
+        if ((rc = split_kv(v, a, key, sizeof key, &val, err))) return rc;
+        const port_spec *ports = is_in ? s->schema.inputs : s->schema.outputs;
+        size_t n = is_in ? s->schema.nin : s->schema.nout;
+        int idx = find_port(ports, n, key);
+        if (idx < 0) {
+            const char *names[64];
+            size_t k = 0;
+            for (size_t j = 0; j < n && k < 64; j++) names[k++] = ports[j].name;
+            char list[512];
+            schema_names(list, sizeof list, names, k);
+            return ts_fail(err, TS_EINPUT, "%s %s: stage %s has no %s named '%s' (it has: %s)", a, v, s->schema.stage, is_in ? "input" : "output", key, list);
+        }
+        if (!*val) return ts_fail(err, TS_EINPUT, "%s %s: empty path", a, v);
+        if (is_in) return add_input(s, (size_t)idx, val, err);
+        free(s->out[idx]);
+        s->out[idx] = ts_strdup(val);
+        return TS_OK;
+    }
+    case CF_PARAM: {
+        if ((rc = split_kv(v, a, key, sizeof key, &val, err))) return rc;
+        char where[300];
+        snprintf(where, sizeof where, "--param %s", v);
+        return set_param(s, key, val, where, err);
+    }
+    case CF_PARAMS: return TS_OK; /* read first, above */
+    case CF_WORK: s->work = v; return TS_OK;
+    case CF_RESUME: s->resume = 1; return TS_OK;
+    case CF_THREADS:
+    case CF_RANKS: {
+        char *end;
+        errno = 0;
+        long t = strtol(v, &end, 10);
+        if (*end || errno || t < 1 || t > 1024) return ts_fail(err, TS_EINPUT, "%s: expected 1..1024, got '%s'", a, v);
+        if (f == CF_THREADS) { s->threads = (int)t; return TS_OK; }
+        if (t > 1 && !s->schema.ranks)
+            return ts_fail(err, TS_EINPUT, "--ranks %ld: stage %s runs as one process (data-parallel stages: train, classify, pointnet)", t, s->schema.stage);
+        s->ranks = (int)t;
+        return TS_OK;
+    }
+    case CF_SHARD: return parse_shard(s, v, err);
+    case CF_SHARD_HEAD:
+    case CF_SHARD_PART:
+        if ((rc = split_kv(v, a, key, sizeof key, &val, err))) return rc;
+        return add_shard_path(s, a, key, val, err);
+    case CF_METRICS: s->metrics_path = v; return TS_OK;
+    case CF_PROGRESS:
+        if (progress_parse_mode(v, &s->progress)) return ts_fail(err, TS_EINPUT, "--progress: expected auto, bar, lines or none, got '%s'", v);
+        return TS_OK;
+    case CF_HELP:
+    case CF_COUNT: break;
+    }
+    return TS_OK;
+}
+
 int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const char *schema_text, ts_err *err) {
     memset(s, 0, sizeof *s);
     s->prog = prog;
@@ -281,82 +345,22 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
 
     /* --params files first, so --param on the command line overrides them. */
     for (int i = 1; i < argc; i++)
-        if (!strcmp(argv[i], "--params")) {
+        if (!strcmp(argv[i], contract_name(CF_PARAMS))) {
             if (i + 1 >= argc) return ts_fail(err, TS_EINPUT, "--params needs a file");
             if ((rc = load_params_file(s, argv[++i], err))) return rc;
         }
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
-        char key[256];
-        const char *val;
-        int needs = !strcmp(a, "--in") || !strcmp(a, "--out") || !strcmp(a, "--param") || !strcmp(a, "--params") ||
-                    !strcmp(a, "--work") || !strcmp(a, "--threads") || !strcmp(a, "--metrics") || !strcmp(a, "--progress") || !strcmp(a, "--ranks") ||
-                    !strcmp(a, "--shard") || !strcmp(a, "--shard-head") || !strcmp(a, "--shard-part");
-        if (needs && i + 1 >= argc) return ts_fail(err, TS_EINPUT, "%s needs a value (see %s --help)", a, prog);
-        if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+        const contract_opt *o = contract_find(a);
+        if (!o) return ts_fail(err, TS_EINPUT, "unknown argument '%s' (see %s --help)", a, prog);
+        if (o->takes_value && i + 1 >= argc) return ts_fail(err, TS_EINPUT, "%s needs a value (see %s --help)", a, prog);
+        const char *v = o->takes_value ? argv[++i] : NULL;
+        if (o->flag == CF_HELP) {
             print_help(s);
             s->help_shown = 1;
             return TS_OK;
-        } else if (!strcmp(a, "--in") || !strcmp(a, "--out")) {
-            int is_in = a[2] == 'i';
-            if ((rc = split_kv(argv[++i], a, key, sizeof key, &val, err))) return rc;
-            const port_spec *ports = is_in ? s->schema.inputs : s->schema.outputs;
-            size_t n = is_in ? s->schema.nin : s->schema.nout;
-            int idx = find_port(ports, n, key);
-            if (idx < 0) {
-                const char *names[64];
-                size_t k = 0;
-                for (size_t j = 0; j < n && k < 64; j++) names[k++] = ports[j].name;
-                char list[512];
-                schema_names(list, sizeof list, names, k);
-                return ts_fail(err, TS_EINPUT, "%s %s: stage %s has no %s named '%s' (it has: %s)", a, argv[i],
-                               s->schema.stage, is_in ? "input" : "output", key, list);
-            }
-            if (!*val) return ts_fail(err, TS_EINPUT, "%s %s: empty path", a, argv[i]);
-            if (is_in && (rc = add_input(s, (size_t)idx, val, err))) return rc;
-            if (is_in) continue;
-            char **slot = &s->out[idx];
-            free(*slot);
-            *slot = ts_strdup(val);
-        } else if (!strcmp(a, "--param")) {
-            if ((rc = split_kv(argv[++i], a, key, sizeof key, &val, err))) return rc;
-            char where[300];
-            snprintf(where, sizeof where, "--param %s", argv[i]);
-            if ((rc = set_param(s, key, val, where, err))) return rc;
-        } else if (!strcmp(a, "--params")) {
-            i++;
-        } else if (!strcmp(a, "--work")) {
-            s->work = argv[++i];
-        } else if (!strcmp(a, "--resume")) {
-            s->resume = 1;
-        } else if (!strcmp(a, "--threads")) {
-            char *end;
-            errno = 0;
-            long t = strtol(argv[++i], &end, 10);
-            if (*end || errno || t < 1 || t > 1024) return ts_fail(err, TS_EINPUT, "--threads: expected 1..1024, got '%s'", argv[i]);
-            s->threads = (int)t;
-        } else if (!strcmp(a, "--ranks")) {
-            char *end;
-            errno = 0;
-            long t = strtol(argv[++i], &end, 10);
-            if (*end || errno || t < 1 || t > 1024) return ts_fail(err, TS_EINPUT, "--ranks: expected 1..1024, got '%s'", argv[i]);
-            if (t > 1 && !s->schema.ranks)
-                return ts_fail(err, TS_EINPUT, "--ranks %ld: stage %s runs as one process (data-parallel stages: train, classify, pointnet)", t,
-                               s->schema.stage);
-            s->ranks = (int)t;
-        } else if (!strcmp(a, "--shard")) {
-            if ((rc = parse_shard(s, argv[++i], err))) return rc;
-        } else if (!strcmp(a, "--shard-head") || !strcmp(a, "--shard-part")) {
-            if ((rc = split_kv(argv[++i], a, key, sizeof key, &val, err))) return rc;
-            if ((rc = add_shard_path(s, a, key, val, err))) return rc;
-        } else if (!strcmp(a, "--metrics")) {
-            s->metrics_path = argv[++i];
-        } else if (!strcmp(a, "--progress")) {
-            if (progress_parse_mode(argv[++i], &s->progress))
-                return ts_fail(err, TS_EINPUT, "--progress: expected auto, bar, lines or none, got '%s'", argv[i]);
-        } else {
-            return ts_fail(err, TS_EINPUT, "unknown argument '%s' (see %s --help)", a, prog);
         }
+        if ((rc = take_flag(s, o->flag, a, v, err))) return rc;
     }
     for (size_t i = 0; i < s->schema.nparams; i++)
         if (!s->param[i]) return ts_fail(err, TS_EINPUT, "param %s is required (--param %s=VALUE)", s->schema.params[i].name, s->schema.params[i].name);
