@@ -66,20 +66,12 @@ static int cls_step(void *vc, const size_t *items, int B, ts_rng *r, double *los
     return TS_OK;
 }
 
+static const char *plane_domain(const void *set, size_t i) { return ((const planeset *)set)->domains[i]; }
+
 /* the class list: the param, or every domain in order of first appearance */
 static int pick_domains(const stage_ctx *S, const planeset *ps, const char *path, modelcfg *mc, ts_err *err) {
-    const char *p = stage_str(S, "domains");
-    mc->ndomains = 0;
-    if (p[0]) {
-        mc->ndomains = ts_split_names(p, mc->domains, MODELCFG_MAX_DOMAINS);
-        if (mc->ndomains < 0) return ts_fail(err, TS_EINPUT, "domains: more than %d", MODELCFG_MAX_DOMAINS);
-    } else {
-        for (size_t i = 0; i < ps->N; i++) {
-            int seen = 0;
-            for (int k = 0; k < mc->ndomains; k++) seen |= !strcmp(mc->domains[k], ps->domains[i]);
-            if (!seen && mc->ndomains < MODELCFG_MAX_DOMAINS) snprintf(mc->domains[mc->ndomains++], 64, "%s", ps->domains[i]);
-        }
-    }
+    mc->ndomains = ts_class_names(stage_str(S, "domains"), plane_domain, ps, ps->N, mc->domains, MODELCFG_MAX_DOMAINS);
+    if (mc->ndomains < 0) return ts_fail(err, TS_EINPUT, "domains: more than %d", MODELCFG_MAX_DOMAINS);
     if (mc->ndomains < 2) {
         char have[512] = "";
         size_t k = 0;

@@ -46,20 +46,12 @@ static int pn_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss
     return TS_OK;
 }
 
+static const char *cloud_domain(const void *set, size_t i) { return ((const cloudset *)set)->domain[i]; }
+
 /* the class list: the param, or every domain in order of first appearance */
 static int pick_domains(const stage_ctx *S, const cloudset *cs, judge_cfg *jc, ts_err *err) {
-    const char *p = stage_str(S, "domains");
-    jc->classes = 0;
-    if (p[0]) {
-        jc->classes = ts_split_names(p, jc->domains, JUDGE_MAX_CLASSES);
-        if (jc->classes < 0) return ts_fail(err, TS_EINPUT, "domains: more than %d", JUDGE_MAX_CLASSES);
-    } else {
-        for (size_t i = 0; i < cs->n; i++)
-            if (judge_class(jc, cs->domain[i]) < 0) {
-                if (jc->classes == JUDGE_MAX_CLASSES) return ts_fail(err, TS_EINPUT, "the meshsets hold more than %d domains", JUDGE_MAX_CLASSES);
-                snprintf(jc->domains[jc->classes++], 64, "%s", cs->domain[i]);
-            }
-    }
+    jc->classes = ts_class_names(stage_str(S, "domains"), cloud_domain, cs, cs->n, jc->domains, JUDGE_MAX_CLASSES);
+    if (jc->classes < 0) return ts_fail(err, TS_EINPUT, "domains: more than %d (the param or the meshsets)", JUDGE_MAX_CLASSES);
     if (jc->classes < 2) return ts_fail(err, TS_EINPUT, "a judge needs two or more domains; the meshsets hold %d", jc->classes);
     return TS_OK;
 }

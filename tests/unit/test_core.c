@@ -236,6 +236,20 @@ static void test_contract_round_trip(void) {
           "-");
 }
 
+static const char *names_at(const void *set, size_t i) { return ((const char *const *)set)[i]; }
+
+/* the classifier's and the judge's class list, one function for both */
+static void test_class_names(void) {
+    const char *doms[] = {"table", "chair", "table", "sofa", "chair"};
+    char out[4][64];
+    int n = ts_class_names("", names_at, doms, 5, out, 4);
+    CHECK("ts_class_names: every distinct domain in order of first appearance", n == 3 && !strcmp(out[0], "table") && !strcmp(out[1], "chair") && !strcmp(out[2], "sofa"),
+          "%d", n);
+    n = ts_class_names(" sofa, chair ", names_at, doms, 5, out, 4);
+    CHECK("ts_class_names: the param's names, trimmed, when it is given", n == 2 && !strcmp(out[0], "sofa") && !strcmp(out[1], "chair"), "%d", n);
+    CHECK("ts_class_names: more domains than the cap is -1 (an error, not a silent cut)", ts_class_names("", names_at, doms, 5, out, 2) == -1, "-");
+}
+
 static void test_stage_args(void) {
     stage_ctx s;
     ts_err e = {0};
@@ -394,6 +408,7 @@ int main(void) {
     test_schema();
     test_stage_args();
     test_contract_round_trip();
+    test_class_names();
     test_files();
     return TEST_END();
 }

@@ -476,6 +476,20 @@ int ts_split_names(const char *s, char (*out)[64], int cap) {
     return n;
 }
 
+int ts_class_names(const char *param, const char *(*domain_of)(const void *set, size_t i), const void *set, size_t n, char (*out)[64], int cap) {
+    if (param[0]) return ts_split_names(param, out, cap);
+    int k = 0;
+    for (size_t i = 0; i < n; i++) {
+        const char *d = domain_of(set, i);
+        int seen = 0;
+        for (int j = 0; j < k && !seen; j++) seen = !strcmp(out[j], d);
+        if (seen) continue;
+        if (k == cap) return -1;
+        snprintf(out[k++], 64, "%s", d);
+    }
+    return k;
+}
+
 int ts_parse_ints(const char *s, int *out, int cap) {
     int n = 0;
     while (*s && n < cap) {

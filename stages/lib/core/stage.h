@@ -78,6 +78,10 @@ int ts_parse_ints(const char *s, int *out, int cap);
  * out[cap][64], spaces around each trimmed; returns how many, or -1 when
  * there are more than cap. */
 int ts_split_names(const char *s, char (*out)[64], int cap);
+/* A classifier's class list: the names of `param` when it is not empty,
+ * else every distinct domain_of(set, i) for i < n in order of first
+ * appearance; returns how many, or -1 when there are more than cap. */
+int ts_class_names(const char *param, const char *(*domain_of)(const void *set, size_t i), const void *set, size_t n, char (*out)[64], int cap);
 static inline int stage_ints(const stage_ctx *s, const char *name, int *out, int cap) { return ts_parse_ints(stage_str(s, name), out, cap); }
 
 /* Signals: SIGINT/SIGTERM set a flag that long loops poll; the stage then
