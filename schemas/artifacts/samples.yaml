@@ -3,7 +3,7 @@ kind: samples
 form: folder
 required: [index.tsv]
 files:
-  index.tsv: "id, domain, split, file, points, uniform (the first `uniform` points are the uniform ones), inside_fraction, counterpart"
+  index.tsv: "id, domain, split, file, points, uniform (the first `uniform` points are the uniform ones), inside_fraction, counterpart, volume_fraction, occupancy_z, decided_by"
   <id>.vdb: >-
     OpenVDB file with FloatGrid "sdf" (level set of the watertight mesh,
     class level set) and PointDataGrid "points" with float attribute "occ"
