@@ -9,7 +9,7 @@ export TRISHIFT_PATH=$ROOT/tests/runner/stages
 export TRISHIFT_SCHEMAS=$ROOT/tests/runner/schemas
 T=$(mktemp -d /tmp/ts-runner-XXXXXX)
 export TRISHIFT_STORE=$T/artifacts
-trap 'rm -rf "$T"' EXIT
+trap '[ -n "${KEEP_T:-}" ] || rm -rf "$T"' EXIT
 
 check() {
     local name=$1

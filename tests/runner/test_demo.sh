@@ -25,13 +25,26 @@ check "... and its key, which is that step's store entry" test -n "$key" -a -d "
 "$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run2.txt" 2>&1
 check "the report has the generation row (the target model's samples, meshed and scored)" eval 'contains "$R/report.md" "| generation (samples) |"'
 check "a second run of the demo is all cached" eval 'contains "$T/run2.txt" " 0 ran, 0 resumed, 33 cached, 0 failed"'
+# pipelines/apply.yaml: the demo's models on a folder of the user's meshes, nothing retrained
+mkdir -p "$T/mine"
+cp "$ROOT/tests/data/real-furniture/armchair-001.obj" "$ROOT/tests/data/real-furniture/armchair-086.obj" "$T/mine/"
+"$TS" run pipelines/apply.yaml "${TINY[@]}" --set meshes="$T/mine" --threads 2 >"$T/apply.txt" 2>&1
+rc=$?
+check "apply.yaml translates a folder of the user's meshes (exit 0)" test $rc = 0
+[ $rc = 0 ] || tail -20 "$T/apply.txt"
+check "... with every trained step from the demo's store (11 cached, none trained)" eval 'for s in armchairs armless tight_armchairs tight_armless samples_armchairs samples_armless triplanes_chairs planes_chairs diffusion_armless classifier_chairs judge; do grep -qF "[$s] cached" "$T/apply.txt" || { echo "  $s not cached"; exit 1; }; done'
+check "... running only the user's 10 steps" contains "$T/apply.txt" " 10 ran, 0 resumed, 11 cached, 0 failed"
+E=$(awk -F'\t' '$1 == "evaluate_user.evaluation" { print $2 }' "$T/apply.txt")
+P=$(awk -F'\t' '$1 == "pictures_user.images" { print $2 }' "$T/apply.txt")
+check "... an evaluation of both meshes and the input | translation pictures" eval 'test "$(($(wc -l <"$E/per_shape.tsv") - 1))" = 2 && test -f "$P/grid.png"'
 # The store's promise: the same inputs at the same thread count publish the same bytes.
 # A second store, the same tiny demo: every step's output folder (not its log or metrics) byte for byte.
 TRISHIFT_STORE=$T/again "$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run3.txt" 2>&1
 check "the tiny demo runs again into a second store" eval 'contains "$T/run3.txt" " 33 ran, 0 resumed, 0 cached, 0 failed"'
 n=0 differ=""
-for e in "$TRISHIFT_STORE"/store/*/; do
-    k=$(basename "$e")
+demo_keys=$(grep -oE 'store/[0-9a-f]{64}' "$T/run3.txt" | sed 's|store/||' | sort -u)
+for k in $demo_keys; do
+    e=$TRISHIFT_STORE/store/$k/
     [ -f "$e/MANIFEST" ] || continue
     for o in "$e"*/; do
         o=$(basename "$o")
