@@ -319,13 +319,22 @@ static int copy_image(const char *src, const char *part, const char *name, ts_er
     return rc;
 }
 
-static int copy_grids(stage_ctx *S, const char *part, FILE *md, FILE *html, ts_err *err) {
-    char *const *dirs;
-    size_t n = stage_in_list(S, "images", &dirs);
-    if (!n) return TS_OK;
+/* a list input's folders, with the report's images/ folder made for what they hold (n 0: none given) */
+static size_t image_sources(stage_ctx *S, const char *input, const char *part, char *const **dirs, int *rc, ts_err *err) {
+    size_t n = stage_in_list(S, input, dirs);
+    *rc = TS_OK;
+    if (!n) return 0;
     char d[PATH_MAX + 16];
     snprintf(d, sizeof d, "%s/images", part);
-    int rc = fs_mkdir_p(d, err);
+    *rc = fs_mkdir_p(d, err);
+    return n;
+}
+
+static int copy_grids(stage_ctx *S, const char *part, FILE *md, FILE *html, ts_err *err) {
+    char *const *dirs;
+    int rc;
+    size_t n = image_sources(S, "images", part, &dirs, &rc, err);
+    if (!n) return TS_OK;
     fprintf(md, "\n## Pictures\n\n");
     fprintf(html, "<h2>Pictures</h2>\n");
     for (size_t i = 0; i < n && !rc; i++)
@@ -345,11 +354,9 @@ static int copy_grids(stage_ctx *S, const char *part, FILE *md, FILE *html, ts_e
 /* each diffusion model's plots (models input): the denoising curve and the training loss */
 static int copy_model_plots(stage_ctx *S, const char *part, FILE *md, FILE *html, ts_err *err) {
     char *const *dirs;
-    size_t n = stage_in_list(S, "models", &dirs);
+    int rc;
+    size_t n = image_sources(S, "models", part, &dirs, &rc, err);
     if (!n) return TS_OK;
-    char d[PATH_MAX + 16];
-    snprintf(d, sizeof d, "%s/images", part);
-    int rc = fs_mkdir_p(d, err);
     fprintf(md, "\n## Diffusion models\n\nThe denoising curve: the RMS error of the model's x0 estimate from x_t, per t bucket, on its training "
                 "shapes and on held-out shapes of its domain (how far SDEdit from N brings a shape of the domain back); then the training loss.\n\n");
     fprintf(html, "<h2>Diffusion models</h2>\n<p class=\"note\">The denoising curve: the RMS error of the model's x0 estimate from x_t per t bucket, "

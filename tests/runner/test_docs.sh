@@ -2,13 +2,8 @@
 # The documentation: README.md is the front door (at most 200 lines), every
 # relative link of every page reaches an existing file and heading, and the
 # column lists the pages quote are the code's.
-set -u
-cd "$(dirname "$0")/../.."
-check() {
-    local name=$1
-    shift
-    if "$@"; then echo "PASS $name"; else echo "FAIL $name: $*"; fi
-}
+. "$(dirname "$0")/lib.sh"
+cd "$ROOT"
 pages=(README.md docs/*.md stages/*/README.md)
 n=$(wc -l <README.md)
 check "README.md is the front door: $n lines (at most 200)" test "$n" -le 200

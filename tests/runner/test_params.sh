@@ -3,13 +3,8 @@
 # literal name, in its folder and in the shared functions it calls that read
 # params) is in its schema: a misspelt name fails here, on every code path,
 # not only when a test happens to run that path (at run time it aborts).
-set -u
-cd "$(dirname "$0")/../.."
-check() {
-    local name=$1
-    shift
-    if "$@"; then echo "PASS $name"; else echo "FAIL $name: $*"; fi
-}
+. "$(dirname "$0")/lib.sh"
+cd "$ROOT"
 asked() { grep -hoE 'stage_(int|str|float|bool|ints)\([A-Za-z_>.-]+, "[a-z_0-9]+"' "$@" 2>/dev/null | sed -E 's/.*"([a-z_0-9]+)"/\1/' | sort -u; }
 # the names under params: in a stage schema (two-space keys of that section)
 declared() { awk '/^params:/ { on = 1; next } /^[a-z]/ { on = 0 } on && /^  [a-z_0-9]+:/ { sub(/^  /, ""); sub(/:.*/, ""); print }' "$1" | sort -u; }
