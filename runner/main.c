@@ -20,6 +20,7 @@
 #include <unistd.h>
 
 #include "core/fsutil.h"
+#include "attempt.h"
 #include "pipeline.h"
 #include "provenance.h"
 #include "run.h"
@@ -121,10 +122,9 @@ static int cmd_status(pipeline *pl, store *st, prov *pv) {
     printf("pipeline %s: %zu steps\n", pl->name, pl->nsteps);
     for (size_t oi = 0; oi < pl->nsteps; oi++) {
         const step_def *s = &pl->steps[pl->order[oi]];
-        char dir[PATH_MAX], work[PATH_MAX], why[1024], marker[PATH_MAX + 16];
+        char dir[PATH_MAX], work[PATH_MAX], why[1024];
         store_path(st, s->key, dir, sizeof dir);
         store_work(st, s->key, work, sizeof work);
-        snprintf(marker, sizeof marker, "%s/FAILED", work);
         const char *state;
         if (store_verify(dir, why, sizeof why) == TS_OK) {
             state = "cached";
@@ -137,13 +137,13 @@ static int cmd_status(pipeline *pl, store *st, prov *pv) {
         } else if (fs_is_dir(work) && store_is_locked(st, s->key)) {
             state = "running";
             snprintf(why, sizeof why, "a runner is building it now (%s/log.txt)", work);
-        } else if (fs_is_dir(work) && s->schema->resumable && !fs_exists(marker)) {
+        } else if (fs_is_dir(work) && s->schema->resumable && !attempt_failed(work)) {
             state = "partial";
             snprintf(why, sizeof why, "interrupted; the next run resumes it (%s)", work);
         } else {
             explain_stale(pv, pl, s, why, sizeof why);
             state = strncmp(why, "new:", 4) ? "stale" : "missing";
-            if (fs_exists(marker)) {
+            if (attempt_failed(work)) {
                 size_t L = strlen(why);
                 snprintf(why + L, sizeof why - L, "; last attempt failed (%s/log.txt)", work);
             }

@@ -10,6 +10,7 @@
 #include "core/contract.h"
 #include "core/fsutil.h"
 #include "core/sha256.h"
+#include "shards.h"
 #include "validate.h"
 
 /* ---------------------------------------------------------------- substitution */

@@ -10,6 +10,7 @@
 #include "core/err.h"
 #include "core/schema.h"
 #include "core/ytree.h"
+#include "registry.h"
 
 typedef struct {
     char *name, *path, *kind;
@@ -59,29 +60,6 @@ typedef struct {
 } step_def;
 
 typedef struct {
-    char *name;
-    stage_schema schema;
-    char exe[PATH_MAX];
-    char exe_sha[65];
-} stage_entry;
-
-typedef struct {
-    char **dirs;         /* where to look for schemas/ and executables */
-    size_t ndirs;
-    char schemas[PATH_MAX];
-    char bindir[PATH_MAX];
-    stage_entry **stages; /* each entry allocated once: steps keep pointers into it */
-    size_t nstages;
-} registry;
-
-int registry_init(registry *r, ts_err *err);
-void registry_free(registry *r);
-/* The stage's schema and executable, loaded once; NULL with err set if unknown. */
-const stage_entry *registry_get(registry *r, const char *stage, ts_err *err);
-/* Required files of an artifact kind (schemas/artifacts/<kind>.yaml). */
-int registry_kind_check(const registry *r, const char *kind, const char *path, ts_err *err);
-
-typedef struct {
     char file[PATH_MAX];
     char sha256[65];
     char *name;
@@ -103,10 +81,6 @@ int pipeline_step(const pipeline *p, const char *name);  /* index or -1 */
 /* The step named so, or every instance of the matrix step so named; writes
  * up to cap indices and returns how many there are. */
 size_t pipeline_match(const pipeline *p, const char *name, size_t *idx, size_t cap);
-/* For pipeline_load (shards.c): the heads and shares of every step with
- * `shards: N` appended to p->steps (after --set), then their inputs wired. */
-int pipeline_expand_shards(pipeline *p, ts_err *err);
-int pipeline_wire_shards(pipeline *p, ts_err *err);
 /* The canonical text the key is the sha256 of, for display and diffs. */
 void pipeline_print(const pipeline *p, const registry *reg);
 

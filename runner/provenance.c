@@ -300,3 +300,58 @@ void prov_step_metrics(prov *p, long long step, const char *metrics_path) {
     sqlite3_finalize(q);
     free(text);
 }
+
+/* ---------------------------------------------------------------- staleness */
+
+void explain_stale(prov *pv, const pipeline *pl, const step_def *st, char *out, size_t cap) {
+    sqlite3_stmt *q;
+    snprintf(out, cap, "new: never built");
+    const char *sql = "SELECT s.id, s.key, s.exe_sha256, s.schema_version, s.stage FROM steps s JOIN runs r ON r.id = s.run_id "
+                      "WHERE r.pipeline_name = ? AND s.name = ? AND s.status IN ('ran','resumed','cached') ORDER BY s.id DESC LIMIT 1";
+    if (sqlite3_prepare_v2(pv->db, sql, -1, &q, NULL) != SQLITE_OK) return;
+    sqlite3_bind_text(q, 1, pl->name, -1, SQLITE_TRANSIENT);
+    sqlite3_bind_text(q, 2, st->name, -1, SQLITE_TRANSIENT);
+    if (sqlite3_step(q) != SQLITE_ROW) { sqlite3_finalize(q); return; }
+    long long id = sqlite3_column_int64(q, 0);
+    char key[65], exe[65], stage[128];
+    snprintf(key, sizeof key, "%s", (const char *)sqlite3_column_text(q, 1));
+    snprintf(exe, sizeof exe, "%s", (const char *)sqlite3_column_text(q, 2));
+    int ver = sqlite3_column_int(q, 3);
+    snprintf(stage, sizeof stage, "%s", (const char *)sqlite3_column_text(q, 4));
+    sqlite3_finalize(q);
+    size_t used = 0;
+    out[0] = 0;
+#define ADD(...) do { if (used < cap) used += (size_t)snprintf(out + used, cap - used, __VA_ARGS__); } while (0)
+    if (!strcmp(key, st->key)) { ADD("key unchanged, but the stored output is gone"); return; }
+    if (strcmp(stage, st->stage)) ADD("stage changed %s -> %s; ", stage, st->stage);
+    if (strcmp(exe, st->exe_sha)) ADD("binary trishift-%s changed; ", st->stage);
+    if (ver != st->schema->version) ADD("schema version %d -> %d; ", ver, st->schema->version);
+    if (sqlite3_prepare_v2(pv->db, "SELECT name, value FROM step_params WHERE step_id=?", -1, &q, NULL) == SQLITE_OK) {
+        sqlite3_bind_int64(q, 1, id);
+        while (sqlite3_step(q) == SQLITE_ROW) {
+            const char *n = (const char *)sqlite3_column_text(q, 0), *v = (const char *)sqlite3_column_text(q, 1);
+            const param_spec *ps = schema_param(st->schema, n);
+            if (!ps) { ADD("param %s removed; ", n); continue; }
+            const char *now = st->params[ps - st->schema->params];
+            if (strcmp(now, v)) ADD("param %s %s -> %s; ", n, v, now);
+        }
+        sqlite3_finalize(q);
+    }
+    if (sqlite3_prepare_v2(pv->db, "SELECT name, key FROM step_inputs WHERE step_id=?", -1, &q, NULL) == SQLITE_OK) {
+        sqlite3_bind_int64(q, 1, id);
+        while (sqlite3_step(q) == SQLITE_ROW) {
+            const char *n = (const char *)sqlite3_column_text(q, 0), *k = (const char *)sqlite3_column_text(q, 1);
+            for (size_t i = 0; i < st->nin; i++) {
+                if (strcmp(st->inputs[i].slot, n)) continue;
+                char now[200];
+                const input_ref *r = &st->inputs[i];
+                pipeline_input_key(pl, r, now, sizeof now);
+                if (strcmp(now, k)) ADD("input %s changed (%s); ", n, r->ref);
+            }
+        }
+        sqlite3_finalize(q);
+    }
+#undef ADD
+    if (used >= 2 && out[used - 2] == ';') out[used - 2] = 0;
+    if (!out[0]) snprintf(out, cap, "key changed");
+}

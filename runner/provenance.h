@@ -50,4 +50,8 @@ void prov_step_metrics(prov *p, long long step, const char *metrics_path);
 /* UTC now as ISO-8601. */
 void prov_now(char out[32]);
 
+/* Why a step is not cached, from the last record of the same step name in
+ * this pipeline: which params, inputs or binary changed. */
+void explain_stale(prov *pv, const pipeline *pl, const step_def *st, char *out, size_t cap);
+
 #endif

@@ -1,7 +1,7 @@
 /* The stage registry: where stage schemas and executables are found
  * (TRISHIFT_PATH, TRISHIFT_SCHEMAS, the build's bin/ and schemas/), each
  * loaded once, and the artifact kinds' required files. */
-#include "pipeline.h"
+#include "registry.h"
 
 #include <dirent.h>
 #include <stdio.h>

@@ -12,6 +12,7 @@
 #include "core/contract.h"
 #include "core/fsutil.h"
 #include "core/progress.h"
+#include "attempt.h"
 #include "executor.h"
 
 typedef enum { S_PENDING, S_WAITING, S_RUNNING, S_DONE, S_FAILED, S_SKIPPED } step_state;
@@ -258,28 +259,29 @@ static void stage_argv(scheduler *S, const step_def *st, const step_run *r, cons
     if (st->ranks > 1) contract_push_int(argv, CF_RANKS, st->ranks);
 }
 
-/* Returns 1 if the step could start or finish now, 0 if it must wait. A
- * share goes into batch (when the executor takes job arrays) to be started
- * with its siblings. */
-static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_err *err) {
-    step_def *st = &S->pl->steps[i];
-    step_run *r = &S->sr[i];
-    if (st->merge >= 0 && !is_forced(S->o, S->pl, st)) {
-        /* a head or share whose merged output is stored has nothing left to do;
-         * the merge's entry is verified once for all its shares */
-        step_run *mr = &S->sr[st->merge];
-        if (!mr->merge_checked) {
-            char mdir[PATH_MAX], why[512];
-            store_path(S->st, S->pl->steps[st->merge].key, mdir, sizeof mdir);
-            mr->merge_checked = 1;
-            mr->merge_stored = fs_is_dir(mdir) && store_verify(mdir, why, sizeof why) == TS_OK;
-        }
-        if (mr->merge_stored) {
-            r->state = S_DONE;
-            say(S, "[%s] cached   (its merge %s is stored)", st->name, S->pl->steps[st->merge].name);
-            return 1;
-        }
+static void release_lock(step_run *r) {
+    if (r->lock_fd >= 0) close(r->lock_fd);
+    r->lock_fd = -1;
+}
+
+/* A head or share whose merged output is stored has nothing left to do; the
+ * merge's entry is verified once for all its shares. */
+static int merge_already_stored(scheduler *S, const step_def *st) {
+    if (st->merge < 0 || is_forced(S->o, S->pl, st)) return 0;
+    step_run *mr = &S->sr[st->merge];
+    if (!mr->merge_checked) {
+        char mdir[PATH_MAX], why[512];
+        store_path(S->st, S->pl->steps[st->merge].key, mdir, sizeof mdir);
+        mr->merge_checked = 1;
+        mr->merge_stored = fs_is_dir(mdir) && store_verify(mdir, why, sizeof why) == TS_OK;
     }
+    return mr->merge_stored;
+}
+
+/* The key's lock: 1 taken (held in r->lock_fd), 0 another runner holds it, -1 an error. */
+static int lock_step(scheduler *S, size_t i, ts_err *err) {
+    const step_def *st = &S->pl->steps[i];
+    step_run *r = &S->sr[i];
     int fd = store_lock(S->st, st->key, err);
     if (fd == -2) return -1;
     if (fd == -1) {
@@ -289,43 +291,51 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
         return 0;
     }
     r->lock_fd = fd;
-    char dir[PATH_MAX], work[PATH_MAX], why[512];
-    store_path(S->st, st->key, dir, sizeof dir);
-    store_work(S->st, st->key, work, sizeof work);
-    int forced = is_forced(S->o, S->pl, st);
-    int exists = fs_is_dir(dir);
-    if (!forced && exists && store_verify(dir, why, sizeof why) == TS_OK) {
-        r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "cached", S->st->root, err);
-        if (r->prov_id < 0) { close(fd); r->lock_fd = -1; return -1; } /* the record failed: the run fails with its message */
-        step_outcome o = {.status = "cached", .exit_code = -1, .store_path = dir};
-        prov_step_end(S->pv, r->prov_id, &o);
-        close(fd);
-        r->lock_fd = -1;
-        r->state = S_DONE;
-        S->cached++;
-        say(S, "[%s] cached   %.12s", st->name, st->key);
-        return 1;
-    }
-    char log0[PATH_MAX + 16];
-    snprintf(log0, sizeof log0, "%s/log.txt", work);
-    job_spec probe = {.log_path = log0, .inherit_fd = -1, .id = (int)i, .name = st->name, .key = st->key};
-    char arr[160];
+    return 1;
+}
+
+/* The verified stored entry serves the step: recorded as cached. 1, or -1 when the record fails. */
+static int use_cached(scheduler *S, size_t i, const char *dir, ts_err *err) {
+    const step_def *st = &S->pl->steps[i];
+    step_run *r = &S->sr[i];
+    r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "cached", S->st->root, err);
+    release_lock(r);
+    if (r->prov_id < 0) return -1; /* the record failed: the run fails with its message */
+    step_outcome o = {.status = "cached", .exit_code = -1, .store_path = dir};
+    prov_step_end(S->pv, r->prov_id, &o);
+    r->state = S_DONE;
+    S->cached++;
+    say(S, "[%s] cached   %.12s", st->name, st->key);
+    return 1;
+}
+
+/* An earlier runner's job of this key still running (or finished
+ * unpublished) is waited for instead of starting another: 1 adopted, 0 none, -1 an error. */
+static int adopt_earlier_job(scheduler *S, executor *ex, size_t i, const char *work, ts_err *err) {
+    const step_def *st = &S->pl->steps[i];
+    step_run *r = &S->sr[i];
+    if (!ex->adopt || !fs_is_dir(work)) return 0;
+    char log[PATH_MAX + 16], arr[160], adopted[32];
+    snprintf(log, sizeof log, "%s/log.txt", work);
+    job_spec probe = {.log_path = log, .inherit_fd = -1, .id = (int)i, .name = st->name, .key = st->key};
     if (st->shard_role == STEP_SHARD_PART && ex->start_array) {
         array_name(S, st, arr, sizeof arr);
         probe.array_name = arr, probe.array_index = st->shard_i;
     }
-    char adopted[32];
-    if (!forced && ex->adopt && fs_is_dir(work) && ex->adopt(ex, &probe, adopted, sizeof adopted)) {
-        /* an earlier runner's job of this key is still running (or finished unpublished): wait for it instead of starting another */
-        snprintf(r->reason, sizeof r->reason, "adopted %s job %s an earlier runner left", ex->name, adopted);
-        r->resumed = 0;
-        r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "running", S->st->root, err);
-        if (r->prov_id < 0) { close(fd); r->lock_fd = -1; return -1; }
-        prov_step_job(S->pv, r->prov_id, ex->name, adopted);
-        say(S, "[%s] adopted  %.12s (%s)", st->name, st->key, r->reason);
-        r->state = S_RUNNING;
-        return 1;
-    }
+    if (!ex->adopt(ex, &probe, adopted, sizeof adopted)) return 0;
+    snprintf(r->reason, sizeof r->reason, "adopted %s job %s an earlier runner left", ex->name, adopted);
+    r->resumed = 0;
+    r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "running", S->st->root, err);
+    if (r->prov_id < 0) { release_lock(r); return -1; }
+    prov_step_job(S->pv, r->prov_id, ex->name, adopted);
+    say(S, "[%s] adopted  %.12s (%s)", st->name, st->key, r->reason);
+    r->state = S_RUNNING;
+    return 1;
+}
+
+/* Why the step runs (r->reason): forced, a stored entry that failed
+ * verification (removed here), or what changed since its last record. */
+static void why_it_runs(scheduler *S, const step_def *st, step_run *r, int forced, int exists, const char *dir, const char *why) {
     if (forced) snprintf(r->reason, sizeof r->reason, "forced (--force %s)", st->name);
     else if (exists) {
         snprintf(r->reason, sizeof r->reason, "rebuilding: stored output failed verification: %.400s", why);
@@ -333,232 +343,312 @@ static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_
         ts_err e2 = {0};
         fs_rm_rf(dir, &e2);
     } else explain_stale(S->pv, S->pl, st, r->reason, sizeof r->reason);
+}
 
-    /* An interrupted earlier attempt: resume it if the stage can, else start clean. */
-    char failed_marker[PATH_MAX + 16];
-    snprintf(failed_marker, sizeof failed_marker, "%s/FAILED", work);
-    r->resumed = 0;
-    char attempt[PATH_MAX + 16], now_ran[64], then_ran[64] = "";
-    snprintf(attempt, sizeof attempt, "%s/ATTEMPT", work);
-    r->threads = step_threads(S, ex, st);
-    snprintf(now_ran, sizeof now_ran, "threads=%d ranks=%d\n", r->threads, st->ranks);
-    if (fs_is_dir(work)) {
-        char *text = NULL;
-        ts_err e2 = {0};
-        if (fs_read_all(attempt, sizeof then_ran - 1, &text, NULL, &e2) == TS_OK) snprintf(then_ran, sizeof then_ran, "%s", text);
-        free(text);
-        /* a stage whose bytes depend on the thread or rank count resumes only at the counts it started with */
-        int other_counts = st->schema->thread_dependent && then_ran[0] && strcmp(then_ran, now_ran);
-        if (st->schema->resumable && !fs_exists(failed_marker) && !other_counts) {
-            r->resumed = 1;
-            char was[PATH_MAX + 24], *why_failed = NULL;
-            snprintf(was, sizeof was, "%s/FAILED_RESUMABLE", work);
-            ts_err e3 = {0};
-            if (fs_read_all(was, 4096, &why_failed, NULL, &e3) == TS_OK) {
-                if (!forced) snprintf(r->reason, sizeof r->reason, "resumed: failed earlier (%.300s) (%.150s)", why_failed, work);
-                remove(was);
-            } else if (!forced) {
-                snprintf(r->reason, sizeof r->reason, "resumed: interrupted earlier (%.400s)", work);
-            }
-            free(why_failed);
-        } else {
-            if (other_counts) {
-                then_ran[strcspn(then_ran, "\n")] = 0;
-                snprintf(r->reason, sizeof r->reason, "restarted: the interrupted attempt ran with %s, this run has threads=%d ranks=%d (stage %s's bytes depend on them)",
-                         then_ran, r->threads, st->ranks, st->stage);
-            }
-            if (fs_rm_rf(work, err)) {
-                close(fd);
-                return -1;
-            }
-        }
-    }
+/* "== TIME start step NAME key KEY" and the command line, appended to the attempt's log */
+static void log_attempt(const char *log, const step_def *st, const step_run *r, const strvec *argv) {
+    FILE *lf = fopen(log, "a");
+    if (!lf) return;
+    char now[32];
+    prov_now(now);
+    fprintf(lf, "== %s %s step %s key %s\n", now, r->resumed ? "resume" : "start", st->name, st->key);
+    for (size_t k = 0; k < argv->n; k++) fprintf(lf, "%s%s", k ? " " : "", argv->v[k]);
+    fputc('\n', lf);
+    fclose(lf);
+}
+
+/* A share kept for its job array (batch_start starts it with its siblings); takes argv. */
+static int queue_share(scheduler *S, job_batch *batch, const job_spec *job, strvec *argv, ts_err *err) {
+    const step_def *st = &S->pl->steps[job->id];
+    step_run *r = &S->sr[job->id];
+    char arr[160];
+    job_spec *g = batch->n == batch->cap ? realloc(batch->jobs, (size_t)(batch->cap = batch->cap ? 2 * batch->cap : 8) * sizeof *g) : batch->jobs;
+    if (!g) { strvec_clear(argv); release_lock(r); return ts_fail(err, TS_EINTERNAL, "out of memory"), -1; }
+    batch->jobs = g;
+    array_name(S, st, arr, sizeof arr);
+    job_spec *q = &batch->jobs[batch->n++];
+    *q = *job;
+    q->argv = argv->v;
+    q->log_path = ts_strdup(job->log_path);
+    q->array_name = ts_strdup(arr);
+    q->array_index = st->shard_i;
+    r->state = S_RUNNING;
+    r->started = ts_now();
+    return 1;
+}
+
+/* The prepared attempt started (or queued for its job array): its command
+ * line, its log's header and its record. 1, or -1 with err set. */
+static int start_job(scheduler *S, executor *ex, size_t i, job_batch *batch, const char *work, ts_err *err) {
+    const step_def *st = &S->pl->steps[i];
+    step_run *r = &S->sr[i];
     char out[PATH_MAX + 8], scratch[PATH_MAX + 16], log[PATH_MAX + 16];
     snprintf(out, sizeof out, "%s/out", work);
     snprintf(scratch, sizeof scratch, "%s/scratch", work);
     snprintf(log, sizeof log, "%s/log.txt", work);
-    if (fs_mkdir_p(out, err) || fs_mkdir_p(scratch, err) || (!r->resumed && fs_write_atomic(attempt, now_ran, strlen(now_ran), err))) {
-        close(fd);
-        return -1;
-    }
-
     strvec argv = {0};
     stage_argv(S, st, r, out, scratch, &argv);
     if (!strvec_ok(&argv)) {
         strvec_clear(&argv);
-        close(fd);
+        release_lock(r);
         return ts_fail(err, TS_EINTERNAL, "out of memory for step %s's command line", st->name), -1;
     }
-    size_t a = argv.n;
-    FILE *lf = fopen(log, "a");
-    if (lf) {
-        char now[32];
-        prov_now(now);
-        fprintf(lf, "== %s %s step %s key %s\n", now, r->resumed ? "resume" : "start", st->name, st->key);
-        for (size_t k = 0; k < a; k++) fprintf(lf, "%s%s", k ? " " : "", argv.v[k]);
-        fputc('\n', lf);
-        fclose(lf);
-    }
+    log_attempt(log, st, r, &argv);
     r->prov_id = prov_step_begin(S->pv, S->run, S->pl, st, "running", S->st->root, err);
     if (r->prov_id < 0) {
         strvec_clear(&argv);
-        close(fd);
-        r->lock_fd = -1;
+        release_lock(r);
         return -1;
     }
     prov_step_threads(S->pv, r->prov_id, r->threads);
-    job_spec job = {.argv = argv.v, .log_path = log, .inherit_fd = fd, .id = (int)i, .name = st->name, .key = st->key,
+    job_spec job = {.argv = argv.v, .log_path = log, .inherit_fd = r->lock_fd, .id = (int)i, .name = st->name, .key = st->key,
                     .cpus = r->threads * st->ranks, .mem = st->mem, .time = st->time, .gpus = st->gpus};
-    if (batch && st->shard_role == STEP_SHARD_PART && ex->start_array) {
-        job_spec *g = batch->n == batch->cap ? realloc(batch->jobs, (size_t)(batch->cap = batch->cap ? 2 * batch->cap : 8) * sizeof *g) : batch->jobs;
-        if (!g) { close(fd); return ts_fail(err, TS_EINTERNAL, "out of memory"), -1; }
-        batch->jobs = g;
-        job.log_path = ts_strdup(log);
-        job.array_name = ts_strdup(arr);
-        job.array_index = st->shard_i;
-        batch->jobs[batch->n++] = job;
-        r->state = S_RUNNING;
-        r->started = ts_now();
-        return 1;
-    }
+    if (batch && st->shard_role == STEP_SHARD_PART && ex->start_array) return queue_share(S, batch, &job, &argv, err);
     int rc = ex->start(ex, &job, err);
     if (!rc) prov_step_job(S->pv, r->prov_id, ex->name, ex->job_id ? ex->job_id(ex, (int)i) : NULL);
     strvec_clear(&argv);
-    if (rc) { close(fd); return -1; }
+    if (rc) { release_lock(r); return -1; }
     say(S, "[%s] %s %.12s (%s)%s", st->name, r->resumed ? "resuming" : "running ", st->key, r->reason, threads_note(S, ex, r->threads));
     r->state = S_RUNNING;
     r->started = ts_now();
     return 1;
 }
 
+/* 1 if the step started or was settled now (cached, adopted, its merge
+ * stored), 0 if it must wait for another runner's lock, -1 on an error. A
+ * share goes into batch (when the executor takes job arrays) to be started
+ * with its siblings. */
+static int try_start(scheduler *S, executor *ex, size_t i, job_batch *batch, ts_err *err) {
+    step_def *st = &S->pl->steps[i];
+    step_run *r = &S->sr[i];
+    if (merge_already_stored(S, st)) {
+        r->state = S_DONE;
+        say(S, "[%s] cached   (its merge %s is stored)", st->name, S->pl->steps[st->merge].name);
+        return 1;
+    }
+    int locked = lock_step(S, i, err);
+    if (locked <= 0) return locked;
+    char dir[PATH_MAX], work[PATH_MAX], why[512];
+    store_path(S->st, st->key, dir, sizeof dir);
+    store_work(S->st, st->key, work, sizeof work);
+    int forced = is_forced(S->o, S->pl, st), exists = fs_is_dir(dir);
+    if (!forced && exists && store_verify(dir, why, sizeof why) == TS_OK) return use_cached(S, i, dir, err);
+    int adopted = forced ? 0 : adopt_earlier_job(S, ex, i, work, err);
+    if (adopted) return adopted;
+    why_it_runs(S, st, r, forced, exists, dir, why);
+    /* an interrupted earlier attempt is resumed if the stage can, else started clean */
+    r->threads = step_threads(S, ex, st);
+    if (attempt_prepare(work, st->stage, st->schema, r->threads, st->ranks, forced, &r->resumed, r->reason, sizeof r->reason, err)) {
+        release_lock(r);
+        return -1;
+    }
+    return start_job(S, ex, i, batch, work, err);
+}
+
+/* A finished job's outputs checked against their kinds, then published. */
+static int publish(scheduler *S, const step_def *st, const char *out, const char *dir, const char *log, ts_err *err) {
+    for (size_t k = 0; k < st->schema->nout; k++) {
+        char p[PATH_MAX + 128];
+        snprintf(p, sizeof p, "%s/%s", out, st->schema->outputs[k].name);
+        int rc = registry_kind_check(S->reg, st->schema->outputs[k].kind, p, err);
+        if (rc) return rc;
+    }
+    return store_publish(out, log, dir, err);
+}
+
+static void record_done(scheduler *S, size_t i, const job_result *res, step_outcome *o, const char *work, const char *dir) {
+    const step_def *st = &S->pl->steps[i];
+    step_run *r = &S->sr[i];
+    char stored_log[PATH_MAX + 16], mp[PATH_MAX + 16];
+    ts_err err = {0};
+    fs_rm_rf(work, &err);
+    snprintf(stored_log, sizeof stored_log, "%s/log.txt", dir);
+    o->log_path = stored_log;
+    o->store_path = dir;
+    o->status = r->resumed ? "resumed" : "ran";
+    o->reason = r->reason;
+    prov_step_end(S->pv, r->prov_id, o);
+    snprintf(mp, sizeof mp, "%s/metrics.yaml", dir);
+    prov_step_metrics(S->pv, r->prov_id, mp);
+    r->state = S_DONE;
+    if (r->resumed) S->resumed++; else S->ran++;
+    say(S, "[%s] %s %.1fs -> %s", st->name, r->resumed ? "resumed, done in" : "done in", res->wall_s, dir);
+    release_lock(r);
+}
+
+/* exit 75 or a stop signal: resumable, counted as interrupted, not failed */
+static int was_interrupted(const job_result *res) {
+    return res->exit_code == 75 || res->signal == SIGKILL || res->signal == SIGTERM || res->signal == SIGINT;
+}
+
+static void record_interrupted(scheduler *S, size_t i, const job_result *res, step_outcome *o) {
+    step_run *r = &S->sr[i];
+    char reason[128];
+    snprintf(reason, sizeof reason, res->exit_code == 75 ? "interrupted (exit 75), resumable" : "killed by signal %d", res->signal);
+    o->status = res->exit_code == 75 ? "interrupted" : "killed";
+    o->reason = reason;
+    prov_step_end(S->pv, r->prov_id, o);
+    say(S, "[%s] %s; log %s", S->pl->steps[i].name, reason, o->log_path);
+    r->state = S_FAILED;
+    S->interrupted++;
+    release_lock(r);
+}
+
+/* The work folder is kept for inspection, marked for the next run (attempt.h),
+ * and the end of the log shown, where the stage said what went wrong. */
+static void record_failed(scheduler *S, size_t i, const job_result *res, step_outcome *o, const char *work, char *reason, size_t cap) {
+    const step_def *st = &S->pl->steps[i];
+    step_run *r = &S->sr[i];
+    attempt_mark_failed(work, st->schema, res->exit_code, reason, cap);
+    o->status = "failed";
+    o->reason = reason;
+    prov_step_end(S->pv, r->prov_id, o);
+    say(S, "[%s] FAILED: %s; log %s", st->name, reason, o->log_path);
+    char *text;
+    ts_err e2 = {0};
+    if (fs_read_all(o->log_path, 64 << 20, &text, NULL, &e2) == TS_OK) {
+        size_t L = strlen(text), from = L > 1500 ? L - 1500 : 0;
+        fprintf(stderr, "---- end of %s ----\n%s%s---------\n", o->log_path, text + from, L && text[L - 1] == '\n' ? "" : "\n");
+        free(text);
+    }
+    r->state = S_FAILED;
+    S->failed++;
+    release_lock(r);
+}
+
 static void finish(scheduler *S, const job_result *res) {
     size_t i = (size_t)res->id;
     step_def *st = &S->pl->steps[i];
     step_run *r = &S->sr[i];
-    char dir[PATH_MAX], work[PATH_MAX], out[PATH_MAX + 8], log[PATH_MAX + 16];
+    char dir[PATH_MAX], work[PATH_MAX], out[PATH_MAX + 8], log[PATH_MAX + 16], reason[1024];
     store_path(S->st, st->key, dir, sizeof dir);
     store_work(S->st, st->key, work, sizeof work);
     snprintf(out, sizeof out, "%s/out", work);
     snprintf(log, sizeof log, "%s/log.txt", work);
     step_outcome o = {.exit_code = res->exit_code, .wall_s = res->wall_s, .cpu_s = res->cpu_s, .peak_rss_kb = res->peak_rss_kb, .log_path = log};
     prov_step_job_end(S->pv, r->prov_id, res->node);
-    char reason[1024];
     ts_err err = {0};
     if (res->exit_code == 0) {
-        int rc = TS_OK;
-        for (size_t k = 0; k < st->schema->nout && !rc; k++) {
-            char p[PATH_MAX + 128];
-            snprintf(p, sizeof p, "%s/%s", out, st->schema->outputs[k].name);
-            rc = registry_kind_check(S->reg, st->schema->outputs[k].kind, p, &err);
-        }
-        char stored_log[PATH_MAX + 16];
-        snprintf(stored_log, sizeof stored_log, "%s/log.txt", out);
-        if (!rc) {
-            char *text;
-            size_t len;
-            if (fs_read_all(log, 256 << 20, &text, &len, &err) == TS_OK) { fs_write_atomic(stored_log, text, len, &err); free(text); }
-            rc = store_write_manifest(out, &err);
-        }
-        if (!rc) {
-            if (fs_is_dir(dir)) { /* --force over an existing entry: move it aside first */
-                char old[PATH_MAX + 32];
-                snprintf(old, sizeof old, "%s.old.%ld", dir, (long)getpid());
-                rename(dir, old);
-                fs_rm_rf(old, &err);
-            }
-            rc = fs_rename_durable(out, dir, &err);
-        }
-        if (!rc) {
-            fs_rm_rf(work, &err);
-            snprintf(stored_log, sizeof stored_log, "%s/log.txt", dir);
-            o.log_path = stored_log;
-            o.store_path = dir;
-            o.status = r->resumed ? "resumed" : "ran";
-            o.reason = r->reason;
-            prov_step_end(S->pv, r->prov_id, &o);
-            char mp[PATH_MAX + 16];
-            snprintf(mp, sizeof mp, "%s/metrics.yaml", dir);
-            prov_step_metrics(S->pv, r->prov_id, mp);
-            r->state = S_DONE;
-            if (r->resumed) S->resumed++; else S->ran++;
-            say(S, "[%s] %s %.1fs -> %s", st->name, r->resumed ? "resumed, done in" : "done in", res->wall_s, dir);
-        } else {
-            snprintf(reason, sizeof reason, "exit 0 but its outputs are wrong: %s", err.msg);
-            goto failed;
-        }
+        if (publish(S, st, out, dir, log, &err) == TS_OK) { record_done(S, i, res, &o, work, dir); return; }
+        snprintf(reason, sizeof reason, "exit 0 but its outputs are wrong: %s", err.msg);
+    } else if (was_interrupted(res)) {
+        record_interrupted(S, i, res, &o);
+        return;
+    } else if (res->exit_code < 0) {
+        snprintf(reason, sizeof reason, "killed by signal %d", res->signal);
     } else {
-        if (res->exit_code == 75 || res->signal == SIGKILL || res->signal == SIGTERM || res->signal == SIGINT) {
-            snprintf(reason, sizeof reason, res->exit_code == 75 ? "interrupted (exit 75), resumable" : "killed by signal %d", res->signal);
-            o.status = res->exit_code == 75 ? "interrupted" : "killed";
-            o.reason = reason;
-            prov_step_end(S->pv, r->prov_id, &o);
-            say(S, "[%s] %s; log %s", st->name, reason, log);
-            r->state = S_FAILED;
-            S->interrupted++;
-            close(r->lock_fd);
-            r->lock_fd = -1;
-            return;
-        }
-        if (res->exit_code < 0) snprintf(reason, sizeof reason, "killed by signal %d", res->signal);
-        else snprintf(reason, sizeof reason, "exit %d%s", res->exit_code, res->exit_code == 2 ? " (bad input)" : res->exit_code == 3 ? " (internal error)" : "");
-        goto failed;
+        snprintf(reason, sizeof reason, "exit %d%s", res->exit_code, res->exit_code == 2 ? " (bad input)" : res->exit_code == 3 ? " (internal error)" : "");
     }
-    close(r->lock_fd);
-    r->lock_fd = -1;
-    return;
-failed: {
-        /* keep the work folder for inspection, marked so the next run starts
-         * clean; but an internal error (exit 3: a full disk, no memory) of a
-         * resumable stage leaves its finished items valid, so that attempt is resumed */
-        char marker[PATH_MAX + 16];
-        snprintf(marker, sizeof marker, "%s/FAILED", work);
-        ts_err e2 = {0};
-        if (res->exit_code == 3 && st->schema->resumable) {
-            char was[PATH_MAX + 24];
-            snprintf(was, sizeof was, "%s/FAILED_RESUMABLE", work);
-            fs_write_atomic(was, reason, strlen(reason), &e2);
-            size_t L = strlen(reason);
-            snprintf(reason + L, sizeof reason - L, "; its finished work is kept and the next run resumes it");
-        } else {
-            fs_write_atomic(marker, reason, strlen(reason), &e2);
-        }
-        o.status = "failed";
-        o.reason = reason;
-        prov_step_end(S->pv, r->prov_id, &o);
-        say(S, "[%s] FAILED: %s; log %s", st->name, reason, log);
-        /* show the end of the log, where the stage said what went wrong */
-        char *text;
-        if (fs_read_all(log, 64 << 20, &text, NULL, &e2) == TS_OK) {
-            size_t L = strlen(text), from = L > 1500 ? L - 1500 : 0;
-            fprintf(stderr, "---- end of %s ----\n%s%s---------\n", log, text + from, L && text[L - 1] == '\n' ? "" : "\n");
-            free(text);
-        }
-        r->state = S_FAILED;
-        S->failed++;
-        close(r->lock_fd);
-        r->lock_fd = -1;
-    }
+    record_failed(S, i, res, &o, work, reason, sizeof reason);
 }
 
-int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opts *o, ts_err *err) {
-    scheduler S = {.pl = pl, .reg = reg, .st = st, .pv = pv, .o = o, .tty = isatty(STDERR_FILENO)};
-    S.sr = ts_calloc(pl->nsteps + 1, sizeof *S.sr, err);
-    int *need = ts_calloc(pl->nsteps + 1, sizeof *need, err);
-    if (!S.sr || !need) { free(S.sr); free(need); return TS_EINTERNAL; }
+/* The steps this run takes (every one, or --only's and what it needs),
+ * after checking that --force and --only name steps. */
+static int select_steps(scheduler *S, ts_err *err) {
+    const pipeline *pl = S->pl;
+    const run_opts *o = S->o;
     for (size_t i = 0; i < o->nforce; i++)
-        if (!pipeline_match(pl, o->force[i], NULL, 0)) { free(S.sr); free(need); return ts_fail(err, TS_EINPUT, "--force %s: no such step", o->force[i]); }
+        if (!pipeline_match(pl, o->force[i], NULL, 0)) return ts_fail(err, TS_EINPUT, "--force %s: no such step", o->force[i]);
+    int *need = ts_calloc(pl->nsteps + 1, sizeof *need, err);
+    if (!need) return TS_EINTERNAL;
     if (o->only) {
         size_t n = pipeline_match(pl, o->only, NULL, 0), *idx = ts_calloc(n + 1, sizeof *idx, err);
-        if (!idx) { free(S.sr); free(need); return TS_EINTERNAL; }
-        if (n == 0) { free(idx); free(S.sr); free(need); return ts_fail(err, TS_EINPUT, "--only %s: no such step", o->only); }
+        if (!idx) { free(need); return TS_EINTERNAL; }
+        if (n == 0) { free(idx); free(need); return ts_fail(err, TS_EINPUT, "--only %s: no such step", o->only); }
         pipeline_match(pl, o->only, idx, n);
         for (size_t k = 0; k < n; k++) mark_needed(pl, idx[k], need);
         free(idx);
     } else {
         for (size_t i = 0; i < pl->nsteps; i++) need[i] = 1;
     }
-    for (size_t i = 0; i < pl->nsteps; i++) { S.sr[i].lock_fd = -1; S.sr[i].state = need[i] ? S_PENDING : S_SKIPPED; }
+    for (size_t i = 0; i < pl->nsteps; i++) { S->sr[i].lock_fd = -1; S->sr[i].state = need[i] ? S_PENDING : S_SKIPPED; }
     free(need);
+    return TS_OK;
+}
+
+/* A pending step can start when its inputs are done, -j has room and, on
+ * this machine, the running steps leave it its threads. */
+static int ready_to_start(const scheduler *S, const executor *ex, size_t i) {
+    const step_def *st = &S->pl->steps[i];
+    int used = !strcmp(ex->name, "local") ? threads_in_use(S) : 0;
+    if (used > 0 && used + step_threads(S, ex, st) * st->ranks > S->o->threads) return 0;
+    for (size_t k = 0; k < st->nin; k++) {
+        int up = st->inputs[k].step;
+        if (up >= 0 && S->sr[up].state != S_DONE) return 0;
+    }
+    return 1;
+}
+
+/* One pass in topological order over the pending steps: each ready one
+ * started (its shares together as job arrays). *progressed: some step moved. */
+static int start_ready(scheduler *S, executor *ex, int *progressed, ts_err *err) {
+    int rc = TS_OK;
+    job_batch batch = {0};
+    *progressed = 0;
+    for (size_t oi = 0; oi < S->pl->nsteps && rc == TS_OK; oi++) {
+        size_t i = S->pl->order[oi];
+        if (S->sr[i].state != S_PENDING && S->sr[i].state != S_WAITING) continue;
+        if (ex->running(ex) + batch.n >= S->o->jobs) break;
+        if (!ready_to_start(S, ex, i)) continue;
+        int t = try_start(S, ex, i, &batch, err);
+        if (t < 0) { rc = err->code ? err->code : TS_EINTERNAL; break; }
+        *progressed |= t;
+    }
+    if (batch.n && rc == TS_OK && batch_start(S, ex, &batch, err)) rc = err->code ? err->code : TS_EINTERNAL;
+    batch_free(&batch);
+    return rc;
+}
+
+static int count_pending(const scheduler *S) {
+    int pending = 0;
+    for (size_t i = 0; i < S->pl->nsteps; i++) pending += S->sr[i].state == S_PENDING || S->sr[i].state == S_WAITING;
+    return pending;
+}
+
+/* Starts what is ready and waits for what runs until nothing is left, a
+ * step fails or is interrupted, or a stop signal asks the running ones to
+ * checkpoint. *stopping: a stop signal came. */
+static int schedule(scheduler *S, executor *ex, int *stopping, ts_err *err) {
+    int rc = TS_OK;
+    *stopping = 0;
+    for (;;) {
+        if (g_stop && !*stopping) {
+            *stopping = 1;
+            say(S, "interrupted: asking running steps to checkpoint (SIGTERM)");
+            ex->signal_all(ex, SIGTERM);
+        }
+        int progressed = 0;
+        if (!*stopping && !S->failed && !S->interrupted && rc == TS_OK) rc = start_ready(S, ex, &progressed, err);
+        if (ex->running(ex) == 0 && (!count_pending(S) || *stopping || S->failed || S->interrupted || rc)) break;
+        if (progressed && ex->running(ex) == 0) continue;
+        job_result res;
+        if (ex->poll(ex, 0.2, &res, on_line, S)) {
+            finish(S, &res);
+            say_progress(S);
+        }
+    }
+    return rc;
+}
+
+/* each published output, "step.output<TAB>path", on stdout for scripts */
+static void print_outputs(const scheduler *S) {
+    const pipeline *pl = S->pl;
+    for (size_t oi = 0; oi < pl->nsteps; oi++) {
+        size_t i = pl->order[oi];
+        if (S->sr[i].state != S_DONE) continue;
+        char dir[PATH_MAX];
+        store_path(S->st, pl->steps[i].key, dir, sizeof dir);
+        for (size_t k = 0; k < pl->steps[i].schema->nout; k++)
+            printf("%s.%s\t%s/%s\n", pl->steps[i].name, pl->steps[i].schema->outputs[k].name, dir, pl->steps[i].schema->outputs[k].name);
+    }
+}
+
+int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opts *o, ts_err *err) {
+    scheduler S = {.pl = pl, .reg = reg, .st = st, .pv = pv, .o = o, .tty = isatty(STDERR_FILENO)};
+    S.sr = ts_calloc(pl->nsteps + 1, sizeof *S.sr, err);
+    if (!S.sr) return TS_EINTERNAL;
+    int rc = select_steps(&S, err);
+    if (rc) { free(S.sr); return rc; }
     executor *ex = executor_by_name(o->executor, &o->slurm, err);
     if (!ex) { free(S.sr); return TS_EINPUT; }
     prov_reap(pv);
@@ -575,63 +665,17 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
     say(&S, "run %lld: pipeline %s, %zu steps, -j %d, store %s", run, pl->name, pl->nsteps, o->jobs, st->root);
     S.t0 = ts_now();
     load_estimates(&S);
-    int rc = TS_OK, stopping = 0;
-    for (;;) {
-        if (g_stop && !stopping) {
-            stopping = 1;
-            say(&S, "interrupted: asking running steps to checkpoint (SIGTERM)");
-            ex->signal_all(ex, SIGTERM);
-        }
-        int failed_any = S.failed + S.interrupted > 0;
-        int progressed = 0;
-        job_batch batch = {0};
-        for (size_t oi = 0; oi < pl->nsteps && !stopping && !failed_any && rc == TS_OK; oi++) {
-            size_t i = pl->order[oi];
-            step_run *r = &S.sr[i];
-            if (r->state != S_PENDING && r->state != S_WAITING) continue;
-            if (ex->running(ex) + batch.n >= o->jobs) break;
-            /* the local budget: a step waits while the running ones hold the threads it would get */
-            int used = !strcmp(ex->name, "local") ? threads_in_use(&S) : 0;
-            if (used > 0 && used + step_threads(&S, ex, &pl->steps[i]) * pl->steps[i].ranks > o->threads) continue;
-            int ready = 1;
-            for (size_t k = 0; k < pl->steps[i].nin; k++) {
-                int up = pl->steps[i].inputs[k].step;
-                if (up >= 0 && S.sr[up].state != S_DONE) ready = 0;
-            }
-            if (!ready) continue;
-            int t = try_start(&S, ex, i, &batch, err);
-            if (t < 0) { rc = err->code ? err->code : TS_EINTERNAL; break; }
-            progressed |= t;
-        }
-        if (batch.n && rc == TS_OK && batch_start(&S, ex, &batch, err)) rc = err->code ? err->code : TS_EINTERNAL;
-        batch_free(&batch);
-        int pending = 0;
-        for (size_t i = 0; i < pl->nsteps; i++) pending += S.sr[i].state == S_PENDING || S.sr[i].state == S_WAITING;
-        if (ex->running(ex) == 0 && (!pending || stopping || S.failed || S.interrupted || rc)) break;
-        if (progressed && ex->running(ex) == 0) continue;
-        job_result res;
-        if (ex->poll(ex, 0.2, &res, on_line, &S)) {
-            finish(&S, &res);
-            say_progress(&S);
-        }
-    }
+    int stopping = 0;
+    rc = schedule(&S, ex, &stopping, err);
     sigaction(SIGINT, &old_int, NULL);
     sigaction(SIGTERM, &old_term, NULL);
+
     const char *status = rc || S.failed ? "failed" : stopping || S.interrupted ? "interrupted" : "ok";
     prov_run_end(pv, run, status);
     if (S.tty) fputs("\r\033[K", stderr);
     fprintf(stderr, "run %lld %s: %d ran, %d resumed, %d cached, %d failed, %d interrupted\n", run, status, S.ran, S.resumed, S.cached, S.failed,
             S.interrupted);
-    if (!strcmp(status, "ok")) {
-        for (size_t oi = 0; oi < pl->nsteps; oi++) {
-            size_t i = pl->order[oi];
-            if (S.sr[i].state != S_DONE) continue;
-            char dir[PATH_MAX];
-            store_path(st, pl->steps[i].key, dir, sizeof dir);
-            for (size_t k = 0; k < pl->steps[i].schema->nout; k++)
-                printf("%s.%s\t%s/%s\n", pl->steps[i].name, pl->steps[i].schema->outputs[k].name, dir, pl->steps[i].schema->outputs[k].name);
-        }
-    }
+    if (!strcmp(status, "ok")) print_outputs(&S);
     ex->destroy(ex);
     free(S.sr);
     if (rc) return rc;
@@ -639,59 +683,4 @@ int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opt
     if (S.failed) return ts_fail(err, TS_EFAIL, "%d step%s failed", S.failed, S.failed > 1 ? "s" : "");
     if (S.interrupted) return ts_fail(err, TS_EFAIL, "%d step%s interrupted; run again to resume", S.interrupted, S.interrupted > 1 ? "s" : "");
     return TS_OK;
-}
-
-/* ---------------------------------------------------------------- staleness */
-
-void explain_stale(prov *pv, const pipeline *pl, const step_def *st, char *out, size_t cap) {
-    sqlite3_stmt *q;
-    snprintf(out, cap, "new: never built");
-    const char *sql = "SELECT s.id, s.key, s.exe_sha256, s.schema_version, s.stage FROM steps s JOIN runs r ON r.id = s.run_id "
-                      "WHERE r.pipeline_name = ? AND s.name = ? AND s.status IN ('ran','resumed','cached') ORDER BY s.id DESC LIMIT 1";
-    if (sqlite3_prepare_v2(pv->db, sql, -1, &q, NULL) != SQLITE_OK) return;
-    sqlite3_bind_text(q, 1, pl->name, -1, SQLITE_TRANSIENT);
-    sqlite3_bind_text(q, 2, st->name, -1, SQLITE_TRANSIENT);
-    if (sqlite3_step(q) != SQLITE_ROW) { sqlite3_finalize(q); return; }
-    long long id = sqlite3_column_int64(q, 0);
-    char key[65], exe[65], stage[128];
-    snprintf(key, sizeof key, "%s", (const char *)sqlite3_column_text(q, 1));
-    snprintf(exe, sizeof exe, "%s", (const char *)sqlite3_column_text(q, 2));
-    int ver = sqlite3_column_int(q, 3);
-    snprintf(stage, sizeof stage, "%s", (const char *)sqlite3_column_text(q, 4));
-    sqlite3_finalize(q);
-    size_t used = 0;
-    out[0] = 0;
-#define ADD(...) do { if (used < cap) used += (size_t)snprintf(out + used, cap - used, __VA_ARGS__); } while (0)
-    if (!strcmp(key, st->key)) { ADD("key unchanged, but the stored output is gone"); return; }
-    if (strcmp(stage, st->stage)) ADD("stage changed %s -> %s; ", stage, st->stage);
-    if (strcmp(exe, st->exe_sha)) ADD("binary trishift-%s changed; ", st->stage);
-    if (ver != st->schema->version) ADD("schema version %d -> %d; ", ver, st->schema->version);
-    if (sqlite3_prepare_v2(pv->db, "SELECT name, value FROM step_params WHERE step_id=?", -1, &q, NULL) == SQLITE_OK) {
-        sqlite3_bind_int64(q, 1, id);
-        while (sqlite3_step(q) == SQLITE_ROW) {
-            const char *n = (const char *)sqlite3_column_text(q, 0), *v = (const char *)sqlite3_column_text(q, 1);
-            const param_spec *ps = schema_param(st->schema, n);
-            if (!ps) { ADD("param %s removed; ", n); continue; }
-            const char *now = st->params[ps - st->schema->params];
-            if (strcmp(now, v)) ADD("param %s %s -> %s; ", n, v, now);
-        }
-        sqlite3_finalize(q);
-    }
-    if (sqlite3_prepare_v2(pv->db, "SELECT name, key FROM step_inputs WHERE step_id=?", -1, &q, NULL) == SQLITE_OK) {
-        sqlite3_bind_int64(q, 1, id);
-        while (sqlite3_step(q) == SQLITE_ROW) {
-            const char *n = (const char *)sqlite3_column_text(q, 0), *k = (const char *)sqlite3_column_text(q, 1);
-            for (size_t i = 0; i < st->nin; i++) {
-                if (strcmp(st->inputs[i].slot, n)) continue;
-                char now[200];
-                const input_ref *r = &st->inputs[i];
-                pipeline_input_key(pl, r, now, sizeof now);
-                if (strcmp(now, k)) ADD("input %s changed (%s); ", n, r->ref);
-            }
-        }
-        sqlite3_finalize(q);
-    }
-#undef ADD
-    if (used >= 2 && out[used - 2] == ';') out[used - 2] = 0;
-    if (!out[0]) snprintf(out, cap, "key changed");
 }

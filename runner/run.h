@@ -23,8 +23,5 @@ typedef struct {
 
 int run_pipeline(pipeline *pl, registry *reg, store *st, prov *pv, const run_opts *o, ts_err *err);
 
-/* Why a step is not cached, from the last record of the same step name in
- * this pipeline: which params, inputs or binary changed. */
-void explain_stale(prov *pv, const pipeline *pl, const step_def *st, char *out, size_t cap);
 
 #endif

@@ -1,7 +1,7 @@
 /* Sharded steps (`shards: N`): a step becomes its head (for `shards: head`
  * stages), N shares and the merge, which keeps the step's name and its
  * unsharded key; the wiring gives the shares and the merge their inputs. */
-#include "pipeline.h"
+#include "shards.h"
 
 #include <stdio.h>
 #include <stdlib.h>

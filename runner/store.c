@@ -132,3 +132,19 @@ int store_is_locked(const store *s, const char *key) {
     close(fd);
     return held;
 }
+
+int store_publish(const char *out, const char *log, const char *dir, ts_err *err) {
+    char stored_log[PATH_MAX + 16], *text;
+    size_t len;
+    snprintf(stored_log, sizeof stored_log, "%s/log.txt", out);
+    if (fs_read_all(log, 256 << 20, &text, &len, err) == TS_OK) { fs_write_atomic(stored_log, text, len, err); free(text); }
+    int rc = store_write_manifest(out, err);
+    if (rc) return rc;
+    if (fs_is_dir(dir)) {
+        char old[PATH_MAX + 32];
+        snprintf(old, sizeof old, "%s.old.%ld", dir, (long)getpid());
+        rename(dir, old);
+        fs_rm_rf(old, err);
+    }
+    return fs_rename_durable(out, dir, err);
+}

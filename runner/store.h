@@ -30,10 +30,15 @@ int store_write_manifest(const char *dir, ts_err *err);
  * with `why` saying what differs ("outputs/index.tsv: sha256 mismatch"). */
 int store_verify(const char *dir, char *why, size_t cap);
 
-/* Per-key lock: returns an fd (close to release), -1 if another process holds
- * it (non-blocking), or -2 on error. */
+/* Publishes a finished work/<key>/out as store/<key>: log (the attempt's
+ * log) copied in as log.txt, the MANIFEST written, then one durable rename
+ * (an existing entry, a --force'd rebuild's, moved aside first). */
+int store_publish(const char *out, const char *log, const char *dir, ts_err *err);
+
 /* 1 when another process holds the key's lock (a runner is building it) */
 int store_is_locked(const store *s, const char *key);
+/* Per-key lock: returns an fd (close to release), -1 if another process holds
+ * it (non-blocking), or -2 on error. */
 int store_lock(const store *s, const char *key, ts_err *err);
 
 #endif

@@ -47,7 +47,10 @@ CONF
     give_up() {
         echo "$1" >&2
         local cause
-        cause=$(grep -hiE "error|fatal|abort" "$dir/log/slurmd.log" "$dir/log/d.out" "$dir/log/slurmctld.log" "$dir/log/ctld.out" 2>/dev/null | tail -3)
+        # the daemon that failed is named first: slurmd's own lines, else slurmctld's
+        # (whose harmless "no state file" errors would otherwise crowd slurmd's out)
+        cause=$(grep -hiE "error|fatal|abort" "$dir/log/slurmd.log" "$dir/log/d.out" 2>/dev/null | tail -3)
+        [ -n "$cause" ] || cause=$(grep -hiE "error|fatal|abort" "$dir/log/slurmctld.log" "$dir/log/ctld.out" 2>/dev/null | tail -3)
         [ -n "$cause" ] && printf 'cause, from the daemons'"'"' logs:\n%s\n' "$cause" >&2
         bash "$0" stop "$dir" >/dev/null 2>&1
         exit 1
