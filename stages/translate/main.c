@@ -37,6 +37,18 @@ typedef struct {
     int shape, k;
 } item;
 
+/* the params, bound once at the start (bind_params); each name is the schema's */
+typedef struct {
+    const char *source_domain, *target_domain, *split; /* "" domain: found from the planes / the model */
+    int N, S, automatic, grid[MAX_GRID], ngrid;        /* N auto: the grid tried in turn, S = s_fraction * N */
+    int reduction, form, ilvr, chain, spg, clsg, samples, batch_size;
+    int filter_factor, bilinear;                       /* the structure term's low-pass */
+    int sampler, var_kind, ddim_steps;
+    double eta_str, eta_cls, confidence, s_fraction, ddim_eta;
+    int traj[MAX_TRAJ], ntraj;
+    uint64_t seed;
+} tr_params;
+
 typedef struct {
     /* inputs */
     planeset ps;
@@ -47,12 +59,10 @@ typedef struct {
     int has_cls, has_judge, target_label, judge_label;
     dd_schedule dd;
     dd_lowpass lp;
-    /* params */
-    const char *source, *target;
-    int N, S, automatic, grid[MAX_GRID], ngrid, reduction, form, ilvr, chain, spg, clsg, samples;
-    double eta_str, eta_cls, confidence, s_fraction;
-    int traj[MAX_TRAJ], ntraj;
-    uint64_t seed;
+    tr_params p;
+    dd_sampler sampler;        /* the reverse process every batch runs, prepared once (a batch adds its context) */
+    prog_mode progress_mode;   /* the stage contract's --progress */
+    const char *source, *target; /* the domains: the params', or found from the planes and the model */
     size_t per, nlo; /* floats per triplane, per low-passed triplane */
     /* the items */
     item *items;
@@ -126,39 +136,50 @@ static int load_classifier(const char *dir, const char *file, unet *u, modelcfg 
     return rc;
 }
 
-static int parse_params(tr_job *J, const stage_ctx *S, ts_err *err) {
-    const char *n = stage_str(S, "N");
-    J->automatic = !strcmp(n, "auto");
-    if (!J->automatic) {
+/* Every param, read once here: the rest of the stage sees only tr_params. */
+static int bind_params(tr_params *P, const stage_ctx *ctx, ts_err *err) {
+    const char *n = stage_str(ctx, "N");
+    P->automatic = !strcmp(n, "auto");
+    if (!P->automatic) {
         char *end;
         long v = strtol(n, &end, 10);
         if (end == n || *end || v < 0 || v > 100000) return ts_fail(err, TS_EINPUT, "param N: '%s' is neither an integer from 0 nor auto", n);
-        J->N = (int)v;
+        P->N = (int)v;
     }
-    J->S = (int)stage_int(S, "S");
-    J->eta_str = stage_float(S, "eta_str"), J->eta_cls = stage_float(S, "eta_cls");
-    const char *method = stage_str(S, "method");
-    int no_spg = stage_bool(S, "no_spg") || !strcmp(method, "no_spg") || !strcmp(method, "sdedit");
-    int no_cls = stage_bool(S, "no_cls") || !strcmp(method, "no_cls") || !strcmp(method, "sdedit");
-    J->spg = !no_spg && J->eta_str > 0;
-    J->clsg = !no_cls && J->eta_cls > 0;
-    J->reduction = !strcmp(stage_str(S, "reduction"), "mean") ? DD_REDUCE_MEAN : DD_REDUCE_SUM;
-    const char *form = stage_str(S, "guidance_form");
-    J->ilvr = !strcmp(form, "ilvr"); /* the structure term as a projection after each step; the classifier's as the paper's */
-    J->form = !strcmp(form, "variance") ? DD_GUIDE_VARIANCE : DD_GUIDE_PAPER;
-    J->chain = !strcmp(stage_str(S, "reference"), "chain");
-    J->samples = (int)stage_int(S, "samples_per_input");
-    J->seed = (uint64_t)stage_int(S, "seed");
-    J->confidence = stage_float(S, "auto_confidence"), J->s_fraction = stage_float(S, "auto_s_fraction");
-    J->ngrid = stage_ints(S, "auto_grid", J->grid, MAX_GRID);
-    J->ntraj = stage_ints(S, "trajectory", J->traj, MAX_TRAJ);
-    if (J->automatic && !J->ngrid) return ts_fail(err, TS_EINPUT, "param auto_grid: N auto needs at least one N");
+    P->S = (int)stage_int(ctx, "S");
+    P->eta_str = stage_float(ctx, "eta_str"), P->eta_cls = stage_float(ctx, "eta_cls");
+    const char *method = stage_str(ctx, "method");
+    int no_spg = stage_bool(ctx, "no_spg") || !strcmp(method, "no_spg") || !strcmp(method, "sdedit");
+    int no_cls = stage_bool(ctx, "no_cls") || !strcmp(method, "no_cls") || !strcmp(method, "sdedit");
+    P->spg = !no_spg && P->eta_str > 0;
+    P->clsg = !no_cls && P->eta_cls > 0;
+    P->reduction = !strcmp(stage_str(ctx, "reduction"), "mean") ? DD_REDUCE_MEAN : DD_REDUCE_SUM;
+    const char *form = stage_str(ctx, "guidance_form");
+    P->ilvr = !strcmp(form, "ilvr"); /* the structure term as a projection after each step; the classifier's as the paper's */
+    P->form = !strcmp(form, "variance") ? DD_GUIDE_VARIANCE : DD_GUIDE_PAPER;
+    P->chain = !strcmp(stage_str(ctx, "reference"), "chain");
+    P->samples = (int)stage_int(ctx, "samples_per_input");
+    P->batch_size = (int)stage_int(ctx, "batch_size");
+    P->seed = (uint64_t)stage_int(ctx, "seed");
+    P->confidence = stage_float(ctx, "auto_confidence"), P->s_fraction = stage_float(ctx, "auto_s_fraction");
+    P->ngrid = stage_ints(ctx, "auto_grid", P->grid, MAX_GRID);
+    P->ntraj = stage_ints(ctx, "trajectory", P->traj, MAX_TRAJ);
+    P->source_domain = stage_str(ctx, "source_domain");
+    P->target_domain = stage_str(ctx, "target_domain");
+    P->split = stage_str(ctx, "split");
+    P->filter_factor = (int)stage_int(ctx, "filter_factor");
+    P->bilinear = !strcmp(stage_str(ctx, "filter"), "bilinear");
+    P->sampler = !strcmp(stage_str(ctx, "sampler"), "ddim") ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM;
+    P->var_kind = !strcmp(stage_str(ctx, "variance"), "large") ? DD_VAR_LARGE : DD_VAR_SMALL;
+    P->ddim_eta = stage_float(ctx, "ddim_eta");
+    P->ddim_steps = (int)stage_int(ctx, "steps");
+    if (P->automatic && !P->ngrid) return ts_fail(err, TS_EINPUT, "param auto_grid: N auto needs at least one N");
     return TS_OK;
 }
 
-static int select_items(tr_job *J, const stage_ctx *S, ts_err *err) {
-    const char *split = stage_str(S, "split");
-    J->source = stage_str(S, "source_domain");
+static int select_items(tr_job *J, ts_err *err) {
+    const char *split = J->p.split;
+    J->source = J->p.source_domain;
     if (!J->source[0]) {
         J->source = NULL;
         for (size_t i = 0; i < J->ps.N; i++) {
@@ -170,65 +191,65 @@ static int select_items(tr_job *J, const stage_ctx *S, ts_err *err) {
         }
         if (!J->source) return ts_fail(err, TS_EINPUT, "%s: every shape is of the target domain '%s': set source_domain", J->planes_path, J->target);
     }
-    J->items = malloc((J->ps.N * (size_t)J->samples + 1) * sizeof *J->items);
+    J->items = malloc((J->ps.N * (size_t)J->p.samples + 1) * sizeof *J->items);
     if (!J->items) return ts_fail(err, TS_EINTERNAL, "out of memory");
     for (size_t i = 0; i < J->ps.N; i++)
         if (!strcmp(J->ps.domains[i], J->source) && (!strcmp(split, "all") || !strcmp(J->ps.splits[i], split)))
-            for (int k = 0; k < J->samples; k++) J->items[J->nitems++] = (item){(int)i, k};
+            for (int k = 0; k < J->p.samples; k++) J->items[J->nitems++] = (item){(int)i, k};
     if (!J->nitems) return ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s'", J->planes_path, J->source, split);
     return TS_OK;
 }
 
-static int setup(tr_job *J, const stage_ctx *S, ts_err *err) {
-    snprintf(J->planes_path, sizeof J->planes_path, "%s/planes.h5", stage_in(S, "planes"));
+static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
+    snprintf(J->planes_path, sizeof J->planes_path, "%s/planes.h5", stage_in(ctx, "planes"));
     int rc = planeset_read(J->planes_path, &J->ps, err);
     if (!rc) rc = load_bounds(J, err);
-    if (!rc) rc = parse_params(J, S, err);
+    if (!rc) rc = bind_params(&J->p, ctx, err);
     char fp[65] = "", p[PATH_MAX + 32];
     if (!rc) rc = planes_fingerprint(J->planes_path, fp, err);
-    snprintf(p, sizeof p, "%s/model.h5", stage_in(S, "model"));
+    snprintf(p, sizeof p, "%s/model.h5", stage_in(ctx, "model"));
     if (!rc) rc = modelcfg_load(&J->mcfg, p, err);
     if (!rc && J->mcfg.u.encoder) rc = ts_fail(err, TS_EINPUT, "%s is a classifier, not a diffusion model", p);
     if (!rc) rc = check_agrees(J, &J->mcfg, p, fp, err);
     if (!rc) rc = modelcfg_build_ema(&J->model, &J->mcfg, p, err);
     if (!rc) {
-        J->target = stage_str(S, "target_domain");
+        J->target = J->p.target_domain;
         if (!J->target[0]) J->target = J->mcfg.domains[0];
     }
-    if (!rc && !J->automatic && J->N > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param N: %d is more than the model's T = %d", J->N, J->mcfg.T);
-    for (int i = 0; !rc && i < J->ngrid && J->automatic; i++)
-        if (J->grid[i] < 0 || J->grid[i] > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param auto_grid: %d is outside 0..T = %d", J->grid[i], J->mcfg.T);
-    if (!rc && J->clsg && !stage_in(S, "classifier"))
+    if (!rc && !J->p.automatic && J->p.N > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param N: %d is more than the model's T = %d", J->p.N, J->mcfg.T);
+    for (int i = 0; !rc && i < J->p.ngrid && J->p.automatic; i++)
+        if (J->p.grid[i] < 0 || J->p.grid[i] > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param auto_grid: %d is outside 0..T = %d", J->p.grid[i], J->mcfg.T);
+    if (!rc && J->p.clsg && !stage_in(ctx, "classifier"))
         rc = ts_fail(err, TS_EINPUT, "input classifier: needed for the classifier guidance (or set no_cls, or eta_cls 0)");
     /* loaded when given, so p(target) is measured with the guidance off too */
-    if (!rc && stage_in(S, "classifier")) {
-        rc = load_classifier(stage_in(S, "classifier"), "classifier.h5", &J->cls, &J->ccfg, J, fp, &J->target_label, err);
+    if (!rc && stage_in(ctx, "classifier")) {
+        rc = load_classifier(stage_in(ctx, "classifier"), "classifier.h5", &J->cls, &J->ccfg, J, fp, &J->target_label, err);
         J->has_cls = !rc;
     }
-    if (!rc && J->automatic && !stage_in(S, "judge")) rc = ts_fail(err, TS_EINPUT, "input judge: N auto needs a judge classifier");
-    if (!rc && stage_in(S, "judge") && stage_in(S, "classifier")) {
+    if (!rc && J->p.automatic && !stage_in(ctx, "judge")) rc = ts_fail(err, TS_EINPUT, "input judge: N auto needs a judge classifier");
+    if (!rc && stage_in(ctx, "judge") && stage_in(ctx, "classifier")) {
         /* guidance can fool the classifier it follows: the judge must be another one */
         char g[65], j[65];
-        snprintf(p, sizeof p, "%s/classifier.h5", stage_in(S, "classifier"));
+        snprintf(p, sizeof p, "%s/classifier.h5", stage_in(ctx, "classifier"));
         rc = sha256_file(p, g, err);
-        snprintf(p, sizeof p, "%s/classifier.h5", stage_in(S, "judge"));
+        snprintf(p, sizeof p, "%s/classifier.h5", stage_in(ctx, "judge"));
         if (!rc) rc = sha256_file(p, j, err);
         if (!rc && !strcmp(g, j))
             rc = ts_fail(err, TS_EINPUT, "input judge: %s is the guiding classifier; the judge must be a separate one (e.g. classify with another seed)", p);
     }
-    if (!rc && stage_in(S, "judge")) {
-        rc = load_classifier(stage_in(S, "judge"), "classifier.h5", &J->judge, &J->jcfg, J, fp, &J->judge_label, err);
+    if (!rc && stage_in(ctx, "judge")) {
+        rc = load_classifier(stage_in(ctx, "judge"), "classifier.h5", &J->judge, &J->jcfg, J, fp, &J->judge_label, err);
         J->has_judge = !rc;
     }
     if (!rc) rc = dd_schedule_init(&J->dd, J->mcfg.T, err);
-    if (!rc) rc = dd_lowpass_init(&J->lp, J->ps.R, (int)stage_int(S, "filter_factor"), !strcmp(stage_str(S, "filter"), "bilinear"), err);
-    if (!rc) rc = select_items(J, S, err);
+    if (!rc) rc = dd_lowpass_init(&J->lp, J->ps.R, J->p.filter_factor, J->p.bilinear, err);
+    if (!rc) rc = select_items(J, err);
     J->per = 3 * (size_t)J->ps.C * J->ps.R * J->ps.R;
     if (!rc) J->nlo = nlo_of(J);
     /* every layer buffer now, for the largest batch: running out of memory shows before any shape is done */
-    int B = (int)stage_int(S, "batch_size");
+    int B = J->p.batch_size;
     if (!rc) rc = unet_reserve(&J->model, B, J->ps.R, 0, err);
-    if (!rc && J->has_cls) rc = unet_reserve(&J->cls, B, J->ps.R, J->clsg, err);
+    if (!rc && J->has_cls) rc = unet_reserve(&J->cls, B, J->ps.R, J->p.clsg, err);
     if (!rc && J->has_judge) rc = unet_reserve(&J->judge, B, J->ps.R, 0, err);
     return rc;
 }
@@ -242,7 +263,7 @@ static uint64_t item_stream(const tr_job *J, const item *it, int N) {
 /* the reference's low-passed form at index t for item b */
 static const float *reference_at(tr_batch *Bt, int b, int t, float *scratch) {
     tr_job *J = Bt->J;
-    if (J->chain) return Bt->ref_lo + ((size_t)b * (Bt->N - Bt->S) + (size_t)(t - Bt->S)) * J->nlo;
+    if (J->p.chain) return Bt->ref_lo + ((size_t)b * (Bt->N - Bt->S) + (size_t)(t - Bt->S)) * J->nlo;
     const float *f0 = Bt->ref_lo + (size_t)b * 2 * J->nlo, *e = f0 + J->nlo;
     double a = J->dd.sqrt_abar[t], s = J->dd.sqrt_1m_abar[t];
     for (size_t i = 0; i < J->nlo; i++) scratch[i] = (float)(a * f0[i] + s * e[i]);
@@ -259,13 +280,13 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
     tr_batch *Bt = vc;
     tr_job *J = Bt->J;
     if (stage_interrupted()) return ts_fail(err, TS_EINTR, "interrupted");
-    int str = J->spg && !J->ilvr && t >= Bt->S, cls = J->clsg;
+    int str = J->p.spg && !J->p.ilvr && t >= Bt->S, cls = J->p.clsg;
     *active = str || cls;
     if (!*active) return TS_OK;
     size_t per = J->per, n = (size_t)B * per;
     memset(g, 0, n * sizeof *g);
     /* what the step really moves y by: the gradient itself, or variance times it */
-    double applied = J->form == DD_GUIDE_VARIANCE ? dd_model_variance(&J->dd, t, DD_VAR_SMALL) : 1.0, sb = sqrt(J->dd.beta[t]);
+    double applied = J->p.form == DD_GUIDE_VARIANCE ? dd_model_variance(&J->dd, t, DD_VAR_SMALL) : 1.0, sb = sqrt(J->dd.beta[t]);
     if (cls) {
         t4 in = {(float *)x, images_of(B, J->ccfg.cross), J->ccfg.u.in_channels, J->ps.R, J->ps.R};
         int rc = dd_classifier_grad(&J->cls, in, t, J->target_label, Bt->g1, NULL, NULL);
@@ -273,8 +294,8 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
         if (rc) return ts_fail(err, TS_EINPUT, "the classifier has %d classes, more than guidance handles", J->ccfg.u.out_channels);
         for (int b = 0; b < B; b++) {
             float *gb = Bt->g1 + (size_t)b * per;
-            Bt->sum_cls[b] += rms(gb, per, J->eta_cls * applied) / sb, Bt->n_cls[b]++;
-            for (size_t i = 0; i < per; i++) g[(size_t)b * per + i] += (float)(J->eta_cls * gb[i]);
+            Bt->sum_cls[b] += rms(gb, per, J->p.eta_cls * applied) / sb, Bt->n_cls[b]++;
+            for (size_t i = 0; i < per; i++) g[(size_t)b * per + i] += (float)(J->p.eta_cls * gb[i]);
         }
     }
     if (str) {
@@ -282,9 +303,9 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
         for (int b = 0; b < B; b++) {
             float *gb = Bt->g1 + (size_t)b * per;
             const float *ref = reference_at(Bt, b, t, scratch);
-            dd_structure_loss(&J->lp, x + (size_t)b * per, ref, 3 * (size_t)J->ps.C, J->reduction, gb, Bt->work);
-            Bt->sum_str[b] += rms(gb, per, J->eta_str * applied) / sb, Bt->n_str[b]++;
-            for (size_t i = 0; i < per; i++) g[(size_t)b * per + i] += (float)(J->eta_str * gb[i]);
+            dd_structure_loss(&J->lp, x + (size_t)b * per, ref, 3 * (size_t)J->ps.C, J->p.reduction, gb, Bt->work);
+            Bt->sum_str[b] += rms(gb, per, J->p.eta_str * applied) / sb, Bt->n_str[b]++;
+            for (size_t i = 0; i < per; i++) g[(size_t)b * per + i] += (float)(J->p.eta_str * gb[i]);
         }
     }
     for (size_t i = 0; i < n; i++)
@@ -310,9 +331,9 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
 static void keep_trajectory(void *vc, const float *x, int B, int t_next) {
     tr_batch *Bt = vc;
     tr_job *J = Bt->J;
-    for (int k = 0; k < J->ntraj; k++)
-        if (J->traj[k] == t_next + 1) /* index t is the paper's t + 1 */
-            for (int b = 0; b < B; b++) memcpy(Bt->traj + ((size_t)b * J->ntraj + k) * J->per, x + (size_t)b * J->per, J->per * sizeof *x);
+    for (int k = 0; k < J->p.ntraj; k++)
+        if (J->p.traj[k] == t_next + 1) /* index t is the paper's t + 1 */
+            for (int b = 0; b < B; b++) memcpy(Bt->traj + ((size_t)b * J->p.ntraj + k) * J->per, x + (size_t)b * J->per, J->per * sizeof *x);
 }
 
 /* ILVR (Choi et al. 2021): y_{t-1} <- y_{t-1} - up(down(y_{t-1})) + up(down(f_{t-1})), the low band
@@ -334,7 +355,7 @@ static void ilvr_project(tr_batch *Bt, float *x, int B, int t_next) {
 static void after_step(void *vc, float *x, int B, int t_next) {
     tr_batch *Bt = vc;
     tr_job *J = Bt->J;
-    if (J->ilvr && J->spg && t_next >= Bt->S) ilvr_project(Bt, x, B, t_next);
+    if (J->p.ilvr && J->p.spg && t_next >= Bt->S) ilvr_project(Bt, x, B, t_next);
     if (Bt->traj) keep_trajectory(vc, x, B, t_next);
 }
 
@@ -347,7 +368,7 @@ static void forward(tr_batch *Bt, float *x, ts_rng *rngs) {
         const float *f0 = J->ps.planes + (size_t)Bt->it[b].shape * per;
         float *xb = x + (size_t)b * per;
         if (Bt->N == 0) { memcpy(xb, f0, per * sizeof *xb); continue; }
-        if (!J->chain) {
+        if (!J->p.chain) {
             for (size_t i = 0; i < per; i++) eps[i] = (float)rng_normal(&rngs[b]);
             dd_q_sample(&J->dd, Bt->N - 1, f0, eps, xb, per);
             dd_lowpass_down(&J->lp, f0, Bt->ref_lo + (size_t)b * 2 * J->nlo, C3);
@@ -363,11 +384,18 @@ static void forward(tr_batch *Bt, float *x, ts_rng *rngs) {
     }
 }
 
+/* The reverse process every batch runs; a batch adds its trajectory hook, its context and its progress. */
+static void prepare_sampler(tr_job *J) {
+    J->sampler = (dd_sampler){.sched = &J->dd, .sampler = J->p.sampler, .var_kind = J->p.var_kind, .guidance_form = J->p.form,
+                              .ddim_eta = J->p.ddim_eta, .ddim_steps = J->p.ddim_steps, .eps = eps_of,
+                              .guide = (J->p.spg && !J->p.ilvr) || J->p.clsg ? guide : NULL};
+}
+
 /* Translates items it[0..B) at N (S its structure bound) into y[B][per], stats[B], traj[B][ntraj][per]. */
-static int translate_batch(tr_job *J, const item *it, int B, int N, int S, const stage_ctx *St, ts_progress *pr, long *done, const char *extra,
+static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_progress *pr, long *done, const char *extra,
                            float *y, item_stats *stats, float *traj, ts_err *err) {
     tr_batch Bt = {.J = J, .B = B, .N = N, .S = S < N ? S : N, .it = it, .traj = traj};
-    size_t per = J->per, nref = J->chain ? (size_t)(N - Bt.S) : 2;
+    size_t per = J->per, nref = J->p.chain ? (size_t)(N - Bt.S) : 2;
     Bt.ref_lo = malloc(((size_t)B * nref * J->nlo + 1) * sizeof(float));
     Bt.g1 = malloc((size_t)B * per * sizeof(float));
     Bt.work = malloc((3 * J->nlo + per) * sizeof(float));
@@ -378,17 +406,15 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, const
     if (!Bt.ref_lo || !Bt.g1 || !Bt.work || !Bt.sum_cls || !Bt.sum_str || !Bt.n_cls || !Bt.n_str || !rngs)
         rc = ts_fail(err, TS_EINTERNAL, "out of memory for a batch of %d shapes at N = %d", B, N);
     if (!rc) {
-        for (int b = 0; b < B; b++) rng_stream(&rngs[b], J->seed, item_stream(J, &it[b], N));
+        for (int b = 0; b < B; b++) rng_stream(&rngs[b], J->p.seed, item_stream(J, &it[b], N));
         forward(&Bt, y, rngs);
         if (traj) /* N below a trajectory t: y_t is the input there */
-            for (int k = 0; k < J->ntraj; k++)
+            for (int k = 0; k < J->p.ntraj; k++)
                 for (int b = 0; b < B; b++)
-                    memcpy(traj + ((size_t)b * J->ntraj + k) * per, J->ps.planes + (size_t)it[b].shape * per, per * sizeof(float));
-        dd_sampler s = {.sched = &J->dd, .sampler = !strcmp(stage_str(St, "sampler"), "ddim") ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM,
-                        .var_kind = !strcmp(stage_str(St, "variance"), "large") ? DD_VAR_LARGE : DD_VAR_SMALL, .guidance_form = J->form,
-                        .ddim_eta = stage_float(St, "ddim_eta"), .ddim_steps = (int)stage_int(St, "steps"), .eps = eps_of,
-                        .guide = (J->spg && !J->ilvr) || J->clsg ? guide : NULL, .after_step = traj || (J->ilvr && J->spg) ? after_step : NULL, .ctx = &Bt,
-                        .progress = pr, .progress_done = done, .progress_extra = extra};
+                    memcpy(traj + ((size_t)b * J->p.ntraj + k) * per, J->ps.planes + (size_t)it[b].shape * per, per * sizeof(float));
+        dd_sampler s = J->sampler;
+        s.after_step = traj || (J->p.ilvr && J->p.spg) ? after_step : NULL;
+        s.ctx = &Bt, s.progress = pr, s.progress_done = done, s.progress_extra = extra;
         if (N > 0) rc = dd_sample(&s, y, B, per, N - 1, rngs, err);
     }
     /* the numbers of each finished item */
@@ -423,14 +449,14 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, const
 
 static void done_path(const char *part, size_t i, char *out, size_t cap) { snprintf(out, cap, "%s/.done/%06zu.bin", part, i); }
 
-static size_t record_size(const tr_job *J) { return (J->per * (1 + (size_t)J->ntraj)) * sizeof(float) + sizeof(item_stats); }
+static size_t record_size(const tr_job *J) { return (J->per * (1 + (size_t)J->p.ntraj)) * sizeof(float) + sizeof(item_stats); }
 
 static int record_item(const tr_job *J, const char *part, size_t i, const float *y, const float *traj, const item_stats *st, ts_err *err) {
     size_t n = record_size(J);
     char *buf = malloc(n), p[PATH_MAX + 64];
     if (!buf) return ts_fail(err, TS_EINTERNAL, "out of memory");
     memcpy(buf, y, J->per * sizeof(float));
-    if (J->ntraj) memcpy(buf + J->per * sizeof(float), traj, J->per * (size_t)J->ntraj * sizeof(float));
+    if (J->p.ntraj) memcpy(buf + J->per * sizeof(float), traj, J->per * (size_t)J->p.ntraj * sizeof(float));
     memcpy(buf + n - sizeof *st, st, sizeof *st);
     done_path(part, i, p, sizeof p);
     int rc = fs_write_atomic(p, buf, n, err);
@@ -446,7 +472,7 @@ static int load_item(const tr_job *J, const char *part, size_t i, float *y, floa
     done_path(part, i, p, sizeof p);
     if (!fs_exists(p) || fs_read_all(p, record_size(J) + 1, &buf, &n, &e) || n != record_size(J)) { free(buf); return 0; }
     memcpy(y, buf, J->per * sizeof(float));
-    if (J->ntraj) memcpy(traj, buf + J->per * sizeof(float), J->per * (size_t)J->ntraj * sizeof(float));
+    if (J->p.ntraj) memcpy(traj, buf + J->per * sizeof(float), J->per * (size_t)J->p.ntraj * sizeof(float));
     memcpy(st, buf + n - sizeof *st, sizeof *st);
     free(buf);
     return 1;
@@ -467,7 +493,7 @@ static int write_triplanes(const tr_job *J, const char *part, float *y, ts_err *
         const char *sid = J->ps.ids[J->items[i].shape];
         ids[i] = malloc(strlen(sid) + 16);
         if (!ids[i]) { rc = ts_fail(err, TS_EINTERNAL, "out of memory"); break; }
-        if (J->samples > 1) snprintf(ids[i], strlen(sid) + 16, "%s~%d", sid, J->items[i].k);
+        if (J->p.samples > 1) snprintf(ids[i], strlen(sid) + 16, "%s~%d", sid, J->items[i].k);
         else snprintf(ids[i], strlen(sid) + 16, "%s", sid);
         src[i] = (char *)sid, doms[i] = (char *)J->target, splits[i] = J->ps.splits[J->items[i].shape];
     }
@@ -496,14 +522,14 @@ static int write_triplanes(const tr_job *J, const char *part, float *y, ts_err *
 static int write_trajectory(const tr_job *J, const char *part, float *traj, ts_err *err) {
     char p[PATH_MAX + 32];
     snprintf(p, sizeof p, "%s/trajectory.h5", part);
-    size_t n = J->nitems * (size_t)J->ntraj;
+    size_t n = J->nitems * (size_t)J->p.ntraj;
     denormalize(J, traj, n);
     h5file f;
     int rc = h5_create(&f, p, err);
     if (rc) return rc;
-    size_t dims[6] = {J->nitems, (size_t)J->ntraj, 3, (size_t)J->ps.C, (size_t)J->ps.R, (size_t)J->ps.R}, tn = (size_t)J->ntraj;
+    size_t dims[6] = {J->nitems, (size_t)J->p.ntraj, 3, (size_t)J->ps.C, (size_t)J->ps.R, (size_t)J->ps.R}, tn = (size_t)J->p.ntraj;
     rc = h5_write_f32(&f, "planes", traj, 6, dims, err);
-    if (!rc) rc = h5_write_i32(&f, "t", J->traj, 1, &tn, err);
+    if (!rc) rc = h5_write_i32(&f, "t", J->p.traj, 1, &tn, err);
     h5_close(&f);
     return rc;
 }
@@ -518,7 +544,7 @@ static int write_table(const tr_job *J, const char *part, const item_stats *st, 
     for (size_t i = 0; i < J->nitems; i++) {
         const char *sid = J->ps.ids[J->items[i].shape];
         char id[160];
-        if (J->samples > 1) snprintf(id, sizeof id, "%s~%d", sid, J->items[i].k);
+        if (J->p.samples > 1) snprintf(id, sizeof id, "%s~%d", sid, J->items[i].k);
         else snprintf(id, sizeof id, "%s", sid);
         fprintf(fa.f, "%s\t%s\t%d\t%s\t%d\t%d\t%.6g\t%.6g\t%.6g\t%.6g\t%.6g\n", id, sid, J->items[i].k, J->target, (int)st[i].N, (int)st[i].S,
                 st[i].rms_cls, st[i].rms_str, st[i].p_target, st[i].p_judge, st[i].lowpass_rms);
@@ -526,22 +552,22 @@ static int write_table(const tr_job *J, const char *part, const item_stats *st, 
     return fs_atomic_commit(&fa, err);
 }
 
-static void summarise(const tr_job *J, stage_ctx *S, const item_stats *st) {
+static void summarise(const tr_job *J, stage_ctx *ctx, const item_stats *st) {
     double m[6] = {0};
     for (size_t i = 0; i < J->nitems; i++) {
         m[0] += st[i].p_target, m[1] += st[i].lowpass_rms, m[2] += st[i].rms_cls, m[3] += st[i].rms_str, m[4] += st[i].N;
         m[5] += st[i].p_judge;
     }
     double n = (double)J->nitems;
-    if (J->has_cls) metrics_num(&S->metrics, "p_target_mean", m[0] / n);
-    if (J->has_judge) metrics_num(&S->metrics, "p_judge_mean", m[5] / n);
-    metrics_num(&S->metrics, "lowpass_rms_mean", m[1] / n);
-    metrics_num(&S->metrics, "cls_rms_over_sqrt_beta_mean", m[2] / n);
-    metrics_num(&S->metrics, "str_rms_over_sqrt_beta_mean", m[3] / n);
-    metrics_num(&S->metrics, "N_mean", m[4] / n);
-    metrics_int(&S->metrics, "shapes", (long long)J->nitems);
-    metrics_str(&S->metrics, "source_domain", J->source);
-    metrics_str(&S->metrics, "target_domain", J->target);
+    if (J->has_cls) metrics_num(&ctx->metrics, "p_target_mean", m[0] / n);
+    if (J->has_judge) metrics_num(&ctx->metrics, "p_judge_mean", m[5] / n);
+    metrics_num(&ctx->metrics, "lowpass_rms_mean", m[1] / n);
+    metrics_num(&ctx->metrics, "cls_rms_over_sqrt_beta_mean", m[2] / n);
+    metrics_num(&ctx->metrics, "str_rms_over_sqrt_beta_mean", m[3] / n);
+    metrics_num(&ctx->metrics, "N_mean", m[4] / n);
+    metrics_int(&ctx->metrics, "shapes", (long long)J->nitems);
+    metrics_str(&ctx->metrics, "source_domain", J->source);
+    metrics_str(&ctx->metrics, "target_domain", J->target);
     printf("translate: %zu %s -> %s, mean N %.0f, ||F(y0) - F(f0)|| rms %.4f", J->nitems, J->source, J->target, m[4] / n, m[1] / n);
     if (J->has_cls) printf(", classifier p(target) %.3f", m[0] / n);
     if (J->has_judge) printf(", judge p(target) %.3f", m[5] / n);
@@ -551,40 +577,40 @@ static void summarise(const tr_job *J, stage_ctx *S, const item_stats *st) {
 /* ---- the run ---- */
 
 /* Every item not yet recorded, in batches; N auto: each grid N on the items no earlier N satisfied. */
-static int translate_all(tr_job *J, stage_ctx *S, const char *part, float *y, float *traj, item_stats *st, ts_err *err) {
+static int translate_all(tr_job *J, const char *part, float *y, float *traj, item_stats *st, ts_err *err) {
     size_t per = J->per, *todo = malloc((J->nitems + 1) * sizeof *todo), ntodo = 0;
-    item *batch = malloc((size_t)stage_int(S, "batch_size") * sizeof *batch);
+    item *batch = malloc((size_t)J->p.batch_size * sizeof *batch);
     if (!todo || !batch) { free(todo), free(batch); return ts_fail(err, TS_EINTERNAL, "out of memory"); }
     for (size_t i = 0; i < J->nitems; i++)
-        if (!load_item(J, part, i, y + i * per, traj ? traj + i * per * J->ntraj : NULL, &st[i])) todo[ntodo++] = i;
+        if (!load_item(J, part, i, y + i * per, traj ? traj + i * per * J->p.ntraj : NULL, &st[i])) todo[ntodo++] = i;
     if (ntodo < J->nitems) fprintf(stderr, "trishift-translate: %zu of %zu shapes done earlier\n", J->nitems - ntodo, J->nitems);
-    int ngrid = J->automatic ? J->ngrid : 1, B = (int)stage_int(S, "batch_size"), rc = TS_OK;
+    int ngrid = J->p.automatic ? J->p.ngrid : 1, B = J->p.batch_size, rc = TS_OK;
     /* progress in batch steps (at most: N auto stops early for shapes the judge accepts) */
     long steps_each = 0, done = 0, batches = (long)((ntodo + (size_t)B - 1) / (size_t)B);
-    for (int g = 0; g < ngrid; g++) steps_each += J->automatic ? J->grid[g] : J->N;
+    for (int g = 0; g < ngrid; g++) steps_each += J->p.automatic ? J->p.grid[g] : J->p.N;
     ts_progress pr;
-    progress_begin(&pr, S->progress, "translate", "step", batches * steps_each);
+    progress_begin(&pr, J->progress_mode, "translate", "step", batches * steps_each);
     char extra[64];
     for (int g = 0; g < ngrid && !rc && ntodo; g++) {
-        int N = J->automatic ? J->grid[g] : J->N, Sb = J->automatic ? (int)lround(J->s_fraction * N) : J->S;
+        int N = J->p.automatic ? J->p.grid[g] : J->p.N, Sb = J->p.automatic ? (int)lround(J->p.s_fraction * N) : J->p.S;
         size_t keep = 0;
         for (size_t s0 = 0; s0 < ntodo && !rc; s0 += (size_t)B) {
             int b = ntodo - s0 < (size_t)B ? (int)(ntodo - s0) : B;
             for (int k = 0; k < b; k++) batch[k] = J->items[todo[s0 + k]];
             /* a batch's items share one buffer, copied out per item */
-            float *yb = malloc((size_t)b * per * sizeof *yb), *tb = J->ntraj ? malloc((size_t)b * per * J->ntraj * sizeof *tb) : NULL;
+            float *yb = malloc((size_t)b * per * sizeof *yb), *tb = J->p.ntraj ? malloc((size_t)b * per * J->p.ntraj * sizeof *tb) : NULL;
             item_stats *sb = malloc((size_t)b * sizeof *sb);
-            if (!yb || !sb || (J->ntraj && !tb)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+            if (!yb || !sb || (J->p.ntraj && !tb)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
             snprintf(extra, sizeof extra, "shapes=%zu/%zu N=%d", s0 + (size_t)b, ntodo, N);
-            if (!rc) rc = translate_batch(J, batch, b, N, Sb, S, &pr, &done, extra, yb, sb, tb, err);
+            if (!rc) rc = translate_batch(J, batch, b, N, Sb, &pr, &done, extra, yb, sb, tb, err);
             for (int k = 0; !rc && k < b; k++) {
                 size_t i = todo[s0 + k];
-                int accept = !J->automatic || g == ngrid - 1 || sb[k].p_judge >= J->confidence;
+                int accept = !J->p.automatic || g == ngrid - 1 || sb[k].p_judge >= J->p.confidence;
                 if (!accept) { todo[keep++] = i; continue; }
                 memcpy(y + i * per, yb + (size_t)k * per, per * sizeof *y);
-                if (tb) memcpy(traj + i * per * J->ntraj, tb + (size_t)k * per * J->ntraj, per * J->ntraj * sizeof *tb);
+                if (tb) memcpy(traj + i * per * J->p.ntraj, tb + (size_t)k * per * J->p.ntraj, per * J->p.ntraj * sizeof *tb);
                 st[i] = sb[k];
-                rc = record_item(J, part, i, yb + (size_t)k * per, tb ? tb + (size_t)k * per * J->ntraj : NULL, &sb[k], err);
+                rc = record_item(J, part, i, yb + (size_t)k * per, tb ? tb + (size_t)k * per * J->p.ntraj : NULL, &sb[k], err);
             }
             free(yb), free(tb), free(sb);
             if (!rc) ts_kill_point("translate.batch"); /* the resume test: killed with whole batches recorded */
@@ -605,28 +631,30 @@ static void job_free(tr_job *J) {
     dd_schedule_free(&J->dd);
 }
 
-static int run(stage_ctx *S, ts_err *err) {
+static int run(stage_ctx *ctx, ts_err *err) {
     tr_job J;
     memset(&J, 0, sizeof J);
-    int rc = setup(&J, S, err);
-    nn_set_threads(S->threads);
-    const char *out = stage_out(S, "triplanes");
+    int rc = setup(&J, ctx, err);
+    J.progress_mode = ctx->progress;
+    if (!rc) prepare_sampler(&J);
+    nn_set_threads(ctx->threads);
+    const char *out = stage_out(ctx, "triplanes");
     char part[PATH_MAX], dd[PATH_MAX + 16];
     int resumed = 0;
-    if (!rc) rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err);
+    if (!rc) rc = stage_out_dir_begin(out, ctx->resume, part, sizeof part, &resumed, err);
     snprintf(dd, sizeof dd, "%s/.done", part);
     if (!rc) rc = fs_mkdir_p(dd, err);
     float *y = rc ? NULL : malloc((J.nitems * J.per + 1) * sizeof *y);
-    float *traj = rc || !J.ntraj ? NULL : malloc((J.nitems * J.per * J.ntraj + 1) * sizeof *traj);
+    float *traj = rc || !J.p.ntraj ? NULL : malloc((J.nitems * J.per * J.p.ntraj + 1) * sizeof *traj);
     item_stats *st = rc ? NULL : calloc(J.nitems + 1, sizeof *st);
-    if (!rc && (!y || !st || (J.ntraj && !traj))) rc = ts_fail(err, TS_EINTERNAL, "out of memory for %zu translations", J.nitems);
-    if (!rc) rc = translate_all(&J, S, part, y, traj, st, err);
+    if (!rc && (!y || !st || (J.p.ntraj && !traj))) rc = ts_fail(err, TS_EINTERNAL, "out of memory for %zu translations", J.nitems);
+    if (!rc) rc = translate_all(&J, part, y, traj, st, err);
     if (!rc) rc = write_table(&J, part, st, err);
-    if (!rc && J.ntraj) rc = write_trajectory(&J, part, traj, err);
+    if (!rc && J.p.ntraj) rc = write_trajectory(&J, part, traj, err);
     if (!rc) rc = write_triplanes(&J, part, y, err);
     if (!rc) rc = fs_rm_rf(dd, err);
     if (!rc) rc = stage_out_dir_commit(out, part, err);
-    if (!rc) summarise(&J, S, st);
+    if (!rc) summarise(&J, ctx, st);
     free(y), free(traj), free(st);
     job_free(&J);
     return rc;
