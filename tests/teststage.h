@@ -31,4 +31,13 @@ static inline int same_file(const char *a, const char *b) {
     return ok;
 }
 
+/* 1 when the file holds the text (a stage's log naming what was wrong) */
+static inline int file_has(const char *path, const char *text) {
+    char *x = NULL;
+    ts_err e = {0};
+    int ok = !fs_read_all(path, 1 << 28, &x, NULL, &e) && strstr(x, text) != NULL;
+    free(x);
+    return ok;
+}
+
 #endif

@@ -11,6 +11,7 @@ resumable: true
 inputs:
   meshes: {kind: folder, doc: the folder to import}
   splits: {kind: folder, optional: true, doc: "split lists: <domain>_<train|test|val>.txt or <domain>.txt"}
+  orientations: {kind: folder, optional: true, doc: "orientations.tsv (columns id, up, front; - keeps the step's): the shapes whose up or front differs from the params'"}
 outputs:
   meshes: {kind: meshset, doc: the imported shapes, and rejects.tsv}
 params:

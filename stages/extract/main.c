@@ -84,13 +84,32 @@ typedef struct {
     double volume, seconds;
 } shape_report;
 
+/* the params, bound once (bind_params) */
+typedef struct {
+    int resolution, res0, dense, threads;
+    size_t batch_points;
+    double iso, min_component; /* iso < 0: the planes' loss decides (0 for bce logits, else 0.5) */
+    const char *split;
+    long long max_rejects;
+} extract_params;
+
+static void bind_params(extract_params *P, const stage_ctx *ctx) {
+    P->resolution = (int)stage_int(ctx, "resolution"), P->res0 = (int)stage_int(ctx, "res0");
+    P->dense = !strcmp(stage_str(ctx, "mode"), "dense");
+    P->batch_points = (size_t)stage_int(ctx, "batch_points");
+    P->iso = stage_float(ctx, "iso"), P->min_component = stage_float(ctx, "min_component");
+    P->split = stage_str(ctx, "split");
+    P->max_rejects = stage_int(ctx, "max_rejects");
+    P->threads = ctx->threads > 0 ? ctx->threads : 1;
+}
+
 /* one shape's mesh; why[0] set when it has none */
-static int extract_one(const stage_ctx *S, const planeset *ps, decoder *views, const float *planes, double iso, mesh *m, shape_report *r, char *why,
+static int extract_one(const extract_params *P, const planeset *ps, decoder *views, const float *planes, double iso, mesh *m, shape_report *r, char *why,
                        size_t wcap, ts_err *err) {
     double t0 = ts_now();
-    field_ctx fc = {.views = views, .threads = S->threads > 0 ? S->threads : 1, .planes = planes, .bound = ps->bound, .outside = iso - 1};
-    hg_config hc = {.res = (int)stage_int(S, "resolution"), .res0 = (int)stage_int(S, "res0"), .lo = -ps->bound, .hi = ps->bound, .iso = iso,
-                    .dense = !strcmp(stage_str(S, "mode"), "dense"), .batch = (size_t)stage_int(S, "batch_points"), .field = field, .ctx = &fc};
+    field_ctx fc = {.views = views, .threads = P->threads, .planes = planes, .bound = ps->bound, .outside = iso - 1};
+    hg_config hc = {.res = P->resolution, .res0 = P->res0, .lo = -ps->bound, .hi = ps->bound, .iso = iso,
+                    .dense = P->dense, .batch = P->batch_points, .field = field, .ctx = &fc};
     hg_grid g;
     int rc = hg_sample(&hc, &g, err);
     if (rc) return rc;
@@ -113,7 +132,7 @@ static int extract_one(const stage_ctx *S, const planeset *ps, decoder *views, c
         snprintf(why, wcap, "empty surface: no occupancy crosses %g on the %d^3 grid", iso, hc.res);
         return TS_OK;
     }
-    double minc = stage_float(S, "min_component");
+    double minc = P->min_component;
     if (minc > 0 && (r->dropped = drop_small(m, minc, err))) mesh_drop_unused(m);
     mesh_topology t;
     mesh_topology_of(m, &t);
@@ -138,7 +157,7 @@ static int load_source_ids(const char *path, const planeset *ps, char ***src, ts
 
 /* the loop's view of one run (set_loop callbacks) */
 typedef struct {
-    const stage_ctx *S;
+    const extract_params *P;
     const planeset *ps;
     decoder *views;
     double iso;
@@ -172,7 +191,7 @@ static int ex_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
     mesh m;
     mesh_init(&m);
     shape_report r;
-    int rc = extract_one(X->S, ps, X->views, ps->planes + i * X->per, X->iso, &m, &r, why, cap, err);
+    int rc = extract_one(X->P, ps, X->views, ps->planes + i * X->per, X->iso, &m, &r, why, cap, err);
     if (rc || why[0]) { mesh_free(&m); return rc; }
     meshset_row *row = &X->rows[X->nrows];
     memset(row, 0, sizeof *row);
@@ -197,8 +216,8 @@ static int ex_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
 }
 
 /* --shard merge/N: the shares' meshes in the order of the planes (of the split) */
-static int merge(stage_ctx *S, planeset *ps, ts_err *err) {
-    const char *split = stage_str(S, "split"), **ids = calloc(ps->N + 1, sizeof *ids);
+static int merge(stage_ctx *S, const char *split, planeset *ps, ts_err *err) {
+    const char **ids = calloc(ps->N + 1, sizeof *ids);
     size_t n = 0;
     for (size_t i = 0; ids && i < ps->N; i++)
         if (!strcmp(split, "all") || !strcmp(ps->splits[i], split)) ids[n++] = ps->ids[i];
@@ -229,10 +248,12 @@ static int run(stage_ctx *S, ts_err *err) {
     rc = planeset_denormalize_file(in_path, &ps, &normalized, err);
     if (rc) { planeset_free(&ps); return rc; }
     if (normalized) fprintf(stderr, "trishift-extract: %s holds normalized planes: decoded through the inverse of its /stats\n", in_path);
-    if (S->shard_role == SHARD_MERGE) return merge(S, &ps, err);
-    int res = (int)stage_int(S, "resolution");
+    extract_params P;
+    bind_params(&P, S);
+    if (S->shard_role == SHARD_MERGE) return merge(S, P.split, &ps, err);
+    int res = P.resolution;
     if (res % BRICK) rc = ts_fail(err, TS_EINPUT, "param resolution: %d is not a multiple of %d", res, BRICK);
-    double iso = stage_float(S, "iso");
+    double iso = P.iso;
     if (iso < 0) iso = ps.loss && !strcmp(ps.loss, "bce") ? 0.0 : 0.5;
     char **src = NULL;
     if (!rc) rc = load_source_ids(in_path, &ps, &src, err);
@@ -243,24 +264,24 @@ static int run(stage_ctx *S, ts_err *err) {
     decoder_register(&dec, &da, ps.C, ps.R, (int)ps.M, (int)ps.H);
     if (!rc) rc = arena_alloc(&da, err);
     if (!rc) rc = arena_load(&da, in_path, "decoder", NULL, err);
-    int threads = S->threads > 0 ? S->threads : 1;
+    int threads = P.threads;
     nn_set_threads(1); /* the points are split between threads instead */
     decoder *views = calloc((size_t)threads, sizeof *views);
     if (!rc && !views) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     for (int t = 0; !rc && t < threads; t++) decoder_view(&views[t], &dec);
-    const char *out = stage_out(S, "meshes"), *split = stage_str(S, "split");
+    const char *out = stage_out(S, "meshes"), *split = P.split;
     char part[PATH_MAX], rep_path[PATH_MAX + 16];
     int resumed = 0;
     if (!rc) rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err);
     snprintf(rep_path, sizeof rep_path, "%s/report.tsv", part);
     tsv_table done = {0};
     rejects rej = {0};
-    if (!rc) rc = rejects_begin(&rej, "trishift-extract", part, resumed, stage_int(S, "max_rejects"), err);
+    if (!rc) rc = rejects_begin(&rej, "trishift-extract", part, resumed, P.max_rejects, err);
     if (!rc && resumed) rc = meshset_done_load(part, &done, err);
     meshset_row *rows = rc ? NULL : ts_calloc(ps.N + 1, sizeof *rows, err);
     if (!rc && !rows) rc = TS_EINTERNAL;
     size_t per = 3 * (size_t)ps.C * ps.R * ps.R, n1 = (size_t)res + 1;
-    extract_run X = {S, &ps, views, iso, per, n1, part, rep_path, in_path, split, src, rows, 0, &done, 0, 0, 0, 0};
+    extract_run X = {&P, &ps, views, iso, per, n1, part, rep_path, in_path, split, src, rows, 0, &done, 0, 0, 0, 0};
     set_loop L = {S, "extract", "shape", ps.N, &rej, &X, ex_id, ex_source, ex_earlier, ex_process, ex_excluded, 0, 0};
     if (!rc) rc = set_loop_run(&L, err);
     size_t nrows = X.nrows, evals = X.evals, dense_evals = X.dense_evals, fresh = L.fresh, closed = X.closed;

@@ -24,7 +24,22 @@
 
 typedef struct {
     char id[128], path[PATH_MAX], domain[64], split[16];
+    char up[4], front[4]; /* its own orientation from the orientations table, "" for the step's */
 } shape;
+
+/* the params, bound once (bind_params) */
+typedef struct {
+    const char *layout, *synset, *domain, *up, *front; /* front "auto": from the layout found */
+    double weld;
+    long long max_rejects;
+} import_params;
+
+static void bind_params(import_params *P, const stage_ctx *ctx) {
+    P->layout = stage_str(ctx, "layout"), P->synset = stage_str(ctx, "synset"), P->domain = stage_str(ctx, "domain");
+    P->up = stage_str(ctx, "up"), P->front = stage_str(ctx, "front");
+    P->weld = stage_float(ctx, "weld");
+    P->max_rejects = stage_int(ctx, "max_rejects");
+}
 
 typedef struct {
     shape *s;
@@ -182,6 +197,45 @@ static int apply_splits(const char *dir, shape_list *l, ts_err *err) {
     return rc;
 }
 
+static int one_of(const char *v, const char *const *choices) {
+    for (; *choices; choices++)
+        if (!strcmp(v, *choices)) return 1;
+    return 0;
+}
+
+/* The orientations table (orientations.tsv: id, up, front; "-" keeps the
+ * step's): each listed shape gets its own up and front, so a collection that
+ * mixes conventions is fixed file by file. An id with no mesh, or a value
+ * outside the params' choices, is an error naming the line. */
+static int apply_orientations(const char *dir, shape_list *l, ts_err *err) {
+    static const char *const ups[] = {"y", "z", "x", "-y", "-z", "-x", "-", NULL}, *const fronts[] = {"+z", "-z", "+x", "-x", "-", NULL};
+    static const char *const cols[] = {"id", "up", "front"};
+    char path[PATH_MAX + 32];
+    snprintf(path, sizeof path, "%s/orientations.tsv", dir);
+    if (!fs_exists(path)) return ts_fail(err, TS_EINPUT, "input orientations: %s has no orientations.tsv (columns id, up, front)", dir);
+    tsv_table t;
+    int rc = tsv_read(&t, path, err);
+    if (rc) return rc;
+    rc = tsv_require(&t, path, cols, 3, err);
+    int ci = tsv_col(&t, "id"), cu = tsv_col(&t, "up"), cf = tsv_col(&t, "front");
+    for (size_t r = 0; !rc && r < t.nrows; r++) {
+        const char *id = t.rows[r][ci], *up = t.rows[r][cu], *front = t.rows[r][cf];
+        long line = (long)r + 2; /* after the header */
+        shape key;
+        snprintf(key.id, sizeof key.id, "%s", id);
+        shape *sh = bsearch(&key, l->s, l->n, sizeof *l->s, cmp_shape);
+        if (!sh) rc = ts_fail(err, TS_EINPUT, "%s:%ld: no mesh with id '%s' in the input", path, line, id);
+        else if (!one_of(up, ups)) rc = ts_fail(err, TS_EINPUT, "%s:%ld: up '%s' is not one of y, z, x, -y, -z, -x, -", path, line, up);
+        else if (!one_of(front, fronts)) rc = ts_fail(err, TS_EINPUT, "%s:%ld: front '%s' is not one of +z, -z, +x, -x, -", path, line, front);
+        else {
+            snprintf(sh->up, sizeof sh->up, "%s", strcmp(up, "-") ? up : "");
+            snprintf(sh->front, sizeof sh->front, "%s", strcmp(front, "-") ? front : "");
+        }
+    }
+    tsv_free(&t);
+    return rc;
+}
+
 /* Rotation taking the data's up axis to +Y (right-handed, no mirroring). */
 static void make_up_y(mesh *m, const char *up) {
     for (size_t i = 0; i < m->nv; i++) {
@@ -210,7 +264,7 @@ static const char *front_of(const char *front, const char *layout) {
     return !strcmp(layout, "shapenet_v2") ? "-z" : "+z";
 }
 
-static int import_one(const shape *s, const stage_ctx *S, const char *front, const char *part, meshset_row *row, size_t *skipped, char *why, size_t whycap,
+static int import_one(const shape *s, const import_params *P, const char *front, const char *part, meshset_row *row, size_t *skipped, char *why, size_t whycap,
                       ts_err *err) {
     mesh m;
     ts_err e = {0};
@@ -219,7 +273,7 @@ static int import_one(const shape *s, const stage_ctx *S, const char *front, con
     if (rc) { snprintf(why, whycap, "%s", e.msg); return TS_OK; }
     *skipped = m.skipped_faces;
     if (m.skipped_faces) fprintf(stderr, "trishift-import: %s: skipped %zu two-vertex faces\n", s->path, m.skipped_faces);
-    mesh_weld(&m, stage_float(S, "weld"));
+    mesh_weld(&m, P->weld);
     mesh_drop_degenerate(&m);
     if (m.oom) { mesh_free(&m); return ts_fail(err, TS_EINTERNAL, "%s: out of memory", s->path); }
     float lo[3], hi[3];
@@ -229,8 +283,8 @@ static int import_one(const shape *s, const stage_ctx *S, const char *front, con
     if (m.nf == 0) snprintf(why, whycap, "%s: no faces left after dropping degenerate ones", s->path);
     else if (!(ext > 0)) snprintf(why, whycap, "%s: all vertices at one point", s->path);
     if (why[0]) { mesh_free(&m); return TS_OK; }
-    make_up_y(&m, stage_str(S, "up"));
-    make_front_z(&m, front);
+    make_up_y(&m, s->up[0] ? s->up : P->up);
+    make_front_z(&m, s->front[0] ? s->front : front);
     mesh_normalize(&m, 1.0);
     memset(row, 0, sizeof *row);
     snprintf(row->id, sizeof row->id, "%s", s->id);
@@ -245,6 +299,7 @@ static int import_one(const shape *s, const stage_ctx *S, const char *front, con
 /* the loop's view of one run (set_loop callbacks) */
 typedef struct {
     stage_ctx *S;
+    const import_params *P;
     const shape_list *l;
     const char *front, *part;
     meshset_row *rows;
@@ -266,7 +321,7 @@ static int im_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
     const shape *sh = &I->l->s[i];
     meshset_row *row = &I->rows[I->nrows];
     size_t skipped = 0;
-    int rc = import_one(sh, I->S, I->front, I->part, row, &skipped, why, cap, err);
+    int rc = import_one(sh, I->P, I->front, I->part, row, &skipped, why, cap, err);
     if (rc || why[0]) return rc;
     if (skipped) {
         char v[32];
@@ -282,28 +337,31 @@ static int im_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
 }
 
 static int run(stage_ctx *S, ts_err *err) {
-    const char *in = stage_in(S, "meshes"), *out = stage_out(S, "meshes"), *splits = stage_in(S, "splits");
+    const char *in = stage_in(S, "meshes"), *out = stage_out(S, "meshes"), *splits = stage_in(S, "splits"), *orient = stage_in(S, "orientations");
     if (!fs_is_dir(in)) return ts_fail(err, TS_EINPUT, "input meshes: %s is not a folder", in);
+    import_params P;
+    bind_params(&P, S);
     shape_list l = {0};
     char layout[32];
-    int rc = discover(in, stage_str(S, "layout"), stage_str(S, "synset"), stage_str(S, "domain"), &l, layout, err);
+    int rc = discover(in, P.layout, P.synset, P.domain, &l, layout, err);
     if (!rc && splits) rc = apply_splits(splits, &l, err);
-    if (!rc && !l.n) rc = ts_fail(err, TS_EINPUT, "%s: no meshes found (layout %s%s%s)", in, layout, *stage_str(S, "synset") ? ", synset " : "", stage_str(S, "synset"));
+    if (!rc && !l.n) rc = ts_fail(err, TS_EINPUT, "%s: no meshes found (layout %s%s%s)", in, layout, *P.synset ? ", synset " : "", P.synset);
+    if (!rc && orient) rc = apply_orientations(orient, &l, err);
     if (rc) { free(l.s); return rc; }
-    const char *front = front_of(stage_str(S, "front"), layout);
+    const char *front = front_of(P.front, layout);
     char part[PATH_MAX];
     int resumed = 0;
     if ((rc = stage_out_dir_begin(out, S->resume, part, sizeof part, &resumed, err))) { free(l.s); return rc; }
     tsv_table done = {0};
     rejects rej;
-    if ((rc = rejects_begin(&rej, "trishift-import", part, resumed, stage_int(S, "max_rejects"), err)) ||
+    if ((rc = rejects_begin(&rej, "trishift-import", part, resumed, P.max_rejects, err)) ||
         (resumed && (rc = meshset_done_load(part, &done, err)))) { free(l.s); rejects_free(&rej); return rc; }
     if (resumed) fprintf(stderr, "trishift-import: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, l.n);
     meshset_row *rows = ts_calloc(l.n, sizeof *rows, err);
     if (!rows) { free(l.s); tsv_free(&done); rejects_free(&rej); return TS_EINTERNAL; }
     const char *scols[] = {"id", "skipped_faces"};
     metrics_table(&S->metrics, "skipped_faces", scols, 2);
-    import_run I = {S, &l, front, part, rows, 0, &done, 0, 0, 0};
+    import_run I = {S, &P, &l, front, part, rows, 0, &done, 0, 0, 0};
     set_loop L = {S, "import", "shape", l.n, &rej, &I, im_id, im_source, im_earlier, im_process, NULL, 0, 0};
     rc = set_loop_run(&L, err);
     size_t nrows = I.nrows, faces = I.faces, skipped_total = I.skipped_total, skipped_shapes = I.skipped_shapes;

@@ -54,18 +54,33 @@ static void occ_range(void *ctx, size_t begin, size_t end, int thread) {
     J->exact += exact;
 }
 
-static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const char *part, char *row, size_t rowcap, char *why, size_t wcap,
+/* the params, bound once (bind_params) */
+typedef struct {
+    size_t uniform, near_surface;
+    double sigma, sigma2, voxel;
+    long long seed, max_rejects;
+    int threads; /* the contract's --threads */
+} sample_params;
+
+static void bind_params(sample_params *P, const stage_ctx *ctx) {
+    P->uniform = (size_t)stage_int(ctx, "uniform"), P->near_surface = (size_t)stage_int(ctx, "near_surface");
+    P->sigma = stage_float(ctx, "sigma"), P->sigma2 = stage_float(ctx, "sigma2"), P->voxel = stage_float(ctx, "voxel");
+    P->seed = stage_int(ctx, "seed"), P->max_rejects = stage_int(ctx, "max_rejects");
+    P->threads = ctx->threads;
+}
+
+static int sample_one(const meshset *in, size_t k, const sample_params *P, const char *part, char *row, size_t rowcap, char *why, size_t wcap,
                       ts_err *err) {
     mesh m;
     ts_err e = {0};
     int rc = meshset_load(in, k, &m, &e);
     if (rc) { snprintf(why, wcap, "%s", e.msg); return rc == TS_EINTERNAL ? ts_fail(err, rc, "%s", e.msg) : TS_OK; }
-    size_t nu = (size_t)stage_int(S, "uniform"), ns = (size_t)stage_int(S, "near_surface"), n = nu + ns;
-    double sigma = stage_float(S, "sigma"), sigma2 = stage_float(S, "sigma2"), voxel = stage_float(S, "voxel");
+    size_t nu = P->uniform, ns = P->near_surface, n = nu + ns;
+    double sigma = P->sigma, sigma2 = P->sigma2, voxel = P->voxel;
     float *p = ts_malloc((n + 1) * 3 * sizeof *p, err), *occ = ts_malloc((n + 1) * sizeof *occ, err);
     if (!p || !occ) { free(p); free(occ); mesh_free(&m); return TS_EINTERNAL; }
     ts_rng r;
-    rng_stream(&r, (uint64_t)stage_int(S, "seed"), hash64_str(meshset_id(in, k)));
+    rng_stream(&r, (uint64_t)P->seed, hash64_str(meshset_id(in, k)));
     for (size_t i = 0; i < 3 * nu; i++) p[i] = (float)rng_range(&r, -CUBE, CUBE);
     if (ns && (rc = surface_sample(&m, ns, &r, p + 3 * nu, NULL, err))) goto out;
     for (size_t i = nu; i < n; i++) {
@@ -81,7 +96,7 @@ static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const cha
     bvh b;
     if ((rc = bvh_build(&b, &m, err))) { vdb_levelset_free(ls); goto out; }
     occ_job J = {p, occ, &b, ls, 2 * voxel, 0};
-    ts_parallel_for(n, S->threads, occ_range, &J);
+    ts_parallel_for(n, P->threads, occ_range, &J);
     /* The level set's sign is wrong inside nested or thin parts (an enclosed
      * void reads as solid): check a spread of its far decisions against the
      * mesh's parity test, and let the mesh decide every point if one differs. */
@@ -95,7 +110,7 @@ static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const cha
     }
     if (wrong) {
         J.near = HUGE_VAL;
-        ts_parallel_for(n, S->threads, occ_range, &J);
+        ts_parallel_for(n, P->threads, occ_range, &J);
         decided = "mesh";
         fprintf(stderr,
                 "trishift-sample: %s: the level set's sign differs from the mesh's at far point %zu of the up to %d checked (the check stops at the "
@@ -125,7 +140,7 @@ static int sample_one(const meshset *in, size_t k, const stage_ctx *S, const cha
                           "frame", "canonical: centred, longest side 1, +Y up, front +Z; points in [-0.55, 0.55]^3"};
     /* a UUID that is a function of the shape and the params, not random */
     char uuid[40], hex[65], key[512];
-    snprintf(key, sizeof key, "%s|%zu|%zu|%.17g|%.17g|%.17g|%lld", id, nu, ns, sigma, sigma2, voxel, stage_int(S, "seed"));
+    snprintf(key, sizeof key, "%s|%zu|%zu|%.17g|%.17g|%.17g|%lld", id, nu, ns, sigma, sigma2, voxel, P->seed);
     sha256_hex(key, strlen(key), hex);
     snprintf(uuid, sizeof uuid, "%.8s-%.4s-%.4s-%.4s-%.12s", hex, hex + 8, hex + 12, hex + 16, hex + 20);
     if (vdb_write_samples(tmp, ls, p, occ, n, meta, 7, uuid, msg, sizeof msg)) {
@@ -152,7 +167,7 @@ out:
 /* the loop's view of one run (set_loop callbacks): index rows in input order; the meshset first, for meshset_loop_id */
 typedef struct {
     const meshset *in;
-    const stage_ctx *S;
+    const sample_params *P;
     const char *part, *done_path;
     char **lines;
     size_t nrows;
@@ -172,7 +187,7 @@ static int sm_earlier(void *ctx, size_t i) {
 static int sm_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
     sample_run *R = ctx;
     char row[2048];
-    int rc = sample_one(R->in, i, R->S, R->part, row, sizeof row, why, cap, err);
+    int rc = sample_one(R->in, i, R->P, R->part, row, sizeof row, why, cap, err);
     if (rc || why[0]) return rc;
     if ((rc = tsv_log_append(R->done_path, SAMPLES_HEADER, row, err))) return rc;
     R->lines[R->nrows++] = ts_strdup(row);
@@ -183,7 +198,9 @@ static int run(stage_ctx *S, ts_err *err) {
     meshset in;
     int rc = meshset_open(&in, stage_in(S, "meshes"), err);
     if (rc) return rc;
-    if (stage_int(S, "uniform") + stage_int(S, "near_surface") == 0) { meshset_close(&in); return ts_fail(err, TS_EINPUT, "uniform and near_surface are both 0"); }
+    sample_params P;
+    bind_params(&P, S);
+    if (P.uniform + P.near_surface == 0) { meshset_close(&in); return ts_fail(err, TS_EINPUT, "uniform and near_surface are both 0"); }
     size_t n = meshset_count(&in);
     if (S->shard_role == SHARD_MERGE) {
         rc = meshset_shard_merge(S, "samples", &in, err);
@@ -197,7 +214,7 @@ static int run(stage_ctx *S, ts_err *err) {
     snprintf(done_path, sizeof done_path, "%s/.done.tsv", part);
     tsv_table done = {0};
     rejects rej;
-    if ((rc = rejects_begin(&rej, "trishift-sample", part, resumed, stage_int(S, "max_rejects"), err)) ||
+    if ((rc = rejects_begin(&rej, "trishift-sample", part, resumed, P.max_rejects, err)) ||
         (resumed && (rc = tsv_log_load(done_path, &done, err)))) { rejects_free(&rej); meshset_close(&in); return rc; }
     if (resumed) fprintf(stderr, "trishift-sample: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
     fs_atomic idx;
@@ -205,7 +222,7 @@ static int run(stage_ctx *S, ts_err *err) {
     snprintf(idx_path, sizeof idx_path, "%s/index.tsv", part);
     char **lines = ts_calloc(n + 1, sizeof *lines, err);
     if (!lines) rc = TS_EINTERNAL;
-    sample_run R = {&in, S, part, done_path, lines, 0, &done};
+    sample_run R = {&in, &P, part, done_path, lines, 0, &done};
     set_loop L = {S, "sample", "shape", n, &rej, &R, meshset_loop_id, meshset_loop_file, sm_earlier, sm_process, NULL, 0, 0};
     if (!rc) rc = set_loop_run(&L, err);
     size_t nrows = R.nrows;
@@ -221,7 +238,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if (!rc) {
         metrics_int(&S->metrics, "shapes", (long long)nrows);
         metrics_int(&S->metrics, "rejected", (long long)rej.n);
-        metrics_int(&S->metrics, "points_per_shape", stage_int(S, "uniform") + stage_int(S, "near_surface"));
+        metrics_int(&S->metrics, "points_per_shape", (long long)(P.uniform + P.near_surface));
         printf("sample: %zu shapes sampled (%zu rejected) in %s\n", nrows, rej.n, out);
     }
     for (size_t i = 0; lines && i < nrows; i++) free(lines[i]);

@@ -35,13 +35,26 @@ typedef struct {
     double volume, chamfer, max_dist, lost, seconds;
 } report;
 
+/* the params, bound once (bind_params) */
+typedef struct {
+    double voxel, offset_voxels, adaptivity;
+    size_t check_points;
+    long long seed, max_rejects;
+} watertight_params;
+
+static void bind_params(watertight_params *P, const stage_ctx *ctx) {
+    P->voxel = stage_float(ctx, "voxel"), P->offset_voxels = stage_float(ctx, "offset"), P->adaptivity = stage_float(ctx, "adaptivity");
+    P->check_points = (size_t)stage_int(ctx, "check_points");
+    P->seed = stage_int(ctx, "seed"), P->max_rejects = stage_int(ctx, "max_rejects");
+}
+
 /* Measures how well `out` covers `in`; fills r. */
-static int measure(const mesh *in, const mesh *out, const stage_ctx *S, uint64_t stream, double reach, report *r, ts_err *err) {
-    size_t n = (size_t)stage_int(S, "check_points");
+static int measure(const mesh *in, const mesh *out, const watertight_params *P, uint64_t stream, double reach, report *r, ts_err *err) {
+    size_t n = P->check_points;
     float *p = ts_malloc(n * 3 * sizeof *p, err);
     if (!p) return TS_EINTERNAL;
     ts_rng rng;
-    rng_stream(&rng, (uint64_t)stage_int(S, "seed"), stream);
+    rng_stream(&rng, (uint64_t)P->seed, stream);
     int rc = surface_sample(in, n, &rng, p, NULL, err);
     bvh b;
     if (!rc) rc = bvh_build(&b, out, err);
@@ -66,17 +79,17 @@ static int measure(const mesh *in, const mesh *out, const stage_ctx *S, uint64_t
 }
 
 /* Returns TS_OK with why[0] set when the shape is rejected. */
-static int process(const meshset *in, size_t i, const stage_ctx *S, const char *part, meshset_row *row, report *rep, char *why, size_t wcap,
+static int process(const meshset *in, size_t i, const watertight_params *P, const char *part, meshset_row *row, report *rep, char *why, size_t wcap,
                    ts_err *err) {
     mesh m;
     ts_err e = {0};
     double t0 = ts_now();
     int rc = meshset_load(in, i, &m, &e);
     if (rc) { snprintf(why, wcap, "%s", e.msg); return rc == TS_EINTERNAL ? ts_fail(err, rc, "%s", e.msg) : TS_OK; }
-    double voxel = stage_float(S, "voxel"), offset = stage_float(S, "offset") * voxel;
+    double voxel = P->voxel, offset = P->offset_voxels * voxel;
     vdb_mesh vm;
     char msg[512];
-    if (vdb_watertight(m.v, m.nv, m.f, m.nf, voxel, offset, stage_float(S, "adaptivity"), &vm, msg, sizeof msg)) {
+    if (vdb_watertight(m.v, m.nv, m.f, m.nf, voxel, offset, P->adaptivity, &vm, msg, sizeof msg)) {
         snprintf(why, wcap, "OpenVDB: %s", msg);
         mesh_free(&m);
         return TS_OK;
@@ -100,7 +113,7 @@ static int process(const meshset *in, size_t i, const stage_ctx *S, const char *
     else if (!t.oriented) snprintf(why, wcap, "output not consistently oriented (%zu edges)", t.misoriented_edges);
     else if (!(t.volume > 0)) snprintf(why, wcap, "output has non-positive volume %g", t.volume);
     if (!why[0]) {
-        rc = measure(&m, &w, S, (uint64_t)i, offset + 2 * voxel, rep, err);
+        rc = measure(&m, &w, P, (uint64_t)i, offset + 2 * voxel, rep, err);
         if (!rc && rep->lost > 0)
             snprintf(why, wcap, "%.2f%% of the input surface is farther than %.3g from the output (a part was lost)", 100 * rep->lost, offset + 2 * voxel);
     }
@@ -124,7 +137,7 @@ static int process(const meshset *in, size_t i, const stage_ctx *S, const char *
 /* the loop's view of one run (set_loop callbacks); the meshset first, for meshset_loop_id */
 typedef struct {
     const meshset *in;
-    const stage_ctx *S;
+    const watertight_params *P;
     const char *part, *rep_path;
     meshset_row *rows;
     size_t nrows;
@@ -142,7 +155,7 @@ static int wt_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
     wt_run *W = ctx;
     meshset_row *row = &W->rows[W->nrows];
     report r;
-    int rc = process(W->in, i, W->S, W->part, row, &r, why, cap, err);
+    int rc = process(W->in, i, W->P, W->part, row, &r, why, cap, err);
     if (rc || why[0]) return rc;
     char line[1024];
     snprintf(line, sizeof line, "%s\t%zu\t%zu\t%zu\t%zu\t%ld\t%.6g\t%.6g\t%.6g\t%.6g", row->id, r.faces_in, r.faces_out, r.comp_in, r.comp_out, r.genus,
@@ -159,6 +172,8 @@ static int run(stage_ctx *S, ts_err *err) {
     meshset in;
     int rc = meshset_open(&in, stage_in(S, "meshes"), err);
     if (rc) return rc;
+    watertight_params P;
+    bind_params(&P, S);
     size_t n = meshset_count(&in);
     if (S->shard_role == SHARD_MERGE) {
         rc = meshset_shard_merge(S, "meshes", &in, err);
@@ -172,12 +187,12 @@ static int run(stage_ctx *S, ts_err *err) {
     snprintf(rep_path, sizeof rep_path, "%s/report.tsv", part);
     tsv_table done = {0};
     rejects rej;
-    if ((rc = rejects_begin(&rej, "trishift-watertight", part, resumed, stage_int(S, "max_rejects"), err)) ||
+    if ((rc = rejects_begin(&rej, "trishift-watertight", part, resumed, P.max_rejects, err)) ||
         (resumed && (rc = meshset_done_load(part, &done, err)))) { rejects_free(&rej); meshset_close(&in); return rc; }
     if (resumed) fprintf(stderr, "trishift-watertight: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
     meshset_row *rows = ts_calloc(n + 1, sizeof *rows, err);
     if (!rows) rc = TS_EINTERNAL;
-    wt_run W = {&in, S, part, rep_path, rows, 0, &done, 0, 0, 0};
+    wt_run W = {&in, &P, part, rep_path, rows, 0, &done, 0, 0, 0};
     set_loop L = {S, "watertight", "shape", n, &rej, &W, meshset_loop_id, meshset_loop_file, wt_earlier, wt_process, NULL, 0, 0};
     if (!rc) rc = set_loop_run(&L, err);
     size_t nrows = W.nrows;
@@ -192,7 +207,7 @@ static int run(stage_ctx *S, ts_err *err) {
         size_t fresh = L.fresh;
         metrics_int(&S->metrics, "shapes", (long long)nrows);
         metrics_int(&S->metrics, "rejected", (long long)rej.n);
-        metrics_num(&S->metrics, "voxel", stage_float(S, "voxel"));
+        metrics_num(&S->metrics, "voxel", P.voxel);
         metrics_num(&S->metrics, "chamfer_in_out_mean", fresh ? cham_sum / (double)fresh : 0);
         metrics_num(&S->metrics, "chamfer_in_out_max", cham_max);
         metrics_num(&S->metrics, "seconds_per_shape", fresh ? sec_sum / (double)fresh : 0);

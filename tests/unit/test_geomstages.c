@@ -156,6 +156,41 @@ static void test_import(void) {
     if (!orc) { mesh_bbox(&m, lo, hi); mesh_free(&m); }
     CHECK("import up=z turns z into +Y, centred, longest side 1", orc == 0 && fabsf(hi[1] - lo[1] - 1) < 1e-6f && fabsf(hi[1] + lo[1]) < 1e-6f &&
           hi[0] - lo[0] < 0.06f, "rc %d", rc);
+
+    /* a collection that mixes conventions: the orientations table turns the one z-up file, the rest keep the step's up */
+    put("mixedup/ztall.ply", &tall);
+    mesh ytall;
+    mesh_init(&ytall);
+    mesh_box(&ytall, 3, 4, 5, 0.1, 2.0, 0.2);
+    put("mixedup/ytall.ply", &ytall);
+    mesh_free(&ytall);
+    snprintf(p, sizeof p, "%s/orient", D);
+    fs_mkdir_p(p, &e);
+    snprintf(p, sizeof p, "%s/orient/orientations.tsv", D);
+    { const char *tab = "id\tup\tfront\nztall\tz\t-\n"; fs_write_atomic(p, tab, strlen(tab), &e); }
+    rc = sh("%s/trishift-import --in meshes=%s/mixedup --in orientations=%s/orient --out meshes=%s/i8 --progress none >/dev/null 2>&1", BIN, D, D, D);
+    int tall_y = 0;
+    for (int k = 0; k < 2 && !rc; k++) {
+        snprintf(p, sizeof p, "%s/i8/meshes/%s.ply", D, k ? "ytall" : "ztall");
+        if (mesh_read(&m, p, &e)) break;
+        mesh_bbox(&m, lo, hi);
+        mesh_free(&m);
+        tall_y += fabsf(hi[1] - lo[1] - 1) < 1e-6f && hi[0] - lo[0] < 0.06f && hi[2] - lo[2] < 0.11f;
+    }
+    CHECK("import orientations table: the listed z-up file and the y-up one both stand along +Y", rc == 0 && tall_y == 2, "rc %d, %d upright", rc, tall_y);
+    snprintf(p, sizeof p, "%s/orient/orientations.tsv", D);
+    { const char *tab = "id\tup\tfront\nytall\t-\t-\nztal\tz\t-\n"; fs_write_atomic(p, tab, strlen(tab), &e); }
+    rc = sh("%s/trishift-import --in meshes=%s/mixedup --in orientations=%s/orient --out meshes=%s/i9 --progress none >%s/i9.log 2>&1", BIN, D, D, D, D);
+    snprintf(p, sizeof p, "%s/i9", D);
+    int gone = !fs_exists(p);
+    snprintf(p, sizeof p, "%s/i9.log", D);
+    CHECK("import orientations table naming a missing id: exit 2 naming file and line, no output", rc == 2 && gone && file_has(p, "orientations.tsv:3: no mesh with id 'ztal'"),
+          "rc %d", rc);
+    snprintf(p, sizeof p, "%s/orient/orientations.tsv", D);
+    { const char *tab = "id\tup\tfront\nztall\tup\t-\n"; fs_write_atomic(p, tab, strlen(tab), &e); }
+    rc = sh("%s/trishift-import --in meshes=%s/mixedup --in orientations=%s/orient --out meshes=%s/i10 --progress none >%s/i10.log 2>&1", BIN, D, D, D, D);
+    snprintf(p, sizeof p, "%s/i10.log", D);
+    CHECK("import orientations table with a bad up: exit 2 naming the value", rc == 2 && file_has(p, "orientations.tsv:2: up 'up' is not one of"), "rc %d", rc);
     mesh_free(&tall);
     mesh_free(&c);
 }
