@@ -29,7 +29,7 @@ vars:
   fit_a: 1500        # fit steps: stage A (decoder + subset) and per shape in stage B
   fit_b: 400
   train_steps: 2500  # diffusion training steps (paper: 200K on four GPUs)
-  train_samples: 8   # unconditional samples drawn after training: meshed and scored (the generation row)
+  train_samples: 16  # unconditional samples, meshed and scored (the generation row): as many as the target test shapes, so COV can reach 1
   cls_steps: 400     # classifier training steps
   judge_steps: 300   # PointNet judge training steps
   judge_points: 1024 # surface points per cloud the judge trains on

@@ -69,8 +69,24 @@ static int cls_step(void *vc, const size_t *items, int B, ts_rng *r, double *los
 static const char *plane_domain(const void *set, size_t i) { return ((const planeset *)set)->domains[i]; }
 
 /* the class list: the param, or every domain in order of first appearance */
-static int pick_domains(const stage_ctx *S, const planeset *ps, const char *path, modelcfg *mc, ts_err *err) {
-    mc->ndomains = ts_class_names(stage_str(S, "domains"), plane_domain, ps, ps->N, mc->domains, MODELCFG_MAX_DOMAINS);
+/* the stage's own params, bound once (bind_params); the model's and the
+ * training loop's come through modelcfg_from_stage and trainloop_from_stage */
+typedef struct {
+    const char *domains, *split, *eval_split; /* domains "": every domain of the planes */
+    int t_max, mirror, eval_draws;            /* t_max < 0: T - 1 */
+    double weight_decay;
+    uint64_t seed;
+} cls_params;
+
+static void bind_params(cls_params *P, const stage_ctx *ctx) {
+    P->domains = stage_str(ctx, "domains"), P->split = stage_str(ctx, "split"), P->eval_split = stage_str(ctx, "eval_split");
+    P->t_max = (int)stage_int(ctx, "t_max"), P->mirror = stage_bool(ctx, "mirror"), P->eval_draws = (int)stage_int(ctx, "eval_draws");
+    P->weight_decay = stage_float(ctx, "weight_decay");
+    P->seed = (uint64_t)stage_int(ctx, "seed");
+}
+
+static int pick_domains(const char *domains, const planeset *ps, const char *path, modelcfg *mc, ts_err *err) {
+    mc->ndomains = ts_class_names(domains, plane_domain, ps, ps->N, mc->domains, MODELCFG_MAX_DOMAINS);
     if (mc->ndomains < 0) return ts_fail(err, TS_EINPUT, "domains: more than %d", MODELCFG_MAX_DOMAINS);
     if (mc->ndomains < 2) {
         char have[512] = "";
@@ -174,9 +190,8 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
 /* the training shapes and their labels, and the held-out shapes (the
  * training ones, said so, when the eval split has none); every class must
  * have a training shape */
-static int select_data(const stage_ctx *S, const planeset *ps, const char *in_path, const modelcfg *mc, int *label, size_t *data, size_t *nd,
+static int select_data(const char *split, const planeset *ps, const char *in_path, const modelcfg *mc, int *label, size_t *data, size_t *nd,
                        size_t *eval, size_t *ne, const char **eval_split, ts_err *err) {
-    const char *split = stage_str(S, "split");
     *nd = select_split(ps, mc, split, label, data);
     *ne = select_split(ps, mc, *eval_split, label, eval);
     int have[MODELCFG_MAX_DOMAINS] = {0};
@@ -219,9 +234,11 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     planeset ps;
     int rc = planeset_read(in_path, &ps, err);
     if (rc) return rc;
+    cls_params P;
+    bind_params(&P, S);
     modelcfg mc;
     memset(&mc, 0, sizeof mc);
-    rc = pick_domains(S, &ps, in_path, &mc, err);
+    rc = pick_domains(P.domains, &ps, in_path, &mc, err);
     int nd_keep = mc.ndomains;
     char keep_domains[MODELCFG_MAX_DOMAINS][64];
     memcpy(keep_domains, mc.domains, sizeof keep_domains);
@@ -231,16 +248,16 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     int *label = malloc((ps.N + 1) * sizeof *label);
     size_t *data = malloc((ps.N + 1) * sizeof *data), *eval = malloc((ps.N + 1) * sizeof *eval), nd = 0, ne = 0;
     if (!rc && (!label || !data || !eval)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-    const char *eval_split = stage_str(S, "eval_split");
-    if (!rc) rc = select_data(S, &ps, in_path, &mc, label, data, &nd, eval, &ne, &eval_split, err);
-    int t_max = (int)stage_int(S, "t_max");
+    const char *eval_split = P.eval_split;
+    if (!rc) rc = select_data(P.split, &ps, in_path, &mc, label, data, &nd, eval, &ne, &eval_split, err);
+    int t_max = P.t_max;
     if (!rc && t_max < 0) t_max = mc.T - 1;
     if (!rc && t_max >= mc.T) rc = ts_fail(err, TS_EINPUT, "t_max %d: at most diffusion_steps - 1 = %d", t_max, mc.T - 1);
     unet u;
     memset(&u, 0, sizeof u);
     if (!rc) rc = unet_build(&u, &mc.u, err);
     if (rc) { free(label), free(data), free(eval); planeset_free(&ps); return rc; }
-    unet_reset(&u, (uint64_t)stage_int(S, "seed"));
+    unet_reset(&u, P.seed);
     nn_set_threads(S->threads);
 
     const char *out = stage_out(S, "classifier");
@@ -254,11 +271,11 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x636c617373ull, .checkpoint = ckpt, .config = cfg, .stage = "classify",
                    .resume = resumed, .checkpoint_at_end = 1, .dist = dist};
     trainloop_from_stage(&L, S);
-    L.adam.decoupled = 1, L.adam.weight_decay = (float)stage_float(S, "weight_decay"); /* AdamW */
+    L.adam.decoupled = 1, L.adam.weight_decay = (float)P.weight_decay; /* AdamW */
     int B = L.batch;
     size_t per = 3 * (size_t)ps.C * ps.R * ps.R;
     cls_ctx c = {.ps = &ps, .data = data, .label = label, .u = &u, .dd = &dd, .t_max = t_max, .classes = mc.ndomains,
-                 .planes_per = mc.cross ? 3 : 1, .per = per, .mirror = stage_bool(S, "mirror")};
+                 .planes_per = mc.cross ? 3 : 1, .per = per, .mirror = P.mirror};
     c.x0 = malloc(per * sizeof(float));
     c.xt = malloc((size_t)B * per * sizeof(float)), c.eps = malloc((size_t)B * per * sizeof(float));
     c.dl = malloc((size_t)B * mc.ndomains * sizeof(float)), c.tt = malloc((size_t)B * sizeof(float)), c.lab = malloc((size_t)B * sizeof(int));
@@ -268,7 +285,7 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     int writer = dist->rank == 0; /* the others only train */
     double acc[NBUCKETS];
     long cnt[NBUCKETS];
-    if (!rc && writer) rc = evaluate(&c, eval, ne, (int)stage_int(S, "eval_draws"), (uint64_t)stage_int(S, "seed"), acc, cnt, err);
+    if (!rc && writer) rc = evaluate(&c, eval, ne, P.eval_draws, P.seed, acc, cnt, err);
     if (!rc && writer) rc = write_outputs(part, &L, cfg, acc, cnt, ne, t_max, err);
     if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
     if (!rc && writer) report(S, &L, mc.ndomains, nd, ne, eval_split, acc, cnt);

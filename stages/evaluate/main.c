@@ -21,7 +21,27 @@
 #include "nn/judge.h"
 #include "nn/ops.h"
 
+/* the params, bound once (bind_params) */
 typedef struct {
+    const char *method, *baseline, *target_domain, *source_domain, *source_split, *sweep;
+    int points, bootstrap, generation;
+    double sweep_value, level;
+    uint64_t seed;
+} eval_params;
+
+static void bind_params(eval_params *P, const stage_ctx *ctx) {
+    P->baseline = stage_str(ctx, "baseline");
+    P->method = stage_str(ctx, "method")[0] ? stage_str(ctx, "method") : strcmp(P->baseline, "none") ? P->baseline : "outputs";
+    P->target_domain = stage_str(ctx, "target_domain"), P->source_domain = stage_str(ctx, "source_domain");
+    P->source_split = stage_str(ctx, "source_split");
+    P->generation = !strcmp(stage_str(ctx, "mode"), "generation");
+    P->sweep = stage_str(ctx, "sweep"), P->sweep_value = stage_float(ctx, "sweep_value");
+    P->points = (int)stage_int(ctx, "points"), P->bootstrap = (int)stage_int(ctx, "bootstrap"), P->level = stage_float(ctx, "level");
+    P->seed = (uint64_t)stage_int(ctx, "seed");
+}
+
+typedef struct {
+    const eval_params *P;
     cloudset src, out, train, test, cp;
     const char *method, *baseline, *target_domain, *source_domain;
     size_t n;            /* scored shapes */
@@ -65,10 +85,9 @@ static int check_domains(const stage_ctx *S, eval_set *e, ts_err *err) {
 }
 
 static int load_clouds(stage_ctx *S, eval_set *e, ts_err *err) {
-    cloudset_opts o = {.points = (int)stage_int(S, "points"), .draws = 1, .threads = S->threads, .seed = (uint64_t)stage_int(S, "seed"),
-                       .progress = S->progress, .stage = "evaluate"};
+    cloudset_opts o = {.points = e->P->points, .draws = 1, .threads = S->threads, .seed = e->P->seed, .progress = S->progress, .stage = "evaluate"};
     cloudset_opts os = o;
-    os.split = stage_str(S, "source_split");
+    os.split = e->P->source_split;
     os.domain = e->source_domain[0] ? e->source_domain : NULL;
     int rc = e->generation ? TS_OK : cloudset_add(&e->src, stage_in(S, "sources"), &os, err);
     if (!rc && !e->generation && !e->src.n)
@@ -177,7 +196,7 @@ static int pair_outputs(stage_ctx *S, eval_set *e, ts_err *err) {
     }
     free(nearest);
     if (!e->n) return ts_fail(err, TS_EINPUT, "%s: none of its meshes is the translation of a source shape (%zu sources of split '%s')", stage_in(S, "outputs"),
-                              ns, stage_str(S, "source_split"));
+                              ns, e->P->source_split);
     return TS_OK;
 }
 
@@ -361,9 +380,9 @@ static void print_summary(const char *part, const eval_set *e, size_t n) {
 static void describe_run(stage_ctx *S, const eval_set *e) {
     metrics_str(&S->metrics, "method", e->method);
     metrics_str(&S->metrics, "baseline", e->baseline);
-    if (stage_str(S, "sweep")[0]) {
-        metrics_str(&S->metrics, "sweep", stage_str(S, "sweep"));
-        metrics_num(&S->metrics, "sweep_value", stage_float(S, "sweep_value"));
+    if (e->P->sweep[0]) {
+        metrics_str(&S->metrics, "sweep", e->P->sweep);
+        metrics_num(&S->metrics, "sweep_value", e->P->sweep_value);
     }
     metrics_str(&S->metrics, "source_domain", source_label(e));
     metrics_str(&S->metrics, "mode", e->generation ? "generation" : "translation");
@@ -419,8 +438,8 @@ static int score(stage_ctx *S, eval_set *e, const char *part, ts_err *err) {
     snprintf(p, sizeof p, "%s/summary.tsv", part);
     fs_atomic fa;
     if (!rc) rc = fs_atomic_open(&fa, p, err);
-    summary_out so = {.f = rc ? NULL : fa.f, .m = &S->metrics, .resamples = (int)stage_int(S, "bootstrap"), .level = stage_float(S, "level"),
-                      .seed = (uint64_t)stage_int(S, "seed")};
+    summary_out so = {.f = rc ? NULL : fa.f, .m = &S->metrics, .resamples = e->P->bootstrap, .level = e->P->level,
+                      .seed = e->P->seed};
     if (!rc) {
         fprintf(fa.f, "metric\tvalue\tlo\thi\tn\tnote\n");
         describe_run(S, e);
@@ -470,11 +489,10 @@ static int score(stage_ctx *S, eval_set *e, const char *part, ts_err *err) {
 static int run(stage_ctx *S, ts_err *err) {
     eval_set e;
     memset(&e, 0, sizeof e);
-    e.baseline = stage_str(S, "baseline");
-    e.method = stage_str(S, "method")[0] ? stage_str(S, "method") : strcmp(e.baseline, "none") ? e.baseline : "outputs";
-    e.target_domain = stage_str(S, "target_domain");
-    e.source_domain = stage_str(S, "source_domain");
-    e.generation = !strcmp(stage_str(S, "mode"), "generation");
+    eval_params P;
+    bind_params(&P, S);
+    e.P = &P;
+    e.baseline = P.baseline, e.method = P.method, e.target_domain = P.target_domain, e.source_domain = P.source_domain, e.generation = P.generation;
     if (e.generation && strcmp(e.baseline, "none")) return ts_fail(err, TS_EINPUT, "param mode: generation scores samples, not the baseline '%s'", e.baseline);
     if (!e.generation && !stage_in(S, "sources")) return ts_fail(err, TS_EINPUT, "no sources input: a translation is scored against its sources (--in sources=...)");
     nn_set_threads(S->threads);

@@ -48,7 +48,9 @@ typedef struct {
     int C, R, M, H, P, bce;
     double tv, l2, lr, lr_planes, init_std, feature_noise;
     int cosine; /* both stages' rates fall along a half cosine to 0 at their last step */
-    long steps_a, steps_b, checkpoint_every;
+    long steps_a, steps_b, checkpoint_every, max_rejects;
+    size_t subset;    /* stage A's shapes */
+    double holdout;   /* the share of each shape's uniform points held out of the fit */
     uint64_t seed;
     size_t plane_len; /* 3 C R R */
 } fit_cfg;
@@ -467,6 +469,7 @@ static void fit_cfg_from(const stage_ctx *S, fit_cfg *c) {
     c->checkpoint_every = stage_int(S, "checkpoint_every");
     c->init_std = stage_float(S, "init_std"), c->feature_noise = stage_float(S, "feature_noise");
     c->cosine = !strcmp(stage_str(S, "lr_schedule"), "cosine");
+    c->subset = (size_t)stage_int(S, "subset"), c->max_rejects = stage_int(S, "max_rejects"), c->holdout = stage_float(S, "holdout");
     c->plane_len = 3 * (size_t)c->C * c->R * c->R;
 }
 
@@ -510,7 +513,7 @@ static int decoder_phase(stage_ctx *S, const fit_cfg *c, shape *sh, size_t n, in
     }
     size_t *subset = malloc((n + 1) * sizeof *subset), nsub = 0;
     if (!subset) return ts_fail(err, TS_EINTERNAL, "out of memory");
-    int rc = choose_subset(sh, n, c, (size_t)stage_int(S, "subset"), subset, &nsub, err);
+    int rc = choose_subset(sh, n, c, c->subset, subset, &nsub, err);
     char marker[PATH_MAX + 32], ck[PATH_MAX + 32];
     snprintf(marker, sizeof marker, "%s/.stage_a_done", part);
     snprintf(ck, sizeof ck, "%s/.stage_a.h5", part);
@@ -836,7 +839,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if ((rc = fs_mkdir_p(dirp, err))) return rc;
     if (S->shard_role == SHARD_MERGE) return run_merge(S, &c, out, part, err);
     rejects rej;
-    if ((rc = rejects_begin(&rej, "trishift-fit", part, resumed, stage_int(S, "max_rejects"), err))) return rc;
+    if ((rc = rejects_begin(&rej, "trishift-fit", part, resumed, c.max_rejects, err))) return rc;
     rej.empty_ok = S->shard_role == SHARD_PART; /* a share may hold no shape */
 
     /* a share loads only its shapes, and takes the decoder and the order from the head */
@@ -850,8 +853,7 @@ static int run(stage_ctx *S, ts_err *err) {
     size_t nsets = stage_in_list(S, "samples", &sets);
     for (size_t k = 0; k < nsets && !rc; k++) rc = load_set(sets[k], head ? &mine : NULL, &sh, &n, &cap, &rej, err);
     total_rows = n + rej.n;
-    double holdout = stage_float(S, "holdout");
-    for (size_t k = 0; k < n; k++) sh[k].nh = (size_t)(holdout * (double)sh[k].nu);
+    for (size_t k = 0; k < n; k++) sh[k].nh = (size_t)(c.holdout * (double)sh[k].nu);
     if (head && !rc && n != mine.nrows) rc = ts_fail(err, TS_EINPUT, "share %d/%d: %zu of its %zu shapes are in the samples", S->shard_i, S->shard_n, n, mine.nrows);
 
     char donep[PATH_MAX + 32];

@@ -163,12 +163,23 @@ static int scale_and_smooth(planeset *ps, const channel_stats *st, const char *s
     return TS_OK;
 }
 
+/* the params, bound once (bind_params) */
+typedef struct {
+    const char *split, *smooth;
+    double k, threshold;
+} normalize_params;
+
+static void bind_params(normalize_params *P, const stage_ctx *ctx) {
+    P->split = stage_str(ctx, "split"), P->smooth = stage_str(ctx, "smooth");
+    P->k = stage_float(ctx, "k"), P->threshold = stage_float(ctx, "threshold");
+}
+
 typedef struct {
     const planeset *ps;
     const channel_stats *st;
     const float *smoothed;
     const nn_arena *da;
-    const stage_ctx *S;
+    const normalize_params *P;
 } planes_file;
 
 /* planes.h5: the scaled planes, their metadata, the statistics, the
@@ -177,7 +188,7 @@ static int fill_planes(h5file *f, const void *vctx, ts_err *err) {
     const planes_file *c = vctx;
     const planeset *ps = c->ps;
     const channel_stats *st = c->st;
-    const stage_ctx *S = c->S;
+    const normalize_params *P = c->P;
     size_t dc[1] = {(size_t)ps->C}, dn[1] = {ps->N};
     int rc = planeset_create_planes(f, ps->N, ps->C, ps->R, err);
     if (!rc && ps->N) rc = h5_write_rows(f, "planes", 0, ps->N, ps->planes, err);
@@ -188,9 +199,9 @@ static int fill_planes(h5file *f, const void *vctx, ts_err *err) {
     if (!rc) rc = h5_write_f32(f, "stats/hi", st->hi, 1, dc, err);
     if (!rc) rc = h5_write_f32(f, "smoothed", c->smoothed, 1, dn, err);
     if (!rc) rc = planeset_write_decoder(f, c->da, c->da->total, err);
-    if (!rc) rc = h5_set_attr_f64(f, "k", stage_float(S, "k"), err);
-    if (!rc) rc = h5_set_attr_f64(f, "threshold", stage_float(S, "threshold"), err);
-    if (!rc) rc = h5_set_attr(f, "smooth", stage_str(S, "smooth"), err);
+    if (!rc) rc = h5_set_attr_f64(f, "k", P->k, err);
+    if (!rc) rc = h5_set_attr_f64(f, "threshold", P->threshold, err);
+    if (!rc) rc = h5_set_attr(f, "smooth", P->smooth, err);
     if (!rc) rc = h5_set_attr_f64(f, "stats_shapes", (double)st->used, err);
     return rc;
 }
@@ -202,21 +213,23 @@ static int run(stage_ctx *S, ts_err *err) {
     int rc = planeset_read(in_path, &ps, err);
     if (rc) return rc;
     const char *stats_in = stage_in(S, "stats"), *out = stage_out(S, "planes");
+    normalize_params P;
+    bind_params(&P, S);
     channel_stats st = {0};
     float *smoothed = ts_calloc(ps.N + 1, sizeof *smoothed, err);
     size_t total_smoothed = 0;
     nn_arena da; /* the decoder goes along, so translated planes can be decoded */
     arena_init(&da);
     rc = smoothed ? stats_alloc(&st, ps.C, err) : TS_EINTERNAL;
-    if (!rc) rc = stats_in ? reuse_stats(stats_in, ps.C, &st, err) : compute_stats(&ps, in_path, stage_str(S, "split"), stage_float(S, "k"), &st, err);
-    if (!rc) rc = scale_and_smooth(&ps, &st, stage_str(S, "smooth"), stage_float(S, "threshold"), smoothed, &total_smoothed, err);
+    if (!rc) rc = stats_in ? reuse_stats(stats_in, ps.C, &st, err) : compute_stats(&ps, in_path, P.split, P.k, &st, err);
+    if (!rc) rc = scale_and_smooth(&ps, &st, P.smooth, P.threshold, smoothed, &total_smoothed, err);
     if (!rc) rc = planeset_load_decoder(&da, in_path, &ps, err);
     char part[PATH_MAX];
     int resumed;
     if (!rc) rc = stage_out_dir_begin(out, 0, part, sizeof part, &resumed, err);
     char path[PATH_MAX + 32];
     snprintf(path, sizeof path, "%s/planes.h5", part);
-    planes_file pf = {.ps = &ps, .st = &st, .smoothed = smoothed, .da = &da, .S = S};
+    planes_file pf = {.ps = &ps, .st = &st, .smoothed = smoothed, .da = &da, .P = &P};
     if (!rc) rc = h5_write_atomic(path, fill_planes, &pf, err);
     if (!rc) rc = stage_out_dir_commit(out, part, err);
     if (!rc) {

@@ -49,8 +49,23 @@ static int pn_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss
 static const char *cloud_domain(const void *set, size_t i) { return ((const cloudset *)set)->domain[i]; }
 
 /* the class list: the param, or every domain in order of first appearance */
-static int pick_domains(const stage_ctx *S, const cloudset *cs, judge_cfg *jc, ts_err *err) {
-    jc->classes = ts_class_names(stage_str(S, "domains"), cloud_domain, cs, cs->n, jc->domains, JUDGE_MAX_CLASSES);
+/* the stage's own params, bound once (bind_params); the training loop's come through trainloop_from_stage */
+typedef struct {
+    const char *domains, *split, *eval_split, *mlp, *fc;
+    int points, draws, nmlp, nfc, mlp_w[3], fc_w[2];
+    uint64_t seed;
+} judge_params;
+
+static void bind_params(judge_params *P, const stage_ctx *ctx) {
+    P->domains = stage_str(ctx, "domains"), P->split = stage_str(ctx, "split"), P->eval_split = stage_str(ctx, "eval_split");
+    P->points = (int)stage_int(ctx, "points"), P->draws = (int)stage_int(ctx, "draws");
+    P->mlp = stage_str(ctx, "mlp"), P->fc = stage_str(ctx, "fc");
+    P->nmlp = stage_ints(ctx, "mlp", P->mlp_w, 3), P->nfc = stage_ints(ctx, "fc", P->fc_w, 2);
+    P->seed = (uint64_t)stage_int(ctx, "seed");
+}
+
+static int pick_domains(const char *domains, const cloudset *cs, judge_cfg *jc, ts_err *err) {
+    jc->classes = ts_class_names(domains, cloud_domain, cs, cs->n, jc->domains, JUDGE_MAX_CLASSES);
     if (jc->classes < 0) return ts_fail(err, TS_EINPUT, "domains: more than %d (the param or the meshsets)", JUDGE_MAX_CLASSES);
     if (jc->classes < 2) return ts_fail(err, TS_EINPUT, "a judge needs two or more domains; the meshsets hold %d", jc->classes);
     return TS_OK;
@@ -131,11 +146,11 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
     return rc;
 }
 
-static int load_clouds(stage_ctx *S, cloudset *cs, ts_err *err) {
+static int load_clouds(stage_ctx *S, const judge_params *P, cloudset *cs, ts_err *err) {
     char *const *dirs;
     size_t nd = stage_in_list(S, "meshes", &dirs);
-    cloudset_opts o = {.split = "all", .points = (int)stage_int(S, "points"), .draws = (int)stage_int(S, "draws"), .threads = S->threads,
-                       .seed = (uint64_t)stage_int(S, "seed"), .progress = S->progress, .stage = "pointnet"};
+    cloudset_opts o = {.split = "all", .points = P->points, .draws = P->draws, .threads = S->threads, .seed = P->seed, .progress = S->progress,
+                       .stage = "pointnet"};
     int rc = TS_OK;
     for (size_t i = 0; i < nd && !rc; i++) rc = cloudset_add(cs, dirs[i], &o, err);
     return rc;
@@ -144,15 +159,17 @@ static int load_clouds(stage_ctx *S, cloudset *cs, ts_err *err) {
 static int train_judge(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     cloudset cs = {0};
     judge_cfg jc = {0};
-    int rc = load_clouds(S, &cs, err);
-    if (!rc) rc = pick_domains(S, &cs, &jc, err);
-    jc.points = (int)stage_int(S, "points");
-    if (!rc && (stage_ints(S, "mlp", jc.mlp, 3) != 3 || stage_ints(S, "fc", jc.fc, 2) != 2))
-        rc = ts_fail(err, TS_EINPUT, "mlp needs three widths and fc two (got '%s', '%s')", stage_str(S, "mlp"), stage_str(S, "fc"));
+    judge_params P;
+    bind_params(&P, S);
+    int rc = load_clouds(S, &P, &cs, err);
+    if (!rc) rc = pick_domains(P.domains, &cs, &jc, err);
+    jc.points = P.points;
+    memcpy(jc.mlp, P.mlp_w, sizeof P.mlp_w), memcpy(jc.fc, P.fc_w, sizeof P.fc_w);
+    if (!rc && (P.nmlp != 3 || P.nfc != 2)) rc = ts_fail(err, TS_EINPUT, "mlp needs three widths and fc two (got '%s', '%s')", P.mlp, P.fc);
     int *label = malloc((cs.n + 1) * sizeof *label);
     size_t *data = malloc((cs.n + 1) * sizeof *data), *eval = malloc((cs.n + 1) * sizeof *eval), nd = 0, ne = 0;
     if (!rc && (!label || !data || !eval)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-    const char *split = stage_str(S, "split"), *eval_split = stage_str(S, "eval_split");
+    const char *split = P.split, *eval_split = P.eval_split;
     for (size_t i = 0; !rc && i < cs.n; i++) {
         label[i] = judge_class(&jc, cs.domain[i]);
         if (label[i] < 0) continue;
@@ -171,7 +188,7 @@ static int train_judge(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     }
     pointnet p;
     memset(&p, 0, sizeof p);
-    if (!rc) rc = pointnet_build(&p, jc.mlp, jc.fc, jc.classes, (uint64_t)stage_int(S, "seed"), err);
+    if (!rc) rc = pointnet_build(&p, jc.mlp, jc.fc, jc.classes, P.seed, err);
     nn_set_threads(S->threads);
     const char *out = stage_out(S, "judge");
     char part[PATH_MAX], ckpt[PATH_MAX + 32], cfg[2048];

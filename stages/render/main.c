@@ -30,11 +30,24 @@ static int matches(const meshset *s, size_t i, const char *id) {
     return s->c_counterpart >= 0 && !strcmp(s->t.rows[i][s->c_counterpart], id);
 }
 
-static int build_grid(stage_ctx *S, grid *g, ts_err *err) {
+/* the params, bound once (bind_params) */
+typedef struct {
+    const char *columns, *split, *domain;
+    double azimuth, elevation;
+    int size, max_rows;
+} render_params;
+
+static void bind_params(render_params *P, const stage_ctx *ctx) {
+    P->columns = stage_str(ctx, "columns"), P->split = stage_str(ctx, "split"), P->domain = stage_str(ctx, "domain");
+    P->azimuth = stage_float(ctx, "azimuth"), P->elevation = stage_float(ctx, "elevation");
+    P->size = (int)stage_int(ctx, "size"), P->max_rows = (int)stage_int(ctx, "max_rows");
+}
+
+static int build_grid(stage_ctx *S, const render_params *P, grid *g, ts_err *err) {
     char *const *dirs;
     g->ncols = stage_in_list(S, "meshes", &dirs);
     if (g->ncols > MAX_COLS) return ts_fail(err, TS_EINPUT, "render: %zu meshsets, at most %d columns", g->ncols, MAX_COLS);
-    int named = ts_split_names(stage_str(S, "columns"), g->titles, MAX_COLS);
+    int named = ts_split_names(P->columns, g->titles, MAX_COLS);
     for (size_t c = named < 0 ? MAX_COLS : (size_t)named; c < g->ncols; c++) snprintf(g->titles[c], sizeof g->titles[c], "column %zu", c + 1);
     for (size_t c = 0; c < g->ncols; c++) {
         int rc = meshset_open(&g->sets[c], dirs[c], err);
@@ -49,7 +62,7 @@ static int build_grid(stage_ctx *S, grid *g, ts_err *err) {
     g->rows = malloc((n + 1) * sizeof *g->rows);
     g->cell = malloc((n + 1) * g->ncols * sizeof *g->cell);
     if (!g->rows || !g->cell) return ts_fail(err, TS_EINTERNAL, "out of memory");
-    const char *split = stage_str(S, "split"), *domain = stage_str(S, "domain");
+    const char *split = P->split, *domain = P->domain;
     for (size_t i = 0; i < n; i++) {
         if (strcmp(split, "all") && strcmp(meshset_split(first, i), split)) continue;
         if (domain[0] && strcmp(meshset_domain(first, i), domain)) continue;
@@ -73,12 +86,13 @@ static void free_grid(grid *g) {
 }
 
 /* one thumbnail per cell into <part>/thumbs/<column>/<id>.png */
-static int render_cells(stage_ctx *S, grid *g, const char *part, int size, FILE *index, ts_err *err) {
+static int render_cells(stage_ctx *S, const render_params *P, grid *g, const char *part, FILE *index, ts_err *err) {
+    int size = P->size;
     renderer *r;
     int rc = renderer_open(&r, size, size, err);
     if (rc) return rc;
     render_view v = render_default_view();
-    v.azimuth_deg = stage_float(S, "azimuth"), v.elevation_deg = stage_float(S, "elevation");
+    v.azimuth_deg = P->azimuth, v.elevation_deg = P->elevation;
     unsigned char *rgba = malloc((size_t)size * size * 4);
     if (!rgba) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     ts_progress prog;
@@ -196,20 +210,22 @@ static int compose_grids(grid *g, const char *part, int size, int max_rows, int 
 static int run(stage_ctx *S, ts_err *err) {
     grid g;
     memset(&g, 0, sizeof g);
-    int rc = build_grid(S, &g, err);
+    render_params P;
+    bind_params(&P, S);
+    int rc = build_grid(S, &P, &g, err);
     const char *out = stage_out(S, "images");
     char part[PATH_MAX] = "", p[PATH_MAX + 32];
-    int resumed = 0, size = (int)stage_int(S, "size"), pages = 0;
+    int resumed = 0, size = P.size, pages = 0;
     if (!rc) rc = stage_out_dir_begin(out, 0, part, sizeof part, &resumed, err);
     fs_atomic fa;
     snprintf(p, sizeof p, "%s/index.tsv", part);
     if (!rc && !(rc = fs_atomic_open(&fa, p, err))) {
         fprintf(fa.f, "row\tcolumn\ttitle\tid\tfile\n");
-        rc = render_cells(S, &g, part, size, fa.f, err);
+        rc = render_cells(S, &P, &g, part, fa.f, err);
         if (!rc) rc = fs_atomic_commit(&fa, err);
         else fs_atomic_abort(&fa);
     }
-    if (!rc) rc = compose_grids(&g, part, size, (int)stage_int(S, "max_rows"), &pages, err);
+    if (!rc) rc = compose_grids(&g, part, size, P.max_rows, &pages, err);
     if (!rc) rc = stage_out_dir_commit(out, part, err);
     else if (part[0]) fs_rm_rf(part, NULL); /* not resumable: nothing of a failed run stays */
     if (!rc) {

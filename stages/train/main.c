@@ -274,10 +274,29 @@ static int write_denoise_curve(const char *part, train_ctx *c, const char *domai
     return rc;
 }
 
+/* the stage's own params, bound once (bind_params); the model's and the
+ * training loop's come through modelcfg_from_stage and trainloop_from_stage */
+typedef struct {
+    const char *split, *domain, *prediction; /* domain "": the planes' only one */
+    long resolution, channels;               /* 0: the planes' */
+    int focus_t, mirror, samples, sample_steps;
+    double focus_fraction, min_snr_gamma;
+    uint64_t seed;
+} train_params;
+
+static void bind_params(train_params *P, const stage_ctx *ctx) {
+    P->split = stage_str(ctx, "split"), P->domain = stage_str(ctx, "domain"), P->prediction = stage_str(ctx, "prediction");
+    P->resolution = stage_int(ctx, "resolution"), P->channels = stage_int(ctx, "channels");
+    P->focus_t = (int)stage_int(ctx, "focus_t"), P->focus_fraction = stage_float(ctx, "focus_fraction");
+    P->mirror = stage_bool(ctx, "mirror"), P->min_snr_gamma = stage_float(ctx, "min_snr_gamma");
+    P->samples = (int)stage_int(ctx, "samples"), P->sample_steps = (int)stage_int(ctx, "sample_steps");
+    P->seed = (uint64_t)stage_int(ctx, "seed");
+}
+
 /* the training shapes: domain (the only one, unless named) and split */
-static int select_data(const stage_ctx *S, const planeset *ps, const char *in_path, const char **domain, size_t **data, size_t *nd, ts_err *err) {
-    const char *split = stage_str(S, "split");
-    *domain = stage_str(S, "domain");
+static int select_data(const train_params *P, const planeset *ps, const char *in_path, const char **domain, size_t **data, size_t *nd, ts_err *err) {
+    const char *split = P->split;
+    *domain = P->domain;
     if (!(*domain)[0]) {
         for (size_t i = 1; i < ps->N; i++)
             if (strcmp(ps->domains[i], ps->domains[0]))
@@ -316,8 +335,10 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     planeset ps;
     int rc = planeset_read(in_path, &ps, err);
     if (rc) return rc;
+    train_params P;
+    bind_params(&P, S);
     int C = ps.C, R = ps.R;
-    long want_r = stage_int(S, "resolution"), want_c = stage_int(S, "channels");
+    long want_r = P.resolution, want_c = P.channels;
     if ((want_r && want_r != R) || (want_c && want_c != C)) {
         rc = ts_fail(err, TS_EINPUT, "%s: planes are [3, %d, %d, %d], the model is set up for [3, %ld, %ld, %ld]", in_path, C, R, R, want_c ? want_c : C,
                      want_r ? want_r : R, want_r ? want_r : R);
@@ -329,18 +350,18 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     modelcfg mc;
     unet u;
     memset(&u, 0, sizeof u);
-    rc = select_data(S, &ps, in_path, &domain, &data, &nd, err);
+    rc = select_data(&P, &ps, in_path, &domain, &data, &nd, err);
     if (!rc) rc = modelcfg_from_stage(&mc, S, C, R, 0, err);
-    if (!rc) mc.prediction = dd_prediction_of(stage_str(S, "prediction"));
-    if (!rc && stage_int(S, "focus_t") > mc.T)
-        rc = ts_fail(err, TS_EINPUT, "param focus_t = %lld is above diffusion_steps = %d: the focus must lie inside [0, T)", (long long)stage_int(S, "focus_t"), mc.T);
+    if (!rc) mc.prediction = dd_prediction_of(P.prediction);
+    if (!rc && P.focus_t > mc.T)
+        rc = ts_fail(err, TS_EINPUT, "param focus_t = %d is above diffusion_steps = %d: the focus must lie inside [0, T)", P.focus_t, mc.T);
     if (!rc) {
         snprintf(mc.domains[0], sizeof mc.domains[0], "%s", domain);
         rc = planes_fingerprint(in_path, mc.fingerprint, err);
     }
     if (!rc) rc = unet_build(&u, &mc.u, err);
     if (rc) { free(data); planeset_free(&ps); return rc; }
-    unet_reset(&u, (uint64_t)stage_int(S, "seed"));
+    unet_reset(&u, P.seed);
     nn_set_threads(S->threads);
 
     const char *out = stage_out(S, "model");
@@ -353,13 +374,12 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     rc = trainloop_output_begin_ranks(dist, out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
     trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x747261696eull, .checkpoint = ckpt, .config = cfg, .stage = "train",
-                   .resume = resumed, .checkpoint_at_end = stage_int(S, "samples") > 0, .dist = dist};
+                   .resume = resumed, .checkpoint_at_end = P.samples > 0, .dist = dist};
     trainloop_from_stage(&L, S);
     int B = L.batch;
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;
     train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .prediction = mc.prediction,
-                   .mirror = stage_bool(S, "mirror"), .min_snr_gamma = stage_float(S, "min_snr_gamma"),
-                   .focus_t = (int)stage_int(S, "focus_t"), .focus_fraction = stage_float(S, "focus_fraction")};
+                   .mirror = P.mirror, .min_snr_gamma = P.min_snr_gamma, .focus_t = P.focus_t, .focus_fraction = P.focus_fraction};
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
     c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float));
     if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
@@ -367,12 +387,12 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
     if (!rc && writer) rc = write_outputs(part, &L, cfg, err);
-    if (!rc && writer) rc = write_denoise_curve(part, &c, domain, (uint64_t)stage_int(S, "seed"), &S->metrics, err);
-    int ns = writer ? (int)stage_int(S, "samples") : 0;
+    if (!rc && writer) rc = write_denoise_curve(part, &c, domain, P.seed, &S->metrics, err);
+    int ns = writer ? P.samples : 0;
     if (!rc && ns > 0) {
         char p[PATH_MAX + 32];
         snprintf(p, sizeof p, "%s/samples.h5", part);
-        rc = write_samples(p, in_path, &c, domain, ns, B, (int)stage_int(S, "sample_steps"), (uint64_t)stage_int(S, "seed"), S->progress, err);
+        rc = write_samples(p, in_path, &c, domain, ns, B, P.sample_steps, P.seed, S->progress, err);
     }
     if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
     if (!rc && writer) {

@@ -24,3 +24,14 @@ for dir in stages/*/; do
     [ -z "$missing" ] || echo "   not in the schema: $missing"
 done
 check "the check saw the stages' params ($total names)" test "$total" -gt 100
+
+# Each stage binds its params once: one function of its folder reads them
+# (bind_params, or fit's fit_cfg_from), and the rest of its code takes the
+# typed struct, not the stage context.
+readers() { awk '/^[a-z].*\(/ && !/;$/ { name = $0; sub(/\(.*/, "", name); sub(/.* \**/, "", name) } /stage_(int|str|float|bool|ints)\(/ { print name }' "$@" | sort -u; }
+for dir in stages/*/; do
+    st=$(basename "$dir")
+    [ "$st" = lib ] && continue
+    r=$(readers "$dir"*.c | tr '\n' ' ')
+    check "$st: its params are read in one function ($r)" test "$(readers "$dir"*.c | wc -l)" -le 1
+done
