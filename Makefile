@@ -50,7 +50,7 @@ LIBS_evaluate = $(EVAL_LIBS) $(NN_LIBS) $(PLOT_LIBS)
 # OpenGL through EGL off screen for the pictures, cairo to lay them out and write PNG.
 RENDER_LIBS := -lEGL -lGL -lcairo
 LIBS_render = $(PLOT_LIBS) $(RENDER_LIBS)
-LIBS_report = $(PLOT_LIBS) -lsqlite3
+LIBS_report = $(PLOT_LIBS)
 
 CORE_SRC := $(wildcard stages/lib/core/*.c)
 GEOM_SRC := $(wildcard stages/lib/geom/*.c)

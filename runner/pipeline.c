@@ -368,6 +368,10 @@ static int compute_key(pipeline *p, step_def *st, ts_err *err) {
         sha256_field(&c, "input");
         sha256_field(&c, r->slot);
         sha256_field(&c, v);
+        if (st->schema->input_steps && r->step >= 0) { /* the stage shows the name: a renamed step is another output */
+            sha256_field(&c, "input_step");
+            sha256_field(&c, p->steps[r->step].name);
+        }
     }
     uint8_t d[32];
     sha256_final(&c, d);

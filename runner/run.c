@@ -237,6 +237,13 @@ static void stage_argv(scheduler *S, const step_def *st, const step_run *r, cons
         input_path(S, &st->inputs[k], p, sizeof p);
         int kind = st->inputs[k].shard;
         contract_push_kv(argv, kind == INPUT_SHARD_HEAD ? CF_SHARD_HEAD : kind == INPUT_SHARD_PART ? CF_SHARD_PART : CF_IN, st->inputs[k].name, p);
+        if (st->schema->input_steps && kind == INPUT_PLAIN) { /* one per --in, so the k-th names the k-th path */
+            const input_ref *r = &st->inputs[k];
+            char made[512];
+            if (r->step >= 0) snprintf(made, sizeof made, "%s/%s", S->pl->steps[r->step].key, S->pl->steps[r->step].name);
+            else snprintf(made, sizeof made, "%s/sources.%s", S->pl->sources[r->source].digest, S->pl->sources[r->source].name);
+            contract_push_kv(argv, CF_IN_STEP, r->name, made);
+        }
     }
     if (st->shard_role != STEP_WHOLE) {
         char sh[64];

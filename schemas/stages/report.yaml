@@ -10,6 +10,7 @@ summary: >-
   Markdown, CSV and one self-contained HTML page with the grid images
   (relative links, opens offline).
 resumable: false
+input_steps: true
 inputs:
   evaluations: {kind: evaluation, list: true, doc: "evaluate outputs, in the order their rows appear"}
   images: {kind: images, list: true, optional: true, doc: "render outputs whose grids go into the HTML page"}

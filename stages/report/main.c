@@ -2,7 +2,6 @@
  * CSV and one self-contained HTML page with the grid images. */
 #include <limits.h>
 #include <math.h>
-#include <sqlite3.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -39,35 +38,6 @@ static int metric_index(const eval_row *r, const char *name) {
     for (int i = 0; i < r->nm; i++)
         if (!strcmp(r->names[i], name)) return i;
     return -1;
-}
-
-/* the producing step's name from the store's provenance.db (store/<key>/<output> -> ../../provenance.db) */
-static void lookup_step(const char *path, eval_row *r) {
-    char real[PATH_MAX];
-    r->key[0] = r->step[0] = 0;
-    if (!realpath(path, real)) return;
-    char *slash = strrchr(real, '/');
-    if (!slash) return;
-    *slash = 0;
-    char *kslash = strrchr(real, '/');
-    if (!kslash || strlen(kslash + 1) != 64) return;
-    snprintf(r->key, sizeof r->key, "%s", kslash + 1);
-    *kslash = 0;
-    char *sslash = strrchr(real, '/');
-    if (!sslash) return;
-    *sslash = 0;
-    char db[PATH_MAX + 32];
-    snprintf(db, sizeof db, "%s/provenance.db", real);
-    sqlite3 *h = NULL;
-    if (!fs_exists(db) || sqlite3_open_v2(db, &h, SQLITE_OPEN_READONLY, NULL) != SQLITE_OK) { sqlite3_close(h); return; }
-    sqlite3_busy_timeout(h, 2000);
-    sqlite3_stmt *q;
-    if (sqlite3_prepare_v2(h, "SELECT name FROM steps WHERE key=? ORDER BY id DESC LIMIT 1", -1, &q, NULL) == SQLITE_OK) {
-        sqlite3_bind_text(q, 1, r->key, -1, SQLITE_STATIC);
-        if (sqlite3_step(q) == SQLITE_ROW) snprintf(r->step, sizeof r->step, "%s", (const char *)sqlite3_column_text(q, 0));
-        sqlite3_finalize(q);
-    }
-    sqlite3_close(h);
 }
 
 static int load_eval(const char *dir, eval_row *r, ts_err *err) {
@@ -108,7 +78,6 @@ static int load_eval(const char *dir, eval_row *r, ts_err *err) {
     }
     yt_free(&d);
     if (!r->nm) return ts_fail(err, TS_EINPUT, "%s: no metric of an evaluation (is it evaluate's output?)", p);
-    lookup_step(dir, r);
     return TS_OK;
 }
 
@@ -423,7 +392,11 @@ static int run(stage_ctx *S, ts_err *err) {
     eval_row *rows = calloc(n + 1, sizeof *rows);
     if (!rows) return ts_fail(err, TS_EINTERNAL, "out of memory");
     int rc = TS_OK;
-    for (size_t i = 0; i < n && !rc; i++) rc = load_eval(dirs[i], &rows[i], err);
+    for (size_t i = 0; i < n && !rc; i++) {
+        rc = load_eval(dirs[i], &rows[i], err);
+        /* the step and key that made it, as the runner says (--in-step); by hand: none */
+        if (!rc && !stage_in_step(S, "evaluations", i, rows[i].key, rows[i].step, sizeof rows[i].step)) rows[i].key[0] = rows[i].step[0] = 0;
+    }
     const char *out = stage_out(S, "report");
     char part[PATH_MAX] = "";
     int resumed = 0;

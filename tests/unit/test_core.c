@@ -195,7 +195,9 @@ static void test_contract_round_trip(void) {
     for (int role = 0; role < 3; role++) {
         strvec av = {0};
         strvec_push(&av, "trishift-shardy");
+        const char *made = "0123456789abcdef0123456789abcdef0123456789abcdef0123456789abcdef/evaluate@full";
         contract_push_kv(&av, CF_IN, "meshes", "/in/a");
+        contract_push_kv(&av, CF_IN_STEP, "meshes", made);
         contract_push_kv(&av, CF_IN, "extra", "/in/b");
         if (role != 0) contract_push_kv(&av, CF_SHARD_HEAD, "planes", "/head/planes");
         if (role == 2)
@@ -223,12 +225,23 @@ static void test_contract_round_trip(void) {
                    s.metrics_path && !strcmp(s.metrics_path, "/tmp/ts-contract-work/metrics.yaml") && s.progress == PROG_LINES && s.threads == 3 && s.resume && s.ranks == 2 &&
                    s.shard_role == want_role && s.shard_n == 4 && (role != 1 || s.shard_i == 2) &&
                    (role == 0 || (s.shard_head[0] && !strcmp(s.shard_head[0], "/head/planes"))) && (role != 2 || s.shard_nparts[0] == 4);
+        char key[65], step[64];
+        same = same && stage_in_step(&s, "meshes", 0, key, step, sizeof step) && !strncmp(key, made, 64) && strlen(key) == 64 &&
+               !strcmp(step, "evaluate@full") && !stage_in_step(&s, "meshes", 1, key, step, sizeof step) && !stage_in_step(&s, "extra", 0, key, step, sizeof step);
         char what[160];
         snprintf(what, sizeof what, "contract: a %s's argv from the builder (%zu arguments, every flag) parses back to its values",
                  role == 0 ? "head" : role == 1 ? "share" : "merge", av.n);
         CHECK(what, same, "rc %d: %s", rc, e.msg);
         if (rc == 0) stage_finish(&s, TS_OK, &e);
         strvec_clear(&av);
+    }
+    {
+        stage_ctx s;
+        ts_err e = {0};
+        const char *bad[] = {"--in", "meshes=/m", "--in-step", "meshes=abc/evaluate", "--out", "planes=/p"};
+        int rc = run_args(&s, &e, bad, 6);
+        CHECK("contract: --in-step without a 64-digit key is bad input naming the flag", rc == TS_EINPUT && strstr(e.msg, "--in-step meshes=abc/evaluate") &&
+              strstr(e.msg, "64-digit key"), "rc %d: %s", rc, e.msg);
     }
     int every = 1;
     for (int f = 0; f < CF_COUNT; f++) every = every && contract_find(contract_name((contract_flag)f)) && (int)contract_find(contract_name((contract_flag)f))->flag == f;

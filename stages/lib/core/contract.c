@@ -6,7 +6,7 @@
 static const contract_opt OPTS[] = {
     {"--in", CF_IN, 1},           {"--out", CF_OUT, 1},         {"--param", CF_PARAM, 1},       {"--params", CF_PARAMS, 1},
     {"--work", CF_WORK, 1},       {"--resume", CF_RESUME, 0},   {"--threads", CF_THREADS, 1},   {"--ranks", CF_RANKS, 1},
-    {"--shard", CF_SHARD, 1},     {"--shard-head", CF_SHARD_HEAD, 1}, {"--shard-part", CF_SHARD_PART, 1}, {"--metrics", CF_METRICS, 1},
+    {"--shard", CF_SHARD, 1},     {"--shard-head", CF_SHARD_HEAD, 1}, {"--shard-part", CF_SHARD_PART, 1}, {"--in-step", CF_IN_STEP, 1}, {"--metrics", CF_METRICS, 1},
     {"--progress", CF_PROGRESS, 1}, {"--help", CF_HELP, 0},     {"-h", CF_HELP, 0},
 };
 

@@ -21,6 +21,7 @@ typedef enum {
     CF_SHARD,       /* --shard head/N | I/N | merge/N */
     CF_SHARD_HEAD,  /* --shard-head NAME=PATH: the head job's output */
     CF_SHARD_PART,  /* --shard-part NAME=PATH: one share's output, in share order */
+    CF_IN_STEP,     /* --in-step NAME=KEY/STEP: what made an input (stages with `input_steps: true`), in --in order */
     CF_METRICS,     /* --metrics FILE.yaml */
     CF_PROGRESS,    /* --progress auto|bar|lines|none */
     CF_HELP,        /* --help, -h */

@@ -247,6 +247,8 @@ int schema_load_string(stage_schema *s, const char *name, const char *text, ts_e
     s->ranks = rk && rk->kind == YT_SCALAR && !strcmp(rk->str, "true");
     const ytnode *td = yt_get(r, "thread_dependent");
     s->thread_dependent = td && td->kind == YT_SCALAR && !strcmp(td->str, "true");
+    const ytnode *is = yt_get(r, "input_steps");
+    s->input_steps = is && is->kind == YT_SCALAR && !strcmp(is->str, "true");
     const ytnode *sh = yt_get(r, "shards");
     if (sh && (sh->kind != YT_SCALAR || (strcmp(sh->str, "items") && strcmp(sh->str, "head")))) {
         rc = ts_fail(err, TS_EINPUT, YT_POS_FMT ": 'shards' must be items or head", YT_POS(sh));

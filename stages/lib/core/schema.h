@@ -51,6 +51,7 @@ typedef struct {
     char *res_mem, *res_time;
     int ranks;          /* `ranks: true`: the stage can run as several MPI processes (--ranks N) */
     int thread_dependent; /* `thread_dependent: true`: the output's bytes depend on --threads and --ranks */
+    int input_steps;    /* `input_steps: true`: the stage is told what made each input (--in-step), which then is part of its key */
     int shards;         /* `shards:` how the stage splits its work (--shard ROLE/N): SCHEMA_SHARDS_* */
 } stage_schema;
 

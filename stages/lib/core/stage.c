@@ -281,6 +281,13 @@ static int take_flag(stage_ctx *s, contract_flag f, const char *a, const char *v
         s->out[idx] = ts_strdup(val);
         return TS_OK;
     }
+    case CF_IN_STEP: {
+        if ((rc = split_kv(v, a, key, sizeof key, &val, err))) return rc;
+        int idx = find_port(s->schema.inputs, s->schema.nin, key);
+        if (idx < 0) return ts_fail(err, TS_EINPUT, "%s %s: stage %s has no input named '%s'", a, v, s->schema.stage, key);
+        if (strlen(val) < 66 || val[64] != '/') return ts_fail(err, TS_EINPUT, "%s %s: expected NAME=KEY/STEP with a 64-digit key", a, v);
+        return path_list_add(&s->in_step[idx], &s->in_nstep[idx], val, err);
+    }
     case CF_PARAM: {
         if ((rc = split_kv(v, a, key, sizeof key, &val, err))) return rc;
         char where[300];
@@ -332,7 +339,9 @@ int stage_begin(stage_ctx *s, int argc, char **argv, const char *prog, const cha
     s->in = ts_calloc(s->schema.nin + 1, sizeof *s->in, err);
     s->in_list = ts_calloc(s->schema.nin + 1, sizeof *s->in_list, err);
     s->in_count = ts_calloc(s->schema.nin + 1, sizeof *s->in_count, err);
-    if (!s->in_list || !s->in_count) return TS_EINTERNAL;
+    s->in_step = ts_calloc(s->schema.nin + 1, sizeof *s->in_step, err);
+    s->in_nstep = ts_calloc(s->schema.nin + 1, sizeof *s->in_nstep, err);
+    if (!s->in_list || !s->in_count || !s->in_step || !s->in_nstep) return TS_EINTERNAL;
     s->out = ts_calloc(s->schema.nout + 1, sizeof *s->out, err);
     s->shard_head = ts_calloc(s->schema.nout + 1, sizeof *s->shard_head, err);
     s->shard_parts = ts_calloc(s->schema.nout + 1, sizeof *s->shard_parts, err);
@@ -399,6 +408,9 @@ int stage_finish(stage_ctx *s, int rc, ts_err *err) {
     path_lists_free(s->in_list, s->in_count, s->schema.nin);
     free(s->in_list);
     free(s->in_count);
+    if (s->in_step) path_lists_free(s->in_step, s->in_nstep, s->schema.nin);
+    free(s->in_step);
+    free(s->in_nstep);
     if (s->out) for (size_t i = 0; i < s->schema.nout; i++) free(s->out[i]);
     if (s->shard_head) for (size_t i = 0; i < s->schema.nout; i++) free(s->shard_head[i]);
     path_lists_free(s->shard_parts, s->shard_nparts, s->schema.nout);
@@ -426,6 +438,15 @@ size_t stage_in_list(const stage_ctx *s, const char *name, char *const **paths) 
     if (i < 0 || !s->in_count[i]) { *paths = none; return 0; }
     *paths = s->in_list[i];
     return s->in_count[i];
+}
+
+int stage_in_step(const stage_ctx *s, const char *name, size_t k, char key[65], char *step, size_t cap) {
+    int i = find_port(s->schema.inputs, s->schema.nin, name);
+    if (i < 0 || k >= s->in_nstep[i]) return 0;
+    const char *v = s->in_step[i][k];
+    snprintf(key, 65, "%.64s", v);
+    snprintf(step, cap, "%s", v + 65);
+    return 1;
 }
 
 const char *stage_out(const stage_ctx *s, const char *name) {

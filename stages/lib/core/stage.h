@@ -28,6 +28,8 @@ typedef struct {
     char **in;            /* per schema input: path or NULL (a list input: its first path) */
     char ***in_list;      /* per schema input: every path given, NULL-terminated */
     size_t *in_count;
+    char ***in_step;      /* per schema input: --in-step values ("KEY/STEP"), in the order given */
+    size_t *in_nstep;
     char **out;           /* per schema output: path or NULL */
     char **param;         /* per schema param: canonical value */
     const char *work;     /* scratch folder or NULL */
@@ -57,6 +59,10 @@ int stage_finish(stage_ctx *s, int rc, ts_err *err);
 const char *stage_in(const stage_ctx *s, const char *name);   /* NULL if not given */
 /* Every path of a list input, in the order given (--in NAME=A --in NAME=B); returns how many. */
 size_t stage_in_list(const stage_ctx *s, const char *name, char *const **paths);
+/* What made the k-th path of input NAME (--in-step, which the runner gives a
+ * stage whose schema says `input_steps: true`): its store key and step name;
+ * 0 when not given (the stage run by hand). */
+int stage_in_step(const stage_ctx *s, const char *name, size_t k, char key[65], char *step, size_t cap);
 const char *stage_out(const stage_ctx *s, const char *name);
 /* The head job's output NAME (--shard-head), or NULL. */
 const char *stage_shard_head(const stage_ctx *s, const char *name);
