@@ -14,6 +14,7 @@ vars:
   points: 100000     # per kind (uniform, near surface); paper: 250000
   N: 150             # forward steps of the translation; paper: 500
   S: 75              # the structure guidance acts while t > S; paper: 250
+  eta_cls: 0.25      # the classifier's weight: at 1 it broke thin parts here (valid success 0.38 against 0.46 at 0.25; docs/findings.md)
   mesh_res: 128      # marching-cubes grid; paper: 256
   subset: 24         # fit's stage A shapes (paper: 200)
   fit_a: 2000        # fit steps: stage A (decoder + subset) and per shape in stage B
@@ -81,7 +82,7 @@ steps:
     stage: translate
     matrix: {method: [full, no_cls, no_spg, sdedit]}
     in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
-    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: 1, batch_size: 8, seed: "${seed}"}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: "${eta_cls}", batch_size: 8, seed: "${seed}"}
   meshes:
     stage: extract
     matrix: {method: [full, no_cls, no_spg, sdedit]}
