@@ -9,7 +9,10 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <signal.h>
 #include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include "core/progress.h"
 #include "core/rng.h"
@@ -45,15 +48,78 @@ static double peak_mb(void) {
     return u.ru_maxrss / 1024.0;
 }
 
-static int peer(const char *name, int threads, int tuned, double out[4]) {
+static int peer_stat(const char *name, int threads, int tuned, const char *stat, double out[4]) {
     char cmd[512];
-    snprintf(cmd, sizeof cmd, "%s OPENBLAS_NUM_THREADS=1 /usr/bin/python3 tests/bench/peer_unet.py %s %d",
-             tuned ? "MALLOC_MMAP_THRESHOLD_=33554432 MALLOC_TRIM_THRESHOLD_=17179869184 MALLOC_TOP_PAD_=268435456" : "", name, threads);
+    snprintf(cmd, sizeof cmd, "%s OPENBLAS_NUM_THREADS=1 /usr/bin/python3 tests/bench/peer_unet.py %s %d %s",
+             tuned ? "MALLOC_MMAP_THRESHOLD_=33554432 MALLOC_TRIM_THRESHOLD_=17179869184 MALLOC_TOP_PAD_=268435456" : "", name, threads, stat);
     FILE *p = popen(cmd, "r");
     if (!p) return -1;
     int n = fscanf(p, "%lf %lf %lf %lf", &out[0], &out[1], &out[2], &out[3]);
     pclose(p);
     return n == 4 ? 0 : -1;
+}
+
+static int peer(const char *name, int threads, int tuned, double out[4]) { return peer_stat(name, threads, tuned, "best", out); }
+
+/* A neighbour on the machine: one process that only spins, as a single-threaded
+ * stage or another job on a shared node does. */
+static pid_t neighbour_start(void) {
+    pid_t pid = fork();
+    if (pid == 0) {
+        volatile unsigned long spin = 0;
+        for (;;) spin++;
+    }
+    return pid;
+}
+
+static void neighbour_stop(pid_t pid) {
+    if (pid <= 0) return;
+    kill(pid, SIGKILL);
+    waitpid(pid, NULL, 0);
+}
+
+/* training steps (forward, MSE backward, Adam): the fastest and the mean of reps after one warm-up */
+static void time_steps(unet *u, t4 x, const float *t, const float *target, float *dy, size_t len, int reps, double *best, double *mean, long *faults) {
+    adam_config ac = adam_defaults(1e-4f);
+    *best = 1e30, *mean = 0, *faults = 0;
+    for (int rep = 0; rep <= reps; rep++) {
+        long f0 = minflt();
+        double t0 = ts_now();
+        arena_zero_grad(&u->arena);
+        t4 y = unet_forward(u, x, t, NULL);
+        memset(dy, 0, len * sizeof(float));
+        mse_backward(dy, y.d, target, len, 1.0f);
+        t4 dyt = y;
+        dyt.d = dy;
+        unet_backward(u, dyt);
+        adam_step(u->arena.params, u->arena.grads, u->arena.m, u->arena.v, u->arena.total, &ac, rep + 1);
+        double dt = ts_now() - t0;
+        if (rep) {
+            *faults += minflt() - f0;
+            *mean += dt / reps;
+            if (dt < *best) *best = dt;
+        }
+    }
+}
+
+/* The step rate at 2 threads beside one busy neighbour against alone, ours and
+ * the peer's in the same run: how much of its rate each keeps when a core is shared. */
+static void contended_line(const char *name, unet *u, t4 x, const float *t, const float *target, float *dy, size_t len, int reps) {
+    double best, alone, busy;
+    long faults;
+    nn_set_threads(2);
+    time_steps(u, x, t, target, dy, len, 3 * reps, &best, &alone, &faults);
+    double pa[4] = {0}, pb[4] = {0};
+    int oka = !peer_stat(name, 2, 1, "mean", pa);
+    pid_t nb = neighbour_start();
+    time_steps(u, x, t, target, dy, len, 3 * reps, &best, &busy, &faults);
+    int okb = !peer_stat(name, 2, 1, "mean", pb);
+    neighbour_stop(nb);
+    printf("bench unet_%s_contended_t2 ours=%.1fms ours_alone=%.1fms ours_kept=%.2f peer=torch-tuned-malloc peer_value=%.1fms peer_alone=%.1fms "
+           "peer_kept=%.2f speedup=%.2f\n",
+           name, busy * 1e3, alone * 1e3, alone / busy, okb ? pb[1] * 1e3 : 0, oka ? pa[1] * 1e3 : 0, oka && okb ? pa[1] / pb[1] : 0,
+           okb ? pb[1] / busy : 0);
+    fflush(stdout);
 }
 
 int main(int argc, char **argv) {
@@ -110,26 +176,9 @@ int main(int argc, char **argv) {
                 flops = nn_forward_flops - f0;
                 if (dt < tf) tf = dt;
             }
-            adam_config ac = adam_defaults(1e-4f);
-            double tstep = 1e30;
-            long faults = 0;
-            for (int rep = 0; rep <= b->reps; rep++) {
-                long f0 = minflt();
-                double t0 = ts_now();
-                arena_zero_grad(&u.arena);
-                t4 y = unet_forward(&u, x, t, NULL);
-                memset(dy, 0, len * sizeof(float));
-                mse_backward(dy, y.d, target, len, 1.0f);
-                t4 dyt = y;
-                dyt.d = dy;
-                unet_backward(&u, dyt);
-                adam_step(u.arena.params, u.arena.grads, u.arena.m, u.arena.v, u.arena.total, &ac, rep + 1);
-                double dt = ts_now() - t0;
-                if (rep) {
-                    faults += minflt() - f0;
-                    if (dt < tstep) tstep = dt;
-                }
-            }
+            double tstep, tmean;
+            long faults;
+            time_steps(&u, x, t, target, dy, len, b->reps, &tstep, &tmean, &faults);
             double pt[4] = {0}, pd[4] = {0};
             int ok = !peer(b->name, threads, 1, pt), okd = !peer(b->name, threads, 0, pd);
             printf("bench unet_%s_forward_t%d ours=%.1fms peer=torch-tuned-malloc peer_value=%.1fms speedup=%.2f gflops=%.1f sgemm_gflops=%.0f "
@@ -143,6 +192,7 @@ int main(int argc, char **argv) {
                    b->name, threads, tstep * 1e3, okd ? pd[1] * 1e3 : 0, okd ? pd[1] / tstep : 0, okd ? pd[2] : 0);
             fflush(stdout);
         }
+        if (!strcmp(b->name, "demo_cross")) contended_line(b->name, &u, x, t, target, dy, len, b->reps);
         unet_free(&u);
         free(x.d), free(target), free(dy), free(t);
     }

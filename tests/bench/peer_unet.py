@@ -1,9 +1,10 @@
 """Peer for bench_unet: the same UNet in PyTorch CPU (Debian's python3-torch).
 
-usage: peer_unet.py CONFIG THREADS  -> one line:
+usage: peer_unet.py CONFIG THREADS [mean]  -> one line:
   forward_s step_s minor_faults_per_step peak_rss_mb
-Times are the best of a few runs after a warm-up; a training step is
-forward, MSE, backward and an Adam update."""
+Times are the best of a few runs after a warm-up (with `mean`: the mean of
+three times as many, as the contended bench line measures both sides); a
+training step is forward, MSE, backward and an Adam update."""
 import os
 import resource
 import sys
@@ -34,6 +35,9 @@ target = torch.randn_like(x)
 t = torch.rand(cfg["B"]) * 1000
 opt = torch.optim.Adam(model.parameters(), lr=1e-4)
 reps = 3 if name in ("A", "demo_concat", "demo_cross") else 2
+use_mean = len(sys.argv) > 3 and sys.argv[3] == "mean"
+if use_mean:
+    reps *= 3
 
 
 def forward():
@@ -50,12 +54,13 @@ def step():
 
 def best(fn):
     fn()
-    b = 1e30
+    b, total = 1e30, 0.0
     for _ in range(reps):
         t0 = time.perf_counter()
         fn()
-        b = min(b, time.perf_counter() - t0)
-    return b
+        dt = time.perf_counter() - t0
+        b, total = min(b, dt), total + dt
+    return total / reps if use_mean else b
 
 
 tf = best(forward)
