@@ -16,6 +16,7 @@
 
 #include "core/progress.h"
 #include "core/rng.h"
+#include "core/waitpolicy.h"
 #include "nn/ops.h"
 #include "nn/optim.h"
 #include "nn/unet.h"
@@ -103,27 +104,41 @@ static void time_steps(unet *u, t4 x, const float *t, const float *target, float
 }
 
 /* The step rate at 2 threads beside one busy neighbour against alone, ours and
- * the peer's in the same run: how much of its rate each keeps when a core is shared. */
-static void contended_line(const char *name, unet *u, t4 x, const float *t, const float *target, float *dy, size_t len, int reps) {
-    double best, alone, busy;
+ * the peer's in the same run: how much of its rate each keeps when a core is
+ * shared. The contended side runs in a fresh process started beside the
+ * neighbour, which chooses its OpenMP wait policy as a stage does at its start
+ * (waitpolicy.h); the peer keeps PyTorch's own. */
+static void contended_line(const char *self, const char *name, unet *u, t4 x, const float *t, const float *target, float *dy, size_t len, int reps) {
+    double best, alone, busy = 0;
     long faults;
     nn_set_threads(2);
     time_steps(u, x, t, target, dy, len, 3 * reps, &best, &alone, &faults);
     double pa[4] = {0}, pb[4] = {0};
     int oka = !peer_stat(name, 2, 1, "mean", pa);
     pid_t nb = neighbour_start();
-    time_steps(u, x, t, target, dy, len, 3 * reps, &best, &busy, &faults);
+    char cmd[1024];
+    snprintf(cmd, sizeof cmd, "'%s' contended_%s", self, name);
+    FILE *p = popen(cmd, "r");
+    int okc = p && fscanf(p, "%lf", &busy) == 1;
+    if (p) pclose(p);
     int okb = !peer_stat(name, 2, 1, "mean", pb);
     neighbour_stop(nb);
     printf("bench unet_%s_contended_t2 ours=%.1fms ours_alone=%.1fms ours_kept=%.2f peer=torch-tuned-malloc peer_value=%.1fms peer_alone=%.1fms "
            "peer_kept=%.2f speedup=%.2f\n",
-           name, busy * 1e3, alone * 1e3, alone / busy, okb ? pb[1] * 1e3 : 0, oka ? pa[1] * 1e3 : 0, oka && okb ? pa[1] / pb[1] : 0,
-           okb ? pb[1] / busy : 0);
+           name, busy * 1e3, alone * 1e3, okc ? alone / busy : 0, okb ? pb[1] * 1e3 : 0, oka ? pa[1] * 1e3 : 0, oka && okb ? pa[1] / pb[1] : 0,
+           okb && okc ? pb[1] / busy : 0);
     fflush(stdout);
 }
 
 int main(int argc, char **argv) {
     const char *filter = argc > 1 ? argv[1] : "";
+    int contended = !strncmp(filter, "contended_", 10);
+    if (contended) {
+        ts_choose_wait_policy("bench_unet", 2, argv);
+        static char f[64];
+        snprintf(f, sizeof f, "unet_%s", filter + 10);
+        filter = f;
+    }
     if (strncmp("unet", filter, strlen(filter) < 4 ? strlen(filter) : 4)) return 0;
     const char *only = strlen(filter) > 5 ? filter + 5 : ""; /* unet_A, unet_demo... */
     size_t nmatch = 0;
@@ -164,6 +179,15 @@ int main(int argc, char **argv) {
         for (int i = 0; i < b->B; i++) t[i] = (float)rng_range(&r, 0, 1000);
         size_t nparams = 0;
         for (size_t i = 0; i < u.arena.np; i++) nparams += u.arena.p[i].n;
+        if (contended) {
+            /* the child of contended_line: the mean contended step, on stdout */
+            double best, mean;
+            long faults;
+            nn_set_threads(2);
+            time_steps(&u, x, t, target, dy, len, 3 * b->reps, &best, &mean, &faults);
+            printf("%.9f\n", mean);
+            return 0;
+        }
         for (int threads = 1; threads <= 2; threads++) {
             nn_set_threads(threads);
             double cb = sgemm_gflops(1024, GEMM_OPENBLAS), cd = sgemm_gflops(1024, GEMM_DNNL), ceiling = cb > cd ? cb : cd;
@@ -192,7 +216,7 @@ int main(int argc, char **argv) {
                    b->name, threads, tstep * 1e3, okd ? pd[1] * 1e3 : 0, okd ? pd[1] / tstep : 0, okd ? pd[2] : 0);
             fflush(stdout);
         }
-        if (!strcmp(b->name, "demo_cross")) contended_line(b->name, &u, x, t, target, dy, len, b->reps);
+        if (!strcmp(b->name, "demo_cross")) contended_line(argv[0], b->name, &u, x, t, target, dy, len, b->reps);
         unet_free(&u);
         free(x.d), free(target), free(dy), free(t);
     }

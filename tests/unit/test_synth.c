@@ -204,6 +204,34 @@ int main(void) {
     digest("s", "m", h3);
     CHECK("another seed gives other shapes", rc == 0 && strcmp(h1, h3), "same digest");
 
+    /* the wait policy: with more runnable processes than cores a 2-thread stage restarts
+     * itself once with sleeping waits, says so, and writes the same bytes; a user's
+     * own OMP_WAIT_POLICY, or one thread, is left alone */
+    {
+        char cmd[2048];
+        snprintf(cmd, sizeof cmd, "TS_RUNNABLE_OTHERS=0 %s/trishift-synth --out meshes=%s/w1/m --out counterparts=%s/w1/c --param kind=chair --param count=6 "
+                 "--param counterparts=true --threads 2 --progress none >/dev/null 2>%s/w1.err", g_bin, g_dir, g_dir, g_dir);
+        int r1 = system(cmd);
+        snprintf(cmd, sizeof cmd, "TS_RUNNABLE_OTHERS=3 %s/trishift-synth --out meshes=%s/w3/m --out counterparts=%s/w3/c --param kind=chair --param count=6 "
+                 "--param counterparts=true --threads 2 --progress none >/dev/null 2>%s/w3.err", g_bin, g_dir, g_dir, g_dir);
+        int r3 = system(cmd);
+        snprintf(cmd, sizeof cmd, "OMP_WAIT_POLICY=active TS_RUNNABLE_OTHERS=3 %s/trishift-synth --out meshes=%s/w4/m --out counterparts=%s/w4/c --param kind=chair "
+                 "--param count=6 --param counterparts=true --threads 2 --progress none >/dev/null 2>%s/w4.err", g_bin, g_dir, g_dir, g_dir);
+        int r4 = system(cmd);
+        snprintf(cmd, sizeof cmd, "TS_RUNNABLE_OTHERS=3 %s/trishift-synth --out meshes=%s/w5/m --out counterparts=%s/w5/c --param kind=chair --param count=6 "
+                 "--param counterparts=true --threads 1 --progress none >/dev/null 2>%s/w5.err", g_bin, g_dir, g_dir, g_dir);
+        int r5 = system(cmd);
+        char hw1[65], hw3[65];
+        digest("w1", "m", hw1);
+        digest("w3", "m", hw3);
+        CHECK("a 2-thread stage beside 3 runnable processes on these cores sleeps while it waits (OMP_WAIT_POLICY=passive), says so, same bytes",
+              r3 == 0 && err_has("w3", "3 other runnable processes") && err_has("w3", "OMP_WAIT_POLICY=passive") && !strcmp(hw1, hw3) && strcmp(hw1, "error"),
+              "exit %d, %s vs %s", r3, hw1, hw3);
+        CHECK("... but not when the user set OMP_WAIT_POLICY, nor with one thread, nor on a quiet machine",
+              r1 == 0 && r4 == 0 && r5 == 0 && err_contains("w4", "OMP_WAIT_POLICY", 0) && err_contains("w5", "OMP_WAIT_POLICY", 0) && err_contains("w1", "OMP_WAIT_POLICY", 0),
+              "exit %d %d %d", r1, r4, r5);
+    }
+
     /* counts and splits: chair = 6 armchairs + 6 armless, test = round(6*0.2) = 1 each */
     CHECK("count per domain", rows_of("a", "m", "domain", "chair") == 12, "%zu rows", rows_of("a", "m", "domain", "chair"));
     CHECK("test split", rows_of("a", "m", "split", "test") == 2, "%zu test rows", rows_of("a", "m", "split", "test"));

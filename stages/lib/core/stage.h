@@ -21,6 +21,7 @@
 #include "core/metrics.h"
 #include "core/progress.h"
 #include "core/schema.h"
+#include "core/waitpolicy.h"
 
 typedef struct {
     const char *prog;     /* "trishift-synth" */
@@ -109,6 +110,7 @@ extern const char ts_stage_schema_text[];
         stage_ctx S;                                                                  \
         ts_err err = {0};                                                             \
         int rc = stage_begin(&S, argc, argv, prog, ts_stage_schema_text, &err);       \
+        if (rc == TS_OK && !S.help_shown) ts_choose_wait_policy(prog, S.threads, argv); \
         if (rc == TS_OK && !S.help_shown) rc = run(&S, &err);                         \
         return stage_finish(&S, rc, &err);                                            \
     }
