@@ -255,21 +255,16 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc && t_max >= mc.T) rc = ts_fail(err, TS_EINPUT, "t_max %d: at most diffusion_steps - 1 = %d", t_max, mc.T - 1);
     unet u;
     memset(&u, 0, sizeof u);
-    if (!rc) rc = unet_build(&u, &mc.u, err);
-    if (rc) { free(label), free(data), free(eval); planeset_free(&ps); return rc; }
-    unet_reset(&u, P.seed);
-    nn_set_threads(S->threads);
-
     const char *out = stage_out(S, "classifier");
-    char part[PATH_MAX], ckpt[PATH_MAX + 32], cfg[4096];
-    int resumed = 0;
-    modelcfg_yaml(&mc, cfg, sizeof cfg);
+    model_training T = {0};
+    if (!rc) rc = modelcfg_training_begin(&mc, &u, P.seed, S->threads, dist, out, S->resume, &T, err);
+    if (rc && !T.built) { free(label), free(data), free(eval); planeset_free(&ps); return rc; }
+    char *part = T.part, *ckpt = T.ckpt, *cfg = T.cfg;
     dd_schedule dd = {0};
-    rc = trainloop_output_begin_ranks(dist, out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
     /* checkpointed after the last step too: an interrupt while measuring keeps the training */
     trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x636c617373ull, .checkpoint = ckpt, .config = cfg, .stage = "classify",
-                   .resume = resumed, .checkpoint_at_end = 1, .dist = dist};
+                   .resume = T.resumed, .checkpoint_at_end = 1, .dist = dist};
     trainloop_from_stage(&L, S);
     L.adam.decoupled = 1, L.adam.weight_decay = (float)P.weight_decay; /* AdamW */
     int B = L.batch;

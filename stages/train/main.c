@@ -359,22 +359,17 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
         snprintf(mc.domains[0], sizeof mc.domains[0], "%s", domain);
         rc = planes_fingerprint(in_path, mc.fingerprint, err);
     }
-    if (!rc) rc = unet_build(&u, &mc.u, err);
-    if (rc) { free(data); planeset_free(&ps); return rc; }
-    unet_reset(&u, P.seed);
-    nn_set_threads(S->threads);
-
     const char *out = stage_out(S, "model");
-    char part[PATH_MAX], ckpt[PATH_MAX + 32], cfg[4096];
-    int resumed = 0;
-    modelcfg_yaml(&mc, cfg, sizeof cfg);
-    dd_schedule dd = {0};
-    if (dist->size > 1 && mc.u.dropout > 0 && dist->rank == 0)
+    if (!rc && dist->size > 1 && mc.u.dropout > 0 && dist->rank == 0)
         fprintf(stderr, "trishift-train: with dropout the masks depend on the rank count: %d ranks do not repeat a 1-process run\n", dist->size);
-    rc = trainloop_output_begin_ranks(dist, out, S->resume, part, sizeof part, ckpt, sizeof ckpt, &resumed, err);
+    model_training T = {0};
+    if (!rc) rc = modelcfg_training_begin(&mc, &u, P.seed, S->threads, dist, out, S->resume, &T, err);
+    if (rc && !T.built) { free(data); planeset_free(&ps); return rc; }
+    char *part = T.part, *ckpt = T.ckpt, *cfg = T.cfg;
+    dd_schedule dd = {0};
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
     trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x747261696eull, .checkpoint = ckpt, .config = cfg, .stage = "train",
-                   .resume = resumed, .checkpoint_at_end = P.samples > 0, .dist = dist};
+                   .resume = T.resumed, .checkpoint_at_end = P.samples > 0, .dist = dist};
     trainloop_from_stage(&L, S);
     int B = L.batch;
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;

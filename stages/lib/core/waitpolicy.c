@@ -1,5 +1,6 @@
 #include "core/waitpolicy.h"
 
+#include <dirent.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -19,6 +20,29 @@ static int runnable_now(void) {
     return running;
 }
 
+/* this process's own runnable threads (the reader among them): a library's
+ * pool spinning up at load time is not a neighbour */
+static int own_runnable(void) {
+    DIR *d = opendir("/proc/self/task");
+    if (!d) return 1;
+    int n = 0;
+    struct dirent *e;
+    while ((e = readdir(d))) {
+        if (e->d_name[0] == '.') continue;
+        char p[64], buf[512];
+        snprintf(p, sizeof p, "/proc/self/task/%.20s/stat", e->d_name);
+        FILE *f = fopen(p, "r");
+        if (!f) continue;
+        size_t len = fread(buf, 1, sizeof buf - 1, f);
+        fclose(f);
+        buf[len] = 0;
+        const char *close = strrchr(buf, ')'); /* "pid (comm) S ...": comm may hold spaces */
+        if (close && close[1] == ' ' && close[2] == 'R') n++;
+    }
+    closedir(d);
+    return n > 0 ? n : 1;
+}
+
 int ts_runnable_others(void) {
     const char *force = getenv("TS_RUNNABLE_OTHERS");
     if (force && *force) return atoi(force);
@@ -26,11 +50,12 @@ int ts_runnable_others(void) {
     for (int k = 0; k < 5; k++) {
         int r = runnable_now();
         if (r < 0) return -1;
+        r -= own_runnable();
         if (fewest < 0 || r < fewest) fewest = r;
         struct timespec ts = {0, 10 * 1000 * 1000};
         if (k < 4) nanosleep(&ts, NULL);
     }
-    return fewest > 0 ? fewest - 1 : 0;
+    return fewest > 0 ? fewest : 0;
 }
 
 void ts_choose_wait_policy(const char *prog, int threads, char **argv) {

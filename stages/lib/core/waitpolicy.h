@@ -17,7 +17,8 @@
 int ts_wait_passive_for(int others, int threads, int cores);
 
 /* The other runnable processes now: the fewest of a few looks at
- * /proc/loadavg (a process that ran for an instant is not a neighbour);
+ * /proc/loadavg (a process that ran for an instant is not a neighbour), less
+ * this process's own runnable threads (a library's pool spinning up is not one);
  * TS_RUNNABLE_OTHERS overrides it (tests). -1 when it cannot tell. */
 int ts_runnable_others(void);
 

@@ -6,7 +6,9 @@
 
 #include "core/sha256.h"
 #include "core/ytree.h"
+#include "nn/gemm.h"
 #include "nn/h5.h"
+#include "nn/trainloop.h"
 #include "nn/planeset.h"
 
 /* attention at the given resolutions as downsampling factors; the level count against R */
@@ -160,4 +162,16 @@ int planes_fingerprint(const char *planes_h5, char hex[65], ts_err *err) {
     sha256_final(&c, dg);
     sha256_to_hex(dg, hex);
     return rc;
+}
+
+int modelcfg_training_begin(const modelcfg *mc, unet *u, uint64_t seed, int threads, const ts_dist *dist, const char *out, int resume, model_training *t,
+                            ts_err *err) {
+    memset(t, 0, sizeof *t);
+    int rc = unet_build(u, &mc->u, err);
+    if (rc) return rc;
+    t->built = 1;
+    unet_reset(u, seed);
+    nn_set_threads(threads);
+    modelcfg_yaml(mc, t->cfg, sizeof t->cfg);
+    return trainloop_output_begin_ranks(dist, out, resume, t->part, sizeof t->part, t->ckpt, sizeof t->ckpt, &t->resumed, err);
 }

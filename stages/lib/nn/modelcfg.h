@@ -6,10 +6,12 @@
 #ifndef TS_NN_MODELCFG_H
 #define TS_NN_MODELCFG_H
 
+#include <limits.h>
 #include <stddef.h>
 
 #include "core/err.h"
 #include "core/stage.h"
+#include "nn/dist.h"
 #include "nn/unet.h"
 
 #define MODELCFG_MAX_DOMAINS 16
@@ -42,5 +44,16 @@ int modelcfg_build_ema(unet *u, modelcfg *m, const char *h5path, ts_err *err);
  * weights: two plane sets share it exactly when a model of one reads the
  * other's planes the same way. */
 int planes_fingerprint(const char *planes_h5, char hex[65], ts_err *err);
+
+/* A model's training begun, as train and classify both start it once its
+ * config is complete: the UNet built (built = 1) and reset with the seed, the
+ * threads set, the config's YAML, and the resumable output folder prepared on
+ * every rank (part, ckpt, resumed). */
+typedef struct {
+    char part[PATH_MAX], ckpt[PATH_MAX + 32], cfg[4096];
+    int resumed, built;
+} model_training;
+int modelcfg_training_begin(const modelcfg *mc, unet *u, uint64_t seed, int threads, const ts_dist *dist, const char *out, int resume, model_training *t,
+                            ts_err *err);
 
 #endif
