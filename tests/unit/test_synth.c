@@ -21,18 +21,32 @@
 static char g_dir[64] = "/tmp/ts-synth-XXXXXX";
 static const char *g_bin = "bin";
 
-/* Runs trishift-synth with output folder OUT (meshes in OUT/m, counterparts in
- * OUT/c) and extra args; returns its exit status, stderr in OUT.err. */
-static int synth(const char *out, const char *fmt, ...) {
+/* Runs trishift-synth in environment ENV ("VAR=value ...", or "") with output
+ * folder OUT (meshes in OUT/m, counterparts in OUT/c) and extra args; returns
+ * its exit status, stderr in OUT.err. */
+static int vsynth(const char *env, const char *out, const char *fmt, va_list ap) {
     char args[2048], cmd[4096];
-    va_list ap;
-    va_start(ap, fmt);
     vsnprintf(args, sizeof args, fmt, ap);
-    va_end(ap);
-    snprintf(cmd, sizeof cmd, "%s/trishift-synth --out meshes=%s/%s/m --out counterparts=%s/%s/c --progress none %s >/dev/null 2>%s/%s.err",
-             g_bin, g_dir, out, g_dir, out, args, g_dir, out);
+    snprintf(cmd, sizeof cmd, "%s %s/trishift-synth --out meshes=%s/%s/m --out counterparts=%s/%s/c --progress none %s >/dev/null 2>%s/%s.err",
+             env, g_bin, g_dir, out, g_dir, out, args, g_dir, out);
     int st = system(cmd);
     return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+static int synth(const char *out, const char *fmt, ...) {
+    va_list ap;
+    va_start(ap, fmt);
+    int rc = vsynth("", out, fmt, ap);
+    va_end(ap);
+    return rc;
+}
+
+static int synth_env(const char *env, const char *out, const char *fmt, ...) {
+    va_list ap;
+    va_start(ap, fmt);
+    int rc = vsynth(env, out, fmt, ap);
+    va_end(ap);
+    return rc;
 }
 
 static void path(char *p, size_t cap, const char *a, const char *b) { snprintf(p, cap, "%s/%s/%s", g_dir, a, b); }
@@ -208,19 +222,11 @@ int main(void) {
      * itself once with sleeping waits, says so, and writes the same bytes; a user's
      * own OMP_WAIT_POLICY, or one thread, is left alone */
     {
-        char cmd[2048];
-        snprintf(cmd, sizeof cmd, "TS_RUNNABLE_OTHERS=0 %s/trishift-synth --out meshes=%s/w1/m --out counterparts=%s/w1/c --param kind=chair --param count=6 "
-                 "--param counterparts=true --threads 2 --progress none >/dev/null 2>%s/w1.err", g_bin, g_dir, g_dir, g_dir);
-        int r1 = system(cmd);
-        snprintf(cmd, sizeof cmd, "TS_RUNNABLE_OTHERS=3 %s/trishift-synth --out meshes=%s/w3/m --out counterparts=%s/w3/c --param kind=chair --param count=6 "
-                 "--param counterparts=true --threads 2 --progress none >/dev/null 2>%s/w3.err", g_bin, g_dir, g_dir, g_dir);
-        int r3 = system(cmd);
-        snprintf(cmd, sizeof cmd, "OMP_WAIT_POLICY=active TS_RUNNABLE_OTHERS=3 %s/trishift-synth --out meshes=%s/w4/m --out counterparts=%s/w4/c --param kind=chair "
-                 "--param count=6 --param counterparts=true --threads 2 --progress none >/dev/null 2>%s/w4.err", g_bin, g_dir, g_dir, g_dir);
-        int r4 = system(cmd);
-        snprintf(cmd, sizeof cmd, "TS_RUNNABLE_OTHERS=3 %s/trishift-synth --out meshes=%s/w5/m --out counterparts=%s/w5/c --param kind=chair --param count=6 "
-                 "--param counterparts=true --threads 1 --progress none >/dev/null 2>%s/w5.err", g_bin, g_dir, g_dir, g_dir);
-        int r5 = system(cmd);
+        const char *chairs = "--param kind=chair --param count=6 --param counterparts=true";
+        int r1 = synth_env("TS_RUNNABLE_OTHERS=0", "w1", "%s --threads 2", chairs);
+        int r3 = synth_env("TS_RUNNABLE_OTHERS=3", "w3", "%s --threads 2", chairs);
+        int r4 = synth_env("OMP_WAIT_POLICY=active TS_RUNNABLE_OTHERS=3", "w4", "%s --threads 2", chairs);
+        int r5 = synth_env("TS_RUNNABLE_OTHERS=3", "w5", "%s --threads 1", chairs);
         char hw1[65], hw3[65];
         digest("w1", "m", hw1);
         digest("w3", "m", hw3);
