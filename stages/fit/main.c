@@ -9,29 +9,10 @@
  * so a kill loses only the shapes in flight. Every step draws a fresh batch
  * of points per shape; the last `holdout` of the uniform points is never
  * drawn and scores the fit (IoU of the decoded occupancy). */
-#include <limits.h>
-#include <math.h>
-#include <pthread.h>
-#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <unistd.h>
 
 #include "core/fsutil.h"
-#include "core/parallel.h"
-#include "core/rejects.h"
-#include "core/rng.h"
-#include "core/stage.h"
-#include "core/tsv.h"
-#include "io/vdb.h"
-#include "nn/arena.h"
-#include "nn/gemm.h"
-#include "nn/h5.h"
-#include "nn/mlp.h"
-#include "nn/ops.h"
-#include "nn/optim.h"
-#include "nn/planeset.h"
-#include "nn/triplane.h"
 
 #include "fit.h"
 

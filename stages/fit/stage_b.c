@@ -1,29 +1,13 @@
 /* Stage B: every other shape's planes fitted to the frozen decoder, shapes in parallel, each recorded when done. */
 #include "fit.h"
 
-#include <limits.h>
-#include <math.h>
-#include <pthread.h>
-#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <unistd.h>
 
 #include "core/fsutil.h"
 #include "core/parallel.h"
-#include "core/rejects.h"
-#include "core/rng.h"
-#include "core/stage.h"
-#include "core/tsv.h"
-#include "io/vdb.h"
-#include "nn/arena.h"
 #include "nn/gemm.h"
-#include "nn/h5.h"
-#include "nn/mlp.h"
-#include "nn/ops.h"
 #include "nn/optim.h"
-#include "nn/planeset.h"
-#include "nn/triplane.h"
 
 /* ------------------------------------------------------------ stage B */
 
