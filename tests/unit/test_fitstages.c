@@ -348,6 +348,29 @@ static void test_chair_and_resume(void) {
     free(mlog);
 }
 
+/* The wait policy (waitpolicy.h) through normalize, an OpenMP stage: beside more
+ * runnable processes than cores a 2-thread run restarts itself once with sleeping
+ * waits, says so, and writes the bytes of a quiet run; a user's own
+ * OMP_WAIT_POLICY, or one thread, is left alone. */
+static void test_wait_policy(void) {
+    const char *env[4] = {"TS_RUNNABLE_OTHERS=0", "TS_RUNNABLE_OTHERS=3", "OMP_WAIT_POLICY=active TS_RUNNABLE_OTHERS=3", "TS_RUNNABLE_OTHERS=3"};
+    int threads[4] = {2, 2, 2, 1}, rc[4], said[4];
+    char logp[512], a[512], b[512];
+    for (int k = 0; k < 4; k++) {
+        snprintf(logp, sizeof logp, "%s/wp%d.log", D, k);
+        rc[k] = sh("%s %s/trishift-normalize --in triplanes=%s/fc --out planes=%s/wp%d --threads %d --progress none >/dev/null 2>%s", env[k], BIN, D, D, k,
+                   threads[k], logp);
+        said[k] = file_has(logp, "OMP_WAIT_POLICY=passive");
+    }
+    snprintf(logp, sizeof logp, "%s/wp1.log", D);
+    snprintf(a, sizeof a, "%s/wp0/planes.h5", D);
+    snprintf(b, sizeof b, "%s/wp1/planes.h5", D);
+    CHECK("a 2-thread stage beside 3 runnable processes on these cores sleeps while it waits (OMP_WAIT_POLICY=passive), says so, same bytes",
+          rc[0] == 0 && rc[1] == 0 && said[1] && file_has(logp, "3 other runnable processes") && same_file(a, b), "exit %d %d", rc[0], rc[1]);
+    CHECK("... but not when the user set OMP_WAIT_POLICY, nor with one thread, nor on a quiet machine", rc[2] == 0 && rc[3] == 0 && !said[0] && !said[2] && !said[3],
+          "exit %d %d, said %d %d %d", rc[2], rc[3], said[0], said[2], said[3]);
+}
+
 static void test_normalize(void) {
     int rc = sh("%s/trishift-normalize --in triplanes=%s/fc --out planes=%s/n1 --param split=all --param smooth=median --progress none >/dev/null 2>&1 && "
                 "%s/trishift-normalize --in triplanes=%s/fc --out planes=%s/n0 --param split=all --param smooth=none --progress none >/dev/null 2>&1 && "
@@ -603,6 +626,7 @@ int main(void) {
     test_extract();
     test_chair_and_resume();
     test_normalize();
+    test_wait_policy();
     char cmd[128];
     snprintf(cmd, sizeof cmd, "rm -rf %s", D);
     if (th_failed == 0 && system(cmd)) return 1;

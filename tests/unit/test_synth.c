@@ -218,25 +218,10 @@ int main(void) {
     digest("s", "m", h3);
     CHECK("another seed gives other shapes", rc == 0 && strcmp(h1, h3), "same digest");
 
-    /* the wait policy: with more runnable processes than cores a 2-thread stage restarts
-     * itself once with sleeping waits, says so, and writes the same bytes; a user's
-     * own OMP_WAIT_POLICY, or one thread, is left alone */
-    {
-        const char *chairs = "--param kind=chair --param count=6 --param counterparts=true";
-        int r1 = synth_env("TS_RUNNABLE_OTHERS=0", "w1", "%s --threads 2", chairs);
-        int r3 = synth_env("TS_RUNNABLE_OTHERS=3", "w3", "%s --threads 2", chairs);
-        int r4 = synth_env("OMP_WAIT_POLICY=active TS_RUNNABLE_OTHERS=3", "w4", "%s --threads 2", chairs);
-        int r5 = synth_env("TS_RUNNABLE_OTHERS=3", "w5", "%s --threads 1", chairs);
-        char hw1[65], hw3[65];
-        digest("w1", "m", hw1);
-        digest("w3", "m", hw3);
-        CHECK("a 2-thread stage beside 3 runnable processes on these cores sleeps while it waits (OMP_WAIT_POLICY=passive), says so, same bytes",
-              r3 == 0 && err_has("w3", "3 other runnable processes") && err_has("w3", "OMP_WAIT_POLICY=passive") && !strcmp(hw1, hw3) && strcmp(hw1, "error"),
-              "exit %d, %s vs %s", r3, hw1, hw3);
-        CHECK("... but not when the user set OMP_WAIT_POLICY, nor with one thread, nor on a quiet machine",
-              r1 == 0 && r4 == 0 && r5 == 0 && err_contains("w4", "OMP_WAIT_POLICY", 0) && err_contains("w5", "OMP_WAIT_POLICY", 0) && err_contains("w1", "OMP_WAIT_POLICY", 0),
-              "exit %d %d %d", r1, r4, r5);
-    }
+    /* the wait policy is OpenMP's: synth runs none, so even beside 3 runnable
+     * processes it keeps what it has and does not restart (normalize's test has the rest) */
+    rc = synth_env("TS_RUNNABLE_OTHERS=3", "w3", "--param kind=chair --param count=6 --threads 2");
+    CHECK("a stage without OpenMP never restarts for the wait policy", rc == 0 && err_contains("w3", "OMP_WAIT_POLICY", 0), "exit %d", rc);
 
     /* counts and splits: chair = 6 armchairs + 6 armless, test = round(6*0.2) = 1 each */
     CHECK("count per domain", rows_of("a", "m", "domain", "chair") == 12, "%zu rows", rows_of("a", "m", "domain", "chair"));

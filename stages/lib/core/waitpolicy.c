@@ -1,6 +1,7 @@
 #include "core/waitpolicy.h"
 
 #include <dirent.h>
+#include <dlfcn.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -60,6 +61,7 @@ int ts_runnable_others(void) {
 
 void ts_choose_wait_policy(const char *prog, int threads, char **argv) {
     if (threads < 2 || getenv("OMP_WAIT_POLICY") || getenv("TS_WAIT_POLICY_CHOSEN")) return;
+    if (!dlsym(RTLD_DEFAULT, "omp_get_max_threads")) return; /* no OpenMP in this stage: nothing waits at its barriers */
     int cores = (int)sysconf(_SC_NPROCESSORS_ONLN), others = ts_runnable_others();
     setenv("TS_WAIT_POLICY_CHOSEN", "1", 1); /* once: the restarted stage keeps what it got */
     if (!ts_wait_passive_for(others, threads, cores)) return;

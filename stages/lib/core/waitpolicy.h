@@ -4,8 +4,8 @@
  * spinning thread holds a core that the slowest thread needs, and the stage
  * loses far more than its share (the demo model's training step: 0.28x of its
  * alone rate beside one busy process; 0.62x with sleeping waits, which cost
- * 16% alone). So a stage with more than one thread looks at the machine when
- * it starts: when the other runnable processes and its own threads outnumber
+ * 16% alone). So a stage with more than one thread that runs OpenMP (libgomp
+ * loaded) looks at the machine when it starts: when the other runnable processes and its own threads outnumber
  * the cores, it starts itself again, once, with OMP_WAIT_POLICY=passive
  * (libgomp reads it only when it loads). The policy changes no result, only
  * the waiting; a user's own OMP_WAIT_POLICY is kept. */
