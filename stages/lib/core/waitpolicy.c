@@ -8,6 +8,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "core/stage.h"
+
 int ts_wait_passive_for(int others, int threads, int cores) { return threads > 1 && others >= 0 && cores > 0 && others + threads > cores; }
 
 /* the running count of /proc/loadavg ("0.52 0.58 0.59 R/T LAST"), this reader included */
@@ -67,6 +69,9 @@ void ts_choose_wait_policy(const char *prog, int threads, char **argv) {
     if (!ts_wait_passive_for(others, threads, cores)) return;
     fprintf(stderr, "%s: %d other runnable process%s on %d cores beside %d threads: idle threads sleep instead of spinning (OMP_WAIT_POLICY=passive)\n",
             prog, others, others == 1 ? "" : "es", cores, threads);
+    /* a SIGINT/SIGTERM the stage's signal thread took while it looked would be lost
+     * with this process image: stay, and let the stage stop with exit 75 */
+    if (stage_interrupted()) return;
     setenv("OMP_WAIT_POLICY", "passive", 1);
     fflush(NULL);
     execv("/proc/self/exe", argv);
