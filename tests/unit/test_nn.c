@@ -631,6 +631,72 @@ static void conv_grid_cases(void) {
     CHECK(what, worst < 1e-5 && worst_case >= 0, "worst %.3g at %s", worst, worst_what);
 }
 
+/* The Winograd F(4x4, 3x3) path over a grid of 3x3 "same" convs: sizes that
+ * are and are not multiples of the 4x4 tile (4, 7, 9x5, 13x6, 32), images
+ * split across GEMM groups (cap 2) or not, against the direct loop in double,
+ * and the direct path (nn_conv_winograd 0) on the same data. Bound: the
+ * transforms multiply by up to 8 (A) and 5 (B) and divide by 24 (G), so each
+ * output is a sum of about 36 C rounded terms whose sizes reach 40x a direct
+ * product's; float's 6e-8 relative rounding over such sums gives a normalized
+ * error of a few 1e-6 (measured: worst 4.6e-6), where the direct path's is
+ * about 5e-7. 5e-5 sits an order above the worst seen; a wrong transform
+ * coefficient gives errors of 1e-2 and more. */
+static double winograd_case(int B, int C, int O, int H, int W, int cap, uint64_t seed, double *direct_err) {
+    nn_conv_group_cap = cap;
+    conv_dims d = conv_dims_make(B, C, H, W, O, 3, 1, 1);
+    size_t nin = (size_t)B * C * H * W, nw = (size_t)O * C * 9, nout = (size_t)B * O * H * W;
+    float *in = malloc(nin * sizeof *in), *w = malloc(nw * sizeof *w), *b = malloc(O * sizeof *b), *out = malloc(nout * sizeof *out);
+    float *dout = malloc(nout * sizeof *dout), *din = calloc(nin, sizeof *din), *dw = calloc(nw, sizeof *dw), *db = calloc(O, sizeof *db);
+    float *out2 = malloc(nout * sizeof *out2), *din2 = calloc(nin, sizeof *din2), *dw2 = calloc(nw, sizeof *dw2), *db2 = calloc(O, sizeof *db2);
+    double *rout = calloc(nout, sizeof *rout), *rdin = calloc(nin, sizeof *rdin), *rdw = calloc(nw, sizeof *rdw), *rdb = calloc(O, sizeof *rdb);
+    ts_rng r;
+    rng_seed(&r, seed);
+    for (size_t i = 0; i < nin; i++) in[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < nw; i++) w[i] = (float)rng_normal(&r);
+    for (int i = 0; i < O; i++) b[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < nout; i++) dout[i] = (float)rng_normal(&r);
+    conv_ref_forward(rout, in, w, b, &d);
+    conv_ref_backward(rdin, rdw, rdb, dout, in, w, &d);
+    double worst = 0;
+    for (int wino = 1; wino >= 0; wino--) {
+        nn_conv_winograd = wino;
+        float *o = wino ? out : out2, *di = wino ? din : din2, *dww = wino ? dw : dw2, *dbb = wino ? db : db2;
+        float *scratch = malloc((conv2d_scratch_size(&d) + 1) * sizeof *scratch);
+        conv2d_forward(o, in, w, b, &d, scratch);
+        conv2d_backward(di, dww, dbb, dout, in, w, &d, scratch);
+        free(scratch);
+        double e = th_fmax(th_fmax(nerr_d(o, rout, nout), nerr_d(di, rdin, nin)), nerr_d(dww, rdw, nw));
+        if (wino) worst = e;
+        else *direct_err = e;
+    }
+    nn_conv_winograd = 1, nn_conv_group_cap = 0;
+    free(in), free(w), free(b), free(out), free(dout), free(din), free(dw), free(db), free(out2), free(din2), free(dw2), free(db2);
+    free(rout), free(rdin), free(rdw), free(rdb);
+    return worst;
+}
+
+static void winograd_grid_cases(void) {
+    const int CO[][2] = {{16, 16}, {48, 16}, {16, 40}}, sizes[][2] = {{4, 4}, {7, 7}, {9, 5}, {13, 6}, {32, 32}};
+    double worst = 0, worst_direct = 0;
+    char at[120] = "";
+    int cases = 0;
+    conv_dims probe = conv_dims_make(1, 16, 8, 8, 16, 3, 1, 1), small = conv_dims_make(1, 8, 8, 8, 16, 3, 1, 1);
+    CHECK("a 3x3 same conv of 16 channels runs by Winograd, one of 8 does not", winograd3_applies(&probe) && !winograd3_applies(&small), "%d %d", winograd3_applies(&probe), winograd3_applies(&small));
+    for (int cap = 0; cap <= 2; cap += 2)
+        for (size_t k = 0; k < sizeof CO / sizeof *CO; k++)
+            for (size_t s = 0; s < sizeof sizes / sizeof *sizes; s++) {
+                if (sizes[s][0] == 32 && (cap || k)) continue; /* one large case: the reference loop is slow */
+                double de = 0, e = winograd_case(3, CO[k][0], CO[k][1], sizes[s][0], sizes[s][1], cap, 5000 + (uint64_t)cases, &de);
+                if (!(e <= worst)) worst = e, snprintf(at, sizeof at, "C=%d O=%d %dx%d cap=%d", CO[k][0], CO[k][1], sizes[s][0], sizes[s][1], cap);
+                worst_direct = th_fmax(worst_direct, de);
+                cases++;
+            }
+    char what[300];
+    snprintf(what, sizeof what, "Winograd F(4,3) conv over %d shapes (tile remainders, 2-image groups): out, din, dw within 5e-5 of a direct loop (worst %.2g; direct path %.2g)",
+             cases, worst, worst_direct);
+    CHECK(what, worst < 5e-5 && worst_direct < 1e-5, "worst %.3g at %s", worst, at);
+}
+
 /* ---- the other kernels over grids of shapes: forward against a direct
  * loop in double, every gradient by finite differences (as ggml's
  * test-backend-ops): sizes around the vector widths, channel counts 3, 16
@@ -863,6 +929,7 @@ int main(void) {
         printf("-- kernels: %s, %d thread%s\n", isa_name(isa_current()), runs[k].threads, runs[k].threads > 1 ? "s" : "");
         kernel_cases();
         conv_grid_cases();
+        winograd_grid_cases();
         op_grid_cases();
     }
     isa_force(best);

@@ -65,6 +65,7 @@ static conv_ws conv_ws_layout(float *ws, const conv_dims *d) {
 static size_t same_scratch_size(const conv_dims *d);
 
 size_t conv2d_scratch_size(const conv_dims *d) {
+    if (winograd3_applies(d)) return winograd3_scratch_size(d);
     if (conv_is_same(d) && !conv_is_pointwise(d)) return same_scratch_size(d);
     size_t kk = (size_t)d->k * d->k, NP = (size_t)conv_group(d) * d->Ho * d->Wo, mx = d->C > d->O ? d->C : d->O;
     return (d->C * kk + mx * kk + d->O + mx) * NP + 2 * kk * d->C * d->O;
@@ -427,6 +428,7 @@ void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, con
     size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
     nn_forward_flops += 2.0 * d->B * d->O * (double)K * P;
     int pointwise = conv_is_pointwise(d), group = conv_group(d);
+    if (winograd3_applies(d)) { winograd3_forward(out, in, w, ldw, b, d, scratch); return; }
     if (!pointwise && conv_is_same(d)) { same_forward(out, in, w, ldw, b, d, scratch); return; }
     conv_ws ws = conv_ws_layout(scratch, d);
     for (int n0 = 0; n0 < d->B; n0 += group) {
@@ -463,6 +465,7 @@ void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, con
             for (int n = 0; n < d->B; n++) s += vsum(dout + ((size_t)n * d->O + c) * P, P);
             db[c] += (float)s;
         }
+    if (winograd3_applies(d)) { winograd3_backward(din, dw, dout, in, w, ldw, d, scratch); return; }
     if (!pointwise && conv_is_same(d)) { same_backward(din, dw, dout, in, w, ldw, d, scratch); return; }
     for (int n0 = 0; n0 < d->B; n0 += group) {
         int nb = NN_MIN(group, d->B - n0);

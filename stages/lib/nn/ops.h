@@ -38,6 +38,14 @@ void conv2d_backward(float *din, float *dw, float *db, const float *dout, const 
 void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch);
 void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
                         float *scratch);
+/* 3x3 "same" convs (stride 1, padding 1, 16 channels or more in and out)
+ * run by Winograd's F(4x4, 3x3) (winograd.c): a quarter of the GEMM work.
+ * Test and benchmark hook: 0 sends them down the direct path. */
+extern int nn_conv_winograd;
+int winograd3_applies(const conv_dims *d);
+size_t winograd3_scratch_size(const conv_dims *d);
+void winograd3_forward(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch);
+void winograd3_backward(float *din, float *dw, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d, float *scratch);
 
 /* ---- 3x3 conv (padding pad, stride) of channels constant along one axis
  * (broadcast_conv.c). Each of n images of R x R has S slots of C such
