@@ -638,8 +638,8 @@ static void conv_grid_cases(void) {
  * transforms multiply by up to 8 (A) and 5 (B) and divide by 24 (G), so each
  * output is a sum of about 36 C rounded terms whose sizes reach 40x a direct
  * product's; float's 6e-8 relative rounding over such sums gives a normalized
- * error of a few 1e-6 (measured: worst 4.6e-6), where the direct path's is
- * about 5e-7. 5e-5 sits an order above the worst seen; a wrong transform
+ * error of a few 1e-6 (measured: worst 8.5e-6), where the direct path's is
+ * about 6e-7. 5e-5 sits six times above the worst seen; a wrong transform
  * coefficient gives errors of 1e-2 and more. */
 static double winograd_case(int B, int C, int O, int H, int W, int cap, uint64_t seed, double *direct_err) {
     nn_conv_group_cap = cap;
@@ -676,12 +676,12 @@ static double winograd_case(int B, int C, int O, int H, int W, int cap, uint64_t
 }
 
 static void winograd_grid_cases(void) {
-    const int CO[][2] = {{16, 16}, {48, 16}, {16, 40}}, sizes[][2] = {{4, 4}, {7, 7}, {9, 5}, {13, 6}, {32, 32}};
+    const int CO[][2] = {{48, 48}, {64, 48}, {48, 72}}, sizes[][2] = {{4, 4}, {7, 7}, {9, 5}, {13, 6}, {32, 32}};
     double worst = 0, worst_direct = 0;
     char at[120] = "";
     int cases = 0;
-    conv_dims probe = conv_dims_make(1, 16, 8, 8, 16, 3, 1, 1), small = conv_dims_make(1, 8, 8, 8, 16, 3, 1, 1);
-    CHECK("a 3x3 same conv of 16 channels runs by Winograd, one of 8 does not", winograd3_applies(&probe) && !winograd3_applies(&small), "%d %d", winograd3_applies(&probe), winograd3_applies(&small));
+    conv_dims probe = conv_dims_make(1, 48, 8, 8, 48, 3, 1, 1), small = conv_dims_make(1, 32, 8, 8, 48, 3, 1, 1);
+    CHECK("a 3x3 same conv of 48 channels runs by Winograd, one of 32 does not", winograd3_applies(&probe) && !winograd3_applies(&small), "%d %d", winograd3_applies(&probe), winograd3_applies(&small));
     for (int cap = 0; cap <= 2; cap += 2)
         for (size_t k = 0; k < sizeof CO / sizeof *CO; k++)
             for (size_t s = 0; s < sizeof sizes / sizeof *sizes; s++) {
@@ -695,6 +695,37 @@ static void winograd_grid_cases(void) {
     snprintf(what, sizeof what, "Winograd F(4,3) conv over %d shapes (tile remainders, 2-image groups): out, din, dw within 5e-5 of a direct loop (worst %.2g; direct path %.2g)",
              cases, worst, worst_direct);
     CHECK(what, worst < 5e-5 && worst_direct < 1e-5, "worst %.3g at %s", worst, at);
+}
+
+/* The Winograd path's bits do not depend on the thread count: each plane's
+ * transforms are one thread's, each of the 36 GEMMs runs single-threaded. */
+static void winograd_threads_case(void) {
+    conv_dims d = conv_dims_make(4, 48, 13, 16, 56, 3, 1, 1);
+    size_t nin = (size_t)d.B * d.C * d.H * d.W, nw = (size_t)d.O * d.C * 9, nout = (size_t)d.B * d.O * d.H * d.W;
+    float *in = malloc(nin * sizeof *in), *w = malloc(nw * sizeof *w), *b = malloc(d.O * sizeof *b), *dout = malloc(nout * sizeof *dout);
+    float *got[2][3];
+    ts_rng r;
+    rng_seed(&r, 77);
+    for (size_t i = 0; i < nin; i++) in[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < nw; i++) w[i] = (float)rng_normal(&r);
+    for (int i = 0; i < d.O; i++) b[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < nout; i++) dout[i] = (float)rng_normal(&r);
+    for (int k = 0; k < 2; k++) {
+        nn_set_threads(k ? 1 : 2);
+        float *scratch = malloc((conv2d_scratch_size(&d) + 1) * sizeof *scratch);
+        got[k][0] = malloc(nout * sizeof(float)), got[k][1] = calloc(nin, sizeof(float)), got[k][2] = calloc(nw, sizeof(float));
+        conv2d_forward(got[k][0], in, w, b, &d, scratch);
+        conv2d_backward(got[k][1], got[k][2], NULL, dout, in, w, &d, scratch);
+        free(scratch);
+    }
+    nn_set_threads(2);
+    int same = !memcmp(got[0][0], got[1][0], nout * sizeof(float)) && !memcmp(got[0][1], got[1][1], nin * sizeof(float)) &&
+               !memcmp(got[0][2], got[1][2], nw * sizeof(float));
+    CHECK("the Winograd conv gives the same bits at one and two threads (out, din, dw)", winograd3_applies(&d) && same, "applies %d, same %d",
+          winograd3_applies(&d), same);
+    for (int k = 0; k < 2; k++)
+        for (int q = 0; q < 3; q++) free(got[k][q]);
+    free(in), free(w), free(b), free(dout);
 }
 
 /* ---- the other kernels over grids of shapes: forward against a direct
@@ -933,6 +964,7 @@ int main(void) {
         op_grid_cases();
     }
     isa_force(best);
+    winograd_threads_case();
     h5_close(&F);
 
     /* a fixture that is not there is named */

@@ -38,7 +38,7 @@ void conv2d_backward(float *din, float *dw, float *db, const float *dout, const 
 void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch);
 void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
                         float *scratch);
-/* 3x3 "same" convs (stride 1, padding 1, 16 channels or more in and out)
+/* 3x3 "same" convs (stride 1, padding 1, 48 channels or more in and out)
  * run by Winograd's F(4x4, 3x3) (winograd.c): a quarter of the GEMM work.
  * Test and benchmark hook: 0 sends them down the direct path. */
 extern int nn_conv_winograd;

@@ -38,8 +38,9 @@
 int nn_conv_winograd = 1;
 
 /* Below this many input or output channels the GEMMs are too short (K or M)
- * to pay for the transforms. */
-#define WG_MIN_CHANNELS 16
+ * to pay for the transforms (measured on 32x32 images, forward + backward
+ * against the direct path: 32 channels 0.9x, 48 about 1x, 64 1.7x). */
+#define WG_MIN_CHANNELS 48
 
 int winograd3_applies(const conv_dims *d) {
     return nn_conv_winograd && d->k == 3 && d->stride == 1 && d->pad == 1 && d->Ho == d->H && d->Wo == d->W && d->C >= WG_MIN_CHANNELS &&
@@ -157,14 +158,19 @@ size_t winograd3_scratch_size(const conv_dims *d) {
 
 /* p[6r + s][l] = the patch value (r, s) of tile t0 + l: row 4ty - 1 + r, column 4tx - 1 + s, zero outside */
 ISA_INLINE void gather_patches(float p[WG_XI][WG_CHUNK], const float *plane, int H, int W, int t0, int n, int tw) {
-    for (int l = 0; l < n; l++) {
-        int ty = (t0 + l) / tw, tx = (t0 + l) % tw, y0 = WG_M * ty - 1, x0 = WG_M * tx - 1;
-        int inside = y0 >= 0 && y0 + WG_A <= H && x0 >= 0 && x0 + WG_A <= W;
-        for (int r = 0; r < WG_A; r++) {
-            int iy = y0 + r;
-            const float *row = plane + (size_t)iy * W + x0;
-            for (int s = 0; s < WG_A; s++) p[r * WG_A + s][l] = inside || (iy >= 0 && iy < H && x0 + s >= 0 && x0 + s < W) ? row[s] : 0.0f;
+    for (int l = 0, ty = t0 / tw, tx = t0 % tw; l < n; l++, tx = tx + 1 < tw ? tx + 1 : (ty++, 0)) {
+        int y0 = WG_M * ty - 1, x0 = WG_M * tx - 1;
+        if (y0 >= 0 && y0 + WG_A <= H && x0 >= 0 && x0 + WG_A <= W) { /* inside: no checks */
+            const float *at = plane + (size_t)y0 * W + x0;
+            for (int r = 0; r < WG_A; r++)
+                for (int s = 0; s < WG_A; s++) p[r * WG_A + s][l] = at[(size_t)r * W + s];
+            continue;
         }
+        for (int r = 0; r < WG_A; r++)
+            for (int s = 0; s < WG_A; s++) {
+                int iy = y0 + r, ix = x0 + s;
+                p[r * WG_A + s][l] = iy >= 0 && iy < H && ix >= 0 && ix < W ? plane[(size_t)iy * W + ix] : 0.0f;
+            }
     }
 }
 
