@@ -25,6 +25,7 @@ vars:
   N: 150             # forward steps of the translation; paper: 500
   S: 75              # the structure guidance acts while t > S; paper: 250
   translate_steps: 50 # DDIM (deterministic) steps over [0, N): valid success 0.81 and paired CD 0.0047 against DDPM's 0.75 / 0.0069 (docs/findings.md)
+  eta_cls: 0.25      # the classifier's weight: at 1 its gradient kept one more armchair's arms (valid success 0.75 against 0.81 at 0.25; docs/findings.md)
   mesh_res: 128      # marching-cubes grid; paper: 256
   subset: 12         # fit's stage A shapes (paper: 200)
   fit_a: 1500        # fit steps: stage A (decoder + subset) and per shape in stage B
@@ -103,7 +104,7 @@ steps:
   translate_user:
     stage: translate
     in: {planes: planes_user.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
-    params: {source_domain: "${user_domain}", split: all, method: full, N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: 1, sampler: ddim, steps: "${translate_steps}", batch_size: 8, seed: "${seed}"}
+    params: {source_domain: "${user_domain}", split: all, method: full, N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: "${eta_cls}", sampler: ddim, steps: "${translate_steps}", batch_size: 8, seed: "${seed}"}
   meshes_user:
     stage: extract
     in: {triplanes: translate_user.triplanes}
