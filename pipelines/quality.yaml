@@ -2,8 +2,7 @@
 # procedural furniture, the full method, its ablations, the baselines, the
 # generation row and the report) at the sizes that show the method clearly:
 # three times the shapes, 5x the diffusion training and the classifier's.
-# Estimated from the demo's measured step times at about 40 minutes on two
-# cores; every size is a var (--set).
+# It ran in 64 minutes on two cores (2026-12-22); every size is a var (--set).
 pipeline: quality
 description: procedural furniture for the armchair -> armless chair translation, at the sizes that show the method
 vars:
@@ -12,8 +11,9 @@ vars:
   seed: 1
   voxel: 0.0078125   # 1/128 of the frame; the paper's scale is 1/256
   points: 100000     # per kind (uniform, near surface); paper: 250000
-  N: 150             # forward steps of the translation; paper: 500
-  S: 75              # the structure guidance acts while t > S; paper: 250
+  N: 300             # forward steps of the translation (paper: 500): SDEdit's valid success 0.58 at 150, 0.88 at 300 (docs/findings.md)
+  S: 150             # the structure guidance acts while t > S; paper: 250
+  focus_t: 150       # the denoiser trains half its draws below this t, and the classifier trains on t up to it (at 300 its gradient kept more arms)
   eta_cls: 0.25      # the classifier's weight: at 1 it broke thin parts here (valid success 0.38 against 0.46 at 0.25; docs/findings.md)
   mesh_res: 128      # marching-cubes grid; paper: 256
   subset: 24         # fit's stage A shapes (paper: 200)
@@ -56,14 +56,14 @@ steps:
   diffusion_armless:
     stage: train
     in: {planes: planes_chairs.planes}
-    params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, focus_t: "${N}", focus_fraction: 0.5,
+    params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, focus_t: "${focus_t}", focus_fraction: 0.5,
              batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
              samples: "${train_samples}", sample_steps: 100, seed: "${seed}"}
   # the time-dependent domain classifier that guides the translation
   classifier_chairs:
     stage: classify
     in: {planes: planes_chairs.planes}
-    params: {domains: "armchair,armless_chair", t_max: "${N}", mirror: true, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
+    params: {domains: "armchair,armless_chair", t_max: "${focus_t}", mirror: true, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
   # can the target model generate its own domain? its unconditional samples, meshed, scored and shown
   generated:
     stage: extract
