@@ -1,4 +1,4 @@
-/* 2-D convolution: im2col, the grouped-GEMM and shifted-GEMM "same" paths, forward and backward (declared in nn/ops.h) */
+/* 2-D convolution: im2col, the grouped-GEMM and shifted-GEMM "same" paths, forward and backward, and the choice of Winograd (winograd.c) for the 3x3 same convs it serves (declared in nn/ops.h) */
 #include "nn/ops.h"
 
 #include "nn/gemm.h"

@@ -6,7 +6,7 @@
  * may be NULL when it is not wanted. Weights use PyTorch's layouts, so a
  * state_dict loads without transposes: Linear w[out][in], Conv2d
  * w[out][in][k][k]. Implemented in ops.c (linear, activations, resampling,
- * timestep embedding), conv.c, norm.c, attention.c and losses.c. */
+ * timestep embedding), conv.c, winograd.c, norm.c, attention.c and losses.c. */
 #ifndef TS_NN_OPS_H
 #define TS_NN_OPS_H
 
