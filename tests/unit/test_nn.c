@@ -728,6 +728,37 @@ static void winograd_threads_case(void) {
     free(in), free(w), free(b), free(dout);
 }
 
+/* The Winograd path reads a block of input channels of a wider weight (rows
+ * ldw apart, as the cross-plane conv does) and writes its gradient there:
+ * the same bits as the compact weight, and the rest of the row untouched. */
+static void winograd_ld_case(void) {
+    conv_dims d = conv_dims_make(2, 48, 9, 12, 48, 3, 1, 1);
+    int K = d.C * 9, ldw = K + 5 * 9;
+    size_t nin = (size_t)d.B * d.C * d.H * d.W, nout = (size_t)d.B * d.O * d.H * d.W, nw = (size_t)d.O * K, nwide = (size_t)d.O * ldw;
+    float *in = malloc(nin * sizeof *in), *w = malloc(nw * sizeof *w), *wide = malloc(nwide * sizeof *wide), *dout = malloc(nout * sizeof *dout);
+    float *o1 = malloc(nout * sizeof *o1), *o2 = malloc(nout * sizeof *o2), *di1 = calloc(nin, sizeof *di1), *di2 = calloc(nin, sizeof *di2);
+    float *dw1 = calloc(nw, sizeof *dw1), *dw2 = calloc(nwide, sizeof *dw2);
+    ts_rng r;
+    rng_seed(&r, 91);
+    for (size_t i = 0; i < nin; i++) in[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < nwide; i++) wide[i] = (float)rng_normal(&r);
+    for (int o = 0; o < d.O; o++) memcpy(w + (size_t)o * K, wide + (size_t)o * ldw, (size_t)K * sizeof *w);
+    for (size_t i = 0; i < nout; i++) dout[i] = (float)rng_normal(&r);
+    float *scratch = malloc((conv2d_scratch_size(&d) + 1) * sizeof *scratch);
+    conv2d_forward(o1, in, w, NULL, &d, scratch);
+    conv2d_backward(di1, dw1, NULL, dout, in, w, &d, scratch);
+    conv2d_forward_ld(o2, in, wide, ldw, NULL, &d, scratch);
+    conv2d_backward_ld(di2, dw2, NULL, dout, in, wide, ldw, &d, scratch);
+    int same = !memcmp(o1, o2, nout * sizeof *o1) && !memcmp(di1, di2, nin * sizeof *di1), rest = 1;
+    for (int o = 0; o < d.O; o++) {
+        same &= !memcmp(dw1 + (size_t)o * K, dw2 + (size_t)o * ldw, (size_t)K * sizeof *dw1);
+        for (int k = K; k < ldw; k++) rest &= dw2[(size_t)o * ldw + k] == 0.0f;
+    }
+    CHECK("the Winograd conv on a block of a wider weight (ldw) gives the compact weight's bits and leaves the rest of the rows alone",
+          winograd3_applies(&d) && same && rest, "applies %d, same %d, rest %d", winograd3_applies(&d), same, rest);
+    free(in), free(w), free(wide), free(dout), free(o1), free(o2), free(di1), free(di2), free(dw1), free(dw2), free(scratch);
+}
+
 /* ---- the other kernels over grids of shapes: forward against a direct
  * loop in double, every gradient by finite differences (as ggml's
  * test-backend-ops): sizes around the vector widths, channel counts 3, 16
@@ -965,6 +996,7 @@ int main(void) {
     }
     isa_force(best);
     winograd_threads_case();
+    winograd_ld_case();
     h5_close(&F);
 
     /* a fixture that is not there is named */
