@@ -112,14 +112,14 @@ ISA_INLINE void a4(float *restrict o, size_t os, const float *restrict y, size_t
 /* ---- tiles */
 
 typedef struct {
-    int th, tw, T; /* tile rows and columns per image, tiles per image */
+    int tw, T;     /* tile columns and tiles per image */
     int nb;        /* images in the group */
     size_t ldn;    /* row length of V and M: nb * T rounded up to 16 */
 } wg_geo;
 
 static wg_geo wg_geometry(const conv_dims *d, int nb) {
     wg_geo g;
-    g.th = (d->H + WG_M - 1) / WG_M, g.tw = (d->W + WG_M - 1) / WG_M, g.T = g.th * g.tw, g.nb = nb;
+    g.tw = (d->W + WG_M - 1) / WG_M, g.T = (d->H + WG_M - 1) / WG_M * g.tw, g.nb = nb;
     g.ldn = ((size_t)nb * g.T + 15) / 16 * 16;
     return g;
 }
@@ -234,45 +234,37 @@ ISA_VARIANTS(input_grad_tiles, (float *plane, const float *dV, size_t xs, int H,
 /* ---- the passes over a group of images: one plane (image, channel) per
  * thread at a time, its tiles in order */
 
-/* V[xi][c][j*T + t] for the nb images img[j][C][H][W] */
-static void input_transform(float *V, const float *img, const conv_dims *d, const wg_geo *g) {
-    size_t xs = (size_t)d->C * g->ldn, plane = (size_t)d->H * d->W;
-#pragma omp parallel for collapse(2) schedule(static) if ((size_t)g->nb * d->C * plane > 2 * NN_GRAIN)
+/* Planes into tiles, tiles[xi][ch][j*T + t] for the planes[j][channels][H][W]
+ * of the group: V = B^T d B of the input (grad 0) or dM = A dY A^T of the
+ * output gradient (grad 1) */
+static void planes_to_tiles(int grad, float *tiles, const float *planes, int channels, const conv_dims *d, const wg_geo *g) {
+    size_t xs = (size_t)channels * g->ldn, plane = (size_t)d->H * d->W;
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)g->nb * channels * plane > 2 * NN_GRAIN)
     for (int j = 0; j < g->nb; j++)
-        for (int c = 0; c < d->C; c++)
-            for (int t0 = 0; t0 < g->T; t0 += WG_CHUNK)
-                input_tiles_isa(V + (size_t)c * g->ldn + (size_t)j * g->T + t0, xs, img + ((size_t)j * d->C + c) * plane, d->H, d->W, t0,
-                                NN_MIN(WG_CHUNK, g->T - t0), g->tw);
+        for (int ch = 0; ch < channels; ch++)
+            for (int t0 = 0; t0 < g->T; t0 += WG_CHUNK) {
+                float *at = tiles + (size_t)ch * g->ldn + (size_t)j * g->T + t0;
+                const float *pl = planes + ((size_t)j * channels + ch) * plane;
+                int n = NN_MIN(WG_CHUNK, g->T - t0);
+                if (grad) output_grad_tiles_isa(at, xs, pl, d->H, d->W, t0, n, g->tw);
+                else input_tiles_isa(at, xs, pl, d->H, d->W, t0, n, g->tw);
+            }
 }
 
-static void output_transform(float *out, const float *M, const float *bias, const conv_dims *d, const wg_geo *g) {
-    size_t xs = (size_t)d->O * g->ldn, plane = (size_t)d->H * d->W;
-#pragma omp parallel for collapse(2) schedule(static) if ((size_t)g->nb * d->O * plane > 2 * NN_GRAIN)
+/* Tiles into planes: the output A^T M A + bias (grad 0, bias may be NULL)
+ * or the input gradient, planes += B dV B^T (grad 1) */
+static void tiles_to_planes(int grad, float *planes, const float *tiles, const float *bias, int channels, const conv_dims *d, const wg_geo *g) {
+    size_t xs = (size_t)channels * g->ldn, plane = (size_t)d->H * d->W;
+#pragma omp parallel for collapse(2) schedule(static) if ((size_t)g->nb * channels * plane > 2 * NN_GRAIN)
     for (int j = 0; j < g->nb; j++)
-        for (int o = 0; o < d->O; o++)
-            for (int t0 = 0; t0 < g->T; t0 += WG_CHUNK)
-                output_tiles_isa(out + ((size_t)j * d->O + o) * plane, M + (size_t)o * g->ldn + (size_t)j * g->T + t0, xs, bias ? bias[o] : 0.0f, d->H, d->W,
-                                 t0, NN_MIN(WG_CHUNK, g->T - t0), g->tw);
-}
-
-static void output_grad_transform(float *dM, const float *dout, const conv_dims *d, const wg_geo *g) {
-    size_t xs = (size_t)d->O * g->ldn, plane = (size_t)d->H * d->W;
-#pragma omp parallel for collapse(2) schedule(static) if ((size_t)g->nb * d->O * plane > 2 * NN_GRAIN)
-    for (int j = 0; j < g->nb; j++)
-        for (int o = 0; o < d->O; o++)
-            for (int t0 = 0; t0 < g->T; t0 += WG_CHUNK)
-                output_grad_tiles_isa(dM + (size_t)o * g->ldn + (size_t)j * g->T + t0, xs, dout + ((size_t)j * d->O + o) * plane, d->H, d->W, t0,
-                                      NN_MIN(WG_CHUNK, g->T - t0), g->tw);
-}
-
-static void input_grad_transform(float *din, const float *dV, const conv_dims *d, const wg_geo *g) {
-    size_t xs = (size_t)d->C * g->ldn, plane = (size_t)d->H * d->W;
-#pragma omp parallel for collapse(2) schedule(static) if ((size_t)g->nb * d->C * plane > 2 * NN_GRAIN)
-    for (int j = 0; j < g->nb; j++)
-        for (int c = 0; c < d->C; c++)
-            for (int t0 = 0; t0 < g->T; t0 += WG_CHUNK)
-                input_grad_tiles_isa(din + ((size_t)j * d->C + c) * plane, dV + (size_t)c * g->ldn + (size_t)j * g->T + t0, xs, d->H, d->W, t0,
-                                     NN_MIN(WG_CHUNK, g->T - t0), g->tw);
+        for (int ch = 0; ch < channels; ch++)
+            for (int t0 = 0; t0 < g->T; t0 += WG_CHUNK) {
+                const float *at = tiles + (size_t)ch * g->ldn + (size_t)j * g->T + t0;
+                float *pl = planes + ((size_t)j * channels + ch) * plane;
+                int n = NN_MIN(WG_CHUNK, g->T - t0);
+                if (grad) input_grad_tiles_isa(pl, at, xs, d->H, d->W, t0, n, g->tw);
+                else output_tiles_isa(pl, at, xs, bias ? bias[ch] : 0.0f, d->H, d->W, t0, n, g->tw);
+            }
 }
 
 /* G's fractions, rounded once */
@@ -379,9 +371,9 @@ void winograd3_forward(float *out, const float *in, const float *w, int ldw, con
     kernel_transform(U, w, ldw, d);
     for (int n0 = 0; n0 < d->B; n0 += group) {
         wg_geo g = wg_geometry(d, NN_MIN(group, d->B - n0));
-        input_transform(V, in + (size_t)n0 * d->C * plane, d, &g);
+        planes_to_tiles(0, V, in + (size_t)n0 * d->C * plane, d->C, d, &g);
         products(WG_FORWARD, U, NULL, V, M, 0, d, &g);
-        output_transform(out + (size_t)n0 * d->O * plane, M, b, d, &g);
+        tiles_to_planes(0, out + (size_t)n0 * d->O * plane, M, b, d->O, d, &g);
     }
 }
 
@@ -394,14 +386,14 @@ void winograd3_backward(float *din, float *dw, const float *dout, const float *i
     if (din) kernel_transform(U, w, ldw, d);
     for (int n0 = 0; n0 < d->B; n0 += group) {
         wg_geo g = wg_geometry(d, NN_MIN(group, d->B - n0));
-        output_grad_transform(M, dout + (size_t)n0 * d->O * plane, d, &g);
+        planes_to_tiles(1, M, dout + (size_t)n0 * d->O * plane, d->O, d, &g);
         if (dw) {
-            input_transform(V, in + (size_t)n0 * d->C * plane, d, &g);
+            planes_to_tiles(0, V, in + (size_t)n0 * d->C * plane, d->C, d, &g);
             products(WG_WEIGHT_GRAD, U, dU, V, M, n0 == 0, d, &g);
         }
         if (din) {
             products(WG_INPUT_GRAD, U, dU, V, M, 0, d, &g);
-            input_grad_transform(din + (size_t)n0 * d->C * plane, V, d, &g);
+            tiles_to_planes(1, din + (size_t)n0 * d->C * plane, V, NULL, d->C, d, &g);
         }
     }
     if (dw) kernel_grad_transform(dw, ldw, dU, d);
