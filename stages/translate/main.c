@@ -43,6 +43,7 @@ typedef struct {
     int N, S, automatic, grid[MAX_GRID], ngrid;        /* N auto: the grid tried in turn, S = s_fraction * N */
     int reduction, form, ilvr, chain, spg, clsg, samples, batch_size;
     int filter_factor, bilinear;                       /* the structure term's low-pass */
+    int cls_x0;                                        /* the classifier reads the model's x0 estimate at t 0, not y_t at t */
     int sampler, var_kind, ddim_steps;
     double eta_str, eta_cls, confidence, s_fraction, ddim_eta;
     int traj[MAX_TRAJ], ntraj;
@@ -76,6 +77,7 @@ typedef struct {
     const item *it;
     float *ref_lo;   /* chain: [B][N - S][nlo] the low-passed f_t for t = S..N-1; same_noise: [B][2][nlo] down(f0), down(eps) */
     float *g1, *work;
+    float *eps, *x0; /* [B][per] the model's eps at y_t and the x0 estimate the classifier reads (cls_input x0) */
     double *sum_cls, *sum_str; /* per item: sum over active steps of RMS(applied shift) / sqrt(beta_t) */
     long *n_cls, *n_str;
     float *traj;     /* [B][ntraj][per] */
@@ -168,6 +170,7 @@ static int bind_params(tr_params *P, const stage_ctx *ctx, ts_err *err) {
     P->target_domain = stage_str(ctx, "target_domain");
     P->split = stage_str(ctx, "split");
     P->filter_factor = (int)stage_int(ctx, "filter_factor");
+    P->cls_x0 = !strcmp(stage_str(ctx, "cls_input"), "x0");
     P->bilinear = !strcmp(stage_str(ctx, "filter"), "bilinear");
     P->sampler = !strcmp(stage_str(ctx, "sampler"), "ddim") ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM;
     P->var_kind = !strcmp(stage_str(ctx, "variance"), "large") ? DD_VAR_LARGE : DD_VAR_SMALL;
@@ -276,6 +279,8 @@ static double rms(const float *v, size_t n, double scale) {
     return sqrt(s / (double)n) * fabs(scale);
 }
 
+static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *err);
+
 static int guide(void *vc, const float *x, int B, int t, float *g, int *active, ts_err *err) {
     tr_batch *Bt = vc;
     tr_job *J = Bt->J;
@@ -289,7 +294,12 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
     double applied = J->p.form == DD_GUIDE_VARIANCE ? dd_model_variance(&J->dd, t, DD_VAR_SMALL) : 1.0, sb = sqrt(J->dd.beta[t]);
     if (cls) {
         t4 in = {(float *)x, images_of(B, J->ccfg.cross), J->ccfg.u.in_channels, J->ps.R, J->ps.R};
-        int rc = dd_classifier_grad(&J->cls, in, t, J->target_label, Bt->g1, NULL, NULL);
+        int rc;
+        if (J->p.cls_x0) { /* the model's eps at y_t first: the x0 the classifier reads */
+            if ((rc = eps_of(vc, x, B, t, Bt->eps, err))) return rc;
+            rc = dd_classifier_grad_x0(&J->cls, &J->dd, in, Bt->eps, t, J->target_label, Bt->x0, Bt->g1, NULL, NULL);
+        } else
+            rc = dd_classifier_grad(&J->cls, in, t, J->target_label, Bt->g1, NULL, NULL);
         if (rc == -1) return nn_out_of_memory(err, "the classifier's guidance gradient");
         if (rc) return ts_fail(err, TS_EINPUT, "the classifier has %d classes, more than guidance handles", J->ccfg.u.out_channels);
         for (int b = 0; b < B; b++) {
@@ -399,11 +409,13 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_pr
     Bt.ref_lo = malloc(((size_t)B * nref * J->nlo + 1) * sizeof(float));
     Bt.g1 = malloc((size_t)B * per * sizeof(float));
     Bt.work = malloc((3 * J->nlo + per) * sizeof(float));
+    int x0_guide = J->p.cls_x0 && J->p.clsg;
+    Bt.eps = x0_guide ? malloc((size_t)B * per * sizeof(float)) : NULL, Bt.x0 = x0_guide ? malloc((size_t)B * per * sizeof(float)) : NULL;
     Bt.sum_cls = calloc((size_t)B, sizeof(double)), Bt.sum_str = calloc((size_t)B, sizeof(double));
     Bt.n_cls = calloc((size_t)B, sizeof(long)), Bt.n_str = calloc((size_t)B, sizeof(long));
     ts_rng *rngs = malloc((size_t)B * sizeof *rngs);
     int rc = TS_OK;
-    if (!Bt.ref_lo || !Bt.g1 || !Bt.work || !Bt.sum_cls || !Bt.sum_str || !Bt.n_cls || !Bt.n_str || !rngs)
+    if (!Bt.ref_lo || !Bt.g1 || !Bt.work || (x0_guide && (!Bt.eps || !Bt.x0)) || !Bt.sum_cls || !Bt.sum_str || !Bt.n_cls || !Bt.n_str || !rngs)
         rc = ts_fail(err, TS_EINTERNAL, "out of memory for a batch of %d shapes at N = %d", B, N);
     if (!rc) {
         for (int b = 0; b < B; b++) rng_stream(&rngs[b], J->p.seed, item_stream(J, &it[b], N));
@@ -441,7 +453,7 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_pr
             }
     }
     free(pt), free(pj);
-    free(Bt.ref_lo), free(Bt.g1), free(Bt.work), free(Bt.sum_cls), free(Bt.sum_str), free(Bt.n_cls), free(Bt.n_str), free(rngs);
+    free(Bt.ref_lo), free(Bt.g1), free(Bt.work), free(Bt.eps), free(Bt.x0), free(Bt.sum_cls), free(Bt.sum_str), free(Bt.n_cls), free(Bt.n_str), free(rngs);
     return rc;
 }
 

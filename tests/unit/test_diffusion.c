@@ -280,6 +280,68 @@ static void classifier_grad_cases(void) {
     }
 }
 
+/* The classifier read on the model's x0 estimate: d(-log p_label)/dy_t with eps held, against central
+ * differences of the whole map y_t -> clip((y_t - sqrt(1 - abar) eps) / sqrt(abar)) -> classifier at t 0.
+ * Some y are placed so that their x0 lands beyond the clip (gradient exactly 0 there). */
+static void classifier_grad_x0_cases(void) {
+    unet_config c = {0};
+    int C = 4, R = 8, B = 2;
+    c.in_channels = C, c.out_channels = 2, c.model_channels = 32, c.num_res_blocks = 1, c.levels = 2;
+    c.channel_mult[0] = 1, c.channel_mult[1] = 1, c.n_attention = 1, c.attention_ds[0] = 2, c.num_head_channels = 16;
+    c.use_scale_shift_norm = 1, c.cross = 1, c.encoder = 1, c.image_size = R;
+    unet u;
+    dd_schedule s;
+    ts_err e = {0};
+    if (unet_build(&u, &c, &e) || dd_schedule_init(&s, 1000, &e)) { CHECK("classifier and schedule build", 0, "%s", e.msg); return; }
+    unet_reset(&u, 12);
+    size_t per = 3 * (size_t)C * R * R, N = (size_t)B * per;
+    float *y = malloc(N * sizeof *y), *eps = malloc(N * sizeof *eps), *x0 = malloc(N * sizeof *x0), *g = malloc(N * sizeof *g),
+          *g2 = malloc(N * sizeof *g2), *x0b = malloc(N * sizeof *x0b);
+    ts_rng r;
+    rng_seed(&r, 23);
+    const int ts[3] = {0, 120, 400};
+    for (int k = 0; k < 3; k++) {
+        int t = ts[k];
+        double a = s.sqrt_abar[t], b = s.sqrt_1m_abar[t];
+        size_t clipped = 0;
+        for (size_t i = 0; i < N; i++) {
+            double x = 0.5 * rng_normal(&r), ep = rng_normal(&r);
+            if (i % 97 == 0) x = 1.5; /* beyond the clip: no gradient */
+            eps[i] = (float)ep, y[i] = (float)(a * x + b * ep);
+        }
+        t4 yt = {y, 3 * B, C, R, R};
+        double loss[2];
+        dd_classifier_grad_x0(&u, &s, yt, eps, t, 1, x0, g, loss, NULL);
+        double worst = 0, gmax = 0, zero_err = 0;
+        for (size_t i = 0; i < N; i++) gmax = th_fmax(gmax, fabs(g[i]));
+        for (size_t i = 0; i < N; i += 29) {
+            float keep = y[i];
+            double x0raw = s.sqrt_recip_abar[t] * keep - s.sqrt_recipm1_abar[t] * eps[i];
+            if (fabs(x0raw) > 1) { clipped++, zero_err = th_fmax(zero_err, fabs(g[i])); continue; }
+            double h = 1e-3 * a, lp[2], lm[2];
+            if (fabs(x0raw) > 1 - 2e-3) continue; /* the step would cross the clip */
+            y[i] = keep + (float)h;
+            dd_classifier_grad_x0(&u, &s, yt, eps, t, 1, x0b, g2, lp, NULL);
+            y[i] = keep - (float)h;
+            dd_classifier_grad_x0(&u, &s, yt, eps, t, 1, x0b, g2, lm, NULL);
+            y[i] = keep;
+            double fd = (lp[i / per] - lm[i / per]) / (2 * h);
+            worst = th_fmax(worst, fabs(fd - g[i]));
+        }
+        /* the estimate itself: x0 = (y - sqrt(1 - abar) eps) / sqrt(abar), clipped to [-1, 1] */
+        double x0err = 0;
+        for (size_t i = 0; i < N; i++) x0err = th_fmax(x0err, fabs(x0[i] - fmax(-1.0, fmin(1.0, ((double)y[i] - b * eps[i]) / a))));
+        char what[200];
+        snprintf(what, sizeof what, "classifier on the x0 estimate (t %d): d cross-entropy / d y_t matches central differences (normalized < 2e-2)", t);
+        CHECK(what, gmax > 0 && worst / gmax < 2e-2 && x0err < 1e-5, "error %.3g of %.3g, x0 error %.3g", worst, gmax, x0err);
+        snprintf(what, sizeof what, "classifier on the x0 estimate (t %d): no gradient where the clip holds (%zu checked)", t, clipped);
+        CHECK(what, clipped > 0 && zero_err == 0, "%zu clipped, largest gradient there %.3g", clipped, zero_err);
+    }
+    free(y), free(eps), free(x0), free(g), free(g2), free(x0b);
+    unet_free(&u);
+    dd_schedule_free(&s);
+}
+
 /* data x0 ~ N(m, s^2): the exact eps predictor is E[eps | x_t] = b (x_t - a m) / (a^2 s^2 + b^2) */
 typedef struct {
     const dd_schedule *s;
@@ -382,6 +444,7 @@ int main(void) {
     h5_close(&f);
     structure_grad_cases();
     classifier_grad_cases();
+    classifier_grad_x0_cases();
     sampler_distribution_cases();
     nan_cases();
     return TEST_END();

@@ -268,6 +268,15 @@ static void test_translate(void) {
     CHECK("translate: the three variants run", rc == 0, "rc %d (see %s/tf.log)", rc, D);
     CHECK("translate: structure guidance lowers ||F(y0) - F(f0)|| against no_spg", lf < ls, "%.4f vs %.4f", lf, ls);
     CHECK("translate: classifier guidance raises the target probability against no_cls", pf > pc, "%.3f vs %.3f", pf, pc);
+    /* the classifier reading the model's x0 estimate (t 0) instead of y_t */
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tx %s --param eta_cls=2 --param no_spg=true "
+            "--param cls_input=x0 >%s/tx.log 2>&1", BIN, D, D, D, D, common, D);
+    char x[300];
+    snprintf(x, sizeof x, "%s/tx/per_shape.tsv", D);
+    double px = rc ? NAN : tsv_mean(x, "p_target");
+    printf("  p(target): classifier on the x0 estimate %.3f\n", px);
+    CHECK("translate cls_input x0: classifier guidance on the model's x0 estimate raises the target probability against no_cls", rc == 0 && px > pc,
+          "rc %d, %.3f vs %.3f (see %s/tx.log)", rc, px, pc, D);
     double rs = tsv_mean(a, "str_rms_over_sqrt_beta"), rcl = tsv_mean(a, "cls_rms_over_sqrt_beta"), rsn = tsv_mean(b, "str_rms_over_sqrt_beta");
     CHECK("translate: per_shape.tsv records each term's RMS against sqrt(beta) (0 where switched off)", rs > 0 && rcl > 0 && rsn == 0, "%g %g %g", rs,
           rcl, rsn);

@@ -171,3 +171,19 @@ int dd_classifier_grad(unet *cls, t4 x, int t, int label, float *grad, double *l
     memcpy(grad, dx.d, t4_len(x) * sizeof *grad);
     return 0;
 }
+
+int dd_classifier_grad_x0(unet *cls, const dd_schedule *s, t4 y, const float *eps, int t, int label, float *x0, float *grad, double *loss,
+                          double *prob) {
+    size_t n = t4_len(y);
+    double ra = s->sqrt_recip_abar[t], rm = s->sqrt_recipm1_abar[t];
+    dd_predict_x0(s, t, y.d, eps, x0, n, 1);
+    t4 in = y;
+    in.d = x0;
+    int rc = dd_classifier_grad(cls, in, 0, label, grad, loss, prob);
+    if (rc) return rc;
+    for (size_t i = 0; i < n; i++) {
+        double raw = ra * y.d[i] - rm * eps[i];
+        grad[i] = fabs(raw) > 1 ? 0.0f : (float)(ra * grad[i]);
+    }
+    return 0;
+}

@@ -14,6 +14,7 @@
 #include <stddef.h>
 
 #include "core/err.h"
+#include "diffusion/schedule.h"
 #include "nn/unet.h"
 
 enum { DD_FILTER_BOX = 0, DD_FILTER_BILINEAR = 1 };
@@ -48,6 +49,13 @@ double dd_structure_loss(const dd_lowpass *f, const float *y, const float *ref_l
  * its arena and are not used. 0; -1 out of memory (nn_out_of_memory says
  * so); -2 more classes than it handles. */
 int dd_classifier_grad(unet *cls, t4 x, int t, int label, float *grad, double *loss, double *prob);
+/* The same cross-entropy read on the model's estimate of y_0 instead of y_t:
+ * x0 = clip((y_t - sqrt(1 - abar_t) eps) / sqrt(abar_t)) with the model's
+ * eps held fixed, the classifier at t 0. grad = dL/dy_t through that map:
+ * the classifier's gradient at x0 times 1 / sqrt(abar_t), zero where the
+ * clip is active. x0[B][per] receives the estimate. Returns as above. */
+int dd_classifier_grad_x0(unet *cls, const dd_schedule *s, t4 y, const float *eps, int t, int label, float *x0, float *grad, double *loss,
+                          double *prob);
 /* The probability of `label` only (no backward pass); 0 or -1 as above. */
 int dd_classifier_prob(unet *cls, t4 x, int t, int label, double *prob);
 
