@@ -104,7 +104,7 @@ steps:
   translate_user:
     stage: translate
     in: {planes: planes_user.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
-    params: {source_domain: "${user_domain}", split: all, method: full, N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: "${eta_cls}", sampler: ddim, steps: "${translate_steps}", batch_size: 8, seed: "${seed}"}
+    params: {source_domain: "${user_domain}", split: all, method: full, N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: "${eta_cls}", cls_input: x0, sampler: ddim, steps: "${translate_steps}", batch_size: 8, seed: "${seed}"}
   meshes_user:
     stage: extract
     in: {triplanes: translate_user.triplanes}

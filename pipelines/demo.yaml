@@ -78,12 +78,13 @@ steps:
     stage: render
     in: {meshes: [generated.meshes]}
     params: {columns: "unconditional sample", split: all, max_rows: 8}
-  # armchair -> armless chair on the test split: the full method and its ablations (sdedit: both guidances off)
+  # armchair -> armless chair on the test split: the full method and its ablations (sdedit: both guidances off);
+  # the classifier reads the model's x0 estimate (cls_input x0): its gradient on the noisy planes kept arms (docs/findings.md)
   translate:
     stage: translate
     matrix: {method: [full, no_cls, no_spg, sdedit]}
     in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
-    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: "${eta_cls}", sampler: ddim, steps: "${translate_steps}", batch_size: 8, seed: "${seed}"}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: "${eta_cls}", cls_input: x0, sampler: ddim, steps: "${translate_steps}", batch_size: 8, seed: "${seed}"}
   meshes:
     stage: extract
     matrix: {method: [full, no_cls, no_spg, sdedit]}
