@@ -228,16 +228,22 @@ static void structure_grad_cases(void) {
         }
 }
 
+/* a two-class EncoderUNet on planes of C channels, R x R, in either plane mode */
+static unet_config small_classifier(int C, int R, int cross) {
+    unet_config c = {0};
+    c.in_channels = cross ? C : 3 * C;
+    c.out_channels = 2;
+    c.model_channels = 32, c.num_res_blocks = 1, c.levels = 2, c.channel_mult[0] = 1, c.channel_mult[1] = 1;
+    c.n_attention = 1, c.attention_ds[0] = 2, c.num_head_channels = 16, c.use_scale_shift_norm = 1, c.cross = cross;
+    c.encoder = 1, c.image_size = R;
+    return c;
+}
+
 /* d(-log p_label)/dx of a small cross-plane classifier against central differences */
 static void classifier_grad_cases(void) {
     for (int cross = 1; cross >= 0; cross--) {
-        unet_config c = {0};
         int C = 4, R = 8;
-        c.in_channels = cross ? C : 3 * C;
-        c.out_channels = 2;
-        c.model_channels = 32, c.num_res_blocks = 1, c.levels = 2, c.channel_mult[0] = 1, c.channel_mult[1] = 1;
-        c.n_attention = 1, c.attention_ds[0] = 2, c.num_head_channels = 16, c.use_scale_shift_norm = 1, c.cross = cross;
-        c.encoder = 1, c.image_size = R;
+        unet_config c = small_classifier(C, R, cross);
         unet u;
         ts_err e = {0};
         if (unet_build(&u, &c, &e)) { CHECK("classifier builds", 0, "%s", e.msg); return; }
@@ -284,11 +290,8 @@ static void classifier_grad_cases(void) {
  * differences of the whole map y_t -> clip((y_t - sqrt(1 - abar) eps) / sqrt(abar)) -> classifier at t 0.
  * Some y are placed so that their x0 lands beyond the clip (gradient exactly 0 there). */
 static void classifier_grad_x0_cases(void) {
-    unet_config c = {0};
     int C = 4, R = 8, B = 2;
-    c.in_channels = C, c.out_channels = 2, c.model_channels = 32, c.num_res_blocks = 1, c.levels = 2;
-    c.channel_mult[0] = 1, c.channel_mult[1] = 1, c.n_attention = 1, c.attention_ds[0] = 2, c.num_head_channels = 16;
-    c.use_scale_shift_norm = 1, c.cross = 1, c.encoder = 1, c.image_size = R;
+    unet_config c = small_classifier(C, R, 1);
     unet u;
     dd_schedule s;
     ts_err e = {0};
