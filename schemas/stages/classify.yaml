@@ -16,6 +16,7 @@ thread_dependent: true
 ranks: true
 inputs:
   planes: {kind: planes, doc: "normalized triplanes of every domain to tell apart"}
+  extra: {kind: planes, optional: true, doc: "more training shapes (their split's), normalized with the planes' statistics and fitted to their decoder; the held-out accuracy stays on the planes' own eval_split"}
 outputs:
   classifier: {kind: classifier}
 params:

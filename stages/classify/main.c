@@ -188,12 +188,13 @@ static int write_outputs(const char *part, const trainloop *L, const char *cfg, 
 }
 
 /* the training shapes and their labels, and the held-out shapes (the
- * training ones, said so, when the eval split has none); every class must
- * have a training shape */
-static int select_data(const char *split, const planeset *ps, const char *in_path, const modelcfg *mc, int *label, size_t *data, size_t *nd,
-                       size_t *eval, size_t *ne, const char **eval_split, ts_err *err) {
+ * training ones, said so, when the eval split has none) among the first
+ * n_held, the planes input's own; every class must have a training shape */
+static int select_data(const char *split, const planeset *ps, size_t n_held, const char *in_path, const modelcfg *mc, int *label, size_t *data,
+                       size_t *nd, size_t *eval, size_t *ne, const char **eval_split, ts_err *err) {
     *nd = select_split(ps, mc, split, label, data);
     *ne = select_split(ps, mc, *eval_split, label, eval);
+    while (*ne && eval[*ne - 1] >= n_held) --*ne; /* the extra shapes only train */
     int have[MODELCFG_MAX_DOMAINS] = {0};
     for (size_t i = 0; i < *nd; i++) have[label[data[i]]]++;
     for (int k = 0; k < mc->ndomains; k++)
@@ -208,6 +209,24 @@ static int select_data(const char *split, const planeset *ps, const char *in_pat
         memcpy(eval, data, *nd * sizeof *eval), *ne = *nd;
     }
     return TS_OK;
+}
+
+/* the extra input's shapes after the planes' own: planes normalized with the
+ * same statistics and decoded by the same decoder (the fingerprint the
+ * classifier carries), or refused naming both files */
+static int add_extra(planeset *ps, const char *in_path, const char *fingerprint, const char *extra_dir, ts_err *err) {
+    char path[PATH_MAX + 32], fp[65];
+    snprintf(path, sizeof path, "%s/planes.h5", extra_dir);
+    int rc = planes_fingerprint(path, fp, err);
+    if (!rc && strcmp(fp, fingerprint))
+        rc = ts_fail(err, TS_EINPUT, "%s: not normalized with the statistics and decoder of %s (normalize it with stats: that set, fit it with its decoder)",
+                     path, in_path);
+    planeset more;
+    if (!rc) rc = planeset_read(path, &more, err);
+    if (rc) return rc;
+    rc = planeset_append(ps, &more, in_path, path, err);
+    planeset_free(&more);
+    return rc;
 }
 
 /* the summary line and the metrics: losses and the accuracy per t bucket */
@@ -245,11 +264,13 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc) rc = modelcfg_from_stage(&mc, S, ps.C, ps.R, nd_keep, err);
     memcpy(mc.domains, keep_domains, sizeof keep_domains);
     if (!rc) rc = planes_fingerprint(in_path, mc.fingerprint, err);
+    size_t n_held = ps.N;
+    if (!rc && stage_in(S, "extra")) rc = add_extra(&ps, in_path, mc.fingerprint, stage_in(S, "extra"), err);
     int *label = malloc((ps.N + 1) * sizeof *label);
     size_t *data = malloc((ps.N + 1) * sizeof *data), *eval = malloc((ps.N + 1) * sizeof *eval), nd = 0, ne = 0;
     if (!rc && (!label || !data || !eval)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     const char *eval_split = P.eval_split;
-    if (!rc) rc = select_data(P.split, &ps, in_path, &mc, label, data, &nd, eval, &ne, &eval_split, err);
+    if (!rc) rc = select_data(P.split, &ps, n_held, in_path, &mc, label, data, &nd, eval, &ne, &eval_split, err);
     int t_max = P.t_max;
     if (!rc && t_max < 0) t_max = mc.T - 1;
     if (!rc && t_max >= mc.T) rc = ts_fail(err, TS_EINPUT, "t_max %d: at most diffusion_steps - 1 = %d", t_max, mc.T - 1);

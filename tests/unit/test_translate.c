@@ -175,6 +175,30 @@ static void test_classify(void) {
     free(log);
 }
 
+/* more training shapes from a second planes file: they train, the held-out
+ * accuracy stays on the first file's test split; planes of other statistics
+ * are refused naming both files */
+static void test_classify_extra(void) {
+    char more[300], p[300];
+    snprintf(more, sizeof more, "%s/more", D);
+    make_planes(more, 12, 7, -2); /* 8 train, 4 test; p: 16 train, 8 test */
+    const char *args = TINY " --param diffusion_steps=1000 --param steps=40 --param batch_size=4 --param eval_draws=1";
+    int rc = sh("%s/trishift-classify --in planes=%s/p --in extra=%s --out classifier=%s/cx %s --metrics %s/cx.yaml --progress none >%s/cx.log 2>&1",
+                BIN, D, more, D, args, D, D);
+    snprintf(p, sizeof p, "%s/cx.yaml", D);
+    char *met = slurp(p);
+    CHECK("classify: extra planes train (16 + 8 shapes); the held-out accuracy is measured on the planes' own 8 test shapes only",
+          rc == 0 && met && strstr(met, "\nshapes: 24\n") && strstr(met, "\neval_shapes: 8\n"), "rc %d: %s", rc, met ? met : "no metrics");
+    free(met);
+    rc = sh("%s/trishift-classify --in planes=%s/p --in extra=%s/q --out classifier=%s/cq %s --progress none >%s/cq.log 2>&1", BIN, D, D, D, args, D);
+    snprintf(p, sizeof p, "%s/cq.log", D);
+    char *log = slurp(p);
+    snprintf(p, sizeof p, "%s/cq", D);
+    CHECK("classify: extra planes of other statistics are refused (exit 2) naming both files, nothing published",
+          rc == 2 && log && strstr(log, "/q/planes.h5") && strstr(log, "/p/planes.h5") && !fs_exists(p), "rc %d: %s", rc, log ? log : "");
+    free(log);
+}
+
 /* ---- the sampler's guidance hook ---- */
 typedef struct {
     const dd_schedule *s;
@@ -397,6 +421,7 @@ int main(void) {
     make_planes(p, 24, 1, -3);
     test_hook();
     test_classify();
+    test_classify_extra();
     test_translate();
     test_variants();
     char cmd[128];

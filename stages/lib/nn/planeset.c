@@ -50,6 +50,42 @@ int planeset_read(const char *path, planeset *p, ts_err *err) {
 }
 
 
+/* the string lists grow by src's entries, copied; on failure dst is as it was */
+static int append_strings(char ***dst, size_t n, char *const *src, size_t m) {
+    char **v = realloc(*dst, (n + m + 1) * sizeof *v);
+    if (!v) return -1;
+    *dst = v;
+    size_t k = 0;
+    for (; k < m && (v[n + k] = strdup(src[k])); k++) {}
+    if (k < m) {
+        for (size_t i = 0; i < k; i++) free(v[n + i]);
+        return -1;
+    }
+    v[n + m] = NULL;
+    return 0;
+}
+
+int planeset_append(planeset *dst, const planeset *src, const char *dst_path, const char *src_path, ts_err *err) {
+    if (src->C != dst->C || src->R != dst->R)
+        return ts_fail(err, TS_EINPUT, "%s: planes of C %d, R %d, but %s has C %d, R %d", src_path, src->C, src->R, dst_path, dst->C, dst->R);
+    size_t per = 3 * (size_t)dst->C * dst->R * dst->R, n = dst->N, m = src->N;
+    float *planes = realloc(dst->planes, (n + m ? n + m : 1) * per * sizeof *planes);
+    if (!planes) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    dst->planes = planes;
+    memcpy(planes + n * per, src->planes, m * per * sizeof *planes);
+    if (append_strings(&dst->ids, n, src->ids, m)) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    if (append_strings(&dst->domains, n, src->domains, m)) {
+        for (size_t i = 0; i < m; i++) free(dst->ids[n + i]), dst->ids[n + i] = NULL;
+        return ts_fail(err, TS_EINTERNAL, "out of memory");
+    }
+    if (append_strings(&dst->splits, n, src->splits, m)) {
+        for (size_t i = 0; i < m; i++) free(dst->ids[n + i]), free(dst->domains[n + i]), dst->ids[n + i] = dst->domains[n + i] = NULL;
+        return ts_fail(err, TS_EINTERNAL, "out of memory");
+    }
+    dst->N = dst->nids = n + m;
+    return TS_OK;
+}
+
 int planeset_write_meta(const h5file *f, const planeset *p, ts_err *err) {
     int rc = h5_write_strings(f, "ids", (const char *const *)p->ids, p->N, err);
     if (!rc) rc = h5_write_strings(f, "domains", (const char *const *)p->domains, p->N, err);

@@ -23,6 +23,10 @@ typedef struct {
 /* Reads the whole file; a shape or count that does not fit is named. On
  * failure nothing is left to free. */
 int planeset_read(const char *path, planeset *p, ts_err *err);
+/* src's shapes after dst's (ids, domains, splits copied), for a stage that
+ * takes more shapes from a second file; C and R must agree (named with both
+ * paths). On failure dst still holds exactly its own shapes. */
+int planeset_append(planeset *dst, const planeset *src, const char *dst_path, const char *src_path, ts_err *err);
 /* What the set holds, for messages: "armchair (12 train, 4 test), table (16 train)". */
 void planeset_describe(const planeset *p, char *out, size_t cap);
 void planeset_free(planeset *p);
