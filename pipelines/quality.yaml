@@ -15,6 +15,7 @@ vars:
   S: 150             # the structure guidance acts while t > S; paper: 250
   focus_t: 150       # the denoiser trains half its draws below this t, and the classifier trains on t up to it (at 300 its gradient kept more arms)
   eta_cls: 0.25      # the classifier's weight: at 1 it broke thin parts here (valid success 0.38 against 0.46 at 0.25; docs/findings.md)
+  eta_str: 0.25      # the structure term's weight: valid success 0.875 against 0.854 at 0.5 and at 0.125 (one shape of 48; docs/findings.md)
   mesh_res: 128      # marching-cubes grid; paper: 256
   subset: 24         # fit's stage A shapes (paper: 200)
   fit_a: 2000        # fit steps: stage A (decoder + subset) and per shape in stage B
@@ -83,7 +84,7 @@ steps:
     stage: translate
     matrix: {method: [full, no_cls, no_spg, sdedit]}
     in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
-    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: "${eta_cls}", cls_input: x0, batch_size: 8, seed: "${seed}"}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: "${eta_str}", eta_cls: "${eta_cls}", cls_input: x0, batch_size: 8, seed: "${seed}"}
   meshes:
     stage: extract
     matrix: {method: [full, no_cls, no_spg, sdedit]}
