@@ -65,6 +65,8 @@ typedef struct {
     prog_mode progress_mode;   /* the stage contract's --progress */
     const char *source, *target; /* the domains: the params', or found from the planes and the model */
     size_t per, nlo; /* floats per triplane, per low-passed triplane */
+    long model_forwards; /* batched forwards of the diffusion model, in the metrics */
+    int no_eps_reuse;    /* TS_NO_EPS_REUSE set: every eps by a forward (the test's reference for the reuse) */
     /* the items */
     item *items;
     size_t nitems;
@@ -78,6 +80,7 @@ typedef struct {
     float *ref_lo;   /* chain: [B][N - S][nlo] the low-passed f_t for t = S..N-1; same_noise: [B][2][nlo] down(f0), down(eps) */
     float *g1, *work;
     float *eps, *x0; /* [B][per] the model's eps at y_t and the x0 estimate the classifier reads (cls_input x0) */
+    int eps_held_t;  /* the variance form: eps holds the model's output at this step's y_t, which the sampler asks for next; -1: none */
     double *sum_cls, *sum_str; /* per item: sum over active steps of RMS(applied shift) / sqrt(beta_t) */
     long *n_cls, *n_str;
     float *traj;     /* [B][ntraj][per] */
@@ -297,6 +300,9 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
         int rc;
         if (J->p.cls_x0) { /* the model's eps at y_t first: the x0 the classifier reads */
             if ((rc = eps_of(vc, x, B, t, Bt->eps, err))) return rc;
+            /* the variance form leaves y_t as it is (dd_sample shifts the step's mean, not y_t), so the
+             * sampler's own eps at (y_t, t) is this one; the paper form moves y_t first */
+            if (J->p.form == DD_GUIDE_VARIANCE && !J->no_eps_reuse) Bt->eps_held_t = t;
             rc = dd_classifier_grad_x0(&J->cls, &J->dd, in, Bt->eps, t, J->target_label, Bt->x0, Bt->g1, NULL, NULL);
         } else
             rc = dd_classifier_grad(&J->cls, in, t, J->target_label, Bt->g1, NULL, NULL);
@@ -327,6 +333,13 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
     tr_batch *Bt = vc;
     tr_job *J = Bt->J;
     if (stage_interrupted()) return ts_fail(err, TS_EINTR, "interrupted");
+    if (Bt->eps_held_t == t && eps != Bt->eps) { /* the guide's forward at the same (y_t, t): the same bytes */
+        memcpy(eps, Bt->eps, (size_t)B * J->per * sizeof *eps);
+        Bt->eps_held_t = -1;
+        return TS_OK;
+    }
+    Bt->eps_held_t = -1;
+    J->model_forwards++;
     float *tt = malloc((size_t)B * sizeof *tt);
     if (!tt) return ts_fail(err, TS_EINTERNAL, "out of memory");
     for (int b = 0; b < B; b++) tt[b] = (float)t;
@@ -404,7 +417,7 @@ static void prepare_sampler(tr_job *J) {
 /* Translates items it[0..B) at N (S its structure bound) into y[B][per], stats[B], traj[B][ntraj][per]. */
 static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_progress *pr, long *done, const char *extra,
                            float *y, item_stats *stats, float *traj, ts_err *err) {
-    tr_batch Bt = {.J = J, .B = B, .N = N, .S = S < N ? S : N, .it = it, .traj = traj};
+    tr_batch Bt = {.J = J, .B = B, .N = N, .S = S < N ? S : N, .it = it, .traj = traj, .eps_held_t = -1};
     size_t per = J->per, nref = J->p.chain ? (size_t)(N - Bt.S) : 2;
     Bt.ref_lo = malloc(((size_t)B * nref * J->nlo + 1) * sizeof(float));
     Bt.g1 = malloc((size_t)B * per * sizeof(float));
@@ -578,6 +591,7 @@ static void summarise(const tr_job *J, stage_ctx *ctx, const item_stats *st) {
     metrics_num(&ctx->metrics, "str_rms_over_sqrt_beta_mean", m[3] / n);
     metrics_num(&ctx->metrics, "N_mean", m[4] / n);
     metrics_int(&ctx->metrics, "shapes", (long long)J->nitems);
+    metrics_int(&ctx->metrics, "model_forwards", J->model_forwards);
     metrics_str(&ctx->metrics, "source_domain", J->source);
     metrics_str(&ctx->metrics, "target_domain", J->target);
     printf("translate: %zu %s -> %s, mean N %.0f, ||F(y0) - F(f0)|| rms %.4f", J->nitems, J->source, J->target, m[4] / n, m[1] / n);
@@ -649,6 +663,7 @@ static int run(stage_ctx *ctx, ts_err *err) {
     int rc = setup(&J, ctx, err);
     J.progress_mode = ctx->progress;
     if (!rc) prepare_sampler(&J);
+    J.no_eps_reuse = getenv("TS_NO_EPS_REUSE") != NULL;
     nn_set_threads(ctx->threads);
     const char *out = stage_out(ctx, "triplanes");
     char part[PATH_MAX], dd[PATH_MAX + 16];

@@ -301,6 +301,32 @@ static void test_translate(void) {
     printf("  p(target): classifier on the x0 estimate %.3f\n", px);
     CHECK("translate cls_input x0: classifier guidance on the model's x0 estimate raises the target probability against no_cls", rc == 0 && px > pc,
           "rc %d, %.3f vs %.3f (see %s/tx.log)", rc, px, pc, D);
+    /* the variance form with the classifier on x0: the guide's model forward at y_t is the sampler's,
+     * reused (one forward per step, not two), and the result is that of computing it twice */
+    const char *vx = "--param eta_cls=2 --param no_spg=true --param cls_input=x0 --param guidance_form=variance";
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tvx %s %s --metrics %s/tvx.yaml "
+            ">%s/tvx.log 2>&1", BIN, D, D, D, D, common, vx, D, D);
+    rc |= sh("TS_NO_EPS_REUSE=1 %s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tvn %s %s "
+             "--metrics %s/tvn.yaml >%s/tvn.log 2>&1", BIN, D, D, D, D, common, vx, D, D);
+    snprintf(x, sizeof x, "%s/tx.yaml", D);
+    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tx2 %s --param eta_cls=2 "
+             "--param no_spg=true --param cls_input=x0 --metrics %s >/dev/null 2>&1", BIN, D, D, D, D, common, x);
+    char *mp = slurp(x), *mv, *mn;
+    snprintf(x, sizeof x, "%s/tvx.yaml", D);
+    mv = slurp(x);
+    snprintf(x, sizeof x, "%s/tvn.yaml", D);
+    mn = slurp(x);
+    char ta[300], tb[300];
+    snprintf(ta, sizeof ta, "%s/tvx/triplanes.h5", D);
+    snprintf(tb, sizeof tb, "%s/tvn/triplanes.h5", D);
+    /* 4 sources in batches of 3: 2 batches x 60 steps */
+    CHECK("translate cls_input x0: two model forwards per step in the paper form (240), one in the variance form (120), "
+          "whose triplanes equal those of computing both (240) byte for byte",
+          rc == 0 && mp && strstr(mp, "model_forwards: 240\n") && mv && strstr(mv, "model_forwards: 120\n") && mn && strstr(mn, "model_forwards: 240\n") &&
+              same_file(ta, tb),
+          "rc %d; paper %s; variance %s; without reuse %s", rc, mp ? strstr(mp, "model_forwards") : "-", mv ? strstr(mv, "model_forwards") : "-",
+          mn ? strstr(mn, "model_forwards") : "-");
+    free(mp), free(mv), free(mn);
     double rs = tsv_mean(a, "str_rms_over_sqrt_beta"), rcl = tsv_mean(a, "cls_rms_over_sqrt_beta"), rsn = tsv_mean(b, "str_rms_over_sqrt_beta");
     CHECK("translate: per_shape.tsv records each term's RMS against sqrt(beta) (0 where switched off)", rs > 0 && rcl > 0 && rsn == 0, "%g %g %g", rs,
           rcl, rsn);
