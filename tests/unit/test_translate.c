@@ -98,6 +98,19 @@ static char *slurp(const char *path) {
     return d;
 }
 
+/* a file of the test's folder D: read whole (NULL when missing), or whether it is there */
+static char *slurp_in(const char *name) {
+    char p[300];
+    snprintf(p, sizeof p, "%s/%s", D, name);
+    return slurp(p);
+}
+
+static int exists_in(const char *name) {
+    char p[300];
+    snprintf(p, sizeof p, "%s/%s", D, name);
+    return fs_exists(p);
+}
+
 #define TINY "--param model_channels=32 --param channel_mult=1,1 --param num_res_blocks=1 --param attention_resolutions=4 --param num_head_channels=32"
 
 static void test_classify(void) {
@@ -124,8 +137,7 @@ static void test_classify(void) {
     CHECK("classify: classifier.h5 has the EncoderUNet's attention pool and the domains in label order",
           ok && cfg && strstr(cfg, "domains: [wide, thin]") && strstr(cfg, "kind: classifier"), "%s", cfg ? cfg : e.msg);
     free(cfg);
-    snprintf(p, sizeof p, "%s/cls/accuracy.png", D);
-    char *png = slurp(p);
+    char *png = slurp_in("cls/accuracy.png");
     CHECK("classify: accuracy.png is a PNG", png && !memcmp(png, "\x89PNG", 4), "missing");
     free(png);
     /* resume: SIGKILL after step 25 (checkpoint at 20), resumed, equals the uninterrupted run */
@@ -147,9 +159,7 @@ static void test_classify(void) {
             args45, D);
     snprintf(a, sizeof a, "%s/c4/classifier.h5", D);
     snprintf(b, sizeof b, "%s/c3/classifier.h5", D);
-    char mp[300];
-    snprintf(mp, sizeof mp, "%s/c3.yaml", D);
-    char *met = slurp(mp);
+    char *met = slurp_in("c3.yaml");
     CHECK("classify: SIGKILL while measuring, resumed: no step trained again, the same bytes",
           rc == 0 && k == 137 && r2 == 0 && same_file(a, b) && met && strstr(met, "steps_per_s: 0\n"), "kill %d, resume %d, %s", k, r2,
           met ? met : "no metrics");
@@ -161,15 +171,12 @@ static void test_classify(void) {
     make_planes(nanp, 6, 1, -2);
     g_nan_at = -1;
     rc = sh("%s/trishift-classify --in planes=%s/nan --out classifier=%s/cnan %s --progress none >%s/cnan.log 2>&1", BIN, D, D, args, D);
-    snprintf(p, sizeof p, "%s/cnan.log", D);
-    char *nlog = slurp(p);
-    snprintf(p, sizeof p, "%s/cnan", D);
+    char *nlog = slurp_in("cnan.log");
     CHECK("classify: a NaN in the planes is refused (exit 2) naming the file and the shape, nothing published",
-          rc == 2 && nlog && strstr(nlog, "non-finite") && strstr(nlog, "s003") && !fs_exists(p), "rc %d: %s", rc, nlog ? nlog : "");
+          rc == 2 && nlog && strstr(nlog, "non-finite") && strstr(nlog, "s003") && !exists_in("cnan"), "rc %d: %s", rc, nlog ? nlog : "");
     free(nlog);
     rc = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/c3 %s --param domains=wide --progress none >%s/c3.log 2>&1", BIN, D, D, args, D);
-    snprintf(p, sizeof p, "%s/c3.log", D);
-    char *log = slurp(p);
+    char *log = slurp_in("c3.log");
     CHECK("classify: one domain is refused (exit 2) naming the domains there are", rc == 2 && log && strstr(log, "wide") && strstr(log, "thin"),
           "rc %d: %s", rc, log ? log : "");
     free(log);
@@ -179,23 +186,20 @@ static void test_classify(void) {
  * accuracy stays on the first file's test split; planes of other statistics
  * are refused naming both files */
 static void test_classify_extra(void) {
-    char more[300], p[300];
+    char more[300];
     snprintf(more, sizeof more, "%s/more", D);
     make_planes(more, 12, 7, -2); /* 8 train, 4 test; p: 16 train, 8 test */
     const char *args = TINY " --param diffusion_steps=1000 --param steps=40 --param batch_size=4 --param eval_draws=1";
     int rc = sh("%s/trishift-classify --in planes=%s/p --in extra=%s --out classifier=%s/cx %s --metrics %s/cx.yaml --progress none >%s/cx.log 2>&1",
                 BIN, D, more, D, args, D, D);
-    snprintf(p, sizeof p, "%s/cx.yaml", D);
-    char *met = slurp(p);
+    char *met = slurp_in("cx.yaml");
     CHECK("classify: extra planes train (16 + 8 shapes); the held-out accuracy is measured on the planes' own 8 test shapes only",
           rc == 0 && met && strstr(met, "\nshapes: 24\n") && strstr(met, "\neval_shapes: 8\n"), "rc %d: %s", rc, met ? met : "no metrics");
     free(met);
     rc = sh("%s/trishift-classify --in planes=%s/p --in extra=%s/q --out classifier=%s/cq %s --progress none >%s/cq.log 2>&1", BIN, D, D, D, args, D);
-    snprintf(p, sizeof p, "%s/cq.log", D);
-    char *log = slurp(p);
-    snprintf(p, sizeof p, "%s/cq", D);
+    char *log = slurp_in("cq.log");
     CHECK("classify: extra planes of other statistics are refused (exit 2) naming both files, nothing published",
-          rc == 2 && log && strstr(log, "/q/planes.h5") && strstr(log, "/p/planes.h5") && !fs_exists(p), "rc %d: %s", rc, log ? log : "");
+          rc == 2 && log && strstr(log, "/q/planes.h5") && strstr(log, "/p/planes.h5") && !exists_in("cq"), "rc %d: %s", rc, log ? log : "");
     free(log);
 }
 
@@ -311,11 +315,7 @@ static void test_translate(void) {
     snprintf(x, sizeof x, "%s/tx.yaml", D);
     rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tx2 %s --param eta_cls=2 "
              "--param no_spg=true --param cls_input=x0 --metrics %s >/dev/null 2>&1", BIN, D, D, D, D, common, x);
-    char *mp = slurp(x), *mv, *mn;
-    snprintf(x, sizeof x, "%s/tvx.yaml", D);
-    mv = slurp(x);
-    snprintf(x, sizeof x, "%s/tvn.yaml", D);
-    mn = slurp(x);
+    char *mp = slurp_in("tx.yaml"), *mv = slurp_in("tvx.yaml"), *mn = slurp_in("tvn.yaml");
     char ta[300], tb[300];
     snprintf(ta, sizeof ta, "%s/tvx/triplanes.h5", D);
     snprintf(tb, sizeof tb, "%s/tvn/triplanes.h5", D);
@@ -337,9 +337,7 @@ static void test_translate(void) {
                 ">%s/tk.log 2>&1", BIN, D, D, D, D, common, D);
     snprintf(a, sizeof a, "%s/tf/triplanes.h5", D);
     snprintf(b, sizeof b, "%s/tk/triplanes.h5", D);
-    char *log = NULL;
-    snprintf(c, sizeof c, "%s/tk.log", D);
-    log = slurp(c);
+    char *log = slurp_in("tk.log");
     CHECK("translate: SIGKILL after the first batch, resumed (skipping it): triplanes.h5 equals the uninterrupted run's",
           k == 137 && r2 == 0 && same_file(a, b) && log && strstr(log, "3 of 4 shapes done earlier"), "kill %d, resume %d: %s", k, r2, log ? log : "");
     free(log);
@@ -359,17 +357,14 @@ static void test_translate(void) {
     /* refused: planes normalized otherwise; no classifier for the guidance */
     rc = sh("%s/trishift-translate --in planes=%s/q --in model=%s/m --in classifier=%s/cls --out triplanes=%s/tb --progress none >%s/tb.log 2>&1", BIN,
             D, D, D, D, D);
-    snprintf(c, sizeof c, "%s/tb.log", D);
-    log = slurp(c);
+    log = slurp_in("tb.log");
     CHECK("translate: source planes with other statistics: exit 2 naming the model and the planes",
           rc == 2 && log && strstr(log, "/m/model.h5") && strstr(log, "/q/planes.h5"), "rc %d: %s", rc, log ? log : "");
     free(log);
     rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --out triplanes=%s/tb2 --param N=50 --progress none >%s/tb2.log 2>&1", BIN, D, D, D, D);
-    snprintf(c, sizeof c, "%s/tb2.log", D);
-    log = slurp(c);
-    snprintf(a, sizeof a, "%s/tb2", D);
+    log = slurp_in("tb2.log");
     CHECK("translate: classifier guidance without a classifier: exit 2 naming the input, no output",
-          rc == 2 && log && strstr(log, "input classifier") && !fs_exists(a), "rc %d: %s", rc, log ? log : "");
+          rc == 2 && log && strstr(log, "input classifier") && !exists_in("tb2"), "rc %d: %s", rc, log ? log : "");
     free(log);
 }
 
@@ -403,8 +398,7 @@ static void test_variants(void) {
     if (ok) tsv_free(&ta), tsv_free(&t10);
     rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in judge=%s/cls --out triplanes=%s/tj %s --param N=auto "
             ">%s/tj.log 2>&1", BIN, D, D, D, D, D, base, D);
-    snprintf(a, sizeof a, "%s/tj.log", D);
-    char *log = slurp(a);
+    char *log = slurp_in("tj.log");
     CHECK("translate: the guiding classifier as the judge is refused (exit 2)", rc == 2 && log && strstr(log, "judge"), "rc %d: %s", rc, log ? log : "");
     free(log);
     /* DDIM on 10 steps, one noise draw for the reference, and the trajectory */
