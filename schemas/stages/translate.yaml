@@ -31,6 +31,7 @@ params:
   eta_cls: {type: float, default: 0.2, min: 0, max: 1000, doc: "weight of the classifier term's gradient"}
   filter_factor: {type: int, default: 4, min: 1, max: 1024, doc: "the low-pass filter averages k x k blocks (divides R)"}
   cls_input: {type: string, default: noisy, choices: [noisy, x0], doc: "what the classifier term reads: y_t at t (noisy, the paper's) or the model's estimate of y_0 from y_t at t 0 (x0), its gradient taken back to y_t with the model's output held (1 / sqrt(abar_t))"}
+  mirror_average: {type: bool, default: false, doc: "average the model's prediction at each step with its prediction on the left-right mirrored planes, mapped back (an exactly symmetric denoiser; one forward of twice the batch per step)"}
   filter: {type: string, default: box, choices: [box, bilinear], doc: "how the block averages go back up: repeated (box) or bilinear"}
   reduction: {type: string, default: sum, choices: [sum, mean], doc: "the structure loss summed over a triplane's values or their mean; the cross-entropy is per shape either way"}
   guidance_form: {type: string, default: paper, choices: [paper, variance, ilvr], doc: "paper: y_t minus the weighted gradients; variance: guided-diffusion's condition_mean (the mean moved by variance * eta * grad log p); ilvr: the structure term as ILVR's projection (after each step while t >= S the low band of y_{t-1} is replaced by the source's noised to t-1; eta_str unused), the classifier's as paper"}

@@ -17,6 +17,7 @@
 #include "core/sha256.h"
 #include "core/stage.h"
 #include "diffusion/guidance.h"
+#include "diffusion/mirror.h"
 #include "diffusion/sample.h"
 #include "diffusion/schedule.h"
 #include "nn/gemm.h"
@@ -44,6 +45,7 @@ typedef struct {
     int reduction, form, ilvr, chain, spg, clsg, samples, batch_size;
     int filter_factor, bilinear;                       /* the structure term's low-pass */
     int cls_x0;                                        /* the classifier reads the model's x0 estimate at t 0, not y_t at t */
+    int mirror_avg;                                    /* the model's prediction averaged with its mirror image's (diffusion/mirror.h) */
     int sampler, var_kind, ddim_steps;
     double eta_str, eta_cls, confidence, s_fraction, ddim_eta;
     int traj[MAX_TRAJ], ntraj;
@@ -81,6 +83,7 @@ typedef struct {
     float *g1, *work;
     float *eps, *x0; /* [B][per] the model's eps at y_t and the x0 estimate the classifier reads (cls_input x0) */
     int eps_held_t;  /* the variance form: eps holds the model's output at this step's y_t, which the sampler asks for next; -1: none */
+    float *mirror_out, *mirror_work; /* mirror_average: the averaged prediction [B][per] and its forward's inputs */
     double *sum_cls, *sum_str; /* per item: sum over active steps of RMS(applied shift) / sqrt(beta_t) */
     long *n_cls, *n_str;
     float *traj;     /* [B][ntraj][per] */
@@ -174,6 +177,7 @@ static int bind_params(tr_params *P, const stage_ctx *ctx, ts_err *err) {
     P->split = stage_str(ctx, "split");
     P->filter_factor = (int)stage_int(ctx, "filter_factor");
     P->cls_x0 = !strcmp(stage_str(ctx, "cls_input"), "x0");
+    P->mirror_avg = stage_bool(ctx, "mirror_average");
     P->bilinear = !strcmp(stage_str(ctx, "filter"), "bilinear");
     P->sampler = !strcmp(stage_str(ctx, "sampler"), "ddim") ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM;
     P->var_kind = !strcmp(stage_str(ctx, "variance"), "large") ? DD_VAR_LARGE : DD_VAR_SMALL;
@@ -254,7 +258,7 @@ static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
     if (!rc) J->nlo = nlo_of(J);
     /* every layer buffer now, for the largest batch: running out of memory shows before any shape is done */
     int B = J->p.batch_size;
-    if (!rc) rc = unet_reserve(&J->model, B, J->ps.R, 0, err);
+    if (!rc) rc = unet_reserve(&J->model, J->p.mirror_avg ? 2 * B : B, J->ps.R, 0, err);
     if (!rc && J->has_cls) rc = unet_reserve(&J->cls, B, J->ps.R, J->p.clsg, err);
     if (!rc && J->has_judge) rc = unet_reserve(&J->judge, B, J->ps.R, 0, err);
     return rc;
@@ -343,11 +347,16 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
     float *tt = malloc((size_t)B * sizeof *tt);
     if (!tt) return ts_fail(err, TS_EINTERNAL, "out of memory");
     for (int b = 0; b < B; b++) tt[b] = (float)t;
-    t4 in = {(float *)x, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
-    t4 y = unet_forward(&J->model, in, tt, NULL);
+    const float *out = Bt->mirror_out;
+    if (J->p.mirror_avg) {
+        if (dd_mirror_averaged_forward(&J->model, x, B, J->ps.R, tt, Bt->mirror_out, Bt->mirror_work)) out = NULL;
+    } else {
+        t4 in = {(float *)x, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
+        out = unet_forward(&J->model, in, tt, NULL).d;
+    }
     free(tt);
-    if (!y.d) return nn_out_of_memory(err, "the diffusion model's forward");
-    dd_eps_of_output(&J->dd, J->mcfg.prediction, t, x, y.d, eps, (size_t)B * J->per);
+    if (!out) return nn_out_of_memory(err, "the diffusion model's forward");
+    dd_eps_of_output(&J->dd, J->mcfg.prediction, t, x, out, eps, (size_t)B * J->per);
     return TS_OK;
 }
 
@@ -424,11 +433,13 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_pr
     Bt.work = malloc((3 * J->nlo + per) * sizeof(float));
     int x0_guide = J->p.cls_x0 && J->p.clsg;
     Bt.eps = x0_guide ? malloc((size_t)B * per * sizeof(float)) : NULL, Bt.x0 = x0_guide ? malloc((size_t)B * per * sizeof(float)) : NULL;
+    if (J->p.mirror_avg)
+        Bt.mirror_out = malloc((size_t)B * per * sizeof(float)), Bt.mirror_work = malloc(dd_mirror_work_size(&J->model, B, J->ps.R) * sizeof(float));
     Bt.sum_cls = calloc((size_t)B, sizeof(double)), Bt.sum_str = calloc((size_t)B, sizeof(double));
     Bt.n_cls = calloc((size_t)B, sizeof(long)), Bt.n_str = calloc((size_t)B, sizeof(long));
     ts_rng *rngs = malloc((size_t)B * sizeof *rngs);
     int rc = TS_OK;
-    if (!Bt.ref_lo || !Bt.g1 || !Bt.work || (x0_guide && (!Bt.eps || !Bt.x0)) || !Bt.sum_cls || !Bt.sum_str || !Bt.n_cls || !Bt.n_str || !rngs)
+    if (!Bt.ref_lo || !Bt.g1 || !Bt.work || (x0_guide && (!Bt.eps || !Bt.x0)) || (J->p.mirror_avg && (!Bt.mirror_out || !Bt.mirror_work)) || !Bt.sum_cls || !Bt.sum_str || !Bt.n_cls || !Bt.n_str || !rngs)
         rc = ts_fail(err, TS_EINTERNAL, "out of memory for a batch of %d shapes at N = %d", B, N);
     if (!rc) {
         for (int b = 0; b < B; b++) rng_stream(&rngs[b], J->p.seed, item_stream(J, &it[b], N));
@@ -466,7 +477,7 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_pr
             }
     }
     free(pt), free(pj);
-    free(Bt.ref_lo), free(Bt.g1), free(Bt.work), free(Bt.eps), free(Bt.x0), free(Bt.sum_cls), free(Bt.sum_str), free(Bt.n_cls), free(Bt.n_str), free(rngs);
+    free(Bt.ref_lo), free(Bt.g1), free(Bt.work), free(Bt.eps), free(Bt.x0), free(Bt.mirror_out), free(Bt.mirror_work), free(Bt.sum_cls), free(Bt.sum_str), free(Bt.n_cls), free(Bt.n_str), free(rngs);
     return rc;
 }
 

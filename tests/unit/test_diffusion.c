@@ -3,7 +3,8 @@
  * (tests/reference/make_diffusion_fixture.py), the low-pass filter against
  * PyTorch's avg_pool2d + interpolate, its transposes by the adjoint
  * identity, the structure and classifier gradients against finite
- * differences, and DDPM against DDIM (eta 1, every step) on a Gaussian
+ * differences, the mirror-averaged prediction against two plain forwards,
+ * and DDPM against DDIM (eta 1, every step) on a Gaussian
  * whose exact epsilon predictor is known in closed form. */
 #include <math.h>
 #include <stdio.h>
@@ -12,9 +13,11 @@
 
 #include "core/rng.h"
 #include "diffusion/guidance.h"
+#include "diffusion/mirror.h"
 #include "diffusion/sample.h"
 #include "diffusion/schedule.h"
 #include "nn/h5.h"
+#include "nn/triplane.h"
 #include "nn/unet.h"
 #include "testhelp.h"
 
@@ -435,6 +438,57 @@ static void draw_t_cases(void) {
     dd_schedule_free(&s);
 }
 
+/* The mirror-averaged prediction against two plain forwards of the batch (x and M x, each its own
+ * call), exact equivariance out(M x) = M out(x), and a plain model that is not equivariant (so the
+ * check can fail), in both plane modes. */
+static void mirror_average_cases(void) {
+    for (int cross = 1; cross >= 0; cross--) {
+        int C = 4, R = 8, B = 2;
+        unet_config c = {0};
+        c.in_channels = c.out_channels = cross ? C : 3 * C;
+        c.model_channels = 32, c.num_res_blocks = 1, c.levels = 2, c.channel_mult[0] = 1, c.channel_mult[1] = 1;
+        c.n_attention = 1, c.attention_ds[0] = 2, c.num_head_channels = 16, c.use_scale_shift_norm = 1, c.cross = cross;
+        unet u;
+        ts_err e = {0};
+        if (unet_build(&u, &c, &e) || unet_reserve(&u, 2 * B, R, 0, &e)) { CHECK("model builds", 0, "%s", e.msg); return; }
+        unet_reset(&u, 13);
+        ts_rng r;
+        rng_seed(&r, 29);
+        /* the zero-initialised output conv would make every prediction 0 */
+        for (size_t i = 0; i < u.arena.total; i++) u.arena.params[i] += 0.05f * (float)rng_normal(&r);
+        size_t per = 3 * (size_t)C * R * R, n = (size_t)B * per;
+        float *x = malloc(n * sizeof *x), *mx = malloc(n * sizeof *mx), *plain = malloc(n * sizeof *plain), *plain_m = malloc(n * sizeof *plain_m),
+              *ref = malloc(n * sizeof *ref), *out = malloc(n * sizeof *out), *out_m = malloc(n * sizeof *out_m),
+              *work = malloc(dd_mirror_work_size(&u, B, R) * sizeof *work), tt[2] = {37, 512};
+        for (size_t i = 0; i < n; i++) x[i] = (float)rng_normal(&r);
+        for (int b = 0; b < B; b++) triplane_mirror_x(mx + b * per, x + b * per, C, R);
+        t4 in = {x, cross ? 3 * B : B, c.in_channels, R, R}, in_m = in;
+        in_m.d = mx;
+        memcpy(plain, unet_forward(&u, in, tt, NULL).d, n * sizeof *plain);
+        memcpy(plain_m, unet_forward(&u, in_m, tt, NULL).d, n * sizeof *plain_m);
+        for (int b = 0; b < B; b++) triplane_mirror_x(ref + b * per, plain_m + b * per, C, R);
+        for (size_t i = 0; i < n; i++) ref[i] = 0.5f * (plain[i] + ref[i]);
+        int rc = dd_mirror_averaged_forward(&u, x, B, R, tt, out, work) | dd_mirror_averaged_forward(&u, mx, B, R, tt, out_m, work);
+        double scale = 0, avg_err = 0, equi_err = 0, plain_err = 0;
+        for (size_t i = 0; i < n; i++) scale = th_fmax(scale, fabs(ref[i]));
+        for (size_t i = 0; i < n; i++) avg_err = th_fmax(avg_err, fabs(out[i] - ref[i]));
+        for (int b = 0; b < B; b++) { /* M out(x) against out(M x), and the same for the plain model */
+            triplane_mirror_x(work, out + b * per, C, R);
+            triplane_mirror_x(work + per, plain + b * per, C, R);
+            for (size_t i = 0; i < per; i++)
+                equi_err = th_fmax(equi_err, fabs(work[i] - out_m[b * per + i])), plain_err = th_fmax(plain_err, fabs(work[per + i] - plain_m[b * per + i]));
+        }
+        char what[200];
+        snprintf(what, sizeof what, "mirror average (%s): (u(x) + M u(M x)) / 2 of two separate forwards (normalized < 1e-5)", cross ? "crossplane" : "concat");
+        CHECK(what, !rc && scale > 0 && avg_err / scale < 1e-5, "error %.3g of %.3g", avg_err, scale);
+        snprintf(what, sizeof what, "mirror average (%s): out(M x) = M out(x) (normalized < 1e-5), where the plain model is 1e-2 off or more",
+                 cross ? "crossplane" : "concat");
+        CHECK(what, !rc && equi_err / scale < 1e-5 && plain_err / scale > 1e-2, "averaged %.3g, plain %.3g of %.3g", equi_err, plain_err, scale);
+        free(x), free(mx), free(plain), free(plain_m), free(ref), free(out), free(out_m), free(work);
+        unet_free(&u);
+    }
+}
+
 int main(void) {
     TEST_BEGIN();
     draw_t_cases();
@@ -448,6 +502,7 @@ int main(void) {
     structure_grad_cases();
     classifier_grad_cases();
     classifier_grad_x0_cases();
+    mirror_average_cases();
     sampler_distribution_cases();
     nan_cases();
     return TEST_END();

@@ -327,6 +327,26 @@ static void test_translate(void) {
           "rc %d; paper %s; variance %s; without reuse %s", rc, mp ? strstr(mp, "model_forwards") : "-", mv ? strstr(mv, "model_forwards") : "-",
           mn ? strstr(mn, "model_forwards") : "-");
     free(mp), free(mv), free(mn);
+    /* mirror_average: the model's prediction averaged with its mirrored one (the numbers: test_diffusion) in one forward of
+     * twice the batch, so the forwards per step stay one */
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --out triplanes=%s/tm %s --param no_cls=true --param mirror_average=true "
+            "--metrics %s/tm.yaml >%s/tm.log 2>&1", BIN, D, D, D, common, D, D);
+    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --out triplanes=%s/tp %s --param no_cls=true --metrics %s/tp.yaml >%s/tp.log 2>&1",
+             BIN, D, D, D, common, D, D);
+    {
+        float *xm = NULL, *xp = NULL;
+        size_t nm = 0, np = 0;
+        snprintf(ta, sizeof ta, "%s/tm/triplanes.h5", D);
+        snprintf(tb, sizeof tb, "%s/tp/triplanes.h5", D);
+        read_planes(ta, &xm, &nm), read_planes(tb, &xp, &np);
+        double moved = nm == np && nm ? 0 : NAN, size = 0;
+        for (size_t i = 0; i < nm && nm == np; i++) moved = th_fmax(moved, fabs(xm[i] - xp[i])), size = th_fmax(size, fabs(xp[i]));
+        char *mm = slurp_in("tm.yaml");
+        CHECK("translate mirror_average: finite triplanes that differ from the plain model's (by 1e-3 of their size or more), 120 model forwards "
+              "(one per step)", rc == 0 && isfinite(moved) && moved > 1e-3 * size && mm && strstr(mm, "model_forwards: 120\n"),
+              "rc %d, moved %.3g of %.3g, %s", rc, moved, size, mm ? strstr(mm, "model_forwards") : "-");
+        free(mm), free(xm), free(xp);
+    }
     double rs = tsv_mean(a, "str_rms_over_sqrt_beta"), rcl = tsv_mean(a, "cls_rms_over_sqrt_beta"), rsn = tsv_mean(b, "str_rms_over_sqrt_beta");
     CHECK("translate: per_shape.tsv records each term's RMS against sqrt(beta) (0 where switched off)", rs > 0 && rcl > 0 && rsn == 0, "%g %g %g", rs,
           rcl, rsn);
