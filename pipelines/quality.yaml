@@ -11,8 +11,9 @@ vars:
   seed: 1
   voxel: 0.0078125   # 1/128 of the frame; the paper's scale is 1/256
   points: 100000     # per kind (uniform, near surface); paper: 250000
-  N: 300             # forward steps of the translation (paper: 500): SDEdit's valid success 0.58 at 150, 0.88 at 300 (docs/findings.md)
-  S: 150             # the structure guidance acts while t > S; paper: 250
+  N: auto            # forward steps per shape: the first of N_grid whose result the planes judge (judge_planes) calls armless (docs/findings.md)
+  N_grid: "300,350,400" # SDEdit's valid success 0.58 at N 150, 0.88 at 300 (one seed); paper: N 500
+  S: 150             # with a number N: the structure guidance acts while t > S (paper: 250); with N auto, S = N / 2
   focus_t: 150       # the denoiser trains half its draws below this t, and the classifier trains on t up to it (at 300 its gradient kept more arms)
   eta_cls: 0.25      # the classifier's weight: at 1 it broke thin parts here (valid success 0.38 against 0.46 at 0.25; docs/findings.md)
   eta_str: 0.25      # the structure term's weight: valid success 0.875 against 0.854 at 0.5 and at 0.125 (one shape of 48; docs/findings.md)
@@ -65,6 +66,12 @@ steps:
     stage: classify
     in: {planes: planes_chairs.planes}
     params: {domains: "armchair,armless_chair", t_max: "${focus_t}", mirror: true, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
+  # a second classifier (another seed) that only judges: N auto retranslates a shape with more noise while it calls the
+  # result an armchair (the guiding classifier, which the guidance can fool, may not judge)
+  judge_planes:
+    stage: classify
+    in: {planes: planes_chairs.planes}
+    params: {domains: "armchair,armless_chair", t_max: "${focus_t}", mirror: true, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: 2}
   # can the target model generate its own domain? its unconditional samples, meshed, scored and shown
   generated:
     stage: extract
@@ -83,8 +90,8 @@ steps:
   translate:
     stage: translate
     matrix: {method: [full, no_cls, no_spg, sdedit]}
-    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
-    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: "${eta_str}", eta_cls: "${eta_cls}", cls_input: x0, batch_size: 8, seed: "${seed}"}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier, judge: judge_planes.classifier}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", auto_grid: "${N_grid}", auto_confidence: 0.5, eta_str: "${eta_str}", eta_cls: "${eta_cls}", cls_input: x0, batch_size: 8, seed: "${seed}"}
   meshes:
     stage: extract
     matrix: {method: [full, no_cls, no_spg, sdedit]}

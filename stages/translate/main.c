@@ -141,6 +141,7 @@ static int load_classifier(const char *dir, const char *file, unet *u, modelcfg 
     if (!rc) rc = check_agrees(J, m, p, fp, err);
     if (!rc) rc = label_of(m, J->target, p, label, err);
     if (!rc) rc = modelcfg_build_ema(u, m, p, err);
+    if (!rc) u->arena.input_grads_only = 1; /* guidance needs d/d(input) alone: no weight gradient is ever computed */
     return rc;
 }
 

@@ -2,7 +2,8 @@
  * (tests/bench/peer_translate.py), in one run, at 1 and 2 threads: batch
  * 4 at the demo's model sizes (cross-plane UNet, mc 32, mult 1,2; the
  * classifier an EncoderUNet of the same width with resblock up/down), the
- * classifier's forward and backward to the input, the structure loss
+ * classifier's forward and backward to the input (its input gradient only, as
+ * translate runs it; the line also times it with the weight gradients), the structure loss
  * through the box filter (k 4) and its gradient, and the DDPM update. */
 #include <stdio.h>
 #include <stdlib.h>
@@ -59,8 +60,10 @@ int main(int argc, char **argv) {
     for (size_t i = 0; i < B * nlo; i++) ref[i] = (float)rng_normal(&r[1]);
     for (int threads = 1; threads <= 2; threads++) {
         nn_set_threads(threads);
-        double best = 1e30;
-        for (int rep = 0; rep < 6; rep++) {
+        double best = 1e30, best_wg = 1e30;
+        /* as translate runs it (the classifier's input gradient only), then with its weight gradients too, as before */
+        for (int rep = 0; rep < 12; rep++) {
+            cls.arena.input_grads_only = rep % 2 == 0;
             double t0 = ts_now();
             t4 x = {y, 3 * B, C, R, R};
             dd_classifier_grad(&cls, x, 300, 1, g, NULL, NULL);
@@ -70,11 +73,12 @@ int main(int argc, char **argv) {
             t4 eps = unet_forward(&model, xg, tt, NULL);
             for (int b = 0; b < B; b++) dd_ddpm_step(&s, 300, g + b * per, eps.d + b * per, NULL, out + b * per, per, DD_VAR_SMALL, &r[b]);
             double dt = ts_now() - t0;
-            if (rep && dt < best) best = dt; /* the first run sizes the buffers */
+            double *bt = rep % 2 == 0 ? &best : &best_wg;
+            if (rep > 1 && dt < *bt) *bt = dt; /* the first run of each sizes the buffers */
         }
         double pv = peer(threads);
-        printf("bench translate_guided_step_b4_t%d ours=%.1fms peer=torch peer_value=%.1fms speedup=%.2f\n", threads, best * 1e3, pv * 1e3,
-               pv > 0 ? pv / best : 0);
+        printf("bench translate_guided_step_b4_t%d ours=%.1fms peer=torch peer_value=%.1fms speedup=%.2f with_weight_grads=%.1fms input_only_gain=%.2f\n",
+               threads, best * 1e3, pv * 1e3, pv > 0 ? pv / best : 0, best_wg * 1e3, best_wg / best);
         fflush(stdout);
     }
     unet_free(&model), unet_free(&cls);

@@ -280,6 +280,17 @@ static void classifier_grad_cases(void) {
         snprintf(what, sizeof what, "classifier (%s): d cross-entropy / d input matches central differences (normalized < 2e-2)",
                  cross ? "crossplane" : "concat");
         CHECK(what, gmax > 0 && worst / gmax < 2e-2, "error %.3g of %.3g", worst, gmax);
+        /* input gradients only (translate's classifier): the same bits, and no weight gradient written */
+        arena_zero_grad(&u.arena);
+        u.arena.input_grads_only = 1;
+        dd_classifier_grad(&u, xt, 300, 1, g2, NULL, NULL);
+        u.arena.input_grads_only = 0;
+        size_t touched = 0;
+        for (size_t i = 0; i < u.arena.total; i++) touched += u.arena.grads[i] != 0.0f;
+        snprintf(what, sizeof what, "classifier (%s): input_grads_only gives the input gradient bit for bit and no weight gradient",
+                 cross ? "crossplane" : "concat");
+        CHECK(what, !memcmp(g, g2, N * sizeof *g) && touched == 0, "%zu weight gradients written, bits %s", touched,
+              memcmp(g, g2, N * sizeof *g) ? "differ" : "equal");
         double pr[2];
         dd_classifier_prob(&u, xt, 300, 1, pr);
         snprintf(what, sizeof what, "classifier (%s): the probability alone equals the one of the gradient pass", cross ? "crossplane" : "concat");

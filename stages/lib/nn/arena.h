@@ -27,6 +27,7 @@ typedef struct {
     float *mem; /* 5 * total floats */
     float *params, *grads, *m, *v, *ema;
     int oom;    /* an arena_add failed; arena_alloc reports it */
+    int input_grads_only; /* backward passes give the input's gradient only (arena_g is NULL): guidance through a model it does not train */
 } nn_arena;
 
 void arena_init(nn_arena *a);
@@ -35,7 +36,8 @@ void arena_free(nn_arena *a);
 size_t arena_add(nn_arena *a, const char *name, int rank, const size_t *dims);
 int arena_alloc(nn_arena *a, ts_err *err); /* everything zero */
 static inline float *arena_p(const nn_arena *a, size_t off) { return a->params + off; }
-static inline float *arena_g(const nn_arena *a, size_t off) { return a->grads + off; }
+/* NULL with input_grads_only: every kernel skips a NULL weight or bias gradient */
+static inline float *arena_g(const nn_arena *a, size_t off) { return a->input_grads_only ? NULL : a->grads + off; }
 void arena_zero_grad(nn_arena *a);
 
 /* Initialisers as PyTorch's defaults: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for

@@ -139,7 +139,7 @@ t4 conv_bwd_into(nn_conv *c, nn_arena *a, t4 dy, nn_buf *into) {
     float *scratch = nn_workspace(ns > nb ? ns : nb), *dm = buf_zero(&c->dmeans, (size_t)x.n * 2 * x.c * x.h);
     conv2d_backward_ld(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, ldw, &d, scratch);
     bconv_dims bd = {x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho, d.Wo, cross_along((unsigned char[6]){0}), 3, ldw};
-    conv3_broadcast_backward(dm, dw + x.c * 9, dy.d, c->means.d, w + x.c * 9, &bd, scratch);
+    conv3_broadcast_backward(dm, dw ? dw + x.c * 9 : NULL, dy.d, c->means.d, w + x.c * 9, &bd, scratch);
     crossplane_means_backward(dx.d, dm, x.n / 3, x.c, x.h);
     return dx;
 }
@@ -604,7 +604,8 @@ t4 attnpool_bwd(nn_attnpool *p, nn_arena *a, const float *dlogits) {
     for (int b = 0; b < B; b++)
         for (int c = 0; c < C; c++) {
             const float *g = dz.d + ((size_t)b * C + c) * T;
-            for (int t = 0; t < T; t++) dpos[(size_t)c * T + t] += g[t];
+            if (dpos)
+                for (int t = 0; t < T; t++) dpos[(size_t)c * T + t] += g[t];
             float gm = g[0] / (float)(T - 1);
             for (int pl = 0; pl < p->planes; pl++) {
                 float *dst = dx.d + (((size_t)b * p->planes + pl) * C + c) * HW;
