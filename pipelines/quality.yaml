@@ -1,8 +1,9 @@
 # The quality pipeline: the demo's graph (armchair -> armless chair on
 # procedural furniture, the full method, its ablations, the baselines, the
 # generation row and the report) at the sizes that show the method clearly:
-# three times the shapes, 5x the diffusion training and the classifier's.
-# It ran in 64 minutes on two cores (2026-12-22); every size is a var (--set).
+# three times the shapes, 5x the diffusion training and the classifier's, and
+# N per shape judged by a second classifier (N auto): about 80 minutes on two
+# cores, the sum of its steps' times (2026-12-22); every size is a var (--set).
 pipeline: quality
 description: procedural furniture for the armchair -> armless chair translation, at the sizes that show the method
 vars:
