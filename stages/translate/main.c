@@ -348,10 +348,10 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
     float *tt = malloc((size_t)B * sizeof *tt);
     if (!tt) return ts_fail(err, TS_EINTERNAL, "out of memory");
     for (int b = 0; b < B; b++) tt[b] = (float)t;
-    const float *out = Bt->mirror_out;
-    if (J->p.mirror_avg) {
-        if (dd_mirror_averaged_forward(&J->model, x, B, J->ps.R, tt, Bt->mirror_out, Bt->mirror_work)) out = NULL;
-    } else {
+    const float *out;
+    if (J->p.mirror_avg)
+        out = dd_mirror_averaged_forward(&J->model, x, B, J->ps.R, tt, Bt->mirror_out, Bt->mirror_work) ? NULL : Bt->mirror_out;
+    else {
         t4 in = {(float *)x, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
         out = unet_forward(&J->model, in, tt, NULL).d;
     }
