@@ -76,6 +76,18 @@ stop)
     sleep 0.5
     pkill -f "slurmctld -c" 2>/dev/null
     pkill -f "slurmd -N localhost" 2>/dev/null
+    # a daemon takes a moment to exit after its signal: stop returns only once both are gone
+    # (SIGKILL after 5 s), so whoever checks right after sees none
+    for _ in $(seq 1 10); do
+        pgrep -f "slurmctld -c" >/dev/null || pgrep -f "slurmd -N localhost" >/dev/null || exit 0
+        sleep 0.5
+    done
+    pkill -9 -f "slurmctld -c" 2>/dev/null
+    pkill -9 -f "slurmd -N localhost" 2>/dev/null
+    for _ in $(seq 1 10); do
+        pgrep -f "slurmctld -c" >/dev/null || pgrep -f "slurmd -N localhost" >/dev/null || exit 0
+        sleep 0.2
+    done
     exit 0
     ;;
 esac
