@@ -19,6 +19,8 @@ inputs:
   model: {kind: model, doc: "the target domain's diffusion model (train)"}
   classifier: {kind: classifier, optional: true, doc: "the guiding domain classifier (classify); needed unless no_cls or eta_cls 0"}
   judge: {kind: classifier, optional: true, doc: "a separate classifier that picks N per shape when N is auto (never the guiding one)"}
+  previous: {kind: triplanes, optional: true, doc: "a retry: an earlier translation of the same shapes (this stage's output); the results the verdicts call valid are kept as they are, the rest translated again with fresh noise at this run's N"}
+  verdicts: {kind: evaluation, optional: true, doc: "a retry: the evaluation of previous's meshes (evaluate's per_shape.tsv, its valid column), judged by a judge the final evaluation does not use"}
 outputs:
   triplanes: {kind: triplanes}
 params:

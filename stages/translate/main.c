@@ -25,6 +25,7 @@
 #include "nn/modelcfg.h"
 #include "nn/planeset.h"
 #include "nn/unet.h"
+#include "previous.h"
 
 #define MAX_GRID 32
 #define MAX_TRAJ 64
@@ -32,10 +33,13 @@
 /* what one finished item records besides its planes */
 typedef struct {
     double N, S, rms_cls, rms_str, p_target, p_judge, lowpass_rms;
+    int attempt; /* 1: the first pass; a retry's fresh translation: the previous attempt + 1 */
 } item_stats;
 
 typedef struct {
     int shape, k;
+    int attempt; /* the pass this item's noise belongs to (the stream of attempt 1 is the first pass's) */
+    int kept;    /* a retry kept the previous pass's result (its planes are raw already) */
 } item;
 
 /* the params, bound once at the start (bind_params); each name is the schema's */
@@ -72,6 +76,7 @@ typedef struct {
     /* the items */
     item *items;
     size_t nitems;
+    prev_pass prev;      /* a retry: the previous pass and its verdicts (prev.n 0: none) */
 } tr_job;
 
 /* one batch in flight */
@@ -206,9 +211,40 @@ static int select_items(tr_job *J, ts_err *err) {
     if (!J->items) return ts_fail(err, TS_EINTERNAL, "out of memory");
     for (size_t i = 0; i < J->ps.N; i++)
         if (!strcmp(J->ps.domains[i], J->source) && (!strcmp(split, "all") || !strcmp(J->ps.splits[i], split)))
-            for (int k = 0; k < J->p.samples; k++) J->items[J->nitems++] = (item){(int)i, k};
+            for (int k = 0; k < J->p.samples; k++) J->items[J->nitems++] = (item){(int)i, k, 1, 0};
     if (!J->nitems) return ts_fail(err, TS_EINPUT, "%s: no shape of domain '%s' in split '%s'", J->planes_path, J->source, split);
     return TS_OK;
+}
+
+/* the output id of item i: the source's id, with ~k when each source has several */
+static void item_id(const tr_job *J, size_t i, char *out, size_t cap) {
+    const char *sid = J->ps.ids[J->items[i].shape];
+    if (J->p.samples > 1) snprintf(out, cap, "%s~%d", sid, J->items[i].k);
+    else snprintf(out, cap, "%s", sid);
+}
+
+/* A retry: the items the verdicts call valid keep the previous pass's result, the rest run again as its next attempt. */
+static int load_previous(tr_job *J, const stage_ctx *ctx, ts_err *err) {
+    const char *prev = stage_in(ctx, "previous"), *verd = stage_in(ctx, "verdicts");
+    if (!prev && !verd) return TS_OK;
+    if (!prev || !verd)
+        return ts_fail(err, TS_EINPUT, "input %s: a retry needs both previous (the earlier translation) and verdicts (the evaluation of its meshes)",
+                       prev ? "verdicts" : "previous");
+    if (J->p.ntraj) return ts_fail(err, TS_EINPUT, "param trajectory: not with a previous translation (the results it keeps have none)");
+    char **ids = calloc(J->nitems + 1, sizeof *ids);
+    int rc = ids ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (size_t i = 0; !rc && i < J->nitems; i++) {
+        if (!(ids[i] = malloc(160))) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+        else item_id(J, i, ids[i], 160);
+    }
+    if (!rc) rc = prev_load(&J->prev, prev, verd, ids, J->nitems, J->ps.C, J->ps.R, err);
+    for (size_t i = 0; !rc && i < J->nitems; i++) {
+        J->items[i].kept = J->prev.keep[i];
+        J->items[i].attempt = J->prev.rows[i].attempt + !J->prev.keep[i];
+    }
+    for (size_t i = 0; ids && i < J->nitems; i++) free(ids[i]);
+    free(ids);
+    return rc;
 }
 
 static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
@@ -255,6 +291,7 @@ static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
     if (!rc) rc = dd_schedule_init(&J->dd, J->mcfg.T, err);
     if (!rc) rc = dd_lowpass_init(&J->lp, J->ps.R, J->p.filter_factor, J->p.bilinear, err);
     if (!rc) rc = select_items(J, err);
+    if (!rc) rc = load_previous(J, ctx, err);
     J->per = 3 * (size_t)J->ps.C * J->ps.R * J->ps.R;
     if (!rc) J->nlo = nlo_of(J);
     /* every layer buffer now, for the largest batch: running out of memory shows before any shape is done */
@@ -268,7 +305,9 @@ static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
 /* ---- one batch: forward, guided reverse, the item's numbers ---- */
 
 static uint64_t item_stream(const tr_job *J, const item *it, int N) {
-    return hash64_str(J->ps.ids[it->shape]) * 1000003u + (uint64_t)it->k * 7919u + (uint64_t)N;
+    uint64_t s = hash64_str(J->ps.ids[it->shape]) * 1000003u + (uint64_t)it->k * 7919u + (uint64_t)N;
+    /* a retry at the same N draws other noise; the first pass's streams are as they always were */
+    return it->attempt > 1 ? s ^ ((uint64_t)(it->attempt - 1) * 0x9E3779B97F4A7C15u) : s;
 }
 
 /* the reference's low-passed form at index t for item b */
@@ -470,7 +509,7 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_pr
         dd_lowpass_down(&J->lp, J->ps.planes + (size_t)it[b].shape * per, ref, 3 * (size_t)J->ps.C);
         double l = dd_structure_loss(&J->lp, y + (size_t)b * per, ref, 3 * (size_t)J->ps.C, DD_REDUCE_MEAN, Bt.g1, Bt.work);
         stats[b] = (item_stats){N, Bt.S, Bt.n_cls[b] ? Bt.sum_cls[b] / Bt.n_cls[b] : 0, Bt.n_str[b] ? Bt.sum_str[b] / Bt.n_str[b] : 0,
-                                J->has_cls ? pt[b] : NAN, J->has_judge ? pj[b] : NAN, sqrt(l)};
+                                J->has_cls ? pt[b] : NAN, J->has_judge ? pj[b] : NAN, sqrt(l), it[b].attempt};
         for (size_t i = 0; i < per; i++)
             if (!isfinite(y[(size_t)b * per + i])) {
                 rc = ts_fail(err, TS_EINTERNAL, "shape %s: the translation is not finite", J->ps.ids[it[b].shape]);
@@ -530,11 +569,11 @@ static int write_triplanes(const tr_job *J, const char *part, float *y, ts_err *
         const char *sid = J->ps.ids[J->items[i].shape];
         ids[i] = malloc(strlen(sid) + 16);
         if (!ids[i]) { rc = ts_fail(err, TS_EINTERNAL, "out of memory"); break; }
-        if (J->p.samples > 1) snprintf(ids[i], strlen(sid) + 16, "%s~%d", sid, J->items[i].k);
-        else snprintf(ids[i], strlen(sid) + 16, "%s", sid);
+        item_id(J, i, ids[i], strlen(sid) + 16);
         src[i] = (char *)sid, doms[i] = (char *)J->target, splits[i] = J->ps.splits[J->items[i].shape];
     }
-    denormalize(J, y, n);
+    for (size_t i = 0; i < n; i++) /* a kept result is raw already */
+        if (!J->items[i].kept) denormalize(J, y + i * J->per, 1);
     h5file f;
     if (!rc) rc = h5_create(&f, p, err);
     if (!rc) {
@@ -577,14 +616,13 @@ static int write_table(const tr_job *J, const char *part, const item_stats *st, 
     fs_atomic fa;
     int rc = fs_atomic_open(&fa, p, err);
     if (rc) return rc;
-    fprintf(fa.f, "id\tsource_id\tsample\tdomain\tN\tS\tcls_rms_over_sqrt_beta\tstr_rms_over_sqrt_beta\tp_target\tp_judge\tlowpass_rms\n");
+    fprintf(fa.f, "id\tsource_id\tsample\tdomain\tN\tS\tcls_rms_over_sqrt_beta\tstr_rms_over_sqrt_beta\tp_target\tp_judge\tlowpass_rms\tattempt\n");
     for (size_t i = 0; i < J->nitems; i++) {
         const char *sid = J->ps.ids[J->items[i].shape];
         char id[160];
-        if (J->p.samples > 1) snprintf(id, sizeof id, "%s~%d", sid, J->items[i].k);
-        else snprintf(id, sizeof id, "%s", sid);
-        fprintf(fa.f, "%s\t%s\t%d\t%s\t%d\t%d\t%.6g\t%.6g\t%.6g\t%.6g\t%.6g\n", id, sid, J->items[i].k, J->target, (int)st[i].N, (int)st[i].S,
-                st[i].rms_cls, st[i].rms_str, st[i].p_target, st[i].p_judge, st[i].lowpass_rms);
+        item_id(J, i, id, sizeof id);
+        fprintf(fa.f, "%s\t%s\t%d\t%s\t%d\t%d\t%.6g\t%.6g\t%.6g\t%.6g\t%.6g\t%d\n", id, sid, J->items[i].k, J->target, (int)st[i].N, (int)st[i].S,
+                st[i].rms_cls, st[i].rms_str, st[i].p_target, st[i].p_judge, st[i].lowpass_rms, st[i].attempt);
     }
     return fs_atomic_commit(&fa, err);
 }
@@ -603,12 +641,17 @@ static void summarise(const tr_job *J, stage_ctx *ctx, const item_stats *st) {
     metrics_num(&ctx->metrics, "str_rms_over_sqrt_beta_mean", m[3] / n);
     metrics_num(&ctx->metrics, "N_mean", m[4] / n);
     metrics_int(&ctx->metrics, "shapes", (long long)J->nitems);
+    if (J->prev.n) {
+        metrics_int(&ctx->metrics, "kept", (long long)J->prev.kept);
+        metrics_int(&ctx->metrics, "retried", (long long)(J->nitems - J->prev.kept));
+    }
     metrics_int(&ctx->metrics, "model_forwards", J->model_forwards);
     metrics_str(&ctx->metrics, "source_domain", J->source);
     metrics_str(&ctx->metrics, "target_domain", J->target);
     printf("translate: %zu %s -> %s, mean N %.0f, ||F(y0) - F(f0)|| rms %.4f", J->nitems, J->source, J->target, m[4] / n, m[1] / n);
     if (J->has_cls) printf(", classifier p(target) %.3f", m[0] / n);
     if (J->has_judge) printf(", judge p(target) %.3f", m[5] / n);
+    if (J->prev.n) printf(", a retry: %zu kept, %zu translated again", J->prev.kept, J->nitems - J->prev.kept);
     printf("\n");
 }
 
@@ -619,9 +662,18 @@ static int translate_all(tr_job *J, const char *part, float *y, float *traj, ite
     size_t per = J->per, *todo = malloc((J->nitems + 1) * sizeof *todo), ntodo = 0;
     item *batch = malloc((size_t)J->p.batch_size * sizeof *batch);
     if (!todo || !batch) { free(todo), free(batch); return ts_fail(err, TS_EINTERNAL, "out of memory"); }
-    for (size_t i = 0; i < J->nitems; i++)
-        if (!load_item(J, part, i, y + i * per, traj ? traj + i * per * J->p.ntraj : NULL, &st[i])) todo[ntodo++] = i;
-    if (ntodo < J->nitems) fprintf(stderr, "trishift-translate: %zu of %zu shapes done earlier\n", J->nitems - ntodo, J->nitems);
+    size_t kept = 0;
+    for (size_t i = 0; i < J->nitems; i++) {
+        if (J->items[i].kept) { /* a retry keeps this one's previous result and numbers */
+            const prev_row *r = &J->prev.rows[i];
+            memcpy(y + i * per, J->prev.planes + i * per, per * sizeof *y);
+            st[i] = (item_stats){r->N, r->S, r->rms_cls, r->rms_str, r->p_target, r->p_judge, r->lowpass_rms, r->attempt};
+            kept++;
+        } else if (!load_item(J, part, i, y + i * per, traj ? traj + i * per * J->p.ntraj : NULL, &st[i]))
+            todo[ntodo++] = i;
+    }
+    if (J->prev.n) fprintf(stderr, "trishift-translate: a retry: %zu of %zu results judged valid are kept, %zu translated again\n", kept, J->nitems, J->nitems - kept);
+    if (ntodo + kept < J->nitems) fprintf(stderr, "trishift-translate: %zu of %zu shapes done earlier\n", J->nitems - kept - ntodo, J->nitems);
     int ngrid = J->p.automatic ? J->p.ngrid : 1, B = J->p.batch_size, rc = TS_OK;
     /* progress in batch steps (at most: N auto stops early for shapes the judge accepts) */
     long steps_each = 0, done = 0, batches = (long)((ntodo + (size_t)B - 1) / (size_t)B);
@@ -667,6 +719,7 @@ static void job_free(tr_job *J) {
     if (J->has_cls) unet_free(&J->cls);
     if (J->has_judge) unet_free(&J->judge);
     dd_schedule_free(&J->dd);
+    prev_free(&J->prev);
 }
 
 static int run(stage_ctx *ctx, ts_err *err) {

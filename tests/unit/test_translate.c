@@ -388,6 +388,88 @@ static void test_translate(void) {
     free(log);
 }
 
+/* A retry keeps the results its verdicts call valid byte for byte and translates the rest again with fresh noise. */
+static void write_verdicts(const char *name, const char *const *valid) {
+    char p[300];
+    snprintf(p, sizeof p, "%s/%s", D, name);
+    ts_err e = {0};
+    fs_mkdir_p(p, &e);
+    snprintf(p, sizeof p, "%s/%s/per_shape.tsv", D, name);
+    FILE *f = fopen(p, "w");
+    if (!f) return;
+    static const char *const ids[4] = {"s004", "s010", "s016", "s022"};
+    fprintf(f, "id\toutput\tjudged\tvalid\n");
+    for (int i = 0; i < 4; i++)
+        if (valid[i]) fprintf(f, "%s\t%s\ttarget\t%s\n", ids[i], ids[i], valid[i]);
+    fclose(f);
+}
+
+static void test_retry(void) {
+    const char *common = "--param N=60 --param S=20 --param eta_str=0.5 --param filter_factor=2 --param batch_size=3 --param eta_cls=2 "
+                         "--threads 2 --progress none";
+    static const char *const mixed[4] = {"yes", "no", "yes", "no"}, *const all[4] = {"yes", "yes", "yes", "yes"}, *const short3[4] = {"yes", "no", "yes", NULL};
+    write_verdicts("v_mixed", mixed), write_verdicts("v_all", all), write_verdicts("v_short", short3);
+    /* previous: the full translation of test_translate (tf) */
+    int rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/tf --in verdicts=%s/v_mixed "
+                "--out triplanes=%s/tr %s --metrics %s/tr.yaml >%s/tr.log 2>&1", BIN, D, D, D, D, D, D, common, D, D);
+    int r2 = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/tr --in verdicts=%s/v_mixed "
+                "--out triplanes=%s/tr3 %s >/dev/null 2>&1", BIN, D, D, D, D, D, D, common);
+    int r3 = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/tf --in verdicts=%s/v_all "
+                "--out triplanes=%s/ta %s --metrics %s/ta.yaml >/dev/null 2>&1", BIN, D, D, D, D, D, D, common, D);
+    float *xf = NULL, *xr = NULL, *x3 = NULL, *xa = NULL;
+    size_t nf = 0, nr = 0, n3 = 0, na = 0, per = 3 * C * R * R;
+    char p[300];
+    snprintf(p, sizeof p, "%s/tf/triplanes.h5", D), read_planes(p, &xf, &nf);
+    snprintf(p, sizeof p, "%s/tr/triplanes.h5", D), read_planes(p, &xr, &nr);
+    snprintf(p, sizeof p, "%s/tr3/triplanes.h5", D), read_planes(p, &x3, &n3);
+    snprintf(p, sizeof p, "%s/ta/triplanes.h5", D), read_planes(p, &xa, &na);
+    int sizes = nf == 4 * per && nr == nf && n3 == nf && na == nf;
+    /* kept (s004, s016): the previous floats exactly; retried (s010, s022): moved by more than 1e-3 of their size, finite */
+    int kept_exact = sizes, retried_moved = sizes, third_moved = sizes, finite = sizes;
+    for (int k = 0; sizes && k < 4; k++) {
+        double moved = 0, moved3 = 0, size = 0;
+        for (size_t i = 0; i < per; i++) {
+            size_t j = (size_t)k * per + i;
+            moved = th_fmax(moved, fabs(xr[j] - xf[j])), moved3 = th_fmax(moved3, fabs(x3[j] - xr[j])), size = th_fmax(size, fabs(xf[j]));
+            finite &= isfinite(xr[j]) && isfinite(x3[j]);
+        }
+        if (k % 2 == 0) kept_exact &= !memcmp(xr + (size_t)k * per, xf + (size_t)k * per, per * sizeof *xf) && moved == 0;
+        else retried_moved &= moved > 1e-3 * size, third_moved &= moved3 > 1e-3 * size;
+    }
+    char *met = slurp_in("tr.yaml"), *meta = slurp_in("ta.yaml");
+    snprintf(p, sizeof p, "%s/tr/per_shape.tsv", D);
+    tsv_table t;
+    ts_err e = {0};
+    char attempts[16] = "";
+    if (!tsv_read(&t, p, &e)) {
+        int c = tsv_col(&t, "attempt");
+        for (size_t i = 0; c >= 0 && i < t.nrows && i < 4; i++) strcat(attempts, t.rows[i][c]);
+        tsv_free(&t);
+    }
+    CHECK("translate retry: the results judged valid kept bit for bit, the others translated again at the same N with other noise (finite, "
+          "moved > 1e-3 of their size), attempts 1 2 1 2, 2 kept and 2 retried in one batch of 60 forwards",
+          rc == 0 && kept_exact && retried_moved && finite && !strcmp(attempts, "1212") && met && strstr(met, "kept: 2\n") &&
+              strstr(met, "retried: 2\n") && strstr(met, "model_forwards: 60\n"),
+          "rc %d sizes %d kept %d moved %d finite %d attempts '%s' (see %s/tr.log)", rc, sizes, kept_exact, retried_moved, finite, attempts, D);
+    CHECK("translate retry of a retry: attempt 3 draws noise of its own (moved against attempt 2)", r2 == 0 && third_moved, "rc %d", r2);
+    CHECK("translate retry with every result valid: the previous triplanes as they were, no model forward",
+          r3 == 0 && sizes && !memcmp(xa, xf, nf * sizeof *xf) && meta && strstr(meta, "model_forwards: 0\n"), "rc %d", r3);
+    free(met), free(meta), free(xf), free(xr), free(x3), free(xa);
+    /* refused: previous without verdicts; verdicts without a row for s022 */
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/tf --out triplanes=%s/tn %s "
+            ">%s/tn.log 2>&1", BIN, D, D, D, D, D, common, D);
+    char *log = slurp_in("tn.log");
+    CHECK("translate retry: previous without verdicts: exit 2 naming the missing input, no output",
+          rc == 2 && log && strstr(log, "input verdicts") && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
+    free(log);
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/tf --in verdicts=%s/v_short "
+            "--out triplanes=%s/tn %s >%s/tn.log 2>&1", BIN, D, D, D, D, D, D, common, D);
+    log = slurp_in("tn.log");
+    CHECK("translate retry: verdicts without one of the results: exit 2 naming the file and the result, no output",
+          rc == 2 && log && strstr(log, "v_short/per_shape.tsv") && strstr(log, "s022") && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
+    free(log);
+}
+
 /* the smallest N of the grid whose result a separate judge accepts; DDIM, same_noise and the trajectory */
 static void test_variants(void) {
     int rc = sh("%s/trishift-classify --in planes=%s/p --out classifier=%s/judge " TINY " --param diffusion_steps=1000 --param steps=300 "
@@ -463,6 +545,7 @@ int main(void) {
     test_classify();
     test_classify_extra();
     test_translate();
+    test_retry();
     test_variants();
     char cmd[128];
     snprintf(cmd, sizeof cmd, "rm -rf %s", D);
