@@ -2,8 +2,9 @@
 # procedural furniture, the full method, its ablations, the baselines, the
 # generation row and the report) at the sizes that show the method clearly:
 # three times the shapes, 5x the diffusion training and the classifier's, and
-# N per shape judged by a second classifier (N auto): about 80 minutes on two
-# cores, the sum of its steps' times (2026-12-22); every size is a var (--set).
+# two retry passes: a result a second PointNet judge finds invalid is translated
+# again with more noise (docs/findings.md). About 80 minutes on two cores, the
+# sum of its steps' times (2026-12-22); every size is a var (--set).
 pipeline: quality
 description: procedural furniture for the armchair -> armless chair translation, at the sizes that show the method
 vars:
@@ -12,9 +13,12 @@ vars:
   seed: 1
   voxel: 0.0078125   # 1/128 of the frame; the paper's scale is 1/256
   points: 100000     # per kind (uniform, near surface); paper: 250000
-  N: auto            # forward steps per shape: the first of N_grid whose result the planes judge (judge_planes) calls armless (docs/findings.md)
-  N_grid: "300,350,400" # SDEdit's valid success 0.58 at N 150, 0.88 at 300 (one seed); paper: N 500
-  S: 150             # with a number N: the structure guidance acts while t > S (paper: 250); with N auto, S = N / 2
+  N: 300             # forward steps of the first pass (SDEdit's valid success 0.58 at N 150, 0.88 at 300, one seed; paper: N 500)
+  S: 150             # the structure guidance acts while t > S (paper: 250)
+  N_second: 350      # the first retry, for the results the acceptance judge finds invalid (S = N / 2)
+  S_second: 175
+  N_third: 400       # the second retry
+  S_third: 200
   focus_t: 150       # the denoiser trains half its draws below this t, and the classifier trains on t up to it (at 300 its gradient kept more arms)
   eta_cls: 0.25      # the classifier's weight: at 1 it broke thin parts here (valid success 0.38 against 0.46 at 0.25; docs/findings.md)
   eta_str: 0.25      # the structure term's weight: valid success 0.875 against 0.854 at 0.5 and at 0.125 (one shape of 48; docs/findings.md)
@@ -67,12 +71,6 @@ steps:
     stage: classify
     in: {planes: planes_chairs.planes}
     params: {domains: "armchair,armless_chair", t_max: "${focus_t}", mirror: true, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: "${seed}"}
-  # a second classifier (another seed) that only judges: N auto retranslates a shape with more noise while it calls the
-  # result an armchair (the guiding classifier, which the guidance can fool, may not judge)
-  judge_planes:
-    stage: classify
-    in: {planes: planes_chairs.planes}
-    params: {domains: "armchair,armless_chair", t_max: "${focus_t}", mirror: true, steps: "${cls_steps}", batch_size: 8, lr: 0.0003, ema_rate: 0.99, checkpoint_every: 200, seed: 2}
   # can the target model generate its own domain? its unconditional samples, meshed, scored and shown
   generated:
     stage: extract
@@ -87,12 +85,46 @@ steps:
     in: {meshes: [generated.meshes]}
     params: {columns: "unconditional sample", split: all, max_rows: 16}
   # armchair -> armless chair on the test split: the full method and its ablations (sdedit: both guidances off);
-  # the classifier reads the model's x0 estimate (cls_input x0): its gradient on the noisy planes kept arms (docs/findings.md)
+  # the classifier reads the model's x0 estimate (cls_input x0): its gradient on the noisy planes kept arms (docs/findings.md).
+  # Three passes: N 300; the results the acceptance judge (judge_accept, a PointNet of its own seed; the final
+  # evaluation's judge never decides) finds invalid again at N 350, then 400; the valid ones are kept bit for bit.
+  first:
+    stage: translate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: "${eta_str}", eta_cls: "${eta_cls}", cls_input: x0, batch_size: 8, seed: "${seed}"}
+  meshes_first:
+    stage: extract
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {triplanes: "first@${matrix.method}.triplanes"}
+    params: {resolution: "${mesh_res}", min_component: 0.01}
+  accept_first:
+    stage: evaluate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {sources: tight_armchairs.meshes, outputs: "meshes_first@${matrix.method}.meshes", target: tight_armless.meshes, judge: judge_accept.judge}
+    params: {method: "${matrix.method}", source_domain: armchair, points: "${eval_points}", bootstrap: 0, seed: "${seed}"}
+  second:
+    stage: translate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier,
+         previous: "first@${matrix.method}.triplanes", verdicts: "accept_first@${matrix.method}.evaluation"}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N_second}", S: "${S_second}", eta_str: "${eta_str}", eta_cls: "${eta_cls}", cls_input: x0, batch_size: 8, seed: "${seed}"}
+  meshes_second:
+    stage: extract
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {triplanes: "second@${matrix.method}.triplanes"}
+    params: {resolution: "${mesh_res}", min_component: 0.01}
+  accept_second:
+    stage: evaluate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {sources: tight_armchairs.meshes, outputs: "meshes_second@${matrix.method}.meshes", target: tight_armless.meshes, judge: judge_accept.judge}
+    params: {method: "${matrix.method}", source_domain: armchair, points: "${eval_points}", bootstrap: 0, seed: "${seed}"}
   translate:
     stage: translate
     matrix: {method: [full, no_cls, no_spg, sdedit]}
-    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier, judge: judge_planes.classifier}
-    params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", auto_grid: "${N_grid}", auto_confidence: 0.5, eta_str: "${eta_str}", eta_cls: "${eta_cls}", cls_input: x0, batch_size: 8, seed: "${seed}"}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier,
+         previous: "second@${matrix.method}.triplanes", verdicts: "accept_second@${matrix.method}.evaluation"}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N_third}", S: "${S_third}", eta_str: "${eta_str}", eta_cls: "${eta_cls}", cls_input: x0, batch_size: 8, seed: "${seed}"}
   meshes:
     stage: extract
     matrix: {method: [full, no_cls, no_spg, sdedit]}
@@ -103,6 +135,11 @@ steps:
     stage: extract
     in: {triplanes: triplanes_chairs.triplanes}
     params: {resolution: "${mesh_res}", split: test, min_component: 0.01}
+  # the acceptance judge of the retries: PointNet on both chair domains, its own seed
+  judge_accept:
+    stage: pointnet
+    in: {meshes: [tight_armchairs.meshes, tight_armless.meshes]}
+    params: {steps: "${judge_steps}", points: "${judge_points}", seed: 2}
   # the judge: PointNet on both chair domains
   judge:
     stage: pointnet
