@@ -468,6 +468,26 @@ static void test_retry(void) {
     CHECK("translate retry: verdicts without one of the results: exit 2 naming the file and the result, no output",
           rc == 2 && log && strstr(log, "v_short/per_shape.tsv") && strstr(log, "s022") && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
     free(log);
+    /* a verdict table without its valid column; a previous translation of other items (two samples per source: s004~0, ...) */
+    snprintf(p, sizeof p, "%s/v_nocol", D);
+    fs_mkdir_p(p, &e);
+    snprintf(p, sizeof p, "%s/v_nocol/per_shape.tsv", D);
+    FILE *f = fopen(p, "w");
+    if (f) fprintf(f, "id\toutput\tjudged\ns004\ts004\ttarget\n"), fclose(f);
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/tf --in verdicts=%s/v_nocol "
+            "--out triplanes=%s/tn %s >%s/tn.log 2>&1", BIN, D, D, D, D, D, D, common, D);
+    log = slurp_in("tn.log");
+    CHECK("translate retry: verdicts without a valid column: exit 2 naming the file and the column, no output",
+          rc == 2 && log && strstr(log, "v_nocol/per_shape.tsv") && strstr(log, "valid") && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
+    free(log);
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/t2s --param N=5 --param S=2 "
+            "--param filter_factor=2 --param samples_per_input=2 --progress none >/dev/null 2>&1", BIN, D, D, D, D);
+    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/t2s --in verdicts=%s/v_mixed "
+             "--out triplanes=%s/tn %s >%s/tn.log 2>&1", BIN, D, D, D, D, D, D, common, D);
+    log = slurp_in("tn.log");
+    CHECK("translate retry: a previous translation of other items: exit 2 naming its file, no output",
+          rc == 2 && log && strstr(log, "t2s/triplanes.h5") && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
+    free(log);
 }
 
 /* the smallest N of the grid whose result a separate judge accepts; DDIM, same_noise and the trajectory */
