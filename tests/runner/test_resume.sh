@@ -158,7 +158,7 @@ a=$!
 wait_for 30 starts 1
 TSLOW_HOLD=$T/release "$TS" run "$T/two.yaml" >"$T/b.out" 2>"$T/b.err" &
 b=$!
-wait_for 30 grep -q "waiting: another runner" "$T/b.err"
+wait_for 30 grep -qs "waiting: another runner" "$T/b.err" # -s: the file may not be there yet
 "$TS" status "$T/two.yaml" >"$T/st.out" 2>&1
 check "status shows the held step as running (it looks at the key lock)" eval 'grep -q "^  s1  *running " "$T/st.out"'
 touch "$T/release"
