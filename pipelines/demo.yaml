@@ -13,6 +13,8 @@ vars:
   points: 100000     # per kind (uniform, near surface); paper: 250000
   N: 150             # forward steps of the translation; paper: 500
   S: 75              # the structure guidance acts while t > S; paper: 250
+  N_retry: 250       # the retry of the results the acceptance judge finds invalid: N and S (at 150 or 200 it fixed none; docs/findings.md)
+  S_retry: 125       # (the retry is one more translate step: first -> meshes_first -> accept_first -> translate)
   translate_steps: 50 # DDIM (deterministic) steps over [0, N): valid success 0.81 and paired CD 0.0047 against DDPM's 0.75 / 0.0069 (docs/findings.md)
   eta_cls: 0.25      # the classifier's weight: at 1 its gradient kept one more armchair's arms (valid success 0.75 against 0.81 at 0.25; docs/findings.md)
   mesh_res: 128      # marching-cubes grid; paper: 256
@@ -105,11 +107,27 @@ steps:
     params: {columns: "unconditional sample", split: all, max_rows: 8}
   # armchair -> armless chair on the test split: the full method and its ablations (sdedit: both guidances off);
   # the classifier reads the model's x0 estimate (cls_input x0): its gradient on the noisy planes kept arms (docs/findings.md)
-  translate:
+  first:
     stage: translate
     matrix: {method: [full, no_cls, no_spg, sdedit]}
     in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier}
     params: {source_domain: armchair, method: "${matrix.method}", N: "${N}", S: "${S}", eta_str: 0.5, eta_cls: "${eta_cls}", cls_input: x0, sampler: ddim, steps: "${translate_steps}", batch_size: 8, seed: "${seed}"}
+  meshes_first:
+    stage: extract
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {triplanes: "first@${matrix.method}.triplanes"}
+    params: {resolution: "${mesh_res}", min_component: 0.01}
+  accept_first:
+    stage: evaluate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {sources: tight_armchairs.meshes, outputs: "meshes_first@${matrix.method}.meshes", target: tight_armless.meshes, judge: judge_accept.judge}
+    params: {method: "${matrix.method}", source_domain: armchair, points: "${eval_points}", bootstrap: 0, seed: "${seed}"}
+  translate:
+    stage: translate
+    matrix: {method: [full, no_cls, no_spg, sdedit]}
+    in: {planes: planes_chairs.planes, model: diffusion_armless.model, classifier: classifier_chairs.classifier,
+         previous: "first@${matrix.method}.triplanes", verdicts: "accept_first@${matrix.method}.evaluation"}
+    params: {source_domain: armchair, method: "${matrix.method}", N: "${N_retry}", S: "${S_retry}", eta_str: 0.5, eta_cls: "${eta_cls}", cls_input: x0, sampler: ddim, steps: "${translate_steps}", batch_size: 8, seed: "${seed}"}
   meshes:
     stage: extract
     matrix: {method: [full, no_cls, no_spg, sdedit]}
@@ -120,6 +138,11 @@ steps:
     stage: extract
     in: {triplanes: triplanes_chairs.triplanes}
     params: {resolution: "${mesh_res}", split: test, min_component: 0.01}
+  # the acceptance judge of the retry: PointNet on both chair domains, its own seed (the final judge never decides)
+  judge_accept:
+    stage: pointnet
+    in: {meshes: [tight_armchairs.meshes, tight_armless.meshes]}
+    params: {steps: "${judge_steps}", points: "${judge_points}", seed: 2}
   # the judge: PointNet on both chair domains
   judge:
     stage: pointnet

@@ -7,7 +7,8 @@ cd "$ROOT"
 TINY=(--set count=4 --set test=0.5 --set points=3000 --set voxel=0.03125 --set subset=4 --set fit_a=60 --set fit_b=30
       --set train_steps=12 --set train_samples=2 --set cls_steps=12 --set cls_more=2 --set cls_points=3000 --set judge_steps=30 --set judge_points=128 --set N=12 --set S=6
       --set mesh_res=32 --set eval_points=256)
-"$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run1.txt" 2>&1
+RETRY=(--set N_retry=12 --set S_retry=6) # the demo's retry pass (apply.yaml has none)
+"$TS" run pipelines/demo.yaml "${TINY[@]}" "${RETRY[@]}" --threads 2 >"$T/run1.txt" 2>&1
 rc=$?
 check "the tiny demo runs end to end (exit 0)" test $rc = 0
 [ $rc = 0 ] || tail -30 "$T/run1.txt"
@@ -22,9 +23,9 @@ key=$(awk -F, '{ print $NF }' <<<"$line")
 step=$(awk -F, '{ print $(NF-1) }' <<<"$line")
 check "a report cell names the step that made it" test "$step" = '"evaluate@full"'
 check "... and its key, which is that step's store entry" test -n "$key" -a -d "$TRISHIFT_STORE/store/$key/evaluation"
-"$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run2.txt" 2>&1
+"$TS" run pipelines/demo.yaml "${TINY[@]}" "${RETRY[@]}" --threads 2 >"$T/run2.txt" 2>&1
 check "the report has the generation row (the target model's samples, meshed and scored)" eval 'contains "$R/report.md" "| generation (samples) |"'
-check "a second run of the demo is all cached" eval 'contains "$T/run2.txt" " 0 ran, 0 resumed, 41 cached, 0 failed"'
+check "a second run of the demo is all cached" eval 'contains "$T/run2.txt" " 0 ran, 0 resumed, 54 cached, 0 failed"'
 # pipelines/apply.yaml: the demo's models on a folder of the user's meshes, nothing retrained
 mkdir -p "$T/mine"
 cp "$ROOT/tests/data/real-furniture/armchair-001.obj" "$ROOT/tests/data/real-furniture/armchair-086.obj" "$T/mine/"
@@ -39,8 +40,8 @@ P=$(awk -F'\t' '$1 == "pictures_user.images" { print $2 }' "$T/apply.txt")
 check "... an evaluation of both meshes and the input | translation pictures" eval 'test "$(($(wc -l <"$E/per_shape.tsv") - 1))" = 2 && test -f "$P/grid.png"'
 # The store's promise: the same inputs at the same thread count publish the same bytes.
 # A second store, the same tiny demo: every step's output folder (not its log or metrics) byte for byte.
-TRISHIFT_STORE=$T/again "$TS" run pipelines/demo.yaml "${TINY[@]}" --threads 2 >"$T/run3.txt" 2>&1
-check "the tiny demo runs again into a second store" eval 'contains "$T/run3.txt" " 41 ran, 0 resumed, 0 cached, 0 failed"'
+TRISHIFT_STORE=$T/again "$TS" run pipelines/demo.yaml "${TINY[@]}" "${RETRY[@]}" --threads 2 >"$T/run3.txt" 2>&1
+check "the tiny demo runs again into a second store" eval 'contains "$T/run3.txt" " 54 ran, 0 resumed, 0 cached, 0 failed"'
 n=0 differ=""
 demo_keys=$(grep -oE 'store/[0-9a-f]{64}' "$T/run3.txt" | sed 's|store/||' | sort -u)
 for k in $demo_keys; do
@@ -52,5 +53,5 @@ for k in $demo_keys; do
         diff -rq "$e$o" "$T/again/store/$k/$o" >/dev/null 2>&1 || differ="$differ $k/$o:$(diff -rq "$e$o" "$T/again/store/$k/$o" 2>&1 | head -3 | tr '\n' ' ')"
     done
 done
-check "every one of the 41 steps' outputs ($n folders) is byte-identical in both stores, tables and models included" eval 'test -z "$differ" -a $n -ge 41'
+check "every one of the 54 steps' outputs ($n folders) is byte-identical in both stores, tables and models included" eval 'test -z "$differ" -a $n -ge 54'
 [ -z "$differ" ] || echo "    differ:$differ"
