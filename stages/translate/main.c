@@ -30,12 +30,6 @@
 #define MAX_GRID 32
 #define MAX_TRAJ 64
 
-/* what one finished item records besides its planes */
-typedef struct {
-    double N, S, rms_cls, rms_str, p_target, p_judge, lowpass_rms;
-    int attempt; /* 1: the first pass; a retry's fresh translation: the previous attempt + 1 */
-} item_stats;
-
 typedef struct {
     int shape, k;
     int attempt; /* the pass this item's noise belongs to (the stream of attempt 1 is the first pass's) */
@@ -662,13 +656,11 @@ static int translate_all(tr_job *J, const char *part, float *y, float *traj, ite
     size_t per = J->per, *todo = malloc((J->nitems + 1) * sizeof *todo), ntodo = 0;
     item *batch = malloc((size_t)J->p.batch_size * sizeof *batch);
     if (!todo || !batch) { free(todo), free(batch); return ts_fail(err, TS_EINTERNAL, "out of memory"); }
-    size_t kept = 0;
+    size_t kept = J->prev.kept;
     for (size_t i = 0; i < J->nitems; i++) {
         if (J->items[i].kept) { /* a retry keeps this one's previous result and numbers */
-            const prev_row *r = &J->prev.rows[i];
             memcpy(y + i * per, J->prev.planes + i * per, per * sizeof *y);
-            st[i] = (item_stats){r->N, r->S, r->rms_cls, r->rms_str, r->p_target, r->p_judge, r->lowpass_rms, r->attempt};
-            kept++;
+            st[i] = J->prev.rows[i];
         } else if (!load_item(J, part, i, y + i * per, traj ? traj + i * per * J->p.ntraj : NULL, &st[i]))
             todo[ntodo++] = i;
     }

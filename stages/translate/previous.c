@@ -17,10 +17,10 @@ static double num_at(char **row, int col, double dflt) {
 }
 
 /* the previous numbers of id, from its per_shape.tsv (its columns by name) */
-static int read_row(const tsv_table *t, const char *path, const char *id, prev_row *r, ts_err *err) {
+static int read_row(const tsv_table *t, const char *path, const char *id, item_stats *r, ts_err *err) {
     char **row = tsv_find(t, id);
     if (!row) return ts_fail(err, TS_EINPUT, "%s: no row for %s", path, id);
-    *r = (prev_row){num_at(row, tsv_col(t, "N"), 0), num_at(row, tsv_col(t, "S"), 0), num_at(row, tsv_col(t, "cls_rms_over_sqrt_beta"), 0),
+    *r = (item_stats){num_at(row, tsv_col(t, "N"), 0), num_at(row, tsv_col(t, "S"), 0), num_at(row, tsv_col(t, "cls_rms_over_sqrt_beta"), 0),
                     num_at(row, tsv_col(t, "str_rms_over_sqrt_beta"), 0), num_at(row, tsv_col(t, "p_target"), 0), num_at(row, tsv_col(t, "p_judge"), 0),
                     num_at(row, tsv_col(t, "lowpass_rms"), 0), (int)num_at(row, tsv_col(t, "attempt"), 1)};
     return TS_OK;

@@ -9,17 +9,17 @@
 
 #include "core/err.h"
 
-/* what the previous pass's per_shape.tsv says of one result */
+/* what one finished item records besides its planes: a row of per_shape.tsv, so also what a retry reads back of the previous pass */
 typedef struct {
     double N, S, rms_cls, rms_str, p_target, p_judge, lowpass_rms;
-    int attempt; /* 1: the first pass; a table without the column is a first pass */
-} prev_row;
+    int attempt; /* 1: the first pass (a table without the column is one); a retry's fresh translation: the previous attempt + 1 */
+} item_stats;
 
 typedef struct {
     size_t n;
     float *planes; /* [n][per] the previous raw (denormalized) planes, in the caller's id order */
     int *keep;     /* [n] 1 where the verdict is valid */
-    prev_row *rows;
+    item_stats *rows;
     size_t kept;
 } prev_pass;
 

@@ -404,6 +404,18 @@ static void write_verdicts(const char *name, const char *const *valid) {
     fclose(f);
 }
 
+/* a retry from D/previous (and D/verdicts unless NULL) refused: exit 2, no output, the log naming must1 (and must2 unless NULL) */
+static void check_retry_refused(const char *what, const char *previous, const char *verdicts, const char *must1, const char *must2,
+                                const char *common) {
+    char vin[128] = "";
+    if (verdicts) snprintf(vin, sizeof vin, "--in verdicts=%s/%s", D, verdicts);
+    int rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/%s %s --out triplanes=%s/tn %s "
+                ">%s/tn.log 2>&1", BIN, D, D, D, D, previous, vin, D, common, D);
+    char *log = slurp_in("tn.log");
+    CHECK(what, rc == 2 && log && strstr(log, must1) && (!must2 || strstr(log, must2)) && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
+    free(log);
+}
+
 static void test_retry(void) {
     const char *common = "--param N=60 --param S=20 --param eta_str=0.5 --param filter_factor=2 --param batch_size=3 --param eta_cls=2 "
                          "--threads 2 --progress none";
@@ -455,39 +467,24 @@ static void test_retry(void) {
     CHECK("translate retry with every result valid: the previous triplanes as they were, no model forward",
           r3 == 0 && sizes && !memcmp(xa, xf, nf * sizeof *xf) && meta && strstr(meta, "model_forwards: 0\n"), "rc %d", r3);
     free(met), free(meta), free(xf), free(xr), free(x3), free(xa);
-    /* refused: previous without verdicts; verdicts without a row for s022 */
-    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/tf --out triplanes=%s/tn %s "
-            ">%s/tn.log 2>&1", BIN, D, D, D, D, D, common, D);
-    char *log = slurp_in("tn.log");
-    CHECK("translate retry: previous without verdicts: exit 2 naming the missing input, no output",
-          rc == 2 && log && strstr(log, "input verdicts") && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
-    free(log);
-    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/tf --in verdicts=%s/v_short "
-            "--out triplanes=%s/tn %s >%s/tn.log 2>&1", BIN, D, D, D, D, D, D, common, D);
-    log = slurp_in("tn.log");
-    CHECK("translate retry: verdicts without one of the results: exit 2 naming the file and the result, no output",
-          rc == 2 && log && strstr(log, "v_short/per_shape.tsv") && strstr(log, "s022") && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
-    free(log);
-    /* a verdict table without its valid column; a previous translation of other items (two samples per source: s004~0, ...) */
+    /* refused: previous without verdicts; verdicts without a row for s022 or without a valid column;
+     * a previous translation of other items (two samples per source: s004~0, ...) */
+    check_retry_refused("translate retry: previous without verdicts: exit 2 naming the missing input, no output", "tf", NULL, "input verdicts", NULL,
+                        common);
+    check_retry_refused("translate retry: verdicts without one of the results: exit 2 naming the file and the result, no output", "tf", "v_short",
+                        "v_short/per_shape.tsv", "s022", common);
     snprintf(p, sizeof p, "%s/v_nocol", D);
     fs_mkdir_p(p, &e);
     snprintf(p, sizeof p, "%s/v_nocol/per_shape.tsv", D);
     FILE *f = fopen(p, "w");
     if (f) fprintf(f, "id\toutput\tjudged\ns004\ts004\ttarget\n"), fclose(f);
-    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/tf --in verdicts=%s/v_nocol "
-            "--out triplanes=%s/tn %s >%s/tn.log 2>&1", BIN, D, D, D, D, D, D, common, D);
-    log = slurp_in("tn.log");
-    CHECK("translate retry: verdicts without a valid column: exit 2 naming the file and the column, no output",
-          rc == 2 && log && strstr(log, "v_nocol/per_shape.tsv") && strstr(log, "valid") && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
-    free(log);
+    check_retry_refused("translate retry: verdicts without a valid column: exit 2 naming the file and the column, no output", "tf", "v_nocol",
+                        "v_nocol/per_shape.tsv", "valid", common);
     rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --out triplanes=%s/t2s --param N=5 --param S=2 "
             "--param filter_factor=2 --param samples_per_input=2 --progress none >/dev/null 2>&1", BIN, D, D, D, D);
-    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --in classifier=%s/cls --in previous=%s/t2s --in verdicts=%s/v_mixed "
-             "--out triplanes=%s/tn %s >%s/tn.log 2>&1", BIN, D, D, D, D, D, D, common, D);
-    log = slurp_in("tn.log");
-    CHECK("translate retry: a previous translation of other items: exit 2 naming its file, no output",
-          rc == 2 && log && strstr(log, "t2s/triplanes.h5") && !exists_in("tn"), "rc %d: %s", rc, log ? log : "");
-    free(log);
+    CHECK("translate retry: a translation with two samples per source, for the next check", rc == 0, "rc %d", rc);
+    check_retry_refused("translate retry: a previous translation of other items: exit 2 naming its file, no output", "t2s", "v_mixed",
+                        "t2s/triplanes.h5", NULL, common);
 }
 
 /* the smallest N of the grid whose result a separate judge accepts; DDIM, same_noise and the trajectory */
