@@ -43,7 +43,8 @@ params:
   steps: {type: int, default: 2000, min: 1, max: 100000000, doc: "optimisation steps"}
   checkpoint_every: {type: int, default: 200, min: 1, doc: "steps between checkpoints (one is also written on SIGINT/SIGTERM)"}
   samples: {type: int, default: 0, min: 0, max: 100000, doc: "EMA samples generated from noise at the end (0: none)"}
-  sample_steps: {type: int, default: 0, min: 0, max: 100000, doc: "the samples' sampler: 0 for DDPM ancestral steps over every t, else deterministic DDIM over this many spaced steps"}
+  sample_steps: {type: int, default: 0, min: 0, max: 100000, doc: "the samples' sampler: 0 for DDPM ancestral steps over every t, else DDIM over this many spaced steps"}
+  sample_eta: {type: float, default: 0, min: 0, max: 1, doc: "the DDIM samples' noise: 0 deterministic, 1 as DDPM's posterior variance at the spaced steps"}
   resolution: {type: int, default: 0, min: 0, doc: "expected R (0: take it from the planes)"}
   channels: {type: int, default: 0, min: 0, doc: "expected C (0: take it from the planes)"}
   seed: {type: int, default: 0, min: 0, doc: "seed of every random draw (same seed and inputs: same bytes)"}

@@ -156,7 +156,7 @@ static int fill_samples(h5file *f, const void *vctx, ts_err *err) {
 
 /* EMA samples from pure noise, in the planes layout with the training set's statistics and decoder */
 static int write_samples(const char *path, const char *planes_path, train_ctx *c, const char *domain, int count, int batch, int ddim_steps,
-                         uint64_t seed, prog_mode pm, ts_err *err) {
+                         double ddim_eta, uint64_t seed, prog_mode pm, ts_err *err) {
     nn_arena *a = &c->u->arena;
     size_t per = c->per;
     float *keep = malloc(a->total * sizeof(float)), *all = malloc((size_t)count * per * sizeof(float));
@@ -166,7 +166,7 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
     memcpy(a->params, a->ema, a->total * sizeof(float));
     ts_progress pr;
     long done = 0;
-    dd_sampler s = {.sched = c->dd, .sampler = ddim_steps > 0 ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM, .var_kind = DD_VAR_SMALL, .ddim_steps = ddim_steps,
+    dd_sampler s = {.sched = c->dd, .sampler = ddim_steps > 0 ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM, .var_kind = DD_VAR_SMALL, .ddim_steps = ddim_steps, .ddim_eta = ddim_eta,
                     .eps = eps_of_model, .ctx = c, .progress = &pr, .progress_done = &done, .progress_extra = "samples"};
     int *ts = malloc(((size_t)c->dd->T + 1) * sizeof *ts), per_sample = ts ? dd_sampler_timesteps(&s, c->dd->T - 1, ts) : c->dd->T;
     free(ts);
@@ -280,7 +280,7 @@ typedef struct {
     const char *split, *domain, *prediction; /* domain "": the planes' only one */
     long resolution, channels;               /* 0: the planes' */
     int focus_t, mirror, samples, sample_steps;
-    double focus_fraction, min_snr_gamma;
+    double focus_fraction, min_snr_gamma, sample_eta;
     uint64_t seed;
 } train_params;
 
@@ -290,6 +290,7 @@ static void bind_params(train_params *P, const stage_ctx *ctx) {
     P->focus_t = (int)stage_int(ctx, "focus_t"), P->focus_fraction = stage_float(ctx, "focus_fraction");
     P->mirror = stage_bool(ctx, "mirror"), P->min_snr_gamma = stage_float(ctx, "min_snr_gamma");
     P->samples = (int)stage_int(ctx, "samples"), P->sample_steps = (int)stage_int(ctx, "sample_steps");
+    P->sample_eta = stage_float(ctx, "sample_eta");
     P->seed = (uint64_t)stage_int(ctx, "seed");
 }
 
@@ -387,7 +388,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc && ns > 0) {
         char p[PATH_MAX + 32];
         snprintf(p, sizeof p, "%s/samples.h5", part);
-        rc = write_samples(p, in_path, &c, domain, ns, B, P.sample_steps, P.seed, S->progress, err);
+        rc = write_samples(p, in_path, &c, domain, ns, B, P.sample_steps, P.sample_eta, P.seed, S->progress, err);
     }
     if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
     if (!rc && writer) {

@@ -168,16 +168,18 @@ static void test_memorise(const char *mode, int steps) {
  * long enough on a few distinct triplanes gives each back from pure noise. Every sample must sit within
  * a small RMS of one training triplane (a tenth of the distance between the closest two), and the
  * samples must not all be one of them. */
-static void test_memorise_set(const char *pred, int steps) {
+static void test_memorise_set(const char *pred, int steps, const char *sampler) {
     const int n = 4, S = 8;
     char dir[256];
     snprintf(dir, sizeof dir, "%s/four", D);
     make_planes(dir, n, 2, 8, "box", "box", 11);
+    char name[64];
+    snprintf(name, sizeof name, "%s%s", pred, sampler[0] ? "-ddim-eta1" : "");
     int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/mem4-%s " TINY " --param diffusion_steps=50 --param steps=%d --param batch_size=8 "
-                "--param lr=0.002 --param ema_rate=0.99 --param prediction=%s --param samples=%d --progress none >%s/mem4-%s.log 2>&1",
-                BIN, D, D, pred, steps, pred, S, D, pred);
+                "--param lr=0.002 --param ema_rate=0.99 --param prediction=%s --param samples=%d %s --progress none >%s/mem4-%s.log 2>&1",
+                BIN, D, D, name, steps, pred, S, sampler, D, name);
     char what[240], p[300];
-    snprintf(what, sizeof what, "%s prediction: four triplanes train and sample", pred);
+    snprintf(what, sizeof what, "%s prediction%s: four triplanes train and sample", pred, sampler[0] ? ", stochastic DDIM samples" : "");
     CHECK(what, rc == 0, "rc %d", rc);
     h5file f;
     ts_err e = {0};
@@ -187,7 +189,7 @@ static void test_memorise_set(const char *pred, int steps) {
     h5_open_read(&f, p, &e);
     h5_read_f32(&f, "planes", &ref, &nr, NULL, NULL, &e);
     h5_close(&f);
-    snprintf(p, sizeof p, "%s/mem4-%s/samples.h5", D, pred);
+    snprintf(p, sizeof p, "%s/mem4-%s/samples.h5", D, name);
     int ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &got, &ng, NULL, NULL, &e);
     h5_close(&f);
     size_t per = nr / (size_t)n;
@@ -212,11 +214,26 @@ static void test_memorise_set(const char *pred, int steps) {
         worst = th_fmax(worst, best), hit[which] = 1;
     }
     for (int a = 0; a < n; a++) distinct += hit[a];
-    printf("  %s, %d steps: %d samples, the farthest %.4f RMS from its nearest training triplane (the training ones %.4f apart), %d of 4 hit\n", pred, steps,
+    printf("  %s, %d steps: %d samples, the farthest %.4f RMS from its nearest training triplane (the training ones %.4f apart), %d of 4 hit\n", name, steps,
            S, worst, spacing, distinct);
-    snprintf(what, sizeof what, "%s prediction: each of %d samples from noise is a training triplane (RMS < a tenth of their spacing), two or more of them", pred, S);
+    snprintf(what, sizeof what, "%s: each of %d samples from noise is a training triplane (RMS < a tenth of their spacing), two or more of them", name, S);
     CHECK(what, ok && worst < 0.1 * spacing && distinct >= 2, "farthest %.4f, spacing %.4f, %d distinct", worst, spacing, distinct);
     free(ref), free(got);
+}
+
+/* the two memorising runs above differ only in their samples' sampler: the same model, and the eta-1
+ * samples are not the eta-0 ones (a third run, its samples alone; the same stream per sample) */
+static void test_sample_eta_wired(void) {
+    char a[300], b[300];
+    snprintf(a, sizeof a, "%s/mem4-x0/model.h5", D);
+    snprintf(b, sizeof b, "%s/mem4-x0-ddim-eta1/model.h5", D);
+    CHECK("the samples' sampler leaves the trained model alone: model.h5 the same bit for bit", same_file(a, b), "differ");
+    int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/mem4-eta0 " TINY " --param diffusion_steps=50 --param steps=1500 --param batch_size=8 "
+                "--param lr=0.002 --param ema_rate=0.99 --param prediction=x0 --param samples=8 --param sample_steps=25 --progress none >%s/mem4-eta0.log 2>&1",
+                BIN, D, D, D);
+    snprintf(a, sizeof a, "%s/mem4-eta0/samples.h5", D);
+    snprintf(b, sizeof b, "%s/mem4-x0-ddim-eta1/samples.h5", D);
+    CHECK("sample_eta reaches the sampler: DDIM samples at eta 0 and eta 1 differ", rc == 0 && !same_file(a, b), "rc %d", rc);
 }
 
 static void test_resume(void) {
@@ -478,7 +495,10 @@ int main(void) {
     if (getenv("BIN")) BIN = getenv("BIN");
     test_loss_falls();
     test_memorise("crossplane", 2000);
-    test_memorise_set("x0", 1500);
+    test_memorise_set("x0", 1500, "");
+    /* stochastic DDIM (eta 1 over 25 spaced steps of 50) must land on the training triplanes too, from the same model */
+    test_memorise_set("x0", 1500, "--param sample_steps=25 --param sample_eta=1");
+    test_sample_eta_wired();
     test_resume();
     test_sampling_resume();
     test_bad();
