@@ -101,6 +101,11 @@ steps:
     stage: evaluate
     in: {outputs: generated.meshes, target: tight_armless.meshes, judge: judge.judge}
     params: {mode: generation, method: "generation (samples)", points: "${eval_points}", seed: "${seed}"}
+  # the generation row's reference: the target's training shapes as the samples, what a model that gives back its training set scores
+  evaluate_training_shapes:
+    stage: evaluate
+    in: {target: tight_armless.meshes, judge: judge.judge}
+    params: {mode: generation, baseline: training, method: "training shapes (a model that gives them back)", points: "${eval_points}", seed: "${seed}"}
   pictures_generated:
     stage: render
     in: {meshes: [generated.meshes]}
@@ -171,6 +176,6 @@ steps:
   report:
     stage: report
     in: {evaluations: [baseline@identity.evaluation, evaluate_reconstruction.evaluation, evaluate@*.evaluation, baseline@retrieval.evaluation,
-                       evaluate_generation.evaluation],
+                       evaluate_generation.evaluation, evaluate_training_shapes.evaluation],
          images: [pictures.images, pictures_generated.images], models: [diffusion_armless.model]}
     params: {title: "trishift demo: armchair -> armless chair"}

@@ -30,7 +30,7 @@ params:
   method: {type: string, default: "", doc: "the row label in reports (default: the baseline's name, or 'outputs')"}
   sweep: {type: string, default: "", doc: "the name of a swept setting this row belongs to (e.g. N); report plots the metrics against it"}
   sweep_value: {type: float, default: 0, doc: "the swept setting's value for this row"}
-  baseline: {type: string, default: none, choices: [none, identity, retrieval], doc: "score a baseline instead of the outputs input"}
+  baseline: {type: string, default: none, choices: [none, identity, retrieval, training], doc: "score a baseline instead of the outputs input: identity and retrieval translate (mode translation), training takes the target's training shapes as samples (mode generation: what a model that gives back its training set scores)"}
   source_split: {type: string, default: test, doc: "which source shapes are translated and scored (all: every one)"}
   source_domain: {type: string, default: "", doc: "only sources of this domain (empty: every one)"}
   target_domain: {type: string, default: "", doc: "the target domain (empty: the domain of the target meshset's first train row); never the source domain"}

@@ -123,10 +123,14 @@ static int load_clouds(stage_ctx *S, eval_set *e, ts_err *err) {
     return rc;
 }
 
-/* mode generation: every output is a sample of its own, its volume against the training shapes' mean */
+/* mode generation: every output is a sample of its own, its volume against the training shapes' mean.
+ * Baseline training: the target's training shapes are the samples, what a model that gives back its
+ * training set scores (against the test shapes; against the training shapes trivially MMD 0, COV 1, 1-NNA 0). */
 static int take_samples(stage_ctx *S, eval_set *e, ts_err *err) {
-    size_t n = e->out.n;
-    if (!stage_in(S, "outputs") || !n) return ts_fail(err, TS_EINPUT, "mode generation: no samples to score (--in outputs=... with one mesh or more)");
+    const cloudset *from = strcmp(e->baseline, "training") ? &e->out : &e->train;
+    size_t n = from->n;
+    if (from == &e->out && (!stage_in(S, "outputs") || !n))
+        return ts_fail(err, TS_EINPUT, "mode generation: no samples to score (--in outputs=... with one mesh or more, or baseline training)");
     e->src_of = calloc(n + 1, sizeof *e->src_of), e->oc = calloc(n + 1, sizeof *e->oc), e->out_id = calloc(n + 1, sizeof *e->out_id);
     e->cp_of = calloc(n + 1, sizeof *e->cp_of), e->out_vol = calloc(n + 1, sizeof *e->out_vol), e->out_whole = calloc(n + 1, sizeof *e->out_whole);
     e->src_vol = calloc(n + 1, sizeof *e->src_vol), e->out_comp = calloc(n + 1, sizeof *e->out_comp);
@@ -136,10 +140,10 @@ static int take_samples(stage_ctx *S, eval_set *e, ts_err *err) {
     for (size_t j = 0; j < e->train.n; j++) tv += e->train.volume[j];
     e->train_vol = tv / (double)e->train.n;
     for (size_t k = 0; k < n; k++) {
-        e->oc[k] = cloudset_cloud(&e->out, k, 0);
-        snprintf(e->out_id[k], sizeof e->out_id[k], "%s", e->out.id[k]);
+        e->oc[k] = cloudset_cloud(from, k, 0);
+        snprintf(e->out_id[k], sizeof e->out_id[k], "%s", from->id[k]);
         e->cp_of[k] = -1;
-        e->out_vol[k] = e->out.volume[k], e->out_whole[k] = e->out.largest_share[k], e->out_comp[k] = e->out.components[k];
+        e->out_vol[k] = from->volume[k], e->out_whole[k] = from->largest_share[k], e->out_comp[k] = from->components[k];
         e->src_vol[k] = e->train_vol;
     }
     e->n = n;
@@ -493,7 +497,12 @@ static int run(stage_ctx *S, ts_err *err) {
     bind_params(&P, S);
     e.P = &P;
     e.baseline = P.baseline, e.method = P.method, e.target_domain = P.target_domain, e.source_domain = P.source_domain, e.generation = P.generation;
-    if (e.generation && strcmp(e.baseline, "none")) return ts_fail(err, TS_EINPUT, "param mode: generation scores samples, not the baseline '%s'", e.baseline);
+    int training = !strcmp(e.baseline, "training");
+    if (e.generation && strcmp(e.baseline, "none") && !training)
+        return ts_fail(err, TS_EINPUT, "param baseline: '%s' needs sources to translate; mode generation scores samples (none) or the training shapes (training)",
+                       e.baseline);
+    if (!e.generation && training)
+        return ts_fail(err, TS_EINPUT, "param baseline: 'training' (the target's training shapes as samples) is a generation row: it needs mode generation");
     if (!e.generation && !stage_in(S, "sources")) return ts_fail(err, TS_EINPUT, "no sources input: a translation is scored against its sources (--in sources=...)");
     nn_set_threads(S->threads);
     int rc = load_clouds(S, &e, err);

@@ -25,7 +25,7 @@ check "a report cell names the step that made it" test "$step" = '"evaluate@full
 check "... and its key, which is that step's store entry" test -n "$key" -a -d "$TRISHIFT_STORE/store/$key/evaluation"
 "$TS" run pipelines/demo.yaml "${TINY[@]}" "${RETRY[@]}" --threads 2 >"$T/run2.txt" 2>&1
 check "the report has the generation row (the target model's samples, meshed and scored)" eval 'contains "$R/report.md" "| generation (samples) |"'
-check "a second run of the demo is all cached" eval 'contains "$T/run2.txt" " 0 ran, 0 resumed, 54 cached, 0 failed"'
+check "a second run of the demo is all cached" eval 'contains "$T/run2.txt" " 0 ran, 0 resumed, 55 cached, 0 failed"'
 # pipelines/apply.yaml: the demo's models on a folder of the user's meshes, nothing retrained
 mkdir -p "$T/mine"
 cp "$ROOT/tests/data/real-furniture/armchair-001.obj" "$ROOT/tests/data/real-furniture/armchair-086.obj" "$T/mine/"
@@ -41,7 +41,7 @@ check "... an evaluation of both meshes and the input | translation pictures" ev
 # The store's promise: the same inputs at the same thread count publish the same bytes.
 # A second store, the same tiny demo: every step's output folder (not its log or metrics) byte for byte.
 TRISHIFT_STORE=$T/again "$TS" run pipelines/demo.yaml "${TINY[@]}" "${RETRY[@]}" --threads 2 >"$T/run3.txt" 2>&1
-check "the tiny demo runs again into a second store" eval 'contains "$T/run3.txt" " 54 ran, 0 resumed, 0 cached, 0 failed"'
+check "the tiny demo runs again into a second store" eval 'contains "$T/run3.txt" " 55 ran, 0 resumed, 0 cached, 0 failed"'
 n=0 differ=""
 demo_keys=$(grep -oE 'store/[0-9a-f]{64}' "$T/run3.txt" | sed 's|store/||' | sort -u)
 for k in $demo_keys; do
@@ -53,5 +53,5 @@ for k in $demo_keys; do
         diff -rq "$e$o" "$T/again/store/$k/$o" >/dev/null 2>&1 || differ="$differ $k/$o:$(diff -rq "$e$o" "$T/again/store/$k/$o" 2>&1 | head -3 | tr '\n' ' ')"
     done
 done
-check "every one of the 54 steps' outputs ($n folders) is byte-identical in both stores, tables and models included" eval 'test -z "$differ" -a $n -ge 54'
+check "every one of the 55 steps' outputs ($n folders) is byte-identical in both stores, tables and models included" eval 'test -z "$differ" -a $n -ge 55'
 [ -z "$differ" ] || echo "    differ:$differ"

@@ -120,6 +120,17 @@ static void test_frechet(void) {
     rc = ok ? frechet_distance(x, (size_t)na, x + (size_t)na * d, (size_t)nb, d, &got, &e) : -1;
     CHECK("Fréchet: a generic pair of sets matches numpy + scipy.linalg.sqrtm", rc == 0 && fabs(got - ref) < 1e-6 * ref, "%.12g vs %.12g", got, ref);
     free(x);
+    /* fewer vectors than dimensions (the demo's 16 shapes in 1024 features): singular covariances, whose
+     * zero eigenvalues come out as rounding; a set against itself must still be 0, never below */
+    enum { NS = 16, DS = 1024 };
+    float *sing = malloc((size_t)NS * DS * sizeof *sing);
+    ts_rng rs;
+    rng_seed(&rs, 9);
+    for (size_t i = 0; sing && i < (size_t)NS * DS; i++) sing[i] = (float)(0.1 * rng_normal(&rs) + (i % DS) * 1e-3);
+    double sself = -1;
+    rc = sing ? frechet_distance(sing, NS, sing, NS, DS, &sself, &e) : -1;
+    CHECK("Fréchet: 16 vectors in 1024 dimensions against themselves give 0 (not a rounding below it)", rc == 0 && sself == 0, "%.3g", sself);
+    free(sing);
     rc = frechet_distance(a, 1, b, 2 * D, D, &got, &e);
     CHECK("Fréchet: one vector in a set is refused", rc == TS_EINPUT && strstr(e.msg, "at least 2"), "%d %s", rc, e.msg);
 }

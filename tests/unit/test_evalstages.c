@@ -306,6 +306,22 @@ static void valid_cases(void) {
     rc = sh("%s/trishift-evaluate --in outputs=%s/balls --in target=%s/shapes --param mode=generation --param baseline=identity --param points=256 "
             "--out evaluation=%s/ev_genbad --progress none >/dev/null 2>&1", BIN, D, D, D);
     CHECK("evaluate generation: a baseline is refused (exit 2)", rc == 2, "rc %d", rc);
+    /* baseline training: the same training balls, taken from the target itself (no outputs input) */
+    rc = sh("%s/trishift-evaluate --in target=%s/shapes --param mode=generation --param baseline=training --param target_domain=ball --param points=256 "
+            "--out evaluation=%s/ev_gentrain --progress none >%s/ev_gentrain.log 2>&1",
+            BIN, D, D, D);
+    char a[700], b[700];
+    snprintf(a, sizeof a, "%s/ev_gen/summary.tsv", D);
+    snprintf(b, sizeof b, "%s/ev_gentrain/summary.tsv", D);
+    snprintf(ev, sizeof ev, "%s/ev_gentrain", D);
+    CHECK("evaluate generation, baseline training: the summary of the training balls given as samples, byte for byte, and 1-NNA 0 against "
+          "themselves (each one's nearest is its twin)",
+          rc == 0 && same_file(a, b) && summary_num(ev, "nna_train") == 0, "rc %d, nna_train %g", rc, summary_num(ev, "nna_train"));
+    rc = sh("%s/trishift-evaluate --in sources=%s/shapes --in target=%s/shapes --param baseline=training --param source_domain=box --param points=256 "
+            "--out evaluation=%s/ev_trainbad --progress none 2>%s/ev_trainbad.log >/dev/null",
+            BIN, D, D, D, D);
+    snprintf(b, sizeof b, "%s/ev_trainbad.log", D);
+    CHECK("evaluate: baseline training in mode translation is refused (exit 2), naming the mode", rc == 2 && file_has(b, "needs mode generation"), "rc %d", rc);
 }
 
 static void test_evaluate(void) {

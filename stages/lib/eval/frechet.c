@@ -2,6 +2,7 @@
 
 #include <cblas.h>
 #include <lapacke.h>
+#include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -52,10 +53,13 @@ int frechet_distance(const float *a, size_t na, const float *b, size_t nb, int d
                 for (int j = i + 1; j < d; j++) m[i * d + j] = m[j * d + i] = 0.5 * (m[i * d + j] + m[j * d + i]);
             lapack_int info = LAPACKE_dsyevd(LAPACK_ROW_MAJOR, 'N', 'U', d, m, d, w);
             if (info != 0) rc = ts_fail(err, TS_EINTERNAL, "dsyevd failed (info %d)", (int)info);
-            double root = 0;
-            for (int j = 0; !rc && j < d; j++) root += sqrt(w[j] > 0 ? w[j] : 0);
+            double root = 0, wmax = 0;
+            for (int j = 0; !rc && j < d; j++) root += sqrt(w[j] > 0 ? w[j] : 0), wmax = fmax(wmax, w[j]);
             *fd = dm + tr - 2 * root;
-            if (*fd < 0 && *fd > -1e-9 * (tr + dm + 1)) *fd = 0; /* rounding of identical sets */
+            /* Rounding of identical sets: an eigenvalue that is 0 comes out as about eps * wmax, and its root as
+             * sqrt(eps * wmax), so with singular covariances (fewer vectors than d) the sum of roots may be off by
+             * up to d such terms. A distance below 0 within that is 0; beyond it, it is reported as computed. */
+            if (*fd < 0 && *fd > -2.0 * d * sqrt(DBL_EPSILON * wmax) - 1e-9 * (tr + dm + 1)) *fd = 0;
         }
     }
     free(ma), free(mb), free(sa), free(sb), free(t), free(m), free(w), free(c);
