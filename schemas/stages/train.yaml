@@ -16,7 +16,9 @@ inputs:
 outputs:
   model: {kind: model}
 params:
-  domain: {type: string, default: "", doc: "the domain to learn (needed when the planes hold several)"}
+  domain: {type: string, default: "", doc: "the domain to learn (needed when the planes hold several); with condition_on, the one its denoising curve and samples are of"}
+  condition_on: {type: string, default: "", doc: "comma-separated domains: one class-conditional model of all of them (guided-diffusion's label_emb; the label is the domain's place in the list), for classifier-free guidance in translate (method cfg); empty: an unconditional model of domain"}
+  label_dropout: {type: float, default: 0.1, min: 0, max: 1, doc: "with condition_on: the probability that a training item's label is the null one (the unconditional model that classifier-free guidance needs)"}
   split: {type: string, default: train, doc: "the split to learn from (all: every shape)"}
   diffusion_steps: {type: int, default: 1000, min: 2, max: 100000, doc: T}
   plane_mode: {type: string, default: crossplane, choices: [crossplane, concat], doc: "crossplane: the paper's cross-plane convolutions; concat: the three planes stacked as channels (Table 3 ablation)"}

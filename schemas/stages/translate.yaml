@@ -44,7 +44,8 @@ params:
   variance: {type: string, default: small, choices: [small, large], doc: "DDPM: posterior variance (small) or beta (large)"}
   samples_per_input: {type: int, default: 1, min: 1, max: 1000, doc: "translations per source shape, each with its own noise"}
   batch_size: {type: int, default: 4, min: 1, max: 4096, doc: "shapes per UNet forward"}
-  method: {type: string, default: full, choices: [full, no_cls, no_spg, sdedit], doc: "the ablation as one name (a step matrix can range over it): no_cls or no_spg switches that guidance off, sdedit both; full leaves no_cls and no_spg to decide"}
+  method: {type: string, default: full, choices: [full, no_cls, no_spg, sdedit, cfg], doc: "the ablation as one name (a step matrix can range over it): no_cls or no_spg switches that guidance off, sdedit both; full leaves no_cls and no_spg to decide; cfg: classifier-free guidance by a class-conditional model (train's condition_on) instead of the classifier, the structure term as full"}
+  cfg_scale: {type: float, default: 2, min: 0, max: 100, doc: "method cfg: the prediction is the null label's plus cfg_scale times (the target label's minus the null label's): 1 the conditional model alone, 0 the unconditional one"}
   no_cls: {type: bool, default: false, doc: "switch the classifier guidance off"}
   no_spg: {type: bool, default: false, doc: "switch the structure guidance off"}
   trajectory: {type: string, default: "", doc: "comma-separated paper timesteps t whose y_t are also written (trajectory.h5; empty: none)"}

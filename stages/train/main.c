@@ -43,6 +43,11 @@ typedef struct {
     double focus_fraction;
     double min_snr_gamma;
     float *x0, *eps, *xt, *dy, *tt, *tgt; /* [B][per] each, tt [B] */
+    /* a class-conditional model (condition_on): each item's class, the null label's probability, the batch's labels */
+    const int *item_class;
+    int nclasses;
+    double label_dropout;
+    int *labels;
 } train_ctx;
 
 /* item b's clean planes, mirrored left-right with probability 1/2 when the augmentation is on */
@@ -62,7 +67,10 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
         load_item(c, items[b], &r[b], c->x0 + (size_t)b * per); /* its draw after the noise: without the mirror, the streams are as before */
         dd_q_sample(c->dd, t, c->x0 + (size_t)b * per, c->eps + (size_t)b * per, c->xt + (size_t)b * per, per);
         dd_target(c->dd, c->prediction, t, c->x0 + (size_t)b * per, c->eps + (size_t)b * per, c->tgt + (size_t)b * per, per);
+        if (c->nclasses) /* drawn last: an unconditional model's streams are as before */
+            c->labels[b] = rng_uniform(&r[b]) < c->label_dropout ? c->nclasses : c->item_class[items[b]];
     }
+    c->u->labels = c->nclasses ? c->labels : NULL;
     t4 in = {c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 y = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? &r[B] : NULL);
     if (!y.d) return nn_out_of_memory(err, "the UNet's forward");
@@ -280,7 +288,8 @@ typedef struct {
     const char *split, *domain, *prediction; /* domain "": the planes' only one */
     long resolution, channels;               /* 0: the planes' */
     int focus_t, mirror, samples, sample_steps;
-    double focus_fraction, min_snr_gamma, sample_eta;
+    double focus_fraction, min_snr_gamma, sample_eta, label_dropout;
+    const char *condition_on;
     uint64_t seed;
 } train_params;
 
@@ -291,7 +300,35 @@ static void bind_params(train_params *P, const stage_ctx *ctx) {
     P->mirror = stage_bool(ctx, "mirror"), P->min_snr_gamma = stage_float(ctx, "min_snr_gamma");
     P->samples = (int)stage_int(ctx, "samples"), P->sample_steps = (int)stage_int(ctx, "sample_steps");
     P->sample_eta = stage_float(ctx, "sample_eta");
+    P->condition_on = stage_str(ctx, "condition_on"), P->label_dropout = stage_float(ctx, "label_dropout");
     P->seed = (uint64_t)stage_int(ctx, "seed");
+}
+
+/* condition_on: the training shapes of every listed domain in the split, each item's class its domain's
+ * place in the list; domain (whose curve and samples are drawn) must be one of them */
+static int select_classes(const train_params *P, const planeset *ps, const char *in_path, modelcfg *mc, size_t **data, int **cls, size_t *nd,
+                          ts_err *err) {
+    int n = ts_split_names(P->condition_on, mc->classes, MODELCFG_MAX_DOMAINS);
+    if (n < 2) return ts_fail(err, TS_EINPUT, "param condition_on: '%s' names %s; a class-conditional model needs two domains or more", P->condition_on,
+                              n < 0 ? "too many domains" : "fewer than two");
+    mc->nclasses = n, mc->u.num_classes = n + 1;
+    int target = -1;
+    for (int k = 0; k < n; k++) target = !strcmp(mc->classes[k], P->domain) ? k : target;
+    if (target < 0) return ts_fail(err, TS_EINPUT, "param domain: '%s' is not one of condition_on (%s): name the domain to sample", P->domain, P->condition_on);
+    *data = malloc((ps->N + 1) * sizeof **data), *cls = malloc((ps->N + 1) * sizeof **cls);
+    if (!*data || !*cls) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    *nd = 0;
+    for (int k = 0; k < n; k++) {
+        size_t before = *nd;
+        for (size_t i = 0; i < ps->N; i++)
+            if (!strcmp(ps->domains[i], mc->classes[k]) && (!strcmp(P->split, "all") || !strcmp(ps->splits[i], P->split))) (*cls)[*nd] = k, (*data)[(*nd)++] = i;
+        if (*nd == before) {
+            char have[1024];
+            planeset_describe(ps, have, sizeof have);
+            return ts_fail(err, TS_EINPUT, "%s: param condition_on: no shape of domain '%s' in split '%s' (it holds: %s)", in_path, mc->classes[k], P->split, have);
+        }
+    }
+    return TS_OK;
 }
 
 /* the training shapes: domain (the only one, unless named) and split */
@@ -351,8 +388,13 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     modelcfg mc;
     unet u;
     memset(&u, 0, sizeof u);
-    rc = select_data(&P, &ps, in_path, &domain, &data, &nd, err);
-    if (!rc) rc = modelcfg_from_stage(&mc, S, C, R, 0, err);
+    int *item_class = NULL, target_class = 0;
+    rc = modelcfg_from_stage(&mc, S, C, R, 0, err);
+    if (!rc && P.condition_on[0]) {
+        rc = select_classes(&P, &ps, in_path, &mc, &data, &item_class, &nd, err);
+        domain = P.domain;
+        for (int k = 0; !rc && k < mc.nclasses; k++) target_class = !strcmp(mc.classes[k], domain) ? k : target_class;
+    } else if (!rc) rc = select_data(&P, &ps, in_path, &domain, &data, &nd, err);
     if (!rc) mc.prediction = dd_prediction_of(P.prediction);
     if (!rc && P.focus_t > mc.T)
         rc = ts_fail(err, TS_EINPUT, "param focus_t = %d is above diffusion_steps = %d: the focus must lie inside [0, T)", P.focus_t, mc.T);
@@ -365,7 +407,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
         fprintf(stderr, "trishift-train: with dropout the masks depend on the rank count: %d ranks do not repeat a 1-process run\n", dist->size);
     model_training T = {0};
     if (!rc) rc = modelcfg_training_begin(&mc, &u, P.seed, S->threads, dist, out, S->resume, &T, err);
-    if (rc && !T.built) { free(data); planeset_free(&ps); return rc; }
+    if (rc && !T.built) { free(data), free(item_class); planeset_free(&ps); return rc; }
     char *part = T.part, *ckpt = T.ckpt, *cfg = T.cfg;
     dd_schedule dd = {0};
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
@@ -375,13 +417,18 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     int B = L.batch;
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;
     train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .prediction = mc.prediction,
-                   .mirror = P.mirror, .min_snr_gamma = P.min_snr_gamma, .focus_t = P.focus_t, .focus_fraction = P.focus_fraction};
+                   .mirror = P.mirror, .min_snr_gamma = P.min_snr_gamma, .focus_t = P.focus_t, .focus_fraction = P.focus_fraction,
+                   .item_class = item_class, .nclasses = mc.nclasses, .label_dropout = P.label_dropout};
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
-    c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float));
-    if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float)), c.labels = malloc((size_t)B * sizeof(int));
+    if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt || !c.labels)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = unet_reserve(&u, B, R, 1, err); /* sampling runs batches of at most B too */
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
+    if (!rc && mc.nclasses) { /* the curve and the samples are of domain: its label, conditionally (no guidance) */
+        for (int b = 0; b < B; b++) c.labels[b] = target_class;
+        u.labels = c.labels;
+    }
     if (!rc && writer) rc = write_outputs(part, &L, cfg, err);
     if (!rc && writer) rc = write_denoise_curve(part, &c, domain, P.seed, &S->metrics, err);
     int ns = writer ? P.samples : 0;
@@ -402,7 +449,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
         printf("train: %s, %zu shapes, %ld steps, loss %.4f -> %.4f, model in %s\n", domain, nd, L.steps, L.history[0], trainloop_final_loss(&L), out);
     }
     trainloop_free(&L);
-    free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(c.tgt), free(data);
+    free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(c.tgt), free(c.labels), free(data), free(item_class);
     dd_schedule_free(&dd);
     unet_free(&u);
     planeset_free(&ps);

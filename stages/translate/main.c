@@ -44,6 +44,8 @@ typedef struct {
     int filter_factor, bilinear;                       /* the structure term's low-pass */
     int cls_x0;                                        /* the classifier reads the model's x0 estimate at t 0, not y_t at t */
     int mirror_avg;                                    /* the model's prediction averaged with its mirror image's (diffusion/mirror.h) */
+    int cfg;                                           /* method cfg: classifier-free guidance by the class-conditional model */
+    double cfg_scale;
     int sampler, var_kind, ddim_steps;
     double eta_str, eta_cls, confidence, s_fraction, ddim_eta;
     int traj[MAX_TRAJ], ntraj;
@@ -58,6 +60,7 @@ typedef struct {
     unet model, cls, judge;
     modelcfg mcfg, ccfg, jcfg;
     int has_cls, has_judge, target_label, judge_label;
+    int *model_labels;         /* a class-conditional model's labels for a forward of up to 2B: the target's, then (cfg) the null label's */
     dd_schedule dd;
     dd_lowpass lp;
     tr_params p;
@@ -83,6 +86,7 @@ typedef struct {
     float *eps, *x0; /* [B][per] the model's eps at y_t and the x0 estimate the classifier reads (cls_input x0) */
     int eps_held_t;  /* the variance form: eps holds the model's output at this step's y_t, which the sampler asks for next; -1: none */
     float *mirror_out, *mirror_work; /* mirror_average: the averaged prediction [B][per] and its forward's inputs */
+    float *cfg_in;   /* method cfg: [2B][per] the forward's input, then the combined prediction in its first B */
     double *sum_cls, *sum_str; /* per item: sum over active steps of RMS(applied shift) / sqrt(beta_t) */
     long *n_cls, *n_str;
     float *traj;     /* [B][ntraj][per] */
@@ -158,7 +162,8 @@ static int bind_params(tr_params *P, const stage_ctx *ctx, ts_err *err) {
     P->eta_str = stage_float(ctx, "eta_str"), P->eta_cls = stage_float(ctx, "eta_cls");
     const char *method = stage_str(ctx, "method");
     int no_spg = stage_bool(ctx, "no_spg") || !strcmp(method, "no_spg") || !strcmp(method, "sdedit");
-    int no_cls = stage_bool(ctx, "no_cls") || !strcmp(method, "no_cls") || !strcmp(method, "sdedit");
+    P->cfg = !strcmp(method, "cfg"), P->cfg_scale = stage_float(ctx, "cfg_scale");
+    int no_cls = stage_bool(ctx, "no_cls") || !strcmp(method, "no_cls") || !strcmp(method, "sdedit") || P->cfg;
     P->spg = !no_spg && P->eta_str > 0;
     P->clsg = !no_cls && P->eta_cls > 0;
     P->reduction = !strcmp(stage_str(ctx, "reduction"), "mean") ? DD_REDUCE_MEAN : DD_REDUCE_SUM;
@@ -241,6 +246,26 @@ static int load_previous(tr_job *J, const stage_ctx *ctx, ts_err *err) {
     return rc;
 }
 
+/* A class-conditional model denoises with the target's label (method cfg: and the null label's, the
+ * last); method cfg needs one, conditioned on the target domain. */
+static int setup_conditional(tr_job *J, const char *model_path, ts_err *err) {
+    const modelcfg *m = &J->mcfg;
+    if (J->p.cfg && !m->nclasses)
+        return ts_fail(err, TS_EINPUT, "param method: cfg needs a class-conditional model (train with condition_on); %s is unconditional", model_path);
+    if (J->p.cfg && J->p.mirror_avg) return ts_fail(err, TS_EINPUT, "param mirror_average: not with method cfg (one forward holds both labels)");
+    if (!m->nclasses) return TS_OK;
+    int label = -1;
+    for (int k = 0; k < m->nclasses; k++) label = !strcmp(m->classes[k], J->target) ? k : label;
+    if (label < 0) return ts_fail(err, TS_EINPUT, "%s is conditioned on %s%s, not on the target domain '%s'", model_path, m->classes[0],
+                                  m->nclasses > 1 ? " and others" : "", J->target);
+    int B = J->p.batch_size;
+    J->model_labels = malloc((size_t)(2 * B + 1) * sizeof *J->model_labels);
+    if (!J->model_labels) return ts_fail(err, TS_EINTERNAL, "out of memory");
+    for (int b = 0; b < 2 * B; b++) J->model_labels[b] = b < B ? label : m->nclasses;
+    J->model.labels = J->model_labels;
+    return TS_OK;
+}
+
 static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
     snprintf(J->planes_path, sizeof J->planes_path, "%s/planes.h5", stage_in(ctx, "planes"));
     int rc = planeset_read(J->planes_path, &J->ps, err);
@@ -257,6 +282,7 @@ static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
         J->target = J->p.target_domain;
         if (!J->target[0]) J->target = J->mcfg.domains[0];
     }
+    if (!rc) rc = setup_conditional(J, p, err);
     if (!rc && !J->p.automatic && J->p.N > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param N: %d is more than the model's T = %d", J->p.N, J->mcfg.T);
     for (int i = 0; !rc && i < J->p.ngrid && J->p.automatic; i++)
         if (J->p.grid[i] < 0 || J->p.grid[i] > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param auto_grid: %d is outside 0..T = %d", J->p.grid[i], J->mcfg.T);
@@ -290,7 +316,7 @@ static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
     if (!rc) J->nlo = nlo_of(J);
     /* every layer buffer now, for the largest batch: running out of memory shows before any shape is done */
     int B = J->p.batch_size;
-    if (!rc) rc = unet_reserve(&J->model, J->p.mirror_avg ? 2 * B : B, J->ps.R, 0, err);
+    if (!rc) rc = unet_reserve(&J->model, J->p.mirror_avg || J->p.cfg ? 2 * B : B, J->ps.R, 0, err);
     if (!rc && J->has_cls) rc = unet_reserve(&J->cls, B, J->ps.R, J->p.clsg, err);
     if (!rc && J->has_judge) rc = unet_reserve(&J->judge, B, J->ps.R, 0, err);
     return rc;
@@ -367,6 +393,28 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
     return TS_OK;
 }
 
+/* Classifier-free guidance (Ho & Salimans): one forward of 2B, the first B with the target's label
+ * (B of J->model_labels), the next B with the null one; out = null + cfg_scale (target - null), which is
+ * affine in the output, so it holds for an eps, x0 or v model alike. Returns the combined B in cfg_in. */
+static const float *cfg_forward(tr_job *J, const float *x, int B, int t, const float *tt_b, float *cfg_in) {
+    size_t n = (size_t)B * J->per;
+    float tt[2 * B];
+    for (int b = 0; b < B; b++) tt[b] = tt[B + b] = tt_b[b];
+    (void)t;
+    memcpy(cfg_in, x, n * sizeof *cfg_in);
+    memcpy(cfg_in + n, x, n * sizeof *cfg_in);
+    int labels[2 * B];
+    for (int b = 0; b < B; b++) labels[b] = J->model_labels[0], labels[B + b] = J->mcfg.nclasses;
+    J->model.labels = labels;
+    t4 in = {cfg_in, images_of(2 * B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
+    const float *y = unet_forward(&J->model, in, tt, NULL).d;
+    J->model.labels = J->model_labels;
+    if (!y) return NULL;
+    float w = (float)J->p.cfg_scale;
+    for (size_t i = 0; i < n; i++) cfg_in[i] = y[n + i] + w * (y[i] - y[n + i]);
+    return cfg_in;
+}
+
 static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *err) {
     tr_batch *Bt = vc;
     tr_job *J = Bt->J;
@@ -384,6 +432,7 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
     const float *out;
     if (J->p.mirror_avg)
         out = dd_mirror_averaged_forward(&J->model, x, B, J->ps.R, tt, Bt->mirror_out, Bt->mirror_work) ? NULL : Bt->mirror_out;
+    else if (J->p.cfg) out = cfg_forward(J, x, B, t, tt, Bt->cfg_in);
     else {
         t4 in = {(float *)x, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
         out = unet_forward(&J->model, in, tt, NULL).d;
@@ -473,7 +522,8 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_pr
     Bt.n_cls = calloc((size_t)B, sizeof(long)), Bt.n_str = calloc((size_t)B, sizeof(long));
     ts_rng *rngs = malloc((size_t)B * sizeof *rngs);
     int rc = TS_OK;
-    if (!Bt.ref_lo || !Bt.g1 || !Bt.work || (x0_guide && (!Bt.eps || !Bt.x0)) || (J->p.mirror_avg && (!Bt.mirror_out || !Bt.mirror_work)) || !Bt.sum_cls || !Bt.sum_str || !Bt.n_cls || !Bt.n_str || !rngs)
+    if (J->p.cfg) Bt.cfg_in = malloc(2 * (size_t)B * per * sizeof(float));
+    if (!Bt.ref_lo || !Bt.g1 || !Bt.work || (x0_guide && (!Bt.eps || !Bt.x0)) || (J->p.mirror_avg && (!Bt.mirror_out || !Bt.mirror_work)) || (J->p.cfg && !Bt.cfg_in) || !Bt.sum_cls || !Bt.sum_str || !Bt.n_cls || !Bt.n_str || !rngs)
         rc = ts_fail(err, TS_EINTERNAL, "out of memory for a batch of %d shapes at N = %d", B, N);
     if (!rc) {
         for (int b = 0; b < B; b++) rng_stream(&rngs[b], J->p.seed, item_stream(J, &it[b], N));
@@ -511,7 +561,7 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_pr
             }
     }
     free(pt), free(pj);
-    free(Bt.ref_lo), free(Bt.g1), free(Bt.work), free(Bt.eps), free(Bt.x0), free(Bt.mirror_out), free(Bt.mirror_work), free(Bt.sum_cls), free(Bt.sum_str), free(Bt.n_cls), free(Bt.n_str), free(rngs);
+    free(Bt.ref_lo), free(Bt.g1), free(Bt.work), free(Bt.eps), free(Bt.x0), free(Bt.mirror_out), free(Bt.mirror_work), free(Bt.cfg_in), free(Bt.sum_cls), free(Bt.sum_str), free(Bt.n_cls), free(Bt.n_str), free(rngs);
     return rc;
 }
 
@@ -706,7 +756,7 @@ static int translate_all(tr_job *J, const char *part, float *y, float *traj, ite
 
 static void job_free(tr_job *J) {
     planeset_free(&J->ps);
-    free(J->lo), free(J->hi), free(J->items);
+    free(J->lo), free(J->hi), free(J->items), free(J->model_labels);
     unet_free(&J->model);
     if (J->has_cls) unet_free(&J->cls);
     if (J->has_judge) unet_free(&J->judge);

@@ -484,6 +484,84 @@ static void test_reserve_and_out_of_memory(void) {
     free_batch(&b);
 }
 
+/* The class-conditional UNet (guided-diffusion's label_emb): with label k its output is the
+ * unconditional model's with time_embed.2's bias moved by label_emb[k] (the same weights
+ * otherwise), NULL labels read the last class, and label_emb's gradient matches central
+ * differences of sum(y * dy) while the rows no triplane used get none. */
+static double label_loss(unet *u, const float *x, const float *t, const float *dy, size_t n, int in_c) {
+    t4 xin = {(float *)x, 6, in_c, 8, 8};
+    t4 y = unet_forward(u, xin, t, NULL);
+    double l = 0;
+    for (size_t i = 0; i < n; i++) l += (double)y.d[i] * dy[i];
+    return l;
+}
+
+static void test_label_embedding(void) {
+    ts_err e = {0};
+    unet_config c = small_config(1, 1, 0, 2), c0 = c;
+    c.num_classes = 3;
+    unet u, u0;
+    int rc = unet_build(&u, &c, &e) || unet_build(&u0, &c0, &e);
+    CHECK("class-conditional UNet: builds with label_emb.weight [3][128]", rc == 0 && u.arena.np == u0.arena.np + 1, "%s", e.msg);
+    if (rc) return;
+    unet_reset(&u, 7);
+    for (size_t i = 0; i < u0.arena.np; i++) /* the same weights by name */
+        for (size_t j = 0; j < u.arena.np; j++)
+            if (!strcmp(u0.arena.p[i].name, u.arena.p[j].name))
+                memcpy(arena_p(&u0.arena, u0.arena.p[i].off), arena_p(&u.arena, u.arena.p[j].off), u.arena.p[j].n * sizeof(float));
+    size_t bias = 0, n = (size_t)6 * 4 * 64;
+    for (size_t i = 0; i < u0.arena.np; i++)
+        if (!strcmp(u0.arena.p[i].name, "time_embed.2.bias")) bias = u0.arena.p[i].off;
+    float *x = malloc(n * sizeof *x), *dy = malloc(n * sizeof *dy), *keep = malloc(128 * sizeof *keep), t[2] = {3, 17};
+    ts_rng r;
+    rng_seed(&r, 11);
+    for (size_t i = 0; i < n; i++) x[i] = (float)rng_normal(&r), dy[i] = (float)rng_normal(&r);
+    memcpy(keep, arena_p(&u0.arena, bias), 128 * sizeof *keep);
+    double worst = 0;
+    for (int k = 0; k < 4; k++) { /* k 3: NULL labels, the last class */
+        int labels[2] = {k % 3, k % 3};
+        int cls = k < 3 ? k : 2;
+        u.labels = k < 3 ? labels : NULL;
+        t4 xin = {x, 6, 4, 8, 8};
+        float *got = malloc(n * sizeof *got);
+        memcpy(got, unet_forward(&u, xin, t, NULL).d, n * sizeof *got);
+        const float *L = arena_p(&u.arena, u.label_emb) + (size_t)cls * 128;
+        for (int j = 0; j < 128; j++) arena_p(&u0.arena, bias)[j] = keep[j] + L[j];
+        worst = fmax(worst, nerr(got, unet_forward(&u0, xin, t, NULL).d, n));
+        memcpy(arena_p(&u0.arena, bias), keep, 128 * sizeof *keep);
+        free(got);
+    }
+    CHECK("class-conditional UNet: label k gives the unconditional output with the embedding's bias moved by label_emb[k] (NULL: the last)",
+          worst < 1e-5, "normalized error %.3g", worst);
+    int labels[2] = {0, 2};
+    u.labels = labels;
+    arena_zero_grad(&u.arena);
+    t4 xin = {x, 6, 4, 8, 8};
+    t4 y = unet_forward(&u, xin, t, NULL);
+    t4 dyt = y;
+    dyt.d = dy;
+    unet_backward(&u, dyt);
+    float *g = u.arena.grads + u.label_emb, *w = arena_p(&u.arena, u.label_emb);
+    double fd_worst = 0, unused = 0;
+    for (int j = 0; j < 128; j++) unused = fmax(unused, fabs(g[128 + j]));
+    for (int row = 0; row < 3; row += 2)
+        for (int j = 0; j < 128; j += 16) {
+            float *p = w + (size_t)row * 128 + j, v = *p;
+            const double h = 1e-2;
+            *p = v + (float)h;
+            double lp = label_loss(&u, x, t, dy, n, 4);
+            *p = v - (float)h;
+            double lm = label_loss(&u, x, t, dy, n, 4);
+            *p = v;
+            double fd = (lp - lm) / (2 * h), an = g[(size_t)row * 128 + j];
+            fd_worst = fmax(fd_worst, fabs(fd - an) / fmax(1e-3, fabs(fd)));
+        }
+    CHECK("class-conditional UNet: label_emb's gradient matches central differences (16 entries of the two used rows, rel. error < 2e-2); the unused row's is 0",
+          fd_worst < 2e-2 && unused == 0, "relative error %.3g, unused row %.3g", fd_worst, unused);
+    free(x), free(dy), free(keep);
+    unet_free(&u), unet_free(&u0);
+}
+
 int main(void) {
     TEST_BEGIN();
     for (int threads = 2; threads >= 1; threads--) {
@@ -495,6 +573,7 @@ int main(void) {
     }
     nn_set_threads(2);
     test_paths_agree();
+    test_label_embedding();
     pointnet_case();
     decoder_case();
     test_overfit();

@@ -19,6 +19,7 @@
 #include "nn/arena.h"
 #include "nn/h5.h"
 #include "nn/mlp.h"
+#include "nn/modelcfg.h"
 #include "nn/planeset.h"
 #include "testhelp.h"
 #include "teststage.h"
@@ -549,6 +550,76 @@ static void test_variants(void) {
     free(tl), free(traj), free(in);
 }
 
+/* Classifier-free guidance: a class-conditional model of both domains (train's condition_on), translated
+ * with method cfg. At cfg_scale 1 it is the conditional model alone, which sdedit runs on the same model
+ * (the target's label, no guidance): the same planes to rounding. A larger scale pushes further toward the
+ * target (the classifier's p(target) against scale 0, the unconditional model). Bad setups are refused. */
+static void test_cfg(void) {
+    int rc = sh("%s/trishift-train --in planes=%s/p --out model=%s/mc " TINY " --param domain=thin --param condition_on=wide,thin --param split=all "
+                "--param diffusion_steps=1000 --param steps=400 --param batch_size=4 --param lr=0.002 --param ema_rate=0.9 --threads 2 --progress none "
+                ">%s/mc.log 2>&1",
+                BIN, D, D, D);
+    char p[300], q[300];
+    snprintf(p, sizeof p, "%s/mc/model.h5", D);
+    h5file f;
+    ts_err e = {0};
+    float *w = NULL;
+    size_t nw = 0, dims[H5T_MAX_RANK] = {0};
+    int rank = 0;
+    int ok = rc == 0 && !h5_open_read(&f, p, &e);
+    if (ok) ok = !h5_read_f32(&f, "ema/label_emb.weight", &w, &nw, &rank, dims, &e), h5_close(&f);
+    CHECK("train condition_on wide,thin: a class-conditional model, label_emb.weight [3][128] (two domains and the null label)",
+          ok && rank == 2 && dims[0] == 3 && dims[1] == 128, "rc %d, rank %d, %zu x %zu (%s)", rc, rank, dims[0],
+          dims[1], e.msg);
+    free(w);
+    modelcfg m;
+    ok = !modelcfg_load(&m, p, &e) && m.nclasses == 2 && !strcmp(m.classes[0], "wide") && !strcmp(m.classes[1], "thin") && m.u.num_classes == 3;
+    CHECK("... and its config names the classes in order (wide, thin) and the sampled domain (thin)", ok && !strcmp(m.domains[0], "thin"), "%s", e.msg);
+    const char *common = "--param N=60 --param S=20 --param filter_factor=2 --param batch_size=3 --param sampler=ddim --param steps=10 --threads 2 "
+                         "--progress none";
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/mc --in classifier=%s/cls --out triplanes=%s/cfg1 %s --param method=cfg "
+            "--param cfg_scale=1 --param no_spg=true >%s/cfg1.log 2>&1",
+            BIN, D, D, D, D, common, D);
+    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/mc --in classifier=%s/cls --out triplanes=%s/cfgsd %s --param method=sdedit "
+             ">%s/cfgsd.log 2>&1",
+             BIN, D, D, D, D, common, D);
+    float *a = NULL, *b = NULL;
+    size_t na = 0, nb = 0;
+    snprintf(p, sizeof p, "%s/cfg1/triplanes.h5", D);
+    snprintf(q, sizeof q, "%s/cfgsd/triplanes.h5", D);
+    read_planes(p, &a, &na);
+    read_planes(q, &b, &nb);
+    double err = na == nb && na ? th_normalized_error(a, b, na) : INFINITY;
+    CHECK("translate cfg at cfg_scale 1: the conditional model alone, as sdedit runs it (normalized error < 1e-4)", rc == 0 && err < 1e-4,
+          "rc %d, error %.3g", rc, err);
+    free(a), free(b);
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/mc --in classifier=%s/cls --out triplanes=%s/cfg0 %s --param method=cfg "
+            "--param cfg_scale=0 --param no_spg=true >%s/cfg0.log 2>&1",
+            BIN, D, D, D, D, common, D);
+    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/mc --in classifier=%s/cls --out triplanes=%s/cfg4 %s --param method=cfg "
+             "--param cfg_scale=4 --param no_spg=true >%s/cfg4.log 2>&1",
+             BIN, D, D, D, D, common, D);
+    snprintf(p, sizeof p, "%s/cfg0/per_shape.tsv", D);
+    snprintf(q, sizeof q, "%s/cfg4/per_shape.tsv", D);
+    double p0 = tsv_mean(p, "p_target"), p4 = tsv_mean(q, "p_target");
+    printf("  cfg: p(target) %.3f at cfg_scale 0 (unconditional), %.3f at 4\n", p0, p4);
+    CHECK("translate cfg: cfg_scale 4 moves the translations toward the target (p(target) above the unconditional model's at 0)", rc == 0 && p4 > p0,
+          "rc %d: %.3f vs %.3f", rc, p4, p0);
+    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/m --out triplanes=%s/cfgbad %s --param method=cfg 2>%s/cfgbad.log >/dev/null", BIN, D,
+            D, D, common, D);
+    snprintf(p, sizeof p, "%s/cfgbad.log", D);
+    CHECK("translate cfg with an unconditional model: exit 2, naming condition_on", rc == 2 && file_has(p, "condition_on") && !exists_in("cfgbad"),
+          "rc %d", rc);
+    rc = sh("%s/trishift-train --in planes=%s/p --out model=%s/mcbad " TINY " --param domain=thin --param condition_on=thin --param steps=2 "
+            "--progress none 2>%s/mcbad.log >/dev/null", BIN, D, D, D);
+    snprintf(p, sizeof p, "%s/mcbad.log", D);
+    CHECK("train condition_on with one domain: exit 2, said so", rc == 2 && file_has(p, "two domains or more"), "rc %d", rc);
+    rc = sh("%s/trishift-train --in planes=%s/p --out model=%s/mcbad " TINY " --param domain=round --param condition_on=wide,thin --param steps=2 "
+            "--progress none 2>%s/mcbad2.log >/dev/null", BIN, D, D, D);
+    snprintf(p, sizeof p, "%s/mcbad2.log", D);
+    CHECK("train condition_on without the sampled domain among them: exit 2, naming domain", rc == 2 && file_has(p, "param domain: 'round'"), "rc %d", rc);
+}
+
 int main(void) {
     TEST_BEGIN();
     if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
@@ -562,6 +633,7 @@ int main(void) {
     test_classify();
     test_classify_extra();
     test_translate();
+    test_cfg();
     test_retry();
     test_variants();
     char cmd[128];

@@ -20,6 +20,7 @@ static int finish(modelcfg *m, ts_err *err) {
     u->out_channels = u->encoder ? m->ndomains : u->in_channels;
     u->cross = m->cross;
     u->image_size = m->R;
+    u->num_classes = m->nclasses > 0 ? m->nclasses + 1 : 0;
     if (u->levels < 1 || m->R % (1 << (u->levels - 1)))
         return ts_fail(err, TS_EINPUT, "channel_mult: %d levels halve R=%d %d times, which does not divide it", u->levels, m->R, u->levels - 1);
     return TS_OK;
@@ -51,19 +52,21 @@ static void join_ints(char *out, size_t cap, const int *v, int n) {
 
 void modelcfg_yaml(const modelcfg *m, char *out, size_t cap) {
     const unet_config *u = &m->u;
-    char mult[128], att[128], doms[MODELCFG_MAX_DOMAINS * 70] = "";
+    char mult[128], att[128], doms[MODELCFG_MAX_DOMAINS * 70] = "", cls[MODELCFG_MAX_DOMAINS * 70 + 16] = "";
     join_ints(mult, sizeof mult, u->channel_mult, u->levels);
     join_ints(att, sizeof att, m->attention_res, m->n_attention_res);
     size_t k = 0;
     for (int i = 0; i < m->ndomains; i++) k += (size_t)snprintf(doms + k, sizeof doms - k, "%s%s", i ? ", " : "", m->domains[i]);
+    k = 0;
+    for (int i = 0; i < m->nclasses; i++) k += (size_t)snprintf(cls + k, sizeof cls - k, "%s%s%s", i ? ", " : "classes: [", m->classes[i], i == m->nclasses - 1 ? "]\n" : "");
     snprintf(out, cap,
              "kind: %s\nplane_mode: %s\nchannels: %d\nresolution: %d\n%s: %s%s%s\ndiffusion_steps: %d\nbeta_schedule: linear\nmodel_channels: %d\n"
              "channel_mult: [%s]\nnum_res_blocks: %d\nattention_resolutions: [%s]\nnum_head_channels: %d\ndropout: %g\n"
-             "use_scale_shift_norm: %s\nresblock_updown: %s\nsteps: %lld\nplanes_fingerprint: \"%s\"\n%s",
+             "use_scale_shift_norm: %s\nresblock_updown: %s\nsteps: %lld\nplanes_fingerprint: \"%s\"\n%s%s",
              u->encoder ? "classifier" : "diffusion", m->cross ? "crossplane" : "concat", m->C, m->R, u->encoder ? "domains" : "domain",
              u->encoder ? "[" : "", doms, u->encoder ? "]" : "", m->T, u->model_channels, mult, u->num_res_blocks, att, u->num_head_channels,
              (double)u->dropout, u->use_scale_shift_norm ? "true" : "false", u->resblock_updown ? "true" : "false", m->steps, m->fingerprint,
-             u->encoder ? "" : m->prediction == 1 ? "prediction: x0\n" : m->prediction == 2 ? "prediction: v\n" : "prediction: eps\n");
+             u->encoder ? "" : m->prediction == 1 ? "prediction: x0\n" : m->prediction == 2 ? "prediction: v\n" : "prediction: eps\n", cls);
 }
 
 static int need(const ytnode *root, const char *key, const char *path, const ytnode **out, ts_err *err) {
@@ -112,6 +115,8 @@ int modelcfg_load(modelcfg *m, const char *h5path, ts_err *err) {
         m->ndomains = 1;
         snprintf(m->domains[0], 64, "%s", n->str);
     }
+    if (!rc && (n = yt_get(r, "classes")) && n->kind == YT_SEQ)
+        for (size_t i = 0; i < n->n && m->nclasses < MODELCFG_MAX_DOMAINS; i++) snprintf(m->classes[m->nclasses++], 64, "%s", n->items[i]->str);
     if (!rc && (m->C < 1 || m->R < 1 || m->T < 2 || u->model_channels < 1 || m->ndomains < 1))
         rc = ts_fail(err, TS_EINPUT, "%s: the config attribute gives no usable C, R, T, model_channels or domain", h5path);
     if (!rc) rc = finish(m, err);

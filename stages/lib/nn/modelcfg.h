@@ -24,6 +24,8 @@ typedef struct {
     int attention_res[UNET_MAX_LEVELS], n_attention_res; /* as given: resolutions, not factors */
     char domains[MODELCFG_MAX_DOMAINS][64];
     int ndomains;                 /* 1 for a diffusion model, the classes of a classifier */
+    char classes[MODELCFG_MAX_DOMAINS][64];
+    int nclasses;                 /* a class-conditional diffusion model: the domains it is conditioned on (its UNet's num_classes is nclasses + 1: the null label last) */
     char fingerprint[65];         /* planes_fingerprint */
     long long steps;
 } modelcfg;

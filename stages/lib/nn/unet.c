@@ -47,6 +47,8 @@ static int check_config(const unet_config *c, ts_err *err) {
             return ts_fail(err, TS_EINPUT, "num_heads: %d does not divide %d channels", c->num_heads, ch);
     }
     if (c->dropout < 0 || c->dropout >= 1) return ts_fail(err, TS_EINPUT, "dropout: %g is outside [0, 1)", c->dropout);
+    if (c->num_classes < 0 || (c->num_classes > 0 && c->encoder))
+        return ts_fail(err, TS_EINPUT, "num_classes: %d (0 or more, and only for a diffusion model, not a classifier)", c->num_classes);
     return TS_OK;
 }
 
@@ -62,6 +64,10 @@ int unet_build(unet *u, const unet_config *c, ts_err *err) {
     u->emb_dim = E;
     linear_init(&u->te0, a, "time_embed.0", mc, E);
     linear_init(&u->te2, a, "time_embed.2", E, E);
+    if (c->num_classes > 0) {
+        size_t d2[2] = {(size_t)c->num_classes, (size_t)E};
+        u->label_emb = arena_add(a, "label_emb.weight", 2, d2);
+    }
     int max_blocks = 1 + c->levels * (c->num_res_blocks + 1);
     u->in = calloc((size_t)max_blocks, sizeof *u->in);
     u->outb = calloc((size_t)max_blocks, sizeof *u->outb);
@@ -159,6 +165,8 @@ void unet_reset(unet *u, uint64_t seed) {
     nn_arena *a = &u->arena;
     linear_reset(&u->te0, a, &r);
     linear_reset(&u->te2, a, &r);
+    if (u->cfg.num_classes > 0) /* nn.Embedding's default: N(0, 1) */
+        for (size_t i = 0; i < (size_t)u->cfg.num_classes * u->emb_dim; i++) arena_p(a, u->label_emb)[i] = (float)rng_normal(&r);
     for (int i = 0; i < u->nin; i++) reset_block(&u->in[i], a, &r);
     reset_block(&u->mid, a, &r);
     for (int i = 0; i < u->nout; i++) reset_block(&u->outb[i], a, &r);
@@ -193,7 +201,7 @@ void unet_free(unet *u) {
     free(u->in), free(u->outb), free(u->cat), free(u->dskip);
     linear_free(&u->te0), linear_free(&u->te2), silu_free(&u->te_act), gn_free(&u->out_norm), silu_free(&u->out_act), conv_free(&u->out_conv);
     attnpool_free(&u->pool);
-    buf_free(&u->tsin), buf_free(&u->demb), buf_free(&u->flow[0]), buf_free(&u->flow[1]);
+    buf_free(&u->tsin), buf_free(&u->demb), buf_free(&u->used_labels), buf_free(&u->flow[0]), buf_free(&u->flow[1]);
     arena_free(&u->arena);
 }
 
@@ -224,6 +232,18 @@ static t4 block_bwd(unet *u, unet_block *b, t4 d, float *demb) {
     return d;
 }
 
+/* emb[b] += label_emb[label of b] (guided-diffusion: emb = emb + self.label_emb(y)) */
+static void add_labels(unet *u, int B) {
+    float *used = buf_get(&u->used_labels, (size_t)B);
+    const float *w = arena_p(&u->arena, u->label_emb);
+    for (int b = 0; b < B; b++) {
+        int k = u->labels ? u->labels[b] : u->cfg.num_classes - 1;
+        used[b] = (float)k;
+        float *e = u->emb + (size_t)b * u->emb_dim;
+        for (int j = 0; j < u->emb_dim; j++) e[j] += w[(size_t)k * u->emb_dim + j];
+    }
+}
+
 static t4 forward_pass(unet *u, t4 x, const float *t, ts_rng *rng) {
     nn_arena *a = &u->arena;
     int planes = u->cfg.cross ? 3 : 1, B = x.n / planes;
@@ -233,6 +253,7 @@ static t4 forward_pass(unet *u, t4 x, const float *t, ts_rng *rng) {
     float *e = linear_fwd(&u->te0, a, ts, B);
     e = silu_fwd(&u->te_act, e, (size_t)B * u->emb_dim);
     u->emb = linear_fwd(&u->te2, a, e, B);
+    if (u->cfg.num_classes > 0) add_labels(u, B);
     t4 h = x;
     for (int i = 0; i < u->nin; i++) h = block_fwd(u, &u->in[i], h, rng);
     h = block_fwd(u, &u->mid, h, rng);
@@ -293,6 +314,9 @@ static t4 backward_pass(unet *u, t4 dy) {
         gi.d = g;
         d = block_bwd(u, &u->in[i], gi, demb);
     }
+    float *gl = u->cfg.num_classes > 0 ? arena_g(a, u->label_emb) : NULL;
+    for (int b = 0; gl && b < u->B; b++)
+        for (int j = 0; j < u->emb_dim; j++) gl[(size_t)u->used_labels.d[b] * u->emb_dim + j] += demb[(size_t)b * u->emb_dim + j];
     float *de = linear_bwd(&u->te2, a, demb);
     de = silu_bwd(&u->te_act, de);
     linear_bwd(&u->te0, a, de);

@@ -24,6 +24,9 @@ typedef struct {
     /* EncoderUNetModel with pool "attention": no output blocks; out_channels
      * logits per triplane from an attention pool over image_size/ds^2 positions */
     int encoder, image_size;
+    /* guided-diffusion's class-conditional UNet: label_emb.weight [num_classes][4 model_channels] added
+     * to the timestep embedding (0: unconditional) */
+    int num_classes;
 } unet_config;
 
 enum { UL_CONV, UL_RES, UL_ATTN, UL_RESAMPLE };
@@ -42,6 +45,9 @@ typedef struct {
     nn_arena arena;
     int emb_dim;
     nn_linear te0, te2;
+    size_t label_emb;   /* the offset of label_emb.weight (num_classes > 0) */
+    const int *labels;  /* the next forward's class per triplane (num_classes > 0); NULL: the last class for every one */
+    nn_buf used_labels; /* the classes the last forward added (as floats), for its backward */
     nn_silu te_act;
     unet_block *in, *outb, mid;
     int nin, nout;
@@ -63,6 +69,8 @@ int unet_build(unet *u, const unet_config *c, ts_err *err);
 void unet_reset(unet *u, uint64_t seed);
 void unet_free(unet *u);
 /* x: n images (3B in cross-plane mode) of in_channels x R x R; t[B] timesteps.
+ * A class-conditional model reads u->labels[b] in [0, num_classes) for triplane b
+ * (NULL: num_classes - 1 for every one: classifier-free guidance keeps its null label last). 
  * rng for dropout, NULL for none. Returns the output (owned by the model):
  * like x for the UNet, logits {B, out_channels, 1, 1} for the encoder. */
 t4 unet_forward(unet *u, t4 x, const float *t, ts_rng *rng);
