@@ -60,7 +60,7 @@ typedef struct {
     unet model, cls, judge;
     modelcfg mcfg, ccfg, jcfg;
     int has_cls, has_judge, target_label, judge_label;
-    int *model_labels;         /* a class-conditional model's labels for a forward of up to 2B: the target's, then (cfg) the null label's */
+    int *model_labels;         /* a class-conditional model's labels for a forward of up to 2B: the target's */
     dd_schedule dd;
     dd_lowpass lp;
     tr_params p;
@@ -246,8 +246,8 @@ static int load_previous(tr_job *J, const stage_ctx *ctx, ts_err *err) {
     return rc;
 }
 
-/* A class-conditional model denoises with the target's label (method cfg: and the null label's, the
- * last); method cfg needs one, conditioned on the target domain. */
+/* A class-conditional model denoises with the target's label (method cfg: beside the null label's,
+ * the last); method cfg needs one, conditioned on the target domain. */
 static int setup_conditional(tr_job *J, const char *model_path, ts_err *err) {
     const modelcfg *m = &J->mcfg;
     if (J->p.cfg && !m->nclasses)
@@ -261,7 +261,7 @@ static int setup_conditional(tr_job *J, const char *model_path, ts_err *err) {
     int B = J->p.batch_size;
     J->model_labels = malloc((size_t)(2 * B + 1) * sizeof *J->model_labels);
     if (!J->model_labels) return ts_fail(err, TS_EINTERNAL, "out of memory");
-    for (int b = 0; b < 2 * B; b++) J->model_labels[b] = b < B ? label : m->nclasses;
+    for (int b = 0; b < 2 * B; b++) J->model_labels[b] = label; /* a mirror-averaged forward of 2B reads them all; cfg_forward its own */
     J->model.labels = J->model_labels;
     return TS_OK;
 }
@@ -396,11 +396,10 @@ static int guide(void *vc, const float *x, int B, int t, float *g, int *active, 
 /* Classifier-free guidance (Ho & Salimans): one forward of 2B, the first B with the target's label
  * (B of J->model_labels), the next B with the null one; out = null + cfg_scale (target - null), which is
  * affine in the output, so it holds for an eps, x0 or v model alike. Returns the combined B in cfg_in. */
-static const float *cfg_forward(tr_job *J, const float *x, int B, int t, const float *tt_b, float *cfg_in) {
+static const float *cfg_forward(tr_job *J, const float *x, int B, const float *tt_b, float *cfg_in) {
     size_t n = (size_t)B * J->per;
     float tt[2 * B];
     for (int b = 0; b < B; b++) tt[b] = tt[B + b] = tt_b[b];
-    (void)t;
     memcpy(cfg_in, x, n * sizeof *cfg_in);
     memcpy(cfg_in + n, x, n * sizeof *cfg_in);
     int labels[2 * B];
@@ -432,7 +431,7 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
     const float *out;
     if (J->p.mirror_avg)
         out = dd_mirror_averaged_forward(&J->model, x, B, J->ps.R, tt, Bt->mirror_out, Bt->mirror_work) ? NULL : Bt->mirror_out;
-    else if (J->p.cfg) out = cfg_forward(J, x, B, t, tt, Bt->cfg_in);
+    else if (J->p.cfg) out = cfg_forward(J, x, B, tt, Bt->cfg_in);
     else {
         t4 in = {(float *)x, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
         out = unet_forward(&J->model, in, tt, NULL).d;
