@@ -420,8 +420,9 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
                    .mirror = P.mirror, .min_snr_gamma = P.min_snr_gamma, .focus_t = P.focus_t, .focus_fraction = P.focus_fraction,
                    .item_class = item_class, .nclasses = mc.nclasses, .label_dropout = P.label_dropout};
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
-    c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float)), c.labels = malloc((size_t)B * sizeof(int));
-    if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt || !c.labels)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float));
+    if (mc.nclasses) c.labels = malloc((size_t)B * sizeof(int));
+    if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt || (mc.nclasses && !c.labels))) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = unet_reserve(&u, B, R, 1, err); /* sampling runs batches of at most B too */
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */

@@ -412,8 +412,9 @@ static void test_alloc_failures(void) {
         if (first_reserve < 0) before_reserve = n;
     }
     /* the model is built just before its buffers are sized: if the stride stepped over the
-     * build, every count between the last point before the first reserve failure and it */
-    for (long n = before_reserve + 1; model == 0 && first_reserve > 0 && n < first_reserve; n++) {
+     * build, every count down from the first reserve failure, over up to two stride gaps (a
+     * stride point may fall between the build and the reserve pass's first message) */
+    for (long n = first_reserve - 1; model == 0 && first_reserve > 0 && n > before_reserve - 2 * step && n >= 0; n--) {
         int rc = train_with_failure(n, &m, &clean);
         bad += !clean;
         failed += rc == 3;
