@@ -304,10 +304,15 @@ static void bind_params(train_params *P, const stage_ctx *ctx) {
     P->seed = (uint64_t)stage_int(ctx, "seed");
 }
 
+/* shape i is of the domain and in the split ("all": any) */
+static int in_domain_split(const planeset *ps, size_t i, const char *domain, const char *split) {
+    return !strcmp(ps->domains[i], domain) && (!strcmp(split, "all") || !strcmp(ps->splits[i], split));
+}
+
 /* condition_on: the training shapes of every listed domain in the split, each item's class its domain's
- * place in the list; domain (whose curve and samples are drawn) must be one of them */
+ * place in the list; domain (whose curve and samples are drawn, with label *target) must be one of them */
 static int select_classes(const train_params *P, const planeset *ps, const char *in_path, modelcfg *mc, size_t **data, int **cls, size_t *nd,
-                          ts_err *err) {
+                          int *target_class, ts_err *err) {
     int n = ts_split_names(P->condition_on, mc->classes, MODELCFG_MAX_DOMAINS);
     if (n < 2) return ts_fail(err, TS_EINPUT, "param condition_on: '%s' names %s; a class-conditional model needs two domains or more", P->condition_on,
                               n < 0 ? "too many domains" : "fewer than two");
@@ -315,13 +320,14 @@ static int select_classes(const train_params *P, const planeset *ps, const char 
     int target = -1;
     for (int k = 0; k < n; k++) target = !strcmp(mc->classes[k], P->domain) ? k : target;
     if (target < 0) return ts_fail(err, TS_EINPUT, "param domain: '%s' is not one of condition_on (%s): name the domain to sample", P->domain, P->condition_on);
+    *target_class = target;
     *data = malloc((ps->N + 1) * sizeof **data), *cls = malloc((ps->N + 1) * sizeof **cls);
     if (!*data || !*cls) return ts_fail(err, TS_EINTERNAL, "out of memory");
     *nd = 0;
     for (int k = 0; k < n; k++) {
         size_t before = *nd;
         for (size_t i = 0; i < ps->N; i++)
-            if (!strcmp(ps->domains[i], mc->classes[k]) && (!strcmp(P->split, "all") || !strcmp(ps->splits[i], P->split))) (*cls)[*nd] = k, (*data)[(*nd)++] = i;
+            if (in_domain_split(ps, i, mc->classes[k], P->split)) (*cls)[*nd] = k, (*data)[(*nd)++] = i;
         if (*nd == before) {
             char have[1024];
             planeset_describe(ps, have, sizeof have);
@@ -346,7 +352,7 @@ static int select_data(const train_params *P, const planeset *ps, const char *in
     *data = malloc((ps->N + 1) * sizeof **data);
     if (!*data) return ts_fail(err, TS_EINTERNAL, "out of memory");
     for (size_t i = 0; i < ps->N; i++)
-        if (!strcmp(ps->domains[i], *domain) && (!strcmp(split, "all") || !strcmp(ps->splits[i], split))) (*data)[(*nd)++] = i;
+        if (in_domain_split(ps, i, *domain, split)) (*data)[(*nd)++] = i;
     if (!*nd) {
         char have[1024];
         planeset_describe(ps, have, sizeof have);
@@ -391,9 +397,8 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     int *item_class = NULL, target_class = 0;
     rc = modelcfg_from_stage(&mc, S, C, R, 0, err);
     if (!rc && P.condition_on[0]) {
-        rc = select_classes(&P, &ps, in_path, &mc, &data, &item_class, &nd, err);
+        rc = select_classes(&P, &ps, in_path, &mc, &data, &item_class, &nd, &target_class, err);
         domain = P.domain;
-        for (int k = 0; !rc && k < mc.nclasses; k++) target_class = !strcmp(mc.classes[k], domain) ? k : target_class;
     } else if (!rc) rc = select_data(&P, &ps, in_path, &domain, &data, &nd, err);
     if (!rc) mc.prediction = dd_prediction_of(P.prediction);
     if (!rc && P.focus_t > mc.T)

@@ -550,6 +550,12 @@ static void test_variants(void) {
     free(tl), free(traj), free(in);
 }
 
+/* translate with the conditional model mc (and the classifier for p(target)) into D/name: common, then extra */
+static int translate_mc(const char *name, const char *common, const char *extra) {
+    return sh("%s/trishift-translate --in planes=%s/p --in model=%s/mc --in classifier=%s/cls --out triplanes=%s/%s %s %s >%s/%s.log 2>&1", BIN, D, D, D,
+              D, name, common, extra, D, name);
+}
+
 /* Classifier-free guidance: a class-conditional model of both domains (train's condition_on), translated
  * with method cfg. At cfg_scale 1 it is the conditional model alone, which sdedit runs on the same model
  * (the target's label, no guidance): the same planes to rounding. A larger scale pushes further toward the
@@ -577,12 +583,8 @@ static void test_cfg(void) {
     CHECK("... and its config names the classes in order (wide, thin) and the sampled domain (thin)", ok && !strcmp(m.domains[0], "thin"), "%s", e.msg);
     const char *common = "--param N=60 --param S=20 --param filter_factor=2 --param batch_size=3 --param sampler=ddim --param steps=10 --threads 2 "
                          "--progress none";
-    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/mc --in classifier=%s/cls --out triplanes=%s/cfg1 %s --param method=cfg "
-            "--param cfg_scale=1 --param no_spg=true >%s/cfg1.log 2>&1",
-            BIN, D, D, D, D, common, D);
-    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/mc --in classifier=%s/cls --out triplanes=%s/cfgsd %s --param method=sdedit "
-             ">%s/cfgsd.log 2>&1",
-             BIN, D, D, D, D, common, D);
+    rc = translate_mc("cfg1", common, "--param method=cfg --param cfg_scale=1 --param no_spg=true");
+    rc |= translate_mc("cfgsd", common, "--param method=sdedit");
     float *a = NULL, *b = NULL;
     size_t na = 0, nb = 0;
     snprintf(p, sizeof p, "%s/cfg1/triplanes.h5", D);
@@ -593,12 +595,8 @@ static void test_cfg(void) {
     CHECK("translate cfg at cfg_scale 1: the conditional model alone, as sdedit runs it (normalized error < 1e-4)", rc == 0 && err < 1e-4,
           "rc %d, error %.3g", rc, err);
     free(a), free(b);
-    rc = sh("%s/trishift-translate --in planes=%s/p --in model=%s/mc --in classifier=%s/cls --out triplanes=%s/cfg0 %s --param method=cfg "
-            "--param cfg_scale=0 --param no_spg=true >%s/cfg0.log 2>&1",
-            BIN, D, D, D, D, common, D);
-    rc |= sh("%s/trishift-translate --in planes=%s/p --in model=%s/mc --in classifier=%s/cls --out triplanes=%s/cfg4 %s --param method=cfg "
-             "--param cfg_scale=4 --param no_spg=true >%s/cfg4.log 2>&1",
-             BIN, D, D, D, D, common, D);
+    rc = translate_mc("cfg0", common, "--param method=cfg --param cfg_scale=0 --param no_spg=true");
+    rc |= translate_mc("cfg4", common, "--param method=cfg --param cfg_scale=4 --param no_spg=true");
     snprintf(p, sizeof p, "%s/cfg0/per_shape.tsv", D);
     snprintf(q, sizeof q, "%s/cfg4/per_shape.tsv", D);
     double p0 = tsv_mean(p, "p_target"), p4 = tsv_mean(q, "p_target");
