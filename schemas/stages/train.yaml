@@ -13,6 +13,7 @@ thread_dependent: true
 ranks: true
 inputs:
   planes: {kind: planes, doc: normalized triplanes}
+  extra: {kind: planes, optional: true, doc: "more training shapes (of domain, their split's), normalized with the planes' statistics and fitted to their decoder; the denoising curve stays on the planes' own held-out shapes"}
 outputs:
   model: {kind: model}
 params:

@@ -211,24 +211,6 @@ static int select_data(const char *split, const planeset *ps, size_t n_held, con
     return TS_OK;
 }
 
-/* the extra input's shapes after the planes' own: planes normalized with the
- * same statistics and decoded by the same decoder (the fingerprint the
- * classifier carries), or refused naming both files */
-static int add_extra(planeset *ps, const char *in_path, const char *fingerprint, const char *extra_dir, ts_err *err) {
-    char path[PATH_MAX + 32], fp[65];
-    snprintf(path, sizeof path, "%s/planes.h5", extra_dir);
-    int rc = planes_fingerprint(path, fp, err);
-    if (!rc && strcmp(fp, fingerprint))
-        rc = ts_fail(err, TS_EINPUT, "%s: not normalized with the statistics and decoder of %s (normalize it with stats: that set, fit it with its decoder)",
-                     path, in_path);
-    planeset more;
-    if (!rc) rc = planeset_read(path, &more, err);
-    if (rc) return rc;
-    rc = planeset_append(ps, &more, in_path, path, err);
-    planeset_free(&more);
-    return rc;
-}
-
 /* the summary line and the metrics: losses and the accuracy per t bucket */
 static void report(stage_ctx *S, const trainloop *L, int classes, size_t nd, size_t ne, const char *eval_split, const double acc[NBUCKETS],
                    const long cnt[NBUCKETS]) {
@@ -265,7 +247,7 @@ static int train_classifier(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     memcpy(mc.domains, keep_domains, sizeof keep_domains);
     if (!rc) rc = planes_fingerprint(in_path, mc.fingerprint, err);
     size_t n_held = ps.N;
-    if (!rc && stage_in(S, "extra")) rc = add_extra(&ps, in_path, mc.fingerprint, stage_in(S, "extra"), err);
+    if (!rc && stage_in(S, "extra")) rc = planes_append_extra(&ps, in_path, mc.fingerprint, stage_in(S, "extra"), err);
     int *label = malloc((ps.N + 1) * sizeof *label);
     size_t *data = malloc((ps.N + 1) * sizeof *data), *eval = malloc((ps.N + 1) * sizeof *eval), nd = 0, ne = 0;
     if (!rc && (!label || !data || !eval)) rc = ts_fail(err, TS_EINTERNAL, "out of memory");

@@ -396,6 +396,8 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     memset(&u, 0, sizeof u);
     int *item_class = NULL, target_class = 0;
     rc = modelcfg_from_stage(&mc, S, C, R, 0, err);
+    if (!rc) rc = planes_fingerprint(in_path, mc.fingerprint, err);
+    if (!rc && stage_in(S, "extra")) rc = planes_append_extra(&ps, in_path, mc.fingerprint, stage_in(S, "extra"), err);
     if (!rc && P.condition_on[0]) {
         rc = select_classes(&P, &ps, in_path, &mc, &data, &item_class, &nd, &target_class, err);
         domain = P.domain;
@@ -403,10 +405,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc) mc.prediction = dd_prediction_of(P.prediction);
     if (!rc && P.focus_t > mc.T)
         rc = ts_fail(err, TS_EINPUT, "param focus_t = %d is above diffusion_steps = %d: the focus must lie inside [0, T)", P.focus_t, mc.T);
-    if (!rc) {
-        snprintf(mc.domains[0], sizeof mc.domains[0], "%s", domain);
-        rc = planes_fingerprint(in_path, mc.fingerprint, err);
-    }
+    if (!rc) snprintf(mc.domains[0], sizeof mc.domains[0], "%s", domain);
     const char *out = stage_out(S, "model");
     if (!rc && dist->size > 1 && mc.u.dropout > 0 && dist->rank == 0)
         fprintf(stderr, "trishift-train: with dropout the masks depend on the rank count: %d ranks do not repeat a 1-process run\n", dist->size);

@@ -164,6 +164,55 @@ static void test_memorise(const char *mode, int steps) {
     free(ref), free(got);
 }
 
+/* more training shapes from a second planes file (`extra`): the only shape of
+ * the domain is the extra file's, so the samples must give it back; without
+ * extra the domain has no shape, and planes of another normalization or
+ * decoder are refused naming both files */
+static void test_extra(void) {
+    char own[256], more[256], other[256], p[300], q[300];
+    snprintf(own, sizeof own, "%s/ex-own", D);
+    snprintf(more, sizeof more, "%s/ex-more", D);
+    snprintf(other, sizeof other, "%s/ex-other", D);
+    make_planes(own, 2, 2, 8, "box", "box", 7);
+    make_planes(more, 1, 2, 8, "wide", "wide", 23);
+    make_planes(other, 1, 2, 16, "wide", "wide", 23);
+    const char *args = TINY " --param domain=wide --param diffusion_steps=50 --param steps=2000 --param batch_size=4 --param lr=0.003 --param ema_rate=0.9 "
+                            "--param samples=2 --progress none";
+    int rc = sh("%s/trishift-train --in planes=%s --in extra=%s --out model=%s/ex %s --metrics %s/ex.yaml >%s/ex.log 2>&1", BIN, own, more, D, args, D, D);
+    snprintf(p, sizeof p, "%s/ex.yaml", D);
+    CHECK("train: extra planes join the training set (the domain's one shape is the extra file's)", rc == 0 && file_has(p, "\nshapes: 1\n"), "rc %d", rc);
+    h5file f;
+    ts_err e = {0};
+    float *ref = NULL, *got = NULL;
+    size_t n = 0, m = 0;
+    snprintf(p, sizeof p, "%s/planes.h5", more);
+    h5_open_read(&f, p, &e);
+    h5_read_f32(&f, "planes", &ref, &n, NULL, NULL, &e);
+    h5_close(&f);
+    snprintf(p, sizeof p, "%s/ex/samples.h5", D);
+    int ok = rc == 0 && !h5_open_read(&f, p, &e);
+    if (ok) ok = !h5_read_f32(&f, "planes", &got, &m, NULL, NULL, &e), h5_close(&f);
+    double worst = ok && n && m == 2 * n ? 0 : INFINITY;
+    for (size_t s = 0; worst == 0 && s < 2; s++) {
+        double mae = 0;
+        for (size_t i = 0; i < n; i++) mae += fabs((double)got[s * n + i] - ref[i]);
+        worst = th_fmax(worst, mae / (double)n);
+    }
+    printf("  extra: the samples' mean |sample - the extra shape| %.4f\n", worst);
+    CHECK("train: ... and the samples from noise give the extra shape back (mean abs error < 0.1)", worst < 0.1, "error %.4f", worst);
+    free(ref), free(got);
+    rc = sh("%s/trishift-train --in planes=%s --out model=%s/ex0 %s >%s/ex0.log 2>&1", BIN, own, D, args, D);
+    snprintf(p, sizeof p, "%s/ex0.log", D);
+    snprintf(q, sizeof q, "%s/ex0", D);
+    CHECK("train: without extra the same domain has no shape: refused (exit 2), nothing published",
+          rc == 2 && file_has(p, "no shape of domain 'wide'") && access(q, F_OK) != 0, "rc %d", rc);
+    rc = sh("%s/trishift-train --in planes=%s --in extra=%s --out model=%s/ex1 %s >%s/ex1.log 2>&1", BIN, own, other, D, args, D);
+    snprintf(p, sizeof p, "%s/ex1.log", D);
+    snprintf(q, sizeof q, "%s/ex1", D);
+    CHECK("train: extra planes of another size or normalization are refused (exit 2) naming both files, nothing published",
+          rc == 2 && file_has(p, "ex-other/planes.h5") && file_has(p, "ex-own/planes.h5") && access(q, F_OK) != 0, "rc %d", rc);
+}
+
 /* The check that tells a defect in the train/sample path from the data or the recipe: a model trained
  * long enough on a few distinct triplanes gives each back from pure noise. Every sample must sit within
  * a small RMS of one training triplane (a tenth of the distance between the closest two), and the
@@ -496,6 +545,7 @@ int main(void) {
     if (getenv("BIN")) BIN = getenv("BIN");
     test_loss_falls();
     test_memorise("crossplane", 2000);
+    test_extra();
     test_memorise_set("x0", 1500, "");
     /* stochastic DDIM (eta 1 over 25 spaced steps of 50) must land on the training triplanes too, from the same model */
     test_memorise_set("x0", 1500, "--param sample_steps=25 --param sample_eta=1");

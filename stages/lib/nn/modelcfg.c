@@ -180,3 +180,18 @@ int modelcfg_training_begin(const modelcfg *mc, unet *u, uint64_t seed, int thre
     modelcfg_yaml(mc, t->cfg, sizeof t->cfg);
     return trainloop_output_begin_ranks(dist, out, resume, t->part, sizeof t->part, t->ckpt, sizeof t->ckpt, &t->resumed, err);
 }
+
+int planes_append_extra(planeset *ps, const char *in_path, const char *fingerprint, const char *extra_dir, ts_err *err) {
+    char path[PATH_MAX + 32], fp[65];
+    snprintf(path, sizeof path, "%s/planes.h5", extra_dir);
+    int rc = planes_fingerprint(path, fp, err);
+    if (!rc && strcmp(fp, fingerprint))
+        rc = ts_fail(err, TS_EINPUT, "%s: not normalized with the statistics and decoder of %s (normalize it with stats: that set, fit it with its decoder)",
+                     path, in_path);
+    planeset more;
+    if (!rc) rc = planeset_read(path, &more, err);
+    if (rc) return rc;
+    rc = planeset_append(ps, &more, in_path, path, err);
+    planeset_free(&more);
+    return rc;
+}

@@ -12,6 +12,7 @@
 #include "core/err.h"
 #include "core/stage.h"
 #include "nn/dist.h"
+#include "nn/planeset.h"
 #include "nn/unet.h"
 
 #define MODELCFG_MAX_DOMAINS 16
@@ -46,6 +47,11 @@ int modelcfg_build_ema(unet *u, modelcfg *m, const char *h5path, ts_err *err);
  * weights: two plane sets share it exactly when a model of one reads the
  * other's planes the same way. */
 int planes_fingerprint(const char *planes_h5, char hex[65], ts_err *err);
+/* An `extra` input's shapes (extra_dir/planes.h5) after ps's own, read from
+ * in_path: planes normalized with the same statistics and decoded by the same
+ * decoder (fingerprint, in_path's), or refused naming both files. For a stage
+ * that trains on more shapes than its planes input holds. */
+int planes_append_extra(planeset *ps, const char *in_path, const char *fingerprint, const char *extra_dir, ts_err *err);
 
 /* A model's training begun, as train and classify both start it once its
  * config is complete: the UNet built (built = 1) and reset with the seed, the
