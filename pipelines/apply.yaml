@@ -25,7 +25,7 @@ vars:
   N: 150             # forward steps of the translation; paper: 500
   S: 75              # the structure guidance acts while t > S; paper: 250
   translate_steps: 50 # DDIM (deterministic) steps over [0, N): valid success 0.81 and paired CD 0.0047 against DDPM's 0.75 / 0.0069 (docs/findings.md)
-  eta_cls: 0.25      # the classifier's weight: at 1 its gradient kept one more armchair's arms (valid success 0.75 against 0.81 at 0.25; docs/findings.md)
+  eta_cls: 2         # the classifier's weight: with the model of 64 chairs, valid success 0.94 against 0.81 at 1 and 0.75 at 0.25 (w/o cls 0.63; docs/findings.md)
   mesh_res: 128      # marching-cubes grid; paper: 256
   subset: 12         # fit's stage A shapes (paper: 200)
   fit_a: 1500        # fit steps: stage A (decoder + subset) and per shape in stage B
@@ -33,7 +33,7 @@ vars:
   train_steps: 2500  # diffusion training steps (paper: 200K on four GPUs)
   train_samples: 16  # unconditional samples, meshed and scored (the generation row): as many as the target test shapes, so COV can reach 1
   cls_steps: 600     # classifier training steps
-  cls_more: 48       # more chairs per domain for the classifier alone (all training shapes)
+  cls_more: 48       # more chairs per domain for the classifier and the diffusion model (all training shapes)
   cls_seed: 2        # their synth seed: another seed than the demo's, so none of them is a demo shape
   cls_points: 50000  # their occupancy samples per kind
   judge_steps: 300   # PointNet judge training steps
@@ -69,16 +69,17 @@ steps:
     stage: normalize
     in: {triplanes: triplanes_chairs.triplanes}
   # the diffusion model of the target domain (armchair -> armless chair); half of its
-  # training draws t < N, the steps the translations run (focus_t follows N)
+  # training draws t < N, the steps the translations run (focus_t follows N); the 16 armless
+  # training chairs and the 48 more (extra)
   diffusion_armless:
     stage: train
-    in: {planes: planes_chairs.planes}
+    in: {planes: planes_chairs.planes, extra: planes_more.planes}
     params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, focus_t: "${N}", focus_fraction: 0.5,
              batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
              samples: "${train_samples}", sample_steps: 100, seed: "${seed}"}
-  # more chairs for the classifier alone (another seed, so none is a demo shape), fitted to the demo's
-  # decoder and normalized with its statistics; the diffusion model never sees them. Labels are free:
-  # with them the classifier's held-out accuracy is 0.95 / 0.91 (t < 100 / 100-150), on its 32 shapes 0.60
+  # more chairs (another seed, so none is a demo shape), fitted to the demo's decoder and normalized
+  # with its statistics: the classifier trains on both domains', the diffusion model on the armless
+  # ones. Labels are free: with them the classifier's held-out accuracy is 0.95 / 0.91 (t < 100 / 100-150)
   more_armchairs: {stage: synth, params: {kind: armchair, count: "${cls_more}", test_fraction: 0, seed: "${cls_seed}"}}
   more_armless:   {stage: synth, params: {kind: armless_chair, count: "${cls_more}", test_fraction: 0, seed: "${cls_seed}"}}
   tight_more_armchairs: {stage: watertight, in: {meshes: more_armchairs.meshes}, params: {voxel: "${voxel}"}}

@@ -697,6 +697,47 @@ static void winograd_grid_cases(void) {
     CHECK(what, worst < 5e-5 && worst_direct < 1e-5, "worst %.3g at %s", worst, at);
 }
 
+/* The cross-plane means and their backward, threaded above the grain, give
+ * the same bits at one and two threads, and equal a double-precision
+ * reference of the means (each a column or row mean of another plane) */
+static void crossplane_means_threads_case(void) {
+    const int B = 3, C = 8, R = 32;
+    size_t nx = (size_t)B * 3 * C * R * R, nm = (size_t)B * 3 * 2 * C * R;
+    float *x = malloc(nx * sizeof *x), *g = malloc(nm * sizeof *g), *m[2], *dx[2];
+    ts_rng r;
+    rng_seed(&r, 91);
+    for (size_t i = 0; i < nx; i++) x[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < nm; i++) g[i] = (float)rng_normal(&r);
+    for (int k = 0; k < 2; k++) {
+        nn_set_threads(k ? 1 : 2);
+        m[k] = malloc(nm * sizeof(float)), dx[k] = calloc(nx, sizeof(float));
+        crossplane_means(m[k], x, B, C, R);
+        crossplane_means_backward(dx[k], g, B, C, R);
+    }
+    nn_set_threads(2);
+    int same = !memcmp(m[0], m[1], nm * sizeof(float)) && !memcmp(dx[0], dx[1], nx * sizeof(float));
+    CHECK("the cross-plane means and their backward give the same bits at one and two threads", same, "differ");
+    /* the reference: the aggregate (checked against PyTorch above), whose channels C..3C of plane P are the spread means */
+    float *agg = malloc(nx * 3 * sizeof *agg);
+    crossplane_forward(agg, x, B, C, R);
+    double worst = 0;
+    for (int b = 0; b < B; b++)
+        for (int P = 0; P < 3; P++)
+            for (int slot = 0; slot < 2; slot++) {
+                int rows = crossplane_along_rows(P, slot);
+                for (int c = 0; c < C; c++)
+                    for (int i = 0; i < R; i++) {
+                        const float *a = agg + (((size_t)b * 3 + P) * 3 * C + (size_t)(slot + 1) * C + c) * R * R;
+                        double want = rows ? a[(size_t)i * R] : a[i];
+                        worst = th_fmax(worst, fabs(m[0][(((size_t)b * 3 + P) * 2 + slot) * C * R + (size_t)c * R + i] - want));
+                    }
+            }
+    CHECK("the cross-plane means equal the aggregate's spread vectors", worst < 1e-6, "maxdiff %.2e", worst);
+    free(agg);
+    for (int k = 0; k < 2; k++) free(m[k]), free(dx[k]);
+    free(x), free(g);
+}
+
 /* The Winograd path's bits do not depend on the thread count: each plane's
  * transforms are one thread's, each of the 36 GEMMs runs single-threaded. */
 static void winograd_threads_case(void) {
@@ -996,6 +1037,7 @@ int main(void) {
     }
     isa_force(best);
     winograd_threads_case();
+    crossplane_means_threads_case();
     winograd_ld_case();
     h5_close(&F);
 

@@ -77,13 +77,25 @@ static void cross_axes(int P, int Q, int *q_reduce, int *along_rows) {
 /* the plane in slot 0 or 1 of plane P: the other two, in plane order */
 static int other_plane(int P, int slot) { return slot == 0 ? (P == 0 ? 1 : 0) : (P == 2 ? 1 : 2); }
 
-/* m[i] = mean over j of a[i][j] (by_row) or of a[j][i], for an R x R plane */
+/* m[i] = mean over j of a[i][j] (by_row) or of a[j][i], for an R x R plane;
+ * each sum in double over j in order, the column sums a row at a time (the
+ * same additions in the same order as one column at a time, read contiguously) */
 static void axis_mean(float *m, const float *a, int R, int by_row) {
-    for (int i = 0; i < R; i++) {
-        double s = 0;
-        for (int j = 0; j < R; j++) s += by_row ? a[(size_t)i * R + j] : a[(size_t)j * R + i];
-        m[i] = (float)(s / R);
+    if (by_row) {
+        for (int i = 0; i < R; i++) {
+            double s = 0;
+            for (int j = 0; j < R; j++) s += a[(size_t)i * R + j];
+            m[i] = (float)(s / R);
+        }
+        return;
     }
+    double s[R];
+    for (int i = 0; i < R; i++) s[i] = 0;
+    for (int j = 0; j < R; j++) {
+        const float *row = a + (size_t)j * R;
+        for (int i = 0; i < R; i++) s[i] += row[i];
+    }
+    for (int i = 0; i < R; i++) m[i] = (float)(s[i] / R);
 }
 
 /* a[i][j] = v[i] (by_row) or v[j]; with add, += instead */
@@ -142,33 +154,42 @@ int crossplane_along_rows(int P, int slot) {
     return rows;
 }
 
+/* Threaded over (shape, plane, channel): each mean vector is one thread's */
 void crossplane_means(float *m, const float *in, int B, int C, int R) {
     size_t RR = (size_t)R * R, plane = (size_t)C * RR;
+#pragma omp parallel for collapse(3) schedule(static) if ((size_t)B * 3 * plane > 2 * NN_GRAIN)
     for (int b = 0; b < B; b++)
         for (int P = 0; P < 3; P++)
-            for (int slot = 0; slot < 2; slot++) {
-                int Q = other_plane(P, slot), red, rows;
-                cross_axes(P, Q, &red, &rows);
-                const float *q = in + ((size_t)b * 3 + Q) * plane;
-                float *dst = m + (((size_t)b * 3 + P) * 2 + slot) * C * R;
-                for (int c = 0; c < C; c++) axis_mean(dst + (size_t)c * R, q + (size_t)c * RR, R, red);
-            }
+            for (int c = 0; c < C; c++)
+                for (int slot = 0; slot < 2; slot++) {
+                    int Q = other_plane(P, slot), red, rows;
+                    cross_axes(P, Q, &red, &rows);
+                    const float *q = in + ((size_t)b * 3 + Q) * plane;
+                    float *dst = m + (((size_t)b * 3 + P) * 2 + slot) * C * R;
+                    axis_mean(dst + (size_t)c * R, q + (size_t)c * RR, R, red);
+                }
 }
 
+/* Threaded over the planes that receive (shape, Q, channel); each takes its two
+ * contributions in the order of the planes P that read it, so the sums are
+ * the same at every thread count */
 void crossplane_means_backward(float *din, const float *dm, int B, int C, int R) {
     size_t RR = (size_t)R * R, plane = (size_t)C * RR;
-    float v[R];
+#pragma omp parallel for collapse(3) schedule(static) if ((size_t)B * 3 * plane > 2 * NN_GRAIN)
     for (int b = 0; b < B; b++)
-        for (int P = 0; P < 3; P++)
-            for (int slot = 0; slot < 2; slot++) {
-                int Q = other_plane(P, slot), red, rows;
-                cross_axes(P, Q, &red, &rows);
-                float *q = din + ((size_t)b * 3 + Q) * plane;
-                const float *g = dm + (((size_t)b * 3 + P) * 2 + slot) * C * R;
-                for (int c = 0; c < C; c++) {
-                    for (int i = 0; i < R; i++) v[i] = g[(size_t)c * R + i] / (float)R;
-                    axis_spread(q + (size_t)c * RR, v, R, red, 1);
-                }
+        for (int Q = 0; Q < 3; Q++)
+            for (int c = 0; c < C; c++) {
+                float v[R];
+                for (int P = 0; P < 3; P++)
+                    for (int slot = 0; slot < 2; slot++) {
+                        if (other_plane(P, slot) != Q) continue;
+                        int red, rows;
+                        cross_axes(P, Q, &red, &rows);
+                        float *q = din + ((size_t)b * 3 + Q) * plane;
+                        const float *g = dm + (((size_t)b * 3 + P) * 2 + slot) * C * R;
+                        for (int i = 0; i < R; i++) v[i] = g[(size_t)c * R + i] / (float)R;
+                        axis_spread(q + (size_t)c * RR, v, R, red, 1);
+                    }
             }
 }
 
