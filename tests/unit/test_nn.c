@@ -676,7 +676,7 @@ static double winograd_case(int B, int C, int O, int H, int W, int cap, uint64_t
 }
 
 static void winograd_grid_cases(void) {
-    const int CO[][2] = {{48, 48}, {64, 48}, {48, 72}}, sizes[][2] = {{4, 4}, {7, 7}, {9, 5}, {13, 6}, {32, 32}};
+    const int CO[][2] = {{48, 48}, {64, 48}, {48, 72}}, sizes[][2] = {{4, 4}, {7, 7}, {9, 5}, {13, 6}, {32, 32}, {40, 36}, {3, 700}};
     double worst = 0, worst_direct = 0;
     char at[120] = "";
     int cases = 0;
@@ -685,14 +685,16 @@ static void winograd_grid_cases(void) {
     for (int cap = 0; cap <= 2; cap += 2)
         for (size_t k = 0; k < sizeof CO / sizeof *CO; k++)
             for (size_t s = 0; s < sizeof sizes / sizeof *sizes; s++) {
-                if (sizes[s][0] == 32 && (cap || k)) continue; /* one large case: the reference loop is slow */
+                /* the large cases once each (the reference loop is slow): 32 x 32; 40 x 36, whose
+                 * second chunk of 64 tiles starts inside a tile row; 3 x 700, 175 tiles in one row */
+                if (sizes[s][0] * sizes[s][1] > 500 && (cap || k)) continue;
                 double de = 0, e = winograd_case(3, CO[k][0], CO[k][1], sizes[s][0], sizes[s][1], cap, 5000 + (uint64_t)cases, &de);
                 if (!(e <= worst)) worst = e, snprintf(at, sizeof at, "C=%d O=%d %dx%d cap=%d", CO[k][0], CO[k][1], sizes[s][0], sizes[s][1], cap);
                 worst_direct = th_fmax(worst_direct, de);
                 cases++;
             }
     char what[300];
-    snprintf(what, sizeof what, "Winograd F(4,3) conv over %d shapes (tile remainders, 2-image groups): out, din, dw within 5e-5 of a direct loop (worst %.2g; direct path %.2g)",
+    snprintf(what, sizeof what, "Winograd F(4,3) conv over %d shapes (tile remainders, 2-image groups, chunks from inside a tile row, one long tile row): out, din, dw within 5e-5 of a direct loop (worst %.2g; direct path %.2g)",
              cases, worst, worst_direct);
     CHECK(what, worst < 5e-5 && worst_direct < 1e-5, "worst %.3g at %s", worst, at);
 }
