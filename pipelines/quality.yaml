@@ -20,7 +20,7 @@ vars:
   N_third: 400       # the second retry
   S_third: 200
   focus_t: 150       # the denoiser trains half its draws below this t, and the classifier trains on t up to it (at 300 its gradient kept more arms)
-  eta_cls: 0.25      # the classifier's weight: at 1 it broke thin parts here (valid success 0.38 against 0.46 at 0.25; docs/findings.md)
+  eta_cls: 2         # the classifier's weight: valid success 1.00 against 0.98 at 0.25 (2026-12-24; docs/findings.md); as the demo's
   eta_str: 0.25      # the structure term's weight: valid success 0.875 against 0.854 at 0.5 and at 0.125 (one shape of 48; docs/findings.md)
   mesh_res: 128      # marching-cubes grid; paper: 256
   subset: 24         # fit's stage A shapes (paper: 200)
