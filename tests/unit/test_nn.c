@@ -700,8 +700,8 @@ static void winograd_grid_cases(void) {
 }
 
 /* The cross-plane means and their backward, threaded above the grain, give
- * the same bits at one and two threads, and equal a double-precision
- * reference of the means (each a column or row mean of another plane) */
+ * the same bits at one and two threads, and the means equal the spread
+ * vectors of the aggregate (crossplane_forward, checked against PyTorch) */
 static void crossplane_means_threads_case(void) {
     const int B = 3, C = 8, R = 32;
     size_t nx = (size_t)B * 3 * C * R * R, nm = (size_t)B * 3 * 2 * C * R;

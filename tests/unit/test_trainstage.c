@@ -130,6 +130,28 @@ static void test_loss_falls(void) {
     free(cfg);
 }
 
+/* The worst over a samples file's triplanes of the mean absolute difference to
+ * the one triplane of a planes file; INFINITY unless both read and the samples
+ * number `count` (a NaN stays NaN) */
+static double samples_mae_to(const char *planes_h5, const char *samples_h5, size_t count) {
+    h5file f;
+    ts_err e = {0};
+    float *ref = NULL, *got = NULL;
+    size_t n = 0, m = 0;
+    int ok = !h5_open_read(&f, planes_h5, &e);
+    if (ok) ok = !h5_read_f32(&f, "planes", &ref, &n, NULL, NULL, &e), h5_close(&f);
+    if (ok) ok = !h5_open_read(&f, samples_h5, &e);
+    if (ok) ok = !h5_read_f32(&f, "planes", &got, &m, NULL, NULL, &e), h5_close(&f);
+    double worst = ok && n && m == count * n ? 0 : INFINITY;
+    for (size_t s = 0; worst == 0 && s < count; s++) {
+        double mae = 0;
+        for (size_t i = 0; i < n; i++) mae += fabs((double)got[s * n + i] - ref[i]);
+        worst = th_fmax(worst, mae / (double)n);
+    }
+    free(ref), free(got);
+    return worst;
+}
+
 static void test_memorise(const char *mode, int steps) {
     char dir[256];
     snprintf(dir, sizeof dir, "%s/one", D);
@@ -140,28 +162,13 @@ static void test_memorise(const char *mode, int steps) {
     char what[200];
     snprintf(what, sizeof what, "%s: a single triplane trains and samples", mode);
     CHECK(what, rc == 0, "rc %d", rc);
-    char p[300];
+    char p[300], q[300];
     snprintf(p, sizeof p, "%s/one/planes.h5", D);
-    h5file f;
-    ts_err e = {0};
-    float *ref = NULL, *got = NULL;
-    size_t n = 0, m = 0;
-    h5_open_read(&f, p, &e);
-    h5_read_f32(&f, "planes", &ref, &n, NULL, NULL, &e);
-    h5_close(&f);
-    snprintf(p, sizeof p, "%s/mem-%s/samples.h5", D, mode);
-    int ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &got, &m, NULL, NULL, &e);
-    h5_close(&f);
-    double worst = 0;
-    for (size_t s = 0; ok && s < m / n; s++) {
-        double mae = 0;
-        for (size_t i = 0; i < n; i++) mae += fabs((double)got[s * n + i] - ref[i]);
-        worst = th_fmax(worst, mae / (double)n);
-    }
+    snprintf(q, sizeof q, "%s/mem-%s/samples.h5", D, mode);
+    double worst = samples_mae_to(p, q, 2);
     printf("  %s, %d steps: memorised triplane: mean |sample - data| %.4f (data values up to 0.8)\n", mode, steps, worst);
     snprintf(what, sizeof what, "%s: sampling from pure noise gives the memorised triplane back (mean abs error < 0.1)", mode);
-    CHECK(what, ok && m == 2 * n && worst < 0.1, "error %.4f", worst);
-    free(ref), free(got);
+    CHECK(what, worst < 0.1, "error %.4f", worst);
 }
 
 /* more training shapes from a second planes file (`extra`): the only shape of
@@ -181,26 +188,11 @@ static void test_extra(void) {
     int rc = sh("%s/trishift-train --in planes=%s --in extra=%s --out model=%s/ex %s --metrics %s/ex.yaml >%s/ex.log 2>&1", BIN, own, more, D, args, D, D);
     snprintf(p, sizeof p, "%s/ex.yaml", D);
     CHECK("train: extra planes join the training set (the domain's one shape is the extra file's)", rc == 0 && file_has(p, "\nshapes: 1\n"), "rc %d", rc);
-    h5file f;
-    ts_err e = {0};
-    float *ref = NULL, *got = NULL;
-    size_t n = 0, m = 0;
     snprintf(p, sizeof p, "%s/planes.h5", more);
-    h5_open_read(&f, p, &e);
-    h5_read_f32(&f, "planes", &ref, &n, NULL, NULL, &e);
-    h5_close(&f);
-    snprintf(p, sizeof p, "%s/ex/samples.h5", D);
-    int ok = rc == 0 && !h5_open_read(&f, p, &e);
-    if (ok) ok = !h5_read_f32(&f, "planes", &got, &m, NULL, NULL, &e), h5_close(&f);
-    double worst = ok && n && m == 2 * n ? 0 : INFINITY;
-    for (size_t s = 0; worst == 0 && s < 2; s++) {
-        double mae = 0;
-        for (size_t i = 0; i < n; i++) mae += fabs((double)got[s * n + i] - ref[i]);
-        worst = th_fmax(worst, mae / (double)n);
-    }
+    snprintf(q, sizeof q, "%s/ex/samples.h5", D);
+    double worst = rc == 0 ? samples_mae_to(p, q, 2) : INFINITY;
     printf("  extra: the samples' mean |sample - the extra shape| %.4f\n", worst);
     CHECK("train: ... and the samples from noise give the extra shape back (mean abs error < 0.1)", worst < 0.1, "error %.4f", worst);
-    free(ref), free(got);
     rc = sh("%s/trishift-train --in planes=%s --out model=%s/ex0 %s >%s/ex0.log 2>&1", BIN, own, D, args, D);
     snprintf(p, sizeof p, "%s/ex0.log", D);
     snprintf(q, sizeof q, "%s/ex0", D);
