@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include "core/fsutil.h"
+#include "geom/bvh.h"
 #include "geom/mesh.h"
 #include "geom/meshset.h"
 #include "testhelp.h"
@@ -142,9 +143,49 @@ static void test_io(void) {
     fs_rm_rf(dir, &e);
 }
 
+/* bvh_inside is the majority of three ray parities and skips the third ray when
+ * the first two agree. Small open triangles across chosen rays from the origin
+ * make the parities disagree on purpose: every pattern must give the majority,
+ * whichever ray is the odd one out. */
+static void add_target(mesh *m, const double d[3]) {
+    double u[3] = {-d[1], d[0], 0}, nu = sqrt(u[0] * u[0] + u[1] * u[1]);
+    for (int k = 0; k < 3; k++) u[k] /= nu;
+    double w[3] = {d[1] * u[2] - d[2] * u[1], d[2] * u[0] - d[0] * u[2], d[0] * u[1] - d[1] * u[0]}, r = 0.05, c[3];
+    for (int k = 0; k < 3; k++) c[k] = 0.5 * d[k];
+    int32_t a = mesh_vertex(m, c[0] + r * u[0], c[1] + r * u[1], c[2] + r * u[2]);
+    int32_t b = mesh_vertex(m, c[0] - 0.5 * r * u[0] + 0.87 * r * w[0], c[1] - 0.5 * r * u[1] + 0.87 * r * w[1], c[2] - 0.5 * r * u[2] + 0.87 * r * w[2]);
+    int32_t e = mesh_vertex(m, c[0] - 0.5 * r * u[0] - 0.87 * r * w[0], c[1] - 0.5 * r * u[1] - 0.87 * r * w[1], c[2] - 0.5 * r * u[2] - 0.87 * r * w[2]);
+    mesh_tri(m, a, b, e);
+}
+
+static void test_inside_majority(void) {
+    /* the rays bvh_inside casts, in its order */
+    static const double dirs[3][3] = {{0.5773502691896258, 0.5773502691896257, 0.5773502691896259},
+                                      {-0.3162277660168379, 0.9486832980505138, 0.0000001},
+                                      {0.1240347345892084, -0.2480694691784169, 0.9607689228305227}};
+    static const int hit[6][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {0, 1, 1}, {1, 0, 1}, {1, 1, 0}};
+    const float o[3] = {0, 0, 0};
+    for (int c = 0; c < 6; c++) {
+        mesh m;
+        mesh_init(&m);
+        for (int k = 0; k < 3; k++)
+            if (hit[c][k]) add_target(&m, dirs[k]);
+        bvh b;
+        ts_err e = {0};
+        int ok = bvh_build(&b, &m, &e) == 0, crossings_ok = 1;
+        for (int k = 0; ok && k < 3; k++) crossings_ok &= (int)bvh_crossings(&b, (const double[3]){0, 0, 0}, dirs[k]) == hit[c][k];
+        int want = hit[c][0] + hit[c][1] + hit[c][2] >= 2, got = ok ? bvh_inside(&b, o) : -1;
+        CHECK("bvh_inside: each ray crosses exactly its own triangles", ok && crossings_ok, "pattern %d%d%d", hit[c][0], hit[c][1], hit[c][2]);
+        CHECK("bvh_inside: the majority of the three parities", got == want, "pattern %d%d%d: got %d, want %d", hit[c][0], hit[c][1], hit[c][2], got, want);
+        if (ok) bvh_free(&b);
+        mesh_free(&m);
+    }
+}
+
 int main(void) {
     TEST_BEGIN();
     test_primitives();
     test_io();
+    test_inside_majority();
     return TEST_END();
 }

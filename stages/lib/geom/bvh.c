@@ -201,7 +201,8 @@ int bvh_inside(const bvh *b, const float p[3]) {
                                       {-0.3162277660168379, 0.9486832980505138, 0.0000001},
                                       {0.1240347345892084, -0.2480694691784169, 0.9607689228305227}};
     double o[3] = {p[0], p[1], p[2]};
-    int votes = 0;
-    for (int k = 0; k < 3; k++) votes += bvh_crossings(b, o, dirs[k]) & 1;
-    return votes >= 2;
+    /* a majority of three: when the first two rays agree the third cannot change it */
+    int a = (int)(bvh_crossings(b, o, dirs[0]) & 1), c = (int)(bvh_crossings(b, o, dirs[1]) & 1);
+    if (a == c) return a;
+    return (int)(bvh_crossings(b, o, dirs[2]) & 1);
 }
