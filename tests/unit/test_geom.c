@@ -159,21 +159,17 @@ static void add_target(mesh *m, const double d[3]) {
 }
 
 static void test_inside_majority(void) {
-    /* the rays bvh_inside casts, in its order */
-    static const double dirs[3][3] = {{0.5773502691896258, 0.5773502691896257, 0.5773502691896259},
-                                      {-0.3162277660168379, 0.9486832980505138, 0.0000001},
-                                      {0.1240347345892084, -0.2480694691784169, 0.9607689228305227}};
     static const int hit[6][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {0, 1, 1}, {1, 0, 1}, {1, 1, 0}};
     const float o[3] = {0, 0, 0};
     for (int c = 0; c < 6; c++) {
         mesh m;
         mesh_init(&m);
         for (int k = 0; k < 3; k++)
-            if (hit[c][k]) add_target(&m, dirs[k]);
+            if (hit[c][k]) add_target(&m, bvh_inside_rays[k]);
         bvh b;
         ts_err e = {0};
         int ok = bvh_build(&b, &m, &e) == 0, crossings_ok = 1;
-        for (int k = 0; ok && k < 3; k++) crossings_ok &= (int)bvh_crossings(&b, (const double[3]){0, 0, 0}, dirs[k]) == hit[c][k];
+        for (int k = 0; ok && k < 3; k++) crossings_ok &= (int)bvh_crossings(&b, (const double[3]){0, 0, 0}, bvh_inside_rays[k]) == hit[c][k];
         int want = hit[c][0] + hit[c][1] + hit[c][2] >= 2, got = ok ? bvh_inside(&b, o) : -1;
         CHECK("bvh_inside: each ray crosses exactly its own triangles", ok && crossings_ok, "pattern %d%d%d", hit[c][0], hit[c][1], hit[c][2]);
         CHECK("bvh_inside: the majority of the three parities", got == want, "pattern %d%d%d: got %d, want %d", hit[c][0], hit[c][1], hit[c][2], got, want);

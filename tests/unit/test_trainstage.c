@@ -143,7 +143,7 @@ static double samples_mae_to(const char *planes_h5, const char *samples_h5, size
     if (ok) ok = !h5_open_read(&f, samples_h5, &e);
     if (ok) ok = !h5_read_f32(&f, "planes", &got, &m, NULL, NULL, &e), h5_close(&f);
     double worst = ok && n && m == count * n ? 0 : INFINITY;
-    for (size_t s = 0; worst == 0 && s < count; s++) {
+    for (size_t s = 0; isfinite(worst) && s < count; s++) { /* th_fmax keeps a NaN */
         double mae = 0;
         for (size_t i = 0; i < n; i++) mae += fabs((double)got[s * n + i] - ref[i]);
         worst = th_fmax(worst, mae / (double)n);

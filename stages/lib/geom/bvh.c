@@ -196,13 +196,14 @@ size_t bvh_crossings(const bvh *b, const double o[3], const double d[3]) {
     return hits;
 }
 
-int bvh_inside(const bvh *b, const float p[3]) {
-    static const double dirs[3][3] = {{0.5773502691896258, 0.5773502691896257, 0.5773502691896259},
+const double bvh_inside_rays[3][3] = {{0.5773502691896258, 0.5773502691896257, 0.5773502691896259},
                                       {-0.3162277660168379, 0.9486832980505138, 0.0000001},
                                       {0.1240347345892084, -0.2480694691784169, 0.9607689228305227}};
+
+int bvh_inside(const bvh *b, const float p[3]) {
     double o[3] = {p[0], p[1], p[2]};
     /* a majority of three: when the first two rays agree the third cannot change it */
-    int a = (int)(bvh_crossings(b, o, dirs[0]) & 1), c = (int)(bvh_crossings(b, o, dirs[1]) & 1);
-    if (a == c) return a;
-    return (int)(bvh_crossings(b, o, dirs[2]) & 1);
+    int first = (int)(bvh_crossings(b, o, bvh_inside_rays[0]) & 1), second = (int)(bvh_crossings(b, o, bvh_inside_rays[1]) & 1);
+    if (first == second) return first;
+    return (int)(bvh_crossings(b, o, bvh_inside_rays[2]) & 1);
 }

@@ -30,7 +30,9 @@ void bvh_free(bvh *b);
 double bvh_distance2(const bvh *b, const float p[3], float c[3]);
 /* Number of surface crossings of the ray p + t d, t > 0. */
 size_t bvh_crossings(const bvh *b, const double p[3], const double d[3]);
-/* 1 inside, 0 outside, for a closed mesh. */
+/* The three generic ray directions bvh_inside casts, in its order. */
+extern const double bvh_inside_rays[3][3];
+/* 1 inside, 0 outside, for a closed mesh: the majority of the three rays' parities. */
 int bvh_inside(const bvh *b, const float p[3]);
 
 #endif
