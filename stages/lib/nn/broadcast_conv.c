@@ -39,6 +39,23 @@ static int tap_sets(unsigned masks[MAX_TAP_SETS], int *set, int Nb, int stride, 
     return ns;
 }
 
+/* The outputs along the broadcast axis as runs of one tap set: outputs
+ * [lo, hi) all take set `set`. An image's edges differ, its inside is one run,
+ * so the scatter loops below add a run's one value (or vector) without
+ * looking a set up per element. */
+typedef struct {
+    int lo, hi, set;
+} tap_run;
+
+static int tap_runs(tap_run *runs, const int *set, int Nb) {
+    int nr = 0;
+    for (int q = 0; q < Nb; q++) {
+        if (nr && runs[nr - 1].set == set[q]) runs[nr - 1].hi = q + 1;
+        else runs[nr++] = (tap_run){q, q + 1, set[q]};
+    }
+    return nr;
+}
+
 size_t conv3_broadcast_scratch(int n, int C, int R, int O) {
     /* the 1-D im2col and its gradient, the summed kernels, the per-set outputs or gradients, the summed kernels' gradient */
     size_t cols = (size_t)3 * C * n * R;
@@ -80,18 +97,27 @@ static void im2col_1d(float *col, const float *v, size_t vstride, const bgroup *
         }
 }
 
-/* wr[set][o][c*3+t]: the kernel of channel c summed over the taps of the constant axis in the set */
+/* wr[set][o][c*3+t]: the kernel of channel c summed over the taps of the
+ * constant axis in the set. The set's taps are 0/1 factors so the loop has no
+ * branch; adding a masked tap's +-0 leaves the sum's bits as skipping it would. */
 static void reduce_weights(float *wr, const float *w, int ldw, const bgroup *g, int C, int O) {
+    float on[MAX_TAP_SETS][3];
     for (int k = 0; k < g->ns; k++)
-        for (int o = 0; o < O; o++)
+        for (int u = 0; u < 3; u++) on[k][u] = (float)(g->masks[k] >> u & 1);
+    /* the taps of kernel entry t along the constant axis: a row (along) or a column of the 3x3 */
+    int tap_step = g->along ? 1 : 3, entry_step = g->along ? 3 : 1;
+#pragma omp parallel for schedule(static) if ((size_t)g->ns * O * C * 9 > 4 * NN_GRAIN)
+    for (int o = 0; o < O; o++)
+        for (int k = 0; k < g->ns; k++) {
+            float *wro = wr + ((size_t)k * O + o) * C * 3;
+            const float *wo = w + (size_t)o * ldw;
+            float m0 = on[k][0], m1 = on[k][1], m2 = on[k][2];
             for (int c = 0; c < C; c++)
                 for (int t = 0; t < 3; t++) {
-                    const float *wc = w + (size_t)o * ldw + (size_t)c * 9;
-                    float s = 0;
-                    for (int u = 0; u < 3; u++)
-                        if (g->masks[k] >> u & 1) s += g->along ? wc[t * 3 + u] : wc[u * 3 + t];
-                    wr[(((size_t)k * O + o) * C + c) * 3 + t] = s;
+                    const float *e = wo + (size_t)c * 9 + t * entry_step;
+                    wro[c * 3 + t] = 0.0f + m0 * e[0] + m1 * e[tap_step] + m2 * e[2 * tap_step];
                 }
+        }
 }
 
 /* scratch: col [3C][n R], dcol [3C][n R], wr [sets][O][3C], per-set outputs or
@@ -116,6 +142,7 @@ static int group_prepare(bgroup *g, bscratch *b, int *img, int *set, const float
 void conv3_broadcast_forward(float *y, const float *v, const float *w, const bconv_dims *d, float *scratch) {
     int n = d->n, S = d->S, C = d->C, R = d->R, O = d->O, Ho = d->Ho, Wo = d->Wo;
     int img[n], set[R + 1];
+    tap_run runs[R + 1];
     size_t P = (size_t)Ho * Wo;
     for (int s = 0; s < S; s++)
         for (int a = 0; a < 2; a++) {
@@ -127,15 +154,25 @@ void conv3_broadcast_forward(float *y, const float *v, const float *w, const bco
             nn_forward_flops += 2.0 * g.ns * O * K * NQ;
             /* z[set][o][k*No+q] = wr[set][o][K] . col[K][NQ] */
             gemm(0, 0, g.ns * O, NQ, K, 1.0f, wr, K, col, NQ, 0.0f, z, NQ);
+            int nr = tap_runs(runs, set, g.Nb);
+            size_t zset = (size_t)O * NQ;
+            /* y[io][jo] += z[set][k*No + q]: q runs along the vector (jo when a is 0, io when 1), set along the broadcast axis */
 #pragma omp parallel for collapse(2) schedule(static) if ((size_t)g.ng * O * P > 2 * NN_GRAIN)
             for (int k = 0; k < g.ng; k++)
                 for (int o = 0; o < O; o++) {
                     float *yo = y + ((size_t)g.img[k] * O + o) * P;
                     const float *zo = z + (size_t)o * NQ + (size_t)k * g.No;
-                    size_t zset = (size_t)O * NQ;
-                    for (int io = 0; io < Ho; io++)
-                        for (int jo = 0; jo < Wo; jo++)
-                            yo[(size_t)io * Wo + jo] += a ? zo[set[jo] * zset + io] : zo[set[io] * zset + jo];
+                    for (int io = 0; io < Ho; io++) {
+                        float *yr = yo + (size_t)io * Wo;
+                        if (!a) {
+                            const float *zr = zo + set[io] * zset;
+                            for (int jo = 0; jo < Wo; jo++) yr[jo] += zr[jo];
+                        } else
+                            for (int r = 0; r < nr; r++) {
+                                float v = zo[runs[r].set * zset + io];
+                                for (int jo = runs[r].lo; jo < runs[r].hi; jo++) yr[jo] += v;
+                            }
+                    }
                 }
         }
 }
@@ -143,6 +180,7 @@ void conv3_broadcast_forward(float *y, const float *v, const float *w, const bco
 void conv3_broadcast_backward(float *dv, float *dw, const float *dy, const float *v, const float *w, const bconv_dims *d, float *scratch) {
     int n = d->n, S = d->S, C = d->C, R = d->R, O = d->O, stride = d->stride, pad = d->pad, Ho = d->Ho, Wo = d->Wo, ldw = d->ldw;
     int img[n], set[R + 1];
+    tap_run runs[R + 1];
     size_t P = (size_t)Ho * Wo;
     for (int s = 0; s < S; s++)
         for (int a = 0; a < 2; a++) {
@@ -154,22 +192,31 @@ void conv3_broadcast_backward(float *dv, float *dw, const float *dy, const float
             size_t gset = (size_t)O * NQ;
             /* gs[set][o][k*No+q]: dy summed over the outputs of each tap set */
             memset(gs, 0, (size_t)g.ns * gset * sizeof *gs);
+            int nr = tap_runs(runs, set, g.Nb);
+            /* each sum takes its terms in the order of the outputs (io, then jo), as the forward's transpose read row by row */
 #pragma omp parallel for collapse(2) schedule(static) if ((size_t)g.ng * O * P > 2 * NN_GRAIN)
             for (int k = 0; k < g.ng; k++)
                 for (int o = 0; o < O; o++) {
                     const float *dyo = dy + ((size_t)g.img[k] * O + o) * P;
                     float *go = gs + (size_t)o * NQ + (size_t)k * g.No;
-                    for (int io = 0; io < Ho; io++)
-                        for (int jo = 0; jo < Wo; jo++) {
-                            float d = dyo[(size_t)io * Wo + jo];
-                            if (a) go[set[jo] * gset + io] += d;
-                            else go[set[io] * gset + jo] += d;
-                        }
+                    for (int io = 0; io < Ho; io++) {
+                        const float *dr = dyo + (size_t)io * Wo;
+                        if (!a) {
+                            float *gr = go + set[io] * gset;
+                            for (int jo = 0; jo < Wo; jo++) gr[jo] += dr[jo];
+                        } else
+                            for (int r = 0; r < nr; r++) {
+                                float *acc = go + runs[r].set * gset + io, sum = *acc;
+                                for (int jo = runs[r].lo; jo < runs[r].hi; jo++) sum += dr[jo];
+                                *acc = sum;
+                            }
+                    }
                 }
             if (dw) {
                 /* dwr[set][o][K] = gs[set][o][NQ] . col^T */
                 float *dwr = b.dwr;
                 gemm(0, 1, g.ns * O, K, NQ, 1.0f, gs, NQ, col, NQ, 0.0f, dwr, K);
+#pragma omp parallel for schedule(static) if ((size_t)O * C * 9 * g.ns > 4 * NN_GRAIN)
                 for (int o = 0; o < O; o++)
                     for (int c = 0; c < C; c++)
                         for (int t = 0; t < 3; t++)

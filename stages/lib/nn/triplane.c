@@ -82,7 +82,15 @@ static int other_plane(int P, int slot) { return slot == 0 ? (P == 0 ? 1 : 0) : 
  * same additions in the same order as one column at a time, read contiguously) */
 static void axis_mean(float *m, const float *a, int R, int by_row) {
     if (by_row) {
-        for (int i = 0; i < R; i++) {
+        /* eight rows at once: eight independent chains of additions instead of one */
+        int i = 0;
+        for (; i + 8 <= R; i += 8) {
+            double s[8] = {0};
+            for (int j = 0; j < R; j++)
+                for (int u = 0; u < 8; u++) s[u] += a[(size_t)(i + u) * R + j];
+            for (int u = 0; u < 8; u++) m[i + u] = (float)(s[u] / R);
+        }
+        for (; i < R; i++) {
             double s = 0;
             for (int j = 0; j < R; j++) s += a[(size_t)i * R + j];
             m[i] = (float)(s / R);

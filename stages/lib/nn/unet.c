@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "nn/ops.h"
+#include "nn/vmath.h"
 
 static int has_attention(const unet_config *c, int ds) {
     for (int i = 0; i < c->n_attention; i++)
@@ -268,6 +269,7 @@ static t4 forward_pass(unet *u, t4 x, const float *t, ts_rng *rng) {
         t4 c = {NULL, h.n, h.c + s.c, h.h, h.w};
         c.d = buf_get(&u->cat[i], t4_len(c));
         size_t hs = (size_t)h.c * h.h * h.w, ss = (size_t)s.c * s.h * s.w;
+#pragma omp parallel for schedule(static) if ((size_t)h.n * (hs + ss) > 2 * NN_GRAIN)
         for (int n = 0; n < h.n; n++) {
             memcpy(c.d + n * (hs + ss), h.d + n * hs, hs * sizeof(float));
             memcpy(c.d + n * (hs + ss) + hs, s.d + n * ss, ss * sizeof(float));
@@ -298,6 +300,7 @@ static t4 backward_pass(unet *u, t4 dy) {
         t4 dh = {NULL, dc.n, hc, dc.h, dc.w};
         dh.d = buf_get(flow_other(u, dc.d), t4_len(dh));
         float *dsk = u->dskip[k].d;
+#pragma omp parallel for schedule(static) if ((size_t)dc.n * (hs + ss) > 2 * NN_GRAIN)
         for (int n = 0; n < dc.n; n++) {
             memcpy(dh.d + n * hs, dc.d + n * (hs + ss), hs * sizeof(float));
             const float *src = dc.d + n * (hs + ss) + hs;
