@@ -80,19 +80,33 @@ static int group_make(bgroup *g, int *img, int *set, const unsigned char *along,
     return g->ng;
 }
 
+/* the outputs q in [*q0, *q1) whose tap t reads inside the vector: 0 <= q*stride - pad + t < R */
+static void tap_range(int t, int stride, int pad, int R, int No, int *q0, int *q1) {
+    int lo = 0, hi = No;
+    while (lo < No && lo * stride - pad + t < 0) lo++;
+    while (hi > lo && (hi - 1) * stride - pad + t >= R) hi--;
+    *q0 = lo, *q1 = hi;
+}
+
 /* col[c*3+t][g*No+q] = v_img(g)[c][q*stride-pad+t], zero outside */
 static void im2col_1d(float *col, const float *v, size_t vstride, const bgroup *g, int C, int R, int stride, int pad) {
     size_t ld = (size_t)g->ng * g->No;
+    int No = g->No, q0[3], q1[3];
+    for (int t = 0; t < 3; t++) tap_range(t, stride, pad, R, No, &q0[t], &q1[t]);
 #pragma omp parallel for schedule(static) if ((size_t)C * ld * 3 > 4 * NN_GRAIN)
     for (int c = 0; c < C; c++)
         for (int t = 0; t < 3; t++) {
             float *row = col + ((size_t)c * 3 + t) * ld;
             for (int k = 0; k < g->ng; k++) {
                 const float *vc = v + (size_t)g->img[k] * vstride + (size_t)c * R;
-                for (int q = 0; q < g->No; q++) {
-                    int i = q * stride - pad + t;
-                    row[(size_t)k * g->No + q] = i >= 0 && i < R ? vc[i] : 0.0f;
-                }
+                float *out = row + (size_t)k * No;
+                int off = t - pad;
+                for (int q = 0; q < q0[t]; q++) out[q] = 0.0f;
+                if (stride == 1)
+                    for (int q = q0[t]; q < q1[t]; q++) out[q] = vc[q + off];
+                else
+                    for (int q = q0[t]; q < q1[t]; q++) out[q] = vc[q * stride + off];
+                for (int q = q1[t]; q < No; q++) out[q] = 0.0f;
             }
         }
 }
@@ -230,16 +244,19 @@ void conv3_broadcast_backward(float *dv, float *dw, const float *dy, const float
             if (!dv) continue;
             /* dcol[K][NQ] = wr^T[K][ns O] . gs[ns O][NQ], then the 1-D col2im */
             gemm(1, 0, K, NQ, g.ns * O, 1.0f, wr, K, gs, NQ, 0.0f, dcol, NQ);
+            int q0[3], q1[3];
+            for (int t = 0; t < 3; t++) tap_range(t, stride, pad, R, g.No, &q0[t], &q1[t]);
 #pragma omp parallel for schedule(static) if ((size_t)C * NQ * 3 > 4 * NN_GRAIN)
             for (int c = 0; c < C; c++)
                 for (int k = 0; k < g.ng; k++) {
                     float *dvc = dv + (size_t)g.img[k] * S * C * R + (size_t)s * C * R + (size_t)c * R;
                     for (int t = 0; t < 3; t++) {
                         const float *row = dcol + ((size_t)c * 3 + t) * NQ + (size_t)k * g.No;
-                        for (int q = 0; q < g.No; q++) {
-                            int i = q * stride - pad + t;
-                            if (i >= 0 && i < R) dvc[i] += row[q];
-                        }
+                        int off = t - pad;
+                        if (stride == 1)
+                            for (int q = q0[t]; q < q1[t]; q++) dvc[q + off] += row[q];
+                        else
+                            for (int q = q0[t]; q < q1[t]; q++) dvc[q * stride + off] += row[q];
                     }
                 }
         }
