@@ -80,19 +80,11 @@ static int group_make(bgroup *g, int *img, int *set, const unsigned char *along,
     return g->ng;
 }
 
-/* the outputs q in [*q0, *q1) whose tap t reads inside the vector: 0 <= q*stride - pad + t < R */
-static void tap_range(int t, int stride, int pad, int R, int No, int *q0, int *q1) {
-    int lo = 0, hi = No;
-    while (lo < No && lo * stride - pad + t < 0) lo++;
-    while (hi > lo && (hi - 1) * stride - pad + t >= R) hi--;
-    *q0 = lo, *q1 = hi;
-}
-
 /* col[c*3+t][g*No+q] = v_img(g)[c][q*stride-pad+t], zero outside */
 static void im2col_1d(float *col, const float *v, size_t vstride, const bgroup *g, int C, int R, int stride, int pad) {
     size_t ld = (size_t)g->ng * g->No;
     int No = g->No, q0[3], q1[3];
-    for (int t = 0; t < 3; t++) tap_range(t, stride, pad, R, No, &q0[t], &q1[t]);
+    for (int t = 0; t < 3; t++) conv_tap_range(t, stride, pad, R, No, &q0[t], &q1[t]);
 #pragma omp parallel for schedule(static) if ((size_t)C * ld * 3 > 4 * NN_GRAIN)
     for (int c = 0; c < C; c++)
         for (int t = 0; t < 3; t++) {
@@ -245,7 +237,7 @@ void conv3_broadcast_backward(float *dv, float *dw, const float *dy, const float
             /* dcol[K][NQ] = wr^T[K][ns O] . gs[ns O][NQ], then the 1-D col2im */
             gemm(1, 0, K, NQ, g.ns * O, 1.0f, wr, K, gs, NQ, 0.0f, dcol, NQ);
             int q0[3], q1[3];
-            for (int t = 0; t < 3; t++) tap_range(t, stride, pad, R, g.No, &q0[t], &q1[t]);
+            for (int t = 0; t < 3; t++) conv_tap_range(t, stride, pad, R, g.No, &q0[t], &q1[t]);
 #pragma omp parallel for schedule(static) if ((size_t)C * NQ * 3 > 4 * NN_GRAIN)
             for (int c = 0; c < C; c++)
                 for (int k = 0; k < g.ng; k++) {

@@ -118,13 +118,15 @@ ISA_INLINE void transpose_add_body(float *dst, size_t ldd, const float *src, siz
 }
 ISA_VARIANTS(transpose_add, (float *dst, size_t ldd, const float *src, size_t lds, int R, int C), (dst, ldd, src, lds, R, C))
 
-/* the output columns [ox0, ox1) whose input column ox*stride - pad + kx is inside the image */
-static void valid_cols(const conv_dims *d, int kx, int *ox0, int *ox1) {
-    int off = kx - d->pad, lo = 0, hi = d->Wo;
-    while (lo < hi && lo * d->stride + off < 0) lo++;
-    while (hi > lo && (hi - 1) * d->stride + off >= d->W) hi--;
-    *ox0 = lo, *ox1 = hi;
+void conv_tap_range(int tap, int stride, int pad, int n_in, int n_out, int *lo, int *hi) {
+    int off = tap - pad, a = 0, b = n_out;
+    while (a < b && a * stride + off < 0) a++;
+    while (b > a && (b - 1) * stride + off >= n_in) b--;
+    *lo = a, *hi = b;
 }
+
+/* the output columns [ox0, ox1) whose input column ox*stride - pad + kx is inside the image */
+static void valid_cols(const conv_dims *d, int kx, int *ox0, int *ox1) { conv_tap_range(kx, d->stride, d->pad, d->W, d->Wo, ox0, ox1); }
 
 /* rows of col[C*k*k][ldc] (one image's Ho*Wo values each) for channel c;
  * zero where the window leaves the image */

@@ -27,6 +27,9 @@ typedef struct {
     int Ho, Wo;
 } conv_dims;
 conv_dims conv_dims_make(int B, int C, int H, int W, int O, int k, int stride, int pad);
+/* the outputs [*lo, *hi) of n_out along one axis whose tap reads inside the
+ * input's n_in: 0 <= o*stride - pad + tap < n_in */
+void conv_tap_range(int tap, int stride, int pad, int n_in, int n_out, int *lo, int *hi);
 /* Test hook: when > 0, a conv batches at most this many images into one GEMM
  * group, so a small test reaches the accumulation across groups. */
 extern int nn_conv_group_cap;
