@@ -35,6 +35,10 @@ params:
   min_snr_gamma: {type: float, default: 0, min: 0, max: 1000, doc: "Min-SNR-gamma loss weighting (0: uniform weight on the prediction's MSE)"}
   focus_t: {type: int, default: 0, min: 0, max: 100000, doc: "with focus_fraction: t is drawn from [0, focus_t) with that probability, else from [0, T); set it to the translation's N so that the steps a translation runs get the training (0: t uniform in [0, T))"}
   focus_fraction: {type: float, default: 0, min: 0, max: 1, doc: "the probability of a draw from [0, focus_t)"}
+  occupancy_loss: {type: float, default: 0, min: 0, max: 1000, doc: "weight of the occupancy term: the planes' frozen decoder decodes the x0 estimate and the clean planes at points of the shape (half uniform, half in the band of its inside cells) and the squared difference of the occupancies (BCE for a bce decoder) joins the loss, so an error counts by what it does to the shape; needs prediction x0 and planes that carry their decoder (0: off)"}
+  occupancy_t_max: {type: int, default: 0, min: 0, max: 100000, doc: "the occupancy term acts on the draws with t below this (0: every t)"}
+  occupancy_points: {type: int, default: 2048, min: 2, max: 10000000, doc: "points per item of the occupancy term"}
+  occupancy_grid: {type: int, default: 48, min: 4, max: 512, doc: "the lattice over [-0.5, 0.5]^3 whose inside cells and their neighbours are the occupancy term's band, found once per training shape"}
   mirror: {type: bool, default: false, doc: "augment with the exact left-right mirror of each triplane (x -> -x), drawn with probability 1/2 per item"}
   lr: {type: float, default: 0.0001, min: 0, max: 1, doc: "Adam learning rate"}
   batch_size: {type: int, default: 16, min: 1, max: 65536, doc: "shapes per optimisation step (the global batch with --ranks)"}

@@ -31,6 +31,7 @@
 #include "nn/trainloop.h"
 #include "nn/triplane.h"
 #include "nn/unet.h"
+#include "occupancy.h"
 
 typedef struct {
     const planeset *ps;
@@ -48,13 +49,32 @@ typedef struct {
     int nclasses;
     double label_dropout;
     int *labels;
+    /* the occupancy term (occupancy.h): its weight, the t it acts below (T: every t) */
+    occ_term *occ;
+    double occ_weight;
+    int occ_t_max;
+    int *mirrored; /* [B]: item b's x0 is mirrored */
 } train_ctx;
 
-/* item b's clean planes, mirrored left-right with probability 1/2 when the augmentation is on */
-static void load_item(const train_ctx *c, size_t item, ts_rng *r, float *x0) {
+/* item b's clean planes, mirrored left-right with probability 1/2 when the augmentation is on; 1 when mirrored */
+static int load_item(const train_ctx *c, size_t item, ts_rng *r, float *x0) {
     const float *src = c->ps->planes + c->data[item] * c->per;
-    if (c->mirror && (rng_u64(r) & 1)) triplane_mirror_x(x0, src, c->ps->C, c->ps->R);
-    else memcpy(x0, src, c->per * sizeof *x0);
+    if (c->mirror && (rng_u64(r) & 1)) { triplane_mirror_x(x0, src, c->ps->C, c->ps->R); return 1; }
+    memcpy(x0, src, c->per * sizeof *x0);
+    return 0;
+}
+
+/* the occupancy term of every item with t below its bound: its weight times the batch's mean into *loss, its gradient into dy */
+static int add_occupancy_term(train_ctx *c, const size_t *items, int B, const float *x0_hat, ts_rng *r, double *loss, ts_err *err) {
+    for (int b = 0; b < B; b++) {
+        if ((int)c->tt[b] >= c->occ_t_max) continue;
+        size_t o = (size_t)b * c->per;
+        double v = 0;
+        if (occ_term_item(c->occ, c->data[items[b]], c->mirrored[b], c->x0 + o, x0_hat + o, c->dy + o, (float)(c->occ_weight / B), &r[b], &v))
+            return nn_out_of_memory(err, "the decoder (the occupancy term)");
+        *loss += c->occ_weight * v / B;
+    }
+    return TS_OK;
 }
 
 static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double *loss, ts_err *err) {
@@ -64,7 +84,7 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
         int t = dd_draw_t(c->dd, &r[b], c->focus_t, c->focus_fraction);
         c->tt[b] = (float)t;
         for (size_t i = 0; i < per; i++) c->eps[(size_t)b * per + i] = (float)rng_normal(&r[b]);
-        load_item(c, items[b], &r[b], c->x0 + (size_t)b * per); /* its draw after the noise: without the mirror, the streams are as before */
+        c->mirrored[b] = load_item(c, items[b], &r[b], c->x0 + (size_t)b * per); /* its draw after the noise: without the mirror, the streams are as before */
         dd_q_sample(c->dd, t, c->x0 + (size_t)b * per, c->eps + (size_t)b * per, c->xt + (size_t)b * per, per);
         dd_target(c->dd, c->prediction, t, c->x0 + (size_t)b * per, c->eps + (size_t)b * per, c->tgt + (size_t)b * per, per);
         if (c->nclasses) /* drawn last: an unconditional model's streams are as before */
@@ -86,6 +106,10 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
             *loss += w * mse_forward(y.d + o, c->tgt + o, per) / B;
             mse_backward(c->dy + o, y.d + o, c->tgt + o, per, (float)(w / B));
         }
+    }
+    if (c->occ) { /* its points drawn after everything else: without the term, the streams are as before */
+        int rc = add_occupancy_term(c, items, B, y.d, r, loss, err);
+        if (rc) return rc;
     }
     t4 dyt = y;
     dyt.d = c->dy;
@@ -287,8 +311,9 @@ static int write_denoise_curve(const char *part, train_ctx *c, const char *domai
 typedef struct {
     const char *split, *domain, *prediction; /* domain "": the planes' only one */
     long resolution, channels;               /* 0: the planes' */
-    int focus_t, mirror, samples, sample_steps;
-    double focus_fraction, min_snr_gamma, sample_eta, label_dropout;
+    int focus_t, mirror, samples, sample_steps, occupancy_t_max, occupancy_grid;
+    double focus_fraction, min_snr_gamma, sample_eta, label_dropout, occupancy_loss;
+    long occupancy_points;
     const char *condition_on;
     uint64_t seed;
 } train_params;
@@ -301,6 +326,8 @@ static void bind_params(train_params *P, const stage_ctx *ctx) {
     P->samples = (int)stage_int(ctx, "samples"), P->sample_steps = (int)stage_int(ctx, "sample_steps");
     P->sample_eta = stage_float(ctx, "sample_eta");
     P->condition_on = stage_str(ctx, "condition_on"), P->label_dropout = stage_float(ctx, "label_dropout");
+    P->occupancy_loss = stage_float(ctx, "occupancy_loss"), P->occupancy_t_max = (int)stage_int(ctx, "occupancy_t_max");
+    P->occupancy_points = stage_int(ctx, "occupancy_points"), P->occupancy_grid = (int)stage_int(ctx, "occupancy_grid");
     P->seed = (uint64_t)stage_int(ctx, "seed");
 }
 
@@ -405,13 +432,27 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc) mc.prediction = dd_prediction_of(P.prediction);
     if (!rc && P.focus_t > mc.T)
         rc = ts_fail(err, TS_EINPUT, "param focus_t = %d is above diffusion_steps = %d: the focus must lie inside [0, T)", P.focus_t, mc.T);
+    if (!rc && P.occupancy_loss > 0 && mc.prediction != DD_PRED_X0)
+        rc = ts_fail(err, TS_EINPUT, "param occupancy_loss = %g needs prediction x0 (it decodes the model's x0 estimate), not %s", P.occupancy_loss,
+                     P.prediction);
+    occ_term occ;
+    int have_occ = 0;
+    if (!rc && P.occupancy_loss > 0) {
+        rc = occ_term_init(&occ, in_path, &ps, data, nd, (size_t)P.occupancy_points, P.occupancy_grid, err);
+        have_occ = 1;
+    }
     if (!rc) snprintf(mc.domains[0], sizeof mc.domains[0], "%s", domain);
     const char *out = stage_out(S, "model");
     if (!rc && dist->size > 1 && mc.u.dropout > 0 && dist->rank == 0)
         fprintf(stderr, "trishift-train: with dropout the masks depend on the rank count: %d ranks do not repeat a 1-process run\n", dist->size);
     model_training T = {0};
     if (!rc) rc = modelcfg_training_begin(&mc, &u, P.seed, S->threads, dist, out, S->resume, &T, err);
-    if (rc && !T.built) { free(data), free(item_class); planeset_free(&ps); return rc; }
+    if (rc && !T.built) {
+        if (have_occ) occ_term_free(&occ);
+        free(data), free(item_class);
+        planeset_free(&ps);
+        return rc;
+    }
     char *part = T.part, *ckpt = T.ckpt, *cfg = T.cfg;
     dd_schedule dd = {0};
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
@@ -422,11 +463,12 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;
     train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .prediction = mc.prediction,
                    .mirror = P.mirror, .min_snr_gamma = P.min_snr_gamma, .focus_t = P.focus_t, .focus_fraction = P.focus_fraction,
-                   .item_class = item_class, .nclasses = mc.nclasses, .label_dropout = P.label_dropout};
+                   .item_class = item_class, .nclasses = mc.nclasses, .label_dropout = P.label_dropout,
+                   .occ = have_occ ? &occ : NULL, .occ_weight = P.occupancy_loss, .occ_t_max = P.occupancy_t_max > 0 ? P.occupancy_t_max : mc.T};
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
-    c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float));
+    c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float)), c.mirrored = malloc((size_t)B * sizeof(int));
     if (mc.nclasses) c.labels = malloc((size_t)B * sizeof(int));
-    if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt || (mc.nclasses && !c.labels))) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+    if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt || !c.mirrored || (mc.nclasses && !c.labels))) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = unet_reserve(&u, B, R, 1, err); /* sampling runs batches of at most B too */
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
@@ -454,7 +496,8 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
         printf("train: %s, %zu shapes, %ld steps, loss %.4f -> %.4f, model in %s\n", domain, nd, L.steps, L.history[0], trainloop_final_loss(&L), out);
     }
     trainloop_free(&L);
-    free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(c.tgt), free(c.labels), free(data), free(item_class);
+    free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(c.tgt), free(c.labels), free(c.mirrored), free(data), free(item_class);
+    if (have_occ) occ_term_free(&occ);
     dd_schedule_free(&dd);
     unet_free(&u);
     planeset_free(&ps);

@@ -353,41 +353,51 @@ static void test_sampling_resume(void) {
     free(log);
 }
 
-static void test_bad(void) {
-    char log[300], *txt = NULL;
+/* train on planes D/<planes> into D/<name> with extra params; its log in *txt (the caller frees),
+ * *left whether an output folder was left behind; the exit code */
+static int train_refused(const char *planes, const char *name, const char *params, char **txt, int *left) {
+    int rc = sh("%s/trishift-train --in planes=%s/%s --out model=%s/%s " TINY " %s --progress none >%s/%s.log 2>&1", BIN, D, planes, D, name, params, D, name);
+    char p[300];
     size_t n = 0;
     ts_err e = {0};
-    int rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/bad1 " TINY " --param channels=8 --progress none >%s/bad1.log 2>&1", BIN, D, D, D);
-    snprintf(log, sizeof log, "%s/bad1.log", D);
-    fs_read_all(log, 1 << 20, &txt, &n, &e);
-    CHECK("planes of another C: exit 2 naming both shapes, no output", rc == 2 && txt && strstr(txt, "[3, 2, 8, 8]") && strstr(txt, "[3, 8, 8, 8]"),
+    *txt = NULL;
+    snprintf(p, sizeof p, "%s/%s.log", D, name);
+    fs_read_all(p, 1 << 20, txt, &n, &e);
+    snprintf(p, sizeof p, "%s/%s", D, name);
+    *left = fs_exists(p);
+    return rc;
+}
+
+static void test_bad(void) {
+    char *txt = NULL;
+    int left = 0;
+    int rc = train_refused("syn", "bad1", "--param channels=8", &txt, &left);
+    CHECK("planes of another C: exit 2 naming both shapes, no output", rc == 2 && txt && strstr(txt, "[3, 2, 8, 8]") && strstr(txt, "[3, 8, 8, 8]") && !left,
           "rc %d: %s", rc, txt ? txt : "");
-    free(txt), txt = NULL;
+    free(txt);
     char dir[256];
     snprintf(dir, sizeof dir, "%s/two", D);
     make_planes(dir, 4, 2, 8, "chair", "table", 3);
-    rc = sh("%s/trishift-train --in planes=%s/two --out model=%s/bad2 " TINY " --progress none >%s/bad2.log 2>&1", BIN, D, D, D);
-    snprintf(log, sizeof log, "%s/bad2.log", D);
-    fs_read_all(log, 1 << 20, &txt, &n, &e);
+    rc = train_refused("two", "bad2", "", &txt, &left);
     CHECK("two domains and no domain param: exit 2 naming both", rc == 2 && txt && strstr(txt, "chair") && strstr(txt, "table"), "rc %d: %s", rc,
           txt ? txt : "");
-    free(txt), txt = NULL;
-    rc = sh("%s/trishift-train --in planes=%s/two --out model=%s/bad3 " TINY " --param domain=sofa --progress none >%s/bad3.log 2>&1", BIN, D, D, D);
-    snprintf(log, sizeof log, "%s/bad3.log", D);
-    fs_read_all(log, 1 << 20, &txt, &n, &e);
+    free(txt);
+    rc = train_refused("two", "bad3", "--param domain=sofa", &txt, &left);
     CHECK("a domain the planes do not hold: exit 2 listing the domains and splits they do", rc == 2 && txt && strstr(txt, "'sofa'") && strstr(txt, "it holds: chair (") &&
           strstr(txt, "table ("), "rc %d: %s", rc, txt ? txt : "");
-    free(txt), txt = NULL;
-    rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/bad4 " TINY " --param diffusion_steps=50 --param focus_t=60 --param focus_fraction=0.5 --progress none >%s/bad4.log 2>&1",
-            BIN, D, D, D);
-    snprintf(log, sizeof log, "%s/bad4.log", D);
-    fs_read_all(log, 1 << 20, &txt, &n, &e);
-    snprintf(dir, sizeof dir, "%s/bad4", D);
-    CHECK("focus_t above diffusion_steps: exit 2 naming both, no output", rc == 2 && txt && strstr(txt, "focus_t = 60") && strstr(txt, "diffusion_steps = 50") && !fs_exists(dir),
+    free(txt);
+    rc = train_refused("syn", "bad4", "--param diffusion_steps=50 --param focus_t=60 --param focus_fraction=0.5", &txt, &left);
+    CHECK("focus_t above diffusion_steps: exit 2 naming both, no output", rc == 2 && txt && strstr(txt, "focus_t = 60") && strstr(txt, "diffusion_steps = 50") && !left,
           "rc %d: %s", rc, txt ? txt : "");
     free(txt);
-    snprintf(log, sizeof log, "%s/bad1", D);
-    CHECK("... and no output left", !fs_exists(log), "exists");
+    rc = train_refused("syn", "bad5", "--param occupancy_loss=1", &txt, &left);
+    CHECK("occupancy_loss with eps prediction: exit 2 naming both params, no output",
+          rc == 2 && txt && strstr(txt, "occupancy_loss") && strstr(txt, "prediction x0") && !left, "rc %d: %s", rc, txt ? txt : "");
+    free(txt);
+    rc = train_refused("syn", "bad6", "--param occupancy_loss=1 --param prediction=x0", &txt, &left);
+    CHECK("occupancy_loss on planes without a decoder: exit 2 naming the file, no output",
+          rc == 2 && txt && strstr(txt, "syn/planes.h5") && strstr(txt, "no decoder") && !left, "rc %d: %s", rc, txt ? txt : "");
+    free(txt);
 }
 
 /* allocation failures swept over the first allocations of a training run:
