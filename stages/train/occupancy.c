@@ -10,40 +10,27 @@
 
 enum { BAND_CHUNK = 8192 }; /* lattice points decoded at once while finding a band */
 
-/* normalized -> raw features, per channel (planes_denormalize's map as scale and offset) */
+/* normalized -> raw features: normalize's inverse (planes raw already without statistics) */
 static void to_raw(const occ_term *o, const float *y, float *raw) {
-    size_t RR = (size_t)o->R * o->R;
-    for (int q = 0; q < 3 * o->C; q++) {
-        float s = o->scale[q % o->C], b = o->offset[q % o->C];
-        for (size_t i = 0; i < RR; i++) raw[q * RR + i] = b + s * y[q * RR + i];
-    }
+    memcpy(raw, y, o->per * sizeof *raw);
+    if (o->lo) planes_denormalize(raw, 1, o->C, o->R, o->lo, o->hi);
 }
 
 static int inside(const occ_term *o, float v) { return o->bce ? v > 0 : v > 0.5f; }
 
 static float cell_centre(int i, int grid) { return -0.5f + ((float)i + 0.5f) / (float)grid; }
 
-/* the statistics of planes_path as scale and offset; none: the identity */
+/* the statistics of planes_path (none: raw planes) and its decoder's presence */
 static int load_stats(occ_term *o, const char *planes_path, ts_err *err) {
-    o->scale = malloc((size_t)o->C * sizeof *o->scale), o->offset = malloc((size_t)o->C * sizeof *o->offset);
-    if (!o->scale || !o->offset) return ts_fail(err, TS_EINTERNAL, "out of memory");
-    for (int c = 0; c < o->C; c++) o->scale[c] = 1, o->offset[c] = 0;
-    h5file f;
-    int rc = h5_open_read(&f, planes_path, err);
+    int had = 0, rc = planeset_read_bounds(planes_path, o->C, &o->lo, &o->hi, &had, err);
     if (rc) return rc;
-    int has = h5_exists(&f, "stats/lo") && h5_exists(&f, "stats/hi"), has_decoder = h5_exists(&f, "decoder/fc1.weight");
-    float *lo = NULL, *hi = NULL;
-    size_t nl = 0, nh = 0;
-    if (has) rc = h5_read_f32(&f, "stats/lo", &lo, &nl, NULL, NULL, err);
-    if (has && !rc) rc = h5_read_f32(&f, "stats/hi", &hi, &nh, NULL, NULL, err);
+    h5file f;
+    if ((rc = h5_open_read(&f, planes_path, err))) return rc;
+    int has_decoder = h5_exists(&f, "decoder/fc1.weight");
     h5_close(&f);
-    if (!rc && !has_decoder)
-        rc = ts_fail(err, TS_EINPUT, "%s: param occupancy_loss: the planes carry no decoder (/decoder) to decode the model's estimate with", planes_path);
-    if (has && !rc && (nl != (size_t)o->C || nh != (size_t)o->C))
-        rc = ts_fail(err, TS_EINPUT, "%s: /stats/lo and /stats/hi have %zu and %zu values for C = %d", planes_path, nl, nh, o->C);
-    for (int c = 0; has && !rc && c < o->C; c++) o->scale[c] = 0.5f * (hi[c] - lo[c]), o->offset[c] = lo[c] + o->scale[c];
-    free(lo), free(hi);
-    return rc;
+    if (!has_decoder)
+        return ts_fail(err, TS_EINPUT, "%s: param occupancy_loss: the planes carry no decoder (/decoder) to decode the model's estimate with", planes_path);
+    return TS_OK;
 }
 
 /* the band of one shape: occupied lattice cells and their six neighbours */
@@ -150,8 +137,8 @@ int occ_term_item(occ_term *o, size_t shape, int mirrored, const float *x0, cons
     memset(o->dplanes, 0, o->per * sizeof *o->dplanes);
     if (decoder_backward(&o->dec, o->dout, o->dplanes)) return -1;
     size_t RR = (size_t)o->R * o->R;
-    for (int q = 0; q < 3 * o->C; q++) {
-        float s = scale * o->scale[q % o->C];
+    for (int q = 0; q < 3 * o->C; q++) { /* d raw / d y = (hi - lo) / 2 per channel */
+        float s = o->lo ? scale * 0.5f * (o->hi[q % o->C] - o->lo[q % o->C]) : scale;
         for (size_t i = 0; i < RR; i++) dx0_hat[q * RR + i] += s * o->dplanes[q * RR + i];
     }
     return 0;
@@ -159,7 +146,7 @@ int occ_term_item(occ_term *o, size_t shape, int mirrored, const float *x0, cons
 
 void occ_term_free(occ_term *o) {
     for (size_t i = 0; o->band && i < o->nshapes; i++) free(o->band[i]);
-    free(o->band), free(o->nband), free(o->scale), free(o->offset);
+    free(o->band), free(o->nband), free(o->lo), free(o->hi);
     free(o->raw_x0), free(o->raw_hat), free(o->pts), free(o->target), free(o->dout), free(o->dplanes);
     decoder_free(&o->dec);
     arena_free(&o->arena);

@@ -27,7 +27,7 @@ typedef struct {
     nn_arena arena;
     int bce, C, R, grid;
     size_t per, points;
-    float *scale, *offset;  /* [C]: raw = offset + scale * normalized (normalize's inverse; 1 and 0 without statistics) */
+    float *lo, *hi;         /* [C]: normalize's bounds, raw = lo + (y + 1) / 2 (hi - lo) (planes_denormalize); NULL: raw planes */
     float **band;           /* [shape] -> [nband][3] cell centres, for the shapes the model trains on (NULL for the others) */
     size_t *nband;
     size_t nshapes;

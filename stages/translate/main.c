@@ -98,17 +98,8 @@ static int images_of(int B, int cross) { return cross ? 3 * B : B; }
 /* ---- setup: inputs, their agreement, the items ---- */
 
 static int load_bounds(tr_job *J, ts_err *err) {
-    h5file f;
-    size_t nl = 0, nh = 0;
-    int rc = h5_open_read(&f, J->planes_path, err);
-    if (rc) return rc;
-    if (!h5_exists(&f, "stats/lo") || !h5_exists(&f, "stats/hi"))
-        rc = ts_fail(err, TS_EINPUT, "%s: no /stats/lo and /stats/hi: these planes are not normalized (run normalize first)", J->planes_path);
-    if (!rc) rc = h5_read_f32(&f, "stats/lo", &J->lo, &nl, NULL, NULL, err);
-    if (!rc) rc = h5_read_f32(&f, "stats/hi", &J->hi, &nh, NULL, NULL, err);
-    h5_close(&f);
-    if (!rc && (nl != (size_t)J->ps.C || nh != (size_t)J->ps.C))
-        rc = ts_fail(err, TS_EINPUT, "%s: /stats/lo and /stats/hi have %zu and %zu values for C = %d", J->planes_path, nl, nh, J->ps.C);
+    int had = 0, rc = planeset_read_bounds(J->planes_path, J->ps.C, &J->lo, &J->hi, &had, err);
+    if (!rc && !had) rc = ts_fail(err, TS_EINPUT, "%s: no /stats/lo and /stats/hi: these planes are not normalized (run normalize first)", J->planes_path);
     return rc;
 }
 

@@ -66,6 +66,12 @@ static void write_planes_file(const char *path, decoder *d, const float *planes,
           "%s", e.msg);
 }
 
+/* cell (i, j, k) of the lattice is inside or one of its six neighbours is */
+static int near_inside(unsigned char in[GRID][GRID][GRID], int i, int j, int k) {
+    return in[i][j][k] || (i > 0 && in[i - 1][j][k]) || (i < GRID - 1 && in[i + 1][j][k]) || (j > 0 && in[i][j - 1][k]) ||
+           (j < GRID - 1 && in[i][j + 1][k]) || (k > 0 && in[i][j][k - 1]) || (k < GRID - 1 && in[i][j][k + 1]);
+}
+
 static double term(occ_term *o, int mirrored, const float *x0, const float *hat, float *grad, float scale) {
     ts_rng r;
     rng_stream(&r, 11, 5);
@@ -109,15 +115,11 @@ static void run(int bce) {
     for (int i = 0; i < GRID; i++)
         for (int j = 0; j < GRID; j++)
             for (int k = 0; k < GRID; k++) {
-                int near = in[i][j][k] || (i > 0 && in[i - 1][j][k]) || (i < GRID - 1 && in[i + 1][j][k]) || (j > 0 && in[i][j - 1][k]) ||
-                           (j < GRID - 1 && in[i][j + 1][k]) || (k > 0 && in[i][j][k - 1]) || (k < GRID - 1 && in[i][j][k + 1]);
-                want += near;
+                want += near_inside(in, i, j, k);
             }
     for (size_t b = 0; b < o.nband[0]; b++) {
         int i = (int)floorf((o.band[0][3 * b] + 0.5f) * GRID), j = (int)floorf((o.band[0][3 * b + 1] + 0.5f) * GRID), k = (int)floorf((o.band[0][3 * b + 2] + 0.5f) * GRID);
-        int near = in[i][j][k] || (i > 0 && in[i - 1][j][k]) || (i < GRID - 1 && in[i + 1][j][k]) || (j > 0 && in[i][j - 1][k]) ||
-                   (j < GRID - 1 && in[i][j + 1][k]) || (k > 0 && in[i][j][k - 1]) || (k < GRID - 1 && in[i][j][k + 1]);
-        bad += !near;
+        bad += !near_inside(in, i, j, k);
     }
     snprintf(what, sizeof what, "%s: the band is the inside cells and their six neighbours (brute-force decode of the %d^3 lattice)", tag, GRID);
     CHECK(what, o.nband[0] == want && bad == 0, "band %zu cells, brute force %zu, %zu not inside or next to it", o.nband[0], want, bad);

@@ -162,23 +162,27 @@ void planes_denormalize(float *x, size_t count, int C, int R, const float *lo, c
         }
 }
 
-int planeset_denormalize_file(const char *path, planeset *p, int *had, ts_err *err) {
+int planeset_read_bounds(const char *path, int C, float **lo, float **hi, int *had, ts_err *err) {
     h5file f;
-    *had = 0;
+    *lo = *hi = NULL, *had = 0;
     int rc = h5_open_read(&f, path, err);
     if (rc) return rc;
     int has = h5_exists(&f, "stats/lo") && h5_exists(&f, "stats/hi");
-    float *lo = NULL, *hi = NULL;
     size_t nl = 0, nh = 0;
-    if (has) rc = h5_read_f32(&f, "stats/lo", &lo, &nl, NULL, NULL, err);
-    if (has && !rc) rc = h5_read_f32(&f, "stats/hi", &hi, &nh, NULL, NULL, err);
+    if (has) rc = h5_read_f32(&f, "stats/lo", lo, &nl, NULL, NULL, err);
+    if (has && !rc) rc = h5_read_f32(&f, "stats/hi", hi, &nh, NULL, NULL, err);
     h5_close(&f);
-    if (has && !rc && (nl != (size_t)p->C || nh != (size_t)p->C))
-        rc = ts_fail(err, TS_EINPUT, "%s: /stats/lo and /stats/hi have %zu and %zu values for C = %d", path, nl, nh, p->C);
-    if (has && !rc) {
-        planes_denormalize(p->planes, p->N, p->C, p->R, lo, hi);
-        *had = 1;
-    }
+    if (has && !rc && (nl != (size_t)C || nh != (size_t)C))
+        rc = ts_fail(err, TS_EINPUT, "%s: /stats/lo and /stats/hi have %zu and %zu values for C = %d", path, nl, nh, C);
+    if (rc) { free(*lo), free(*hi); *lo = *hi = NULL; return rc; }
+    *had = has;
+    return TS_OK;
+}
+
+int planeset_denormalize_file(const char *path, planeset *p, int *had, ts_err *err) {
+    float *lo, *hi;
+    int rc = planeset_read_bounds(path, p->C, &lo, &hi, had, err);
+    if (!rc && *had) planes_denormalize(p->planes, p->N, p->C, p->R, lo, hi);
     free(lo), free(hi);
     return rc;
 }

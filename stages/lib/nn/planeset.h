@@ -33,6 +33,10 @@ void planeset_free(planeset *p);
 /* normalize's inverse, per channel: x = lo + (y + 1) / 2 (hi - lo) over
  * count triplanes [3][C][R][R] in place. */
 void planes_denormalize(float *x, size_t count, int C, int R, const float *lo, const float *hi);
+/* /stats/lo and /stats/hi of a plane file, C values each (malloc'd; the
+ * caller frees both): *had = 1, or *had = 0 and both NULL when the file
+ * carries neither. Another count than C is an input error naming the file. */
+int planeset_read_bounds(const char *path, int C, float **lo, float **hi, int *had, ts_err *err);
 /* When the file carries /stats/lo and /stats/hi (normalized planes:
  * normalize's, train's samples), p's planes go back to raw features with
  * them and *had = 1; else *had = 0 and nothing changes. */
