@@ -391,6 +391,53 @@ static void test_sample(void) {
     if (hok) tsv_free(&t);
 }
 
+/* The level set's per-thread accessor must follow the level set it reads:
+ * sample frees each shape's level set and makes the next one, at times at
+ * the freed one's address. A box holding the origin alternates with an
+ * empty mesh (made with so few allocations that the new level set lands
+ * where the freed one was); each new level set must say at the origin
+ * whether it holds it. A stale accessor aborted on its cleared tree, so the
+ * loop runs in a child. OpenVDB's threads make the heap's order vary: about
+ * one level set in 80 lands at the address just freed, so 800 of them do
+ * (all miss with probability about e^-10). */
+#define LEVELSETS 800
+static int levelset_sequence(int *same_address) {
+    int wrong = 0;
+    const vdb_levelset *prev = NULL;
+    *same_address = 0;
+    for (int i = 0; i < LEVELSETS; i++) {
+        mesh m;
+        mesh_init(&m);
+        if (i % 2 == 0) mesh_box(&m, 0, 0, 0, 0.2, 0.2, 0.2);
+        char msg[256];
+        vdb_levelset *ls = vdb_levelset_new(m.v, m.nv, m.f, m.nf, 0.02, 3.0, msg, sizeof msg);
+        mesh_free(&m);
+        if (!ls) return 100;
+        *same_address += ls == prev;
+        prev = ls;
+        const float origin[3] = {0, 0, 0};
+        float v = vdb_levelset_value(ls, origin);
+        wrong += i % 2 ? !(v > 0) : !(v < 0);
+        vdb_levelset_free(ls);
+    }
+    return wrong;
+}
+
+static void test_levelset_reuse(void) {
+    fflush(stdout);
+    pid_t pid = fork();
+    if (pid == 0) {
+        int same, wrong = levelset_sequence(&same);
+        _exit((wrong > 0) | (same == 0) << 1);
+    }
+    int status = 0;
+    waitpid(pid, &status, 0);
+    int code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    CHECK("each new level set, at a freed one's address or not, reads its own grid", code >= 0 && !(code & 1), "child %s %d",
+          code >= 0 ? "exit" : "signal", code >= 0 ? code : WTERMSIG(status));
+    CHECK("... and some of them were made at the freed one's address (what the check is for)", code >= 0 && !(code & 2), "child exit %d", code);
+}
+
 int main(void) {
     TEST_BEGIN();
     if (getenv("BIN")) BIN = getenv("BIN");
@@ -398,6 +445,7 @@ int main(void) {
     test_import();
     test_watertight();
     test_sample();
+    test_levelset_reuse();
     ts_err e = {0};
     fs_rm_rf(D, &e);
     return TEST_END();

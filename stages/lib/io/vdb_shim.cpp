@@ -146,10 +146,13 @@ extern "C" vdb_levelset *vdb_levelset_new(const float *v, size_t nv, const int32
 }
 
 extern "C" float vdb_levelset_value(const vdb_levelset *ls, const float p[3]) {
-    // one sampler per thread: accessors cache and are not shared
+    // one sampler per thread: accessors cache and are not shared. A level set
+    // freed and a new one made at its address (the next shape's) must not use
+    // the old accessor: the freed grid's tree cleared it (getTree() null), so
+    // it is kept only while it reads this level set's tree.
     thread_local const vdb_levelset *owner = nullptr;
     thread_local std::unique_ptr<FloatGrid::ConstAccessor> acc;
-    if (owner != ls || !acc) {
+    if (owner != ls || !acc || acc->getTree() != &ls->grid->constTree()) {
         acc.reset(new FloatGrid::ConstAccessor(ls->grid->getConstAccessor()));
         owner = ls;
     }
