@@ -39,6 +39,7 @@ params:
   occupancy_t_max: {type: int, default: 0, min: 0, max: 100000, doc: "the occupancy term acts on the draws with t below this (0: every t)"}
   occupancy_points: {type: int, default: 2048, min: 2, max: 10000000, doc: "points per item of the occupancy term"}
   occupancy_grid: {type: int, default: 48, min: 4, max: 512, doc: "the lattice over [-0.5, 0.5]^3 whose inside cells and their neighbours are the occupancy term's band, found once per training shape"}
+  self_condition: {type: bool, default: false, doc: "self-conditioning (Chen et al. 2022): the model also reads its own previous x0 estimate (in training, half of the items a held estimate from a first forward; while sampling, the one made at the step before); one more forward in most training steps"}
   mirror: {type: bool, default: false, doc: "augment with the exact left-right mirror of each triplane (x -> -x), drawn with probability 1/2 per item"}
   lr: {type: float, default: 0.0001, min: 0, max: 1, doc: "Adam learning rate"}
   batch_size: {type: int, default: 16, min: 1, max: 65536, doc: "shapes per optimisation step (the global batch with --ranks)"}

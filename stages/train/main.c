@@ -20,6 +20,7 @@
 #include "core/stage.h"
 #include "diffusion/sample.h"
 #include "diffusion/schedule.h"
+#include "diffusion/selfcond.h"
 #include "io/plot.h"
 #include "nn/arena.h"
 #include "nn/gemm.h"
@@ -54,7 +55,38 @@ typedef struct {
     double occ_weight;
     int occ_t_max;
     int *mirrored; /* [B]: item b's x0 is mirrored */
+    /* self-conditioning (diffusion/selfcond.h): the model's input with its estimate, the estimate [B][per] */
+    dd_selfcond *sc;
+    float *est;
 } train_ctx;
+
+/* The model's clipped x0 estimate est[B][per] from its output at x[B][per], item b at t[b]. */
+static void x0_estimate(const train_ctx *c, const float *x, const float *out, const float *t, int B, float *est) {
+    for (int b = 0; b < B; b++) {
+        size_t o = (size_t)b * c->per;
+        dd_eps_of_output(c->dd, c->prediction, (int)t[b], x + o, out + o, est + o, c->per);
+        dd_predict_x0(c->dd, (int)t[b], x + o, est + o, est + o, c->per, 1);
+    }
+}
+
+/* Self-conditioning's training input for the batch at c->xt: each item's estimate is zero or, with
+ * probability 1/2 (drawn last from its stream), the model's x0 estimate from a forward with a zero one,
+ * held: the gradient does not flow into it. Into c->sc->in. */
+static int self_condition_input(train_ctx *c, int B, ts_rng *r, ts_err *err) {
+    int images = B * c->planes_per, any = 0, use[B];
+    size_t len = c->per / (size_t)c->planes_per;
+    for (int b = 0; b < B; b++) any |= use[b] = (int)(rng_u64(&r[b]) & 1);
+    dd_selfcond_concat(c->sc->in, c->xt, NULL, images, len);
+    if (!any) return TS_OK;
+    t4 in = {c->sc->in, images, c->u->cfg.in_channels, c->ps->R, c->ps->R};
+    t4 y = unet_forward(c->u, in, c->tt, NULL);
+    if (!y.d) return nn_out_of_memory(err, "the UNet's forward (the self-conditioning estimate)");
+    x0_estimate(c, c->xt, y.d, c->tt, B, c->est);
+    for (int b = 0; b < B; b++)
+        if (!use[b]) memset(c->est + (size_t)b * c->per, 0, c->per * sizeof *c->est);
+    dd_selfcond_concat(c->sc->in, c->xt, c->est, images, len);
+    return TS_OK;
+}
 
 /* item b's clean planes, mirrored left-right with probability 1/2 when the augmentation is on; 1 when mirrored */
 static int load_item(const train_ctx *c, size_t item, ts_rng *r, float *x0) {
@@ -91,7 +123,11 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
             c->labels[b] = rng_uniform(&r[b]) < c->label_dropout ? c->nclasses : c->item_class[items[b]];
     }
     c->u->labels = c->nclasses ? c->labels : NULL;
-    t4 in = {c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
+    if (c->sc) {
+        int rc = self_condition_input(c, B, r, err);
+        if (rc) return rc;
+    }
+    t4 in = {c->sc ? c->sc->in : c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 y = unet_forward(c->u, in, c->tt, c->u->cfg.dropout > 0 ? &r[B] : NULL);
     if (!y.d) return nn_out_of_memory(err, "the UNet's forward");
     memset(c->dy, 0, bn * sizeof *c->dy);
@@ -123,9 +159,13 @@ static int eps_of_model(void *vc, const float *x, int B, int t, float *eps, ts_e
     ts_kill_point("train.sample"); /* the resume test: killed while sampling */
     float tt[B];
     for (int b = 0; b < B; b++) tt[b] = (float)t;
-    t4 in = {(float *)x, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
+    t4 in = {c->sc ? (float *)dd_selfcond_input(c->sc, x, B, t) : (float *)x, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 y = unet_forward(c->u, in, tt, NULL);
     if (!y.d) return nn_out_of_memory(err, "the UNet's forward while sampling");
+    if (c->sc) { /* the estimate for the steps after this one */
+        x0_estimate(c, x, y.d, tt, B, c->est);
+        dd_selfcond_record(c->sc, c->est, B, t);
+    }
     dd_eps_of_output(c->dd, c->prediction, t, x, y.d, eps, (size_t)B * c->per);
     return TS_OK;
 }
@@ -211,6 +251,7 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
             rng_stream(&rngs[i], seed, 0x73616d706c6573ull + (uint64_t)(s0 + i));
             for (size_t j = 0; j < per; j++) x[(size_t)i * per + j] = (float)rng_normal(&rngs[i]);
         }
+        if (c->sc) dd_selfcond_reset(c->sc); /* a new batch of trajectories */
         rc = dd_sample(&s, x, b, per, c->dd->T - 1, rngs, err);
     }
     progress_end(&pr, "samples");
@@ -245,6 +286,15 @@ static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t 
                 dd_q_sample(c->dd, t, x0, eps, xt, per);
                 float tt = (float)t;
                 t4 in = {xt, c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
+                if (c->sc) { /* as a self-conditioned model denoises: a first estimate from a zero one, then with it */
+                    size_t len = per / (size_t)c->planes_per;
+                    dd_selfcond_concat(c->sc->in, xt, NULL, c->planes_per, len);
+                    in.d = c->sc->in;
+                    t4 y0 = unet_forward(c->u, in, &tt, NULL);
+                    if (!y0.d) { rc = nn_out_of_memory(err, "the UNet's forward (the denoising curve)"); break; }
+                    x0_estimate(c, xt, y0.d, &tt, 1, c->est);
+                    dd_selfcond_concat(c->sc->in, xt, c->est, c->planes_per, len);
+                }
                 t4 y = unet_forward(c->u, in, &tt, NULL);
                 if (!y.d) { rc = nn_out_of_memory(err, "the UNet's forward (the denoising curve)"); break; }
                 dd_eps_of_output(c->dd, c->prediction, t, xt, y.d, hat, per);
@@ -311,7 +361,7 @@ static int write_denoise_curve(const char *part, train_ctx *c, const char *domai
 typedef struct {
     const char *split, *domain, *prediction; /* domain "": the planes' only one */
     long resolution, channels;               /* 0: the planes' */
-    int focus_t, mirror, samples, sample_steps, occupancy_t_max, occupancy_grid;
+    int focus_t, mirror, samples, sample_steps, occupancy_t_max, occupancy_grid, self_condition;
     double focus_fraction, min_snr_gamma, sample_eta, label_dropout, occupancy_loss;
     long occupancy_points;
     const char *condition_on;
@@ -328,6 +378,7 @@ static void bind_params(train_params *P, const stage_ctx *ctx) {
     P->condition_on = stage_str(ctx, "condition_on"), P->label_dropout = stage_float(ctx, "label_dropout");
     P->occupancy_loss = stage_float(ctx, "occupancy_loss"), P->occupancy_t_max = (int)stage_int(ctx, "occupancy_t_max");
     P->occupancy_points = stage_int(ctx, "occupancy_points"), P->occupancy_grid = (int)stage_int(ctx, "occupancy_grid");
+    P->self_condition = stage_bool(ctx, "self_condition");
     P->seed = (uint64_t)stage_int(ctx, "seed");
 }
 
@@ -430,6 +481,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
         domain = P.domain;
     } else if (!rc) rc = select_data(&P, &ps, in_path, &domain, &data, &nd, err);
     if (!rc) mc.prediction = dd_prediction_of(P.prediction);
+    if (!rc && P.self_condition) rc = modelcfg_set_self_condition(&mc, 1, err);
     if (!rc && P.focus_t > mc.T)
         rc = ts_fail(err, TS_EINPUT, "param focus_t = %d is above diffusion_steps = %d: the focus must lie inside [0, T)", P.focus_t, mc.T);
     if (!rc && P.occupancy_loss > 0 && mc.prediction != DD_PRED_X0)
@@ -468,6 +520,12 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
     c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float)), c.mirrored = malloc((size_t)B * sizeof(int));
     if (mc.nclasses) c.labels = malloc((size_t)B * sizeof(int));
+    dd_selfcond sc;
+    int have_sc = 0;
+    if (!rc && mc.self_condition) {
+        if (dd_selfcond_init(&sc, B, per, c.planes_per) || !(c.est = malloc(bn * sizeof(float)))) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
+        have_sc = 1, c.sc = &sc;
+    }
     if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt || !c.mirrored || (mc.nclasses && !c.labels))) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = unet_reserve(&u, B, R, 1, err); /* sampling runs batches of at most B too */
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
@@ -497,6 +555,8 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     }
     trainloop_free(&L);
     free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(c.tgt), free(c.labels), free(c.mirrored), free(data), free(item_class);
+    if (have_sc) dd_selfcond_free(&sc);
+    free(c.est);
     if (have_occ) occ_term_free(&occ);
     dd_schedule_free(&dd);
     unet_free(&u);

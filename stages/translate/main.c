@@ -20,6 +20,7 @@
 #include "diffusion/mirror.h"
 #include "diffusion/sample.h"
 #include "diffusion/schedule.h"
+#include "diffusion/selfcond.h"
 #include "nn/gemm.h"
 #include "nn/h5.h"
 #include "nn/modelcfg.h"
@@ -70,6 +71,8 @@ typedef struct {
     size_t per, nlo; /* floats per triplane, per low-passed triplane */
     long model_forwards; /* batched forwards of the diffusion model, in the metrics */
     int no_eps_reuse;    /* TS_NO_EPS_REUSE set: every eps by a forward (the test's reference for the reuse) */
+    dd_selfcond sc;      /* a self-conditioned model (mcfg.self_condition): its input and estimates, reset per batch */
+    float *sc_est;       /* [B][per] the estimate of the last forward */
     /* the items */
     item *items;
     size_t nitems;
@@ -274,6 +277,9 @@ static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
         if (!J->target[0]) J->target = J->mcfg.domains[0];
     }
     if (!rc) rc = setup_conditional(J, p, err);
+    if (!rc && J->mcfg.self_condition && (J->p.mirror_avg || J->p.cfg))
+        rc = ts_fail(err, TS_EINPUT, "param %s: not with a self-conditioned model (%s): its estimate is not mirrored or split by label",
+                     J->p.cfg ? "method cfg" : "mirror_average", p);
     if (!rc && !J->p.automatic && J->p.N > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param N: %d is more than the model's T = %d", J->p.N, J->mcfg.T);
     for (int i = 0; !rc && i < J->p.ngrid && J->p.automatic; i++)
         if (J->p.grid[i] < 0 || J->p.grid[i] > J->mcfg.T) rc = ts_fail(err, TS_EINPUT, "param auto_grid: %d is outside 0..T = %d", J->p.grid[i], J->mcfg.T);
@@ -305,6 +311,9 @@ static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
     if (!rc) rc = load_previous(J, ctx, err);
     J->per = 3 * (size_t)J->ps.C * J->ps.R * J->ps.R;
     if (!rc) J->nlo = nlo_of(J);
+    if (!rc && J->mcfg.self_condition &&
+        (dd_selfcond_init(&J->sc, J->p.batch_size, J->per, J->mcfg.cross ? 3 : 1) || !(J->sc_est = malloc((size_t)J->p.batch_size * J->per * sizeof(float)))))
+        rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     /* every layer buffer now, for the largest batch: running out of memory shows before any shape is done */
     int B = J->p.batch_size;
     if (!rc) rc = unet_reserve(&J->model, J->p.mirror_avg || J->p.cfg ? 2 * B : B, J->ps.R, 0, err);
@@ -424,12 +433,17 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
         out = dd_mirror_averaged_forward(&J->model, x, B, J->ps.R, tt, Bt->mirror_out, Bt->mirror_work) ? NULL : Bt->mirror_out;
     else if (J->p.cfg) out = cfg_forward(J, x, B, tt, Bt->cfg_in);
     else {
-        t4 in = {(float *)x, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
+        const float *input = J->mcfg.self_condition ? dd_selfcond_input(&J->sc, x, B, t) : x;
+        t4 in = {(float *)input, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
         out = unet_forward(&J->model, in, tt, NULL).d;
     }
     free(tt);
     if (!out) return nn_out_of_memory(err, "the diffusion model's forward");
     dd_eps_of_output(&J->dd, J->mcfg.prediction, t, x, out, eps, (size_t)B * J->per);
+    if (J->mcfg.self_condition) { /* the estimate the steps after this one read */
+        dd_predict_x0(&J->dd, t, x, eps, J->sc_est, (size_t)B * J->per, 1);
+        dd_selfcond_record(&J->sc, J->sc_est, B, t);
+    }
     return TS_OK;
 }
 
@@ -525,6 +539,7 @@ static int translate_batch(tr_job *J, const item *it, int B, int N, int S, ts_pr
         dd_sampler s = J->sampler;
         s.after_step = traj || (J->p.ilvr && J->p.spg) ? after_step : NULL;
         s.ctx = &Bt, s.progress = pr, s.progress_done = done, s.progress_extra = extra;
+        if (J->mcfg.self_condition) dd_selfcond_reset(&J->sc); /* new trajectories: no estimate yet */
         if (N > 0) rc = dd_sample(&s, y, B, per, N - 1, rngs, err);
     }
     /* the numbers of each finished item */
@@ -746,7 +761,8 @@ static int translate_all(tr_job *J, const char *part, float *y, float *traj, ite
 
 static void job_free(tr_job *J) {
     planeset_free(&J->ps);
-    free(J->lo), free(J->hi), free(J->items), free(J->model_labels);
+    free(J->lo), free(J->hi), free(J->items), free(J->model_labels), free(J->sc_est);
+    dd_selfcond_free(&J->sc);
     unet_free(&J->model);
     if (J->has_cls) unet_free(&J->cls);
     if (J->has_judge) unet_free(&J->judge);

@@ -16,6 +16,7 @@
 #include "diffusion/mirror.h"
 #include "diffusion/sample.h"
 #include "diffusion/schedule.h"
+#include "diffusion/selfcond.h"
 #include "nn/h5.h"
 #include "nn/triplane.h"
 #include "nn/unet.h"
@@ -500,6 +501,50 @@ static void mirror_average_cases(void) {
     }
 }
 
+/* Self-conditioning's input: each image's x channels then the estimate's,
+ * zeros before the first estimate; a step reads the estimate made at the
+ * step before it, also when it is asked twice at its t (a guidance gradient,
+ * then the step), and a reset forgets it. Against the layout written out. */
+static int estimate_part_is(const float *in, int images, size_t len, const float *want) {
+    for (int i = 0; i < images; i++)
+        for (size_t j = 0; j < len; j++)
+            if (in[(2 * (size_t)i + 1) * len + j] != (want ? want[(size_t)i * len + j] : 0.0f)) return 0;
+    return 1;
+}
+
+static void selfcond_cases(void) {
+    enum { B = 2, IMAGES = 3, LEN = 5 };
+    size_t per = (size_t)IMAGES * LEN, n = (size_t)B * per;
+    float x[B * IMAGES * LEN], e1[B * IMAGES * LEN], e2[B * IMAGES * LEN], e3[B * IMAGES * LEN];
+    for (size_t i = 0; i < n; i++) x[i] = (float)i + 0.5f, e1[i] = 100.0f + (float)i, e2[i] = 200.0f + (float)i, e3[i] = 300.0f + (float)i;
+    float in[2 * B * IMAGES * LEN];
+    dd_selfcond_concat(in, x, e1, B * IMAGES, LEN);
+    int layout = 1;
+    for (int i = 0; i < B * IMAGES; i++)
+        for (int j = 0; j < LEN; j++)
+            layout &= in[(2 * i) * LEN + j] == x[i * LEN + j] && in[(2 * i + 1) * LEN + j] == e1[i * LEN + j];
+    CHECK("self-conditioning input: image i is x's channels, then the estimate's ([image][2C][R][R])", layout, "layout differs");
+    dd_selfcond s;
+    if (dd_selfcond_init(&s, B, per, IMAGES)) { CHECK("self-conditioning state allocates", 0, "out of memory"); return; }
+    const float *a = dd_selfcond_input(&s, x, B, 40);
+    int first_zero = estimate_part_is(a, B * IMAGES, LEN, NULL), x_kept = !memcmp(a, x, LEN * sizeof *x);
+    dd_selfcond_record(&s, e1, B, 40);
+    int again_zero = estimate_part_is(dd_selfcond_input(&s, x, B, 40), B * IMAGES, LEN, NULL); /* the same t: still what came before it */
+    dd_selfcond_record(&s, e2, B, 40);
+    int next_e2 = estimate_part_is(dd_selfcond_input(&s, x, B, 30), B * IMAGES, LEN, e2);
+    dd_selfcond_record(&s, e3, B, 30);
+    int same_t_e2 = estimate_part_is(dd_selfcond_input(&s, x, B, 30), B * IMAGES, LEN, e2);
+    int then_e3 = estimate_part_is(dd_selfcond_input(&s, x, B, 20), B * IMAGES, LEN, e3);
+    dd_selfcond_reset(&s);
+    int reset_zero = estimate_part_is(dd_selfcond_input(&s, x, B, 999), B * IMAGES, LEN, NULL);
+    CHECK("self-conditioning: zeros at a trajectory's first step, x kept", first_zero && x_kept, "zero %d, x %d", first_zero, x_kept);
+    CHECK("self-conditioning: a second call at the same t reads what the step before made, not its own", again_zero && same_t_e2, "%d %d", again_zero,
+          same_t_e2);
+    CHECK("self-conditioning: each step reads the last estimate of the step before it", next_e2 && then_e3, "%d %d", next_e2, then_e3);
+    CHECK("self-conditioning: a reset starts a trajectory with zeros", reset_zero, "not zero");
+    dd_selfcond_free(&s);
+}
+
 int main(void) {
     TEST_BEGIN();
     draw_t_cases();
@@ -514,6 +559,7 @@ int main(void) {
     classifier_grad_cases();
     classifier_grad_x0_cases();
     mirror_average_cases();
+    selfcond_cases();
     sampler_distribution_cases();
     nan_cases();
     return TEST_END();

@@ -209,18 +209,18 @@ static void test_extra(void) {
  * long enough on a few distinct triplanes gives each back from pure noise. Every sample must sit within
  * a small RMS of one training triplane (a tenth of the distance between the closest two), and the
  * samples must not all be one of them. */
-static void test_memorise_set(const char *pred, int steps, const char *sampler) {
+static void test_memorise_set(const char *pred, int steps, const char *sampler, const char *label) {
     const int n = 4, S = 8;
     char dir[256];
     snprintf(dir, sizeof dir, "%s/four", D);
     make_planes(dir, n, 2, 8, "box", "box", 11);
     char name[64];
-    snprintf(name, sizeof name, "%s%s", pred, sampler[0] ? "-ddim-eta1" : "");
+    snprintf(name, sizeof name, "%s%s", pred, label);
     int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/mem4-%s " TINY " --param diffusion_steps=50 --param steps=%d --param batch_size=8 "
                 "--param lr=0.002 --param ema_rate=0.99 --param prediction=%s --param samples=%d %s --progress none >%s/mem4-%s.log 2>&1",
                 BIN, D, D, name, steps, pred, S, sampler, D, name);
     char what[240], p[300];
-    snprintf(what, sizeof what, "%s prediction%s: four triplanes train and sample", pred, sampler[0] ? ", stochastic DDIM samples" : "");
+    snprintf(what, sizeof what, "%s prediction%s: four triplanes train and sample", pred, label);
     CHECK(what, rc == 0, "rc %d", rc);
     h5file f;
     ts_err e = {0};
@@ -541,6 +541,29 @@ static void test_ranks(void) {
     free(txt);
 }
 
+/* self-conditioning: the model's config says so and its first conv reads twice the channels; a run
+ * killed and resumed ends as the uninterrupted one, bit for bit (the coin of each item is in its stream);
+ * translate's side is test_translate's */
+static void test_self_condition(void) {
+    char p[300], q[300];
+    snprintf(p, sizeof p, "%s/mem4-x0-selfcond/model.h5", D);
+    modelcfg mc;
+    ts_err e = {0};
+    int rc = modelcfg_load(&mc, p, &e);
+    CHECK("self_condition: the model's config records it and its UNet reads x_t and the estimate (2 C input channels, C out)",
+          rc == 0 && mc.self_condition && mc.u.in_channels == 2 * 2 && mc.u.out_channels == 2, "rc %d, flag %d, in %d, out %d", rc, mc.self_condition,
+          mc.u.in_channels, mc.u.out_channels);
+    const char *args = TINY " --param diffusion_steps=50 --param steps=30 --param batch_size=4 --param self_condition=true --param prediction=x0 "
+                            "--param checkpoint_every=7";
+    rc = sh("%s/trishift-train --in planes=%s/syn --out model=%s/sc-straight %s --progress none >/dev/null 2>&1", BIN, D, D, args);
+    int k = sh("TS_KILL_AT=train.step:12 %s/trishift-train --in planes=%s/syn --out model=%s/sc-killed %s --progress none >/dev/null 2>&1", BIN, D, D, args);
+    int r2 = sh("%s/trishift-train --in planes=%s/syn --out model=%s/sc-killed %s --resume --progress none >/dev/null 2>&1", BIN, D, D, args);
+    snprintf(p, sizeof p, "%s/sc-straight/model.h5", D);
+    snprintf(q, sizeof q, "%s/sc-killed/model.h5", D);
+    CHECK("self_condition: killed after step 12 and resumed, model.h5 equals the uninterrupted run's, bit for bit",
+          rc == 0 && k == 137 && r2 == 0 && same_file(p, q), "rc %d, kill %d, resume %d", rc, k, r2);
+}
+
 int main(void) {
     TEST_BEGIN();
     if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
@@ -548,9 +571,12 @@ int main(void) {
     test_loss_falls();
     test_memorise("crossplane", 2000);
     test_extra();
-    test_memorise_set("x0", 1500, "");
+    test_memorise_set("x0", 1500, "", "");
     /* stochastic DDIM (eta 1 over 25 spaced steps of 50) must land on the training triplanes too, from the same model */
-    test_memorise_set("x0", 1500, "--param sample_steps=25 --param sample_eta=1");
+    test_memorise_set("x0", 1500, "--param sample_steps=25 --param sample_eta=1", "-ddim-eta1");
+    /* self-conditioned: the samples read their own last estimate at every step, and must still land on the training triplanes */
+    test_memorise_set("x0", 1500, "--param self_condition=true --param sample_steps=25", "-selfcond");
+    test_self_condition();
     test_sample_eta_wired();
     test_resume();
     test_sampling_resume();

@@ -618,6 +618,36 @@ static void test_cfg(void) {
     CHECK("train condition_on without the sampled domain among them: exit 2, naming domain", rc == 2 && file_has(p, "param domain: 'round'"), "rc %d", rc);
 }
 
+/* A self-conditioned model (train's self_condition) translates with the classifier's guidance on its
+ * x0 estimate (the guide's forward and the step's at one t read the same estimate), and the mirror
+ * average, whose forward would need the estimate mirrored too, is refused (exit 2, nothing written). */
+static void test_self_conditioned(void) {
+    int rc = sh("%s/trishift-train --in planes=%s/p --out model=%s/msc " TINY " --param domain=thin --param split=all --param diffusion_steps=1000 "
+                "--param steps=40 --param batch_size=4 --param prediction=x0 --param self_condition=true --threads 2 --progress none >%s/msc.log 2>&1",
+                BIN, D, D, D);
+    const char *common = "--param N=60 --param S=20 --param eta_str=0.5 --param filter_factor=2 --param batch_size=3 --param cls_input=x0 "
+                         "--param sampler=ddim --param steps=10 --threads 2 --progress none";
+    int rt = sh("%s/trishift-translate --in planes=%s/p --in model=%s/msc --in classifier=%s/cls --out triplanes=%s/tsc %s >%s/tsc.log 2>&1", BIN, D, D,
+                D, D, common, D);
+    float *out = NULL;
+    size_t nout = 0;
+    char p[300];
+    snprintf(p, sizeof p, "%s/tsc/triplanes.h5", D);
+    if (rt == 0) read_planes(p, &out, &nout);
+    int finite = out && nout > 0;
+    for (size_t i = 0; finite && i < nout; i++) finite = isfinite(out[i]);
+    free(out);
+    CHECK("translate: a self-conditioned model translates with the classifier on its x0 estimate (finite planes)", rc == 0 && rt == 0 && finite,
+          "train %d, translate %d", rc, rt);
+    int rm = sh("%s/trishift-translate --in planes=%s/p --in model=%s/msc --in classifier=%s/cls --out triplanes=%s/tscm %s --param mirror_average=true "
+                ">%s/tscm.log 2>&1", BIN, D, D, D, D, common, D);
+    char *log = slurp_in("tscm.log");
+    snprintf(p, sizeof p, "%s/tscm", D);
+    CHECK("translate: mirror_average with a self-conditioned model is refused (exit 2 naming both), nothing written",
+          rm == 2 && log && strstr(log, "mirror_average") && strstr(log, "self-conditioned") && !fs_exists(p), "rc %d: %s", rm, log ? log : "");
+    free(log);
+}
+
 int main(void) {
     TEST_BEGIN();
     if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
@@ -634,6 +664,7 @@ int main(void) {
     test_cfg();
     test_retry();
     test_variants();
+    test_self_conditioned();
     char cmd[128];
     snprintf(cmd, sizeof cmd, "rm -rf %s", D);
     if (th_failed == 0 && system(cmd)) return 1;

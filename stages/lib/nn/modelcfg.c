@@ -16,8 +16,9 @@ static int finish(modelcfg *m, ts_err *err) {
     unet_config *u = &m->u;
     u->n_attention = 0;
     for (int i = 0; i < m->n_attention_res; i++) u->attention_ds[u->n_attention++] = m->attention_res[i] > 0 ? m->R / m->attention_res[i] : 0;
-    u->in_channels = m->cross ? m->C : 3 * m->C;
-    u->out_channels = u->encoder ? m->ndomains : u->in_channels;
+    int image_channels = m->cross ? m->C : 3 * m->C;
+    u->in_channels = m->self_condition ? 2 * image_channels : image_channels; /* x_t, then the x0 estimate */
+    u->out_channels = u->encoder ? m->ndomains : image_channels;
     u->cross = m->cross;
     u->image_size = m->R;
     u->num_classes = m->nclasses > 0 ? m->nclasses + 1 : 0;
@@ -62,11 +63,12 @@ void modelcfg_yaml(const modelcfg *m, char *out, size_t cap) {
     snprintf(out, cap,
              "kind: %s\nplane_mode: %s\nchannels: %d\nresolution: %d\n%s: %s%s%s\ndiffusion_steps: %d\nbeta_schedule: linear\nmodel_channels: %d\n"
              "channel_mult: [%s]\nnum_res_blocks: %d\nattention_resolutions: [%s]\nnum_head_channels: %d\ndropout: %g\n"
-             "use_scale_shift_norm: %s\nresblock_updown: %s\nsteps: %lld\nplanes_fingerprint: \"%s\"\n%s%s",
+             "use_scale_shift_norm: %s\nresblock_updown: %s\nsteps: %lld\nplanes_fingerprint: \"%s\"\n%s%s%s",
              u->encoder ? "classifier" : "diffusion", m->cross ? "crossplane" : "concat", m->C, m->R, u->encoder ? "domains" : "domain",
              u->encoder ? "[" : "", doms, u->encoder ? "]" : "", m->T, u->model_channels, mult, u->num_res_blocks, att, u->num_head_channels,
              (double)u->dropout, u->use_scale_shift_norm ? "true" : "false", u->resblock_updown ? "true" : "false", m->steps, m->fingerprint,
-             u->encoder ? "" : m->prediction == 1 ? "prediction: x0\n" : m->prediction == 2 ? "prediction: v\n" : "prediction: eps\n", cls);
+             u->encoder ? "" : m->prediction == 1 ? "prediction: x0\n" : m->prediction == 2 ? "prediction: v\n" : "prediction: eps\n", cls,
+             m->self_condition ? "self_condition: true\n" : "");
 }
 
 static int need(const ytnode *root, const char *key, const char *path, const ytnode **out, ts_err *err) {
@@ -107,6 +109,7 @@ int modelcfg_load(modelcfg *m, const char *h5path, ts_err *err) {
         m->prediction = !strcmp(n->str, "eps") ? 0 : !strcmp(n->str, "x0") ? 1 : !strcmp(n->str, "v") ? 2 : -1;
         if (m->prediction < 0) rc = ts_fail(err, TS_EINPUT, "%s: the config's prediction is '%s' (eps, x0 or v)", h5path, n->str);
     }
+    if (!rc && (n = yt_get(r, "self_condition"))) m->self_condition = !strcmp(n->str, "true"); /* absent: off */
     if (!rc && (n = yt_get(r, "planes_fingerprint"))) snprintf(m->fingerprint, sizeof m->fingerprint, "%s", n->str);
     if (!rc && (n = yt_get(r, "domains")) && n->kind == YT_SEQ) {
         u->encoder = 1;
@@ -122,6 +125,11 @@ int modelcfg_load(modelcfg *m, const char *h5path, ts_err *err) {
     if (!rc) rc = finish(m, err);
     yt_free(&d);
     return rc;
+}
+
+int modelcfg_set_self_condition(modelcfg *m, int on, ts_err *err) {
+    m->self_condition = on;
+    return finish(m, err);
 }
 
 int modelcfg_build_ema(unet *u, modelcfg *m, const char *h5path, ts_err *err) {

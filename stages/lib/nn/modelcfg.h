@@ -29,6 +29,7 @@ typedef struct {
     int nclasses;                 /* a class-conditional diffusion model: the domains it is conditioned on (its UNet's num_classes is nclasses + 1: the null label last) */
     char fingerprint[65];         /* planes_fingerprint */
     long long steps;
+    int self_condition;           /* a diffusion model that also reads its previous x0 estimate (diffusion/selfcond.h): twice the input channels */
 } modelcfg;
 
 /* The UNet flags of a stage (model_channels, channel_mult, num_res_blocks,
@@ -36,6 +37,8 @@ typedef struct {
  * resblock_updown, plane_mode, diffusion_steps) for planes of C x R x R;
  * a classifier (encoder) when classes > 0. */
 int modelcfg_from_stage(modelcfg *m, const stage_ctx *S, int C, int R, int classes, ts_err *err);
+/* Self-conditioning on or off: the UNet's input channels follow. */
+int modelcfg_set_self_condition(modelcfg *m, int on, ts_err *err);
 /* The config as YAML (the `config` attribute). */
 void modelcfg_yaml(const modelcfg *m, char *out, size_t cap);
 /* Reads the config attribute of a model or classifier file. */
