@@ -45,6 +45,7 @@ typedef struct {
     int filter_factor, bilinear;                       /* the structure term's low-pass */
     int cls_x0;                                        /* the classifier reads the model's x0 estimate at t 0, not y_t at t */
     int mirror_avg;                                    /* the model's prediction averaged with its mirror image's (diffusion/mirror.h) */
+    int zero_estimate;                                 /* a self-conditioned model reads zeros as its estimate (estimate_input zero) */
     int cfg;                                           /* method cfg: classifier-free guidance by the class-conditional model */
     double cfg_scale;
     int sampler, var_kind, ddim_steps;
@@ -177,6 +178,7 @@ static int bind_params(tr_params *P, const stage_ctx *ctx, ts_err *err) {
     P->filter_factor = (int)stage_int(ctx, "filter_factor");
     P->cls_x0 = !strcmp(stage_str(ctx, "cls_input"), "x0");
     P->mirror_avg = stage_bool(ctx, "mirror_average");
+    P->zero_estimate = !strcmp(stage_str(ctx, "estimate_input"), "zero");
     P->bilinear = !strcmp(stage_str(ctx, "filter"), "bilinear");
     P->sampler = !strcmp(stage_str(ctx, "sampler"), "ddim") ? DD_SAMPLER_DDIM : DD_SAMPLER_DDPM;
     P->var_kind = !strcmp(stage_str(ctx, "variance"), "large") ? DD_VAR_LARGE : DD_VAR_SMALL;
@@ -433,7 +435,9 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
         out = dd_mirror_averaged_forward(&J->model, x, B, J->ps.R, tt, Bt->mirror_out, Bt->mirror_work) ? NULL : Bt->mirror_out;
     else if (J->p.cfg) out = cfg_forward(J, x, B, tt, Bt->cfg_in);
     else {
-        const float *input = J->mcfg.self_condition ? dd_selfcond_input(&J->sc, x, B, t) : x;
+        const float *input = x;
+        if (J->mcfg.self_condition && J->p.zero_estimate) dd_selfcond_concat(J->sc.in, x, NULL, images_of(B, J->mcfg.cross), J->per / (J->mcfg.cross ? 3 : 1)), input = J->sc.in;
+        else if (J->mcfg.self_condition) input = dd_selfcond_input(&J->sc, x, B, t);
         t4 in = {(float *)input, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
         out = unet_forward(&J->model, in, tt, NULL).d;
     }

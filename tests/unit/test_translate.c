@@ -618,6 +618,17 @@ static void test_cfg(void) {
     CHECK("train condition_on without the sampled domain among them: exit 2, naming domain", rc == 2 && file_has(p, "param domain: 'round'"), "rc %d", rc);
 }
 
+/* 1 when two triplanes files hold the same planes, 0 when they differ, -1 when one cannot be read */
+static int same_planes(const char *a, const char *b) {
+    float *x = NULL, *y = NULL;
+    size_t nx = 0, ny = 0;
+    read_planes(a, &x, &nx);
+    read_planes(b, &y, &ny);
+    int r = !x || !y ? -1 : nx == ny && !memcmp(x, y, nx * sizeof *x);
+    free(x), free(y);
+    return r;
+}
+
 /* A self-conditioned model (train's self_condition) translates with the classifier's guidance on its
  * x0 estimate (the guide's forward and the step's at one t read the same estimate), and the mirror
  * average, whose forward would need the estimate mirrored too, is refused (exit 2, nothing written). */
@@ -646,6 +657,23 @@ static void test_self_conditioned(void) {
     CHECK("translate: mirror_average with a self-conditioned model is refused (exit 2 naming both), nothing written",
           rm == 2 && log && strstr(log, "mirror_average") && strstr(log, "self-conditioned") && !fs_exists(p), "rc %d: %s", rm, log ? log : "");
     free(log);
+    /* estimate_input zero: every step reads zeros. One step reads zeros either way (the same bytes); over ten steps the
+     * estimates of the steps before change the result */
+    const char *one = "--param N=1 --param S=0 --param no_cls=true --param no_spg=true --param batch_size=3 --threads 2 --progress none";
+    int r1 = sh("%s/trishift-translate --in planes=%s/p --in model=%s/msc --out triplanes=%s/tsc1 %s >/dev/null 2>&1", BIN, D, D, D, one);
+    int r1z = sh("%s/trishift-translate --in planes=%s/p --in model=%s/msc --out triplanes=%s/tsc1z %s --param estimate_input=zero >/dev/null 2>&1", BIN, D,
+                 D, D, one);
+    int rz = sh("%s/trishift-translate --in planes=%s/p --in model=%s/msc --in classifier=%s/cls --out triplanes=%s/tscz %s --param estimate_input=zero "
+                ">/dev/null 2>&1", BIN, D, D, D, D, common);
+    char a[300], b[300];
+    snprintf(a, sizeof a, "%s/tsc1/triplanes.h5", D);
+    snprintf(b, sizeof b, "%s/tsc1z/triplanes.h5", D);
+    int same1 = same_planes(a, b);
+    snprintf(a, sizeof a, "%s/tsc/triplanes.h5", D);
+    snprintf(b, sizeof b, "%s/tscz/triplanes.h5", D);
+    int same10 = same_planes(a, b);
+    CHECK("translate estimate_input zero: one step is the same planes as with the previous estimate (none yet), ten steps are not",
+          r1 == 0 && r1z == 0 && rz == 0 && same1 == 1 && same10 == 0, "rc %d %d %d, one step same %d, ten steps same %d", r1, r1z, rz, same1, same10);
 }
 
 int main(void) {
