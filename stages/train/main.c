@@ -69,22 +69,21 @@ static void x0_estimate(const train_ctx *c, const float *x, const float *out, co
     }
 }
 
-/* Self-conditioning's training input for the batch at c->xt: each item's estimate is zero or, with
- * probability 1/2 (drawn last from its stream), the model's x0 estimate from a forward with a zero one,
- * held: the gradient does not flow into it. Into c->sc->in. */
-static int self_condition_input(train_ctx *c, int B, ts_rng *r, ts_err *err) {
-    int images = B * c->planes_per, any = 0, use[B];
+/* Self-conditioning's input for the B items x at t[B] into c->sc->in: item b's estimate is zero unless
+ * use[b], else the model's x0 estimate from a forward with a zero one, held (no gradient flows into it). */
+static int self_condition_input(train_ctx *c, const float *x, const float *t, int B, const int *use, ts_err *err) {
+    int images = B * c->planes_per, any = 0;
     size_t len = c->per / (size_t)c->planes_per;
-    for (int b = 0; b < B; b++) any |= use[b] = (int)(rng_u64(&r[b]) & 1);
-    dd_selfcond_concat(c->sc->in, c->xt, NULL, images, len);
+    for (int b = 0; b < B; b++) any |= use[b];
+    dd_selfcond_concat(c->sc->in, x, NULL, images, len);
     if (!any) return TS_OK;
     t4 in = {c->sc->in, images, c->u->cfg.in_channels, c->ps->R, c->ps->R};
-    t4 y = unet_forward(c->u, in, c->tt, NULL);
+    t4 y = unet_forward(c->u, in, t, NULL);
     if (!y.d) return nn_out_of_memory(err, "the UNet's forward (the self-conditioning estimate)");
-    x0_estimate(c, c->xt, y.d, c->tt, B, c->est);
+    x0_estimate(c, x, y.d, t, B, c->est);
     for (int b = 0; b < B; b++)
         if (!use[b]) memset(c->est + (size_t)b * c->per, 0, c->per * sizeof *c->est);
-    dd_selfcond_concat(c->sc->in, c->xt, c->est, images, len);
+    dd_selfcond_concat(c->sc->in, x, c->est, images, len);
     return TS_OK;
 }
 
@@ -123,8 +122,10 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
             c->labels[b] = rng_uniform(&r[b]) < c->label_dropout ? c->nclasses : c->item_class[items[b]];
     }
     c->u->labels = c->nclasses ? c->labels : NULL;
-    if (c->sc) {
-        int rc = self_condition_input(c, B, r, err);
+    if (c->sc) { /* half the items (a coin drawn last from each one's stream) get the held estimate */
+        int use[B];
+        for (int b = 0; b < B; b++) use[b] = (int)(rng_u64(&r[b]) & 1);
+        int rc = self_condition_input(c, c->xt, c->tt, B, use, err);
         if (rc) return rc;
     }
     t4 in = {c->sc ? c->sc->in : c->xt, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
@@ -162,11 +163,11 @@ static int eps_of_model(void *vc, const float *x, int B, int t, float *eps, ts_e
     t4 in = {c->sc ? (float *)dd_selfcond_input(c->sc, x, B, t) : (float *)x, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 y = unet_forward(c->u, in, tt, NULL);
     if (!y.d) return nn_out_of_memory(err, "the UNet's forward while sampling");
+    dd_eps_of_output(c->dd, c->prediction, t, x, y.d, eps, (size_t)B * c->per);
     if (c->sc) { /* the estimate for the steps after this one */
-        x0_estimate(c, x, y.d, tt, B, c->est);
+        dd_predict_x0(c->dd, t, x, eps, c->est, (size_t)B * c->per, 1);
         dd_selfcond_record(c->sc, c->est, B, t);
     }
-    dd_eps_of_output(c->dd, c->prediction, t, x, y.d, eps, (size_t)B * c->per);
     return TS_OK;
 }
 
@@ -286,15 +287,9 @@ static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t 
                 dd_q_sample(c->dd, t, x0, eps, xt, per);
                 float tt = (float)t;
                 t4 in = {xt, c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
-                if (c->sc) { /* as a self-conditioned model denoises: a first estimate from a zero one, then with it */
-                    size_t len = per / (size_t)c->planes_per;
-                    dd_selfcond_concat(c->sc->in, xt, NULL, c->planes_per, len);
-                    in.d = c->sc->in;
-                    t4 y0 = unet_forward(c->u, in, &tt, NULL);
-                    if (!y0.d) { rc = nn_out_of_memory(err, "the UNet's forward (the denoising curve)"); break; }
-                    x0_estimate(c, xt, y0.d, &tt, 1, c->est);
-                    dd_selfcond_concat(c->sc->in, xt, c->est, c->planes_per, len);
-                }
+                const int use = 1; /* as a self-conditioned model denoises: a first estimate from a zero one, then with it */
+                if (c->sc && (rc = self_condition_input(c, xt, &tt, 1, &use, err))) break;
+                if (c->sc) in.d = c->sc->in;
                 t4 y = unet_forward(c->u, in, &tt, NULL);
                 if (!y.d) { rc = nn_out_of_memory(err, "the UNet's forward (the denoising curve)"); break; }
                 dd_eps_of_output(c->dd, c->prediction, t, xt, y.d, hat, per);
@@ -521,10 +516,9 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float)), c.mirrored = malloc((size_t)B * sizeof(int));
     if (mc.nclasses) c.labels = malloc((size_t)B * sizeof(int));
     dd_selfcond sc;
-    int have_sc = 0;
     if (!rc && mc.self_condition) {
+        c.sc = &sc; /* its init frees what it got on failure */
         if (dd_selfcond_init(&sc, B, per, c.planes_per) || !(c.est = malloc(bn * sizeof(float)))) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
-        have_sc = 1, c.sc = &sc;
     }
     if (!rc && (!c.x0 || !c.eps || !c.xt || !c.dy || !c.tt || !c.tgt || !c.mirrored || (mc.nclasses && !c.labels))) rc = ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) rc = unet_reserve(&u, B, R, 1, err); /* sampling runs batches of at most B too */
@@ -555,7 +549,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     }
     trainloop_free(&L);
     free(c.x0), free(c.eps), free(c.xt), free(c.dy), free(c.tt), free(c.tgt), free(c.labels), free(c.mirrored), free(data), free(item_class);
-    if (have_sc) dd_selfcond_free(&sc);
+    if (c.sc) dd_selfcond_free(c.sc);
     free(c.est);
     if (have_occ) occ_term_free(&occ);
     dd_schedule_free(&dd);

@@ -435,16 +435,14 @@ static int eps_of(void *vc, const float *x, int B, int t, float *eps, ts_err *er
         out = dd_mirror_averaged_forward(&J->model, x, B, J->ps.R, tt, Bt->mirror_out, Bt->mirror_work) ? NULL : Bt->mirror_out;
     else if (J->p.cfg) out = cfg_forward(J, x, B, tt, Bt->cfg_in);
     else {
-        const float *input = x;
-        if (J->mcfg.self_condition && J->p.zero_estimate) dd_selfcond_concat(J->sc.in, x, NULL, images_of(B, J->mcfg.cross), J->per / (J->mcfg.cross ? 3 : 1)), input = J->sc.in;
-        else if (J->mcfg.self_condition) input = dd_selfcond_input(&J->sc, x, B, t);
+        const float *input = J->mcfg.self_condition ? dd_selfcond_input(&J->sc, x, B, t) : x;
         t4 in = {(float *)input, images_of(B, J->mcfg.cross), J->mcfg.u.in_channels, J->ps.R, J->ps.R};
         out = unet_forward(&J->model, in, tt, NULL).d;
     }
     free(tt);
     if (!out) return nn_out_of_memory(err, "the diffusion model's forward");
     dd_eps_of_output(&J->dd, J->mcfg.prediction, t, x, out, eps, (size_t)B * J->per);
-    if (J->mcfg.self_condition) { /* the estimate the steps after this one read */
+    if (J->mcfg.self_condition && !J->p.zero_estimate) { /* the estimate the steps after this one read (none recorded: zeros) */
         dd_predict_x0(&J->dd, t, x, eps, J->sc_est, (size_t)B * J->per, 1);
         dd_selfcond_record(&J->sc, J->sc_est, B, t);
     }

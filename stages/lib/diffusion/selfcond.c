@@ -13,7 +13,7 @@ void dd_selfcond_concat(float *in, const float *x, const float *est, int images,
 
 int dd_selfcond_init(dd_selfcond *s, int B, size_t per, int images_per) {
     memset(s, 0, sizeof *s);
-    s->B = B, s->per = per, s->images_per = images_per;
+    s->per = per, s->images_per = images_per;
     s->in = malloc(2 * (size_t)B * per * sizeof(float));
     s->held = calloc((size_t)B * per, sizeof(float));
     s->latest = calloc((size_t)B * per, sizeof(float));

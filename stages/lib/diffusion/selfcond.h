@@ -28,7 +28,6 @@ typedef struct {
     int has_held;  /* held is an estimate (else the calls at t_held read zeros) */
     size_t per;    /* floats of one item */
     int images_per; /* images per item: 3 (cross-plane) or 1 (concat) */
-    int B;
 } dd_selfcond;
 
 /* For up to B items of per floats, each images_per images. Returns 0, -1 out of memory. */
@@ -37,7 +36,7 @@ void dd_selfcond_free(dd_selfcond *s);
 /* a new trajectory: no estimate yet */
 void dd_selfcond_reset(dd_selfcond *s);
 /* The model's input for the B items x at t: the estimate made at the last
- * larger t (zeros before the first). */
+ * larger t (zeros before the first, and always when none is recorded). */
 const float *dd_selfcond_input(dd_selfcond *s, const float *x, int B, int t);
 /* The estimate the model just made at t (B items), for the steps after it. */
 void dd_selfcond_record(dd_selfcond *s, const float *x0_hat, int B, int t);
