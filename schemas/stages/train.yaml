@@ -32,6 +32,7 @@ params:
   use_scale_shift_norm: {type: bool, default: true, doc: "FiLM-style timestep conditioning (guided-diffusion use_scale_shift_norm)"}
   resblock_updown: {type: bool, default: false, doc: "down- and upsample inside residual blocks instead of by separate layers"}
   prediction: {type: string, default: eps, choices: [eps, x0, v], doc: "what the network predicts: the noise, the clean planes x0, or v = sqrt(abar) eps - sqrt(1 - abar) x0"}
+  sigma_data: {type: float, default: 1, min: 0.001, max: 1000, doc: "with prediction v, the data's standard deviation in EDM's preconditioning (Karras et al. 2022): the x0 estimate passes x_t through below that noise level and is predicted above it (1: plain v; the demo's normalized planes have about 0.3)"}
   min_snr_gamma: {type: float, default: 0, min: 0, max: 1000, doc: "Min-SNR-gamma loss weighting (0: uniform weight on the prediction's MSE)"}
   focus_t: {type: int, default: 0, min: 0, max: 100000, doc: "with focus_fraction: t is drawn from [0, focus_t) with that probability, else from [0, T); set it to the translation's N so that the steps a translation runs get the training (0: t uniform in [0, T))"}
   focus_fraction: {type: float, default: 0, min: 0, max: 1, doc: "the probability of a draw from [0, focus_t)"}

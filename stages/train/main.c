@@ -357,7 +357,7 @@ typedef struct {
     const char *split, *domain, *prediction; /* domain "": the planes' only one */
     long resolution, channels;               /* 0: the planes' */
     int focus_t, mirror, samples, sample_steps, occupancy_t_max, occupancy_grid, self_condition;
-    double focus_fraction, min_snr_gamma, sample_eta, label_dropout, occupancy_loss;
+    double focus_fraction, min_snr_gamma, sample_eta, label_dropout, occupancy_loss, sigma_data;
     long occupancy_points;
     const char *condition_on;
     uint64_t seed;
@@ -368,6 +368,7 @@ static void bind_params(train_params *P, const stage_ctx *ctx) {
     P->resolution = stage_int(ctx, "resolution"), P->channels = stage_int(ctx, "channels");
     P->focus_t = (int)stage_int(ctx, "focus_t"), P->focus_fraction = stage_float(ctx, "focus_fraction");
     P->mirror = stage_bool(ctx, "mirror"), P->min_snr_gamma = stage_float(ctx, "min_snr_gamma");
+    P->sigma_data = stage_float(ctx, "sigma_data");
     P->samples = (int)stage_int(ctx, "samples"), P->sample_steps = (int)stage_int(ctx, "sample_steps");
     P->sample_eta = stage_float(ctx, "sample_eta");
     P->condition_on = stage_str(ctx, "condition_on"), P->label_dropout = stage_float(ctx, "label_dropout");
@@ -476,6 +477,12 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
         domain = P.domain;
     } else if (!rc) rc = select_data(&P, &ps, in_path, &domain, &data, &nd, err);
     if (!rc) mc.prediction = dd_prediction_of(P.prediction);
+    if (!rc && P.sigma_data != 1 && mc.prediction != DD_PRED_V)
+        rc = ts_fail(err, TS_EINPUT, "param sigma_data = %g is v's data deviation: it needs prediction v, not %s", P.sigma_data, P.prediction);
+    if (!rc && P.sigma_data != 1 && P.min_snr_gamma > 0)
+        rc = ts_fail(err, TS_EINPUT, "param sigma_data = %g with min_snr_gamma = %g: the Min-SNR weights are v's for data of deviation 1", P.sigma_data,
+                     P.min_snr_gamma);
+    if (!rc) mc.sigma_data = P.sigma_data;
     if (!rc && P.self_condition) rc = modelcfg_set_self_condition(&mc, 1, err);
     if (!rc && P.focus_t > mc.T)
         rc = ts_fail(err, TS_EINPUT, "param focus_t = %d is above diffusion_steps = %d: the focus must lie inside [0, T)", P.focus_t, mc.T);
@@ -503,6 +510,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     char *part = T.part, *ckpt = T.ckpt, *cfg = T.cfg;
     dd_schedule dd = {0};
     if (!rc) rc = dd_schedule_init(&dd, mc.T, err);
+    if (!rc) dd.sigma_data = mc.sigma_data;
     trainloop L = {.arena = &u.arena, .nitems = nd, .stream = 0x747261696eull, .checkpoint = ckpt, .config = cfg, .stage = "train",
                    .resume = T.resumed, .checkpoint_at_end = P.samples > 0, .dist = dist};
     trainloop_from_stage(&L, S);

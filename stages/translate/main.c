@@ -308,6 +308,7 @@ static int setup(tr_job *J, const stage_ctx *ctx, ts_err *err) {
         J->has_judge = !rc;
     }
     if (!rc) rc = dd_schedule_init(&J->dd, J->mcfg.T, err);
+    if (!rc) J->dd.sigma_data = J->mcfg.sigma_data; /* the model's own v preconditioning */
     if (!rc) rc = dd_lowpass_init(&J->lp, J->ps.R, J->p.filter_factor, J->p.bilinear, err);
     if (!rc) rc = select_items(J, err);
     if (!rc) rc = load_previous(J, ctx, err);

@@ -450,6 +450,78 @@ static void draw_t_cases(void) {
     dd_schedule_free(&s);
 }
 
+/* v with a data deviation d != 1 is EDM's preconditioning (Karras et al. 2022, Table 1), checked
+ * against its variance-exploding form: sigma from abar alone, x = x0 + sigma eps, c_skip, c_out and
+ * the F target as the paper writes them (our output is -F). Also: the target's variance is 1 at
+ * every t for data of deviation d (EDM's design), the eps a sampler takes gives back the noise, and
+ * sigma_data 1 is plain v to the bit. */
+static void edm_cases(void) {
+    dd_schedule s;
+    ts_err e = {0};
+    if (dd_schedule_init(&s, 1000, &e)) { CHECK("dd_schedule_init", 0, "%s", e.msg); return; }
+    CHECK("dd_schedule_init: sigma_data 1 (plain v)", s.sigma_data == 1, "%g", s.sigma_data);
+    enum { n = 8192 };
+    float *x0 = malloc(n * sizeof *x0), *eps = malloc(n * sizeof *eps), *xt = malloc(n * sizeof *xt), *out = malloc(n * sizeof *out),
+          *back = malloc(n * sizeof *back), *plain = malloc(n * sizeof *plain), *ref = malloc(n * sizeof *ref);
+    const double ds[] = {0.3, 0.5, 2};
+    const int ts[] = {0, 5, 40, 150, 500, 999};
+    for (int di = 0; di < 3; di++)
+        for (int ti = 0; ti < 6; ti++) {
+            double d = ds[di];
+            int t = ts[ti];
+            ts_rng r;
+            rng_stream(&r, 11, (uint64_t)(di * 16 + ti));
+            for (int i = 0; i < n; i++) x0[i] = (float)(d * rng_normal(&r)), eps[i] = (float)rng_normal(&r);
+            dd_q_sample(&s, t, x0, eps, xt, n);
+            double ab = s.abar[t], sigma = sqrt((1 - ab) / ab);
+            double c_skip = d * d / (sigma * sigma + d * d), c_out = sigma * d / sqrt(sigma * sigma + d * d);
+            s.sigma_data = d;
+            dd_target(&s, DD_PRED_V, t, x0, eps, out, n);
+            double var = 0;
+            for (int i = 0; i < n; i++) {
+                double x = (double)x0[i] + sigma * eps[i];
+                ref[i] = (float)(-((double)x0[i] - c_skip * x) / c_out);
+                var += (double)out[i] * out[i];
+            }
+            var /= n;
+            char what[200];
+            double er = th_normalized_error(out, ref, n);
+            snprintf(what, sizeof what, "sigma_data %.1f, t %d: the v target is EDM's -F (normalized error < 1e-5)", d, t);
+            CHECK(what, er < 1e-5, "error %.3g", er);
+            snprintf(what, sizeof what, "sigma_data %.1f, t %d: the target's variance is 1 for data of deviation %.1f (within 0.06)", d, t, d);
+            CHECK(what, fabs(var - 1) < 0.06, "variance %.4f", var);
+            /* an arbitrary output: EDM's x0 = c_skip x + c_out F with F = -output, against the sampler's eps turned back into x0 */
+            for (int i = 0; i < n; i++) out[i] = (float)(0.7 * out[i] + 0.3 * rng_normal(&r));
+            dd_eps_of_output(&s, DD_PRED_V, t, xt, out, back, n);
+            dd_predict_x0(&s, t, xt, back, back, n, 0);
+            for (int i = 0; i < n; i++) ref[i] = (float)(c_skip * ((double)xt[i] / sqrt(ab)) - c_out * out[i]);
+            er = th_normalized_error(back, ref, n);
+            /* at t = 0 the eps divides by sigma = 0.01 and x0 multiplies it back: float rounding of eps, magnified */
+            snprintf(what, sizeof what, "sigma_data %.1f, t %d: the sampler's x0 from a v output is EDM's c_skip x + c_out F (normalized error < 1e-4)", d, t);
+            CHECK(what, er < 1e-4, "error %.3g", er);
+            dd_target(&s, DD_PRED_V, t, x0, eps, out, n);
+            dd_eps_of_output(&s, DD_PRED_V, t, xt, out, back, n);
+            er = th_normalized_error(back, eps, n);
+            snprintf(what, sizeof what, "sigma_data %.1f, t %d: the exact target's eps is the noise (normalized error < 1e-3)", d, t);
+            CHECK(what, er < 1e-3, "error %.3g", er);
+            s.sigma_data = 1;
+        }
+    ts_rng r;
+    rng_seed(&r, 5);
+    for (int i = 0; i < n; i++) x0[i] = (float)(0.3 * rng_normal(&r)), eps[i] = (float)rng_normal(&r);
+    dd_q_sample(&s, 200, x0, eps, xt, n);
+    double a = s.sqrt_abar[200], b = s.sqrt_1m_abar[200];
+    for (int i = 0; i < n; i++) plain[i] = (float)(a * eps[i] - b * x0[i]);
+    dd_target(&s, DD_PRED_V, 200, x0, eps, out, n);
+    int same = !memcmp(out, plain, n * sizeof *out);
+    for (int i = 0; i < n; i++) plain[i] = (float)(a * out[i] + b * xt[i]);
+    dd_eps_of_output(&s, DD_PRED_V, 200, xt, out, back, n);
+    same = same && !memcmp(back, plain, n * sizeof *back);
+    CHECK("sigma_data 1: the v target and its eps are plain v's, bit for bit (models of before it sample the same)", same, "differ");
+    free(x0), free(eps), free(xt), free(out), free(back), free(plain), free(ref);
+    dd_schedule_free(&s);
+}
+
 /* The mirror-averaged prediction against two plain forwards of the batch (x and M x, each its own
  * call), exact equivariance out(M x) = M out(x), and a plain model that is not equivariant (so the
  * check can fail), in both plane modes. */
@@ -548,6 +620,7 @@ static void selfcond_cases(void) {
 int main(void) {
     TEST_BEGIN();
     draw_t_cases();
+    edm_cases();
     h5file f;
     ts_err e = {0};
     if (h5_open_read(&f, FIX, &e)) { printf("FAIL fixture: %s\n", e.msg); return 1; }

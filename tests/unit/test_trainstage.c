@@ -394,6 +394,14 @@ static void test_bad(void) {
     CHECK("occupancy_loss with eps prediction: exit 2 naming both params, no output",
           rc == 2 && txt && strstr(txt, "occupancy_loss") && strstr(txt, "prediction x0") && !left, "rc %d: %s", rc, txt ? txt : "");
     free(txt);
+    rc = train_refused("syn", "bad7", "--param sigma_data=0.3 --param prediction=x0", &txt, &left);
+    CHECK("sigma_data with x0 prediction: exit 2 naming both params, no output",
+          rc == 2 && txt && strstr(txt, "sigma_data = 0.3") && strstr(txt, "prediction v") && !left, "rc %d: %s", rc, txt ? txt : "");
+    free(txt);
+    rc = train_refused("syn", "bad8", "--param sigma_data=0.3 --param prediction=v --param min_snr_gamma=5", &txt, &left);
+    CHECK("sigma_data with min_snr_gamma: exit 2 naming both params, no output",
+          rc == 2 && txt && strstr(txt, "sigma_data = 0.3") && strstr(txt, "min_snr_gamma = 5") && !left, "rc %d: %s", rc, txt ? txt : "");
+    free(txt);
     rc = train_refused("syn", "bad6", "--param occupancy_loss=1 --param prediction=x0", &txt, &left);
     CHECK("occupancy_loss on planes without a decoder: exit 2 naming the file, no output",
           rc == 2 && txt && strstr(txt, "syn/planes.h5") && strstr(txt, "no decoder") && !left, "rc %d: %s", rc, txt ? txt : "");
@@ -564,6 +572,22 @@ static void test_self_condition(void) {
           rc == 0 && k == 137 && r2 == 0 && same_file(p, q), "rc %d, kill %d, resume %d", rc, k, r2);
 }
 
+/* sigma_data is the model's: its config records it (and translate's schedule takes it from there) */
+static void test_sigma_data_config(void) {
+    char p[300];
+    int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/edm " TINY " --param diffusion_steps=50 --param steps=20 --param batch_size=4 "
+                "--param prediction=v --param sigma_data=0.3 --param samples=0 --progress none >%s/edm.log 2>&1", BIN, D, D, D);
+    snprintf(p, sizeof p, "%s/edm/model.h5", D);
+    modelcfg mc;
+    ts_err e = {0};
+    if (!rc) rc = modelcfg_load(&mc, p, &e);
+    CHECK("sigma_data: the model's config records it with prediction v", rc == 0 && mc.prediction == 2 && mc.sigma_data == 0.3, "rc %d, prediction %d, sigma_data %g",
+          rc, mc.prediction, mc.sigma_data);
+    snprintf(p, sizeof p, "%s/mem4-x0/model.h5", D);
+    rc = modelcfg_load(&mc, p, &e);
+    CHECK("sigma_data: a model without it reads 1 (plain v, or unused)", rc == 0 && mc.sigma_data == 1, "rc %d, sigma_data %g", rc, mc.sigma_data);
+}
+
 int main(void) {
     TEST_BEGIN();
     if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
@@ -577,6 +601,7 @@ int main(void) {
     /* self-conditioned: the samples read their own last estimate at every step, and must still land on the training triplanes */
     test_memorise_set("x0", 1500, "--param self_condition=true --param sample_steps=25", "-selfcond");
     test_self_condition();
+    test_sigma_data_config();
     test_sample_eta_wired();
     test_resume();
     test_sampling_resume();

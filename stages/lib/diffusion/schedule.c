@@ -15,6 +15,7 @@ int dd_schedule_init(dd_schedule *s, int T, ts_err *err) {
             return ts_fail(err, TS_EINTERNAL, "out of memory for a schedule of %d steps", T);
         }
     s->T = T;
+    s->sigma_data = 1;
     double scale = 1000.0 / T, b0 = scale * 1e-4, b1 = scale * 0.02, a = 1;
     for (int t = 0; t < T; t++) {
         s->beta[t] = b0 + (b1 - b0) * t / (T - 1); /* numpy.linspace */
@@ -134,6 +135,11 @@ const char *dd_prediction_name(int pred) { return pred == DD_PRED_X0 ? "x0" : pr
 void dd_target(const dd_schedule *s, int pred, int t, const float *x0, const float *eps, float *target, size_t n) {
     if (pred == DD_PRED_EPS) { memmove(target, eps, n * sizeof *target); return; }
     if (pred == DD_PRED_X0) { memmove(target, x0, n * sizeof *target); return; }
+    if (s->sigma_data != 1) { /* EDM's -F target: (d^2 eps - sigma x0) / (d sqrt(sigma^2 + d^2)) */
+        double d = s->sigma_data, sg = s->sqrt_recipm1_abar[t], q = d * sqrt(sg * sg + d * d);
+        for (size_t i = 0; i < n; i++) target[i] = (float)((d * d * eps[i] - sg * x0[i]) / q);
+        return;
+    }
     double a = s->sqrt_abar[t], b = s->sqrt_1m_abar[t];
     for (size_t i = 0; i < n; i++) target[i] = (float)(a * eps[i] - b * x0[i]);
 }
@@ -146,6 +152,15 @@ void dd_eps_of_output(const dd_schedule *s, int pred, int t, const float *xt, co
     if (pred == DD_PRED_X0) {
         double ra = s->sqrt_recip_abar[t], rm = s->sqrt_recipm1_abar[t];
         for (size_t i = 0; i < n; i++) eps[i] = (float)((ra * xt[i] - out[i]) / rm);
+        return;
+    }
+    if (s->sigma_data != 1) { /* EDM's x0 = c_skip x_t / sqrt(abar) - c_out v, then eps as from an x0 prediction */
+        double d = s->sigma_data, ra = s->sqrt_recip_abar[t], sg = s->sqrt_recipm1_abar[t];
+        double cs = d * d / (sg * sg + d * d), co = sg * d / sqrt(sg * sg + d * d);
+        for (size_t i = 0; i < n; i++) {
+            double x0 = cs * ra * xt[i] - co * out[i];
+            eps[i] = (float)((ra * xt[i] - x0) / sg);
+        }
         return;
     }
     double a = s->sqrt_abar[t], b = s->sqrt_1m_abar[t];

@@ -17,7 +17,13 @@
 
 enum { DD_VAR_SMALL = 0, DD_VAR_LARGE = 1 };
 /* What the network predicts: the noise (DDPM), the clean planes (Sin3DM's
- * choice for little data) or v = sqrt(abar) eps - sqrt(1 - abar) x0. */
+ * choice for little data) or v = sqrt(abar) eps - sqrt(1 - abar) x0. v is
+ * Karras et al.'s (EDM, 2022) preconditioned output for data of standard
+ * deviation 1; with the schedule's sigma_data d != 1 it is EDM's for data of
+ * deviation d: x0 = c_skip x_t / sqrt(abar) - c_out v with sigma^2 =
+ * 1/abar - 1, c_skip = d^2 / (sigma^2 + d^2), c_out = sigma d / sqrt(sigma^2 + d^2),
+ * so the estimate passes x_t through below the noise level of the data and
+ * predicts x0 above it, and the target has unit variance at every t. */
 enum { DD_PRED_EPS = 0, DD_PRED_X0 = 1, DD_PRED_V = 2 };
 
 typedef struct {
@@ -25,6 +31,7 @@ typedef struct {
     /* [T] each, as the arrays of GaussianDiffusion.__init__ */
     double *beta, *abar, *abar_prev, *sqrt_abar, *sqrt_1m_abar, *sqrt_recip_abar, *sqrt_recipm1_abar;
     double *post_var, *post_log_var_clipped, *post_coef1, *post_coef2;
+    double sigma_data; /* v's data deviation (EDM's sigma_data): 1 after init */
 } dd_schedule;
 
 /* guided-diffusion's "linear" schedule: betas from 1e-4 to 0.02 for
@@ -71,7 +78,8 @@ const char *dd_prediction_name(int pred);
 void dd_target(const dd_schedule *s, int pred, int t, const float *x0, const float *eps, float *target, size_t n);
 /* The network's output at (x_t, t) as the eps prediction every sampler step
  * takes (guided-diffusion's _predict_eps_from_xstart for x0; for v,
- * eps = sqrt(abar) v + sqrt(1 - abar) x_t). out may equal eps. */
+ * eps = sqrt(abar) v + sqrt(1 - abar) x_t, or through EDM's x0 where
+ * sigma_data != 1). out may equal eps. */
 void dd_eps_of_output(const dd_schedule *s, int pred, int t, const float *xt, const float *out, float *eps, size_t n);
 /* The Min-SNR-gamma weight of the loss on `pred`'s target at t (Hang et al.
  * 2023): min(SNR, gamma) / SNR for eps, min(SNR, gamma) for x0,

@@ -1,5 +1,6 @@
 #include "nn/modelcfg.h"
 
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -31,6 +32,7 @@ int modelcfg_from_stage(modelcfg *m, const stage_ctx *S, int C, int R, int class
     memset(m, 0, sizeof *m);
     unet_config *u = &m->u;
     m->C = C, m->R = R, m->T = (int)stage_int(S, "diffusion_steps");
+    m->sigma_data = 1;
     m->cross = !strcmp(stage_str(S, "plane_mode"), "crossplane");
     u->model_channels = (int)stage_int(S, "model_channels");
     u->levels = stage_ints(S, "channel_mult", u->channel_mult, UNET_MAX_LEVELS);
@@ -53,6 +55,11 @@ static void join_ints(char *out, size_t cap, const int *v, int n) {
 
 void modelcfg_yaml(const modelcfg *m, char *out, size_t cap) {
     const unet_config *u = &m->u;
+    char sd[48] = ""; /* only where it is not 1, so the configs of before it read the same */
+    if (!u->encoder && m->prediction == 2 && m->sigma_data > 0 && m->sigma_data != 1) {
+        snprintf(sd, sizeof sd, "sigma_data: %g\n", m->sigma_data);
+        if (strtod(sd + 12, NULL) != m->sigma_data) snprintf(sd, sizeof sd, "sigma_data: %.17g\n", m->sigma_data);
+    }
     char mult[128], att[128], doms[MODELCFG_MAX_DOMAINS * 70] = "", cls[MODELCFG_MAX_DOMAINS * 70 + 16] = "";
     join_ints(mult, sizeof mult, u->channel_mult, u->levels);
     join_ints(att, sizeof att, m->attention_res, m->n_attention_res);
@@ -63,12 +70,12 @@ void modelcfg_yaml(const modelcfg *m, char *out, size_t cap) {
     snprintf(out, cap,
              "kind: %s\nplane_mode: %s\nchannels: %d\nresolution: %d\n%s: %s%s%s\ndiffusion_steps: %d\nbeta_schedule: linear\nmodel_channels: %d\n"
              "channel_mult: [%s]\nnum_res_blocks: %d\nattention_resolutions: [%s]\nnum_head_channels: %d\ndropout: %g\n"
-             "use_scale_shift_norm: %s\nresblock_updown: %s\nsteps: %lld\nplanes_fingerprint: \"%s\"\n%s%s%s",
+             "use_scale_shift_norm: %s\nresblock_updown: %s\nsteps: %lld\nplanes_fingerprint: \"%s\"\n%s%s%s%s",
              u->encoder ? "classifier" : "diffusion", m->cross ? "crossplane" : "concat", m->C, m->R, u->encoder ? "domains" : "domain",
              u->encoder ? "[" : "", doms, u->encoder ? "]" : "", m->T, u->model_channels, mult, u->num_res_blocks, att, u->num_head_channels,
              (double)u->dropout, u->use_scale_shift_norm ? "true" : "false", u->resblock_updown ? "true" : "false", m->steps, m->fingerprint,
              u->encoder ? "" : m->prediction == 1 ? "prediction: x0\n" : m->prediction == 2 ? "prediction: v\n" : "prediction: eps\n", cls,
-             m->self_condition ? "self_condition: true\n" : "");
+             m->self_condition ? "self_condition: true\n" : "", sd);
 }
 
 static int need(const ytnode *root, const char *key, const char *path, const ytnode **out, ts_err *err) {
@@ -110,6 +117,13 @@ int modelcfg_load(modelcfg *m, const char *h5path, ts_err *err) {
         if (m->prediction < 0) rc = ts_fail(err, TS_EINPUT, "%s: the config's prediction is '%s' (eps, x0 or v)", h5path, n->str);
     }
     if (!rc && (n = yt_get(r, "self_condition"))) m->self_condition = !strcmp(n->str, "true"); /* absent: off */
+    m->sigma_data = 1;
+    if (!rc && (n = yt_get(r, "sigma_data"))) {
+        char *end;
+        m->sigma_data = strtod(n->str, &end);
+        if (end == n->str || *end || !(m->sigma_data > 0) || !isfinite(m->sigma_data))
+            rc = ts_fail(err, TS_EINPUT, "%s: the config's sigma_data is '%s' (a positive number)", h5path, n->str);
+    }
     if (!rc && (n = yt_get(r, "planes_fingerprint"))) snprintf(m->fingerprint, sizeof m->fingerprint, "%s", n->str);
     if (!rc && (n = yt_get(r, "domains")) && n->kind == YT_SEQ) {
         u->encoder = 1;

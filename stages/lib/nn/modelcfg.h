@@ -22,6 +22,7 @@ typedef struct {
     int C, R, T;                  /* plane channels and resolution, diffusion steps */
     int cross;                    /* plane_mode crossplane */
     int prediction;               /* a diffusion model's target: DD_PRED_EPS, _X0 or _V (diffusion/schedule.h) */
+    double sigma_data;            /* v's data deviation (the schedule's sigma_data): 1 unless the config says */
     int attention_res[UNET_MAX_LEVELS], n_attention_res; /* as given: resolutions, not factors */
     char domains[MODELCFG_MAX_DOMAINS][64];
     int ndomains;                 /* 1 for a diffusion model, the classes of a classifier */
