@@ -327,12 +327,13 @@ static int copy_model_plots(stage_ctx *S, const char *part, FILE *md, FILE *html
     size_t n = image_sources(S, "models", part, &dirs, &rc, err);
     if (!n) return TS_OK;
     fprintf(md, "\n## Diffusion models\n\nThe denoising curve: the RMS error of the model's x0 estimate from x_t, per t bucket, on its training "
-                "shapes and on held-out shapes of its domain (how far SDEdit from N brings a shape of the domain back); then the training loss.\n\n");
+                "shapes and on held-out shapes of its domain (how far SDEdit from N brings a shape of the domain back); then the training loss; "
+                "then the curve below T/10 in finer buckets beside the error of x_t itself (where the model's is above it, the last sampling steps lose detail).\n\n");
     fprintf(html, "<h2>Diffusion models</h2>\n<p class=\"note\">The denoising curve: the RMS error of the model's x0 estimate from x_t per t bucket, "
                   "on its training shapes and on held-out shapes of its domain; then the training loss.</p>\n");
-    const char *plots[2] = {"denoise.png", "loss.png"};
+    const char *plots[3] = {"denoise.png", "loss.png", "denoise_low_t.png"};
     for (size_t i = 0; i < n && !rc; i++)
-        for (int k = 0; k < 2 && !rc; k++) {
+        for (int k = 0; k < 3 && !rc; k++) {
             char src[PATH_MAX + 32], name[64];
             snprintf(src, sizeof src, "%s/%s", dirs[i], plots[k]);
             if (!fs_exists(src)) continue;

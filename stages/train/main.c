@@ -264,27 +264,34 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
 }
 
 /* ---- the denoising curve: how well the EMA model estimates x0 from x_t, per t bucket ----
- * For the domain's training shapes and its held-out (test) ones: DENOISE_DRAWS noisy draws per shape
- * and bucket, each shape's own stream; the error is the RMS of x0_hat - x0 (x0_hat as the sampler takes
- * it: from the model's eps, clipped). It tells how far SDEdit from N brings back a shape of the domain. */
-enum { DENOISE_BUCKETS = 10, DENOISE_DRAWS = 2 };
+ * For the domain's training shapes and its held-out (test) ones: `draws` noisy draws per shape and
+ * bucket of [t0, t1), each shape's own stream (salt apart for each curve); the error is the RMS of
+ * x0_hat - x0 (x0_hat as the sampler takes it: from the model's eps, clipped). It tells how far SDEdit
+ * from N brings back a shape of the domain. input_out (may be NULL) gets the same for x_t / sqrt(abar),
+ * the estimate that leaves x_t as it is: below where the two cross the model loses the input's detail. */
+enum { DENOISE_BUCKETS = 10, DENOISE_DRAWS = 2, DENOISE_LOW_DRAWS = 1, DENOISE_LOW_SALT = 32 };
 
-static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t seed, double err_out[DENOISE_BUCKETS], ts_err *err) {
+static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t seed, int t0, int t1, int draws, uint64_t salt,
+                         double err_out[DENOISE_BUCKETS], double input_out[DENOISE_BUCKETS], ts_err *err) {
     size_t per = c->per;
-    int T = c->dd->T;
     float *x0 = malloc(per * sizeof *x0), *xt = malloc(per * sizeof *xt), *eps = malloc(per * sizeof *eps), *hat = malloc(per * sizeof *hat);
     int rc = x0 && xt && eps && hat ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory");
     for (int k = 0; k < DENOISE_BUCKETS && !rc; k++) {
-        double sum = 0;
+        double sum = 0, in_sum = 0;
         long cnt = 0;
         for (size_t s = 0; s < n && !rc; s++) {
             ts_rng r;
-            rng_stream(&r, seed, 0x64656e6f697365ull + shapes[s] * 64 + (uint64_t)k);
-            for (int d = 0; d < DENOISE_DRAWS && !rc; d++) {
-                int t = rng_int(&r, k * T / DENOISE_BUCKETS, (k + 1) * T / DENOISE_BUCKETS - 1);
+            rng_stream(&r, seed, 0x64656e6f697365ull + shapes[s] * 64 + (uint64_t)k + salt);
+            for (int d = 0; d < draws && !rc; d++) {
+                int t = rng_int(&r, t0 + k * (t1 - t0) / DENOISE_BUCKETS, t0 + (k + 1) * (t1 - t0) / DENOISE_BUCKETS - 1);
                 memcpy(x0, c->ps->planes + shapes[s] * per, per * sizeof *x0);
                 for (size_t i = 0; i < per; i++) eps[i] = (float)rng_normal(&r);
                 dd_q_sample(c->dd, t, x0, eps, xt, per);
+                if (input_out) {
+                    double ra = c->dd->sqrt_recip_abar[t], e2 = 0;
+                    for (size_t i = 0; i < per; i++) e2 += (ra * xt[i] - x0[i]) * (ra * xt[i] - x0[i]);
+                    in_sum += sqrt(e2 / (double)per);
+                }
                 float tt = (float)t;
                 t4 in = {xt, c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
                 const int use = 1; /* as a self-conditioned model denoises: a first estimate from a zero one, then with it */
@@ -300,12 +307,57 @@ static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t 
             }
         }
         err_out[k] = cnt ? sum / (double)cnt : NAN;
+        if (input_out) input_out[k] = cnt ? in_sum / (double)cnt : NAN;
     }
     free(x0), free(xt), free(eps), free(hat);
     return rc;
 }
 
-/* denoise.tsv and denoise.png: the x0 error per t bucket for the training and the held-out shapes */
+/* one curve: per bucket of [t0, t1) the training and held-out errors (and the input's, where given) */
+typedef struct {
+    int t0, t1;
+    double tr[DENOISE_BUCKETS], te[DENOISE_BUCKETS], in[DENOISE_BUCKETS];
+    int has_te, has_in;
+} denoise_curve;
+
+static int write_curve_files(const char *part, const char *name, const denoise_curve *cv, const char *title, ts_err *err) {
+    char p[PATH_MAX + 64];
+    snprintf(p, sizeof p, "%s/%s.tsv", part, name);
+    fs_atomic fa;
+    int rc = fs_atomic_open(&fa, p, err);
+    if (rc) return rc;
+    fprintf(fa.f, "t_lo\tt_hi\ttrain_x0_rms\theld_out_x0_rms%s\n", cv->has_in ? "\tinput_x0_rms" : "");
+    double xs[DENOISE_BUCKETS];
+    for (int k = 0; k < DENOISE_BUCKETS; k++) {
+        int lo = cv->t0 + k * (cv->t1 - cv->t0) / DENOISE_BUCKETS, hi = cv->t0 + (k + 1) * (cv->t1 - cv->t0) / DENOISE_BUCKETS - 1;
+        fprintf(fa.f, "%d\t%d\t%.5f\t%.5f", lo, hi, cv->tr[k], cv->te[k]);
+        if (cv->has_in) fprintf(fa.f, "\t%.5f", cv->in[k]);
+        fputc('\n', fa.f);
+        xs[k] = cv->t0 + (k + 0.5) * (cv->t1 - cv->t0) / DENOISE_BUCKETS;
+    }
+    if ((rc = fs_atomic_commit(&fa, err))) return rc;
+    plot_series ser[3] = {{.x = xs, .y = cv->tr, .n = DENOISE_BUCKETS, .label = "training shapes", .rgb = {0.1f, 0.3f, 0.7f}, .width = 2, .markers = 1},
+                          {.x = xs, .y = cv->te, .n = cv->has_te ? DENOISE_BUCKETS : 0, .label = "held-out shapes", .rgb = {0.85f, 0.4f, 0.1f}, .width = 2, .markers = 1},
+                          {.x = xs, .y = cv->in, .n = cv->has_in ? DENOISE_BUCKETS : 0, .label = "x_t / sqrt(abar), no model (training shapes)", .rgb = {0.4f, 0.4f, 0.4f}, .width = 1, .markers = 1}};
+    plot_spec sp = plot_spec_default(title, "diffusion timestep t (bucket centre)", "RMS of x0 estimate - x0");
+    sp.xmin = cv->t0, sp.xmax = cv->t1, sp.ymin = 0;
+    snprintf(p, sizeof p, "%s/%s.png", part, name);
+    return plot_png(p, &sp, ser, cv->has_in ? 3 : cv->has_te ? 2 : 1, err);
+}
+
+static int denoise_curve_of(train_ctx *c, const size_t *tr, size_t ntr, const size_t *te, size_t nte, uint64_t seed, int t0, int t1, int draws,
+                            uint64_t salt, int with_input, denoise_curve *cv, ts_err *err) {
+    memset(cv, 0, sizeof *cv);
+    cv->t0 = t0, cv->t1 = t1, cv->has_te = nte > 0, cv->has_in = with_input;
+    int rc = denoise_error(c, tr, ntr, seed, t0, t1, draws, salt, cv->tr, with_input ? cv->in : NULL, err);
+    if (!rc && nte) rc = denoise_error(c, te, nte, seed, t0, t1, draws, salt, cv->te, NULL, err);
+    for (int k = 0; !nte && k < DENOISE_BUCKETS; k++) cv->te[k] = NAN;
+    return rc;
+}
+
+/* denoise.tsv and denoise.png: the x0 error per t bucket of [0, T) for the training and the held-out
+ * shapes; denoise_low_t.{tsv,png} the same over [0, T/10) in finer buckets, beside x_t's own error
+ * (where T >= 100: a bucket per T/100) */
 static int write_denoise_curve(const char *part, train_ctx *c, const char *domain, uint64_t seed, ts_metrics *m, ts_err *err) {
     size_t *tr = malloc((c->ps->N + 1) * sizeof *tr), *te = malloc((c->ps->N + 1) * sizeof *te), ntr = 0, nte = 0;
     if (!tr || !te) { free(tr), free(te); return ts_fail(err, TS_EINTERNAL, "out of memory"); }
@@ -316,36 +368,23 @@ static int write_denoise_curve(const char *part, train_ctx *c, const char *domai
         }
     nn_arena *a = &c->u->arena;
     float *keep = malloc(a->total * sizeof(float));
-    double etr[DENOISE_BUCKETS], ete[DENOISE_BUCKETS];
+    int T = c->dd->T, low = T >= 10 * DENOISE_BUCKETS;
+    denoise_curve all, fine;
     int rc = keep ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory");
     if (!rc) {
         memcpy(keep, a->params, a->total * sizeof(float));
         memcpy(a->params, a->ema, a->total * sizeof(float));
-        rc = denoise_error(c, tr, ntr, seed, etr, err);
-        if (!rc) rc = nte ? denoise_error(c, te, nte, seed, ete, err) : TS_OK;
+        rc = denoise_curve_of(c, tr, ntr, te, nte, seed, 0, T, DENOISE_DRAWS, 0, 0, &all, err);
+        if (!rc && low) rc = denoise_curve_of(c, tr, ntr, te, nte, seed, 0, T / 10, DENOISE_LOW_DRAWS, DENOISE_LOW_SALT, 1, &fine, err);
         memcpy(a->params, keep, a->total * sizeof(float));
     }
-    for (int k = 0; !nte && k < DENOISE_BUCKETS; k++) ete[k] = NAN;
-    char p[PATH_MAX + 32];
-    snprintf(p, sizeof p, "%s/denoise.tsv", part);
-    fs_atomic fa;
-    if (!rc && !(rc = fs_atomic_open(&fa, p, err))) {
-        fprintf(fa.f, "t_lo\tt_hi\ttrain_x0_rms\theld_out_x0_rms\n");
-        int T = c->dd->T;
-        for (int k = 0; k < DENOISE_BUCKETS; k++) fprintf(fa.f, "%d\t%d\t%.5f\t%.5f\n", k * T / DENOISE_BUCKETS, (k + 1) * T / DENOISE_BUCKETS - 1, etr[k], ete[k]);
-        rc = fs_atomic_commit(&fa, err);
-    }
-    double xs[DENOISE_BUCKETS];
-    for (int k = 0; k < DENOISE_BUCKETS; k++) xs[k] = (k + 0.5) * c->dd->T / DENOISE_BUCKETS;
-    plot_series ser[2] = {{.x = xs, .y = etr, .n = DENOISE_BUCKETS, .label = "training shapes", .rgb = {0.1f, 0.3f, 0.7f}, .width = 2, .markers = 1},
-                          {.x = xs, .y = ete, .n = nte ? DENOISE_BUCKETS : 0, .label = "held-out shapes", .rgb = {0.85f, 0.4f, 0.1f}, .width = 2, .markers = 1}};
-    plot_spec sp = plot_spec_default("denoising: error of the EMA model's x0 estimate", "diffusion timestep t (bucket centre)", "RMS of x0 estimate - x0");
-    sp.xmin = 0, sp.xmax = c->dd->T, sp.ymin = 0;
-    snprintf(p, sizeof p, "%s/denoise.png", part);
-    if (!rc) rc = plot_png(p, &sp, ser, nte ? 2 : 1, err);
+    if (!rc) rc = write_curve_files(part, "denoise", &all, "denoising: error of the EMA model's x0 estimate", err);
+    if (!rc && low) rc = write_curve_files(part, "denoise_low_t", &fine, "denoising below T/10: the EMA model's x0 estimate against x_t's own", err);
     if (!rc) {
-        metrics_num(m, "x0_rms_train_t_lt_10pct", etr[0]);
-        if (nte) metrics_num(m, "x0_rms_held_out_t_lt_10pct", ete[0]), metrics_num(m, "x0_rms_held_out_t_10_20pct", ete[1]);
+        metrics_num(m, "x0_rms_train_t_lt_10pct", all.tr[0]);
+        if (nte) metrics_num(m, "x0_rms_held_out_t_lt_10pct", all.te[0]), metrics_num(m, "x0_rms_held_out_t_10_20pct", all.te[1]);
+        if (low && nte) metrics_num(m, "x0_rms_held_out_t_lt_1pct", fine.te[0]);
+        if (low) metrics_num(m, "input_x0_rms_t_lt_1pct", fine.in[0]);
     }
     free(tr), free(te), free(keep);
     return rc;

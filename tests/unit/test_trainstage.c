@@ -572,6 +572,40 @@ static void test_self_condition(void) {
           rc == 0 && k == 137 && r2 == 0 && same_file(p, q), "rc %d, kill %d, resume %d", rc, k, r2);
 }
 
+/* the low-t denoising curve: ten buckets of one t each at T = 100, the input's own error against the
+ * closed form sqrt(1/abar_t - 1) RMS(eps) (the schedule written out here: betas 1e-3 .. 0.2), the
+ * model's finite, and T < 100 writes none */
+static void test_denoise_low_t(void) {
+    char p[300];
+    int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/lowt " TINY " --param diffusion_steps=100 --param steps=10 --param batch_size=4 "
+                "--param prediction=x0 --progress none >%s/lowt.log 2>&1", BIN, D, D, D);
+    snprintf(p, sizeof p, "%s/lowt/denoise_low_t.tsv", D);
+    FILE *f = rc ? NULL : fopen(p, "r");
+    char line[256];
+    int rows = 0, ok = f && fgets(line, sizeof line, f) && strstr(line, "input_x0_rms");
+    double worst = 0, abar = 1, ratio = 0;
+    for (int k = 0; ok && k < 10; k++) {
+        int lo, hi;
+        double tr, te, in;
+        if (!fgets(line, sizeof line, f) || sscanf(line, "%d\t%d\t%lf\t%lf\t%lf", &lo, &hi, &tr, &te, &in) != 5) { ok = 0; break; }
+        abar *= 1 - (1e-3 + (0.2 - 1e-3) * k / 99.0);
+        double want = sqrt(1 / abar - 1);
+        ok = ok && lo == k && hi == k && isfinite(tr) && tr > 0;
+        (void)te;
+        worst = th_fmax(worst, fabs(in - want) / want), ratio += in / want / 10, rows++;
+    }
+    if (f) fclose(f);
+    /* each bucket's RMS of the noise is 1 within ~2% (4 shapes x 384 values); the mean ratio over the ten within 0.6%,
+     * so 2.5% tells 1/sqrt(abar) from sqrt(abar) (4.5% apart on average here) */
+    CHECK("denoise_low_t.tsv at T 100: ten one-t buckets, the model's error finite, x_t's own error sqrt(1/abar - 1) within 8%, their mean ratio within 2.5%",
+          rc == 0 && ok && rows == 10 && worst < 0.08 && fabs(ratio - 1) < 0.025, "rc %d, rows %d, worst relative error %.3f, mean ratio %.4f", rc, rows,
+          worst, ratio);
+    snprintf(p, sizeof p, "%s/lowt/denoise_low_t.png", D);
+    char q[300];
+    snprintf(q, sizeof q, "%s/mem4-x0/denoise_low_t.tsv", D);
+    CHECK("denoise_low_t.png is written; at T 50 no low-t curve", fs_exists(p) && !fs_exists(q), "png %d, T-50 tsv %d", fs_exists(p), fs_exists(q));
+}
+
 /* sigma_data is the model's: its config records it (and translate's schedule takes it from there) */
 static void test_sigma_data_config(void) {
     char p[300];
@@ -602,6 +636,7 @@ int main(void) {
     test_memorise_set("x0", 1500, "--param self_condition=true --param sample_steps=25", "-selfcond");
     test_self_condition();
     test_sigma_data_config();
+    test_denoise_low_t();
     test_sample_eta_wired();
     test_resume();
     test_sampling_resume();
