@@ -271,6 +271,9 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
  * the estimate that leaves x_t as it is: below where the two cross the model loses the input's detail. */
 enum { DENOISE_BUCKETS = 10, DENOISE_DRAWS = 2, DENOISE_LOW_DRAWS = 1, DENOISE_LOW_SALT = 32 };
 
+/* the first t of bucket k of [t0, t1) (k = DENOISE_BUCKETS: t1) */
+static int bucket_start(int t0, int t1, int k) { return t0 + k * (t1 - t0) / DENOISE_BUCKETS; }
+
 static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t seed, int t0, int t1, int draws, uint64_t salt,
                          double err_out[DENOISE_BUCKETS], double input_out[DENOISE_BUCKETS], ts_err *err) {
     size_t per = c->per;
@@ -283,7 +286,7 @@ static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t 
             ts_rng r;
             rng_stream(&r, seed, 0x64656e6f697365ull + shapes[s] * 64 + (uint64_t)k + salt);
             for (int d = 0; d < draws && !rc; d++) {
-                int t = rng_int(&r, t0 + k * (t1 - t0) / DENOISE_BUCKETS, t0 + (k + 1) * (t1 - t0) / DENOISE_BUCKETS - 1);
+                int t = rng_int(&r, bucket_start(t0, t1, k), bucket_start(t0, t1, k + 1) - 1);
                 memcpy(x0, c->ps->planes + shapes[s] * per, per * sizeof *x0);
                 for (size_t i = 0; i < per; i++) eps[i] = (float)rng_normal(&r);
                 dd_q_sample(c->dd, t, x0, eps, xt, per);
@@ -329,8 +332,7 @@ static int write_curve_files(const char *part, const char *name, const denoise_c
     fprintf(fa.f, "t_lo\tt_hi\ttrain_x0_rms\theld_out_x0_rms%s\n", cv->has_in ? "\tinput_x0_rms" : "");
     double xs[DENOISE_BUCKETS];
     for (int k = 0; k < DENOISE_BUCKETS; k++) {
-        int lo = cv->t0 + k * (cv->t1 - cv->t0) / DENOISE_BUCKETS, hi = cv->t0 + (k + 1) * (cv->t1 - cv->t0) / DENOISE_BUCKETS - 1;
-        fprintf(fa.f, "%d\t%d\t%.5f\t%.5f", lo, hi, cv->tr[k], cv->te[k]);
+        fprintf(fa.f, "%d\t%d\t%.5f\t%.5f", bucket_start(cv->t0, cv->t1, k), bucket_start(cv->t0, cv->t1, k + 1) - 1, cv->tr[k], cv->te[k]);
         if (cv->has_in) fprintf(fa.f, "\t%.5f", cv->in[k]);
         fputc('\n', fa.f);
         xs[k] = cv->t0 + (k + 0.5) * (cv->t1 - cv->t0) / DENOISE_BUCKETS;
