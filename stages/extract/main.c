@@ -28,6 +28,8 @@
 
 #define REPORT_HEADER "id\tsource\tevaluations\tdense_evaluations\tfaces\tcomponents\tdropped_components\tclosed\tvolume"
 #define BRICK 8
+/* shapes meshed at once, at most */
+#define MAX_SLOTS 4
 
 typedef struct {
     decoder *views;   /* one per thread */
@@ -42,6 +44,7 @@ typedef struct {
 static void field_range(void *vc, size_t b, size_t e, int thread) {
     field_ctx *c = vc;
     if (b >= e) return;
+    nn_set_threads(1); /* per thread: a new thread's GEMMs would start one OpenMP thread per core */
     float *y = decoder_forward(&c->views[thread], c->planes, c->pts + 3 * b, e - b);
     if (!y) {
         atomic_store(&c->out_of_memory, 1);
@@ -103,11 +106,12 @@ static void bind_params(extract_params *P, const stage_ctx *ctx) {
     P->threads = ctx->threads > 0 ? ctx->threads : 1;
 }
 
-/* one shape's mesh; why[0] set when it has none */
-static int extract_one(const extract_params *P, const planeset *ps, decoder *views, const float *planes, double iso, mesh *m, shape_report *r, char *why,
-                       size_t wcap, ts_err *err) {
+/* one shape's mesh, its points decoded on `threads` threads (one decoder view
+ * each); why[0] set when it has none */
+static int extract_one(const extract_params *P, const planeset *ps, decoder *views, int threads, const float *planes, double iso, mesh *m,
+                       shape_report *r, char *why, size_t wcap, ts_err *err) {
     double t0 = ts_now();
-    field_ctx fc = {.views = views, .threads = P->threads, .planes = planes, .bound = ps->bound, .outside = iso - 1};
+    field_ctx fc = {.views = views, .threads = threads, .planes = planes, .bound = ps->bound, .outside = iso - 1};
     hg_config hc = {.res = P->resolution, .res0 = P->res0, .lo = -ps->bound, .hi = ps->bound, .iso = iso,
                     .dense = P->dense, .batch = P->batch_points, .field = field, .ctx = &fc};
     hg_grid g;
@@ -155,17 +159,21 @@ static int load_source_ids(const char *path, const planeset *ps, char ***src, ts
     return rc;
 }
 
-/* the loop's view of one run (set_loop callbacks) */
+/* the loop's view of one run (set_loop callbacks): rows by input position,
+ * so they come out in input order whatever the loop's order */
 typedef struct {
     const extract_params *P;
     const planeset *ps;
-    decoder *views;
+    decoder *views; /* [P->threads]: a slot's shape decodes on its share of them */
+    int slots;
     double iso;
     size_t per, n1;
     const char *part, *rep_path, *in_path, *split;
     char **src;
-    meshset_row *rows;
-    size_t nrows;
+    meshset_row *rows;   /* [N] */
+    unsigned char *have; /* [N]: 1 where rows[i] holds the shape's row */
+    meshset_row *slot_row;
+    shape_report *slot_rep;
     tsv_table *done;
     size_t evals, dense_evals, closed;
     double secs;
@@ -179,21 +187,24 @@ static int ex_excluded(void *ctx, size_t i) {
 }
 static int ex_earlier(void *ctx, size_t i) {
     extract_run *X = ctx;
-    if (!meshset_done_get(X->done, X->ps->ids[i], &X->rows[X->nrows])) return 0;
-    X->nrows++;
+    if (!meshset_done_get(X->done, X->ps->ids[i], &X->rows[i])) return 0;
+    X->have[i] = 1;
     return 1;
 }
-static int ex_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
+/* meshes shape i into its file and the slot's row and report */
+static int ex_work(void *ctx, size_t i, int slot, char *why, size_t cap, ts_err *err) {
     extract_run *X = ctx;
     const planeset *ps = X->ps;
     const char *id = ps->ids[i];
     if (!meshset_valid_id(id)) { snprintf(why, cap, "id '%s' is not a safe file name", id); return TS_OK; }
+    int threads = X->P->threads / X->slots;
+    if (threads < 1) threads = 1;
+    nn_set_threads(1); /* this thread's own OpenMP setting: a new thread starts from every core */
     mesh m;
     mesh_init(&m);
-    shape_report r;
-    int rc = extract_one(X->P, ps, X->views, ps->planes + i * X->per, X->iso, &m, &r, why, cap, err);
+    int rc = extract_one(X->P, ps, X->views + slot * threads, threads, ps->planes + i * X->per, X->iso, &m, &X->slot_rep[slot], why, cap, err);
     if (rc || why[0]) { mesh_free(&m); return rc; }
-    meshset_row *row = &X->rows[X->nrows];
+    meshset_row *row = &X->slot_row[slot];
     memset(row, 0, sizeof *row);
     snprintf(row->id, sizeof row->id, "%s", id);
     snprintf(row->domain, sizeof row->domain, "%s", ps->domains[i]);
@@ -202,15 +213,22 @@ static int ex_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
     snprintf(row->source, sizeof row->source, "%s", X->src ? X->src[i] : id);
     rc = meshset_put_mesh(X->part, row, &m, err);
     mesh_free(&m);
+    return rc;
+}
+static int ex_record(void *ctx, size_t i, int slot, ts_err *err) {
+    extract_run *X = ctx;
+    const meshset_row *row = &X->slot_row[slot];
+    const shape_report *r = &X->slot_rep[slot];
     char line[1024];
     size_t dense = X->n1 * X->n1 * X->n1;
-    snprintf(line, sizeof line, "%s\t%s\t%zu\t%zu\t%zu\t%zu\t%zu\t%d\t%.6g", id, row->source, r.evals, dense, r.faces, r.comps, r.dropped, r.closed,
-             r.volume);
-    if (!rc) rc = tsv_log_append(X->rep_path, REPORT_HEADER, line, err);
+    snprintf(line, sizeof line, "%s\t%s\t%zu\t%zu\t%zu\t%zu\t%zu\t%d\t%.6g", row->id, row->source, r->evals, dense, r->faces, r->comps, r->dropped,
+             r->closed, r->volume);
+    int rc = tsv_log_append(X->rep_path, REPORT_HEADER, line, err);
     if (!rc) rc = meshset_done_append(X->part, row, err);
     if (rc) return rc;
-    X->nrows++;
-    X->evals += r.evals, X->dense_evals += dense, X->closed += (size_t)r.closed, X->secs += r.seconds;
+    X->rows[i] = *row;
+    X->have[i] = 1;
+    X->evals += r->evals, X->dense_evals += dense, X->closed += (size_t)r->closed, X->secs += r->seconds;
     ts_kill_point("extract.shape");
     return TS_OK;
 }
@@ -278,13 +296,22 @@ static int run(stage_ctx *S, ts_err *err) {
     rejects rej = {0};
     if (!rc) rc = rejects_begin(&rej, "trishift-extract", part, resumed, P.max_rejects, err);
     if (!rc && resumed) rc = meshset_done_load(part, &done, err);
-    meshset_row *rows = rc ? NULL : ts_calloc(ps.N + 1, sizeof *rows, err);
-    if (!rc && !rows) rc = TS_EINTERNAL;
+    /* shapes at once, one thread each (a shape's marching and topology are
+     * serial); at most MAX_SLOTS, since each holds its grid and mesh */
+    int slots = threads > MAX_SLOTS ? MAX_SLOTS : threads;
+    if ((size_t)slots > ps.N) slots = ps.N ? (int)ps.N : 1;
+    meshset_row *rows = rc ? NULL : ts_calloc(ps.N + 1, sizeof *rows, err), *slot_row = rc ? NULL : ts_calloc((size_t)slots, sizeof *slot_row, err);
+    unsigned char *have = rc ? NULL : ts_calloc(ps.N + 1, 1, err);
+    shape_report *slot_rep = rc ? NULL : ts_calloc((size_t)slots, sizeof *slot_rep, err);
+    if (!rc && (!rows || !slot_row || !have || !slot_rep)) rc = TS_EINTERNAL;
     size_t per = 3 * (size_t)ps.C * ps.R * ps.R, n1 = (size_t)res + 1;
-    extract_run X = {&P, &ps, views, iso, per, n1, part, rep_path, in_path, split, src, rows, 0, &done, 0, 0, 0, 0};
-    set_loop L = {S, "extract", "shape", ps.N, &rej, &X, ex_id, ex_source, ex_earlier, ex_process, ex_excluded, 0, 0};
+    extract_run X = {&P, &ps, views, slots, iso, per, n1, part, rep_path, in_path, split, src, rows, have, slot_row, slot_rep, &done, 0, 0, 0, 0};
+    set_loop L = {S, "extract", "shape", ps.N, &rej, &X, ex_id, ex_source, ex_earlier, NULL, ex_excluded, 0, 0, slots, ex_work, ex_record};
     if (!rc) rc = set_loop_run(&L, err);
-    size_t nrows = X.nrows, evals = X.evals, dense_evals = X.dense_evals, fresh = L.fresh, closed = X.closed;
+    size_t nrows = 0;
+    for (size_t i = 0; have && i < ps.N; i++)
+        if (have[i]) rows[nrows++] = rows[i]; /* in input order */
+    size_t evals = X.evals, dense_evals = X.dense_evals, fresh = L.fresh, closed = X.closed;
     double secs = X.secs;
     if (!rc && !fs_exists(rep_path)) rc = fs_write_atomic(rep_path, REPORT_HEADER "\n", strlen(REPORT_HEADER) + 1, err);
     if (!rc) rc = meshset_write_index(part, rows, nrows, err);
@@ -303,7 +330,7 @@ static int run(stage_ctx *S, ts_err *err) {
                evals ? (double)dense_evals / (double)evals : 0, out);
     }
     for (int t = 0; views && t < threads; t++) decoder_free(&views[t]);
-    free(views), free(rows);
+    free(views), free(rows), free(have), free(slot_row), free(slot_rep);
     decoder_free(&dec);
     arena_free(&da);
     if (src) h5_free_strings(src, ps.N);

@@ -69,8 +69,9 @@ static void bind_params(sample_params *P, const stage_ctx *ctx) {
     P->threads = ctx->threads;
 }
 
-static int sample_one(const meshset *in, size_t k, const sample_params *P, const char *part, char *row, size_t rowcap, char *why, size_t wcap,
-                      ts_err *err) {
+/* Samples shape k on `threads` threads into part/<id>.vdb and its index row. */
+static int sample_one(const meshset *in, size_t k, const sample_params *P, int threads, const char *part, char *row, size_t rowcap, char *why,
+                      size_t wcap, ts_err *err) {
     mesh m;
     ts_err e = {0};
     int rc = meshset_load(in, k, &m, &e);
@@ -96,7 +97,7 @@ static int sample_one(const meshset *in, size_t k, const sample_params *P, const
     bvh b;
     if ((rc = bvh_build(&b, &m, err))) { vdb_levelset_free(ls); goto out; }
     occ_job J = {p, occ, &b, ls, 2 * voxel, 0};
-    ts_parallel_for(n, P->threads, occ_range, &J);
+    ts_parallel_for(n, threads, occ_range, &J);
     /* The level set's sign is wrong inside nested or thin parts (an enclosed
      * void reads as solid): check a spread of its far decisions against the
      * mesh's parity test, and let the mesh decide every point if one differs. */
@@ -110,7 +111,7 @@ static int sample_one(const meshset *in, size_t k, const sample_params *P, const
     }
     if (wrong) {
         J.near = HUGE_VAL;
-        ts_parallel_for(n, P->threads, occ_range, &J);
+        ts_parallel_for(n, threads, occ_range, &J);
         decided = "mesh";
         fprintf(stderr,
                 "trishift-sample: %s: the level set's sign differs from the mesh's at far point %zu of the up to %d checked (the check stops at the "
@@ -164,13 +165,16 @@ out:
     return rc;
 }
 
-/* the loop's view of one run (set_loop callbacks): index rows in input order; the meshset first, for meshset_loop_id */
+/* the loop's view of one run (set_loop callbacks): index rows by input
+ * position, so they come out in input order whatever the loop's order; the
+ * meshset first, for meshset_loop_id */
 typedef struct {
     const meshset *in;
     const sample_params *P;
     const char *part, *done_path;
-    char **lines;
-    size_t nrows;
+    char **lines;                 /* [n]: NULL where the shape has no row */
+    char (*slot_row)[2048];       /* [slots]: each slot's row until it is recorded */
+    int slots;
     const tsv_table *done;
 } sample_run;
 
@@ -181,17 +185,20 @@ static int sm_earlier(void *ctx, size_t i) {
     char row[2048];
     size_t used = 0;
     for (size_t c = 0; c < R->done->ncols && used < sizeof row; c++) used += (size_t)snprintf(row + used, sizeof row - used, "%s%s", c ? "\t" : "", d[c]);
-    R->lines[R->nrows++] = ts_strdup(row);
+    R->lines[i] = ts_strdup(row);
     return 1;
 }
-static int sm_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
+/* the shapes at once share the threads; a shape's own points get the rest */
+static int sm_work(void *ctx, size_t i, int slot, char *why, size_t cap, ts_err *err) {
     sample_run *R = ctx;
-    char row[2048];
-    int rc = sample_one(R->in, i, R->P, R->part, row, sizeof row, why, cap, err);
-    if (rc || why[0]) return rc;
-    if ((rc = tsv_log_append(R->done_path, SAMPLES_HEADER, row, err))) return rc;
-    R->lines[R->nrows++] = ts_strdup(row);
-    return TS_OK;
+    int threads = R->P->threads / R->slots;
+    return sample_one(R->in, i, R->P, threads > 1 ? threads : 1, R->part, R->slot_row[slot], sizeof R->slot_row[slot], why, cap, err);
+}
+static int sm_record(void *ctx, size_t i, int slot, ts_err *err) {
+    sample_run *R = ctx;
+    int rc = tsv_log_append(R->done_path, SAMPLES_HEADER, R->slot_row[slot], err);
+    if (!rc) R->lines[i] = ts_strdup(R->slot_row[slot]);
+    return rc;
 }
 
 static int run(stage_ctx *S, ts_err *err) {
@@ -220,15 +227,20 @@ static int run(stage_ctx *S, ts_err *err) {
     fs_atomic idx;
     char idx_path[PATH_MAX + 16];
     snprintf(idx_path, sizeof idx_path, "%s/index.tsv", part);
+    int slots = P.threads < 1 ? 1 : P.threads;
+    if ((size_t)slots > n) slots = n ? (int)n : 1;
     char **lines = ts_calloc(n + 1, sizeof *lines, err);
-    if (!lines) rc = TS_EINTERNAL;
-    sample_run R = {&in, &P, part, done_path, lines, 0, &done};
-    set_loop L = {S, "sample", "shape", n, &rej, &R, meshset_loop_id, meshset_loop_file, sm_earlier, sm_process, NULL, 0, 0};
+    char (*slot_row)[2048] = ts_calloc((size_t)slots, sizeof *slot_row, err);
+    if (!lines || !slot_row) rc = TS_EINTERNAL;
+    sample_run R = {&in, &P, part, done_path, lines, slot_row, slots, &done};
+    set_loop L = {S, "sample", "shape", n, &rej, &R, meshset_loop_id, meshset_loop_file, sm_earlier, NULL, NULL, 0, 0, slots, sm_work, sm_record};
     if (!rc) rc = set_loop_run(&L, err);
-    size_t nrows = R.nrows;
+    size_t nrows = 0;
+    for (size_t i = 0; lines && i < n; i++) nrows += lines[i] != NULL;
     if (!rc && !(rc = fs_atomic_open(&idx, idx_path, err))) {
         fprintf(idx.f, "%s\n", SAMPLES_HEADER);
-        for (size_t i = 0; i < nrows; i++) fprintf(idx.f, "%s\n", lines[i]);
+        for (size_t i = 0; i < n; i++)
+            if (lines[i]) fprintf(idx.f, "%s\n", lines[i]);
         rc = fs_atomic_commit(&idx, err);
     }
     if (!rc) {
@@ -241,8 +253,9 @@ static int run(stage_ctx *S, ts_err *err) {
         metrics_int(&S->metrics, "points_per_shape", (long long)(P.uniform + P.near_surface));
         printf("sample: %zu shapes sampled (%zu rejected) in %s\n", nrows, rej.n, out);
     }
-    for (size_t i = 0; lines && i < nrows; i++) free(lines[i]);
+    for (size_t i = 0; lines && i < n; i++) free(lines[i]);
     free(lines);
+    free(slot_row);
     tsv_free(&done);
     rejects_free(&rej);
     meshset_close(&in);

@@ -27,6 +27,8 @@
 #include "io/vdb.h"
 
 
+/* shapes closed at once, at most */
+#define MAX_SLOTS 8
 #define REPORT_HEADER "id\tfaces_in\tfaces_out\tcomponents_in\tcomponents_out\tgenus\tvolume\tchamfer_in_out\tmax_distance\tlost_fraction"
 
 typedef struct {
@@ -134,37 +136,45 @@ static int process(const meshset *in, size_t i, const watertight_params *P, cons
     return rc;
 }
 
-/* the loop's view of one run (set_loop callbacks); the meshset first, for meshset_loop_id */
+/* the loop's view of one run (set_loop callbacks): rows by input position,
+ * so they come out in input order whatever the loop's order; the meshset
+ * first, for meshset_loop_id */
 typedef struct {
     const meshset *in;
     const watertight_params *P;
     const char *part, *rep_path;
-    meshset_row *rows;
-    size_t nrows;
+    meshset_row *rows;     /* [n] */
+    unsigned char *have;   /* [n]: 1 where rows[i] holds the shape's row */
+    meshset_row *slot_row; /* [slots]: each slot's shape until it is recorded */
+    report *slot_rep;
     tsv_table *done;
     double cham_sum, sec_sum, cham_max;
 } wt_run;
 
 static int wt_earlier(void *ctx, size_t i) {
     wt_run *W = ctx;
-    if (!meshset_done_get(W->done, meshset_id(W->in, i), &W->rows[W->nrows])) return 0;
-    W->nrows++;
+    if (!meshset_done_get(W->done, meshset_id(W->in, i), &W->rows[i])) return 0;
+    W->have[i] = 1;
     return 1;
 }
-static int wt_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
+static int wt_work(void *ctx, size_t i, int slot, char *why, size_t cap, ts_err *err) {
     wt_run *W = ctx;
-    meshset_row *row = &W->rows[W->nrows];
-    report r;
-    int rc = process(W->in, i, W->P, W->part, row, &r, why, cap, err);
-    if (rc || why[0]) return rc;
+    return process(W->in, i, W->P, W->part, &W->slot_row[slot], &W->slot_rep[slot], why, cap, err);
+}
+static int wt_record(void *ctx, size_t i, int slot, ts_err *err) {
+    wt_run *W = ctx;
+    const meshset_row *row = &W->slot_row[slot];
+    const report *r = &W->slot_rep[slot];
     char line[1024];
-    snprintf(line, sizeof line, "%s\t%zu\t%zu\t%zu\t%zu\t%ld\t%.6g\t%.6g\t%.6g\t%.6g", row->id, r.faces_in, r.faces_out, r.comp_in, r.comp_out, r.genus,
-             r.volume, r.chamfer, r.max_dist, r.lost);
+    snprintf(line, sizeof line, "%s\t%zu\t%zu\t%zu\t%zu\t%ld\t%.6g\t%.6g\t%.6g\t%.6g", row->id, r->faces_in, r->faces_out, r->comp_in, r->comp_out, r->genus,
+             r->volume, r->chamfer, r->max_dist, r->lost);
+    int rc;
     if ((rc = tsv_log_append(W->rep_path, REPORT_HEADER, line, err)) || (rc = meshset_done_append(W->part, row, err))) return rc;
-    W->nrows++;
-    W->cham_sum += r.chamfer;
-    W->sec_sum += r.seconds;
-    if (r.chamfer > W->cham_max) W->cham_max = r.chamfer;
+    W->rows[i] = *row;
+    W->have[i] = 1;
+    W->cham_sum += r->chamfer;
+    W->sec_sum += r->seconds;
+    if (r->chamfer > W->cham_max) W->cham_max = r->chamfer;
     return TS_OK;
 }
 
@@ -190,12 +200,20 @@ static int run(stage_ctx *S, ts_err *err) {
     if ((rc = rejects_begin(&rej, "trishift-watertight", part, resumed, P.max_rejects, err)) ||
         (resumed && (rc = meshset_done_load(part, &done, err)))) { rejects_free(&rej); meshset_close(&in); return rc; }
     if (resumed) fprintf(stderr, "trishift-watertight: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
-    meshset_row *rows = ts_calloc(n + 1, sizeof *rows, err);
-    if (!rows) rc = TS_EINTERNAL;
-    wt_run W = {&in, &P, part, rep_path, rows, 0, &done, 0, 0, 0};
-    set_loop L = {S, "watertight", "shape", n, &rej, &W, meshset_loop_id, meshset_loop_file, wt_earlier, wt_process, NULL, 0, 0};
+    /* a shape's level set is OpenVDB's (threaded), the rest of it serial, so
+     * shapes run at once, one a thread; at most MAX_SLOTS, each holds its grids */
+    int slots = S->threads < 1 ? 1 : S->threads > MAX_SLOTS ? MAX_SLOTS : S->threads;
+    if ((size_t)slots > n) slots = n ? (int)n : 1;
+    meshset_row *rows = ts_calloc(n + 1, sizeof *rows, err), *slot_row = ts_calloc((size_t)slots, sizeof *slot_row, err);
+    unsigned char *have = ts_calloc(n + 1, 1, err);
+    report *slot_rep = ts_calloc((size_t)slots, sizeof *slot_rep, err);
+    if (!rows || !slot_row || !have || !slot_rep) rc = TS_EINTERNAL;
+    wt_run W = {&in, &P, part, rep_path, rows, have, slot_row, slot_rep, &done, 0, 0, 0};
+    set_loop L = {S, "watertight", "shape", n, &rej, &W, meshset_loop_id, meshset_loop_file, wt_earlier, NULL, NULL, 0, 0, slots, wt_work, wt_record};
     if (!rc) rc = set_loop_run(&L, err);
-    size_t nrows = W.nrows;
+    size_t nrows = 0;
+    for (size_t i = 0; have && i < n; i++)
+        if (have[i]) rows[nrows++] = rows[i]; /* in input order */
     double cham_sum = W.cham_sum, sec_sum = W.sec_sum, cham_max = W.cham_max;
     if (!rc && !fs_exists(rep_path)) rc = fs_write_atomic(rep_path, REPORT_HEADER "\n", strlen(REPORT_HEADER) + 1, err);
     if (!rc) rc = meshset_write_index(part, rows, nrows, err);
@@ -214,6 +232,9 @@ static int run(stage_ctx *S, ts_err *err) {
         printf("watertight: %zu shapes closed (%zu rejected) in %s\n", nrows, rej.n, out);
     }
     free(rows);
+    free(have);
+    free(slot_row);
+    free(slot_rep);
     tsv_free(&done);
     rejects_free(&rej);
     meshset_close(&in);

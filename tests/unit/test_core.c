@@ -2,6 +2,8 @@
  * YAML positions and refusals, param canonicalisation, the stage command
  * line, metrics and TSV files, atomic writes. */
 #include <math.h>
+#include <stdatomic.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
@@ -12,7 +14,9 @@
 #include "core/metrics.h"
 #include "core/progress.h"
 #include "core/rng.h"
+#include "core/rejects.h"
 #include "core/schema.h"
+#include "core/setloop.h"
 #include "core/sha256.h"
 #include "core/stage.h"
 #include "core/tsv.h"
@@ -411,6 +415,94 @@ static void test_cross_device(void) {
     unlink(src), unlink(dst);
 }
 
+/* The set loop with items worked on several at once (set_loop.work) must
+ * record what the serial loop records, in the same order: ten items, item 2
+ * finished by an earlier run, item 5 rejected, every work call 20 ms long so
+ * that the slots overlap; and after a failure, the items before it recorded
+ * and none after. */
+typedef struct {
+    int fail_at;              /* the item whose work fails; -1: none */
+    int order[16], n;         /* the items recorded, in the order recorded */
+    int slot_item[4];         /* the item each slot holds until recorded */
+    atomic_int running, most; /* work calls running now, and the most at once */
+} loop_probe;
+
+static const char *lp_id(void *ctx, size_t i) {
+    static const char *ids[] = {"i0", "i1", "i2", "i3", "i4", "i5", "i6", "i7", "i8", "i9"};
+    (void)ctx;
+    return ids[i];
+}
+static int lp_earlier(void *ctx, size_t i) { (void)ctx; return i == 2; }
+static int lp_do(loop_probe *P, size_t i, char *why, size_t cap, ts_err *err) {
+    int now = atomic_fetch_add(&P->running, 1) + 1, m = atomic_load(&P->most);
+    while (now > m && !atomic_compare_exchange_weak(&P->most, &m, now)) {}
+    usleep(20000);
+    atomic_fetch_sub(&P->running, 1);
+    if ((int)i == P->fail_at) return ts_fail(err, TS_EINTERNAL, "item %zu failed", i);
+    if (i == 5) snprintf(why, cap, "item 5 is bad");
+    return TS_OK;
+}
+static int lp_work(void *ctx, size_t i, int slot, char *why, size_t cap, ts_err *err) {
+    loop_probe *P = ctx;
+    P->slot_item[slot] = (int)i;
+    return lp_do(P, i, why, cap, err);
+}
+static int lp_record(void *ctx, size_t i, int slot, ts_err *err) {
+    loop_probe *P = ctx;
+    if (P->slot_item[slot] != (int)i) return ts_fail(err, TS_EINTERNAL, "slot %d holds item %d, not %zu", slot, P->slot_item[slot], i);
+    P->order[P->n++] = (int)i;
+    return TS_OK;
+}
+static int lp_process(void *ctx, size_t i, char *why, size_t cap, ts_err *err) {
+    loop_probe *P = ctx;
+    int rc = lp_do(P, i, why, cap, err);
+    if (!rc && !why[0]) P->order[P->n++] = (int)i;
+    return rc;
+}
+
+static int run_probe_loop(loop_probe *P, int slots, int fail_at, const char *dir, size_t *kept, size_t *rejected, ts_err *e) {
+    memset(P, 0, sizeof *P);
+    P->fail_at = fail_at;
+    stage_ctx S;
+    memset(&S, 0, sizeof S);
+    S.progress = PROG_NONE;
+    rejects rej;
+    ts_err_clear(e);
+    int rc = rejects_begin(&rej, "test", dir, 0, -1, e);
+    if (rc) return rc;
+    set_loop L = {&S, "test", "item", 10, &rej, P, lp_id, lp_id, lp_earlier, slots ? NULL : lp_process, NULL, 0, 0,
+                  slots, slots ? lp_work : NULL, slots ? lp_record : NULL};
+    rc = set_loop_run(&L, e);
+    *kept = L.kept, *rejected = rej.n;
+    rejects_free(&rej);
+    return rc;
+}
+
+static void test_set_loop(void) {
+    char dir[] = "/tmp/ts_setloop_XXXXXX";
+    if (!mkdtemp(dir)) { CHECK("set loop: a scratch folder", 0, "mkdtemp failed"); return; }
+    static const int want[] = {0, 1, 3, 4, 6, 7, 8, 9};
+    ts_err e = {0};
+    loop_probe serial, at_once;
+    size_t kept_s, rej_s, kept_b, rej_b;
+    int rc_s = run_probe_loop(&serial, 0, -1, dir, &kept_s, &rej_s, &e);
+    int rc_b = run_probe_loop(&at_once, 3, -1, dir, &kept_b, &rej_b, &e);
+    int same = rc_s == 0 && rc_b == 0 && serial.n == 8 && at_once.n == 8;
+    for (int k = 0; same && k < 8; k++) same = serial.order[k] == want[k] && at_once.order[k] == want[k];
+    CHECK("set loop, three items at once: the serial loop's records in input order (earlier item and reject left out)", same,
+          "rc %d / %d (%s), %d / %d recorded", rc_s, rc_b, e.msg, serial.n, at_once.n);
+    CHECK("... the same kept and rejected counts", kept_s == 9 && kept_b == 9 && rej_s == 1 && rej_b == 1, "kept %zu / %zu, rejected %zu / %zu", kept_s,
+          kept_b, rej_s, rej_b);
+    CHECK("... and the work ran three at once (the serial loop one at a time)", atomic_load(&at_once.most) == 3 && atomic_load(&serial.most) == 1,
+          "at most %d at once (serial %d)", atomic_load(&at_once.most), atomic_load(&serial.most));
+    int rc_f = run_probe_loop(&at_once, 3, 4, dir, &kept_b, &rej_b, &e);
+    CHECK("set loop: a failing item's error ends the loop, the items before it recorded, none after", rc_f == TS_EINTERNAL &&
+          strstr(e.msg, "item 4 failed") && at_once.n == 3 && at_once.order[2] == 3, "rc %d (%s), %d recorded", rc_f, e.msg, at_once.n);
+    char cmd[128];
+    snprintf(cmd, sizeof cmd, "rm -rf %s", dir);
+    if (system(cmd)) printf("  could not remove %s\n", dir);
+}
+
 int main(void) {
     TEST_BEGIN();
     test_progress_rate();
@@ -423,5 +515,6 @@ int main(void) {
     test_contract_round_trip();
     test_class_names();
     test_files();
+    test_set_loop();
     return TEST_END();
 }

@@ -599,6 +599,16 @@ static void test_extract(void) {
     snprintf(b, sizeof b, "%s/xs/meshes/cube.ply", D);
     CHECK("extract: SIGKILL after the first shape, resumed: the meshes equal an uninterrupted run's", rc == 137 && rc2 == 0 && same_file(a, b),
           "rc %d / %d", rc, rc2);
+    /* both shapes at once (--threads 2): the same files as one at a time; killed once the first is recorded (the second
+     * already meshed, not yet recorded), resumed to them too */
+    rc = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xs2 --param resolution=64 --threads 2 --progress none >/dev/null 2>&1 && "
+            "diff -r %s/xs %s/xs2 >/dev/null", BIN, D, D, D, D);
+    rc2 = sh("TS_KILL_AT=extract.shape:1 %s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xk2 --param resolution=64 --threads 2 --progress none "
+             ">/dev/null 2>&1", BIN, D, D);
+    int rc3 = sh("%s/trishift-extract --in triplanes=%s/fa --out meshes=%s/xk2 --param resolution=64 --threads 2 --resume --progress none >/dev/null 2>&1 && "
+                 "diff -r %s/xs %s/xk2 >/dev/null", BIN, D, D, D, D);
+    CHECK("extract, two shapes at once: the files of one at a time; SIGKILL after the first recorded, resumed: the same files", rc == 0 && rc2 == 137 && rc3 == 0,
+          "rc %d, killed %d, resumed %d", rc, rc2, rc3);
     /* a stage replaces only what a stage made */
     rc = sh("mkdir -p %s/userdir && echo keep > %s/userdir/notes.txt && %s/trishift-extract --in triplanes=%s/fa --out meshes=%s/userdir "
             "--param resolution=16 --param res0=16 --progress none >%s/ud.log 2>&1", D, D, BIN, D, D, D);

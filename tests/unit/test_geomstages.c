@@ -224,6 +224,22 @@ static void test_watertight(void) {
     rc |= sh("%s/trishift-watertight --in meshes=%s/wt_in --out meshes=%s/wt_out --param voxel=%.17g --progress none --metrics %s/wt.yaml >/dev/null 2>&1",
              BIN, D, D, vox, D);
     CHECK("watertight runs", rc == 0, "rc %d", rc);
+    /* three shapes at once (--threads 3: a batch of three, then two) close and sample to the bytes of one at a time */
+    rc = sh("%s/trishift-watertight --in meshes=%s/wt_in --out meshes=%s/wt_out3 --param voxel=%.17g --threads 3 --progress none >/dev/null 2>&1", BIN, D, D,
+            vox);
+    rc |= sh("%s/trishift-sample --in meshes=%s/wt_out --out samples=%s/wt_s1 --param uniform=20000 --param near_surface=20000 --progress none "
+             ">/dev/null 2>&1 && %s/trishift-sample --in meshes=%s/wt_out --out samples=%s/wt_s3 --param uniform=20000 --param near_surface=20000 "
+             "--threads 3 --progress none >/dev/null 2>&1", BIN, D, D, BIN, D, D);
+    {
+        char t1[512], t3[512], h1[65] = "", h3[65] = "", s1[65] = "", s3[65] = "";
+        ts_err he = {0};
+        snprintf(t1, sizeof t1, "%s/wt_out", D), snprintf(t3, sizeof t3, "%s/wt_out3", D);
+        fs_tree_sha256(t1, h1, &he), fs_tree_sha256(t3, h3, &he);
+        snprintf(t1, sizeof t1, "%s/wt_s1", D), snprintf(t3, sizeof t3, "%s/wt_s3", D);
+        fs_tree_sha256(t1, s1, &he), fs_tree_sha256(t3, s3, &he);
+        CHECK("watertight and sample, five shapes three at a time: byte-identical to one at a time (meshes, index, report)",
+              rc == 0 && h1[0] && !strcmp(h1, h3) && s1[0] && !strcmp(s1, s3), "rc %d: meshes %.12s / %.12s, samples %.12s / %.12s", rc, h1, h3, s1, s3);
+    }
     wt_result a = wt_of("wt_out", "open_cube"), b = wt_of("wt_out", "holed_cube"), c = wt_of("wt_out", "two_boxes"), d = wt_of("wt_out", "flipped_dup_cube"),
               s = wt_of("wt_out", "armchair-0000");
     CHECK("cube without a face: closed, manifold, outward, one shell", shell_ok(&a) && a.t.components == 1, "closed %d manifold %d oriented %d comps %zu lost %g",

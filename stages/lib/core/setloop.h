@@ -6,7 +6,14 @@
  * end the rejects' verdict (max_rejects, all rejected).
  *
  * The stage keeps what it builds (index rows, report lines) in its own
- * context, through the callbacks; the loop knows only positions and ids. */
+ * context, through the callbacks; the loop knows only positions and ids.
+ *
+ * Items may run several at once: with `work` set and `slots` > 1, up to
+ * `slots` pending items are worked on concurrently, one thread each, and
+ * then recorded one by one in input order, so what the stage records, and
+ * in what order, is what the serial loop records. A shape's own steps are
+ * largely serial (a level set, a BVH), so two shapes at once keep two cores
+ * busy where one shape's threads keep them a third idle. */
 #ifndef TS_SETLOOP_H
 #define TS_SETLOOP_H
 
@@ -32,6 +39,13 @@ typedef struct {
     /* optional: 1 for items this run leaves out altogether (another split) */
     int (*excluded)(void *ctx, size_t i);
     size_t kept, fresh; /* out: items kept (earlier ones included), processed now */
+    /* optional, instead of process: work on item i in `slot` (0 .. slots-1),
+     * concurrently with the other slots, touching only the slot's own state
+     * and the item's own files; TS_OK with why[0] set rejects it. Then
+     * record(i, slot) runs alone, in input order, for each item kept. */
+    int slots;
+    int (*work)(void *ctx, size_t i, int slot, char *why, size_t cap, ts_err *err);
+    int (*record)(void *ctx, size_t i, int slot, ts_err *err);
 } set_loop;
 
 /* Runs the loop; then rejects_finish(kept, items considered). */

@@ -11,8 +11,9 @@ typedef struct {
     float c[3];
 } centroid;
 
-static const centroid *g_c;
-static int g_axis;
+/* qsort's comparator reads these; per thread, since shapes are built at once */
+static _Thread_local const centroid *g_c;
+static _Thread_local int g_axis;
 static int cmp_axis(const void *a, const void *b) {
     float x = g_c[*(const int32_t *)a].c[g_axis], y = g_c[*(const int32_t *)b].c[g_axis];
     return x < y ? -1 : x > y;
