@@ -228,8 +228,9 @@ static int fill_samples(h5file *f, const void *vctx, ts_err *err) {
 }
 
 /* EMA samples from pure noise, in the planes layout with the training set's statistics and decoder */
+/* Each starts from temperature x a standard normal draw (1: the sampler's own noise, bit for bit) */
 static int write_samples(const char *path, const char *planes_path, train_ctx *c, const char *domain, int count, int batch, int ddim_steps,
-                         double ddim_eta, uint64_t seed, prog_mode pm, ts_err *err) {
+                         double ddim_eta, double temperature, uint64_t seed, prog_mode pm, ts_err *err) {
     nn_arena *a = &c->u->arena;
     size_t per = c->per;
     float *keep = malloc(a->total * sizeof(float)), *all = malloc((size_t)count * per * sizeof(float));
@@ -250,7 +251,7 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
         float *x = all + (size_t)s0 * per;
         for (int i = 0; i < b; i++) {
             rng_stream(&rngs[i], seed, 0x73616d706c6573ull + (uint64_t)(s0 + i));
-            for (size_t j = 0; j < per; j++) x[(size_t)i * per + j] = (float)rng_normal(&rngs[i]);
+            for (size_t j = 0; j < per; j++) x[(size_t)i * per + j] = (float)(temperature * rng_normal(&rngs[i]));
         }
         if (c->sc) dd_selfcond_reset(c->sc); /* a new batch of trajectories */
         rc = dd_sample(&s, x, b, per, c->dd->T - 1, rngs, err);
@@ -398,7 +399,7 @@ typedef struct {
     const char *split, *domain, *prediction; /* domain "": the planes' only one */
     long resolution, channels;               /* 0: the planes' */
     int focus_t, mirror, samples, sample_steps, occupancy_t_max, occupancy_grid, self_condition;
-    double focus_fraction, min_snr_gamma, sample_eta, label_dropout, occupancy_loss, sigma_data;
+    double focus_fraction, min_snr_gamma, sample_eta, sample_temperature, label_dropout, occupancy_loss, sigma_data;
     long occupancy_points;
     const char *condition_on;
     uint64_t seed;
@@ -411,7 +412,7 @@ static void bind_params(train_params *P, const stage_ctx *ctx) {
     P->mirror = stage_bool(ctx, "mirror"), P->min_snr_gamma = stage_float(ctx, "min_snr_gamma");
     P->sigma_data = stage_float(ctx, "sigma_data");
     P->samples = (int)stage_int(ctx, "samples"), P->sample_steps = (int)stage_int(ctx, "sample_steps");
-    P->sample_eta = stage_float(ctx, "sample_eta");
+    P->sample_eta = stage_float(ctx, "sample_eta"), P->sample_temperature = stage_float(ctx, "sample_temperature");
     P->condition_on = stage_str(ctx, "condition_on"), P->label_dropout = stage_float(ctx, "label_dropout");
     P->occupancy_loss = stage_float(ctx, "occupancy_loss"), P->occupancy_t_max = (int)stage_int(ctx, "occupancy_t_max");
     P->occupancy_points = stage_int(ctx, "occupancy_points"), P->occupancy_grid = (int)stage_int(ctx, "occupancy_grid");
@@ -583,7 +584,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc && ns > 0) {
         char p[PATH_MAX + 32];
         snprintf(p, sizeof p, "%s/samples.h5", part);
-        rc = write_samples(p, in_path, &c, domain, ns, B, P.sample_steps, P.sample_eta, P.seed, S->progress, err);
+        rc = write_samples(p, in_path, &c, domain, ns, B, P.sample_steps, P.sample_eta, P.sample_temperature, P.seed, S->progress, err);
     }
     if (!rc && writer) rc = trainloop_output_commit(out, part, ckpt, err);
     if (!rc && writer) {

@@ -277,6 +277,44 @@ static void test_sample_eta_wired(void) {
     CHECK("sample_eta reaches the sampler: DDIM samples at eta 0 and eta 1 differ", rc == 0 && !same_file(a, b), "rc %d", rc);
 }
 
+/* sample_temperature scales the samples' starting noise: at 1 the samples are the default's bytes, at 0
+ * every sample starts from the same x_T = 0 and (DDIM at eta 0 being deterministic) ends as the same
+ * triplane, and 0.5 gives other samples than 1; the model is the same in every run */
+static void test_sample_temperature(void) {
+    char dir[256];
+    snprintf(dir, sizeof dir, "%s/temp", D);
+    make_planes(dir, 4, 2, 8, "box", "box", 5);
+    const char *temps[] = {"", "--param sample_temperature=1", "--param sample_temperature=0", "--param sample_temperature=0.5"};
+    int rc = 0;
+    for (int k = 0; k < 4; k++)
+        rc |= sh("%s/trishift-train --in planes=%s --out model=%s/temp%d " TINY " --param diffusion_steps=50 --param steps=30 --param batch_size=4 "
+                 "--param samples=3 --param sample_steps=10 %s --progress none >%s/temp%d.log 2>&1",
+                 BIN, dir, D, k, temps[k], D, k);
+    char a[300], b[300], c[300];
+    snprintf(a, sizeof a, "%s/temp0/samples.h5", D), snprintf(b, sizeof b, "%s/temp1/samples.h5", D);
+    CHECK("sample_temperature 1: the default's samples, byte for byte", rc == 0 && same_file(a, b), "rc %d", rc);
+    snprintf(c, sizeof c, "%s/temp3/samples.h5", D);
+    CHECK("sample_temperature 0.5: other samples than 1", rc == 0 && !same_file(b, c), "rc %d", rc);
+    snprintf(a, sizeof a, "%s/temp2/model.h5", D), snprintf(b, sizeof b, "%s/temp1/model.h5", D);
+    CHECK("... and the same model.h5 at every temperature", same_file(a, b), "differ");
+    h5file f;
+    ts_err e = {0};
+    float *got = NULL;
+    size_t n = 0;
+    snprintf(a, sizeof a, "%s/temp2/samples.h5", D);
+    int ok = rc == 0 && !h5_open_read(&f, a, &e) && !h5_read_f32(&f, "planes", &got, &n, NULL, NULL, &e);
+    if (rc == 0) h5_close(&f);
+    size_t per = n / 3, same = 0;
+    double norm = 0;
+    for (size_t i = 0; ok && i < per; i++) {
+        same += got[i] == got[per + i] && got[i] == got[2 * per + i];
+        norm += (double)got[i] * got[i];
+    }
+    CHECK("sample_temperature 0: all three samples start at x_T = 0 and are the same non-zero triplane", ok && n == 3 * per && same == per && norm > 0,
+          "%zu of %zu values the same, |x| %g", same, per, sqrt(norm));
+    free(got);
+}
+
 static void test_resume(void) {
     const char *args = TINY " --param diffusion_steps=50 --param steps=60 --param batch_size=4 --param lr=0.001 --param dropout=0.1 "
                             "--param checkpoint_every=7";
@@ -638,6 +676,7 @@ int main(void) {
     test_sigma_data_config();
     test_denoise_low_t();
     test_sample_eta_wired();
+    test_sample_temperature();
     test_resume();
     test_sampling_resume();
     test_bad();
