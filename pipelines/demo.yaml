@@ -61,13 +61,14 @@ steps:
   # training draws t < N, the steps the translations run (focus_t follows N). It learns the
   # 16 armless training chairs and the classifier's 48 more (extra): a model of 16 reproduces
   # them and pulls every armchair onto one, so the classifier changed nothing; of 64 it
-  # generalises and the classifier's guidance does the translating (docs/findings.md)
+  # generalises and the classifier's guidance does the translating (docs/findings.md). Its
+  # samples start from 0.8 times their noise draw: more often whole, nearer the test chairs
   diffusion_armless:
     stage: train
     in: {planes: planes_chairs.planes, extra: planes_more.planes}
     params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, focus_t: "${N}", focus_fraction: 0.5,
              batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
-             samples: "${train_samples}", sample_steps: 100, seed: "${seed}"}
+             samples: "${train_samples}", sample_steps: 100, sample_temperature: 0.8, seed: "${seed}"}
   # more chairs (another seed, so none is a demo shape), fitted to the demo's decoder and normalized
   # with its statistics: the classifier trains on both domains', the diffusion model on the armless
   # ones; no test shape is among them. Labels are free: with them the classifier's held-out accuracy
