@@ -199,7 +199,6 @@ static int ex_work(void *ctx, size_t i, int slot, char *why, size_t cap, ts_err 
     if (!meshset_valid_id(id)) { snprintf(why, cap, "id '%s' is not a safe file name", id); return TS_OK; }
     int threads = X->P->threads / X->slots;
     if (threads < 1) threads = 1;
-    nn_set_threads(1); /* this thread's own OpenMP setting: a new thread starts from every core */
     mesh m;
     mesh_init(&m);
     int rc = extract_one(X->P, ps, X->views + slot * threads, threads, ps->planes + i * X->per, X->iso, &m, &X->slot_rep[slot], why, cap, err);
@@ -298,8 +297,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if (!rc && resumed) rc = meshset_done_load(part, &done, err);
     /* shapes at once, one thread each (a shape's marching and topology are
      * serial); at most MAX_SLOTS, since each holds its grid and mesh */
-    int slots = threads > MAX_SLOTS ? MAX_SLOTS : threads;
-    if ((size_t)slots > ps.N) slots = ps.N ? (int)ps.N : 1;
+    int slots = set_loop_slots(threads, MAX_SLOTS, ps.N);
     meshset_row *rows = rc ? NULL : ts_calloc(ps.N + 1, sizeof *rows, err), *slot_row = rc ? NULL : ts_calloc((size_t)slots, sizeof *slot_row, err);
     unsigned char *have = rc ? NULL : ts_calloc(ps.N + 1, 1, err);
     shape_report *slot_rep = rc ? NULL : ts_calloc((size_t)slots, sizeof *slot_rep, err);

@@ -227,8 +227,7 @@ static int run(stage_ctx *S, ts_err *err) {
     fs_atomic idx;
     char idx_path[PATH_MAX + 16];
     snprintf(idx_path, sizeof idx_path, "%s/index.tsv", part);
-    int slots = P.threads < 1 ? 1 : P.threads;
-    if ((size_t)slots > n) slots = n ? (int)n : 1;
+    int slots = set_loop_slots(P.threads, 0, n);
     char **lines = ts_calloc(n + 1, sizeof *lines, err);
     char (*slot_row)[2048] = ts_calloc((size_t)slots, sizeof *slot_row, err);
     if (!lines || !slot_row) rc = TS_EINTERNAL;

@@ -227,8 +227,8 @@ static int fill_samples(h5file *f, const void *vctx, ts_err *err) {
     return rc;
 }
 
-/* EMA samples from pure noise, in the planes layout with the training set's statistics and decoder */
-/* Each starts from temperature x a standard normal draw (1: the sampler's own noise, bit for bit) */
+/* EMA samples from pure noise, in the planes layout with the training set's statistics and decoder;
+ * each starts from temperature x a standard normal draw (1: the sampler's own noise, bit for bit) */
 static int write_samples(const char *path, const char *planes_path, train_ctx *c, const char *domain, int count, int batch, int ddim_steps,
                          double ddim_eta, double temperature, uint64_t seed, prog_mode pm, ts_err *err) {
     nn_arena *a = &c->u->arena;

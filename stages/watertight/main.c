@@ -202,8 +202,7 @@ static int run(stage_ctx *S, ts_err *err) {
     if (resumed) fprintf(stderr, "trishift-watertight: resuming: %zu of %zu shapes already done\n", done.nrows + rej.n, n);
     /* a shape's level set is OpenVDB's (threaded), the rest of it serial, so
      * shapes run at once, one a thread; at most MAX_SLOTS, each holds its grids */
-    int slots = S->threads < 1 ? 1 : S->threads > MAX_SLOTS ? MAX_SLOTS : S->threads;
-    if ((size_t)slots > n) slots = n ? (int)n : 1;
+    int slots = set_loop_slots(S->threads, MAX_SLOTS, n);
     meshset_row *rows = ts_calloc(n + 1, sizeof *rows, err), *slot_row = ts_calloc((size_t)slots, sizeof *slot_row, err);
     unsigned char *have = ts_calloc(n + 1, 1, err);
     report *slot_rep = ts_calloc((size_t)slots, sizeof *slot_rep, err);

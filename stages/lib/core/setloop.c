@@ -63,6 +63,13 @@ static int flush(set_loop *L, ts_progress *pr, batch *B, ts_err *err) {
     return rc;
 }
 
+int set_loop_slots(int threads, int max, size_t n) {
+    int slots = threads < 1 ? 1 : threads;
+    if (max > 0 && slots > max) slots = max;
+    if ((size_t)slots > n) slots = n ? (int)n : 1;
+    return slots;
+}
+
 int set_loop_run(set_loop *L, ts_err *err) {
     const stage_ctx *S = L->S;
     size_t total = 0;

@@ -48,6 +48,10 @@ typedef struct {
     int (*record)(void *ctx, size_t i, int slot, ts_err *err);
 } set_loop;
 
+/* How many items to work on at once: one a thread, at most `max` (0: no
+ * bound) and at most n (at least 1). */
+int set_loop_slots(int threads, int max, size_t n);
+
 /* Runs the loop; then rejects_finish(kept, items considered). */
 int set_loop_run(set_loop *L, ts_err *err);
 
