@@ -10,12 +10,9 @@ export BIN BUILD
 passed=0
 failed=0
 
-run_one() {
-    local name=$1
-    shift
-    local start=$SECONDS out rc p f
-    out=$("$@" 2>&1)
-    rc=$?
+# counts and shows one finished test: its name, exit status, output and seconds
+report() {
+    local name=$1 rc=$2 out=$3 secs=$4 p f
     p=$(grep -c '^PASS ' <<<"$out")
     f=$(grep -c '^FAIL ' <<<"$out")
     # anything but PASS lines is shown: failures and what they printed
@@ -30,17 +27,36 @@ run_one() {
         echo "FAIL $name: ended without its summary line (it stopped early)"
         f=$((f + 1))
     fi
-    printf '%-28s %4d passed, %d failed (%ds)\n' "$name" "$p" "$f" $((SECONDS - start))
+    printf '%-28s %4d passed, %d failed (%ds)\n' "$name" "$p" "$f" "$secs"
     passed=$((passed + p))
     failed=$((failed + f))
 }
+
+run_one() {
+    local name=$1 start=$SECONDS out rc
+    shift
+    out=$("$@" 2>&1)
+    rc=$?
+    report "$name" "$rc" "$out" $((SECONDS - start))
+}
+
+# The Slurm test spends four fifths of its time waiting on its one-node
+# cluster's scheduler, so it runs beside the others (and is reported last).
+bg=$(mktemp -d)
+(s=$(date +%s); bash tests/runner/test_slurm.sh >"$bg/out" 2>&1; echo $? >"$bg/rc"; echo $(($(date +%s) - s)) >"$bg/secs") &
+bg_pid=$!
 
 for t in "$BUILD"/tests/test_*; do
     [ -x "$t" ] && run_one "$(basename "$t")" "$t"
 done
 for t in tests/runner/test_*.sh; do
+    [ "$t" = tests/runner/test_slurm.sh ] && continue
     run_one "$(basename "$t" .sh)" bash "$t"
 done
+
+wait "$bg_pid"
+report test_slurm "$(cat "$bg/rc" 2>/dev/null || echo 1)" "$(cat "$bg/out")" "$(cat "$bg/secs" 2>/dev/null || echo 0)"
+rm -rf "$bg"
 
 echo "$passed passed, $failed failed"
 [ "$failed" -eq 0 ]

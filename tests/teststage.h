@@ -8,8 +8,10 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include "core/fsutil.h"
+#include "testhelp.h"
 
 /* exit status of the command (128 + signal when it was killed) */
 static inline int sh(const char *fmt, ...) {
@@ -38,6 +40,50 @@ static inline int file_has(const char *path, const char *text) {
     int ok = !fs_read_all(path, 1 << 28, &x, NULL, &e) && strstr(x, text) != NULL;
     free(x);
     return ok;
+}
+
+/* A test function run beside the caller in a child process, so that two single-threaded
+ * stage runs share the two cores: the child's CHECK lines go to a temporary file, and
+ * th_join prints them and counts them (testhelp.h's counters), failing when the child
+ * crashed or could not start. Each side must use its own files. */
+typedef struct {
+    pid_t pid;
+    FILE *out;
+} th_job;
+
+static inline th_job th_spawn(void (*fn)(void)) {
+    th_job j = {-1, tmpfile()};
+    fflush(stdout);
+    if (j.out) j.pid = fork();
+    if (j.pid == 0) {
+        dup2(fileno(j.out), STDOUT_FILENO);
+        fn();
+        fflush(stdout);
+        _exit(0);
+    }
+    return j;
+}
+
+static inline void th_join(th_job j, const char *name) {
+    int st = 0;
+    if (j.pid < 0 || waitpid(j.pid, &st, 0) != j.pid) {
+        th_failed++;
+        printf("FAIL %s: could not run in a child process\n", name);
+        if (j.out) fclose(j.out);
+        return;
+    }
+    char line[4096];
+    rewind(j.out);
+    while (fgets(line, sizeof line, j.out)) {
+        fputs(line, stdout);
+        if (!strncmp(line, "PASS ", 5)) th_passed++;
+        else if (!strncmp(line, "FAIL ", 5)) th_failed++;
+    }
+    fclose(j.out);
+    if (!WIFEXITED(st) || WEXITSTATUS(st)) {
+        th_failed++;
+        printf("FAIL %s: the child process ended with status %d\n", name, st);
+    }
 }
 
 #endif

@@ -210,10 +210,7 @@ static void test_extra(void) {
  * a small RMS of one training triplane (a tenth of the distance between the closest two), and the
  * samples must not all be one of them. */
 static void test_memorise_set(const char *pred, int steps, const char *sampler, const char *label) {
-    const int n = 4, S = 8;
-    char dir[256];
-    snprintf(dir, sizeof dir, "%s/four", D);
-    make_planes(dir, n, 2, 8, "box", "box", 11);
+    const int n = 4, S = 8; /* the planes: make_four() */
     char name[64];
     snprintf(name, sizeof name, "%s%s", pred, label);
     int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/mem4-%s " TINY " --param diffusion_steps=50 --param steps=%d --param batch_size=8 "
@@ -262,19 +259,38 @@ static void test_memorise_set(const char *pred, int steps, const char *sampler, 
     free(ref), free(got);
 }
 
-/* the two memorising runs above differ only in their samples' sampler: the same model, and the eta-1
- * samples are not the eta-0 ones (a third run, its samples alone; the same stream per sample) */
+/* the memorising runs' four triplanes, made once: runs at once read them */
+static void make_four(void) {
+    char dir[256];
+    snprintf(dir, sizeof dir, "%s/four", D);
+    make_planes(dir, 4, 2, 8, "box", "box", 11);
+}
+
+/* the memorising runs, in pairs at once (th_spawn) */
+static void memorise_crossplane(void) { test_memorise("crossplane", 2000); }
+static void memorise_x0_ddim_eta1(void) {
+    /* stochastic DDIM (eta 1 over 25 spaced steps of 50) must land on the training triplanes too, from the same model */
+    test_memorise_set("x0", 1500, "--param sample_steps=25 --param sample_eta=1", "-ddim-eta1");
+}
+
+/* the eta-0 twin of the eta-1 run: its samples alone differ (test_sample_eta_wired compares) */
+static void train_eta0(void) {
+    int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/mem4-eta0 " TINY " --param diffusion_steps=50 --param steps=1500 --param batch_size=8 "
+                "--param lr=0.002 --param ema_rate=0.99 --param prediction=x0 --param samples=8 --param sample_steps=25 --progress none >%s/mem4-eta0.log 2>&1",
+                BIN, D, D, D);
+    CHECK("sample_eta 0: four triplanes train and sample", rc == 0, "rc %d", rc);
+}
+
+/* the two memorising runs that differ only in their samples' sampler: the same model, and the eta-1
+ * samples are not the eta-0 ones (train_eta0, a third run; the same stream per sample) */
 static void test_sample_eta_wired(void) {
     char a[300], b[300];
     snprintf(a, sizeof a, "%s/mem4-x0/model.h5", D);
     snprintf(b, sizeof b, "%s/mem4-x0-ddim-eta1/model.h5", D);
     CHECK("the samples' sampler leaves the trained model alone: model.h5 the same bit for bit", same_file(a, b), "differ");
-    int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/mem4-eta0 " TINY " --param diffusion_steps=50 --param steps=1500 --param batch_size=8 "
-                "--param lr=0.002 --param ema_rate=0.99 --param prediction=x0 --param samples=8 --param sample_steps=25 --progress none >%s/mem4-eta0.log 2>&1",
-                BIN, D, D, D);
     snprintf(a, sizeof a, "%s/mem4-eta0/samples.h5", D);
     snprintf(b, sizeof b, "%s/mem4-x0-ddim-eta1/samples.h5", D);
-    CHECK("sample_eta reaches the sampler: DDIM samples at eta 0 and eta 1 differ", rc == 0 && !same_file(a, b), "rc %d", rc);
+    CHECK("sample_eta reaches the sampler: DDIM samples at eta 0 and eta 1 differ", fs_exists(a) && !same_file(a, b), "no eta-0 samples, or the same");
 }
 
 /* sample_temperature scales the samples' starting noise: at 1 the samples are the default's bytes, at 0
@@ -665,13 +681,18 @@ int main(void) {
     if (!mkdtemp(D)) { printf("FAIL mkdtemp: cannot make %s\n", D); return 1; }
     if (getenv("BIN")) BIN = getenv("BIN");
     test_loss_falls();
-    test_memorise("crossplane", 2000);
+    /* the long single-threaded trainings two at a time, one in a child process */
+    th_job job = th_spawn(memorise_crossplane);
     test_extra();
+    th_join(job, "crossplane memorising run");
+    make_four();
+    job = th_spawn(memorise_x0_ddim_eta1);
     test_memorise_set("x0", 1500, "", "");
-    /* stochastic DDIM (eta 1 over 25 spaced steps of 50) must land on the training triplanes too, from the same model */
-    test_memorise_set("x0", 1500, "--param sample_steps=25 --param sample_eta=1", "-ddim-eta1");
+    th_join(job, "x0 eta-1 memorising run");
+    job = th_spawn(train_eta0);
     /* self-conditioned: the samples read their own last estimate at every step, and must still land on the training triplanes */
     test_memorise_set("x0", 1500, "--param self_condition=true --param sample_steps=25", "-selfcond");
+    th_join(job, "the eta-0 run");
     test_self_condition();
     test_sigma_data_config();
     test_denoise_low_t();
