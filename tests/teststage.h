@@ -45,7 +45,8 @@ static inline int file_has(const char *path, const char *text) {
 /* A test function run beside the caller in a child process, so that two single-threaded
  * stage runs share the two cores: the child's CHECK lines go to a temporary file, and
  * th_join prints them and counts them (testhelp.h's counters), failing when the child
- * crashed or could not start. Each side must use its own files. */
+ * crashed or could not start. Each side must use its own files, and the child must not
+ * run OpenMP code once the parent has (libgomp's threads do not survive a fork). */
 typedef struct {
     pid_t pid;
     FILE *out;
