@@ -197,8 +197,7 @@ static int ex_work(void *ctx, size_t i, int slot, char *why, size_t cap, ts_err 
     const planeset *ps = X->ps;
     const char *id = ps->ids[i];
     if (!meshset_valid_id(id)) { snprintf(why, cap, "id '%s' is not a safe file name", id); return TS_OK; }
-    int threads = X->P->threads / X->slots;
-    if (threads < 1) threads = 1;
+    int threads = set_loop_slot_threads(X->P->threads, X->slots);
     mesh m;
     mesh_init(&m);
     int rc = extract_one(X->P, ps, X->views + slot * threads, threads, ps->planes + i * X->per, X->iso, &m, &X->slot_rep[slot], why, cap, err);

@@ -191,8 +191,7 @@ static int sm_earlier(void *ctx, size_t i) {
 /* the shapes at once share the threads; a shape's own points get the rest */
 static int sm_work(void *ctx, size_t i, int slot, char *why, size_t cap, ts_err *err) {
     sample_run *R = ctx;
-    int threads = R->P->threads / R->slots;
-    return sample_one(R->in, i, R->P, threads > 1 ? threads : 1, R->part, R->slot_row[slot], sizeof R->slot_row[slot], why, cap, err);
+    return sample_one(R->in, i, R->P, set_loop_slot_threads(R->P->threads, R->slots), R->part, R->slot_row[slot], sizeof R->slot_row[slot], why, cap, err);
 }
 static int sm_record(void *ctx, size_t i, int slot, ts_err *err) {
     sample_run *R = ctx;

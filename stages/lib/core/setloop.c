@@ -70,6 +70,11 @@ int set_loop_slots(int threads, int max, size_t n) {
     return slots;
 }
 
+int set_loop_slot_threads(int threads, int slots) {
+    int share = slots > 0 ? threads / slots : threads;
+    return share > 1 ? share : 1;
+}
+
 int set_loop_run(set_loop *L, ts_err *err) {
     const stage_ctx *S = L->S;
     size_t total = 0;

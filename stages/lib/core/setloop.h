@@ -52,6 +52,10 @@ typedef struct {
  * bound) and at most n (at least 1). */
 int set_loop_slots(int threads, int max, size_t n);
 
+/* The threads each slot's item gets for its own parallel work: an even
+ * share of `threads`, at least 1. */
+int set_loop_slot_threads(int threads, int slots);
+
 /* Runs the loop; then rejects_finish(kept, items considered). */
 int set_loop_run(set_loop *L, ts_err *err);
 
