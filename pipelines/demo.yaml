@@ -68,7 +68,8 @@ steps:
     in: {planes: planes_chairs.planes, extra: planes_more.planes}
     params: {domain: armless_chair, plane_mode: crossplane, prediction: x0, mirror: true, focus_t: "${N}", focus_fraction: 0.5,
              batch_size: 4, lr: 0.001, steps: "${train_steps}", checkpoint_every: 100,
-             samples: "${train_samples}", sample_steps: 100, sample_temperature: 0.8, seed: "${seed}"}
+             samples: "${train_samples}", sample_steps: 100, sample_temperature: 0.8,
+             sample_guidance: 0.5, sample_guidance_t_min: "${N}", seed: "${seed}"}
   # more chairs (another seed, so none is a demo shape), fitted to the demo's decoder and normalized
   # with its statistics: the classifier trains on both domains', the diffusion model on the armless
   # ones; no test shape is among them. Labels are free: with them the classifier's held-out accuracy

@@ -55,6 +55,8 @@ params:
   sample_steps: {type: int, default: 0, min: 0, max: 100000, doc: "the samples' sampler: 0 for DDPM ancestral steps over every t, else DDIM over this many spaced steps"}
   sample_eta: {type: float, default: 0, min: 0, max: 1, doc: "the DDIM samples' noise: 0 deterministic, 1 as DDPM's posterior variance at the spaced steps"}
   sample_temperature: {type: float, default: 1, min: 0, max: 4, doc: "the samples' starting noise x_T is this times a standard normal draw: below 1 the samples keep nearer the model's typical shapes"}
+  sample_guidance: {type: float, default: 0, min: 0, max: 10, doc: "the samples' autoguidance weight w: the model's output is the EMA's + w (EMA's - the raw trained weights'), at t from sample_guidance_t_min (0: the EMA alone)"}
+  sample_guidance_t_min: {type: int, default: 0, min: 0, doc: "the lowest t the samples' autoguidance acts at (below it the EMA alone)"}
   resolution: {type: int, default: 0, min: 0, doc: "expected R (0: take it from the planes)"}
   channels: {type: int, default: 0, min: 0, doc: "expected C (0: take it from the planes)"}
   seed: {type: int, default: 0, min: 0, doc: "seed of every random draw (same seed and inputs: same bytes)"}

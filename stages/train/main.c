@@ -58,6 +58,12 @@ typedef struct {
     /* self-conditioning (diffusion/selfcond.h): the model's input with its estimate, the estimate [B][per] */
     dd_selfcond *sc;
     float *est;
+    /* the samples' autoguidance: output = EMA's + guide_weight (EMA's - raw weights') at t >= guide_t_min;
+     * raw [arena total] the trained weights, guide_out [B][per] the EMA's output while the raw ones run */
+    double guide_weight;
+    int guide_t_min;
+    const float *raw;
+    float *guide_out;
 } train_ctx;
 
 /* The model's clipped x0 estimate est[B][per] from its output at x[B][per], item b at t[b]. */
@@ -154,6 +160,21 @@ static int denoise_step(void *vc, const size_t *items, int B, ts_rng *r, double 
     return TS_OK;
 }
 
+/* Autoguidance with the raw weights as the weaker model: out[n] (the EMA's output at in) <- out + w (out - raw's).
+ * The arena's params are the EMA's again on return; the raw weights' output lands in the UNet's
+ * buffer that out points into, so the EMA's is kept aside first. */
+static int autoguide_output(train_ctx *c, t4 in, const float *tt, float *out, size_t n, ts_err *err) {
+    nn_arena *a = &c->u->arena;
+    memcpy(c->guide_out, out, n * sizeof *out);
+    memcpy(a->params, c->raw, a->total * sizeof(float));
+    t4 y = unet_forward(c->u, in, tt, NULL);
+    memcpy(a->params, a->ema, a->total * sizeof(float));
+    if (!y.d) return nn_out_of_memory(err, "the UNet's forward while sampling (the raw weights, autoguidance)");
+    float w = (float)c->guide_weight;
+    for (size_t i = 0; i < n; i++) out[i] = c->guide_out[i] + w * (c->guide_out[i] - y.d[i]);
+    return TS_OK;
+}
+
 static int eps_of_model(void *vc, const float *x, int B, int t, float *eps, ts_err *err) {
     train_ctx *c = vc;
     if (stage_interrupted()) return ts_fail(err, TS_EINTR, "interrupted while sampling; the trained model is checkpointed, --resume samples again");
@@ -163,9 +184,14 @@ static int eps_of_model(void *vc, const float *x, int B, int t, float *eps, ts_e
     t4 in = {c->sc ? (float *)dd_selfcond_input(c->sc, x, B, t) : (float *)x, B * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
     t4 y = unet_forward(c->u, in, tt, NULL);
     if (!y.d) return nn_out_of_memory(err, "the UNet's forward while sampling");
-    dd_eps_of_output(c->dd, c->prediction, t, x, y.d, eps, (size_t)B * c->per);
+    size_t n = (size_t)B * c->per;
+    if (c->guide_weight > 0 && t >= c->guide_t_min) {
+        int rc = autoguide_output(c, in, tt, y.d, n, err);
+        if (rc) return rc;
+    }
+    dd_eps_of_output(c->dd, c->prediction, t, x, y.d, eps, n);
     if (c->sc) { /* the estimate for the steps after this one */
-        dd_predict_x0(c->dd, t, x, eps, c->est, (size_t)B * c->per, 1);
+        dd_predict_x0(c->dd, t, x, eps, c->est, n, 1);
         dd_selfcond_record(c->sc, c->est, B, t);
     }
     return TS_OK;
@@ -235,8 +261,13 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
     size_t per = c->per;
     float *keep = malloc(a->total * sizeof(float)), *all = malloc((size_t)count * per * sizeof(float));
     ts_rng *rngs = malloc((size_t)batch * sizeof *rngs);
-    if (!keep || !all || !rngs) { free(keep), free(all), free(rngs); return ts_fail(err, TS_EINTERNAL, "out of memory"); }
+    c->guide_out = c->guide_weight > 0 ? malloc((size_t)batch * per * sizeof(float)) : NULL;
+    if (!keep || !all || !rngs || (c->guide_weight > 0 && !c->guide_out)) {
+        free(keep), free(all), free(rngs), free(c->guide_out);
+        return ts_fail(err, TS_EINTERNAL, "out of memory");
+    }
     memcpy(keep, a->params, a->total * sizeof(float));
+    c->raw = keep;
     memcpy(a->params, a->ema, a->total * sizeof(float));
     ts_progress pr;
     long done = 0;
@@ -258,6 +289,7 @@ static int write_samples(const char *path, const char *planes_path, train_ctx *c
     }
     progress_end(&pr, "samples");
     memcpy(a->params, keep, a->total * sizeof(float));
+    free(c->guide_out), c->guide_out = NULL, c->raw = NULL;
     sample_file sf = {.planes_path = planes_path, .domain = domain, .ps = c->ps, .all = all, .count = count};
     if (!rc) rc = h5_write_atomic(path, fill_samples, &sf, err);
     free(keep), free(all), free(rngs);
@@ -400,6 +432,8 @@ typedef struct {
     long resolution, channels;               /* 0: the planes' */
     int focus_t, mirror, samples, sample_steps, occupancy_t_max, occupancy_grid, self_condition;
     double focus_fraction, min_snr_gamma, sample_eta, sample_temperature, label_dropout, occupancy_loss, sigma_data;
+    double sample_guidance;
+    int sample_guidance_t_min;
     long occupancy_points;
     const char *condition_on;
     uint64_t seed;
@@ -413,6 +447,7 @@ static void bind_params(train_params *P, const stage_ctx *ctx) {
     P->sigma_data = stage_float(ctx, "sigma_data");
     P->samples = (int)stage_int(ctx, "samples"), P->sample_steps = (int)stage_int(ctx, "sample_steps");
     P->sample_eta = stage_float(ctx, "sample_eta"), P->sample_temperature = stage_float(ctx, "sample_temperature");
+    P->sample_guidance = stage_float(ctx, "sample_guidance"), P->sample_guidance_t_min = (int)stage_int(ctx, "sample_guidance_t_min");
     P->condition_on = stage_str(ctx, "condition_on"), P->label_dropout = stage_float(ctx, "label_dropout");
     P->occupancy_loss = stage_float(ctx, "occupancy_loss"), P->occupancy_t_max = (int)stage_int(ctx, "occupancy_t_max");
     P->occupancy_points = stage_int(ctx, "occupancy_points"), P->occupancy_grid = (int)stage_int(ctx, "occupancy_grid");
@@ -526,6 +561,8 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
                      P.min_snr_gamma);
     if (!rc) mc.sigma_data = P.sigma_data;
     if (!rc && P.self_condition) rc = modelcfg_set_self_condition(&mc, 1, err);
+    if (!rc && P.sample_guidance > 0 && P.sample_guidance_t_min >= mc.T)
+        rc = ts_fail(err, TS_EINPUT, "param sample_guidance_t_min = %d is not below diffusion_steps = %d: the guidance would act at no step", P.sample_guidance_t_min, mc.T);
     if (!rc && P.focus_t > mc.T)
         rc = ts_fail(err, TS_EINPUT, "param focus_t = %d is above diffusion_steps = %d: the focus must lie inside [0, T)", P.focus_t, mc.T);
     if (!rc && P.occupancy_loss > 0 && mc.prediction != DD_PRED_X0)
@@ -561,7 +598,8 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .prediction = mc.prediction,
                    .mirror = P.mirror, .min_snr_gamma = P.min_snr_gamma, .focus_t = P.focus_t, .focus_fraction = P.focus_fraction,
                    .item_class = item_class, .nclasses = mc.nclasses, .label_dropout = P.label_dropout,
-                   .occ = have_occ ? &occ : NULL, .occ_weight = P.occupancy_loss, .occ_t_max = P.occupancy_t_max > 0 ? P.occupancy_t_max : mc.T};
+                   .occ = have_occ ? &occ : NULL, .occ_weight = P.occupancy_loss, .occ_t_max = P.occupancy_t_max > 0 ? P.occupancy_t_max : mc.T,
+                   .guide_weight = P.sample_guidance, .guide_t_min = P.sample_guidance_t_min};
     c.x0 = malloc(bn * sizeof(float)), c.eps = malloc(bn * sizeof(float)), c.xt = malloc(bn * sizeof(float)), c.dy = malloc(bn * sizeof(float));
     c.tt = malloc((size_t)B * sizeof(float)), c.tgt = malloc(bn * sizeof(float)), c.mirrored = malloc((size_t)B * sizeof(int));
     if (mc.nclasses) c.labels = malloc((size_t)B * sizeof(int));

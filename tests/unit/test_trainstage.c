@@ -15,6 +15,9 @@
 #include "core/fsutil.h"
 #include "core/rng.h"
 #include "core/tsv.h"
+#include "diffusion/sample.h"
+#include "diffusion/schedule.h"
+#include "nn/arena.h"
 #include "nn/h5.h"
 #include "nn/modelcfg.h"
 #include "nn/unet.h"
@@ -329,6 +332,116 @@ static void test_sample_temperature(void) {
     CHECK("sample_temperature 0: all three samples start at x_T = 0 and are the same non-zero triplane", ok && n == 3 * per && same == per && norm > 0,
           "%zu of %zu values the same, |x| %g", same, per, sqrt(norm));
     free(got);
+}
+
+/* The reference for sample_guidance: two UNets, one with model.h5's EMA weights and one with its raw
+ * ones, combined in eps (eps_ema + w (eps_ema - eps_raw) from t_min; the stage combines the model's
+ * outputs, which the affine map to eps carries over), DDIM over the stage's spaced steps from the
+ * stage's noise streams (seed 0) */
+typedef struct { unet *ema, *raw; const dd_schedule *dd; size_t per; double w; int t_min; float *tmp; } guided_ref;
+
+static int guided_ref_eps(void *vc, const float *x, int B, int t, float *eps, ts_err *err) {
+    guided_ref *g = vc;
+    float tt[8];
+    for (int b = 0; b < B; b++) tt[b] = (float)t;
+    size_t n = (size_t)B * g->per;
+    int R = g->ema->cfg.image_size;
+    t4 in = {(float *)x, B, g->ema->cfg.in_channels, R, R};
+    t4 y = unet_forward(g->ema, in, tt, NULL);
+    if (!y.d) return ts_fail(err, TS_EINTERNAL, "forward");
+    dd_eps_of_output(g->dd, DD_PRED_X0, t, x, y.d, eps, n);
+    if (g->w == 0 || t < g->t_min) return TS_OK;
+    y = unet_forward(g->raw, in, tt, NULL);
+    if (!y.d) return ts_fail(err, TS_EINTERNAL, "forward");
+    dd_eps_of_output(g->dd, DD_PRED_X0, t, x, y.d, g->tmp, n);
+    for (size_t i = 0; i < n; i++) eps[i] = (float)((1 + g->w) * eps[i] - g->w * g->tmp[i]);
+    return TS_OK;
+}
+
+/* the reference's `count` samples of model.h5 in dir into out: 0 or a message */
+static const char *guided_ref_samples(const char *dir, int count, int steps, double w, int t_min, float *out) {
+    char p[300];
+    snprintf(p, sizeof p, "%s/model.h5", dir);
+    modelcfg m;
+    unet ue, ur;
+    ts_err e = {0};
+    memset(&ue, 0, sizeof ue), memset(&ur, 0, sizeof ur);
+    dd_schedule dd = {0};
+    const char *bad = NULL;
+    if (modelcfg_load(&m, p, &e) || unet_build(&ue, &m.u, &e) || arena_load(&ue.arena, p, "ema", ue.arena.params, &e) || unet_build(&ur, &m.u, &e) ||
+        arena_load(&ur.arena, p, "weights", ur.arena.params, &e) || dd_schedule_init(&dd, m.T, &e))
+        bad = "the model file did not load";
+    size_t per = 3 * (size_t)m.C * m.R * m.R;
+    float *tmp = bad ? NULL : malloc((size_t)count * per * sizeof *tmp);
+    ts_rng rngs[8];
+    guided_ref g = {&ue, &ur, &dd, per, w, t_min, tmp};
+    dd_sampler s = {.sched = &dd, .sampler = DD_SAMPLER_DDIM, .var_kind = DD_VAR_SMALL, .ddim_steps = steps, .eps = guided_ref_eps, .ctx = &g};
+    for (int i = 0; !bad && i < count; i++) {
+        rng_stream(&rngs[i], 0, 0x73616d706c6573ull + (uint64_t)i);
+        for (size_t j = 0; j < per; j++) out[(size_t)i * per + j] = (float)rng_normal(&rngs[i]);
+    }
+    if (!bad && dd_sample(&s, out, count, per, m.T - 1, rngs, &e)) bad = "the reference's sampler failed";
+    free(tmp);
+    dd_schedule_free(&dd);
+    unet_free(&ue), unet_free(&ur);
+    return bad;
+}
+
+/* sample_guidance: the samples are the two-model reference's to float rounding, other than the EMA's
+ * alone, from the same model.h5 as without it; a t_min at or above T is refused */
+static void test_sample_guidance(void) {
+    char dir[256];
+    snprintf(dir, sizeof dir, "%s/guide", D);
+    make_planes(dir, 4, 2, 8, "box", "box", 5);
+    const char *args[] = {"", "--param sample_guidance=0.5 --param sample_guidance_t_min=20", "--param sample_guidance=0.5 --param sample_guidance_t_min=50"};
+    int rc[3];
+    for (int k = 0; k < 3; k++)
+        rc[k] = sh("%s/trishift-train --in planes=%s --out model=%s/guide%d --param plane_mode=concat --param channel_mult=1,1 --param num_res_blocks=1 "
+                   "--param attention_resolutions=4 --param model_channels=32 --param num_head_channels=32 --param prediction=x0 --param diffusion_steps=50 "
+                   "--param steps=40 --param batch_size=4 --param lr=0.005 --param samples=3 --param sample_steps=10 %s --threads 1 --progress none >%s/guide%d.log 2>&1",
+                   BIN, dir, D, k, args[k], D, k);
+    char a[300], b[300];
+    snprintf(a, sizeof a, "%s/guide0/model.h5", D), snprintf(b, sizeof b, "%s/guide1/model.h5", D);
+    CHECK("sample_guidance: trains as without it (the same model.h5)", rc[0] == 0 && rc[1] == 0 && same_file(a, b), "rc %d / %d", rc[0], rc[1]);
+    snprintf(a, sizeof a, "%s/guide2.log", D), snprintf(b, sizeof b, "%s/guide2", D);
+    CHECK("sample_guidance_t_min at T: exit 2 naming the param, no output", rc[2] == 2 && file_has(a, "sample_guidance_t_min = 50") && access(b, F_OK) != 0,
+          "rc %d (see %s)", rc[2], a);
+    size_t per = 3 * 2 * 8 * 8, n = 0;
+    float ref[3 * 3 * 2 * 8 * 8];
+    for (int k = 0; k < 2; k++) {
+        snprintf(a, sizeof a, "%s/guide%d", D, k);
+        const char *bad = rc[k] ? "the run failed" : guided_ref_samples(a, 3, 10, k ? 0.5 : 0, 20, ref);
+        snprintf(a, sizeof a, "%s/guide%d/samples.h5", D, k);
+        h5file f;
+        ts_err e = {0};
+        float *got = NULL;
+        if (!bad && (h5_open_read(&f, a, &e) || h5_read_f32(&f, "planes", &got, &n, NULL, NULL, &e))) bad = "no samples.h5";
+        else if (!bad) h5_close(&f);
+        double err = 0, scale = 0, moved = 0;
+        for (size_t i = 0; !bad && n == 3 * per && i < n; i++) {
+            err = fmax(err, fabs((double)got[i] - ref[i]));
+            scale = fmax(scale, fabs(ref[i]));
+            if (!isfinite(got[i])) err = INFINITY;
+        }
+        if (k == 1) { /* how far the guidance moved them: the unguided run's samples against the guided reference */
+            float *plain = NULL;
+            size_t m = 0;
+            snprintf(a, sizeof a, "%s/guide0/samples.h5", D);
+            if (!bad && !h5_open_read(&f, a, &e) && !h5_read_f32(&f, "planes", &plain, &m, NULL, NULL, &e)) {
+                h5_close(&f);
+                for (size_t i = 0; i < m && i < n; i++) moved = fmax(moved, fabs((double)plain[i] - ref[i]));
+            }
+            free(plain);
+        }
+        if (!k)
+            CHECK("sample_guidance 0: the samples are the one-model reference's (the harness)", !bad && n == 3 * per && err <= 1e-4 * fmax(1, scale),
+                  "%s; max |diff| %g of %g", bad ? bad : "", err, scale);
+        else
+            CHECK("sample_guidance 0.5 from t 20: the samples are the EMA + 0.5 (EMA - raw) reference's, and not the unguided ones",
+                  !bad && n == 3 * per && err <= 1e-4 * fmax(1, scale) && moved > 100 * err && moved > 0.01 * scale, "%s; max |diff| %g of %g, guidance moved them %g",
+                  bad ? bad : "", err, scale, moved);
+        free(got);
+    }
 }
 
 static void test_resume(void) {
@@ -698,6 +811,7 @@ int main(void) {
     test_denoise_low_t();
     test_sample_eta_wired();
     test_sample_temperature();
+    test_sample_guidance();
     test_resume();
     test_sampling_resume();
     test_bad();
