@@ -133,18 +133,25 @@ static void test_loss_falls(void) {
     free(cfg);
 }
 
+/* the "planes" dataset of an h5 file (malloc'd, *n values), or NULL */
+static float *read_planes(const char *path, size_t *n) {
+    h5file f;
+    ts_err e = {0};
+    float *d = NULL;
+    *n = 0;
+    if (h5_open_read(&f, path, &e)) return NULL;
+    if (h5_read_f32(&f, "planes", &d, n, NULL, NULL, &e)) d = NULL;
+    h5_close(&f);
+    return d;
+}
+
 /* The worst over a samples file's triplanes of the mean absolute difference to
  * the one triplane of a planes file; INFINITY unless both read and the samples
  * number `count` (a NaN stays NaN) */
 static double samples_mae_to(const char *planes_h5, const char *samples_h5, size_t count) {
-    h5file f;
-    ts_err e = {0};
-    float *ref = NULL, *got = NULL;
     size_t n = 0, m = 0;
-    int ok = !h5_open_read(&f, planes_h5, &e);
-    if (ok) ok = !h5_read_f32(&f, "planes", &ref, &n, NULL, NULL, &e), h5_close(&f);
-    if (ok) ok = !h5_open_read(&f, samples_h5, &e);
-    if (ok) ok = !h5_read_f32(&f, "planes", &got, &m, NULL, NULL, &e), h5_close(&f);
+    float *ref = read_planes(planes_h5, &n), *got = ref ? read_planes(samples_h5, &m) : NULL;
+    int ok = ref && got;
     double worst = ok && n && m == count * n ? 0 : INFINITY;
     for (size_t s = 0; isfinite(worst) && s < count; s++) { /* th_fmax keeps a NaN */
         double mae = 0;
@@ -222,17 +229,12 @@ static void test_memorise_set(const char *pred, int steps, const char *sampler, 
     char what[240], p[300];
     snprintf(what, sizeof what, "%s prediction%s: four triplanes train and sample", pred, label);
     CHECK(what, rc == 0, "rc %d", rc);
-    h5file f;
-    ts_err e = {0};
-    float *ref = NULL, *got = NULL;
     size_t nr = 0, ng = 0;
     snprintf(p, sizeof p, "%s/four/planes.h5", D);
-    h5_open_read(&f, p, &e);
-    h5_read_f32(&f, "planes", &ref, &nr, NULL, NULL, &e);
-    h5_close(&f);
+    float *ref = read_planes(p, &nr);
     snprintf(p, sizeof p, "%s/mem4-%s/samples.h5", D, name);
-    int ok = !h5_open_read(&f, p, &e) && !h5_read_f32(&f, "planes", &got, &ng, NULL, NULL, &e);
-    h5_close(&f);
+    float *got = read_planes(p, &ng);
+    int ok = ref && got;
     size_t per = nr / (size_t)n;
     ok = ok && ng == (size_t)S * per;
     double spacing = INFINITY, worst = 0;
@@ -316,13 +318,10 @@ static void test_sample_temperature(void) {
     CHECK("sample_temperature 0.5: other samples than 1", rc == 0 && !same_file(b, c), "rc %d", rc);
     snprintf(a, sizeof a, "%s/temp2/model.h5", D), snprintf(b, sizeof b, "%s/temp1/model.h5", D);
     CHECK("... and the same model.h5 at every temperature", same_file(a, b), "differ");
-    h5file f;
-    ts_err e = {0};
-    float *got = NULL;
     size_t n = 0;
     snprintf(a, sizeof a, "%s/temp2/samples.h5", D);
-    int ok = rc == 0 && !h5_open_read(&f, a, &e) && !h5_read_f32(&f, "planes", &got, &n, NULL, NULL, &e);
-    if (rc == 0) h5_close(&f);
+    float *got = rc == 0 ? read_planes(a, &n) : NULL;
+    int ok = got != NULL;
     size_t per = n / 3, same = 0;
     double norm = 0;
     for (size_t i = 0; ok && i < per; i++) {
@@ -332,6 +331,17 @@ static void test_sample_temperature(void) {
     CHECK("sample_temperature 0: all three samples start at x_T = 0 and are the same non-zero triplane", ok && n == 3 * per && same == per && norm > 0,
           "%zu of %zu values the same, |x| %g", same, per, sqrt(norm));
     free(got);
+}
+
+/* max |a - b| over n values (a NaN on either side is a NaN); *scale (if not NULL) max |b| */
+static double max_abs_diff(const float *a, const float *b, size_t n, double *scale) {
+    double d = n ? 0 : INFINITY;
+    if (scale) *scale = 0;
+    for (size_t i = 0; i < n; i++) {
+        d = th_fmax(d, fabs((double)a[i] - b[i]));
+        if (scale) *scale = fmax(*scale, fabs(b[i]));
+    }
+    return d;
 }
 
 /* The reference for sample_guidance: two UNets, one with model.h5's EMA weights and one with its raw
@@ -406,42 +416,24 @@ static void test_sample_guidance(void) {
     snprintf(a, sizeof a, "%s/guide2.log", D), snprintf(b, sizeof b, "%s/guide2", D);
     CHECK("sample_guidance_t_min at T: exit 2 naming the param, no output", rc[2] == 2 && file_has(a, "sample_guidance_t_min = 50") && access(b, F_OK) != 0,
           "rc %d (see %s)", rc[2], a);
-    size_t per = 3 * 2 * 8 * 8, n = 0;
-    float ref[3 * 3 * 2 * 8 * 8];
+    /* each run's samples, and the reference's at w 0 and at the guided run's 0.5 from t 20 */
+    size_t per = 3 * 2 * 8 * 8, n[2] = {0, 0};
+    float *got[2], ref[2][3 * 3 * 2 * 8 * 8];
+    const char *bad[2];
     for (int k = 0; k < 2; k++) {
-        snprintf(a, sizeof a, "%s/guide%d", D, k);
-        const char *bad = rc[k] ? "the run failed" : guided_ref_samples(a, 3, 10, k ? 0.5 : 0, 20, ref);
-        snprintf(a, sizeof a, "%s/guide%d/samples.h5", D, k);
-        h5file f;
-        ts_err e = {0};
-        float *got = NULL;
-        if (!bad && (h5_open_read(&f, a, &e) || h5_read_f32(&f, "planes", &got, &n, NULL, NULL, &e))) bad = "no samples.h5";
-        else if (!bad) h5_close(&f);
-        double err = 0, scale = 0, moved = 0;
-        for (size_t i = 0; !bad && n == 3 * per && i < n; i++) {
-            err = fmax(err, fabs((double)got[i] - ref[i]));
-            scale = fmax(scale, fabs(ref[i]));
-            if (!isfinite(got[i])) err = INFINITY;
-        }
-        if (k == 1) { /* how far the guidance moved them: the unguided run's samples against the guided reference */
-            float *plain = NULL;
-            size_t m = 0;
-            snprintf(a, sizeof a, "%s/guide0/samples.h5", D);
-            if (!bad && !h5_open_read(&f, a, &e) && !h5_read_f32(&f, "planes", &plain, &m, NULL, NULL, &e)) {
-                h5_close(&f);
-                for (size_t i = 0; i < m && i < n; i++) moved = fmax(moved, fabs((double)plain[i] - ref[i]));
-            }
-            free(plain);
-        }
-        if (!k)
-            CHECK("sample_guidance 0: the samples are the one-model reference's (the harness)", !bad && n == 3 * per && err <= 1e-4 * fmax(1, scale),
-                  "%s; max |diff| %g of %g", bad ? bad : "", err, scale);
-        else
-            CHECK("sample_guidance 0.5 from t 20: the samples are the EMA + 0.5 (EMA - raw) reference's, and not the unguided ones",
-                  !bad && n == 3 * per && err <= 1e-4 * fmax(1, scale) && moved > 100 * err && moved > 0.01 * scale, "%s; max |diff| %g of %g, guidance moved them %g",
-                  bad ? bad : "", err, scale, moved);
-        free(got);
+        snprintf(a, sizeof a, "%s/guide%d/samples.h5", D, k), snprintf(b, sizeof b, "%s/guide%d", D, k);
+        got[k] = rc[k] ? NULL : read_planes(a, &n[k]);
+        bad[k] = !got[k] || n[k] != 3 * per ? "no samples.h5 of 3 triplanes" : guided_ref_samples(b, 3, 10, k ? 0.5 : 0, 20, ref[k]);
     }
+    double scale = 0, err0 = max_abs_diff(got[0], ref[0], bad[0] ? 0 : n[0], &scale);
+    CHECK("sample_guidance 0: the samples are the one-model reference's (the harness)", !bad[0] && err0 <= 1e-4 * fmax(1, scale), "%s; max |diff| %g of %g",
+          bad[0] ? bad[0] : "", err0, scale);
+    double err1 = max_abs_diff(got[1], ref[1], bad[1] ? 0 : n[1], &scale);
+    double moved = max_abs_diff(got[0], ref[1], bad[0] || bad[1] ? 0 : n[1], NULL); /* the unguided samples against the guided reference */
+    CHECK("sample_guidance 0.5 from t 20: the samples are the EMA + 0.5 (EMA - raw) reference's, and not the unguided ones",
+          !bad[0] && !bad[1] && err1 <= 1e-4 * fmax(1, scale) && moved > 100 * err1 && moved > 0.01 * scale, "%s; max |diff| %g of %g, guidance moved them %g",
+          bad[1] ? bad[1] : "", err1, scale, moved);
+    free(got[0]), free(got[1]);
 }
 
 static void test_resume(void) {
