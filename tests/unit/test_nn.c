@@ -631,6 +631,54 @@ static void conv_grid_cases(void) {
     CHECK(what, worst < 1e-5 && worst_case >= 0, "worst %.3g at %s", worst, worst_what);
 }
 
+/* The "same" conv's shifted GEMMs in column blocks (nn_same_block_cols):
+ * images large enough that the output positions span several blocks with a
+ * remainder (3 x 33 x 31: 3,231 positions, four blocks of 1,024; at 333 a
+ * block, ten), on the copies path (4 channels) and the tap path (16, 32),
+ * against the direct loop in double, and bit for bit against one block over
+ * all positions. */
+static void same_conv_blocks_case(void) {
+    const int shapes[][5] = {{3, 4, 32, 33, 31}, {2, 32, 16, 32, 32}, {2, 16, 40, 17, 45}}; /* B, C, O, H, W */
+    const int blocks[] = {1024, 333, 0};
+    double worst = 0;
+    int same = 1;
+    char at[120] = "";
+    for (size_t k = 0; k < sizeof shapes / sizeof *shapes; k++) {
+        conv_dims d = conv_dims_make(shapes[k][0], shapes[k][1], shapes[k][3], shapes[k][4], shapes[k][2], 3, 1, 1);
+        size_t nin = (size_t)d.B * d.C * d.H * d.W, nw = (size_t)d.O * d.C * 9, nout = (size_t)d.B * d.O * d.H * d.W;
+        float *in = malloc(nin * sizeof *in), *w = malloc(nw * sizeof *w), *b = malloc(d.O * sizeof *b), *dout = malloc(nout * sizeof *dout);
+        float *got[3][3];
+        double *rout = calloc(nout, sizeof *rout), *rdin = calloc(nin, sizeof *rdin), *rdw = calloc(nw, sizeof *rdw), *rdb = calloc(d.O, sizeof *rdb);
+        ts_rng r;
+        rng_seed(&r, 300 + k);
+        for (size_t i = 0; i < nin; i++) in[i] = (float)rng_normal(&r);
+        for (size_t i = 0; i < nw; i++) w[i] = (float)rng_normal(&r);
+        for (int i = 0; i < d.O; i++) b[i] = (float)rng_normal(&r);
+        for (size_t i = 0; i < nout; i++) dout[i] = (float)rng_normal(&r);
+        conv_ref_forward(rout, in, w, b, &d);
+        conv_ref_backward(rdin, rdw, rdb, dout, in, w, &d);
+        for (int v = 0; v < 3; v++) {
+            nn_same_block_cols = blocks[v];
+            float *scratch = malloc((conv2d_scratch_size(&d) + 1) * sizeof *scratch), *db = calloc(d.O, sizeof *db);
+            got[v][0] = malloc(nout * sizeof(float)), got[v][1] = calloc(nin, sizeof(float)), got[v][2] = calloc(nw, sizeof(float));
+            conv2d_forward(got[v][0], in, w, b, &d, scratch);
+            conv2d_backward(got[v][1], got[v][2], db, dout, in, w, &d, scratch);
+            double e = th_fmax(th_fmax(nerr_d(got[v][0], rout, nout), nerr_d(got[v][1], rdin, nin)), nerr_d(got[v][2], rdw, nw));
+            if (!(e <= worst)) worst = e, snprintf(at, sizeof at, "B=%d C=%d O=%d %dx%d, %d columns a block", d.B, d.C, d.O, d.H, d.W, blocks[v]);
+            free(scratch), free(db);
+        }
+        for (int v = 0; v < 2; v++)
+            same = same && !memcmp(got[v][0], got[2][0], nout * sizeof(float)) && !memcmp(got[v][1], got[2][1], nin * sizeof(float)) &&
+                   !memcmp(got[v][2], got[2][2], nw * sizeof(float));
+        for (int v = 0; v < 3; v++) free(got[v][0]), free(got[v][1]), free(got[v][2]);
+        free(in), free(w), free(b), free(dout), free(rout), free(rdin), free(rdw), free(rdb);
+    }
+    nn_same_block_cols = 1024;
+    CHECK("same convs in column blocks of 1,024 and 333 (several blocks and a remainder; C 4, 16, 32): out, din, dw within 1e-5 of a direct loop",
+          worst < 1e-5, "worst %.3g at %s", worst, at);
+    CHECK("same convs in column blocks give the bits of one block over all positions", same, "differ");
+}
+
 /* The Winograd F(4x4, 3x3) path over a grid of 3x3 "same" convs: sizes that
  * are and are not multiples of the 4x4 tile (4, 7, 9x5, 13x6, 32), images
  * split across GEMM groups (cap 2) or not, against the direct loop in double,
@@ -1034,6 +1082,7 @@ int main(void) {
         printf("-- kernels: %s, %d thread%s\n", isa_name(isa_current()), runs[k].threads, runs[k].threads > 1 ? "s" : "");
         kernel_cases();
         conv_grid_cases();
+        same_conv_blocks_case();
         winograd_grid_cases();
         op_grid_cases();
     }

@@ -33,6 +33,9 @@ void conv_tap_range(int tap, int stride, int pad, int n_in, int n_out, int *lo, 
 /* Test hook: when > 0, a conv batches at most this many images into one GEMM
  * group, so a small test reaches the accumulation across groups. */
 extern int nn_conv_group_cap;
+/* Output positions per column block of a "same" conv's shifted GEMMs
+ * (conv.c; 0: one block). Exposed so a test can compare against one block. */
+extern int nn_same_block_cols;
 /* floats of scratch the conv needs (one image's im2col matrix; 0 for 1x1 stride 1) */
 size_t conv2d_scratch_size(const conv_dims *d);
 void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch);
