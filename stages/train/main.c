@@ -307,8 +307,14 @@ enum { DENOISE_BUCKETS = 10, DENOISE_DRAWS = 2, DENOISE_LOW_DRAWS = 1, DENOISE_L
 /* the first t of bucket k of [t0, t1) (k = DENOISE_BUCKETS: t1) */
 static int bucket_start(int t0, int t1, int k) { return t0 + k * (t1 - t0) / DENOISE_BUCKETS; }
 
+/* the curve's progress over both curves: draws done of total */
+typedef struct {
+    ts_progress pr;
+    long done;
+} curve_progress;
+
 static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t seed, int t0, int t1, int draws, uint64_t salt,
-                         double err_out[DENOISE_BUCKETS], double input_out[DENOISE_BUCKETS], ts_err *err) {
+                         double err_out[DENOISE_BUCKETS], double input_out[DENOISE_BUCKETS], curve_progress *cp, ts_err *err) {
     size_t per = c->per;
     float *x0 = malloc(per * sizeof *x0), *xt = malloc(per * sizeof *xt), *eps = malloc(per * sizeof *eps), *hat = malloc(per * sizeof *hat);
     int rc = x0 && xt && eps && hat ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory");
@@ -340,6 +346,7 @@ static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t 
                 double e2 = 0;
                 for (size_t i = 0; i < per; i++) e2 += ((double)hat[i] - x0[i]) * ((double)hat[i] - x0[i]);
                 sum += sqrt(e2 / (double)per), cnt++;
+                progress_update(&cp->pr, ++cp->done, "denoising curve");
             }
         }
         err_out[k] = cnt ? sum / (double)cnt : NAN;
@@ -381,11 +388,11 @@ static int write_curve_files(const char *part, const char *name, const denoise_c
 }
 
 static int denoise_curve_of(train_ctx *c, const size_t *tr, size_t ntr, const size_t *te, size_t nte, uint64_t seed, int t0, int t1, int draws,
-                            uint64_t salt, int with_input, denoise_curve *cv, ts_err *err) {
+                            uint64_t salt, int with_input, curve_progress *cp, denoise_curve *cv, ts_err *err) {
     memset(cv, 0, sizeof *cv);
     cv->t0 = t0, cv->t1 = t1, cv->has_te = nte > 0, cv->has_in = with_input;
-    int rc = denoise_error(c, tr, ntr, seed, t0, t1, draws, salt, cv->tr, with_input ? cv->in : NULL, err);
-    if (!rc && nte) rc = denoise_error(c, te, nte, seed, t0, t1, draws, salt, cv->te, NULL, err);
+    int rc = denoise_error(c, tr, ntr, seed, t0, t1, draws, salt, cv->tr, with_input ? cv->in : NULL, cp, err);
+    if (!rc && nte) rc = denoise_error(c, te, nte, seed, t0, t1, draws, salt, cv->te, NULL, cp, err);
     for (int k = 0; !nte && k < DENOISE_BUCKETS; k++) cv->te[k] = NAN;
     return rc;
 }
@@ -393,7 +400,7 @@ static int denoise_curve_of(train_ctx *c, const size_t *tr, size_t ntr, const si
 /* denoise.tsv and denoise.png: the x0 error per t bucket of [0, T) for the training and the held-out
  * shapes; denoise_low_t.{tsv,png} the same over [0, T/10) in finer buckets, beside x_t's own error
  * (where T >= 100: a bucket per T/100) */
-static int write_denoise_curve(const char *part, train_ctx *c, const char *domain, uint64_t seed, ts_metrics *m, ts_err *err) {
+static int write_denoise_curve(const char *part, train_ctx *c, const char *domain, uint64_t seed, prog_mode pm, ts_metrics *m, ts_err *err) {
     size_t *tr = malloc((c->ps->N + 1) * sizeof *tr), *te = malloc((c->ps->N + 1) * sizeof *te), ntr = 0, nte = 0;
     if (!tr || !te) { free(tr), free(te); return ts_fail(err, TS_EINTERNAL, "out of memory"); }
     for (size_t i = 0; i < c->ps->N; i++)
@@ -409,8 +416,11 @@ static int write_denoise_curve(const char *part, train_ctx *c, const char *domai
     if (!rc) {
         memcpy(keep, a->params, a->total * sizeof(float));
         memcpy(a->params, a->ema, a->total * sizeof(float));
-        rc = denoise_curve_of(c, tr, ntr, te, nte, seed, 0, T, DENOISE_DRAWS, 0, 0, &all, err);
-        if (!rc && low) rc = denoise_curve_of(c, tr, ntr, te, nte, seed, 0, T / 10, DENOISE_LOW_DRAWS, DENOISE_LOW_SALT, 1, &fine, err);
+        curve_progress cp = {.done = 0};
+        progress_begin(&cp.pr, pm, "train", "denoise_draw", (long)DENOISE_BUCKETS * (long)(ntr + nte) * (DENOISE_DRAWS + (low ? DENOISE_LOW_DRAWS : 0)));
+        rc = denoise_curve_of(c, tr, ntr, te, nte, seed, 0, T, DENOISE_DRAWS, 0, 0, &cp, &all, err);
+        if (!rc && low) rc = denoise_curve_of(c, tr, ntr, te, nte, seed, 0, T / 10, DENOISE_LOW_DRAWS, DENOISE_LOW_SALT, 1, &cp, &fine, err);
+        progress_end(&cp.pr, "denoising curve");
         memcpy(a->params, keep, a->total * sizeof(float));
     }
     if (!rc) rc = write_curve_files(part, "denoise", &all, "denoising: error of the EMA model's x0 estimate", err);
@@ -617,7 +627,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
         u.labels = c.labels;
     }
     if (!rc && writer) rc = write_outputs(part, &L, cfg, err);
-    if (!rc && writer) rc = write_denoise_curve(part, &c, domain, P.seed, &S->metrics, err);
+    if (!rc && writer) rc = write_denoise_curve(part, &c, domain, P.seed, S->progress, &S->metrics, err);
     int ns = writer ? P.samples : 0;
     if (!rc && ns > 0) {
         char p[PATH_MAX + 32];
