@@ -332,26 +332,34 @@ static void shifted_copies(float *xs, const float *img, int nb, int Cn, int S, c
  * (R + K) * 1,100 floats, 140-520 KB here) stay in a core's L2 cache through
  * the k*k accumulations, where a GEMM over all positions streams the whole
  * accumulator (6.7 MB for the cross-plane demo model's 32 channels of 48
- * images) through memory k*k times. Measured on the demo models' step: the
- * 32-channel taps ran at 66 GFLOP/s, blocked at 157; 512 to 2,048 columns
- * are alike, 1,024 is taken. The blocks go over the threads, each GEMM single
- * threaded, and a GEMM's sum over K does not depend on its number of
- * columns, so the bits are those of one GEMM over all positions (tested). */
+ * images) through memory k*k times. Measured on the cross-plane demo model's
+ * step at one thread: its 32-channel taps ran at 66 GFLOP/s, blocked at 157,
+ * and the step takes 0.90x the time; at two threads, and for the concat
+ * model, the step is within the machine's noise of before. 512 to 2,048
+ * columns are alike; 1,024 is taken. The blocks go over the threads, each
+ * GEMM single threaded, and a GEMM's sum over K does not depend on its
+ * number of columns, so the bits are those of one GEMM over all positions,
+ * threaded or not (tested). */
 int nn_same_block_cols = 1024;
 
+static void shifted_block(float *acc, const float *wk, const float *xs, int R, int K, int S, size_t q0, int n, const conv_dims *d, const same_geo *g) {
+    int nj = d->k / S;
+    for (int ky = 0; ky < d->k; ky++)
+        for (int j = 0; j < nj; j++)
+            gemm(0, 0, R, n, K, 1.0f, wk + ((size_t)ky * nj + j) * R * K, K, xs + q0 + (size_t)ky * g->Wp + (size_t)j * S, (int)g->ld, ky || j ? 1.0f : 0.0f,
+                 acc + q0, (int)g->ld);
+}
+
 static void shifted_gemms(float *acc, const float *wk, const float *xs, int R, int Cn, int S, const conv_dims *d, const same_geo *g) {
-    int K = Cn * S, nj = d->k / S;
     size_t bc = nn_same_block_cols > 0 ? (size_t)nn_same_block_cols : g->nq;
     int nblk = (int)((g->nq + bc - 1) / bc);
-#pragma omp parallel for schedule(static) if (omp_get_max_threads() > 1 && nblk > 1)
-    for (int bi = 0; bi < nblk; bi++) {
-        size_t q0 = (size_t)bi * bc;
-        int n = (int)NN_MIN(bc, g->nq - q0);
-        for (int ky = 0; ky < d->k; ky++)
-            for (int j = 0; j < nj; j++)
-                gemm(0, 0, R, n, K, 1.0f, wk + ((size_t)ky * nj + j) * R * K, K, xs + q0 + (size_t)ky * g->Wp + (size_t)j * S, (int)g->ld,
-                     ky || j ? 1.0f : 0.0f, acc + q0, (int)g->ld);
+    if (nblk == 1) { /* outside a parallel region, so that the GEMMs may thread */
+        shifted_block(acc, wk, xs, R, Cn * S, S, 0, (int)g->nq, d, g);
+        return;
     }
+#pragma omp parallel for schedule(static) if (omp_get_max_threads() > 1)
+    for (int bi = 0; bi < nblk; bi++)
+        shifted_block(acc, wk, xs, R, Cn * S, S, (size_t)bi * bc, (int)NN_MIN(bc, g->nq - (size_t)bi * bc), d, g);
 }
 
 /* images[j][r] (+)= acc[r][j*Sp + y*Wp + x] (+ bias[r]) */
