@@ -639,7 +639,7 @@ static void conv_grid_cases(void) {
  * all positions. */
 static void same_conv_blocks_case(void) {
     const int shapes[][5] = {{3, 4, 32, 33, 31}, {2, 32, 16, 32, 32}, {2, 16, 40, 17, 45}}; /* B, C, O, H, W */
-    const int blocks[] = {1024, 333, 0};
+    const int blocks[] = {1024, 333, 0}, keep = nn_same_block_cols;
     double worst = 0;
     int same = 1;
     char at[120] = "";
@@ -673,7 +673,7 @@ static void same_conv_blocks_case(void) {
         for (int v = 0; v < 3; v++) free(got[v][0]), free(got[v][1]), free(got[v][2]);
         free(in), free(w), free(b), free(dout), free(rout), free(rdin), free(rdw), free(rdb);
     }
-    nn_same_block_cols = 1024;
+    nn_same_block_cols = keep;
     CHECK("same convs in column blocks of 1,024 and 333 (several blocks and a remainder; C 4, 16, 32): out, din, dw within 1e-5 of a direct loop",
           worst < 1e-5, "worst %.3g at %s", worst, at);
     CHECK("same convs in column blocks give the bits of one block over all positions", same, "differ");

@@ -737,7 +737,7 @@ static void test_self_condition(void) {
 static void test_denoise_low_t(void) {
     char p[300];
     int rc = sh("%s/trishift-train --in planes=%s/four --out model=%s/lowt " TINY " --param diffusion_steps=100 --param steps=10 --param batch_size=4 "
-                "--param prediction=x0 --progress none >%s/lowt.log 2>&1", BIN, D, D, D);
+                "--param prediction=x0 --progress lines >%s/lowt.log 2>&1", BIN, D, D, D);
     snprintf(p, sizeof p, "%s/lowt/denoise_low_t.tsv", D);
     FILE *f = rc ? NULL : fopen(p, "r");
     char line[256];
@@ -763,6 +763,9 @@ static void test_denoise_low_t(void) {
     char q[300];
     snprintf(q, sizeof q, "%s/mem4-x0/denoise_low_t.tsv", D);
     CHECK("denoise_low_t.png is written; at T 50 no low-t curve", fs_exists(p) && !fs_exists(q), "png %d, T-50 tsv %d", fs_exists(p), fs_exists(q));
+    /* four training shapes, ten buckets, two draws a shape in the whole curve and one in the low-t one */
+    snprintf(p, sizeof p, "%s/lowt.log", D);
+    CHECK("the denoising curve's progress counts its draws to the end (denoise_draw=120/120)", rc == 0 && file_has(p, "denoise_draw=120/120"), "see %s", p);
 }
 
 /* sigma_data is the model's: its config records it (and translate's schedule takes it from there) */

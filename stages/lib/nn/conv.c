@@ -324,9 +324,6 @@ static void shifted_copies(float *xs, const float *img, int nb, int Cn, int S, c
     }
 }
 
-/* acc[R][ld] (R = O or C) = sum over ky and kx groups j of
- * wk[ky][j][R][Cn*S] . xs[Cn*S][ld] at column offset ky*Wp + j*S (S shifted
- * copies: k GEMMs over K = Cn*k, or k*k over K = Cn when S = 1) */
 /* The output positions go in column blocks, all k*k GEMMs of a block before
  * the next: its accumulator and the input columns its taps read (about
  * (R + K) * 1,100 floats, 140-520 KB here) stay in a core's L2 cache through
@@ -342,6 +339,9 @@ static void shifted_copies(float *xs, const float *img, int nb, int Cn, int S, c
  * threaded or not (tested). */
 int nn_same_block_cols = 1024;
 
+/* acc[R][q0..q0+n) (R = O or C) = sum over ky and kx groups j of
+ * wk[ky][j][R][Cn*S] . xs[Cn*S][ld] at column offset ky*Wp + j*S (S shifted
+ * copies: k GEMMs over K = Cn*k, or k*k over K = Cn when S = 1) */
 static void shifted_block(float *acc, const float *wk, const float *xs, int R, int K, int S, size_t q0, int n, const conv_dims *d, const same_geo *g) {
     int nj = d->k / S;
     for (int ky = 0; ky < d->k; ky++)
@@ -350,6 +350,7 @@ static void shifted_block(float *acc, const float *wk, const float *xs, int R, i
                  acc + q0, (int)g->ld);
 }
 
+/* the same over all nq positions, block by block */
 static void shifted_gemms(float *acc, const float *wk, const float *xs, int R, int Cn, int S, const conv_dims *d, const same_geo *g) {
     size_t bc = nn_same_block_cols > 0 ? (size_t)nn_same_block_cols : g->nq;
     int nblk = (int)((g->nq + bc - 1) / bc);
