@@ -158,6 +158,23 @@ static void gn_b(opcase *c) {
     groupnorm_backward(c->g[0], c->g[1], c->g[2], c->dout, c->t[0], c->save_a, c->save_b, c->t[1], d[0], d[1], d[2], d[3]);
 }
 
+/* GroupNorm, scale-shift and SiLU fused: dims B, C, S, G, planes; t[3] the
+ * scale-shift rows [B / planes][2C + 3] when nt is 4; scratch holds y, then
+ * the copy of dout the backward overwrites */
+#define GS_LD(C) (2 * (C) + 3)
+static void gs_f(opcase *c) {
+    int *d = c->dims;
+    groupnorm_silu_forward(c->out, c->scratch, c->save_a, c->save_b, c->t[0], c->t[1], c->t[2], c->nt > 3 ? c->t[3] : NULL, GS_LD(d[1]), d[4],
+                           d[0], d[1], d[2], d[3], 1e-5f);
+}
+static void gs_b(opcase *c) {
+    int *d = c->dims;
+    float *dact = c->scratch + c->nout;
+    memcpy(dact, c->dout, c->nout * sizeof(float));
+    groupnorm_silu_backward(c->g[0], c->g[1], c->g[2], c->nt > 3 ? c->g[3] : NULL, dact, c->t[0], c->scratch, c->save_a, c->save_b, c->t[1],
+                            c->nt > 3 ? c->t[3] : NULL, GS_LD(d[1]), d[4], d[0], d[1], d[2], d[3]);
+}
+
 static void silu_f(opcase *c) { silu_forward(c->out, c->t[0], c->nout); }
 static void silu_b(opcase *c) { silu_backward(c->g[0], c->dout, c->t[0], c->nout); }
 static void relu_f(opcase *c) { relu_forward(c->out, c->t[0], c->nout); }
@@ -637,6 +654,90 @@ static void conv_grid_cases(void) {
  * block, ten), on the copies path (4 channels) and the tap path (16, 32),
  * against the direct loop in double, and bit for bit against one block over
  * all positions. */
+/* The fused GroupNorm + scale-shift + SiLU against the three kernels in turn
+ * (the resblock's code before the fusion): the same bits, forward and
+ * backward, on shapes that thread and with a scale-shift row per triplane. */
+static void gn_silu_separate(float *act, float *y, float *t, float *mean, float *rstd, const float *x, const float *gamma, const float *beta,
+                             const float *mod, int ld, int planes, int B, int C, int S, int G) {
+    groupnorm_forward(y, mean, rstd, x, gamma, beta, B, C, S, G, 1e-5f);
+    size_t n = (size_t)B * C * S;
+    if (mod)
+        for (int i = 0; i < B; i++)
+            for (int c = 0; c < C; c++) {
+                const float *e = mod + (size_t)(i / planes) * ld;
+                float sc = 1.0f + e[c], sh = e[C + c];
+                for (int k = 0; k < S; k++) t[((size_t)i * C + c) * S + k] = y[((size_t)i * C + c) * S + k] * sc + sh;
+            }
+    silu_forward(act, mod ? t : y, n);
+}
+
+static void gn_silu_separate_bwd(float *din, float *dgamma, float *dbeta, float *dmod, float *d, float *dhn, const float *x, const float *y,
+                                 const float *t, const float *mean, const float *rstd, const float *gamma, const float *mod, int ld, int planes,
+                                 int B, int C, int S, int G) {
+    silu_backward_inplace(d, mod ? t : y, (size_t)B * C * S);
+    if (mod)
+        for (int c = 0; c < C; c++)
+            for (int i = 0; i < B; i++) {
+                const float *e = mod + (size_t)(i / planes) * ld;
+                float *de = dmod + (size_t)(i / planes) * ld, sc = 1.0f + e[c];
+                const float *g = d + ((size_t)i * C + c) * S, *hv = y + ((size_t)i * C + c) * S;
+                float *dst = dhn + ((size_t)i * C + c) * S;
+                double ds = 0, dsh = 0;
+                for (int k = 0; k < S; k++) {
+                    dst[k] = g[k] * sc;
+                    ds += (double)g[k] * hv[k];
+                    dsh += g[k];
+                }
+                de[c] += (float)ds, de[C + c] += (float)dsh;
+            }
+    groupnorm_backward(din, dgamma, dbeta, mod ? dhn : d, x, mean, rstd, gamma, B, C, S, G);
+}
+
+static void gn_silu_bits_case(void) {
+    const struct {
+        int B, C, S, G, planes, mod;
+    } shapes[] = {{6, 64, 256, 32, 3, 1}, {4, 32, 1024, 32, 1, 1}, {3, 48, 49, 16, 1, 0}, {6, 16, 45, 4, 3, 1}};
+    int same = 0, total = 0;
+    char where[120] = "";
+    for (size_t k = 0; k < sizeof shapes / sizeof *shapes; k++) {
+        int B = shapes[k].B, C = shapes[k].C, S = shapes[k].S, G = shapes[k].G, P = shapes[k].planes, ld = GS_LD(C);
+        size_t n = (size_t)B * C * S, nm = (size_t)(B / P) * ld;
+        ts_rng r;
+        rng_seed(&r, 71 + k);
+        float *x = malloc(n * 4), *dout = malloc(n * 4), *gamma = malloc(C * 4), *beta = malloc(C * 4), *mod = shapes[k].mod ? malloc(nm * 4) : NULL;
+        for (size_t i = 0; i < n; i++) x[i] = (float)rng_normal(&r) * 2 + 0.5f, dout[i] = (float)rng_normal(&r);
+        for (int i = 0; i < C; i++) gamma[i] = 1 + 0.3f * (float)rng_normal(&r), beta[i] = 0.3f * (float)rng_normal(&r);
+        for (size_t i = 0; mod && i < nm; i++) mod[i] = 0.5f * (float)rng_normal(&r);
+        float *out[2][9]; /* act, y, mean, rstd, din, dgamma, dbeta, dmod, d */
+        size_t len[9] = {n, n, (size_t)B * G, (size_t)B * G, n, (size_t)C, (size_t)C, nm, n};
+        for (int p = 0; p < 2; p++)
+            for (int j = 0; j < 9; j++) {
+                out[p][j] = malloc(len[j] * 4 + 4);
+                for (size_t i = 0; i < len[j]; i++) out[p][j][i] = j >= 4 && j <= 7 ? PREFILL : 0.0f;
+            }
+        float *t = malloc(n * 4), *dhn = malloc(n * 4);
+        memcpy(out[0][8], dout, n * 4), memcpy(out[1][8], dout, n * 4);
+        gn_silu_separate(out[0][0], out[0][1], t, out[0][2], out[0][3], x, gamma, beta, mod, ld, P, B, C, S, G);
+        gn_silu_separate_bwd(out[0][4], out[0][5], out[0][6], out[0][7], out[0][8], dhn, x, out[0][1], t, out[0][2], out[0][3], gamma, mod, ld, P,
+                             B, C, S, G);
+        groupnorm_silu_forward(out[1][0], out[1][1], out[1][2], out[1][3], x, gamma, beta, mod, ld, P, B, C, S, G, 1e-5f);
+        groupnorm_silu_backward(out[1][4], out[1][5], out[1][6], mod ? out[1][7] : NULL, out[1][8], x, out[1][1], out[1][2], out[1][3], gamma, mod,
+                                ld, P, B, C, S, G);
+        static const char *names[8] = {"act", "y", "mean", "rstd", "din", "dgamma", "dbeta", "dmod"};
+        for (int j = 0; j < 8; j++) {
+            if (j == 7 && !mod) continue;
+            total++;
+            if (!memcmp(out[0][j], out[1][j], len[j] * 4)) same++;
+            else if (!where[0]) snprintf(where, sizeof where, "%s at B %d C %d S %d planes %d", names[j], B, C, S, P);
+        }
+        for (int p = 0; p < 2; p++)
+            for (int j = 0; j < 9; j++) free(out[p][j]);
+        free(x), free(dout), free(gamma), free(beta), free(mod), free(t), free(dhn);
+    }
+    CHECK("groupnorm + scale-shift + silu fused: the separate kernels' bits (act, y, statistics, every gradient; 4 shapes)", same == total,
+          "%d of %d the same; first difference: %s", same, total, where);
+}
+
 static void same_conv_blocks_case(void) {
     const int shapes[][5] = {{3, 4, 32, 33, 31}, {2, 32, 16, 32, 32}, {2, 16, 40, 17, 45}}; /* B, C, O, H, W */
     const int blocks[] = {1024, 333, 0}, keep = nn_same_block_cols;
@@ -887,6 +988,22 @@ static void gn_ref(const opcase *c, double *out) {
         }
 }
 
+static void gs_ref(const opcase *c, double *out) {
+    const int *d = c->dims;
+    int C = d[1], S = d[2];
+    gn_ref(c, out);
+    for (int b = 0; b < d[0]; b++)
+        for (int ch = 0; ch < C; ch++)
+            for (int i = 0; i < S; i++) {
+                double *o = out + ((size_t)b * C + ch) * S + i, t = *o;
+                if (c->nt > 3) {
+                    const float *e = c->t[3] + (size_t)(b / d[4]) * GS_LD(C);
+                    t = t * (1.0 + e[ch]) + e[C + ch];
+                }
+                *o = t / (1 + exp(-t));
+            }
+}
+
 static void silu_ref(const opcase *c, double *out) {
     for (size_t i = 0; i < c->nout; i++) out[i] = c->t[0][i] / (1 + exp(-(double)c->t[0][i]));
 }
@@ -1016,6 +1133,28 @@ static void op_grid_cases(void) {
             }
     grid_report("groupnorm", "B 1/3, C/groups 3/1 16/4 48/16 64/32, H*W 1/45/49", &w, 3e-3);
 
+    /* H*W 3, not 1: a group of two values normalises to about +-1 whatever
+     * they are, so its input gradient is near zero and finite differences
+     * of a 1e-2 step measure the step, not the gradient */
+    memset(&w, 0, sizeof w);
+    const int Sf[] = {3, 45, 49};
+    for (int k = 0; k < 4; k++)
+        for (int si = 0; si < 3; si++)
+            for (int mode = 0; mode < 3; mode++) { /* no scale-shift; a row per image; a row per three images */
+                int C = CG[k][0], G = CG[k][1], S = Sf[si], planes = mode == 2 ? 3 : 1, B = 3 * planes; /* three triplanes */
+                opcase c = {.nt = mode ? 4 : 3, .dims = {B, C, S, G, planes}, .fwd = gs_f, .bwd = gs_b};
+                size_t n = (size_t)B * C * S;
+                c.save_a = malloc((size_t)B * G * sizeof(float)), c.save_b = malloc((size_t)B * G * sizeof(float));
+                c.scratch = malloc(2 * (n + 1) * sizeof(float));
+                size_t tn[4] = {n, (size_t)C, (size_t)C, (size_t)(B / planes) * GS_LD(C)};
+                double fe, de;
+                grid_point(&c, tn, n, gs_ref, 29 + (uint64_t)w.points, &fe, &de);
+                grid_note(&w, fe, de, &c);
+                free(c.save_a), free(c.save_b), free(c.scratch);
+            }
+    grid_report("groupnorm + scale-shift + silu", "B 3 or 6, C/groups 3/1 16/4 48/16 64/32, H*W 3/45/49, no / per-image / per-triplane scale-shift", &w,
+                3e-3);
+
     memset(&w, 0, sizeof w);
     for (int B = 1; B <= 2; B++)
         for (int H = 1; H <= 3; H += 2)
@@ -1083,6 +1222,7 @@ int main(void) {
         kernel_cases();
         conv_grid_cases();
         same_conv_blocks_case();
+        gn_silu_bits_case();
         winograd_grid_cases();
         op_grid_cases();
     }

@@ -184,6 +184,26 @@ t4 gn_bwd_into(nn_gn *g, nn_arena *a, t4 dy, nn_buf *into) {
 
 void gn_free(nn_gn *g) { buf_free(&g->out), buf_free(&g->mean), buf_free(&g->rstd); }
 
+t4 gn_silu_fwd(nn_gn *g, nn_silu *s, const nn_arena *a, t4 x, const float *mod, int mod_ld, int planes) {
+    g->x = x;
+    size_t n = t4_len(x);
+    float *y = buf_get(&g->out, n), *mean = buf_get(&g->mean, (size_t)x.n * g->groups), *rstd = buf_get(&g->rstd, (size_t)x.n * g->groups);
+    s->x = y, s->n = n;
+    t4 act = x;
+    act.d = buf_get(&s->out, n);
+    groupnorm_silu_forward(act.d, y, mean, rstd, x.d, arena_p(a, g->g), arena_p(a, g->b), mod, mod_ld, planes, x.n, x.c, x.h * x.w, g->groups,
+                           GN_EPS);
+    return act;
+}
+
+t4 gn_silu_bwd_into(nn_gn *g, nn_arena *a, t4 d, const float *mod, int mod_ld, int planes, float *dmod, nn_buf *into) {
+    t4 dx = g->x;
+    dx.d = buf_zero(into, t4_len(dx));
+    groupnorm_silu_backward(dx.d, arena_g(a, g->g), arena_g(a, g->b), dmod, d.d, g->x.d, g->out.d, g->mean.d, g->rstd.d, arena_p(a, g->g), mod,
+                            mod_ld, planes, g->x.n, g->x.c, g->x.h * g->x.w, g->groups);
+    return dx;
+}
+
 /* ---------------------------------------------------------------- linear */
 
 void linear_init(nn_linear *l, nn_arena *a, const char *name, int in, int out) {
@@ -334,8 +354,7 @@ void resblock_reset(nn_resblock *r, nn_arena *a, ts_rng *rng) {
 t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rng *rng) {
     r->x = x;
     int B = x.n / r->planes;
-    t4 h = gn_fwd(&r->in_norm, a, x);
-    h.d = silu_fwd(&r->in_act, h.d, t4_len(h));
+    t4 h = gn_silu_fwd(&r->in_norm, &r->in_act, a, x, NULL, 0, 1);
     t4 xs = x;
     if (r->updown) {
         h = updown_fwd(&r->h_upd, h, r->updown > 0);
@@ -346,21 +365,9 @@ t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rn
     r->emb_out = linear_fwd(&r->emb_lin, a, ea, B);
     size_t S = (size_t)h.h * h.w;
     int E = r->emb_lin.out_f;
-    t4 t;
+    t4 act;
     if (r->scale_shift) {
-        t4 hn = gn_fwd(&r->out_norm, a, h);
-        r->h_norm_out = hn;
-        t = hn;
-        t.d = buf_get(&r->h_mod, t4_len(hn));
-#pragma omp parallel for collapse(2) schedule(static) if (t4_len(hn) > 4 * NN_GRAIN)
-        for (int i = 0; i < hn.n; i++)
-            for (int c = 0; c < hn.c; c++) {
-                const float *e = r->emb_out + (size_t)(i / r->planes) * E;
-                float sc = 1.0f + e[c], sh = e[hn.c + c];
-                const float *src = hn.d + ((size_t)i * hn.c + c) * S;
-                float *dst = t.d + ((size_t)i * hn.c + c) * S;
-                for (size_t k = 0; k < S; k++) dst[k] = src[k] * sc + sh;
-            }
+        act = gn_silu_fwd(&r->out_norm, &r->out_act, a, h, r->emb_out, E, r->planes);
     } else {
         t4 hp = h;
         hp.d = buf_get(&r->h_mod, t4_len(h));
@@ -372,10 +379,8 @@ t4 resblock_fwd(nn_resblock *r, const nn_arena *a, t4 x, const float *emb, ts_rn
                 float *dst = hp.d + ((size_t)i * h.c + c) * S;
                 for (size_t k = 0; k < S; k++) dst[k] = src[k] + e;
             }
-        t = gn_fwd(&r->out_norm, a, hp);
+        act = gn_silu_fwd(&r->out_norm, &r->out_act, a, hp, NULL, 0, 1);
     }
-    t4 act = t;
-    act.d = silu_fwd(&r->out_act, t.d, t4_len(t));
     if (rng && r->dropout > 0) {
         size_t n = t4_len(act);
         float *m = buf_get(&r->mask, n), *o = buf_get(&r->h_drop, n), keep = 1.0f / (1.0f - r->dropout);
@@ -401,33 +406,14 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc, nn_buf *int
     t4 d = conv_bwd_into(&r->out_conv, a, dy, &inner_grad[0]);
     if (r->mask.d)
         for (size_t k = 0; k < t4_len(d); k++) d.d[k] *= r->mask.d[k];
-    d.d = silu_bwd_inplace(&r->out_act, d.d); /* d is out_conv's or the mask's gradient buffer, read only here */
     float *de = buf_zero(&r->demb, (size_t)B * E);
     size_t S = (size_t)d.h * d.w;
     t4 dh2;
+    /* d is out_conv's or the mask's gradient buffer, read only here */
     if (r->scale_shift) {
-        t4 hn = r->h_norm_out, dhn = hn;
-        dhn.d = buf_get(&inner_grad[1], t4_len(hn));
-        /* over channels, images in order inside: de's sums are one thread's each */
-#pragma omp parallel for schedule(static) if (t4_len(hn) > 4 * NN_GRAIN)
-        for (int c = 0; c < hn.c; c++)
-            for (int i = 0; i < hn.n; i++) {
-                const float *e = r->emb_out + (size_t)(i / r->planes) * E;
-                float *dei = de + (size_t)(i / r->planes) * E;
-                const float *g = d.d + ((size_t)i * hn.c + c) * S, *hv = hn.d + ((size_t)i * hn.c + c) * S;
-                float *dst = dhn.d + ((size_t)i * hn.c + c) * S, sc = 1.0f + e[c];
-                double ds = 0, dsh = 0;
-                for (size_t k = 0; k < S; k++) {
-                    dst[k] = g[k] * sc;
-                    ds += (double)g[k] * hv[k];
-                    dsh += g[k];
-                }
-                dei[c] += (float)ds;
-                dei[hn.c + c] += (float)dsh;
-            }
-        dh2 = gn_bwd_into(&r->out_norm, a, dhn, &inner_grad[2]);
+        dh2 = gn_silu_bwd_into(&r->out_norm, a, d, r->emb_out, E, r->planes, de, &inner_grad[2]);
     } else {
-        dh2 = gn_bwd_into(&r->out_norm, a, d, &inner_grad[2]);
+        dh2 = gn_silu_bwd_into(&r->out_norm, a, d, NULL, 0, 1, NULL, &inner_grad[2]);
         for (int i = 0; i < dh2.n; i++)
             for (int c = 0; c < dh2.c; c++) {
                 const float *g = dh2.d + ((size_t)i * dh2.c + c) * S;
@@ -445,8 +431,7 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc, nn_buf *int
         t4 hin = {r->in_act.out.d, xin.n, xin.c, xin.h, xin.w};
         dh = updown_bwd(&inner_grad[1], hin, dh, r->updown > 0);
     }
-    dh.d = silu_bwd_inplace(&r->in_act, dh.d); /* in_conv's or the resampling's gradient buffer */
-    t4 dx = gn_bwd_into(&r->in_norm, a, dh, into);
+    t4 dx = gn_silu_bwd_into(&r->in_norm, a, dh, NULL, 0, 1, NULL, into); /* dh: in_conv's or the resampling's gradient buffer */
     /* the skip path, dy read again: dh2's buffer is free, then the first one */
     t4 dx_skip = r->has_skip ? conv_bwd_into(&r->skip, a, dy, &inner_grad[2]) : dy;
     if (r->updown) dx_skip = updown_bwd(&inner_grad[0], xin, dx_skip, r->updown > 0);

@@ -89,6 +89,15 @@ t4 gn_fwd(nn_gn *g, const nn_arena *a, t4 x);
 t4 gn_bwd_into(nn_gn *g, nn_arena *a, t4 dy, nn_buf *into); /* dx in `into` */
 void gn_free(nn_gn *g);
 
+typedef struct nn_silu nn_silu;
+/* GroupNorm, x (1 + scale) + shift where mod is given (mod[n / planes][mod_ld]:
+ * scale at c, shift at C + c), SiLU: one pass (groupnorm_silu_forward). g->out
+ * keeps the normalised values, s->out the activation. */
+t4 gn_silu_fwd(nn_gn *g, nn_silu *s, const nn_arena *a, t4 x, const float *mod, int mod_ld, int planes);
+/* d: the activation's gradient, a buffer only this call reads (overwritten);
+ * dx in `into`; dmod (laid out as mod) accumulates */
+t4 gn_silu_bwd_into(nn_gn *g, nn_arena *a, t4 d, const float *mod, int mod_ld, int planes, float *dmod, nn_buf *into);
+
 typedef struct {
     size_t w, b;
     int in, out_f;
@@ -103,11 +112,11 @@ float *linear_bwd(nn_linear *l, nn_arena *a, const float *dy);
 void linear_free(nn_linear *l);
 
 /* SiLU over a tensor, keeping its input */
-typedef struct {
+struct nn_silu {
     const float *x;
     size_t n;
     nn_buf out, dx;
-} nn_silu;
+};
 float *silu_fwd(nn_silu *s, const float *x, size_t n);
 float *silu_bwd(nn_silu *s, const float *dy);
 /* the same, overwriting dy (a gradient buffer only this call reads) */
@@ -128,7 +137,7 @@ typedef struct {
     nn_conv out_conv;
     nn_conv skip;
     int has_skip;
-    t4 x, h_norm_out; /* saved */
+    t4 x; /* saved */
     nn_buf h_upd, x_upd, h_mod, h_drop, mask, demb;
     float *emb_out;
 } nn_resblock;

@@ -33,24 +33,18 @@ void linear_backward(float *din, float *dw, float *db, const float *dout, const 
 /* ----------------------------------------------------------- activations */
 
 ISA_INLINE void silu_fwd_body(float *out, const float *in, size_t n) {
-    for (size_t i = 0; i < n; i++) out[i] = in[i] * vsigmoidf(in[i]);
+    for (size_t i = 0; i < n; i++) out[i] = vsiluf(in[i]);
 }
 ISA_VARIANTS(silu_fwd, (float *out, const float *in, size_t n), (out, in, n))
 
 ISA_INLINE void silu_bwd_body(float *din, const float *dout, const float *in, size_t n) {
-    for (size_t i = 0; i < n; i++) {
-        float s = vsigmoidf(in[i]);
-        din[i] += dout[i] * s * (1.0f + in[i] * (1.0f - s));
-    }
+    for (size_t i = 0; i < n; i++) din[i] += vsilu_gradf(dout[i], in[i]);
 }
 ISA_VARIANTS(silu_bwd, (float *din, const float *dout, const float *in, size_t n), (din, dout, in, n))
 
 /* d = d * silu'(in): the gradient through SiLU in place */
 ISA_INLINE void silu_bwd_inplace_body(float *d, const float *in, size_t n) {
-    for (size_t i = 0; i < n; i++) {
-        float s = vsigmoidf(in[i]);
-        d[i] = d[i] * s * (1.0f + in[i] * (1.0f - s));
-    }
+    for (size_t i = 0; i < n; i++) d[i] = vsilu_gradf(d[i], in[i]);
 }
 ISA_VARIANTS(silu_bwd_inplace, (float *d, const float *in, size_t n), (d, in, n))
 

@@ -79,6 +79,16 @@ void groupnorm_forward(float *out, float *mean, float *rstd, const float *in, co
                        float eps);
 void groupnorm_backward(float *din, float *dgamma, float *dbeta, const float *dout, const float *in, const float *mean, const float *rstd,
                         const float *gamma, int B, int C, int S, int G);
+/* GroupNorm, guided-diffusion's scale-shift and SiLU in one pass over memory:
+ * y = groupnorm(in), act = silu(y (1 + mod[c]) + mod[C + c]), or silu(y)
+ * where mod is NULL; mod[B / planes][mod_ld] (planes images share a row).
+ * y is kept for the backward pass. The same bits as the three in turn. */
+void groupnorm_silu_forward(float *act, float *y, float *mean, float *rstd, const float *in, const float *gamma, const float *beta,
+                            const float *mod, int mod_ld, int planes, int B, int C, int S, int G, float eps);
+/* d holds act's gradient and is overwritten (with y's); din, dgamma, dbeta
+ * and dmod (the scale's and shift's gradients, laid out as mod) accumulate */
+void groupnorm_silu_backward(float *din, float *dgamma, float *dbeta, float *dmod, float *d, const float *in, const float *y, const float *mean,
+                             const float *rstd, const float *gamma, const float *mod, int mod_ld, int planes, int B, int C, int S, int G);
 
 /* ---- elementwise activations over n values ---------------------------- */
 void silu_forward(float *out, const float *in, size_t n);

@@ -259,8 +259,7 @@ static t4 forward_pass(unet *u, t4 x, const float *t, ts_rng *rng) {
     for (int i = 0; i < u->nin; i++) h = block_fwd(u, &u->in[i], h, rng);
     h = block_fwd(u, &u->mid, h, rng);
     if (u->cfg.encoder) {
-        h = gn_fwd(&u->out_norm, a, h);
-        h.d = silu_fwd(&u->out_act, h.d, t4_len(h));
+        h = gn_silu_fwd(&u->out_norm, &u->out_act, a, h, NULL, 0, 1);
         t4 lg = {attnpool_fwd(&u->pool, a, h), B, u->cfg.out_channels, 1, 1};
         return lg;
     }
@@ -276,8 +275,7 @@ static t4 forward_pass(unet *u, t4 x, const float *t, ts_rng *rng) {
         }
         h = block_fwd(u, &u->outb[i], c, rng);
     }
-    h = gn_fwd(&u->out_norm, a, h);
-    h.d = silu_fwd(&u->out_act, h.d, t4_len(h));
+    h = gn_silu_fwd(&u->out_norm, &u->out_act, a, h, NULL, 0, 1);
     return conv_fwd(&u->out_conv, a, h);
 }
 
@@ -289,8 +287,7 @@ static t4 backward_pass(unet *u, t4 dy) {
         buf_zero(&u->dskip[i], t4_len(o)); /* the encoder uses them as plain gradient buffers */
     }
     t4 d = u->cfg.encoder ? attnpool_bwd(&u->pool, a, dy.d) : conv_bwd_into(&u->out_conv, a, dy, &u->flow[0]);
-    d.d = silu_bwd_inplace(&u->out_act, d.d); /* out_conv's or the pool's input gradient, read only here */
-    d = gn_bwd_into(&u->out_norm, a, d, flow_other(u, d.d));
+    d = gn_silu_bwd_into(&u->out_norm, a, d, NULL, 0, 1, NULL, flow_other(u, d.d)); /* d: out_conv's or the pool's input gradient, read only here */
     for (int i = u->nout - 1; i >= 0; i--) {
         t4 dc = block_bwd(u, &u->outb[i], d, demb);
         int k = u->nin - 1 - i;

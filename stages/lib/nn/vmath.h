@@ -68,6 +68,14 @@ ISA_INLINE void vsincosf(float x, float *s, float *c) {
 /* 1 / (1 + e^-x) */
 ISA_INLINE float vsigmoidf(float x) { return 1.0f / (1.0f + vexpf(-x)); }
 
+/* SiLU, x sigmoid(x), and d silu'(x): one expression for every kernel that
+ * applies them, so a fused kernel gives the separate ones' bits */
+ISA_INLINE float vsiluf(float x) { return x * vsigmoidf(x); }
+ISA_INLINE float vsilu_gradf(float d, float x) {
+    float s = vsigmoidf(x);
+    return d * s * (1.0f + x * (1.0f - s));
+}
+
 /* Sums of n floats in 16 fixed lanes, combined in double: the same bits
  * at every vector width. */
 #define VLANES 16
