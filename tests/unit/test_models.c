@@ -340,11 +340,10 @@ static void test_resume_bitwise(void) {
 
 /* the tiny UNet after `steps` training steps (0: one forward and backward);
  * returns its parameters, or with steps 0 its gradients */
-static float *after_steps(int steps) {
+static float *after_steps_of(const unet_config *c, int steps, size_t *kept_bytes) {
     unet u;
     ts_err e = {0};
-    unet_config c = tiny_config(0);
-    if (unet_build(&u, &c, &e)) return NULL;
+    if (unet_build(&u, c, &e)) return NULL;
     unet_reset(&u, 7);
     batch b = make_batch(5);
     if (steps)
@@ -360,9 +359,41 @@ static float *after_steps(int steps) {
     }
     float *p = malloc(u.arena.total * sizeof *p);
     if (p) memcpy(p, steps ? u.arena.params : u.arena.grads, u.arena.total * sizeof *p);
+    if (kept_bytes) *kept_bytes = nn_conv_kept_bytes();
     unet_free(&u);
     free_batch(&b);
     return p;
+}
+
+static float *after_steps(int steps) {
+    unet_config c = tiny_config(0);
+    return after_steps_of(&c, steps, NULL);
+}
+
+/* A UNet whose convs run by Winograd (64 channels) trains to the same bits
+ * whether its convs keep their transforms for the backward or not, and the
+ * budget bounds what they keep. */
+static void test_conv_keep(void) {
+    unet_config c = tiny_config(0);
+    c.model_channels = 64, c.num_head_channels = 64;
+    size_t keep_budget = nn_conv_keep_budget, kept = 0, none = 1, small = 1;
+    float *with = after_steps_of(&c, 3, &kept);
+    nn_conv_keep_budget = 0;
+    float *without = after_steps_of(&c, 3, &none);
+    nn_conv_keep_budget = kept / 2;
+    float *half = after_steps_of(&c, 3, &small);
+    nn_conv_keep_budget = keep_budget;
+    unet u;
+    ts_err e = {0};
+    unet_build(&u, &c, &e);
+    size_t n = u.arena.total;
+    unet_free(&u);
+    CHECK("three training steps of a 64-channel UNet: the bits whether its convs keep Winograd's transforms or not (or half of them)",
+          with && without && half && !memcmp(with, without, n * sizeof *with) && !memcmp(with, half, n * sizeof *with), "differ");
+    CHECK("the convs keep transforms within the budget, none at 0, at most half at half of it", kept > 0 && none == 0 && small <= kept / 2,
+          "kept %zu bytes, %zu at 0, %zu at half", kept, none, small);
+    CHECK("freeing the model returns what its convs kept", nn_conv_kept_bytes() == 0, "%zu bytes still counted", nn_conv_kept_bytes());
+    free(with), free(without), free(half);
 }
 
 /* The vector paths give the bits of the portable one; another thread count
@@ -578,6 +609,7 @@ int main(void) {
     decoder_case();
     test_overfit();
     test_resume_bitwise();
+    test_conv_keep();
     test_reserve_and_out_of_memory();
     return TEST_END();
 }

@@ -951,6 +951,54 @@ static void winograd_ld_case(void) {
     free(in), free(w), free(wide), free(dout), free(o1), free(o2), free(di1), free(di2), free(dw1), free(dw2), free(scratch);
 }
 
+/* The transforms a Winograd forward keeps for its backward give the bits of
+ * computing them again: one group and several (a group cap of 2 over 5
+ * images, the last group short), both gradients, each alone, a kept conv's
+ * forward run twice before its backward (the second input wins), and the
+ * scratch poisoned in between. */
+static void winograd_keep_case(void) {
+    conv_dims d = conv_dims_make(5, 48, 10, 13, 64, 3, 1, 1);
+    size_t nin = (size_t)d.B * d.C * d.H * d.W, nw = (size_t)d.O * d.C * 9, nout = (size_t)d.B * d.O * d.H * d.W;
+    float *in = malloc(nin * 4), *other = malloc(nin * 4), *w = malloc(nw * 4), *b = malloc(d.O * 4), *dout = malloc(nout * 4);
+    ts_rng r;
+    rng_seed(&r, 83);
+    for (size_t i = 0; i < nin; i++) in[i] = (float)rng_normal(&r), other[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < nw; i++) w[i] = (float)rng_normal(&r);
+    for (int i = 0; i < d.O; i++) b[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < nout; i++) dout[i] = (float)rng_normal(&r);
+    int keep_cap = nn_conv_group_cap, same = 0, total = 0;
+    char first[80] = "";
+    for (int cap = 0; cap <= 2; cap += 2)
+        for (int grads = 1; grads <= 3; grads++) { /* 1 din, 2 dw, 3 both */
+            nn_conv_group_cap = cap;
+            float *scratch = malloc((conv2d_scratch_size(&d) + 1) * 4), *keep = malloc((conv2d_keep_size(&d) + 1) * 4), *got[2][3];
+            for (int k = 0; k < 2; k++) {
+                got[k][0] = malloc(nout * 4), got[k][1] = calloc(nin, 4), got[k][2] = calloc(nw, 4);
+                if (k) conv2d_forward_keep(got[k][0], other, w, d.C * 9, b, &d, scratch, keep); /* overwritten next */
+                conv2d_forward_keep(got[k][0], in, w, d.C * 9, b, &d, scratch, k ? keep : NULL);
+                if (k) /* the backward reads what was kept, nothing the forward left in the scratch */
+                    for (size_t i = 0; i < conv2d_scratch_size(&d); i++) scratch[i] = NAN;
+                conv2d_backward_keep(grads & 1 ? got[k][1] : NULL, grads & 2 ? got[k][2] : NULL, NULL, dout, in, w, d.C * 9, &d, scratch,
+                                     k ? keep : NULL);
+            }
+            size_t len[3] = {nout, nin, nw};
+            for (int q = 0; q < 3; q++) {
+                total++;
+                if (!memcmp(got[0][q], got[1][q], len[q] * 4)) same++;
+                else if (!first[0]) snprintf(first, sizeof first, "%s with group cap %d, gradients %d", q ? q == 1 ? "din" : "dw" : "out", cap, grads);
+            }
+            for (int k = 0; k < 2; k++)
+                for (int q = 0; q < 3; q++) free(got[k][q]);
+            free(scratch), free(keep);
+        }
+    nn_conv_group_cap = keep_cap;
+    CHECK("the Winograd transforms kept from the forward give the backward the bits of computing them again (one group and three, each gradient)",
+          winograd3_applies(&d) && conv2d_keep_size(&d) > 0 && same == total, "%d of %d the same; first difference: %s", same, total, first);
+    conv_dims direct = conv_dims_make(2, 32, 8, 8, 32, 3, 1, 1);
+    CHECK("a conv Winograd does not run keeps nothing", conv2d_keep_size(&direct) == 0, "%zu floats", conv2d_keep_size(&direct));
+    free(in), free(other), free(w), free(b), free(dout);
+}
+
 /* ---- the other kernels over grids of shapes: forward against a direct
  * loop in double, every gradient by finite differences (as ggml's
  * test-backend-ops): sizes around the vector widths, channel counts 3, 16
@@ -1230,6 +1278,7 @@ int main(void) {
     winograd_threads_case();
     crossplane_means_threads_case();
     winograd_ld_case();
+    winograd_keep_case();
     h5_close(&F);
 
     /* a fixture that is not there is named */

@@ -454,11 +454,17 @@ void conv2d_forward(float *out, const float *in, const float *w, const float *b,
 }
 
 void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch) {
+    conv2d_forward_keep(out, in, w, ldw, b, d, scratch, NULL);
+}
+
+size_t conv2d_keep_size(const conv_dims *d) { return winograd3_applies(d) ? winograd3_keep_size(d) : 0; }
+
+void conv2d_forward_keep(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch, float *keep) {
     int K = d->C * d->k * d->k;
     size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
     nn_forward_flops += 2.0 * d->B * d->O * (double)K * P;
     int pointwise = conv_is_pointwise(d), group = conv_group(d);
-    if (winograd3_applies(d)) { winograd3_forward(out, in, w, ldw, b, d, scratch); return; }
+    if (winograd3_applies(d)) { winograd3_forward(out, in, w, ldw, b, d, scratch, keep); return; }
     if (!pointwise && conv_is_same(d)) { same_forward(out, in, w, ldw, b, d, scratch); return; }
     conv_ws ws = conv_ws_layout(scratch, d);
     for (int n0 = 0; n0 < d->B; n0 += group) {
@@ -485,6 +491,11 @@ void conv2d_backward(float *din, float *dw, float *db, const float *dout, const 
 
 void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
                         float *scratch) {
+    conv2d_backward_keep(din, dw, db, dout, in, w, ldw, d, scratch, NULL);
+}
+
+void conv2d_backward_keep(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
+                          float *scratch, const float *kept) {
     int K = d->C * d->k * d->k;
     size_t P = (size_t)d->Ho * d->Wo, plane = (size_t)d->H * d->W;
     int pointwise = conv_is_pointwise(d), group = conv_group(d);
@@ -495,7 +506,7 @@ void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, con
             for (int n = 0; n < d->B; n++) s += vsum(dout + ((size_t)n * d->O + c) * P, P);
             db[c] += (float)s;
         }
-    if (winograd3_applies(d)) { winograd3_backward(din, dw, dout, in, w, ldw, d, scratch); return; }
+    if (winograd3_applies(d)) { winograd3_backward(din, dw, dout, in, w, ldw, d, scratch, kept); return; }
     if (!pointwise && conv_is_same(d)) { same_backward(din, dw, dout, in, w, ldw, d, scratch); return; }
     for (int n0 = 0; n0 < d->B; n0 += group) {
         int nb = NN_MIN(group, d->B - n0);

@@ -102,20 +102,44 @@ static const unsigned char *cross_along(unsigned char along[3 * 2]) {
     return along;
 }
 
+/* Measured on the demo's cross-plane model (2026-12-25): its 64-channel convs
+ * keep 41 MB at batch 4; config B would need 180 MB, over what keeps its peak
+ * below PyTorch's. */
+size_t nn_conv_keep_budget = (size_t)64 << 20;
+static _Atomic size_t keep_total; /* bytes of every conv's keep buffer */
+size_t nn_conv_kept_bytes(void) { return keep_total; }
+
+/* the keep buffer for this forward, or NULL: none applies, the model is
+ * not trained (no weight gradients), or growing it would pass the budget */
+static float *conv_keep(nn_conv *c, const nn_arena *a, const conv_dims *d) {
+    size_t n = conv2d_keep_size(d);
+    c->kept = 0;
+    if (!n || a->input_grads_only || !a->grads) return NULL;
+    if (n > c->keep.cap) {
+        size_t have = c->keep.cap * sizeof(float), want = n * sizeof(float);
+        if (keep_total - have + want > nn_conv_keep_budget) return NULL;
+        buf_get(&c->keep, n); /* first: it does not return when memory runs out */
+        keep_total += want - have;
+    }
+    c->kept = n;
+    return c->keep.d;
+}
+
 t4 conv_fwd(nn_conv *c, const nn_arena *a, t4 x) {
     c->x = x;
     conv_dims d = conv_dims_make(x.n, x.c, x.h, x.w, c->cout, c->k, c->stride, c->pad);
     t4 y = {NULL, x.n, c->cout, d.Ho, d.Wo};
     y.d = buf_get(&c->out, t4_len(y));
+    float *keep = conv_keep(c, a, &d);
     if (!c->cross) {
-        conv2d_forward(y.d, x.d, arena_p(a, c->w), arena_p(a, c->b), &d, nn_workspace(conv2d_scratch_size(&d)));
+        conv2d_forward_keep(y.d, x.d, arena_p(a, c->w), x.c * c->k * c->k, arena_p(a, c->b), &d, nn_workspace(conv2d_scratch_size(&d)), keep);
         return y;
     }
     int ldw = 3 * x.c * 9;
     const float *w = arena_p(a, c->w);
     size_t ns = conv2d_scratch_size(&d), nb = conv3_broadcast_scratch(x.n, x.c, x.h, c->cout);
     float *scratch = nn_workspace(ns > nb ? ns : nb), *m = buf_get(&c->means, (size_t)x.n * 2 * x.c * x.h);
-    conv2d_forward_ld(y.d, x.d, w, ldw, arena_p(a, c->b), &d, scratch);
+    conv2d_forward_keep(y.d, x.d, w, ldw, arena_p(a, c->b), &d, scratch, keep);
     crossplane_means(m, x.d, x.n / 3, x.c, x.h);
     bconv_dims bd = {x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho, d.Wo, cross_along((unsigned char[6]){0}), 3, ldw};
     conv3_broadcast_forward(y.d, m, w + x.c * 9, &bd, scratch);
@@ -130,14 +154,15 @@ t4 conv_bwd_into(nn_conv *c, nn_arena *a, t4 dy, nn_buf *into) {
     dx.d = buf_zero(into, t4_len(x));
     const float *w = arena_p(a, c->w);
     float *dw = arena_g(a, c->w);
+    const float *kept = c->kept && c->kept == conv2d_keep_size(&d) ? c->keep.d : NULL;
     if (!c->cross) {
-        conv2d_backward(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, &d, nn_workspace(conv2d_scratch_size(&d)));
+        conv2d_backward_keep(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, x.c * c->k * c->k, &d, nn_workspace(conv2d_scratch_size(&d)), kept);
         return dx;
     }
     int ldw = 3 * x.c * 9;
     size_t ns = conv2d_scratch_size(&d), nb = conv3_broadcast_scratch(x.n, x.c, x.h, c->cout);
     float *scratch = nn_workspace(ns > nb ? ns : nb), *dm = buf_zero(&c->dmeans, (size_t)x.n * 2 * x.c * x.h);
-    conv2d_backward_ld(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, ldw, &d, scratch);
+    conv2d_backward_keep(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, ldw, &d, scratch, kept);
     bconv_dims bd = {x.n, 2, x.c, x.h, c->cout, c->stride, c->pad, d.Ho, d.Wo, cross_along((unsigned char[6]){0}), 3, ldw};
     conv3_broadcast_backward(dm, dw ? dw + x.c * 9 : NULL, dy.d, c->means.d, w + x.c * 9, &bd, scratch);
     crossplane_means_backward(dx.d, dm, x.n / 3, x.c, x.h);
@@ -145,7 +170,9 @@ t4 conv_bwd_into(nn_conv *c, nn_arena *a, t4 dy, nn_buf *into) {
 }
 
 void conv_free(nn_conv *c) {
-    buf_free(&c->means), buf_free(&c->dmeans), buf_free(&c->out), buf_free(&c->dx);
+    keep_total -= c->keep.cap * sizeof(float);
+    buf_free(&c->means), buf_free(&c->dmeans), buf_free(&c->out), buf_free(&c->dx), buf_free(&c->keep);
+    c->kept = 0;
 }
 
 /* ------------------------------------------------------------ group norm */

@@ -67,7 +67,15 @@ typedef struct {
     int cin, cout, k, stride, pad, cross, has_bias;
     t4 x;
     nn_buf means, dmeans, out, dx; /* cross-plane: the mean vectors of the aggregate, their gradient */
+    nn_buf keep;                   /* what the forward keeps for the backward (conv2d_keep_size) */
+    size_t kept;                   /* floats of keep valid for the last forward's input; 0: none */
 } nn_conv;
+/* Bytes of Winograd transforms the convs of a trained model may keep from
+ * forward to backward, over all the process's convs, first come: each kept
+ * conv skips one pass over its input in its backward, with the same bits.
+ * The memory is the cost; 0 keeps none. */
+extern size_t nn_conv_keep_budget;
+size_t nn_conv_kept_bytes(void); /* what the live convs hold now */
 /* rank3: stored as conv1d weights [out][in][1] (attention's qkv, proj_out) */
 void conv_init(nn_conv *c, nn_arena *a, const char *name, int cin, int cout, int k, int stride, int cross, int rank3);
 void conv_reset(nn_conv *c, nn_arena *a, ts_rng *r, int zero); /* PyTorch's default init, or zeros */

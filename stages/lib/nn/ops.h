@@ -44,14 +44,26 @@ void conv2d_backward(float *din, float *dw, float *db, const float *dout, const 
 void conv2d_forward_ld(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch);
 void conv2d_backward_ld(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
                         float *scratch);
+/* The same, where the forward may keep what its backward would compute
+ * again (Winograd's transforms): conv2d_keep_size floats, 0 where nothing
+ * is kept; keep and kept may be NULL. The bits do not depend on it. */
+size_t conv2d_keep_size(const conv_dims *d);
+void conv2d_forward_keep(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch, float *keep);
+void conv2d_backward_keep(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d,
+                          float *scratch, const float *kept);
 /* 3x3 "same" convs (stride 1, padding 1, 48 channels or more in and out)
  * run by Winograd's F(4x4, 3x3) (winograd.c): a quarter of the GEMM work.
  * Test and benchmark hook: 0 sends them down the direct path. */
 extern int nn_conv_winograd;
 int winograd3_applies(const conv_dims *d);
 size_t winograd3_scratch_size(const conv_dims *d);
-void winograd3_forward(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch);
-void winograd3_backward(float *din, float *dw, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d, float *scratch);
+/* keep (winograd3_keep_size floats, or NULL) receives the kernel's and the
+ * input's transforms, which the backward then reads (kept) instead of
+ * computing them again: the same bits, one pass over the input fewer */
+size_t winograd3_keep_size(const conv_dims *d);
+void winograd3_forward(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch, float *keep);
+void winograd3_backward(float *din, float *dw, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d, float *scratch,
+                        const float *kept);
 
 /* ---- 3x3 conv (padding pad, stride) of channels constant along one axis
  * (broadcast_conv.c). Each of n images of R x R has S slots of C such

@@ -151,6 +151,17 @@ size_t winograd3_scratch_size(const conv_dims *d) {
     return wg_layout(d, &g).size;
 }
 
+/* What a forward keeps for its backward: U [36][O][C], then each group's V
+ * [36][C][ldn], a full group's size apart. */
+static size_t wg_v_stride(const conv_dims *d, const wg_geo *g0) { return (size_t)WG_XI * d->C * g0->ldn; }
+
+size_t winograd3_keep_size(const conv_dims *d) {
+    int group = wg_group(d);
+    wg_geo g0 = wg_geometry(d, group);
+    size_t groups = ((size_t)d->B + group - 1) / group;
+    return (size_t)WG_XI * d->O * d->C + groups * wg_v_stride(d, &g0);
+}
+
 /* A plane's tiles go in chunks of up to WG_CHUNK, lanes over consecutive
  * tiles (across tile rows): the gathers and scatters of the patches are
  * scalar, the arithmetic between them runs over full vectors. */
@@ -362,34 +373,40 @@ static void products(wg_product what, float *U, float *dU, float *V, float *M, i
     }
 }
 
-void winograd3_forward(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch) {
+void winograd3_forward(float *out, const float *in, const float *w, int ldw, const float *b, const conv_dims *d, float *scratch, float *keep) {
     int group = wg_group(d);
     wg_geo g0 = wg_geometry(d, group);
     wg_ws ws = wg_layout(d, &g0);
-    float *U = scratch + ws.U, *V = scratch + ws.V, *M = scratch + ws.M;
-    size_t plane = (size_t)d->H * d->W;
+    float *U = keep ? keep : scratch + ws.U, *M = scratch + ws.M;
+    size_t plane = (size_t)d->H * d->W, vstride = wg_v_stride(d, &g0);
     kernel_transform(U, w, ldw, d);
     for (int n0 = 0; n0 < d->B; n0 += group) {
         wg_geo g = wg_geometry(d, NN_MIN(group, d->B - n0));
+        float *V = keep ? keep + (size_t)WG_XI * d->O * d->C + (size_t)(n0 / group) * vstride : scratch + ws.V;
         planes_to_tiles(0, V, in + (size_t)n0 * d->C * plane, d->C, d, &g);
         products(WG_FORWARD, U, NULL, V, M, 0, d, &g);
         tiles_to_planes(0, out + (size_t)n0 * d->O * plane, M, b, d->O, d, &g);
     }
 }
 
-void winograd3_backward(float *din, float *dw, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d, float *scratch) {
+void winograd3_backward(float *din, float *dw, const float *dout, const float *in, const float *w, int ldw, const conv_dims *d, float *scratch,
+                        const float *kept) {
     int group = wg_group(d);
     wg_geo g0 = wg_geometry(d, group);
     wg_ws ws = wg_layout(d, &g0);
     float *U = scratch + ws.U, *dU = scratch + ws.dU, *V = scratch + ws.V, *M = scratch + ws.M;
-    size_t plane = (size_t)d->H * d->W;
-    if (din) kernel_transform(U, w, ldw, d);
+    size_t plane = (size_t)d->H * d->W, vstride = wg_v_stride(d, &g0);
+    /* the forward's transforms where it kept them, the same bits as computing them again */
+    if (kept) U = (float *)kept;
+    else if (din) kernel_transform(U, w, ldw, d);
     for (int n0 = 0; n0 < d->B; n0 += group) {
         wg_geo g = wg_geometry(d, NN_MIN(group, d->B - n0));
         planes_to_tiles(1, M, dout + (size_t)n0 * d->O * plane, d->O, d, &g);
         if (dw) {
-            planes_to_tiles(0, V, in + (size_t)n0 * d->C * plane, d->C, d, &g);
-            products(WG_WEIGHT_GRAD, U, dU, V, M, n0 == 0, d, &g);
+            float *Vk = V;
+            if (kept) Vk = (float *)kept + (size_t)WG_XI * d->O * d->C + (size_t)(n0 / group) * vstride;
+            else planes_to_tiles(0, V, in + (size_t)n0 * d->C * plane, d->C, d, &g);
+            products(WG_WEIGHT_GRAD, U, dU, Vk, M, n0 == 0, d, &g);
         }
         if (din) {
             products(WG_INPUT_GRAD, U, dU, V, M, 0, d, &g);
