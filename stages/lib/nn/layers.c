@@ -102,10 +102,10 @@ static const unsigned char *cross_along(unsigned char along[3 * 2]) {
     return along;
 }
 
-/* Measured on the demo's cross-plane model (2026-12-25): its 64-channel convs
- * keep 41 MB at batch 4; config B would need 180 MB, over what keeps its peak
- * below PyTorch's. */
-size_t nn_conv_keep_budget = (size_t)64 << 20;
+/* Measured 2026-12-25: the demo's cross-plane model keeps 31 MB at its batch
+ * of 4 triplanes (109 MB at the benchmark's 16); config B would keep 500 MB,
+ * and its peak is within 40-70 MB of PyTorch's. */
+size_t nn_conv_keep_budget = (size_t)32 << 20;
 static _Atomic size_t keep_total; /* bytes of every conv's keep buffer */
 size_t nn_conv_kept_bytes(void) { return keep_total; }
 

@@ -70,7 +70,7 @@ typedef struct {
     nn_buf keep;                   /* what the forward keeps for the backward (conv2d_keep_size) */
     size_t kept;                   /* floats of keep valid for the last forward's input; 0: none */
 } nn_conv;
-/* Bytes of Winograd transforms the convs of a trained model may keep from
+/* Bytes of Winograd transforms the convs of trained models may keep from
  * forward to backward, over all the process's convs, first come: each kept
  * conv skips one pass over its input in its backward, with the same bits.
  * The memory is the cost; 0 keeps none. */
