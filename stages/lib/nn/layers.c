@@ -215,7 +215,7 @@ t4 gn_silu_fwd(nn_gn *g, nn_silu *s, const nn_arena *a, t4 x, const float *mod, 
     g->x = x;
     size_t n = t4_len(x);
     float *y = buf_get(&g->out, n), *mean = buf_get(&g->mean, (size_t)x.n * g->groups), *rstd = buf_get(&g->rstd, (size_t)x.n * g->groups);
-    s->x = y, s->n = n;
+    s->x = mod ? NULL : y, s->n = n; /* with a scale-shift, SiLU's input is never stored */
     t4 act = x;
     act.d = buf_get(&s->out, n);
     groupnorm_silu_forward(act.d, y, mean, rstd, x.d, arena_p(a, g->g), arena_p(a, g->b), mod, mod_ld, planes, x.n, x.c, x.h * x.w, g->groups,
