@@ -654,6 +654,33 @@ static void conv_grid_cases(void) {
  * block, ten), on the copies path (4 channels) and the tap path (16, 32),
  * against the direct loop in double, and bit for bit against one block over
  * all positions. */
+/* The linear layer's bias and bias-gradient loops, threaded above the grain
+ * (rows, and stripes of 16 outputs), give the serial loops' bits: a size
+ * that threads, with a short last stripe (O 40). */
+static void linear_threaded_bias_case(void) {
+    int N = 2048, In = 24, O = 40;
+    size_t no = (size_t)N * O;
+    float *x = malloc((size_t)N * In * 4), *w = malloc((size_t)O * In * 4), *b = malloc(O * 4), *dout = malloc(no * 4);
+    float *out = malloc(no * 4), *plain = malloc(no * 4), *db = malloc(O * 4), *db_ref = malloc(O * 4);
+    ts_rng r;
+    rng_seed(&r, 61);
+    for (size_t i = 0; i < (size_t)N * In; i++) x[i] = (float)rng_normal(&r);
+    for (int i = 0; i < O * In; i++) w[i] = (float)rng_normal(&r);
+    for (int i = 0; i < O; i++) b[i] = (float)rng_normal(&r), db[i] = db_ref[i] = PREFILL;
+    for (size_t i = 0; i < no; i++) dout[i] = (float)rng_normal(&r);
+    linear_forward(out, x, w, b, N, In, O);
+    linear_forward(plain, x, w, NULL, N, In, O);
+    for (int n = 0; n < N; n++)
+        for (int o = 0; o < O; o++) plain[(size_t)n * O + o] += b[o];
+    linear_backward(NULL, NULL, db, dout, x, w, N, In, O);
+    for (int n = 0; n < N; n++)
+        for (int o = 0; o < O; o++) db_ref[o] += dout[(size_t)n * O + o];
+    CHECK("linear at 2,048 x 40: the threaded bias and bias-gradient loops give the serial loops' bits",
+          !memcmp(out, plain, no * 4) && !memcmp(db, db_ref, O * 4), "out %s, db %s", memcmp(out, plain, no * 4) ? "differs" : "same",
+          memcmp(db, db_ref, O * 4) ? "differs" : "same");
+    free(x), free(w), free(b), free(dout), free(out), free(plain), free(db), free(db_ref);
+}
+
 /* The fused GroupNorm + scale-shift + SiLU against the three kernels in turn
  * (the resblock's code before the fusion): the same bits, forward and
  * backward, on shapes that thread and with a scale-shift row per triplane. */
@@ -1271,6 +1298,7 @@ int main(void) {
         conv_grid_cases();
         same_conv_blocks_case();
         gn_silu_bits_case();
+        linear_threaded_bias_case();
         winograd_grid_cases();
         op_grid_cases();
     }

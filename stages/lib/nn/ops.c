@@ -12,22 +12,33 @@ _Atomic double nn_forward_flops;
 
 /* ---------------------------------------------------------------- linear */
 
+/* Rows and stripes of a [N][O] matrix over the threads above this many
+ * values: the bias loops were serial, a tenth of a fitting step at two
+ * threads while the second thread waited. */
+#define LINEAR_PAR(N, O) ((size_t)(N) * (O) > 2 * NN_GRAIN)
+
 void linear_forward(float *out, const float *in, const float *w, const float *b, int N, int In, int O) {
     /* out[N][O] = in[N][In] . w^T */
     nn_forward_flops += 2.0 * N * O * In;
     gemm(0, 1, N, O, In, 1.0f, in, In, w, In, 0.0f, out, O);
-    if (b)
-        for (int n = 0; n < N; n++)
-            for (int o = 0; o < O; o++) out[(size_t)n * O + o] += b[o];
+    if (!b) return;
+#pragma omp parallel for schedule(static) if (LINEAR_PAR(N, O))
+    for (int n = 0; n < N; n++)
+        for (int o = 0; o < O; o++) out[(size_t)n * O + o] += b[o];
 }
 
 void linear_backward(float *din, float *dw, float *db, const float *dout, const float *in, const float *w, int N, int In, int O) {
     /* din[N][In] += dout[N][O] . w[O][In];  dw[O][In] += dout^T . in */
     if (din) gemm(0, 0, N, In, O, 1.0f, dout, O, w, In, 1.0f, din, In);
     if (dw) gemm(1, 0, O, In, N, 1.0f, dout, O, in, In, 1.0f, dw, In);
-    if (db)
+    if (!db) return;
+    /* stripes of 16 outputs over the threads, each output's sum over n in order */
+#pragma omp parallel for schedule(static) if (LINEAR_PAR(N, O))
+    for (int o0 = 0; o0 < O; o0 += 16) {
+        int o1 = o0 + 16 < O ? o0 + 16 : O;
         for (int n = 0; n < N; n++)
-            for (int o = 0; o < O; o++) db[o] += dout[(size_t)n * O + o];
+            for (int o = o0; o < o1; o++) db[o] += dout[(size_t)n * O + o];
+    }
 }
 
 /* ----------------------------------------------------------- activations */
