@@ -681,6 +681,22 @@ static void linear_threaded_bias_case(void) {
     free(x), free(w), free(b), free(dout), free(out), free(plain), free(db), free(db_ref);
 }
 
+/* Triplane sampling over the threads (from 1,024 points) gives each point
+ * the bits of sampling it alone, inside the planes and past their edges. */
+static void triplane_sample_threads_case(void) {
+    int C = 4, R = 8;
+    size_t N = 3001, np = (size_t)3 * C * R * R;
+    float *planes = malloc(np * 4), *pts = malloc(3 * N * 4), *feat = malloc(N * C * 4), *one = malloc(N * C * 4);
+    ts_rng r;
+    rng_seed(&r, 67);
+    for (size_t i = 0; i < np; i++) planes[i] = (float)rng_normal(&r);
+    for (size_t i = 0; i < 3 * N; i++) pts[i] = (float)rng_range(&r, -1.1, 1.1);
+    triplane_sample_forward(feat, planes, C, R, pts, N);
+    for (size_t n = 0; n < N; n++) triplane_sample_forward(one + n * C, planes, C, R, pts + 3 * n, 1);
+    CHECK("triplane sampling of 3,001 points over the threads: each point's bits as sampled alone", !memcmp(feat, one, N * C * 4), "differ");
+    free(planes), free(pts), free(feat), free(one);
+}
+
 /* The fused GroupNorm + scale-shift + SiLU against the three kernels in turn
  * (the resblock's code before the fusion): the same bits, forward and
  * backward, on shapes that thread and with a scale-shift row per triplane. */
@@ -1299,6 +1315,7 @@ int main(void) {
         same_conv_blocks_case();
         gn_silu_bits_case();
         linear_threaded_bias_case();
+        triplane_sample_threads_case();
         winograd_grid_cases();
         op_grid_cases();
     }

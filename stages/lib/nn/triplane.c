@@ -26,9 +26,15 @@ static tap tap_of(float u, float v, int R) {
 
 static int inside(int r, int c, int R) { return r >= 0 && r < R && c >= 0 && c < R; }
 
+/* Points over the threads from this many: a point's feature is one
+ * thread's, so the bits do not depend on the split. Serial, this was a
+ * twentieth of a fitting step at two threads, the second thread waiting. */
+#define SAMPLE_PAR_POINTS 1024
+
 void triplane_sample_forward(float *feat, const float *planes, int C, int R, const float *p, size_t N) {
     size_t RR = (size_t)R * R;
     memset(feat, 0, N * (size_t)C * sizeof *feat);
+#pragma omp parallel for schedule(static) if (N >= SAMPLE_PAR_POINTS)
     for (size_t n = 0; n < N; n++) {
         float *f = feat + n * C;
         for (int k = 0; k < 3; k++) {
