@@ -121,7 +121,7 @@ static float *conv_keep(nn_conv *c, const nn_arena *a, const conv_dims *d) {
         buf_get(&c->keep, n); /* first: it does not return when memory runs out */
         keep_total += want - have;
     }
-    c->kept = n;
+    c->kept = 1;
     return c->keep.d;
 }
 
@@ -154,7 +154,7 @@ t4 conv_bwd_into(nn_conv *c, nn_arena *a, t4 dy, nn_buf *into) {
     dx.d = buf_zero(into, t4_len(x));
     const float *w = arena_p(a, c->w);
     float *dw = arena_g(a, c->w);
-    const float *kept = c->kept && c->kept == conv2d_keep_size(&d) ? c->keep.d : NULL;
+    const float *kept = c->kept ? c->keep.d : NULL; /* d is the forward's: c->x */
     if (!c->cross) {
         conv2d_backward_keep(dx.d, dw, arena_g(a, c->b), dy.d, x.d, w, x.c * c->k * c->k, &d, nn_workspace(conv2d_scratch_size(&d)), kept);
         return dx;
@@ -215,7 +215,6 @@ t4 gn_silu_fwd(nn_gn *g, nn_silu *s, const nn_arena *a, t4 x, const float *mod, 
     g->x = x;
     size_t n = t4_len(x);
     float *y = buf_get(&g->out, n), *mean = buf_get(&g->mean, (size_t)x.n * g->groups), *rstd = buf_get(&g->rstd, (size_t)x.n * g->groups);
-    s->x = mod ? NULL : y, s->n = n; /* with a scale-shift, SiLU's input is never stored */
     t4 act = x;
     act.d = buf_get(&s->out, n);
     groupnorm_silu_forward(act.d, y, mean, rstd, x.d, arena_p(a, g->g), arena_p(a, g->b), mod, mod_ld, planes, x.n, x.c, x.h * x.w, g->groups,
@@ -280,10 +279,6 @@ float *silu_bwd(nn_silu *s, const float *dy) {
     return dx;
 }
 
-float *silu_bwd_inplace(nn_silu *s, float *dy) {
-    silu_backward_inplace(dy, s->x, s->n);
-    return dy;
-}
 
 void silu_free(nn_silu *s) { buf_free(&s->out), buf_free(&s->dx); }
 
@@ -434,13 +429,13 @@ t4 resblock_bwd(nn_resblock *r, nn_arena *a, t4 dy, float *demb_acc, nn_buf *int
     if (r->mask.d)
         for (size_t k = 0; k < t4_len(d); k++) d.d[k] *= r->mask.d[k];
     float *de = buf_zero(&r->demb, (size_t)B * E);
-    size_t S = (size_t)d.h * d.w;
     t4 dh2;
     /* d is out_conv's or the mask's gradient buffer, read only here */
     if (r->scale_shift) {
         dh2 = gn_silu_bwd_into(&r->out_norm, a, d, r->emb_out, E, r->planes, de, &inner_grad[2]);
     } else {
         dh2 = gn_silu_bwd_into(&r->out_norm, a, d, NULL, 0, 1, NULL, &inner_grad[2]);
+        size_t S = (size_t)dh2.h * dh2.w;
         for (int i = 0; i < dh2.n; i++)
             for (int c = 0; c < dh2.c; c++) {
                 const float *g = dh2.d + ((size_t)i * dh2.c + c) * S;

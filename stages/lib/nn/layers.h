@@ -68,7 +68,7 @@ typedef struct {
     t4 x;
     nn_buf means, dmeans, out, dx; /* cross-plane: the mean vectors of the aggregate, their gradient */
     nn_buf keep;                   /* what the forward keeps for the backward (conv2d_keep_size) */
-    size_t kept;                   /* floats of keep valid for the last forward's input; 0: none */
+    int kept;                      /* keep holds the last forward's transforms */
 } nn_conv;
 /* Bytes of Winograd transforms the convs of trained models may keep from
  * forward to backward, over all the process's convs, first come: each kept
@@ -127,8 +127,6 @@ struct nn_silu {
 };
 float *silu_fwd(nn_silu *s, const float *x, size_t n);
 float *silu_bwd(nn_silu *s, const float *dy);
-/* the same, overwriting dy (a gradient buffer only this call reads) */
-float *silu_bwd_inplace(nn_silu *s, float *dy);
 void silu_free(nn_silu *s);
 
 /* guided-diffusion's ResBlock (up/down: -1 down, 0 none, 1 up) */

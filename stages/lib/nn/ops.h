@@ -105,7 +105,8 @@ void groupnorm_silu_backward(float *din, float *dgamma, float *dbeta, float *dmo
 /* ---- elementwise activations over n values ---------------------------- */
 void silu_forward(float *out, const float *in, size_t n);
 void silu_backward(float *din, const float *dout, const float *in, size_t n);
-/* d = d * silu'(in), for a gradient buffer nobody else reads (no accumulation) */
+/* d = d * silu'(in), for a gradient buffer nobody else reads (no accumulation);
+ * the models now take it fused (groupnorm_silu_backward), which test_nn checks against it */
 void silu_backward_inplace(float *d, const float *in, size_t n);
 void relu_forward(float *out, const float *in, size_t n);
 void relu_backward(float *din, const float *dout, const float *in, size_t n);
