@@ -41,6 +41,7 @@ typedef struct {
     const dd_schedule *dd;
     size_t per;
     int planes_per, prediction, mirror;
+    int batch;             /* the training batch: every buffer's item count */
     int focus_t;           /* t in [0, focus_t) is drawn with probability focus_fraction (0: t uniform in [0, T) only) */
     double focus_fraction;
     double min_snr_gamma;
@@ -313,19 +314,51 @@ typedef struct {
     long done;
 } curve_progress;
 
+/* The model's x0 errors of the nb draws held in c->xt/c->x0 at c->tt, summed in draw order */
+static int denoise_batch(train_ctx *c, int nb, float *hat, double *sum, long *cnt, curve_progress *cp, ts_err *err) {
+    size_t per = c->per;
+    t4 in = {c->xt, nb * c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
+    if (c->sc) { /* as a self-conditioned model denoises: a first estimate from a zero one, then with it */
+        int use[nb];
+        for (int b = 0; b < nb; b++) use[b] = 1;
+        int rc = self_condition_input(c, c->xt, c->tt, nb, use, err);
+        if (rc) return rc;
+        in.d = c->sc->in;
+    }
+    t4 y = unet_forward(c->u, in, c->tt, NULL);
+    if (!y.d) return nn_out_of_memory(err, "the UNet's forward (the denoising curve)");
+    for (int b = 0; b < nb; b++) {
+        size_t o = (size_t)b * per;
+        int t = (int)c->tt[b];
+        dd_eps_of_output(c->dd, c->prediction, t, c->xt + o, y.d + o, hat, per);
+        dd_predict_x0(c->dd, t, c->xt + o, hat, hat, per, 1);
+        double e2 = 0;
+        for (size_t i = 0; i < per; i++) e2 += ((double)hat[i] - c->x0[o + i]) * ((double)hat[i] - c->x0[o + i]);
+        *sum += sqrt(e2 / (double)per), ++*cnt;
+        progress_update(&cp->pr, ++cp->done, "denoising curve");
+    }
+    return TS_OK;
+}
+
+/* A bucket's draws go through the model in batches of the training batch's size (every buffer is
+ * sized for it): each draw's t and noise come from its shape's stream in the order of one draw at a
+ * time, and its error is summed in draw order; only the batched GEMMs' rounding differs from single
+ * forwards. */
 static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t seed, int t0, int t1, int draws, uint64_t salt,
                          double err_out[DENOISE_BUCKETS], double input_out[DENOISE_BUCKETS], curve_progress *cp, ts_err *err) {
     size_t per = c->per;
-    float *x0 = malloc(per * sizeof *x0), *xt = malloc(per * sizeof *xt), *eps = malloc(per * sizeof *eps), *hat = malloc(per * sizeof *hat);
-    int rc = x0 && xt && eps && hat ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory");
+    float *hat = malloc(per * sizeof *hat);
+    int rc = hat ? TS_OK : ts_fail(err, TS_EINTERNAL, "out of memory");
     for (int k = 0; k < DENOISE_BUCKETS && !rc; k++) {
         double sum = 0, in_sum = 0;
         long cnt = 0;
+        int nb = 0;
         for (size_t s = 0; s < n && !rc; s++) {
             ts_rng r;
             rng_stream(&r, seed, 0x64656e6f697365ull + shapes[s] * 64 + (uint64_t)k + salt);
             for (int d = 0; d < draws && !rc; d++) {
                 int t = rng_int(&r, bucket_start(t0, t1, k), bucket_start(t0, t1, k + 1) - 1);
+                float *x0 = c->x0 + (size_t)nb * per, *xt = c->xt + (size_t)nb * per, *eps = c->eps + (size_t)nb * per;
                 memcpy(x0, c->ps->planes + shapes[s] * per, per * sizeof *x0);
                 for (size_t i = 0; i < per; i++) eps[i] = (float)rng_normal(&r);
                 dd_q_sample(c->dd, t, x0, eps, xt, per);
@@ -334,25 +367,15 @@ static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t 
                     for (size_t i = 0; i < per; i++) e2 += (ra * xt[i] - x0[i]) * (ra * xt[i] - x0[i]);
                     in_sum += sqrt(e2 / (double)per);
                 }
-                float tt = (float)t;
-                t4 in = {xt, c->planes_per, c->u->cfg.in_channels, c->ps->R, c->ps->R};
-                const int use = 1; /* as a self-conditioned model denoises: a first estimate from a zero one, then with it */
-                if (c->sc && (rc = self_condition_input(c, xt, &tt, 1, &use, err))) break;
-                if (c->sc) in.d = c->sc->in;
-                t4 y = unet_forward(c->u, in, &tt, NULL);
-                if (!y.d) { rc = nn_out_of_memory(err, "the UNet's forward (the denoising curve)"); break; }
-                dd_eps_of_output(c->dd, c->prediction, t, xt, y.d, hat, per);
-                dd_predict_x0(c->dd, t, xt, hat, hat, per, 1);
-                double e2 = 0;
-                for (size_t i = 0; i < per; i++) e2 += ((double)hat[i] - x0[i]) * ((double)hat[i] - x0[i]);
-                sum += sqrt(e2 / (double)per), cnt++;
-                progress_update(&cp->pr, ++cp->done, "denoising curve");
+                c->tt[nb++] = (float)t;
+                if (nb == c->batch) rc = denoise_batch(c, nb, hat, &sum, &cnt, cp, err), nb = 0;
             }
         }
+        if (!rc && nb) rc = denoise_batch(c, nb, hat, &sum, &cnt, cp, err);
         err_out[k] = cnt ? sum / (double)cnt : NAN;
         if (input_out) input_out[k] = cnt ? in_sum / (double)cnt : NAN;
     }
-    free(x0), free(xt), free(eps), free(hat);
+    free(hat);
     return rc;
 }
 
@@ -605,7 +628,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     trainloop_from_stage(&L, S);
     int B = L.batch;
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;
-    train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .prediction = mc.prediction,
+    train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .batch = B, .prediction = mc.prediction,
                    .mirror = P.mirror, .min_snr_gamma = P.min_snr_gamma, .focus_t = P.focus_t, .focus_fraction = P.focus_fraction,
                    .item_class = item_class, .nclasses = mc.nclasses, .label_dropout = P.label_dropout,
                    .occ = have_occ ? &occ : NULL, .occ_weight = P.occupancy_loss, .occ_t_max = P.occupancy_t_max > 0 ? P.occupancy_t_max : mc.T,

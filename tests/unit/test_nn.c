@@ -821,6 +821,21 @@ static void same_conv_blocks_case(void) {
     CHECK("same convs in column blocks of 1,024 and 333 (several blocks and a remainder; C 4, 16, 32): out, din, dw within 1e-5 of a direct loop",
           worst < 1e-5, "worst %.3g at %s", worst, at);
     CHECK("same convs in column blocks give the bits of one block over all positions", same, "differ");
+    /* the threads' shares of the blocks (omp's static schedule: contiguous, equal counts): 12 images of
+     * 32 x 32 (13,034 positions; 1,024 a block gave one of two threads 7,168 and the other 5,866), 3,231, 1,000, 200,000 */
+    const size_t nqs[] = {13034, 3231, 1000, 200000};
+    int balanced = 1;
+    char bad[160] = "";
+    for (size_t k = 0; k < sizeof nqs / sizeof *nqs; k++)
+        for (int T = 1; T <= 3; T++) {
+            size_t bc = nn_same_block_width(nqs[k], T), nblk = (nqs[k] + bc - 1) / bc, share[3] = {0};
+            for (size_t bi = 0; bi < nblk; bi++) share[bi * T / nblk] += NN_MIN(bc, nqs[k] - bi * bc);
+            size_t lo = share[0], hi = share[0];
+            for (int t = 1; t < T; t++) lo = NN_MIN(lo, share[t]), hi = hi > share[t] ? hi : share[t];
+            int ok = bc <= 1024 && (nblk == 1 || bc % 16 == 0) && (T == 1 || nblk == 1 || hi - lo <= hi / 20);
+            if (!ok && balanced) balanced = 0, snprintf(bad, sizeof bad, "%zu positions, %d threads: %zu blocks of %zu, shares %zu..%zu", nqs[k], T, nblk, bc, lo, hi);
+        }
+    CHECK("same convs' column blocks: at most 1,024 wide, to 16 columns, the threads' shares within 5% of each other", balanced, "%s", bad);
 }
 
 /* The Winograd F(4x4, 3x3) path over a grid of 3x3 "same" convs: sizes that

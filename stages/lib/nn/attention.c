@@ -29,10 +29,13 @@ ISA_VARIANTS(softmax_rows, (float *w, int rows, int T), (w, rows, T))
 ISA_INLINE void softmax_rows_bwd_body(float *ds, const float *w, int rows, int T) {
     for (int t = 0; t < rows; t++) {
         const float *wr = w + (size_t)t * T;
-        float *r = ds + (size_t)t * T, acc[VLANES] = {0};
+        float *r = ds + (size_t)t * T;
+        vlanes acc = {0}, wv, rv;
         int s = 0;
-        for (; s + VLANES <= T; s += VLANES)
-            for (int l = 0; l < VLANES; l++) acc[l] += wr[s + l] * r[s + l];
+        for (; s + VLANES <= T; s += VLANES) {
+            VL_LOAD(wv, wr + s), VL_LOAD(rv, r + s);
+            acc += wv * rv;
+        }
         double dot = 0;
         for (; s < T; s++) dot += (double)wr[s] * r[s];
         for (int l = 0; l < VLANES; l++) dot += acc[l];

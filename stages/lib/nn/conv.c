@@ -350,9 +350,21 @@ static void shifted_block(float *acc, const float *wk, const float *xs, int R, i
                  acc + q0, (int)g->ld);
 }
 
+/* The block width: at most nn_same_block_cols, the blocks as many as a
+ * multiple of the threads and as wide as each other (to 16 columns), so the
+ * threads get equal shares: with 13 blocks of 1,024 for 12 images of 32 x 32,
+ * one of two threads waited a tenth of the GEMMs' time for the other. */
+size_t nn_same_block_width(size_t nq, int threads) {
+    if (nn_same_block_cols <= 0) return nq;
+    size_t bc = (size_t)nn_same_block_cols, nblk = (nq + bc - 1) / bc;
+    if (nblk == 1 || threads < 2) return bc;
+    nblk = (nblk + threads - 1) / threads * threads;
+    return ((nq + nblk - 1) / nblk + 15) / 16 * 16;
+}
+
 /* the same over all nq positions, block by block */
 static void shifted_gemms(float *acc, const float *wk, const float *xs, int R, int Cn, int S, const conv_dims *d, const same_geo *g) {
-    size_t bc = nn_same_block_cols > 0 ? (size_t)nn_same_block_cols : g->nq;
+    size_t bc = nn_same_block_width(g->nq, omp_get_max_threads());
     int nblk = (int)((g->nq + bc - 1) / bc);
     if (nblk == 1) { /* outside a parallel region, so that the GEMMs may thread */
         shifted_block(acc, wk, xs, R, Cn * S, S, 0, (int)g->nq, d, g);

@@ -16,13 +16,14 @@ ISA_INLINE void gn_fwd_group_body(float *y, float *mean, float *rstd, const floa
                                   float eps) {
     size_t m = (size_t)cg * S;
     double mu = vsum(x, m) / (double)m;
-    float muf = (float)mu, acc[VLANES] = {0};
+    float muf = (float)mu;
+    vlanes acc = {0}, v;
     size_t i = 0;
-    for (; i + VLANES <= m; i += VLANES)
-        for (int l = 0; l < VLANES; l++) {
-            float e = x[i + l] - muf;
-            acc[l] += e * e;
-        }
+    for (; i + VLANES <= m; i += VLANES) {
+        VL_LOAD(v, x + i);
+        vlanes e = v - muf;
+        acc += e * e;
+    }
     double s2 = 0;
     for (; i < m; i++) s2 += (double)(x[i] - muf) * (x[i] - muf);
     for (int l = 0; l < VLANES; l++) s2 += acc[l];
@@ -52,14 +53,14 @@ void groupnorm_forward(float *out, float *mean, float *rstd, const float *in, co
 
 /* one channel of one image: sums of dy and dy * xhat */
 ISA_INLINE void gn_bwd_sums_body(double *sg, double *sgx, const float *x, const float *dy, float mu, float r, int S) {
-    float a1[VLANES] = {0}, a2[VLANES] = {0};
+    vlanes a1 = {0}, a2 = {0}, xv, dv;
     int i = 0;
-    for (; i + VLANES <= S; i += VLANES)
-        for (int l = 0; l < VLANES; l++) {
-            float xh = (x[i + l] - mu) * r;
-            a1[l] += dy[i + l];
-            a2[l] += dy[i + l] * xh;
-        }
+    for (; i + VLANES <= S; i += VLANES) {
+        VL_LOAD(xv, x + i), VL_LOAD(dv, dy + i);
+        vlanes xh = (xv - mu) * r;
+        a1 += dv;
+        a2 += dv * xh;
+    }
     double s1 = 0, s2 = 0;
     for (; i < S; i++) s1 += dy[i], s2 += (double)dy[i] * ((x[i] - mu) * r);
     for (int l = 0; l < VLANES; l++) s1 += a1[l], s2 += a2[l];

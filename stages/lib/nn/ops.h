@@ -36,6 +36,9 @@ extern int nn_conv_group_cap;
 /* Output positions per column block of a "same" conv's shifted GEMMs
  * (conv.c; 0: one block). Exposed so a test can compare against one block. */
 extern int nn_same_block_cols;
+/* the block width it takes for nq positions over that many threads: the
+ * blocks a multiple of the threads, as wide as each other to 16 columns */
+size_t nn_same_block_width(size_t nq, int threads);
 /* floats of scratch the conv needs (one image's im2col matrix; 0 for 1x1 stride 1) */
 size_t conv2d_scratch_size(const conv_dims *d);
 void conv2d_forward(float *out, const float *in, const float *w, const float *b, const conv_dims *d, float *scratch);

@@ -244,10 +244,12 @@ ISA_INLINE void fourier_bwd_body(float *dx, const float *dout, const float *out,
         const float *s = out + n * 2 * M, *co = s + M, *ds = dout + n * 2 * M, *dc = ds + M;
         for (int c = 0; c < C; c++) {
             const float *b = basis + (size_t)c * M;
-            float acc[VLANES] = {0};
+            vlanes acc = {0}, cv, dsv, sv, dcv, bv;
             int j = 0;
-            for (; j + VLANES <= M; j += VLANES)
-                for (int l = 0; l < VLANES; l++) acc[l] += tau * (co[j + l] * ds[j + l] - s[j + l] * dc[j + l]) * b[j + l];
+            for (; j + VLANES <= M; j += VLANES) {
+                VL_LOAD(cv, co + j), VL_LOAD(dsv, ds + j), VL_LOAD(sv, s + j), VL_LOAD(dcv, dc + j), VL_LOAD(bv, b + j);
+                acc += tau * (cv * dsv - sv * dcv) * bv;
+            }
             float t = 0;
             for (; j < M; j++) t += tau * (co[j] * ds[j] - s[j] * dc[j]) * b[j];
             for (int l = 0; l < VLANES; l++) t += acc[l];

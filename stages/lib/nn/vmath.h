@@ -5,6 +5,7 @@
 #define TS_NN_VMATH_H
 
 #include <stddef.h>
+#include <string.h>
 
 #include "core/isa.h"
 
@@ -79,11 +80,22 @@ ISA_INLINE float vsilu_gradf(float d, float x) {
 /* Sums of n floats in 16 fixed lanes, combined in double: the same bits
  * at every vector width. */
 #define VLANES 16
+
+/* The 16 lanes as one value (GCC's vector extension, which clang shares):
+ * each step of a lane loop is then one vector operation. Written as a loop
+ * over an array of lanes, gcc vectorised some of them across the outer loop
+ * instead, with permutes: gn_bwd_sums ran 7x slower. Elementwise float
+ * operations, so the same bits as the lane loop at every vector width. */
+typedef float vlanes __attribute__((vector_size(VLANES * sizeof(float))));
+#define VL_LOAD(v, p) memcpy(&(v), (p), sizeof(vlanes))
+
 ISA_INLINE double vsum(const float *x, size_t n) {
-    float acc[VLANES] = {0};
+    vlanes acc = {0}, v;
     size_t i = 0;
-    for (; i + VLANES <= n; i += VLANES)
-        for (int l = 0; l < VLANES; l++) acc[l] += x[i + l];
+    for (; i + VLANES <= n; i += VLANES) {
+        VL_LOAD(v, x + i);
+        acc += v;
+    }
     double s = 0;
     for (; i < n; i++) s += x[i];
     for (int l = 0; l < VLANES; l++) s += acc[l];
