@@ -77,18 +77,18 @@ ISA_INLINE float vsilu_gradf(float d, float x) {
     return d * s * (1.0f + x * (1.0f - s));
 }
 
-/* Sums of n floats in 16 fixed lanes, combined in double: the same bits
- * at every vector width. */
+/* The fixed lanes of the sums, as one value (GCC's vector extension, which
+ * clang shares): each step of a lane loop is then one vector operation.
+ * Written as a loop over an array of lanes, gcc vectorised some of them
+ * across the outer loop instead, with permutes: gn_bwd_sums ran 7x slower.
+ * Elementwise float operations, so the same bits as the lane loop at every
+ * vector width. */
 #define VLANES 16
-
-/* The 16 lanes as one value (GCC's vector extension, which clang shares):
- * each step of a lane loop is then one vector operation. Written as a loop
- * over an array of lanes, gcc vectorised some of them across the outer loop
- * instead, with permutes: gn_bwd_sums ran 7x slower. Elementwise float
- * operations, so the same bits as the lane loop at every vector width. */
 typedef float vlanes __attribute__((vector_size(VLANES * sizeof(float))));
 #define VL_LOAD(v, p) memcpy(&(v), (p), sizeof(vlanes))
 
+/* Sums of n floats in 16 fixed lanes, combined in double: the same bits
+ * at every vector width. */
 ISA_INLINE double vsum(const float *x, size_t n) {
     vlanes acc = {0}, v;
     size_t i = 0;
