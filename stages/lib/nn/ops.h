@@ -33,8 +33,8 @@ void conv_tap_range(int tap, int stride, int pad, int n_in, int n_out, int *lo, 
 /* Test hook: when > 0, a conv batches at most this many images into one GEMM
  * group, so a small test reaches the accumulation across groups. */
 extern int nn_conv_group_cap;
-/* Output positions per column block of a "same" conv's shifted GEMMs
- * (conv.c; 0: one block). Exposed so a test can compare against one block. */
+/* The most output positions in a column block of a "same" conv's shifted
+ * GEMMs (conv.c; 0: one block). Exposed so a test can compare against one block. */
 extern int nn_same_block_cols;
 /* the block width it takes for nq positions over that many threads: the
  * blocks a multiple of the threads, as wide as each other to 16 columns */
