@@ -42,6 +42,7 @@ typedef struct {
     size_t per;
     int planes_per, prediction, mirror;
     int batch;             /* the training batch: every buffer's item count */
+    int curve_batch;       /* the denoising curve's draws a forward: the batch, or fewer (TS_DENOISE_BATCH, a test hook) */
     int focus_t;           /* t in [0, focus_t) is drawn with probability focus_fraction (0: t uniform in [0, T) only) */
     double focus_fraction;
     double min_snr_gamma;
@@ -343,7 +344,7 @@ static int denoise_batch(train_ctx *c, int nb, float *hat, double *sum, long *cn
 /* A bucket's draws go through the model in batches of the training batch's size (every buffer is
  * sized for it): each draw's t and noise come from its shape's stream in the order of one draw at a
  * time, and its error is summed in draw order; only the batched GEMMs' rounding differs from single
- * forwards. */
+ * forwards (test_trainstage compares the two through TS_DENOISE_BATCH=1). */
 static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t seed, int t0, int t1, int draws, uint64_t salt,
                          double err_out[DENOISE_BUCKETS], double input_out[DENOISE_BUCKETS], curve_progress *cp, ts_err *err) {
     size_t per = c->per;
@@ -368,7 +369,7 @@ static int denoise_error(train_ctx *c, const size_t *shapes, size_t n, uint64_t 
                     in_sum += sqrt(e2 / (double)per);
                 }
                 c->tt[nb++] = (float)t;
-                if (nb == c->batch) rc = denoise_batch(c, nb, hat, &sum, &cnt, cp, err), nb = 0;
+                if (nb == c->curve_batch) rc = denoise_batch(c, nb, hat, &sum, &cnt, cp, err), nb = 0;
             }
         }
         if (!rc && nb) rc = denoise_batch(c, nb, hat, &sum, &cnt, cp, err);
@@ -645,6 +646,8 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc) rc = unet_reserve(&u, B, R, 1, err); /* sampling runs batches of at most B too */
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
+    const char *cb = getenv("TS_DENOISE_BATCH");
+    c.curve_batch = cb && atoi(cb) > 0 && atoi(cb) < B ? atoi(cb) : B;
     if (!rc && mc.nclasses) { /* the curve and the samples are of domain: its label, conditionally (no guidance) */
         for (int b = 0; b < B; b++) c.labels[b] = target_class;
         u.labels = c.labels;

@@ -766,6 +766,35 @@ static void test_denoise_low_t(void) {
     /* four training shapes, ten buckets, two draws a shape in the whole curve and one in the low-t one */
     snprintf(p, sizeof p, "%s/lowt.log", D);
     CHECK("the denoising curve's progress counts its draws to the end (denoise_draw=120/120)", rc == 0 && file_has(p, "denoise_draw=120/120"), "see %s", p);
+    /* the curve's draws four a forward (the batch) against one a forward, the same model */
+    int r1 = sh("TS_DENOISE_BATCH=1 %s/trishift-train --in planes=%s/four --out model=%s/lowt1 " TINY " --param diffusion_steps=100 --param steps=10 "
+                "--param batch_size=4 --param prediction=x0 --progress none >/dev/null 2>&1", BIN, D, D);
+    double diff = 0;
+    int curve_rows = 0, same_model = 0;
+    for (int c = 0; c < 2 && rc == 0 && r1 == 0; c++) {
+        char a[300], b[300], la[256], lb[256];
+        snprintf(a, sizeof a, "%s/lowt/%s.tsv", D, c ? "denoise_low_t" : "denoise");
+        snprintf(b, sizeof b, "%s/lowt1/%s.tsv", D, c ? "denoise_low_t" : "denoise");
+        FILE *fa = fopen(a, "r"), *fb = fopen(b, "r");
+        while (fa && fb && fgets(la, sizeof la, fa) && fgets(lb, sizeof lb, fb)) {
+            double va[5], vb[5];
+            int na = sscanf(la, "%lf\t%lf\t%lf\t%lf\t%lf", &va[0], &va[1], &va[2], &va[3], &va[4]);
+            int nb = sscanf(lb, "%lf\t%lf\t%lf\t%lf\t%lf", &vb[0], &vb[1], &vb[2], &vb[3], &vb[4]);
+            if (na < 4) continue; /* the header */
+            if (na != nb) { diff = INFINITY; break; }
+            for (int i = 2; i < na; i++) /* no held-out shapes here: that column is nan in both */
+                diff = th_fmax(diff, isfinite(va[i]) && isfinite(vb[i]) ? fabs(va[i] - vb[i]) : isnan(va[i]) && isnan(vb[i]) ? 0 : INFINITY);
+            curve_rows++;
+        }
+        if (fa) fclose(fa);
+        if (fb) fclose(fb);
+    }
+    snprintf(p, sizeof p, "%s/lowt/model.h5", D);
+    char m1[300];
+    snprintf(m1, sizeof m1, "%s/lowt1/model.h5", D);
+    same_model = same_file(p, m1);
+    CHECK("the denoising curves four draws a forward equal one a forward's within 2e-5 (20 rows, the same model.h5)",
+          rc == 0 && r1 == 0 && curve_rows == 20 && diff <= 2e-5 && same_model, "rc %d/%d, rows %d, worst %.3g, same model %d", rc, r1, curve_rows, diff, same_model);
 }
 
 /* sigma_data is the model's: its config records it (and translate's schedule takes it from there) */
