@@ -47,8 +47,13 @@ int winograd3_applies(const conv_dims *d) {
            d->O >= WG_MIN_CHANNELS;
 }
 
-/* the lanes of a loop are independent: its stores never overlap its loads */
+/* the lanes of a loop are independent: its stores never overlap its loads
+ * (clang has no GCC ivdep; its loop hint says the same) */
+#ifdef __clang__
+#define LANES _Pragma("clang loop vectorize(assume_safety)")
+#else
 #define LANES _Pragma("GCC ivdep")
+#endif
 
 /* ---- the one-dimensional transforms over n lanes (a row of tiles); each
  * vector's elements are `s` floats apart, a lane's values consecutive */
