@@ -41,8 +41,7 @@ typedef struct {
     const dd_schedule *dd;
     size_t per;
     int planes_per, prediction, mirror;
-    int batch;             /* the training batch: every buffer's item count */
-    int curve_batch;       /* the denoising curve's draws a forward: the batch, or fewer (TS_DENOISE_BATCH, a test hook) */
+    int curve_batch;       /* the denoising curve's draws a forward: the training batch, or fewer (TS_DENOISE_BATCH, a test hook) */
     int focus_t;           /* t in [0, focus_t) is drawn with probability focus_fraction (0: t uniform in [0, T) only) */
     double focus_fraction;
     double min_snr_gamma;
@@ -341,6 +340,14 @@ static int denoise_batch(train_ctx *c, int nb, float *hat, double *sum, long *cn
     return TS_OK;
 }
 
+/* the curve's draws a forward: the training batch B, for which every buffer is sized, or fewer where
+ * the test hook TS_DENOISE_BATCH asks */
+static int curve_batch_of(int B) {
+    const char *cb = getenv("TS_DENOISE_BATCH");
+    int n = cb ? atoi(cb) : 0;
+    return n > 0 && n < B ? n : B;
+}
+
 /* A bucket's draws go through the model in batches of the training batch's size (every buffer is
  * sized for it): each draw's t and noise come from its shape's stream in the order of one draw at a
  * time, and its error is summed in draw order; only the batched GEMMs' rounding differs from single
@@ -629,7 +636,7 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     trainloop_from_stage(&L, S);
     int B = L.batch;
     size_t per = 3 * (size_t)C * R * R, bn = (size_t)B * per;
-    train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .batch = B, .prediction = mc.prediction,
+    train_ctx c = {.ps = &ps, .data = data, .u = &u, .dd = &dd, .per = per, .planes_per = mc.cross ? 3 : 1, .curve_batch = curve_batch_of(B), .prediction = mc.prediction,
                    .mirror = P.mirror, .min_snr_gamma = P.min_snr_gamma, .focus_t = P.focus_t, .focus_fraction = P.focus_fraction,
                    .item_class = item_class, .nclasses = mc.nclasses, .label_dropout = P.label_dropout,
                    .occ = have_occ ? &occ : NULL, .occ_weight = P.occupancy_loss, .occ_t_max = P.occupancy_t_max > 0 ? P.occupancy_t_max : mc.T,
@@ -646,8 +653,6 @@ static int train(stage_ctx *S, const ts_dist *dist, ts_err *err) {
     if (!rc) rc = unet_reserve(&u, B, R, 1, err); /* sampling runs batches of at most B too */
     if (!rc) rc = trainloop_run(&L, denoise_step, &c, err);
     int writer = dist->rank == 0; /* the others only train */
-    const char *cb = getenv("TS_DENOISE_BATCH");
-    c.curve_batch = cb && atoi(cb) > 0 && atoi(cb) < B ? atoi(cb) : B;
     if (!rc && mc.nclasses) { /* the curve and the samples are of domain: its label, conditionally (no guidance) */
         for (int b = 0; b < B; b++) c.labels[b] = target_class;
         u.labels = c.labels;

@@ -648,12 +648,6 @@ static void conv_grid_cases(void) {
     CHECK(what, worst < 1e-5 && worst_case >= 0, "worst %.3g at %s", worst, worst_what);
 }
 
-/* The "same" conv's shifted GEMMs in column blocks (nn_same_block_cols):
- * images large enough that the output positions span several blocks with a
- * remainder (3 x 33 x 31: 3,231 positions, four blocks of 1,024; at 333 a
- * block, ten), on the copies path (4 channels) and the tap path (16, 32),
- * against the direct loop in double, and bit for bit against one block over
- * all positions. */
 /* The linear layer's bias and bias-gradient loops, threaded above the grain
  * (rows, and stripes of 16 outputs), give the serial loops' bits: a size
  * that threads, with a short last stripe (O 40). */
@@ -781,6 +775,12 @@ static void gn_silu_bits_case(void) {
           "%d of %d the same; first difference: %s", same, total, where);
 }
 
+/* The "same" conv's shifted GEMMs in column blocks (nn_same_block_cols):
+ * images large enough that the output positions span several blocks with a
+ * remainder (3 x 33 x 31: 3,231 positions, four blocks of 1,024; at 333 a
+ * block, ten), on the copies path (4 channels) and the tap path (16, 32),
+ * against the direct loop in double, and bit for bit against one block over
+ * all positions. */
 static void same_conv_blocks_case(void) {
     const int shapes[][5] = {{3, 4, 32, 33, 31}, {2, 32, 16, 32, 32}, {2, 16, 40, 17, 45}}; /* B, C, O, H, W */
     const int blocks[] = {1024, 333, 0}, keep = nn_same_block_cols;

@@ -279,7 +279,6 @@ float *silu_bwd(nn_silu *s, const float *dy) {
     return dx;
 }
 
-
 void silu_free(nn_silu *s) { buf_free(&s->out), buf_free(&s->dx); }
 
 /* The gradients inside a block's backward pass are dead when it returns:
